@@ -1,0 +1,66 @@
+"""scdm: follow-the-leader motion for snake-like, cable-driven manipulators (R-SCP).
+
+The public API. Data flows one way: a :class:`Scene` (file) gives the robot
+and the control points; :class:`SlidingControlPoints` turns head sliding
+lengths into joint points (Algorithm 2), with diagnostics in
+:class:`SCPSolution`.
+"""
+
+from __future__ import annotations
+
+from scdm._cli import demo_scene_path
+from scdm._control_points import (
+    control_angles,
+    cos_control_angles,
+    dtau_next,
+    dtau_zero,
+    split_path,
+    tau_next,
+    tau_prev,
+)
+from scdm._errors import Problem, ScdmError, SceneError, SolverError
+from scdm._headspec import parse_head_spec
+from scdm._kinematics import forward_kinematics, inverse_kinematics
+from scdm._planning_angle import (
+    auxiliary_angle,
+    planning_angle,
+    planning_angle_jet,
+    planning_angle_rates,
+    planning_angles_from_joints,
+)
+from scdm._robot import DrumBase, PointsBase, Robot
+from scdm._scene import Limits, Scene
+from scdm._scp import Windows
+from scdm._sliding_control_points import SCPSolution, SlidingControlPoints, Violation
+
+__all__ = [
+    "DrumBase",
+    "Limits",
+    "PointsBase",
+    "Problem",
+    "Robot",
+    "SCPSolution",
+    "ScdmError",
+    "Scene",
+    "SceneError",
+    "SlidingControlPoints",
+    "SolverError",
+    "Violation",
+    "Windows",
+    "auxiliary_angle",
+    "control_angles",
+    "cos_control_angles",
+    "demo_scene_path",
+    "dtau_next",
+    "dtau_zero",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "parse_head_spec",
+    "planning_angle",
+    "planning_angle_jet",
+    "planning_angle_rates",
+    "planning_angles_from_joints",
+    "split_path",
+    "tau_next",
+    "tau_prev",
+]

@@ -1,0 +1,83 @@
+"""Forward and inverse kinematics, Eqs. (1)-(3), and the relation of Eq. (11)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from scdm import (
+    DrumBase,
+    Robot,
+    forward_kinematics,
+    inverse_kinematics,
+    planning_angles_from_joints,
+)
+from scdm._kinematics import frame_from_direction
+
+angle_arrays = arrays(
+    float, st.tuples(st.integers(1, 20), st.just(2)), elements=st.floats(-1.2, 1.2)
+)
+
+
+@given(angle_arrays)
+def test_fk_then_ik_returns_the_angles(angles):
+    frame = frame_from_direction(np.array([1.0, 0.2, 0.1]), np.array([0.0, 0.0, 1.0]))
+    pts = forward_kinematics(
+        angles, base_position=np.zeros(3), base_rotation=frame, link_length=200.0
+    )
+    assert np.allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), 200.0)
+    assert np.allclose(inverse_kinematics(pts, base_rotation=frame), angles, atol=1e-9)
+
+
+@given(angle_arrays)
+def test_ik_then_fk_reproduces_the_points(angles):
+    frame = np.eye(3)
+    pts = forward_kinematics(
+        angles, base_position=np.array([5.0, -3, 2]), base_rotation=frame, link_length=150.0
+    )
+    again = forward_kinematics(
+        inverse_kinematics(pts, base_rotation=frame),
+        base_position=pts[0],
+        base_rotation=frame,
+        link_length=150.0,
+    )
+    assert np.abs(again - pts).max() < 1e-9
+
+
+@given(angle_arrays)
+def test_eq11_cos_alpha_cos_beta_is_cos_gamma(angles):
+    pts = forward_kinematics(
+        angles, base_position=np.zeros(3), base_rotation=np.eye(3), link_length=1.0
+    )
+    gamma = planning_angles_from_joints(pts)
+    a, b = angles[1:, 0], angles[1:, 1]
+    assert np.allclose(np.cos(a) * np.cos(b), np.cos(gamma), atol=1e-12)
+    assert (np.maximum(abs(a), abs(b)) <= gamma + 1e-9).all()
+
+
+def test_batched_kinematics_match_one_by_one(rng):
+    angles = rng.uniform(-0.5, 0.5, (7, 12, 2))
+    batch = forward_kinematics(
+        angles, base_position=np.zeros(3), base_rotation=np.eye(3), link_length=1.0
+    )
+    for t in range(7):
+        one = forward_kinematics(
+            angles[t], base_position=np.zeros(3), base_rotation=np.eye(3), link_length=1.0
+        )
+        assert np.allclose(batch[t], one)
+
+
+def test_a_joint_wound_on_the_demo_drum_bends_27_55_degrees():
+    drum = DrumBase(np.array([0.0, -92, 557]), 420.0, np.array([0.0, 1, 0]))
+    robot = Robot(n_links=12, link_length=200.0, link_diameter=40.0, base=drum)
+    start = np.array([-209.10185069, -92.0, 921.24773992])
+    base = robot.base_points(start)
+    assert np.allclose(np.linalg.norm(np.diff(base, axis=0), axis=1), 200.0, atol=1e-9)
+    angles = inverse_kinematics(base, base_rotation=robot.initial_tail_frame(base))
+    assert np.allclose(angles[:, 0], 0.0, atol=1e-9)
+    assert np.allclose(np.degrees(angles[:, 1]), 2 * math.degrees(math.asin(200 / 840)))
+    assert abs(np.degrees(angles[0, 1]) - 27.55) < 0.005

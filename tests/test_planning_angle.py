@@ -1,0 +1,74 @@
+"""The equivalent planning angle, Eqs. (12)-(21), against joint points."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from scdm import (
+    auxiliary_angle,
+    control_angles,
+    planning_angle,
+    planning_angle_jet,
+    planning_angle_rates,
+    planning_angles_from_joints,
+    tau_next,
+)
+
+turn = st.floats(0.02, np.pi / 3)
+vec = st.tuples(*[st.floats(-1, 1)] * 3)
+
+
+def _control_points(turns, normals):
+    d = [np.array([1.0, 0.0, 0.0])]
+    for a, n in zip(turns, normals, strict=True):
+        v = np.array(n) - np.dot(n, d[-1]) * d[-1]
+        assume(np.linalg.norm(v) > 1e-3)
+        v /= np.linalg.norm(v)
+        d.append(np.cos(a) * d[-1] + np.sin(a) * v)
+    return np.cumsum(np.vstack([np.zeros(3), d]), axis=0)
+
+
+@given(st.floats(0.0, 1.0), turn, turn, vec, vec, st.floats(10.0, 500.0))
+def test_analytic_gamma_equals_the_angle_between_links(tau, t1, t2, n1, n2, length):
+    c = _control_points([t1, t2], [n1, n2]) * length
+    theta = control_angles(c)
+    phi = auxiliary_angle(c)[0]
+    tau1 = tau_next(tau, np.cos(theta[0]))
+    tau2 = tau_next(tau1, np.cos(theta[1]))
+    joints = np.array(
+        [c[0] + tau * (c[1] - c[0]), c[1] + tau1 * (c[2] - c[1]), c[2] + tau2 * (c[3] - c[2])]
+    )
+    direct = planning_angles_from_joints(joints)[0]  # Eq. (14) from the joint points
+    assert abs(planning_angle(tau, theta[0], theta[1], phi) - direct) < 1e-9
+
+
+@given(st.floats(0.05, 0.94), st.floats(0.05, 0.5), st.floats(0.05, 0.5), vec, vec)
+def test_analytic_derivatives_match_finite_differences(tau, t1, t2, n1, n2):
+    c = _control_points([t1, t2], [n1, n2])
+    theta, phi = control_angles(c), auxiliary_angle(c)[0]
+    assume(0.05 < phi < np.pi - 0.05)
+    g = planning_angle_jet(tau, theta[0], theta[1], phi)
+    assume(g.v > 0.01)
+
+    def f(x):
+        return planning_angle(x, theta[0], theta[1], phi)
+
+    h = 1e-4
+    assert abs((f(tau + h) - f(tau - h)) / (2 * h) - g.d1) < 1e-5 * max(1, abs(g.d1))
+    h = 3e-3  # second differences need a larger step to stay above rounding noise
+    fd2 = (f(tau + h) - 2 * f(tau) + f(tau - h)) / h**2
+    assert abs(fd2 - g.d2) < 1e-3 * max(1.0, abs(g.d2))
+
+
+def test_rates_follow_the_chain_rule():
+    c = _control_points([0.3, 0.4], [(0, 1, 0), (0, 0.3, 1)])
+    theta, phi = control_angles(c), auxiliary_angle(c)[0]
+    t = np.linspace(0, 1, 2001)
+    tau = 0.2 + 0.5 * t**2  # tau(t), so tau-dot = t, tau-ddot = 1
+    g = planning_angle(tau, theta[0], theta[1], phi)
+    gd, gdd = planning_angle_rates(tau, t, np.ones_like(t), theta[0], theta[1], phi)
+    dt = t[1] - t[0]
+    assert np.allclose(np.gradient(g, dt)[5:-5], gd[5:-5], atol=1e-5)
+    assert np.allclose(np.gradient(np.gradient(g, dt), dt)[10:-10], gdd[10:-10], atol=1e-3)

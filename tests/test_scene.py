@@ -1,0 +1,120 @@
+"""Scene files: loading, validation messages with locations, round trips."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from scdm import DrumBase, PointsBase, Scene, SceneError, SlidingControlPoints
+
+
+def _demo_dict(demo_path) -> dict:
+    return json.loads(demo_path.read_text())
+
+
+def _problems(data) -> list[str]:
+    with pytest.raises(SceneError) as info:
+        Scene.from_dict(data)
+    return [str(p) for p in info.value.problems]
+
+
+def test_the_demo_scene_loads(demo_path):
+    scene = Scene.load(demo_path)
+    assert scene.robot.n_links == 12 and isinstance(scene.robot.base, DrumBase)
+    assert scene.path.shape == (13, 3) and len(scene.obstacles) == 80
+    assert scene.limits.v_max == 50.0 and scene.limits.period == 0.02
+
+
+@pytest.mark.parametrize("name", ["ccdhrm_demo", "feeder_cavity", "external_maintenance"])
+def test_every_shipped_scene_is_followed_to_its_end(scenes_dir, name):
+    scene = Scene.load(scenes_dir / f"{name}.json")
+    scp = SlidingControlPoints.from_scene(scene)
+    sol = scp.solve(np.linspace(0, scp.path_length, 400))
+    assert sol.ok.all()
+    assert not [v for v in sol.violations if v.kind == "control_angle"] or name == "ccdhrm_demo"
+
+
+def test_round_trip_keeps_everything(demo_path):
+    scene = Scene.load(demo_path)
+    again = Scene.from_json(scene.to_json())
+    assert np.array_equal(again.path, scene.path)
+    assert again.robot == scene.robot
+    assert len(again.obstacles) == len(scene.obstacles)
+    assert again.extra == scene.extra
+
+
+def test_malformed_json_says_where():
+    with pytest.raises(SceneError, match="line 1 column"):
+        Scene.from_json('{"robot": ')
+
+
+def test_missing_and_wrong_typed_fields_are_all_reported(demo_path):
+    data = _demo_dict(demo_path)
+    del data["robot"]["link_length"]
+    data["robot"]["n_links"] = "twelve"
+    data["path"][3][1] = "x"
+    data["limits"]["v_max"] = -1
+    problems = "\n".join(_problems(data))
+    assert "robot.link_length: is missing" in problems
+    assert "robot.n_links" in problems
+    assert "path[3][1]: must be a number" in problems
+    assert "limits.v_max: must be positive" in problems
+
+
+def test_non_finite_coordinates_are_refused(demo_path):
+    data = _demo_dict(demo_path)
+    data["path"][2][0] = float("nan")
+    data["path"][4][2] = float("inf")
+    problems = _problems(data)
+    assert any(p.startswith("path[2][0]: must be finite") for p in problems)
+    assert any(p.startswith("path[4][2]: must be finite") for p in problems)
+
+
+def test_repeated_points_and_too_few_points(demo_path):
+    data = _demo_dict(demo_path)
+    data["path"][5] = list(data["path"][4])
+    assert any(p.startswith("path[5]: repeats") for p in _problems(data))
+    data = _demo_dict(demo_path)
+    data["path"] = data["path"][:1]
+    assert any(p.startswith("path: needs at least 2 points") for p in _problems(data))
+
+
+def test_a_start_off_the_drum_is_refused(demo_path):
+    data = _demo_dict(demo_path)
+    data["path"][0][0] += 3.0
+    assert any(p.startswith("path[0]: must lie on the drum circle") for p in _problems(data))
+
+
+def test_feeder_points_are_checked(scenes_dir):
+    data = json.loads((scenes_dir / "feeder_cavity.json").read_text())
+    scene = Scene.from_dict(data)
+    assert isinstance(scene.robot.base, PointsBase)
+    data["robot"]["base"]["points"][4][0] += 10.0
+    problems = _problems(data)
+    assert any(p.startswith("robot.base.points[4]") for p in problems)
+    data = json.loads((scenes_dir / "feeder_cavity.json").read_text())
+    data["robot"]["base"]["points"] = data["robot"]["base"]["points"][:-1]
+    assert any("n_links + 1" in p for p in _problems(data))
+
+
+def test_not_an_object_and_unknown_base():
+    assert _problems([1, 2]) == ["the scene must be a JSON object, got list"]
+    problems = _problems(
+        {
+            "robot": {
+                "n_links": 3,
+                "link_length": 1.0,
+                "link_diameter": 0.1,
+                "base": {"type": "conveyor"},
+            },
+            "path": [[0, 0, 0], [1, 0, 0]],
+        }
+    )
+    assert any(p.startswith("robot.base.type") for p in problems)
+
+
+def test_a_missing_file_is_a_scene_error(tmp_path):
+    with pytest.raises(SceneError, match="cannot be read"):
+        Scene.load(tmp_path / "nope.json")

@@ -1,0 +1,177 @@
+"""Sliding control points (Algorithm 2): invariants, the drum, edits and the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _strategies import scp_problems
+from hypothesis import given
+from hypothesis import strategies as st
+
+from scdm import DrumBase, Scene, SlidingControlPoints, SolverError
+
+
+def _arc_point(path: np.ndarray, s: np.ndarray) -> np.ndarray:
+    seg = np.diff(path, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    ends = np.cumsum(lengths)
+    i = np.minimum(np.searchsorted(ends, s, side="left"), len(seg) - 1)
+    start = ends[i] - lengths[i]
+    return path[i] + seg[i] * ((s - start) / lengths[i])[:, None]
+
+
+def _lengths(scp: SlidingControlPoints, count: int = 97) -> np.ndarray:
+    return np.linspace(0.0, scp.path_length, count)
+
+
+@given(scp_problems(), st.booleans())
+def test_every_link_is_exactly_L_long(scp, raw):
+    joints = scp.follow(_lengths(scp), raw=raw)
+    links = np.linalg.norm(np.diff(joints, axis=1), axis=2)
+    assert np.abs(links / scp.link_length - 1.0).max() < 1e-9
+
+
+@given(scp_problems(), st.booleans())
+def test_head_is_on_the_path_at_its_arc_length(scp, raw):
+    h = _lengths(scp)
+    joints = scp.follow(h, raw=raw)
+    assert np.abs(joints[:, -1] - _arc_point(scp.path, h)).max() < 1e-9 * max(1, scp.path_length)
+
+
+@given(scp_problems(), st.booleans())
+def test_every_joint_lies_on_a_line_of_its_window(scp, raw):
+    # Convex hull property (Section II-B): J_j = C_j + tau_j (C_{j+1} - C_j), tau in [0, 1].
+    h = _lengths(scp)
+    sol = scp.solve(h, raw=raw)
+    win = scp.windows(raw=raw)
+    ctrl = win.control[sol.window]
+    n = scp.n_links
+    unwound = np.arange(n + 1)[None, :] >= (0 if raw else sol.wound[:, None])
+    taus = sol.taus
+    assert ((taus >= -1e-9) & (taus <= 1 + 1e-9) | ~unwound).all()
+    rebuilt = ctrl[:, :-1] + taus[..., None] * (ctrl[:, 1:] - ctrl[:, :-1])
+    assert np.abs(np.where(unwound[..., None], rebuilt - sol.joints, 0.0)).max() < 1e-9
+
+
+@given(scp_problems(), st.booleans(), st.floats(0.0, 1.0))
+def test_joint_points_are_continuous_in_head_length(scp, raw, where):
+    h0 = where * scp.path_length
+    h = np.clip(h0 + np.array([-1e-4, 0.0, 1e-4]), 0, scp.path_length)
+    joints = scp.follow(h, raw=raw)
+    assert np.abs(np.diff(joints, axis=0)).max() < 1e-4 * 200
+
+
+@given(scp_problems(base="drum"))
+def test_wound_joints_sit_on_the_drum_chord_L_apart(scp):
+    sol = scp.solve(_lengths(scp))
+    drum = scp.drum
+    for joints, wound in zip(sol.joints, sol.wound, strict=True):
+        for j in range(wound):
+            assert drum.circle_error(joints[j]) < 1e-9 * drum.radius
+    assert (np.diff(sol.wound) <= 0).all()  # the drum only lets joints go
+    assert np.all(np.diff(sol.drum_rotation) >= -1e-9)
+
+
+def test_windows_at_full_units_shift_the_body_by_one_control_point():
+    drum = DrumBase(np.zeros(3), 500.0, np.array([0.0, 1, 0]))
+    base = drum.base_points(np.array([500.0, 0, 0]), 6, 100.0)
+    path = np.vstack([base[-1], base[-1] + np.array([[0, 0, -100.0], [0, 0, -200], [0, 0, -300]])])
+    scp = SlidingControlPoints(base, path, 100.0)
+    seq = np.vstack([base, path[1:]])
+    for k in range(4):
+        assert np.allclose(scp.follow(100.0 * k), seq[k : k + 7], atol=1e-9)
+
+
+def test_the_reference_solver_is_matched_within_a_millimetre(reference):
+    base = np.array(reference["base_points"])
+    scp = SlidingControlPoints(base, np.array(reference["path_points"]), 200.0)
+    entries = [e for e in reference["scp"] if e["ok"]]
+    assert len(entries) > 90
+    ours = scp.follow(np.array([e["head_length"] for e in entries]), raw=True)
+    theirs = np.array([e["joints"] for e in entries])
+    deviation = np.linalg.norm(ours - theirs, axis=2)
+    assert deviation.max() < 1.0
+    assert deviation.max() < 0.25  # what an exact Algorithm 2 gives on this scene
+
+
+def test_the_path_end_is_answered_exactly(demo_path):
+    scene = Scene.load(demo_path)
+    scp = SlidingControlPoints.from_scene(scene)
+    head = scp.follow(scp.path_length)[-1]
+    assert np.allclose(head, scene.path[-1], atol=1e-9)
+
+
+def test_scalar_and_batch_shapes(demo_path):
+    scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
+    assert scp.follow(10.0).shape == (13, 3)
+    batch = scp.follow(np.array([0.0, 10.0, 20.0]))
+    assert batch.shape == (3, 13, 3)
+    assert np.allclose(batch[1], scp.follow(10.0))
+
+
+def test_out_of_range_lengths_are_refused_with_the_length(demo_path):
+    scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
+    with pytest.raises(SolverError, match="outside the path"):
+        scp.follow(np.array([0.0, scp.path_length + 1]))
+    sol = scp.solve(np.array([-5.0, 10.0, np.nan]))
+    assert sol.ok.tolist() == [False, True, False]
+    assert {v.kind for v in sol.violations if v.fatal} == {"out_of_range"}
+
+
+def test_a_sharp_corner_is_reported_at_its_control_point():
+    base = np.array([[x, 0.0, 0.0] for x in range(0, 500, 100)], float)
+    corner = base[-1] + np.array([300.0, 0, 0])
+    path = np.vstack([base[-1], corner, corner + np.array([-80.0, 300.0, 0])])  # ~105 deg turn
+    scp = SlidingControlPoints(base, path, 100.0)
+    sol = scp.solve(np.linspace(0, scp.path_length, 60))
+    assert not sol.ok.all()
+    fatal = [v for v in sol.violations if v.kind == "off_control_line"]
+    assert fatal and all("path control point 1" in v.where for v in fatal[:1])
+    with pytest.raises(SolverError, match="path control point 1"):
+        scp.follow(np.linspace(0, scp.path_length, 60))
+    angles = [v for v in sol.violations if v.kind == "control_angle"]
+    assert angles and angles[0].index == 1
+
+
+@given(scp_problems(), st.data())
+def test_editing_a_control_point_matches_a_fresh_solve(scp, data):
+    i = data.draw(st.integers(1, len(scp.path) - 1))
+    shift = np.array(data.draw(st.tuples(*[st.floats(-0.2, 0.2)] * 3))) * scp.link_length
+    path = scp.path.copy()
+    path[i] += shift
+    if np.linalg.norm(path[i] - path[i - 1]) < 1e-3 or (
+        i + 1 < len(path) and np.linalg.norm(path[i + 1] - path[i]) < 1e-3
+    ):
+        return
+    for raw in (False, True):
+        scp.windows(raw=raw)  # the windows to be reused
+    edited = scp.with_path(path)
+    fresh = SlidingControlPoints(scp.base_points, path, scp.link_length, drum=scp.drum)
+    h = np.linspace(0, fresh.path_length, 41)
+    for raw in (False, True):
+        a, b = edited.windows(raw=raw), fresh.windows(raw=raw)
+        assert np.allclose(a.control, b.control, atol=1e-9, equal_nan=True)
+        a, b = edited.solve(h, raw=raw), fresh.solve(h, raw=raw)
+        assert (a.ok == b.ok).all()
+        assert np.allclose(a.joints, b.joints, atol=1e-9, equal_nan=True)
+
+
+def test_an_edit_reuses_the_windows_before_it(demo_path):
+    scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
+    before = scp.windows()
+    path = scp.path.copy()
+    path[9] += [0.0, 5.0, 0.0]
+    after = scp.with_path(path).windows()
+    same = np.all(np.isclose(before.control, after.control), axis=(1, 2))
+    assert same[:10].all() and not same.all()
+
+
+def test_bad_inputs_name_the_point():
+    base = np.array([[0.0, 0, 0], [100, 0, 0], [250, 0, 0]])
+    with pytest.raises(SolverError, match=r"base_points\[2\]"):
+        SlidingControlPoints(base, np.array([[250.0, 0, 0], [300, 0, 0]]), 100.0)
+    base = np.array([[0.0, 0, 0], [100, 0, 0], [200, 0, 0]])
+    with pytest.raises(SolverError, match=r"path\[2\]"):
+        SlidingControlPoints(base, np.array([[200.0, 0, 0], [300, 0, 0], [300, 0, 0]]), 100.0)
+    with pytest.raises(SolverError, match=r"path\[1\]"):
+        SlidingControlPoints(base, np.array([[200.0, 0, 0], [np.nan, 0, 0]]), 100.0)
