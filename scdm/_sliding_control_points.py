@@ -297,25 +297,29 @@ class SlidingControlPoints:
 
     # -- diagnostics ---------------------------------------------------------------------
 
-    def describe_window_point(self, window: int, point: int) -> tuple[str, int]:
-        """Name the scene control point a window's control point descends from.
+    def describe_window_point(
+        self, window: int, point: int, *, raw: bool = False
+    ) -> tuple[str, int]:
+        """Name the scene control point nearest to a window's control point.
 
-        Window point ``point`` of window ``window`` is where control point
-        ``point + window`` of the sequence base + split path was when the
-        window started (exactly so when every unit is L long).
+        When window ``window`` starts, the body lies along the control
+        sequence (base points, then the path) with the head at the window's
+        start length, so its window point ``point`` sits about
+        ``(N - point) L`` behind the head along that sequence. The nearest
+        base point or path control point there is the one a limit is blamed
+        on ("near path control point 3").
         """
-        g = point + window
-        n = self.n_links
-        if g < n:
-            return f"base point {g}", g
-        s = g - n
-        if s >= self.split.shape[0]:
-            return f"window {window} point {point}", point
-        line = int(self.split_source[s])
-        if s == 0 or np.array_equal(self.split[s], self.path[line + (s > 0)]):
-            idx = 0 if s == 0 else line + 1
-            return f"path control point {idx}", idx
-        return f"inserted point on control line {line}-{line + 1}", line
+        n, big_l = self.n_links, self.link_length
+        x = float(self.windows(raw=raw).x_start[window]) - (n - point) * big_l
+        arcs = np.concatenate([np.arange(-n, 0) * big_l, self._path_arcs()])
+        i = int(np.argmin(np.abs(arcs - x)))
+        if i < n:
+            return f"base point {i}", i
+        return f"path control point {i - n}", i - n
+
+    def _path_arcs(self) -> np.ndarray:
+        steps = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
+        return np.concatenate([[0.0], np.cumsum(steps)])
 
     def _violations(
         self,
@@ -338,7 +342,7 @@ class SlidingControlPoints:
             )
         for t in np.flatnonzero(inside & ~res.valid):
             j = int(res.bad_joint[t])
-            where, idx = self.describe_window_point(int(res.window[t]), j + 1)
+            where, idx = self.describe_window_point(int(res.window[t]), j + 1, raw=raw)
             out.append(
                 Violation(
                     "off_control_line",
@@ -357,7 +361,7 @@ class SlidingControlPoints:
             *np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + 1e-9)),
             strict=True,
         ):
-            where, idx = self.describe_window_point(int(res.window[t]), int(j) + 1)
+            where, idx = self.describe_window_point(int(res.window[t]), int(j) + 1, raw=raw)
             out.append(
                 Violation(
                     "control_angle",
