@@ -8,6 +8,14 @@ lengths into joint points (Algorithm 2), with diagnostics in
 
 from __future__ import annotations
 
+from scdm._cables import (
+    CableGeometry,
+    cable_lengths_to_joint_angles,
+    check_actuator_limits,
+    check_joint_limits,
+    joint_angles_to_cable_lengths,
+    parse_cable_geometry,
+)
 from scdm._cli import demo_scene_path
 from scdm._control_points import (
     control_angles,
@@ -18,6 +26,17 @@ from scdm._control_points import (
     tau_next,
     tau_prev,
 )
+from scdm._controller import (
+    Controller,
+    ControllerError,
+    ControllerState,
+    ControllerStatus,
+    ControllerTrajectory,
+    Telemetry,
+    TrackingSummary,
+    trajectory_from_angles,
+)
+from scdm._device_sim import DeviceEmulator
 from scdm._errors import Problem, ScdmError, SceneError, SolverError
 from scdm._headspec import parse_head_spec
 from scdm._kinematics import forward_kinematics, inverse_kinematics
@@ -28,14 +47,26 @@ from scdm._planning_angle import (
     planning_angle_rates,
     planning_angles_from_joints,
 )
+from scdm._protocol import PROTOCOL_VERSION, crc16_ccitt
 from scdm._robot import DrumBase, PointsBase, Robot
 from scdm._scene import Limits, Scene
 from scdm._scp import Windows
+from scdm._serial_controller import LinkStats, SerialController
+from scdm._sim_controller import SimController, SimulatedActuators
 from scdm._sliding_control_points import SCPSolution, SlidingControlPoints, Violation
 
 __all__ = [
+    "CableGeometry",
+    "Controller",
+    "ControllerError",
+    "ControllerState",
+    "ControllerStatus",
+    "ControllerTrajectory",
+    "DeviceEmulator",
     "DrumBase",
     "Limits",
+    "LinkStats",
+    "PROTOCOL_VERSION",
     "PointsBase",
     "Problem",
     "Robot",
@@ -43,18 +74,29 @@ __all__ = [
     "ScdmError",
     "Scene",
     "SceneError",
+    "SerialController",
+    "SimController",
+    "SimulatedActuators",
     "SlidingControlPoints",
     "SolverError",
+    "Telemetry",
+    "TrackingSummary",
     "Violation",
     "Windows",
     "auxiliary_angle",
+    "cable_lengths_to_joint_angles",
+    "check_actuator_limits",
+    "check_joint_limits",
     "control_angles",
     "cos_control_angles",
+    "crc16_ccitt",
     "demo_scene_path",
     "dtau_next",
     "dtau_zero",
     "forward_kinematics",
     "inverse_kinematics",
+    "joint_angles_to_cable_lengths",
+    "parse_cable_geometry",
     "parse_head_spec",
     "planning_angle",
     "planning_angle_jet",
@@ -63,4 +105,5 @@ __all__ = [
     "split_path",
     "tau_next",
     "tau_prev",
+    "trajectory_from_angles",
 ]

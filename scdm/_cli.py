@@ -144,6 +144,7 @@ def _extensions() -> list[Callable[[argparse._SubParsersAction], None]]:
         ("scdm._cli_check", "add_check_parser"),
         ("scdm._cli_plan", "add_plan_parser"),
         ("scdm._cli_send", "add_send_parser"),
+        ("scdm._device_sim", "add_device_sim_parser"),
     ):
         try:
             mod = __import__(module, fromlist=[name])

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from scdm._cables import CableGeometry
 from scdm._kinematics import axis_angle_matrix, frame_from_direction
 
 
@@ -193,6 +194,8 @@ class Robot:
             Eq. (11) gamma bounds both joint angles, so gamma <= joint_limit
             is a sufficient condition for the joint limits.
         base: the drum or feeder the body comes from.
+        cables: where the three cables of each segment run and the actuators'
+            limits (the scene's optional ``robot.cables`` section).
     """
 
     n_links: int
@@ -201,6 +204,7 @@ class Robot:
     base: Base
     joint_limit: float = math.radians(30.0)
     planning_limit: float = math.radians(30.0)
+    cables: CableGeometry = CableGeometry()
 
     def base_points(self, head_start: np.ndarray) -> np.ndarray:
         """The N + 1 base control points (tail first) for a path starting at ``head_start``."""

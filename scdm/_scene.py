@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from scdm._cables import parse_cable_geometry
 from scdm._errors import Problem, SceneError
 from scdm._robot import DrumBase, PointsBase, Robot
 
@@ -101,6 +102,8 @@ class Scene:
             }
         else:
             base = {"type": "points", "points": r.base.points.tolist(), "up": r.base.up.tolist()}
+        cables = dataclasses.asdict(r.cables)
+        del cables["joint_limit_deg"]  # the robot's own joint limit
         robot = {
             "n_links": r.n_links,
             "link_length": r.link_length,
@@ -108,6 +111,7 @@ class Scene:
             "joint_limit_deg": math.degrees(r.joint_limit),
             "planning_limit_deg": math.degrees(r.planning_limit),
             "base": base,
+            "cables": cables,
         }
         return {
             "robot": robot,
@@ -232,9 +236,12 @@ class _Parser:
         if n is None or length is None or fields.get("link_diameter") is None:
             return None
         base = self.base(data["base"], n, length, path)
+        cables, problems = parse_cable_geometry(data.get("cables"), location="robot.cables")
+        self.problems += problems
         if base is None or limit is None or plan is None:
             return None
-        return Robot(n, length, fields["link_diameter"], base, limit, plan)
+        cables = dataclasses.replace(cables, joint_limit_deg=math.degrees(limit))
+        return Robot(n, length, fields["link_diameter"], base, limit, plan, cables)
 
     def angle(self, value: object, where: str) -> float | None:
         deg = self.number(value, where)

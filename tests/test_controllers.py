@@ -1,0 +1,254 @@
+"""Controller interface, trajectory checks and the simulated controller."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from scdm._cables import CableGeometry, joint_angles_to_cable_lengths
+from scdm._controller import (
+    ControllerError,
+    ControllerStatus,
+    ControllerTrajectory,
+    actual_joints,
+    check_trajectory,
+    telemetry_from_measurements,
+    trajectory_from_angles,
+    trajectory_targets,
+)
+from scdm._kinematics import axis_angle_matrix, forward_kinematics
+from scdm._sim_controller import SimController, SimulatedActuators
+
+
+def wave(
+    *, samples: int = 150, links: int = 4, period: float = 0.02, amp_deg: float = 15.0
+) -> ControllerTrajectory:
+    """A smooth bend out and back (zero speed at both ends), within every limit."""
+    t = np.arange(samples) * period
+    envelope = 0.5 * (1.0 - np.cos(2.0 * np.pi * t / t[-1]))
+    phase = np.arange(links)
+    angles = np.zeros((samples, links, 2))
+    angles[:, :, 0] = math.radians(amp_deg) * envelope[:, None] * np.cos(phase)
+    angles[:, :, 1] = math.radians(amp_deg) * envelope[:, None] * np.sin(phase)
+    return trajectory_from_angles(
+        angles, period=period, link_length=200.0, base_position=np.zeros(3), base_rotation=np.eye(3)
+    )
+
+
+def accounted(status: ControllerStatus) -> bool:
+    total = status.targets_acked + len(status.not_delivered) + status.not_sent
+    return total == status.n_targets
+
+
+def test_trajectory_validation_names_the_field() -> None:
+    good = wave(samples=10)
+    with pytest.raises(ControllerError) as info:
+        ControllerTrajectory(
+            t=good.t,
+            joint_angles=good.joint_angles,
+            drum_angle=good.drum_angle,
+            joints=good.joints[:, :-1],
+            period=good.period,
+            link_length=200.0,
+            base_position=np.zeros(3),
+            base_rotation=np.eye(3),
+        )
+    assert [p.location for p in info.value.problems] == ["trajectory.joints"]
+    with pytest.raises(ControllerError, match="not 0.05 s apart"):
+        ControllerTrajectory(**{**good.__dict__, "period": 0.05})
+    with pytest.raises(ControllerError, match="drum_center and drum_axis"):
+        ControllerTrajectory(**{**good.__dict__, "drum_center": np.zeros(3)})
+
+
+def test_base_frame_is_broadcast_per_sample() -> None:
+    traj = wave(samples=5)
+    assert traj.base_position.shape == (5, 3)
+    assert traj.base_rotation.shape == (5, 3, 3)
+    assert (traj.n_samples, traj.n_links, traj.n_cables) == (5, 4, 12)
+
+
+def test_targets_follow_the_cable_model() -> None:
+    traj = wave(samples=100)
+    targets = trajectory_targets(traj)
+    assert targets.positions.shape == (100, 13)
+    expected = joint_angles_to_cable_lengths(traj.joint_angles, geometry=traj.cables)
+    np.testing.assert_allclose(targets.cable_lengths, expected)
+    np.testing.assert_allclose(targets.drum_angle, 0.0)
+    assert check_trajectory(traj) == []
+
+
+def test_load_refuses_a_trajectory_over_the_speed_limit() -> None:
+    traj = wave(samples=30, amp_deg=28.0)  # a 28 deg bend out and back in 0.6 s
+    with SimController() as controller:
+        controller.connect()
+        with pytest.raises(ControllerError) as info:
+            controller.load(traj)
+        messages = [p.message for p in info.value.problems]
+        assert any("cable" in m and "speed" in m and "mm/s exceeds 50 mm/s" in m for m in messages)
+        assert controller.status().state == "idle"
+
+
+def test_load_refuses_joint_limit() -> None:
+    traj = wave(samples=400, links=2, amp_deg=35.0)
+    with SimController() as controller:
+        controller.connect()
+        with pytest.raises(ControllerError, match="joint 0 alpha: joint angle 35 deg exceeds 30"):
+            controller.load(traj)
+
+
+def test_virtual_clock_runs_faster_than_real_time_and_tracks() -> None:
+    traj = wave(samples=500, links=6)  # 10 s of motion
+    with SimController(realtime=False, telemetry_every=1) as controller:
+        controller.connect()
+        wall = time.monotonic()
+        status = controller.run(traj, timeout=20.0)
+        wall = time.monotonic() - wall
+        assert status.state == "finished", status.reason
+        assert status.targets_acked == 500 and status.not_delivered == () and accounted(status)
+        assert wall < 2.5
+        tracking = controller.tracking()
+        assert tracking is not None and tracking.samples == 500
+        assert tracking.max_error < 15.0  # lag of the drives, at a tip speed of ~0.2 m/s
+        final = controller.telemetry()
+        assert final is not None and final.index == 499
+        assert final.joints.shape == (7, 3)
+        np.testing.assert_allclose(final.planned_joints, traj.joints[-1])
+        assert final.tip_error < 1.0  # at rest at the end
+
+
+def test_telemetry_reconstructs_the_planned_shape() -> None:
+    traj = wave(samples=50, links=5)
+    positions = trajectory_targets(traj).positions
+    items = telemetry_from_measurements(traj, index=np.arange(50), positions=positions)
+    assert max(item.tracking_error for item in items) < 1e-6
+    np.testing.assert_allclose(items[30].joint_angles, traj.joint_angles[30], atol=1e-9)
+
+
+def test_emergency_stop_is_immediate_and_latched() -> None:
+    traj = wave(samples=150, links=3)
+    with SimController(realtime=True) as controller:
+        controller.connect()
+        controller.load(traj)
+        controller.start()
+        time.sleep(1.0)
+        assert controller.actuators is not None and controller.actuators.moving
+        controller.emergency_stop("test e-stop")
+        velocities = controller.actuators.velocities
+        assert np.all(velocities == 0.0)
+        held = controller.actuators.positions
+        status = controller.wait(2.0)
+        assert status.state == "estopped" and status.reason == "test e-stop"
+        assert status.not_sent > 0 and accounted(status)
+        time.sleep(0.1)
+        np.testing.assert_array_equal(controller.actuators.positions, held)
+        with pytest.raises(ControllerError, match="estopped"):
+            controller.start()
+        assert controller.status().state == "estopped"
+        controller.reset()
+        assert controller.status().state == "idle"
+        assert controller.actuators.enabled
+
+
+def test_pause_holds_and_resume_finishes() -> None:
+    traj = wave(samples=75, links=3)
+    with SimController(realtime=True, time_scale=2.0) as controller:
+        controller.connect()
+        controller.load(traj)
+        controller.start()
+        time.sleep(0.3)
+        controller.pause()
+        assert controller.status().state == "paused"
+        time.sleep(0.2)
+        assert controller.actuators is not None
+        before = controller.actuators.positions
+        time.sleep(0.1)
+        np.testing.assert_allclose(controller.actuators.positions, before, atol=1e-6)
+        index = controller.status().next_index
+        assert index < 75
+        controller.resume()
+        status = controller.wait(5.0)
+        assert status.state == "finished", status.reason
+        assert accounted(status)
+
+
+def test_stop_reports_targets_not_sent() -> None:
+    traj = wave(samples=150, links=3)
+    with SimController(realtime=True, time_scale=2.0) as controller:
+        controller.connect()
+        controller.load(traj)
+        controller.start()
+        time.sleep(0.3)
+        controller.stop()
+        status = controller.wait(2.0)
+        assert status.state == "stopped"
+        assert status.not_sent > 0 and accounted(status)
+
+
+def test_stuck_actuator_is_a_fault_with_reason() -> None:
+    traj = wave(samples=300, links=3, amp_deg=20.0)
+    with SimController(stuck=(6,)) as controller:
+        controller.connect()
+        status = controller.run(traj, timeout=10.0)
+        assert status.state == "fault"
+        assert status.reason is not None
+        assert "cable 6 (segment 2, hole 0)" in status.reason and "stuck" in status.reason
+        assert accounted(status) and status.not_sent > 0
+
+
+def test_dropped_updates_are_covered_by_the_next_target() -> None:
+    traj = wave(samples=300, links=3)
+    with SimController(drop_fraction=0.3, seed=1) as controller:
+        controller.connect()
+        status = controller.run(traj, timeout=10.0)
+        assert status.state == "finished", status.reason
+        assert controller.actuators is not None and controller.actuators.dropped_updates > 50
+
+
+def test_noise_and_slack_show_in_the_actual_shape() -> None:
+    traj = wave(samples=200, links=4)
+    with SimController(noise=0.01, slack=1.0, seed=2) as controller:
+        controller.connect()
+        assert controller.actual_shape() is None
+        status = controller.run(traj, timeout=10.0)
+        assert status.state == "finished", status.reason
+        shape = controller.actual_shape()
+        assert shape is not None and shape.shape == (5, 3)
+        assert 0.0 < np.linalg.norm(shape - traj.joints[-1], axis=1).max() < 50.0
+
+
+def test_drum_deviation_turns_the_base() -> None:
+    traj = wave(samples=3, links=2)
+    axis, center = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, -400.0])
+    with_drum = ControllerTrajectory(**{**traj.__dict__, "drum_center": center, "drum_axis": axis})
+    angles = traj.joint_angles[[1]]
+    moved = actual_joints(with_drum, index=np.array([1]), joint_angles=angles, drum_angle=[0.1])
+    turn = axis_angle_matrix(axis, np.array(0.1))
+    expected = center + (traj.joints[1] - center) @ turn.T
+    np.testing.assert_allclose(moved[0], expected, atol=1e-9)
+    same = actual_joints(traj, index=np.array([1]), joint_angles=angles, drum_angle=[0.1])
+    np.testing.assert_allclose(same[0], traj.joints[1], atol=1e-9)
+
+
+def test_simulated_actuators_respect_limits() -> None:
+    geometry = CableGeometry(max_cable_speed=10.0, max_cable_acceleration=100.0)
+    drives = SimulatedActuators(n_segments=1, geometry=geometry)
+    goal = drives.positions + np.array([5.0, -5.0, 0.0, 0.0])
+    drives.set_targets(goal, 0.01)  # asks for 500 mm/s
+    peak = 0.0
+    for _ in range(200):
+        drives.advance(0.005)
+        peak = max(peak, float(np.abs(drives.velocities[:3]).max()))
+    assert peak <= 10.0 + 1e-9
+    np.testing.assert_allclose(drives.positions, goal, atol=1e-3)
+    assert not drives.moving or np.abs(drives.velocities).max() < 1e-3
+
+
+def test_forward_kinematics_helper_agrees() -> None:
+    traj = wave(samples=4, links=3)
+    direct = forward_kinematics(
+        traj.joint_angles, base_position=np.zeros(3), base_rotation=np.eye(3), link_length=200.0
+    )
+    np.testing.assert_allclose(traj.joints, direct)
