@@ -40,6 +40,16 @@ from scdm._device_sim import DeviceEmulator
 from scdm._errors import Problem, ScdmError, SceneError, SolverError
 from scdm._headspec import parse_head_spec
 from scdm._kinematics import forward_kinematics, inverse_kinematics
+from scdm._obstacles import (
+    Box,
+    Capsule,
+    MeshObstacle,
+    Obstacle,
+    Sphere,
+    load_sphere_list,
+    obstacle_to_json,
+    parse_obstacles,
+)
 from scdm._planning_angle import (
     auxiliary_angle,
     planning_angle,
@@ -49,6 +59,16 @@ from scdm._planning_angle import (
 )
 from scdm._protocol import PROTOCOL_VERSION, crc16_ccitt
 from scdm._robot import DrumBase, PointsBase, Robot
+from scdm._safety import (
+    BodyReport,
+    ControlRegion,
+    RegionExitReport,
+    RegionReport,
+    check_body,
+    check_body_in_region,
+    check_region,
+    safety_report,
+)
 from scdm._scene import Limits, Scene
 from scdm._scp import Windows
 from scdm._serial_controller import LinkStats, SerialController
@@ -56,7 +76,11 @@ from scdm._sim_controller import SimController, SimulatedActuators
 from scdm._sliding_control_points import SCPSolution, SlidingControlPoints, Violation
 
 __all__ = [
+    "BodyReport",
+    "Box",
     "CableGeometry",
+    "Capsule",
+    "ControlRegion",
     "Controller",
     "ControllerError",
     "ControllerState",
@@ -66,9 +90,13 @@ __all__ = [
     "DrumBase",
     "Limits",
     "LinkStats",
+    "MeshObstacle",
+    "Obstacle",
     "PROTOCOL_VERSION",
     "PointsBase",
     "Problem",
+    "RegionExitReport",
+    "RegionReport",
     "Robot",
     "SCPSolution",
     "ScdmError",
@@ -79,6 +107,7 @@ __all__ = [
     "SimulatedActuators",
     "SlidingControlPoints",
     "SolverError",
+    "Sphere",
     "Telemetry",
     "TrackingSummary",
     "Violation",
@@ -86,7 +115,10 @@ __all__ = [
     "auxiliary_angle",
     "cable_lengths_to_joint_angles",
     "check_actuator_limits",
+    "check_body",
+    "check_body_in_region",
     "check_joint_limits",
+    "check_region",
     "control_angles",
     "cos_control_angles",
     "crc16_ccitt",
@@ -96,12 +128,16 @@ __all__ = [
     "forward_kinematics",
     "inverse_kinematics",
     "joint_angles_to_cable_lengths",
+    "load_sphere_list",
+    "obstacle_to_json",
     "parse_cable_geometry",
     "parse_head_spec",
+    "parse_obstacles",
     "planning_angle",
     "planning_angle_jet",
     "planning_angle_rates",
     "planning_angles_from_joints",
+    "safety_report",
     "split_path",
     "tau_next",
     "tau_prev",

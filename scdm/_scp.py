@@ -17,12 +17,13 @@ wavefront), each a single numpy step over up to N cells, stored skewed so
 that every step reads and writes contiguous slices.
 
 With a drum base the physical robot keeps its wound joints on the drum
-circle, one chord L apart. In window w the first ``max(0, N - w)`` joints
-are wound; they are placed on the circle behind the first unwound joint
-(the anchor), and those physical positions are what the next window starts
-from, so the configuration is continuous in L_H and every link stays L
-long. ``raw=True`` gives Algorithm 2 as printed instead, where wound joints
-cut across the drum's chords (the reference solver's ``scp`` output).
+circle, one chord L apart, where Algorithm 2 moves them along the drum's
+chords. That is a step after Algorithm 2 (:func:`_close_on_drum`): joint j
+is on the drum while L_H < (N - j) L, the body length between it and the
+head, and the wound joints are placed on the circle behind the first free
+joint, so every link stays L long and the free joints are exactly
+Algorithm 2's. ``raw=True`` skips the step (the reference solver's ``scp``
+output).
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from scdm._control_points import control_angles, cos_control_angles, split_path, tau_prev
 from scdm._robot import DrumBase, DrumCircle
@@ -51,7 +51,6 @@ class Windows:
         x_start: (M,) head sliding length where each window begins.
         x_end: (M,) head sliding length where it ends (x_H of line 3).
         final: (N + 1, 3) joint points at the end of the last window.
-        wound: (M,) number of joints held on the drum in each window.
         source: (M,) index of the scene's control line each window's head
             unit lies on.
     """
@@ -61,7 +60,6 @@ class Windows:
     x_start: np.ndarray
     x_end: np.ndarray
     final: np.ndarray
-    wound: np.ndarray
     source: np.ndarray
 
     @property
@@ -80,11 +78,8 @@ def compute_windows(
     path: np.ndarray,
     link_length: float,
     *,
-    drum: DrumBase | None = None,
-    first_wound: int | None = None,
     x0: float = 0.0,
     first_segment: int = 0,
-    exit_point: np.ndarray | None = None,
 ) -> Windows:
     """All windows for the path ``path`` (original control points), starting from joints ``start``.
 
@@ -93,30 +88,12 @@ def compute_windows(
             ``start[-1]`` is ``path[0]``.
         path: (K, 3) path control points, before clipping.
         link_length: L.
-        drum: with a drum base, hold the wound joints on the drum circle.
-        first_wound: with a drum, joints wound in the first window (default
-            all N, as at the path's start).
         x0: head sliding length at which the first window begins.
         first_segment: index in the scene's path of the control line
             ``path[0] -> path[1]`` (for :attr:`Windows.source`).
-        exit_point: where the body leaves the drum (the scene's path[0];
-            default ``path[0]``).
     """
-    n = start.shape[0] - 1
     split, source = split_path(path, link_length)
-    source = source + first_segment
-    parts: list[Windows] = []
-    joints = start
-    if drum is not None:
-        wound = n if first_wound is None else first_wound
-        exit_at = path[0] if exit_point is None else exit_point
-        part, joints, split, source, x0 = _wound_phase(
-            joints, split, source, link_length, drum, wound, x0, exit_at
-        )
-        parts.append(part)
-    if split.shape[0] > 1:
-        parts.append(_wavefront(joints, split, source, link_length, x0))
-    return _concat_windows(parts, joints)
+    return _wavefront(start, split, source + first_segment, link_length, x0)
 
 
 def _concat_windows(parts: list[Windows], final: np.ndarray) -> Windows:
@@ -131,7 +108,6 @@ def _concat_windows(parts: list[Windows], final: np.ndarray) -> Windows:
         x_start=np.concatenate([p.x_start for p in parts]),
         x_end=np.concatenate([p.x_end for p in parts]),
         final=parts[-1].final,
-        wound=np.concatenate([p.wound for p in parts]),
         source=np.concatenate([p.source for p in parts]),
     )
 
@@ -183,131 +159,8 @@ def _wavefront(
         x_start=np.concatenate([[x0], x_end[:-1]]),
         x_end=x_end,
         final=x[m, : n + 1],
-        wound=np.zeros(m, int),
         source=source[1:],
     )
-
-
-def _wound_phase(
-    joints: np.ndarray,
-    split: np.ndarray,
-    source: np.ndarray,
-    link_length: float,
-    drum: DrumBase,
-    wound: int,
-    x0: float,
-    exit_point: np.ndarray,
-) -> tuple[Windows, np.ndarray, np.ndarray, np.ndarray, float]:
-    """The windows while the drum still holds joints, one at a time.
-
-    A window ends where Algorithm 2 ends it (the head at the next control
-    point) or earlier, at the moment the tail-most free joint's neighbour
-    reaches the drum's exit: there the path line is split (the head point is
-    on it, so the path does not change) and the next window lets that joint
-    go. So every joint leaves the drum exactly at the exit, and every window
-    starts from the physical joints of the one before.
-
-    Returns the windows, the joints after them, the rest of the split path
-    (starting at the head) with its sources, and the sliding length reached.
-    """
-    n = joints.shape[0] - 1
-    circle = drum.circle(exit_point, link_length)
-    rec: dict[str, list] = {k: [] for k in ("control", "x_start", "x_end", "wound", "source")}
-    i = 0
-    head = split[0]
-    while wound > 0 and i < split.shape[0] - 1:
-        target = split[i + 1]
-        window = _WoundWindow(joints, head, target, wound, circle)
-        reach, release = window.end()
-        end_head = target if reach >= window.full else head + window.u * (reach * link_length)
-        rec["control"].append(window.control)
-        rec["x_start"].append(x0)
-        x0 = x0 + reach * link_length
-        rec["x_end"].append(x0)
-        rec["wound"].append(wound)
-        rec["source"].append(source[i + 1])
-        joints = window.joints_at(reach)
-        joints[n] = end_head
-        if reach >= window.full:
-            i += 1
-            head = target
-        else:
-            head = end_head
-        wound -= int(release)
-    rest = np.vstack([head[None], split[i + 1 :]])
-    rest_source = np.concatenate([[source[i]], source[i + 1 :]])
-    control = np.array(rec["control"]).reshape(-1, n + 2, 3)
-    part = Windows(
-        control=control,
-        cos_theta=cos_control_angles(control) if control.size else np.zeros((0, n)),
-        x_start=np.array(rec["x_start"], float),
-        x_end=np.array(rec["x_end"], float),
-        final=joints,
-        wound=np.array(rec["wound"], int),
-        source=np.array(rec["source"], int),
-    )
-    return part, joints, rest, rest_source, x0
-
-
-class _WoundWindow:
-    """One window while joints 0..wound-1 are on the drum (used by :func:`_wound_phase`)."""
-
-    def __init__(
-        self,
-        joints: np.ndarray,
-        head: np.ndarray,
-        target: np.ndarray,
-        wound: int,
-        circle: DrumCircle,
-    ) -> None:
-        self.n = joints.shape[0] - 1
-        self.wound, self.circle = wound, circle
-        link_length = circle.link_length
-        length = float(np.linalg.norm(target - head))
-        self.u = (target - head) / length
-        self.full = length / link_length  # tau of the head when it reaches the target
-        self.control = np.vstack([joints, head + self.u * link_length])  # line 4
-        self.cos = cos_control_angles(self.control).tolist()
-        j = wound
-        self.a, self.d = self.control[j].tolist(), (self.control[j + 1] - self.control[j]).tolist()
-
-    def taus(self, tau_head: float) -> list[float]:
-        """Coefficients from the head down to the first free joint (line 11), as floats."""
-        out = [tau_head]
-        for j in range(self.n - 1, self.wound - 1, -1):
-            t, c = out[-1], self.cos[j]
-            out.append(1.0 - t * c - math.sqrt(max(0.0, 1.0 - t * t * (1.0 - c * c))))
-        return out[::-1]  # out[0] is joint `wound`
-
-    def slot(self, tau_head: float) -> float:
-        """Angle of the last wound joint's slot from the exit (> 0 while behind it)."""
-        t = self.taus(tau_head)[0]
-        a, d = self.a, self.d
-        return self.circle.behind_scalar(a[0] + t * d[0], a[1] + t * d[1], a[2] + t * d[2])
-
-    def end(self) -> tuple[float, bool]:
-        """Head factor where this window ends, and whether a joint leaves the drum there."""
-        at_end = self.slot(self.full)
-        if at_end > 1e-12:
-            return self.full, False
-        if at_end >= -1e-12:
-            return self.full, True
-        if self.slot(0.0) <= 1e-12:
-            return 0.0, True
-        reach = brentq(self.slot, 0.0, self.full, xtol=1e-13, rtol=1e-14)
-        return (self.full, True) if self.full - reach < 1e-12 else (reach, True)
-
-    def joints_at(self, tau_head: float) -> np.ndarray:
-        j0 = self.wound
-        taus = np.array(self.taus(tau_head))
-        ctrl = self.control
-        joints = np.empty((self.n + 1, 3))
-        joints[j0:] = ctrl[j0 : self.n + 1] + taus[:, None] * (
-            ctrl[j0 + 1 :] - ctrl[j0 : self.n + 1]
-        )
-        phi, _ = self.circle.behind(joints[j0])
-        joints[:j0] = self.circle.points(phi + (j0 - 1 - np.arange(j0)) * self.circle.step)
-        return joints
 
 
 @dataclasses.dataclass(frozen=True)
@@ -362,12 +215,23 @@ class Query:
         self.cos_t = np.ascontiguousarray(windows.cos_theta.T)  # (N, M): one row per joint
         self.sin2_t = 1.0 - self.cos_t * self.cos_t
         self.circle = drum.circle(exit_point, link_length) if drum is not None else None
-        self.released = release_rotation(windows, drum, exit_point) if drum else math.nan
         self._lists: tuple[list, list, list] | None = None
+        self.released = math.nan  # drum rotation once the tail has left the drum
+        tail_leaves = self.n * self.link_length
+        if self.circle is not None and tail_leaves <= self.x_end[-1] + 1e-9:
+            _, _, joints = self._raw(np.array([tail_leaves]))
+            self.released = float(_close_on_drum(joints, np.array([1]), self.circle, 0.0)[0][0])
 
-    def batch(self, head_lengths: np.ndarray) -> Answer:
-        """Answer (T,) lengths inside the windows' span in one vectorised pass."""
+    def wound(self, head_lengths: np.ndarray) -> np.ndarray:
+        """Joints still on the drum: joint j leaves when L_H reaches (N - j) L."""
         h = np.asarray(head_lengths, dtype=float)
+        if self.circle is None:
+            return np.zeros(h.shape, int)
+        fed = np.floor(h / self.link_length + 1e-9).astype(int)
+        return np.clip(self.n - fed, 0, self.n)
+
+    def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
         n, big_l = self.n, self.link_length
         w = np.minimum(np.searchsorted(self.x_end, h, side="left"), len(self.x_end) - 1)
         taus = np.empty((n + 1,) + h.shape)
@@ -378,9 +242,14 @@ class Query:
                 t = taus[j + 1]
                 taus[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
         taus = taus.T
-        joints = self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
+        return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
 
-        wound = self.windows.wound[w]
+    def batch(self, head_lengths: np.ndarray) -> Answer:
+        """Answer (T,) lengths inside the windows' span in one vectorised pass."""
+        h = np.asarray(head_lengths, dtype=float)
+        n = self.n
+        w, taus, joints = self._raw(h)
+        wound = self.wound(h)
         unwound = np.arange(n + 1)[None, :] >= wound[:, None]
         off_line = ~((taus >= -_TAU_TOL) & (taus <= 1.0 + _TAU_TOL)) & unwound
         valid = ~off_line.any(axis=1)
@@ -402,16 +271,16 @@ class Query:
         x_end, x_start, cos_rows = self._lists
         w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
         n = self.n
-        m = int(self.windows.wound[w])
+        m = int(self.wound(np.array(head_length)))
         t = (head_length - x_start[w]) / self.link_length
         taus = [0.0] * (n + 1)
         taus[n] = t
         cos = cos_rows[w]
-        for j in range(n - 1, m - 1, -1):
+        for j in range(n - 1, -1, -1):
             c = cos[j]
             root = 1.0 - t * t * (1.0 - c * c)
             t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
-            if not -_TAU_TOL <= t <= 1.0 + _TAU_TOL:
+            if j >= m and not -_TAU_TOL <= t <= 1.0 + _TAU_TOL:
                 return None
             taus[j] = t
         joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
@@ -462,22 +331,6 @@ def _close_on_drum(
         # The tail's slot started N steps from the exit; the rotation is how far it moved.
         rotation[on] = n * circle.step - (phi + (m - 1) * circle.step)
     return rotation, feasible
-
-
-def release_rotation(windows: Windows, drum: DrumBase, exit_point: np.ndarray) -> float:
-    """Drum rotation once the tail has left the drum: the value it had when it let go.
-
-    NaN when the tail is still wound at the path's end.
-    """
-    released = np.flatnonzero(windows.wound == 0)
-    if released.size == 0:
-        return math.nan
-    n = windows.control.shape[1] - 2
-    link_length = float(np.linalg.norm(windows.control[0, 1] - windows.control[0, 0]))
-    tail = windows.control[released[0], 0]
-    e1, e2 = drum.plane_axes(exit_point)
-    rel = tail - drum.center
-    return float(n * drum.angle_step(link_length) - math.atan2(rel @ e2, rel @ e1))
 
 
 def validate_lengths(head_lengths: np.ndarray, path_length: float) -> np.ndarray:

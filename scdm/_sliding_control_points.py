@@ -166,12 +166,10 @@ class SlidingControlPoints:
 
     def windows(self, *, raw: bool = False) -> Windows:
         """The sliding windows (computed on first use, then cached)."""
-        key = raw or self.drum is None
-        if key not in self._windows:
-            self._windows[key] = compute_windows(
-                self.base_points, self.path, self.link_length, drum=None if key else self.drum
-            )
-        return self._windows[key]
+        del raw  # one set of windows serves both: the drum step comes after Algorithm 2
+        if not self._windows:
+            self._windows[True] = compute_windows(self.base_points, self.path, self.link_length)
+        return self._windows[True]
 
     @property
     def path_length(self) -> float:
@@ -431,7 +429,7 @@ def _reused_windows(
     new: SlidingControlPoints, old: SlidingControlPoints, _unused: int
 ) -> dict[bool, Windows]:
     """Windows of ``new`` that reuse ``old``'s up to the first control line an edit changed."""
-    if not np.array_equal(new.base_points, old.base_points) or new.drum != old.drum:
+    if not np.array_equal(new.base_points, old.base_points) or not old._windows:
         return {}
     a, b = old.path, new.path
     k = min(len(a), len(b))
@@ -440,31 +438,21 @@ def _reused_windows(
     if first_point == k and len(a) == len(b):
         return dict(old._windows)
     line = max(0, first_point - 1)  # moving point i changes lines i - 1 and i
-    out: dict[bool, Windows] = {}
-    for key, win in old._windows.items():
-        w0 = int(np.searchsorted(win.source, line, side="left"))
-        if w0 == 0:
-            continue
-        rest = (
-            compute_windows(
-                win.control[w0, :-1] if w0 < len(win.x_end) else win.final,
-                b[line:],
-                new.link_length,
-                drum=None if key else new.drum,
-                first_wound=int(win.wound[w0]) if w0 < len(win.wound) else 0,
-                x0=float(win.x_end[w0 - 1]),
-                first_segment=line,
-                exit_point=b[0],
-            )
-            if line < len(b) - 1
-            else None
-        )
-        out[key] = (
-            _prefix(win, w0)
-            if rest is None
-            else _concat_windows([_prefix(win, w0), rest], rest.final)
-        )
-    return out
+    win = old._windows[True]
+    w0 = int(np.searchsorted(win.source, line, side="left"))
+    if w0 == 0:
+        return {}
+    prefix = _prefix(win, w0)
+    if line >= len(b) - 1:
+        return {True: prefix}
+    rest = compute_windows(
+        prefix.final,
+        b[line:],
+        new.link_length,
+        x0=float(win.x_end[w0 - 1]),
+        first_segment=line,
+    )
+    return {True: _concat_windows([prefix, rest], rest.final)}
 
 
 def _prefix(win: Windows, count: int) -> Windows:
@@ -475,7 +463,6 @@ def _prefix(win: Windows, count: int) -> Windows:
         win.x_start[:count],
         win.x_end[:count],
         final,
-        win.wound[:count],
         win.source[:count],
     )
 

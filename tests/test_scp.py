@@ -53,12 +53,30 @@ def test_every_joint_lies_on_a_line_of_its_window(scp, raw):
     assert np.abs(np.where(unwound[..., None], rebuilt - sol.joints, 0.0)).max() < 1e-9
 
 
-@given(scp_problems(), st.booleans(), st.floats(0.0, 1.0))
-def test_joint_points_are_continuous_in_head_length(scp, raw, where):
+def _steps(scp, raw, where):
     h0 = where * scp.path_length
     h = np.clip(h0 + np.array([-1e-4, 0.0, 1e-4]), 0, scp.path_length)
-    joints = scp.follow(h, raw=raw)
-    assert np.abs(np.diff(joints, axis=0)).max() < 1e-4 * 200
+    return np.abs(np.diff(scp.follow(h, raw=raw), axis=0)).max()
+
+
+@given(scp_problems(), st.floats(0.0, 1.0))
+def test_algorithm_2_is_continuous_in_head_length(scp, where):
+    assert _steps(scp, True, where) < 1e-4 * 200
+
+
+@given(scp_problems(full_units=True), st.floats(0.0, 1.0))
+def test_the_physical_body_is_continuous_when_units_are_whole_links(scp, where):
+    # A joint leaves the drum when L_H reaches (N - j) L; Algorithm 2 puts it exactly
+    # at the exit then only if the units before are whole links (README, "The drum").
+    assert _steps(scp, False, where) < 1e-4 * 200
+
+
+def test_a_padded_unit_near_the_drum_makes_the_leaving_joint_step_by_a_quarter_mm(demo_path):
+    scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
+    h = np.linspace(399.9, 400.1, 2001)
+    steps = np.linalg.norm(np.diff(scp.follow(h), axis=0), axis=2).max(axis=1)
+    assert 0.2 < steps.max() < 0.3
+    assert np.linalg.norm(np.diff(scp.follow(h, raw=True), axis=0), axis=2).max() < 0.01
 
 
 @given(scp_problems(base="drum"))
@@ -69,6 +87,15 @@ def test_wound_joints_sit_on_the_drum_chord_L_apart(scp):
         for j in range(wound):
             assert drum.circle_error(joints[j]) < 1e-9 * drum.radius
     assert (np.diff(sol.wound) <= 0).all()  # the drum only lets joints go
+    assert (
+        sol.wound
+        == np.clip(scp.n_links - np.floor(sol.head_lengths / scp.link_length + 1e-9), 0, None)
+    ).all()
+
+
+@given(scp_problems(base="drum", full_units=True))
+def test_the_drum_turns_one_way_while_uncoiling(scp):
+    sol = scp.solve(_lengths(scp, 301))
     assert np.all(np.diff(sol.drum_rotation) >= -1e-9)
 
 
