@@ -23,7 +23,7 @@ from scdm._obstacles import (
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEMO_SCENE = ROOT / "assets" / "scenes" / "ccdhrm_demo.json"
-DEMO_TEXT = ROOT.parent / "shared" / "data" / "ccdhrm_demo" / "planning_results.txt"
+DEMO_TEXT = ROOT / "tests" / "data" / "planning_results.txt"
 
 
 def _messages(problems: list[Problem]) -> dict[str, str]:
@@ -182,7 +182,6 @@ def test_load_sphere_list_matches_the_demo_scene() -> None:
     assert len(spheres) == 80 and spheres[79].name == "obstacle[79]"
 
 
-@pytest.mark.skipif(not DEMO_TEXT.is_file(), reason="shared demo data not present")
 def test_load_sphere_list_reads_the_authors_file() -> None:
     spheres = load_sphere_list(DEMO_TEXT.read_text().splitlines()[0])
     assert len(spheres) == 80

@@ -20,11 +20,11 @@ turn = st.floats(0.02, np.pi / 3)
 vec = st.tuples(*[st.floats(-1, 1)] * 3)
 
 
-def _control_points(turns, normals):
+def _control_points(turns, normals, *, check=assume):
     d = [np.array([1.0, 0.0, 0.0])]
     for a, n in zip(turns, normals, strict=True):
         v = np.array(n) - np.dot(n, d[-1]) * d[-1]
-        assume(np.linalg.norm(v) > 1e-3)
+        check(np.linalg.norm(v) > 1e-3)
         v /= np.linalg.norm(v)
         d.append(np.cos(a) * d[-1] + np.sin(a) * v)
     return np.cumsum(np.vstack([np.zeros(3), d]), axis=0)
@@ -63,7 +63,7 @@ def test_analytic_derivatives_match_finite_differences(tau, t1, t2, n1, n2):
 
 
 def test_rates_follow_the_chain_rule():
-    c = _control_points([0.3, 0.4], [(0, 1, 0), (0, 0.3, 1)])
+    c = _control_points([0.3, 0.4], [(0, 1, 0), (0, 0.3, 1)], check=bool)
     theta, phi = control_angles(c), auxiliary_angle(c)[0]
     t = np.linspace(0, 1, 2001)
     tau = 0.2 + 0.5 * t**2  # tau(t), so tau-dot = t, tau-ddot = 1
