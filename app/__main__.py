@@ -1,0 +1,7 @@
+"""``python -m app``: serve the scdm web app (see :func:`app._main.main`)."""
+
+from __future__ import annotations
+
+from app._main import main
+
+raise SystemExit(main())

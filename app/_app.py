@@ -1,0 +1,406 @@
+"""The app: one shared editing state, one compute thread, the scene view and the panels.
+
+Every browser connected to the server sees and edits the same state (the
+scene nodes and GUI elements are server-wide); each keeps its own camera.
+GUI and gizmo callbacks only change the state under :attr:`App.lock` and
+poke the worker; the worker draws the newest state inside
+``server.atomic()``, so a browser never sees half a frame, and a fast drag
+never queues work. Nothing a callback does raises: problems are shown in the
+status panel, as a label in the scene and as notifications.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import dataclasses
+import pathlib
+import threading
+import time
+import traceback
+from collections.abc import Iterator
+from typing import Any, Literal
+
+import numpy as np
+import viser
+
+from app._compute import Analysis, Frame, Planner
+from app._device import DevicePanel
+from app._motion import Motion, MotionPlanner, rscp_available
+from app._panels import Panels
+from app._player import Player
+from app._scene_view import MM, SceneView
+from app._state import PathEditor, Snapshot
+from app._worker import LatestWorker
+from scdm import DrumBase, ScdmError, Scene
+
+ExportFormat = Literal["csv", "json"]
+LATENCY_WINDOW = 200
+"""Frames kept for the latency statistics."""
+
+
+class App:
+    """The scdm web app on a viser server.
+
+    Args:
+        server: the viser server to draw into (its scene and GUI are taken over).
+        scene: the scene to open.
+    """
+
+    def __init__(self, server: viser.ViserServer, scene: Scene) -> None:
+        self.server = server
+        self.lock = threading.RLock()
+        self.scene = scene
+        self.editor = PathEditor(scene.path)
+        self.planner = Planner(scene)
+        self.frame: Frame | None = None
+        self.analysis: Analysis | None = None
+        self.frame_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self.region_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._pending_scene: Scene | None = None
+        self._analysis_job: tuple[int, Iterator[Analysis | None]] | None = None
+        self._poked_at: float | None = None
+        self.rscp: tuple[int, Motion | None, str | None] | None = None
+        self._rscp_shown = False
+        self._rscp_asked = -1
+        self.motion_planner = MotionPlanner(self._rscp_done)
+        self.view = SceneView(server, on_point_click=self.select)
+        self.view.build(scene)
+        self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+        self.panels = Panels(server, self)
+        self.device = DevicePanel(server, self)
+        self.player = Player(
+            get_motion=self.motion,
+            get_head=lambda: self.editor.head,
+            get_limits=self._limits,
+            set_head=self._play_head,
+            on_stop=self.panels.playback_stopped,
+        )
+        self.worker = LatestWorker(
+            frame=self._draw, background=self._background, on_error=self._worker_error
+        )
+        self.worker.poke()
+
+    # -- reading ------------------------------------------------------------------------------
+
+    def snapshot(self) -> Snapshot:
+        """The editing state as one immutable value."""
+        with self.lock:
+            return self.editor.snapshot()
+
+    def motion(self) -> Motion | None:
+        """The planned motion of the current path: R-SCP's once planned, else constant speed."""
+        version = self.editor.version
+        rscp = self.rscp
+        if rscp is not None and rscp[0] == version and rscp[1] is not None:
+            return rscp[1]
+        analysis = self.analysis
+        if analysis is None or analysis.version != version:
+            return None
+        return analysis.motion
+
+    def rscp_state(self) -> str:
+        """Where R-SCP planning of the current path stands, in words."""
+        if not rscp_available():
+            return "R-SCP not installed: the head slides at v_max"
+        rscp = self.rscp
+        if rscp is None or rscp[0] != self.editor.version:
+            return "R-SCP planning ..."
+        return "R-SCP planned" if rscp[1] is not None else f"R-SCP failed: {rscp[2]}"
+
+    def edited_scene(self) -> Scene:
+        """The scene with the edited path (raises SceneError for an unusable path)."""
+        with self.lock:
+            return self.scene.with_path(self.editor.path)
+
+    def up_hint(self) -> np.ndarray:
+        """The axis a step move keeps its frame's Y near: the drum axis or the feeder's up."""
+        base = self.scene.robot.base
+        return base.axis if isinstance(base, DrumBase) else base.up
+
+    def _limits(self) -> tuple[float, float]:
+        """``(path length, v_max)`` for the player."""
+        frame = self.frame
+        length = frame.path_length if frame is not None else 0.0
+        return length, self.scene.limits.v_max
+
+    # -- requests (GUI callbacks; cheap, never raise) -------------------------------------------
+
+    def redraw(self) -> None:
+        """Ask the worker to draw the current state again (cheap; never blocks)."""
+        if self._poked_at is None:
+            self._poked_at = time.perf_counter()
+        self.worker.poke()
+
+    def set_head(self, head: float) -> None:
+        """Move the head to sliding length ``head`` (mm)."""
+        with self.lock:
+            if head == self.editor.head:
+                return
+            self.editor.set_head(head)
+        self.redraw()
+
+    def _play_head(self, head: float) -> None:
+        """The player's head moves go through the same request as the slider's."""
+        self.set_head(head)
+
+    def select(self, index: int) -> None:
+        """Select control point ``index`` (path[0] cannot be selected: it is fixed)."""
+        if index == 0:
+            self.panels.notify("path[0] is fixed", "It is where the head leaves the base.")
+        with self.lock:
+            self.editor.select(index)
+        self.redraw()
+
+    def move_point(self, index: int, point_mm: np.ndarray) -> None:
+        """Move control point ``index`` to ``point_mm``."""
+        with self.lock:
+            ok = self.editor.move(index, np.asarray(point_mm, dtype=float))
+        if ok:
+            self.redraw()
+
+    def begin_drag(self) -> None:
+        """A drag starts: one undo step for all its moves; the analysis waits for its end."""
+        with self.lock:
+            self.editor.begin_gesture()
+        self.view.set_dragging(True)
+
+    def end_drag(self) -> None:
+        """A drag ends: analyse the new path."""
+        with self.lock:
+            self.editor.end_gesture()
+        self.view.set_dragging(False)
+        self.redraw()
+
+    def insert_after_selected(self) -> None:
+        """Insert a control point after the selected one (it becomes the selection)."""
+        with self.lock:
+            self.editor.insert_after(self.editor.selected)
+        self.redraw()
+
+    def delete_selected(self) -> None:
+        """Delete the selected control point (path[0] and the last two stay)."""
+        with self.lock:
+            ok = self.editor.delete(self.editor.selected)
+        if not ok:
+            self.panels.notify("Cannot delete", "A path needs its start and one more point.")
+        self.redraw()
+
+    def undo(self) -> None:
+        """Take the last edit back."""
+        with self.lock:
+            self.editor.undo()
+        self.redraw()
+
+    def redo(self) -> None:
+        """Redo the last edit taken back."""
+        with self.lock:
+            self.editor.redo()
+        self.redraw()
+
+    def step_move(self, *, step: float, alpha_deg: float, beta_deg: float) -> None:
+        """Append a control point by turning the head direction (teleoperation step)."""
+        try:
+            with self.lock:
+                self.editor.step_move(
+                    step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=self.up_hint()
+                )
+        except ValueError as exc:
+            self.panels.notify("Step move", str(exc), error=True)
+            return
+        self.redraw()
+
+    def load_scene_text(self, text: str, *, name: str = "scene") -> bool:
+        """Open a scene from JSON text; False (with the problems shown) when it is unusable."""
+        try:
+            scene = Scene.from_json(text, name=name)
+        except ScdmError as exc:
+            body = "\n".join(str(p) for p in exc.problems[:8])
+            self.panels.notify(f"Cannot open {name}", body, error=True)
+            return False
+        self.open_scene(scene)
+        return True
+
+    def open_scene(self, scene: Scene) -> None:
+        """Replace the scene (the compute thread rebuilds the view)."""
+        self.player.pause()
+        with self.lock:
+            self._pending_scene = scene
+        self.redraw()
+
+    # -- gizmo -------------------------------------------------------------------------------
+
+    def handle_gizmo(self, event: Any) -> None:
+        """The handle's callback: a drag's start, its pose updates and its end."""
+        try:
+            if event.phase == "start":
+                self.begin_drag()
+            elif event.phase == "end":
+                self.end_drag()
+            else:
+                with self.lock:
+                    index = self.editor.selected
+                self.move_point(index, np.asarray(event.target.position, dtype=float) / MM)
+        except Exception:
+            self._worker_error(traceback.format_exc())
+
+    # -- exports -----------------------------------------------------------------------------
+
+    def scene_json(self) -> str:
+        """The edited scene as JSON text."""
+        return self.edited_scene().to_json()
+
+    def export_motion(self, fmt: ExportFormat) -> bytes:
+        """The planned motion at the control period as CSV or JSON (raises ScdmError).
+
+        The R-SCP trajectory when it is planned for the current path;
+        otherwise it is planned now (or, without R-SCP, the constant-speed
+        motion at the control period).
+        """
+        from app._motion import export_motion, plan_motion
+
+        motion = self.motion()
+        if motion is None or motion.source != "R-SCP":
+            motion = plan_motion(self.edited_scene())
+        return export_motion(motion, fmt)
+
+    # -- the compute thread ------------------------------------------------------------------
+
+    def _draw(self) -> None:
+        """Draw the newest state: the snake and path first, then the region if still current."""
+        with self.lock:
+            scene, self._pending_scene = self._pending_scene, None
+            if scene is not None:
+                self._swap_scene(scene)
+            snap = self.editor.snapshot()
+            poked, self._poked_at = self._poked_at, None
+        frame = self._merge_analysis(self.planner.frame(snap.path, snap.head, version=snap.version))
+        with self.server.atomic():
+            if scene is not None:
+                self.view.build(scene)
+                self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+                self.panels.scene_changed(scene)
+            self.view.show(frame, selected=snap.selected)
+            self.panels.show_frame(frame, snap)
+            self._show_rscp(snap.version)
+        self.frame = frame
+        if poked is not None:
+            self.frame_ms.append((time.perf_counter() - poked) * 1e3)
+        if frame.region_current or self.worker.pending():
+            return  # the next frame draws the region of the newer path
+        frame = self._merge_analysis(self.planner.with_region(frame))
+        with self.server.atomic():
+            self.view.show_region(frame, selected=snap.selected)
+            self.panels.show_frame(frame, snap)
+        self.frame = frame
+        if poked is not None:
+            self.region_ms.append((time.perf_counter() - poked) * 1e3)
+
+    def _merge_analysis(self, frame: Frame) -> Frame:
+        """The frame with the whole-path control point statuses merged in."""
+        analysis = self.analysis
+        if analysis is None or analysis.version != frame.version:
+            return frame
+        if analysis.point_status.shape != frame.base_point_status.shape:
+            return frame
+        status = np.maximum(frame.base_point_status, analysis.point_status)
+        return dataclasses.replace(frame, base_point_status=status)
+
+    def _swap_scene(self, scene: Scene) -> None:
+        """Start over on ``scene`` (under the lock; the view is rebuilt by the caller)."""
+        self.scene = scene
+        self.editor = PathEditor(scene.path)
+        self.planner = Planner(scene)
+        self.analysis = None
+        self._analysis_job = None
+        self.rscp = None
+
+    def _background(self, should_stop: Any) -> bool:
+        """One slice of the whole-path analysis; True while there is more to do."""
+        with self.lock:
+            snap = self.editor.snapshot()
+            dragging = self.editor.in_gesture
+        if dragging or (self.analysis is not None and self.analysis.version == snap.version):
+            return False  # analysed already, or wait for the end of the drag
+        job = self._analysis_job
+        if job is None or job[0] != snap.version:
+            job = (snap.version, self.planner.analyse(snap.path, version=snap.version))
+            self._analysis_job = job
+        while not should_stop():
+            try:
+                item = next(job[1])
+            except StopIteration:
+                self._analysis_job = None
+                return False
+            if item is not None:
+                self._finish_analysis(item)
+                return False
+        return True
+
+    def _finish_analysis(self, analysis: Analysis) -> None:
+        """Show the analysis and ask for the R-SCP plan of the same path."""
+        self.analysis = analysis
+        self._analysis_job = None
+        with self.server.atomic():
+            self.panels.show_analysis(analysis, self.motion())
+        if (
+            analysis.motion is not None
+            and rscp_available()
+            and self._rscp_asked != analysis.version
+        ):
+            self._rscp_asked = analysis.version
+            with contextlib.suppress(ScdmError):  # the analysis shows why the path is unusable
+                self.motion_planner.request(analysis.version, self.edited_scene())
+        self.worker.poke()  # redraw the control points with the whole-path statuses
+
+    def _rscp_done(self, version: int, motion: Motion | None, error: str | None) -> None:
+        """R-SCP finished (on its own thread): keep it and let the worker show it."""
+        self.rscp = (version, motion, error)
+        self._rscp_shown = False
+        self.worker.poke()
+
+    def _show_rscp(self, version: int) -> None:
+        """Show a finished R-SCP plan of the drawn path once (plots, duration)."""
+        rscp = self.rscp
+        if self._rscp_shown or rscp is None or rscp[0] != version:
+            return
+        self._rscp_shown = True
+        if self.analysis is not None and self.analysis.version == version:
+            self.panels.show_analysis(self.analysis, self.motion())
+
+    def _worker_error(self, text: str) -> None:
+        """A job raised: print the traceback and tell the browsers (the app keeps going)."""
+        print(text, flush=True)
+        last = text.strip().splitlines()[-1] if text.strip() else "error"
+        self.panels.notify("Internal error", last, error=True)
+
+    # -- tests and shutdown ------------------------------------------------------------------
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Block until every request is drawn, the analysis and the R-SCP plan done (tests)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if not self.worker.wait_idle(max(deadline - time.monotonic(), 0.0)):
+                return False
+            if not self.motion_planner.busy() and not self.worker.pending():
+                return True  # the plan's own poke, if any, was drawn too
+            time.sleep(0.01)
+        return False
+
+    def wait_frame(self, timeout: float = 10.0) -> bool:
+        """Block until every request so far is drawn."""
+        return self.worker.wait_frame(timeout)
+
+    def close(self) -> None:
+        """Stop the threads and the device link (the server is the caller's)."""
+        self.player.close()
+        self.device.close()
+        self.motion_planner.close()
+        self.worker.stop()
+
+
+def load_scene(path: str | pathlib.Path | None) -> Scene:
+    """The scene at ``path``, or the demo scene (raises SceneError)."""
+    from scdm import demo_scene_path
+
+    return Scene.load(path if path is not None else demo_scene_path())

@@ -1,0 +1,722 @@
+"""Turn an editing snapshot into what the view draws, by calling scdm (no viser here).
+
+:class:`Planner` keeps the solver of the last path (so an edit reuses the
+windows it does not affect, :meth:`scdm.SlidingControlPoints.with_path`) and
+the safety region (so moving one point rebuilds only the region blocks that
+use it). :meth:`Planner.frame` answers one snapshot: the snake at the head
+length, the status of every link, joint and control point, the region and
+the obstacles it meets. :meth:`Planner.analyse` works through the whole path
+in small steps (the plots, the duration and the limit problems listed by
+control point) so the compute thread can interleave it with frames.
+
+Status codes order what is worse: fine < near a limit < over a limit <
+colliding; a joint still wound on the drum has its own code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Generator, Iterator
+from typing import Any
+
+import numpy as np
+
+from app._motion import Motion
+from scdm import ScdmError, Scene, SlidingControlPoints, control_angles
+from scdm._control_points import WORKING_RANGE_HALF_WIDTH
+
+try:  # the safety module is built in parallel; draw a plain tube until it is there
+    from scdm._safety import ControlRegion, check_body, check_region
+except ImportError:  # pragma: no cover - exercised only without scdm._safety
+    ControlRegion = None  # type: ignore[assignment,misc]
+    check_body = None  # type: ignore[assignment]
+    check_region = None  # type: ignore[assignment]
+
+FINE, NEAR, OVER, COLLIDING, WOUND = 0, 1, 2, 3, 4
+STATUS_NAMES = {FINE: "fine", NEAR: "near a limit", OVER: "over a limit", COLLIDING: "colliding"}
+NEAR_FRACTION = 0.85
+"""An angle beyond this share of its limit is "near a limit"."""
+CHUNK_BLOCKS = 8
+"""Region blocks per displayed mesh chunk (an edit resends at most two chunks)."""
+SOLVE_CHUNK = 64
+"""Head lengths per solver step of the whole-path analysis (a step takes a few ms)."""
+BODY_CHUNK = 24
+"""Configurations per collision-check step of the whole-path analysis."""
+MAX_PLOT_POINTS = 600
+ANGLE_TOLERANCE_DEG = 0.01
+"""Angles this little past a limit count as on it, not over it.
+
+The demo path's first corner sits on the working range's edge to the
+precision the authors gave it (the solver sees 210.0002 to 210.0037
+degrees there); that must not block the display or fill the problem list.
+"""
+
+
+@dataclasses.dataclass(frozen=True)
+class RegionChunk:
+    """One displayed piece of the safety region.
+
+    Attributes:
+        key: identifies the geometry (the control points it is built from).
+        vertices: (V, 3) mm.
+        faces: (F, 3).
+    """
+
+    key: bytes
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class _Shown:
+    """The configuration drawn: the snapshot's when valid, else the last valid one."""
+
+    joints: np.ndarray | None
+    wound: int
+    rotation: float
+    link_status: np.ndarray
+    joint_status: np.ndarray
+    body_hit: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class _RegionState:
+    """The last computed region: for which control points, its chunks and contacts."""
+
+    key: bytes
+    chunks: tuple[RegionChunk, ...]
+    points: frozenset[int]
+    hit: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """Everything the view draws for one snapshot.
+
+    Attributes:
+        version: the snapshot's path version.
+        path: (K, 3) the edited control points (mm).
+        head: head sliding length answered (mm), clamped to the path.
+        path_length: the path's arc length (mm).
+        n_windows: sliding windows of the path.
+        scp_ms: time spent in the solver for this frame (ms).
+        valid: the snapshot has a configuration within the working range.
+        problem: why it has not (shown on screen), else None.
+        problem_point: path control point the problem concerns, or None.
+        joints: (N + 1, 3) the snake drawn: this snapshot's when valid, the
+            last valid one otherwise (None before any).
+        wound: joints still on the drum.
+        drum_rotation: drum rotation since L_H = 0 (rad; 0 for a feeder).
+        link_status: (N,) status codes of the links.
+        joint_status: (N + 1,) status codes of the joints.
+        base_point_status: (K,) status codes of the path control points from
+            their control angles and the problem (without the region).
+        limit_messages: the limits broken at this head length, in words.
+        region: the region's display chunks (empty without a region).
+        region_current: the region belongs to this path (it may lag a frame
+            behind while dragging: it is drawn right after the snake).
+        region_points: path control points next to an obstacle the region meets.
+        region_hit: (M,) obstacles meeting the region.
+        body_hit: (M,) obstacles meeting the body.
+    """
+
+    version: int
+    path: np.ndarray
+    head: float
+    path_length: float
+    n_windows: int
+    scp_ms: float
+    valid: bool
+    problem: str | None
+    problem_point: int | None
+    joints: np.ndarray | None
+    wound: int
+    drum_rotation: float
+    link_status: np.ndarray
+    joint_status: np.ndarray
+    base_point_status: np.ndarray
+    limit_messages: tuple[str, ...]
+    region: tuple[RegionChunk, ...]
+    region_current: bool
+    region_points: frozenset[int]
+    region_hit: np.ndarray
+    body_hit: np.ndarray
+
+    @property
+    def point_status(self) -> np.ndarray:
+        """(K,) status codes of the path control points, region contacts included."""
+        status = self.base_point_status.copy()
+        for p in self.region_points:
+            if 0 <= p < len(status):
+                status[p] = COLLIDING
+        return status
+
+    @property
+    def obstacle_hit(self) -> np.ndarray:
+        """(M,) obstacles meeting the region or the body."""
+        return self.region_hit | self.body_hit
+
+    @property
+    def region_clear(self) -> bool:
+        """No obstacle meets the region."""
+        return not bool(self.region_hit.any())
+
+
+@dataclasses.dataclass(frozen=True)
+class PointProblem:
+    """The limits broken near one path control point over the whole path.
+
+    Attributes:
+        index: path control point index.
+        kind: the violation kind (``control_angle``, ``planning_angle``, ...).
+        worst: the worst value (degrees or mm).
+        limit: the limit it breaks.
+        first_head: first head length where it happens (mm).
+        last_head: last head length where it happens (mm).
+        count: head lengths sampled where it happens.
+        joints: the joints concerned (empty for control angles).
+    """
+
+    index: int
+    kind: str
+    worst: float
+    limit: float
+    first_head: float
+    last_head: float
+    count: int
+    joints: tuple[int, ...]
+
+    @property
+    def where(self) -> str:
+        """The joints concerned, in words (``joint 3``, ``joints 0-11``, ``joints 2, 5``)."""
+        if not self.joints:
+            return ""
+        j = self.joints
+        if len(j) == 1:
+            return f"joint {j[0]}"
+        if j == tuple(range(j[0], j[-1] + 1)):
+            return f"joints {j[0]}-{j[-1]}"
+        return "joints " + ", ".join(str(x) for x in j)
+
+
+@dataclasses.dataclass(frozen=True)
+class Analysis:
+    """The whole-path results of one path version.
+
+    Attributes:
+        version: the path version analysed.
+        motion: the head sliding at ``v_max`` over the samples (None when the
+            path cannot be solved); the R-SCP motion is planned separately.
+        error: why there is no motion, else None.
+        problems: limits broken, grouped by control point, worst first.
+        point_status: (K,) status codes of the control points over the path.
+        body_collisions: head lengths sampled where a link meets an obstacle.
+    """
+
+    version: int
+    motion: Motion | None
+    error: str | None
+    problems: tuple[PointProblem, ...]
+    point_status: np.ndarray
+    body_collisions: int
+
+
+class Planner:
+    """The scene's solver and safety region, kept across edits for speed.
+
+    Args:
+        scene: the loaded scene (robot, obstacles, limits).
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.robot = scene.robot
+        self.obstacles = tuple(scene.obstacles)
+        self._scp: SlidingControlPoints | None = None
+        self._good: SlidingControlPoints | None = None
+        self._body_nearest = np.zeros(scene.robot.n_links, dtype=int)
+        self._scp_error: str | None = None
+        self._path: np.ndarray | None = None
+        self._region: Any = None
+        self._chunks: dict[bytes, RegionChunk] = {}
+        self._block_contacts: dict[bytes, list[tuple[int, int]]] = {}
+        self._region_state = _RegionState(b"", (), frozenset(), np.zeros(len(self.obstacles), bool))
+        n = scene.robot.n_links
+        self._clearance = np.full(n, math.inf)
+        self._shown = _Shown(
+            None,
+            0,
+            0.0,
+            np.full(n, FINE),
+            np.full(n + 1, FINE),
+            np.zeros(len(self.obstacles), bool),
+        )
+
+    # -- per-snapshot frame -------------------------------------------------------------------
+
+    def solver(self, path: np.ndarray) -> SlidingControlPoints | None:
+        """The solver for ``path`` (reusing the last good one's windows), None if unusable."""
+        if self._path is not None and np.array_equal(self._path, path):
+            self._path = path
+            return self._scp
+        base = self._scp or self._good
+        try:
+            if base is not None:
+                scp = base.with_path(path)
+            else:
+                scp = SlidingControlPoints.from_scene(self.scene.with_path(path))
+            scp.windows()
+            self._scp = self._good = scp
+            self._scp_error = None
+        except ScdmError as exc:
+            self._scp, self._scp_error = None, "; ".join(str(p) for p in exc.problems)
+        self._path = path
+        return self._scp
+
+    def frame(self, path: np.ndarray, head: float, *, version: int) -> Frame:
+        """The frame for one snapshot; never raises for a bad path or head length."""
+        t0 = time.perf_counter()
+        scp = self.solver(path)
+        if scp is None:
+            return self._invalid_frame(path, head, version, t0, self._scp_error or "unusable path")
+        h = float(min(max(head, 0.0), scp.path_length))
+        sol = scp.solve(h)
+        scp_ms = (time.perf_counter() - t0) * 1e3
+        problem, point = _blocking_problem(sol)
+        if problem is None:
+            joints = sol.joints[0]
+            wound = int(sol.wound[0])
+            joint_status = self._joint_status(sol, wound)
+            self._shown = _Shown(
+                joints=joints,
+                wound=wound,
+                rotation=float(np.nan_to_num(sol.drum_rotation[0])),
+                link_status=_link_status(joint_status, self._body_clearance(joints), wound),
+                joint_status=joint_status,
+                body_hit=self._body_hits(self._clearance),
+            )
+        shown = self._shown  # the last valid configuration when this one is not
+        point_status = self._point_status(path)
+        if point is not None and 0 <= point < len(point_status):
+            point_status[point] = max(point_status[point], OVER)
+        region = self._region_state
+        return Frame(
+            version=version,
+            path=path,
+            head=h,
+            path_length=scp.path_length,
+            n_windows=scp.n_windows,
+            scp_ms=scp_ms,
+            valid=problem is None,
+            problem=problem,
+            problem_point=point,
+            joints=shown.joints,
+            wound=shown.wound,
+            drum_rotation=shown.rotation,
+            link_status=shown.link_status,
+            joint_status=shown.joint_status,
+            base_point_status=point_status,
+            limit_messages=tuple(str(v) for v in sol.violations if not v.fatal and significant(v))[
+                :20
+            ],
+            region=region.chunks,
+            region_current=region.key == scp.control_points.tobytes(),
+            region_points=region.points,
+            region_hit=region.hit,
+            body_hit=shown.body_hit,
+        )
+
+    def with_region(self, frame: Frame) -> Frame:
+        """``frame`` with the safety region of its path (the slower half of a frame)."""
+        scp = self._scp
+        if scp is None or frame.region_current or self._path is not frame.path:
+            return frame
+        self._region_state = self._compute_region(scp)
+        state = self._region_state
+        return dataclasses.replace(
+            frame,
+            region=state.chunks,
+            region_current=True,
+            region_points=state.points,
+            region_hit=state.hit,
+        )
+
+    def _invalid_frame(
+        self, path: np.ndarray, head: float, version: int, t0: float, problem: str
+    ) -> Frame:
+        k = len(path)
+        point = _point_from_problem(problem)
+        status = np.full(k, FINE)
+        if point is not None and 0 <= point < k:
+            status[point] = OVER
+        return Frame(
+            version=version,
+            path=path,
+            head=float(head),
+            path_length=float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
+            n_windows=0,
+            scp_ms=(time.perf_counter() - t0) * 1e3,
+            valid=False,
+            problem=problem,
+            problem_point=point,
+            joints=self._shown.joints,
+            wound=self._shown.wound,
+            drum_rotation=self._shown.rotation,
+            link_status=self._shown.link_status,
+            joint_status=self._shown.joint_status,
+            base_point_status=status,
+            limit_messages=(),
+            region=self._region_state.chunks,
+            region_current=False,
+            region_points=frozenset(),
+            region_hit=np.zeros(len(self.obstacles), bool),
+            body_hit=self._shown.body_hit,
+        )
+
+    def _joint_status(self, sol: Any, wound: int) -> np.ndarray:
+        n = self.robot.n_links
+        angles = np.abs(sol.joint_angles[0]).max(axis=1)
+        status = np.full(n + 1, FINE)
+        status[:n] = _grade(angles, self.robot.joint_limit)
+        gamma = sol.planning_angles[0]
+        status[1:n] = np.maximum(status[1:n], _grade(gamma, self.robot.planning_limit))
+        status[:wound] = WOUND
+        return status
+
+    def _body_clearance(self, joints: np.ndarray) -> np.ndarray:
+        """Clearance (mm) of every link to the nearest obstacle (kept for the hits)."""
+        n = self.robot.n_links
+        if check_body is None or not self.obstacles:
+            self._clearance = np.full(n, math.inf)
+            return self._clearance
+        report = check_body(joints[None], self.obstacles, diameter=self.robot.link_diameter)
+        self._body_nearest = report.nearest[0]
+        self._clearance = report.clearance[0]
+        return self._clearance
+
+    def _body_hits(self, body: np.ndarray) -> np.ndarray:
+        hit = np.zeros(len(self.obstacles), bool)
+        colliding = np.flatnonzero(body < 0.0)
+        if colliding.size:
+            hit[self._body_nearest[colliding]] = True
+        return hit
+
+    def _point_status(self, path: np.ndarray) -> np.ndarray:
+        """Path control points graded by their control angle against the working range."""
+        status = np.full(len(path), FINE)
+        if len(path) >= 3:
+            deviation = np.abs(control_angles(path) - np.pi)
+            status[1:-1] = _grade(deviation, WORKING_RANGE_HALF_WIDTH)
+        return status
+
+    # -- the safety region --------------------------------------------------------------------
+
+    def _compute_region(self, scp: SlidingControlPoints) -> _RegionState:
+        """The region's chunks, the obstacles it meets and the path points next to them."""
+        points = scp.control_points
+        key = points.tobytes()
+        none = np.zeros(len(self.obstacles), bool)
+        if ControlRegion is None:
+            return _RegionState(
+                key, (tube_chunk(points, self.robot.link_diameter),), frozenset(), none
+            )
+        region = self._updated_region(points)
+        chunks = self._region_chunks(region, points)
+        contacts = self._region_contacts(region, points)
+        n = self.robot.n_links
+        near = frozenset(line + d - n for _, line in contacts for d in (0, 1))
+        hit = none.copy()
+        for obstacle, _ in contacts:
+            hit[obstacle] = True
+        return _RegionState(key, chunks, near, hit)
+
+    def _region_contacts(self, region: Any, points: np.ndarray) -> list[tuple[int, int]]:
+        """(obstacle, control line) of every contact, checking only blocks that changed.
+
+        Contacts are cached per block (keyed by its three control points);
+        runs of blocks not in the cache are checked as one small region.
+        """
+        if not self.obstacles:
+            return []
+        if region.n_blocks < 4 or len(points) < 3:
+            return [
+                (c.obstacle_index, c.control_line)
+                for c in check_region(region, self.obstacles).contacts
+            ]
+        keys = [points[j : j + 3].tobytes() for j in range(region.n_blocks)]
+        missing = [j for j, key in enumerate(keys) if key not in self._block_contacts]
+        fresh: dict[bytes, list[tuple[int, int]]] = {}
+        for first, last in _runs(missing):
+            sub = ControlRegion.from_points(points[first : last + 3], diameter=region.diameter)
+            found: dict[int, list[tuple[int, int]]] = {j: [] for j in range(first, last + 1)}
+            for c in check_region(sub, self.obstacles).contacts:  # lines relative to blocks
+                found[c.block + first].append((c.obstacle_index, c.control_line - c.block))
+            for j, items in found.items():
+                fresh[keys[j]] = items
+        old = self._block_contacts
+        cache = {key: old[key] if key in old else fresh[key] for key in keys}
+        self._block_contacts = cache
+        return [(ob, j + d) for j, key in enumerate(keys) for ob, d in cache[key]]
+
+    def _updated_region(self, points: np.ndarray) -> Any:
+        old = self._region
+        if old is not None and old.control_points.shape == points.shape:
+            moved = np.flatnonzero(np.any(old.control_points != points, axis=1))
+            if moved.size == 0:
+                return old
+            if moved.size == 1:
+                self._region = old.with_point(int(moved[0]), points[moved[0]])
+                return self._region
+        self._region = ControlRegion.from_points(points, diameter=self.robot.link_diameter)
+        return self._region
+
+    def _region_chunks(self, region: Any, points: np.ndarray) -> tuple[RegionChunk, ...]:
+        out = []
+        fresh: dict[bytes, RegionChunk] = {}
+        for start in range(0, region.n_blocks, CHUNK_BLOCKS):
+            stop = min(start + CHUNK_BLOCKS, region.n_blocks)
+            key = points[start : stop + 2].tobytes()
+            chunk = self._chunks.get(key)
+            if chunk is None:
+                chunk = _chunk_mesh(region, start, stop, key)
+            fresh[key] = chunk
+            out.append(chunk)
+        self._chunks = fresh
+        return tuple(out)
+
+    # -- whole-path analysis ------------------------------------------------------------------
+
+    def analyse(self, path: np.ndarray, *, version: int) -> Iterator[Analysis | None]:
+        """Analyse the whole path in short steps: yields None between steps, then the result."""
+        scp = self.solver(path)
+        k = len(path)
+        if scp is None:
+            yield _failed(version, k, self._scp_error or "unusable path")
+            return
+        try:
+            scene = self.scene.with_path(path)
+        except ScdmError as exc:
+            yield _failed(version, k, "; ".join(str(p) for p in exc.problems))
+            return
+        yield None
+        heads = np.linspace(0.0, scp.path_length, _sample_count(scp.path_length, scene))
+        violations: list[Any] = []
+        joints: list[np.ndarray] = []
+        gammas: list[np.ndarray] = []
+        for start in range(0, len(heads), SOLVE_CHUNK):
+            sol = scp.solve(heads[start : start + SOLVE_CHUNK])
+            violations += sol.violations
+            joints.append(sol.joints)
+            gammas.append(sol.planning_angles)
+            yield None
+        all_joints = np.concatenate(joints)
+        collisions = yield from self._path_collisions(all_joints)
+        motion = Motion(
+            t=heads / scene.limits.v_max,
+            head_lengths=heads,
+            joints=all_joints,
+            planning_angles=np.concatenate(gammas),
+            source="constant head speed",
+        )
+        problems = group_problems(violations, all_joints, heads, path, self.robot.n_links)
+        status = self._point_status(path)
+        for p in problems:
+            status[p.index] = max(status[p.index], OVER)
+        yield Analysis(
+            version=version,
+            motion=motion,
+            error=None,
+            problems=problems,
+            point_status=status,
+            body_collisions=collisions,
+        )
+
+    def _path_collisions(self, joints: np.ndarray) -> Generator[None, None, int]:
+        """Count the sampled configurations where a link meets an obstacle, in short steps."""
+        ok = np.isfinite(joints).all(axis=(1, 2))
+        if check_body is None or not self.obstacles or not ok.any():
+            return 0
+        count = 0
+        good = joints[ok]
+        for start in range(0, len(good), BODY_CHUNK):
+            report = check_body(
+                good[start : start + BODY_CHUNK], self.obstacles, diameter=self.robot.link_diameter
+            )
+            count += int(report.collision.any(axis=1).sum())
+            yield None
+        return count
+
+
+def _runs(indices: list[int]) -> list[tuple[int, int]]:
+    """Consecutive runs ``(first, last)`` of sorted ``indices``."""
+    runs: list[tuple[int, int]] = []
+    for i in indices:
+        if runs and runs[-1][1] == i - 1:
+            runs[-1] = (runs[-1][0], i)
+        else:
+            runs.append((i, i))
+    return runs
+
+
+def _failed(version: int, k: int, error: str) -> Analysis:
+    return Analysis(version, None, error, (), np.full(k, FINE), 0)
+
+
+def _sample_count(length: float, scene: Scene) -> int:
+    per_mm = 1.0 / max(scene.robot.link_length / 20.0, 1e-9)
+    return int(np.clip(length * per_mm, 50, 2000)) + 1
+
+
+def _grade(values: np.ndarray, limit: float) -> np.ndarray:
+    """Status codes of angles against a limit."""
+    out = np.full(values.shape, FINE)
+    out[values > NEAR_FRACTION * limit] = NEAR
+    out[values > limit + 1e-9] = OVER
+    return out
+
+
+def _link_status(joint_status: np.ndarray, clearance: np.ndarray, wound: int) -> np.ndarray:
+    """A link is as bad as its worse end joint, and colliding when it meets an obstacle."""
+    ends = np.where(joint_status == WOUND, FINE, joint_status)
+    status = np.maximum(ends[:-1], ends[1:])
+    links = len(status)
+    status[: max(min(wound - 1, links), 0)] = WOUND
+    status[clearance < 0.0] = COLLIDING
+    return status
+
+
+def significant(violation: Any) -> bool:
+    """False for an angle past its limit by no more than :data:`ANGLE_TOLERANCE_DEG`."""
+    if violation.fatal:
+        return True
+    return violation.excess > ANGLE_TOLERANCE_DEG
+
+
+def _blocking_problem(sol: Any) -> tuple[str | None, int | None]:
+    """Why the configuration at this head length is not shown, and the point concerned."""
+    if not bool(sol.ok[0]):
+        fatal = [v for v in sol.violations if v.fatal]
+        v = fatal[0] if fatal else None
+        return (str(v) if v else "no configuration"), (v.index if v and v.index >= 0 else None)
+    for v in sol.violations:
+        if v.kind == "control_angle" and significant(v):
+            return str(v), v.index if v.where.startswith("path control point") else None
+    return None, None
+
+
+def _point_from_problem(problem: str) -> int | None:
+    """The path index named in a scene problem such as ``path[5]: repeats ...``."""
+    if problem.startswith("path["):
+        head = problem[5:].split("]", 1)[0]
+        if head.isdigit():
+            return int(head)
+    return None
+
+
+def _chunk_mesh(region: Any, start: int, stop: int, key: bytes) -> RegionChunk:
+    shells = [region.block_mesh(j, subdivisions=1) for j in range(start, stop)]
+    offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
+    vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
+    faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])
+    return RegionChunk(key, vertices, faces)
+
+
+def tube_chunk(points: np.ndarray, diameter: float) -> RegionChunk:
+    """A plain tube along the control polyline (shown when no safety module is installed)."""
+    import trimesh
+
+    parts = []
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if np.linalg.norm(b - a) > 1e-9:
+            parts.append(
+                trimesh.creation.cylinder(radius=diameter / 2, segment=[a, b], sections=12)
+            )
+    mesh = trimesh.util.concatenate(parts)
+    return RegionChunk(points.tobytes(), np.asarray(mesh.vertices), np.asarray(mesh.faces))
+
+
+def group_problems(
+    violations: list[Any],
+    joints: np.ndarray,
+    heads: np.ndarray,
+    path: np.ndarray,
+    n_links: int,
+) -> tuple[PointProblem, ...]:
+    """Limits broken over the path, grouped by (control point, kind), worst first.
+
+    Control-angle violations name their control point; joint-located ones
+    (planning and joint angles) are given to the path control point nearest
+    the joint at that head length.
+    """
+    groups: dict[tuple[int, str], list[Any]] = {}
+    row = {float(h): i for i, h in enumerate(heads)}
+    for v in violations:
+        if (v.fatal and v.kind != "off_control_line") or not significant(v):
+            continue
+        index = _violation_point(v, joints, row, path, n_links)
+        if index is not None:
+            groups.setdefault((index, v.kind), []).append(v)
+    out = [
+        PointProblem(
+            index=index,
+            kind=kind,
+            worst=max(items, key=lambda v: v.excess).value,
+            limit=items[0].limit,
+            first_head=min(v.head_length for v in items),
+            last_head=max(v.head_length for v in items),
+            count=len(items),
+            joints=tuple(sorted({v.index for v in items if v.kind in _JOINT_KINDS})),
+        )
+        for (index, kind), items in groups.items()
+    ]
+    out.sort(key=lambda p: (p.index, p.kind))
+    return tuple(out)
+
+
+_JOINT_KINDS = ("planning_angle", "joint_angle")
+
+
+def _violation_point(
+    v: Any, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
+) -> int | None:
+    if v.where.startswith("path control point"):
+        return int(v.index)
+    if v.kind in ("planning_angle", "joint_angle") and v.head_length in row:
+        point = joints[row[v.head_length], min(max(v.index, 0), n_links)]
+        if np.isfinite(point).all():
+            return int(np.argmin(np.linalg.norm(path - point, axis=1)))
+    return None
+
+
+def plot_series(motion: Motion, scene: Scene) -> dict[str, np.ndarray]:
+    """The plotted series, at most about ``MAX_PLOT_POINTS`` samples.
+
+    Speeds and planning angles keep each bucket's peak (a limit broken
+    between two plotted samples still shows); the last sample is kept.
+    Keys: ``t`` (s), ``joint_speed`` (max over joints, mm/s), ``head_speed``
+    (mm/s), ``v_max``, ``planning`` (max planning angle, degrees),
+    ``planning_limit`` (degrees), ``head_x``/``head_y``/``head_z`` (mm).
+    """
+    total = len(motion.t)
+    step = max(1, int(math.ceil(total / MAX_PLOT_POINTS)))
+    rows = np.unique(np.append(np.arange(0, total, step), total - 1))
+    speeds = np.nan_to_num(motion.joint_speeds(), nan=0.0)
+    gamma = np.nan_to_num(np.degrees(motion.planning_angles), nan=0.0)
+    peak_speed = np.maximum.reduceat(speeds.max(axis=1), rows)
+    head_speed = np.maximum.reduceat(speeds[:, -1], rows)
+    peak_gamma = np.maximum.reduceat(gamma.max(axis=1) if gamma.shape[1] else gamma[:, 0], rows)
+    head = motion.joints[rows, -1]
+    n = len(rows)
+    return {
+        "t": motion.t[rows],
+        "joint_speed": peak_speed,
+        "head_speed": head_speed,
+        "v_max": np.full(n, scene.limits.v_max),
+        "planning": peak_gamma,
+        "planning_limit": np.full(n, math.degrees(scene.robot.planning_limit)),
+        "head_x": head[:, 0],
+        "head_y": head[:, 1],
+        "head_z": head[:, 2],
+    }

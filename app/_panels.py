@@ -1,0 +1,435 @@
+"""The control panel: status, path editing, playback, plots, problems and files.
+
+Panels hold GUI handles only. Their callbacks call the app's request methods
+(which change the shared state and poke the worker); the worker calls
+:meth:`Panels.show_frame` and :meth:`Panels.show_analysis` to write results
+back. Values the worker writes into inputs would fire those inputs'
+callbacks, so writes happen inside :meth:`Panels._quiet`, which the callbacks
+recognise (per thread) and ignore.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import math
+import threading
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+import viser.uplot
+
+from app._compute import (
+    COLLIDING,
+    FINE,
+    NEAR,
+    OVER,
+    STATUS_NAMES,
+    Analysis,
+    Frame,
+    PointProblem,
+    plot_series,
+)
+from app._motion import Motion
+from app._scene_view import MM, STATUS_COLORS
+from app._state import Snapshot
+from scdm import Scene
+
+if TYPE_CHECKING:
+    from app._app import App
+
+KIND_WORDS = {
+    "control_angle": "control angle",
+    "planning_angle": "planning angle",
+    "joint_angle": "joint angle",
+    "off_control_line": "no exact configuration",
+}
+MAX_PROBLEM_ROWS = 40
+
+
+def _swatch(status: int) -> str:
+    r, g, b = STATUS_COLORS[status]
+    return f'<span style="color:rgb({r},{g},{b})">&#9632;</span>'
+
+
+LEGEND = " ".join(f"{_swatch(s)} {STATUS_NAMES[s]}" for s in (FINE, NEAR, OVER, COLLIDING))
+
+
+class Panels:
+    """Every GUI element of the app except the controller panel.
+
+    Args:
+        server: the viser server.
+        app: the app whose requests the callbacks make.
+    """
+
+    def __init__(self, server: viser.ViserServer, app: App) -> None:
+        self.server = server
+        self.app = app
+        self.gui = server.gui
+        self._local = threading.local()
+        self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=50)
+        self.gui.configure_theme(control_width="large", show_share_button=False)
+        self.status = self.gui.add_markdown("Loading the scene ...")
+        tabs = self.gui.add_tab_group()
+        with tabs.add_tab("Path"):
+            self._build_path_tab()
+        with tabs.add_tab("Motion"):
+            self._build_motion_tab()
+        with tabs.add_tab("Plots"):
+            self._build_plots()
+        with tabs.add_tab("Problems"):
+            self.problems = self.gui.add_markdown("Analysing the path ...")
+        with tabs.add_tab("Files"):
+            self._build_files_tab()
+        self.device_tab = tabs.add_tab("Device")
+        self.scene_changed(app.scene)
+
+    # -- building ----------------------------------------------------------------------------
+
+    def _build_path_tab(self) -> None:
+        gui = self.gui
+        self.selected = gui.add_slider("Selected point", min=1, max=2, step=1, initial_value=1)
+        self.position = gui.add_vector3("Position (mm)", (0.0, 0.0, 0.0), step=1.0)
+        self.insert = gui.add_button("Insert after", icon=viser.Icon.PLUS)
+        self.delete = gui.add_button("Delete point", icon=viser.Icon.TRASH)
+        self.undo = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True)
+        self.redo = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP, disabled=True)
+        self.labels = gui.add_checkbox("Index labels", initial_value=False)
+        self.region = gui.add_checkbox("Safety region", initial_value=True)
+        with gui.add_folder("Step move (teleoperation)"):
+            self.step = gui.add_number("Step length (mm)", 200.0, min=1.0, step=10.0)
+            self.alpha = gui.add_slider("Alpha (deg)", min=-60, max=60, step=1, initial_value=0)
+            self.beta = gui.add_slider("Beta (deg)", min=-60, max=60, step=1, initial_value=0)
+            self.step_button = gui.add_button("Append step", icon=viser.Icon.ARROW_RIGHT)
+        self.legend = gui.add_markdown(LEGEND)
+        app = self.app
+        self.selected.on_update(self.guarded(lambda e: app.select(int(e.target.value))))
+        self.position.on_update(self.guarded(self._position_edited))
+        self.insert.on_click(self.guarded(lambda _: app.insert_after_selected()))
+        self.delete.on_click(self.guarded(lambda _: app.delete_selected()))
+        self.undo.on_click(self.guarded(lambda _: app.undo()))
+        self.redo.on_click(self.guarded(lambda _: app.redo()))
+        self.labels.on_update(self.guarded(self._toggle_labels))
+        self.region.on_update(self.guarded(self._toggle_region))
+        self.step_button.on_click(
+            self.guarded(
+                lambda _: app.step_move(
+                    step=float(self.step.value),
+                    alpha_deg=float(self.alpha.value),
+                    beta_deg=float(self.beta.value),
+                )
+            )
+        )
+
+    def _build_motion_tab(self) -> None:
+        gui = self.gui
+        self.head = gui.add_slider("Head slide (mm)", min=0.0, max=1.0, step=1.0, initial_value=0.0)
+        self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+        self.focus = gui.add_button("Look at the head", icon=viser.Icon.FOCUS_2)
+        self.speed = gui.add_slider("Speed (x)", min=0.1, max=5.0, step=0.1, initial_value=1.0)
+        self.direction = gui.add_dropdown(
+            "Direction", ("uncoil", "coil back"), initial_value="uncoil"
+        )
+        self.loop = gui.add_dropdown(
+            "Loop", ("off", "repeat", "back and forth"), initial_value="off"
+        )
+        self.motion_info = gui.add_markdown("")
+        self.head.on_update(self.guarded(lambda e: self.app.set_head(float(e.target.value))))
+        self.play.on_click(self.guarded(self._toggle_play))
+        self.focus.on_click(self.guarded(self._look_at_head))
+        self.speed.on_update(self.guarded(self._player_options))
+        self.direction.on_update(self.guarded(self._player_options))
+        self.loop.on_update(self.guarded(self._player_options))
+
+    def _build_plots(self) -> None:
+        gui = self.gui
+        empty = (np.zeros(2), np.zeros(2))
+        limit = {"label": "limit", "stroke": "#d22", "dash": (6.0, 4.0), "width": 1.5}
+        time_axis = {"scales": {"x": {"time": False}}, "aspect": 1.6}
+        self.speed_plot = gui.add_uplot(
+            data=empty + (np.zeros(2), np.zeros(2)),
+            series=(
+                {"label": "t (s)"},
+                {"label": "max joint speed", "stroke": "#2a7ad6", "width": 1.5},
+                {"label": "head speed", "stroke": "#2aa05a", "width": 1.5},
+                limit,
+            ),
+            title="Joint speed (mm/s)",
+            **time_axis,
+        )
+        self.angle_plot = gui.add_uplot(
+            data=empty + (np.zeros(2),),
+            series=(
+                {"label": "t (s)"},
+                {"label": "max planning angle", "stroke": "#e07b10", "width": 1.5},
+                limit,
+            ),
+            title="Planning angle (deg)",
+            **time_axis,
+        )
+        self.head_plot = gui.add_uplot(
+            data=empty + (np.zeros(2), np.zeros(2)),
+            series=(
+                {"label": "t (s)"},
+                {"label": "x", "stroke": "#d33", "width": 1.5},
+                {"label": "y", "stroke": "#3a3", "width": 1.5},
+                {"label": "z", "stroke": "#33d", "width": 1.5},
+            ),
+            title="Head position (mm)",
+            **time_axis,
+        )
+
+    def _build_files_tab(self) -> None:
+        gui = self.gui
+        self.upload = gui.add_upload_button(
+            "Open scene (JSON)", icon=viser.Icon.UPLOAD, mime_type="application/json"
+        )
+        self.save = gui.add_button("Save edited scene", icon=viser.Icon.DEVICE_FLOPPY)
+        self.export_csv = gui.add_button("Export trajectory (CSV)", icon=viser.Icon.TABLE_EXPORT)
+        self.export_json = gui.add_button("Export trajectory (JSON)", icon=viser.Icon.CODE)
+        self.upload.on_upload(self.guarded(self._uploaded))
+        self.save.on_click(self.guarded(self._save))
+        self.export_csv.on_click(self.guarded(lambda e: self._export(e, "csv")))
+        self.export_json.on_click(self.guarded(lambda e: self._export(e, "json")))
+
+    # -- callbacks ---------------------------------------------------------------------------
+
+    def guarded(self, func: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Wrap a callback: ignored while the worker writes values, never raises."""
+
+        def callback(event: Any) -> None:
+            if getattr(self._local, "quiet", False):
+                return
+            try:
+                func(event)
+            except Exception as exc:  # a callback must never raise into viser
+                self.notify("Request failed", f"{type(exc).__name__}: {exc}", error=True)
+
+        return callback
+
+    @contextlib.contextmanager
+    def _quiet(self) -> Iterator[None]:
+        self._local.quiet = True
+        try:
+            yield
+        finally:
+            self._local.quiet = False
+
+    def _position_edited(self, event: Any) -> None:
+        index = int(self.selected.value)
+        self.app.move_point(index, np.asarray(event.target.value, dtype=float))
+
+    def _toggle_labels(self, event: Any) -> None:
+        self.app.view.labels_visible = bool(event.target.value)
+        self.app.redraw()
+
+    def _toggle_region(self, event: Any) -> None:
+        self.app.view.region_visible = bool(event.target.value)
+        self.app.redraw()
+
+    def _look_at_head(self, event: Any) -> None:
+        """Turn the clicking browser's camera (only its own) to the head, about 1 m away."""
+        frame = self.app.frame
+        client = event.client
+        if frame is None or frame.joints is None or client is None:
+            return
+        head = frame.joints[-1] * MM
+        body = frame.joints[max(len(frame.joints) - 6, 0)] * MM
+        span = float(np.clip(np.linalg.norm(head - body) * 2.5, 0.6, 3.0))
+        away = np.asarray(client.camera.position) - np.asarray(client.camera.look_at)
+        away = away / max(float(np.linalg.norm(away)), 1e-9)
+        client.camera.look_at = tuple(head)
+        client.camera.position = tuple(head + away * span)
+
+    def _toggle_play(self, _: Any) -> None:
+        player = self.app.player
+        if player.playing:
+            player.pause()
+        else:
+            self._player_options(None)
+            player.play()
+        self._show_play_button()
+
+    def _player_options(self, _: Any) -> None:
+        player = self.app.player
+        player.speed = float(self.speed.value)
+        player.direction = self.direction.value  # type: ignore[assignment]
+        player.loop = self.loop.value  # type: ignore[assignment]
+
+    def playback_stopped(self) -> None:
+        """The player reached an end: show the Play button again."""
+        self._show_play_button()
+
+    def _show_play_button(self) -> None:
+        playing = self.app.player.playing
+        self.play.label = "Pause" if playing else "Play"
+        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+
+    def _uploaded(self, event: Any) -> None:
+        file = event.target.value
+        name = file.name.rsplit(".", 1)[0] or "scene"
+        try:
+            text = file.content.decode("utf-8")
+        except UnicodeDecodeError:
+            self.notify(f"Cannot open {file.name}", "The file is not UTF-8 text.", error=True)
+            return
+        if self.app.load_scene_text(text, name=name):
+            self.notify("Scene opened", file.name, client=event.client)
+
+    def _save(self, event: Any) -> None:
+        text = self.app.scene_json()
+        self._download(event, f"{self.app.scene.name}_edited.json", text.encode("utf-8"))
+
+    def _export(self, event: Any, fmt: str) -> None:
+        data = self.app.export_motion(fmt)  # type: ignore[arg-type]
+        self._download(event, f"{self.app.scene.name}_trajectory.{fmt}", data)
+
+    def _download(self, event: Any, filename: str, data: bytes) -> None:
+        client = event.client
+        if client is None:
+            self.server.send_file_download(filename, data, save_immediately=True)
+        else:
+            client.send_file_download(filename, data, save_immediately=True)
+
+    # -- output ------------------------------------------------------------------------------
+
+    def notify(
+        self, title: str, body: str, *, error: bool = False, client: Any | None = None
+    ) -> None:
+        """A notification for one client, or for every connected one (kept in :attr:`notices`)."""
+        self.notices.append((title, body))
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            try:
+                c.add_notification(
+                    title,
+                    body,
+                    color="red" if error else "blue",
+                    auto_close_seconds=8.0 if error else 4.0,
+                )
+            except Exception:
+                continue
+
+    def scene_changed(self, scene: Scene) -> None:
+        """A new scene was opened: reset the inputs that depend on it."""
+        with self._quiet():
+            self.step.value = float(scene.robot.link_length)
+            self.alpha.value = 0
+            self.beta.value = 0
+            self.head.value = 0.0
+        self.problems.content = "Analysing the path ..."
+        self.motion_info.content = ""
+
+    def show_frame(self, frame: Frame, snap: Snapshot) -> None:
+        """Write one frame's numbers into the panel."""
+        k = len(frame.path)
+        with self._quiet():
+            self.selected.max = max(k - 1, 2)
+            if self.selected.value != snap.selected:
+                self.selected.value = snap.selected
+            position = tuple(float(x) for x in frame.path[snap.selected])
+            if tuple(self.position.value) != position:
+                self.position.value = position
+            length = math.ceil(max(frame.path_length, 1.0) * 10.0) / 10.0  # a readable end mark
+            if self.head.max != length:
+                self.head.max = length
+            head = round(min(snap.head, frame.path_length), 3)
+            if abs(self.head.value - head) > 1e-6:
+                self.head.value = head
+        self.undo.disabled = not self.app.editor.can_undo
+        self.redo.disabled = not self.app.editor.can_redo
+        self.status.content = self._status_text(frame)
+        self._show_play_button()
+        motion = self.app.motion()
+        if motion is not None:
+            self.motion_info.content = self._motion_text(motion, frame.head)
+
+    def _status_text(self, frame: Frame) -> str:
+        lines = [
+            f"**{self.app.scene.name}**: path {frame.path_length:.1f} mm, "
+            f"{len(frame.path)} control points, {frame.n_windows} windows  ",
+            f"SCP {frame.scp_ms:.1f} ms per update; head at {frame.head:.1f} mm",
+        ]
+        if not frame.valid:
+            lines.append(
+                f'\n<span style="color:#d22">&#9888; {_escape(frame.problem or "")}</span>  \n'
+                "showing the last valid configuration"
+            )
+        elif frame.limit_messages:
+            worst = frame.limit_messages[0].split(": ", 1)[-1]
+            more = len(frame.limit_messages) - 1
+            suffix = f" (+{more} more)" if more else ""
+            lines.append(f'\n<span style="color:#e07b10">{_escape(worst)}{suffix}</span>')
+        if not frame.region_clear:
+            hit = int(frame.obstacle_hit.sum())
+            lines.append(
+                f'\n<span style="color:#d22">the safety region meets {hit} obstacle(s)</span>'
+            )
+        return "\n".join(lines)
+
+    def show_analysis(self, analysis: Analysis, motion: Motion | None) -> None:
+        """Write the whole-path results: problems, and the plots of ``motion``."""
+        self.problems.content = _problems_text(analysis)
+        if motion is not None:
+            p = plot_series(motion, self.app.scene)
+            self.speed_plot.data = (p["t"], p["joint_speed"], p["head_speed"], p["v_max"])
+            self.angle_plot.data = (p["t"], p["planning"], p["planning_limit"])
+            self.head_plot.data = (p["t"], p["head_x"], p["head_y"], p["head_z"])
+            head = self.app.frame.head if self.app.frame is not None else 0.0
+            self.motion_info.content = self._motion_text(motion, head)
+        elif analysis.error:
+            self.motion_info.content = f"No motion: {_escape(analysis.error)}"
+
+    def _motion_text(self, motion: Motion, head: float) -> str:
+        return (
+            f"{self.app.rscp_state()}  \n"
+            f"Motion ({motion.source}): duration **{motion.duration:.2f} s**  \n"
+            f"t = {motion.time_at(head):.2f} s at head {head:.1f} mm"
+        )
+
+
+def _escape(text: str) -> str:
+    return text.replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
+
+
+def _problems_text(analysis: Analysis) -> str:
+    if analysis.error and analysis.motion is None and not analysis.problems:
+        return f'<span style="color:#d22">&#9888; {_escape(analysis.error)}</span>'
+    parts = [LEGEND, ""]
+    if analysis.body_collisions:
+        parts.append(
+            f'<span style="color:#d22">the body meets an obstacle at '
+            f"{analysis.body_collisions} sampled head lengths</span>\n"
+        )
+    if not analysis.problems:
+        parts.append("No limit is broken along the whole path.")
+        return "\n".join(parts)
+    parts += ["| point | problem | worst | head (mm) |", "| --- | --- | --- | --- |"]
+    for p in analysis.problems[:MAX_PROBLEM_ROWS]:
+        parts.append(_problem_row(p))
+    if len(analysis.problems) > MAX_PROBLEM_ROWS:
+        parts.append(f"\n... and {len(analysis.problems) - MAX_PROBLEM_ROWS} more")
+    return "\n".join(parts)
+
+
+def _problem_row(p: PointProblem) -> str:
+    kind = KIND_WORDS.get(p.kind, p.kind)
+    if p.kind == "control_angle":
+        worst = f"{p.worst:.1f} deg (180 +- {p.limit:.0f})"
+    elif p.kind == "off_control_line":
+        worst = "-"
+    else:
+        worst = f"{p.worst:.1f} deg (limit {p.limit:.0f})"
+    span = (
+        f"{p.first_head:.0f}"
+        if math.isclose(p.first_head, p.last_head)
+        else (f"{p.first_head:.0f}-{p.last_head:.0f}")
+    )
+    where = f" ({p.where})" if p.where else ""
+    return f"| {p.index} | {kind}{where} | {worst} | {span} |"
+
+
+__all__ = ["Panels", "NEAR", "OVER"]

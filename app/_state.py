@@ -1,0 +1,237 @@
+"""The editing state shared by every browser: the path, the selection and the undo history.
+
+Everything here is a plain value (numpy arrays that are never mutated in
+place, ints, floats), so a snapshot can be handed to the compute thread
+without copying and without locks. The app guards one :class:`PathEditor`
+with its own lock; the editor itself is not thread-safe.
+
+``path[0]`` is where the head starts: it lies on the drum circle (or is the
+feeder's last point), so it is never moved, inserted before or deleted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from scdm._kinematics import frame_from_direction, rot_y, rot_z
+
+HISTORY_LIMIT = 200
+"""Undo steps kept; older ones are forgotten."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Snapshot:
+    """What the compute thread needs to draw one frame.
+
+    Attributes:
+        path: (K, 3) control points (mm), read-only.
+        head: requested head sliding length (mm); may exceed the path.
+        selected: index of the selected control point.
+        version: increases with every path change (not with head moves).
+    """
+
+    path: np.ndarray
+    head: float
+    selected: int
+    version: int
+
+
+def _frozen(points: np.ndarray) -> np.ndarray:
+    out = np.array(points, dtype=float, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+class PathEditor:
+    """The edited path with a selection and an undo/redo history.
+
+    A drag is one gesture: :meth:`begin_gesture` records one undo step and
+    the many :meth:`move` calls that follow do not, so one undo takes the
+    whole drag back.
+
+    Args:
+        path: (K, 3) control points (mm), K >= 2.
+    """
+
+    def __init__(self, path: np.ndarray) -> None:
+        self._path = _frozen(path)
+        self._undo: list[np.ndarray] = []
+        self._redo: list[np.ndarray] = []
+        self._in_gesture = False
+        self.version = 0
+        self.selected = min(1, len(self._path) - 1)
+        self.head = 0.0
+
+    # -- reading ---------------------------------------------------------------------------
+
+    @property
+    def path(self) -> np.ndarray:
+        """The current control points (read-only array)."""
+        return self._path
+
+    @property
+    def in_gesture(self) -> bool:
+        """True while a drag is going on."""
+        return self._in_gesture
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._redo)
+
+    def snapshot(self) -> Snapshot:
+        """The state as one immutable value."""
+        return Snapshot(self._path, self.head, self.selected, self.version)
+
+    # -- selection and head ----------------------------------------------------------------
+
+    def select(self, index: int) -> int:
+        """Select control point ``index`` (clamped to the editable points 1..K-1)."""
+        self.selected = int(min(max(index, 1), len(self._path) - 1))
+        return self.selected
+
+    def set_head(self, head: float) -> None:
+        """Record the requested head sliding length (mm)."""
+        self.head = float(head)
+
+    # -- edits -----------------------------------------------------------------------------
+
+    def begin_gesture(self) -> None:
+        """Start a drag: record one undo step for all the moves that follow."""
+        if not self._in_gesture:
+            self._record()
+            self._in_gesture = True
+
+    def end_gesture(self) -> None:
+        """End a drag."""
+        self._in_gesture = False
+
+    def move(self, index: int, point: np.ndarray) -> bool:
+        """Move control point ``index`` (1..K-1) to ``point`` (mm).
+
+        Returns:
+            False (and changes nothing) for point 0, an index out of range
+            or a non-finite point.
+        """
+        p = np.asarray(point, dtype=float)
+        if not 1 <= index < len(self._path) or p.shape != (3,) or not np.isfinite(p).all():
+            return False
+        if np.array_equal(self._path[index], p):
+            return True
+        if not self._in_gesture:
+            self._record()
+        path = self._path.copy()
+        path[index] = p
+        self._set(path)
+        return True
+
+    def insert_after(self, index: int) -> int:
+        """Insert a control point after ``index``: halfway to the next one, or past the end.
+
+        Past the end it continues the last control line by its own length.
+
+        Returns:
+            The new point's index (it becomes the selection).
+        """
+        index = int(min(max(index, 0), len(self._path) - 1))
+        path = self._path
+        if index < len(path) - 1:
+            new = (path[index] + path[index + 1]) / 2.0
+        else:
+            new = 2.0 * path[-1] - path[-2]
+        self._record()
+        self._set(np.insert(path, index + 1, new, axis=0))
+        self.selected = index + 1
+        return self.selected
+
+    def delete(self, index: int) -> bool:
+        """Delete control point ``index`` (1..K-1) unless only two points would be left.
+
+        Returns:
+            True when a point was deleted. The selection moves to the previous point.
+        """
+        if not 1 <= index < len(self._path) or len(self._path) <= 2:
+            return False
+        self._record()
+        self._set(np.delete(self._path, index, axis=0))
+        self.select(index - 1)
+        return True
+
+    def step_move(
+        self, *, step: float, alpha_deg: float, beta_deg: float, up: np.ndarray
+    ) -> np.ndarray:
+        """Append a control point by turning the head's direction (teleoperation).
+
+        The new control line leaves the last control point in the direction
+        of the last control line turned by ``Rot(Z, alpha) Rot(Y, beta)`` in
+        the frame whose X axis is that direction and whose Y axis is nearest
+        ``up``, the same convention as a joint of the robot (Eq. 1).
+
+        Args:
+            step: length of the new control line (mm, > 0).
+            alpha_deg: turn about the frame's Z axis (degrees).
+            beta_deg: turn about the frame's Y axis (degrees).
+            up: (3,) hint for the frame's Y axis, e.g. the drum axis.
+
+        Returns:
+            The appended point.
+
+        Raises:
+            ValueError: ``step`` is not a positive finite number.
+        """
+        if not (math.isfinite(step) and step > 0.0):
+            raise ValueError(f"step length must be a positive number, got {step}")
+        path = self._path
+        frame = frame_from_direction(path[-1] - path[-2], np.asarray(up, dtype=float))
+        turn = rot_z(np.radians(alpha_deg)) @ rot_y(np.radians(beta_deg))
+        direction = frame @ turn[:, 0]
+        new = path[-1] + step * direction
+        self._record()
+        self._set(np.vstack([path, new]))
+        self.selected = len(self._path) - 1
+        return new
+
+    def replace(self, path: np.ndarray, *, record: bool = True) -> None:
+        """Replace the whole path (a loaded scene); ``record=False`` also clears the history."""
+        if record:
+            self._record()
+        else:
+            self._undo.clear()
+            self._redo.clear()
+        self._set(path)
+        self.select(self.selected)
+
+    def undo(self) -> bool:
+        """Go back one edit; False when there is none."""
+        if not self._undo:
+            return False
+        self._redo.append(self._path)
+        self._set(self._undo.pop())
+        self.select(self.selected)
+        return True
+
+    def redo(self) -> bool:
+        """Redo the last undone edit; False when there is none."""
+        if not self._redo:
+            return False
+        self._undo.append(self._path)
+        self._set(self._redo.pop())
+        self.select(self.selected)
+        return True
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _record(self) -> None:
+        self._undo.append(self._path)
+        del self._undo[:-HISTORY_LIMIT]
+        self._redo.clear()
+
+    def _set(self, path: np.ndarray) -> None:
+        self._path = _frozen(path)
+        self.version += 1

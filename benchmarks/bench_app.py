@@ -1,0 +1,140 @@
+"""Web app latency: server time from a control-point update to the scene updates sent.
+
+A drag is simulated at 20 Hz (one gizmo update every 50 ms, as viser's
+client throttles them): each update moves the selected control point a
+little, and the time from the gizmo callback to the end of the
+``server.atomic()`` block that queues the scene updates is recorded. Run on
+the demo scene and on a 100-link, 500-point feeder scene built here.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from scdm import Scene, demo_scene_path
+
+UPDATES = 200
+DRAG_PERIOD = 0.05
+
+
+def long_scene(
+    *, n_links: int = 100, n_points: int = 500, link: float = 100.0, seed: int = 0
+) -> Scene:
+    """A straight feeder of ``n_links`` links 100 mm long and a gently wandering path.
+
+    The feeder's N + 1 points lie on the X axis up to the origin; the path
+    leaves along +X and turns by at most 6 degrees per control point, with
+    control lines 60..100 mm long. A few spheres sit beside the path.
+    """
+    rng = np.random.default_rng(seed)
+    base = np.column_stack(
+        [np.arange(-n_links, 1) * link, np.zeros(n_links + 1), np.full(n_links + 1, 500.0)]
+    )
+    d = np.array([1.0, 0.0, 0.0])
+    points = [base[-1]]
+    for _ in range(n_points - 1):
+        v = rng.normal(size=3)
+        v -= v @ d * d
+        v /= np.linalg.norm(v)
+        angle = rng.uniform(0.0, np.radians(6.0))
+        d = np.cos(angle) * d + np.sin(angle) * v
+        points.append(points[-1] + d * link * rng.uniform(0.6, 1.0))
+    path = np.array(points)
+    picks = path[rng.choice(np.arange(20, n_points), size=12, replace=False)]
+    offsets = rng.normal(size=(12, 3))
+    offsets /= np.linalg.norm(offsets, axis=1, keepdims=True)
+    spheres = [
+        {"type": "sphere", "center": (p + 150.0 * o).tolist(), "radius": 60.0}
+        for p, o in zip(picks, offsets, strict=True)
+    ]
+    return Scene.from_dict(
+        {
+            "robot": {
+                "n_links": n_links,
+                "link_length": link,
+                "link_diameter": 30.0,
+                "joint_limit_deg": 30.0,
+                "base": {"type": "points", "points": base.tolist(), "up": [0, 0, 1]},
+            },
+            "path": path.tolist(),
+            "obstacles": spheres,
+        },
+        name=f"feeder_{n_links}x{n_points}",
+    )
+
+
+def drag_latencies(
+    scene: Scene, *, updates: int = UPDATES, index: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Milliseconds from each simulated gizmo update to its scene updates being sent.
+
+    Returns:
+        ``(snake, region)``: until the snake, path and statuses are sent, and
+        until the safety region is sent too (it follows in a second batch).
+    """
+    import viser
+
+    from app._app import App
+    from app._scene_view import MM
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        app.wait_idle(120.0)
+        k = len(scene.path)
+        index = k // 2 if index is None else index
+        app.select(index)
+        app.set_head(float(app.frame.path_length) * 0.5 if app.frame else 0.0)
+        app.wait_idle(120.0)
+        start = np.asarray(scene.path[index], dtype=float)
+        app.frame_ms.clear()
+        app.region_ms.clear()
+        app.begin_drag()
+        for i in range(updates):
+            offset = 20.0 * np.array([np.sin(i / 9.0), np.cos(i / 7.0) - 1.0, np.sin(i / 5.0)])
+            app.gizmo.position = tuple((start + offset) * MM)
+            tick = time.perf_counter()
+            app.handle_gizmo(_Event(app.gizmo))
+            app.wait_frame(10.0)
+            time.sleep(max(0.0, DRAG_PERIOD - (time.perf_counter() - tick)))
+        app.end_drag()
+        return np.array(app.frame_ms), np.array(app.region_ms)
+    finally:
+        app.close()
+        server.stop()
+
+
+class _Event:
+    """A gizmo update event as viser passes it (phase "update")."""
+
+    phase = "update"
+
+    def __init__(self, target: object) -> None:
+        self.target = target
+
+
+def rows() -> list[tuple[str, str, float, float]]:
+    """(scene, what was sent, median ms, p95 ms) for the demo and the long feeder scene."""
+    out = []
+    for label, scene in (
+        ("demo (12 links, 13 points, 80 spheres)", Scene.load(demo_scene_path())),
+        ("feeder (100 links, 500 points, 12 spheres)", long_scene()),
+    ):
+        snake, region = drag_latencies(scene)
+        for what, ms in (("snake, path, status", snake), ("+ safety region", region)):
+            out.append((label, what, float(np.median(ms)), float(np.percentile(ms, 95))))
+    return out
+
+
+def main() -> None:
+    print("## Web app: control-point update to scene updates sent (20 Hz drag)")
+    print("| scene | sent | median | p95 |")
+    print("| --- | --- | --- | --- |")
+    for label, what, median, p95 in rows():
+        print(f"| {label} | {what} | {median:.1f} ms | {p95:.1f} ms |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,312 @@
+"""The web app in a real headless browser (Debian's Chromium driven by Playwright).
+
+The page must load and connect, draw the snake that scdm computes, follow
+the head-slide slider when the user clicks on it, and follow a control
+point when the user drags its handle with the mouse. Without
+/usr/bin/chromium these tests skip, unless ``SCDM_REQUIRE_BROWSER=1`` (CI),
+in which case they fail.
+
+Scene nodes are read from the client's scene tree
+(``window.__viserSceneTree.getState()``: node name -> ``{message: {props}}``,
+where batched positions are Float32Arrays) and the gizmo's arrows from the
+three.js objects (``window.__viserMutable.nodeRefFromName``).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+
+from app import App
+from app._scene_view import MM
+from scdm import Scene, SlidingControlPoints, demo_scene_path
+
+CHROMIUM = pathlib.Path("/usr/bin/chromium")
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+SCREENSHOT = pathlib.Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
+TIMEOUT_MS = 30_000
+
+
+def _require_browser() -> Any:
+    """The Playwright sync API, or skip (fail under SCDM_REQUIRE_BROWSER=1)."""
+    required = os.environ.get("SCDM_REQUIRE_BROWSER") == "1"
+    problem = None
+    if not CHROMIUM.exists():
+        problem = f"{CHROMIUM} is missing"
+    try:
+        from playwright import sync_api
+    except ImportError:
+        problem = problem or "playwright is not installed"
+        sync_api = None
+    if problem is not None:
+        if required:
+            pytest.fail(f"browser tests are required (SCDM_REQUIRE_BROWSER=1) but {problem}")
+        pytest.skip(problem)
+    return sync_api
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    sync_api = _require_browser()
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[App]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, Scene.load(demo_scene_path()))
+    assert app.wait_idle(60)
+    yield app
+    app.close()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, served: App) -> Iterator[Any]:
+    pg = browser.new_page(viewport={"width": 1000, "height": 700})
+    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")  # software rendering
+    pg.wait_for_function(
+        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']"
+        " && window.__viserMutable.nodeRefFromName['/path/handle']",
+        timeout=TIMEOUT_MS,
+    )
+    yield pg
+    pg.close()
+
+
+def client_array(page: Any, node: str, prop: str) -> np.ndarray:
+    """A batched float prop of a scene node as the browser holds it, (n, 3)."""
+    values = page.evaluate(
+        "([node, prop]) => Array.from(window.__viserSceneTree.getState()[node]"
+        ".message.props[prop])",
+        [node, prop],
+    )
+    return np.asarray(values, dtype=float).reshape(-1, 3)
+
+
+def wait_client_joints(page: Any, expected_mm: np.ndarray, timeout: float = 15.0) -> np.ndarray:
+    """Wait until the browser's joint spheres sit at ``expected_mm``; returns what it shows."""
+    deadline = time.monotonic() + timeout
+    while True:
+        shown = client_array(page, "/snake/joints", "batched_positions") / MM
+        if np.allclose(shown, expected_mm, atol=0.05) or time.monotonic() > deadline:
+            return shown
+        time.sleep(0.1)
+
+
+def point_on_screen(page: Any, index: int) -> tuple[float, float]:
+    """Screen point (px) of control point ``index``'s sphere."""
+    return tuple(
+        page.evaluate(
+            """(i) => {
+              const m = window.__viserMutable;
+              const p = window.__viserSceneTree.getState()['/path/points']
+                .message.props.batched_positions;
+              const root = m.nodeRefFromName['/path/points'];
+              const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+              root.localToWorld(v);
+              const q = v.project(m.camera);
+              const rect = m.canvas.getBoundingClientRect();
+              return [rect.left + (q.x + 1) / 2 * rect.width,
+                      rect.top + (1 - q.y) / 2 * rect.height];
+            }""",
+            index,
+        )
+    )  # type: ignore[return-value]
+
+
+def gizmo_arrow(page: Any, axis: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Screen points (px) of the handle's centre and of the middle of one axis arrow.
+
+    Each arrow of drei's PivotControls has an invisible picking cylinder;
+    they come in x, y, z order.
+    """
+    return tuple(
+        page.evaluate(
+            """(axis) => {
+              const m = window.__viserMutable;
+              const root = m.nodeRefFromName['/path/handle'];
+              const rect = m.canvas.getBoundingClientRect();
+              const V = root.position.constructor;
+              const screen = (v) => { const p = v.clone().project(m.camera);
+                return [rect.left + (p.x + 1) / 2 * rect.width,
+                        rect.top + (1 - p.y) / 2 * rect.height]; };
+              const hits = [];
+              root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
+              const o = hits[axis];
+              o.geometry.computeBoundingBox();
+              const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
+              const origin = new V(); root.getWorldPosition(origin);
+              return [screen(origin), screen(c)];
+            }""",
+            axis,
+        )
+    )  # type: ignore[return-value]
+
+
+def test_page_loads_connects_and_draws_the_snake(page: Any, served: App) -> None:
+    assert page.get_by_text("Connected").first.is_visible()
+    tree = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
+    for node in ("/snake/links", "/snake/joints", "/snake/head", "/path/points", "/base/drum"):
+        assert node in tree
+    assert any(name.startswith("/region/chunk_") for name in tree)
+    assert "/obstacles/spheres" in tree
+    expected = SlidingControlPoints.from_scene(served.scene).follow(served.editor.head)
+    np.testing.assert_allclose(wait_client_joints(page, expected), expected, atol=0.05)
+    links = client_array(page, "/snake/links", "batched_positions") / MM
+    np.testing.assert_allclose(links, (expected[:-1] + expected[1:]) / 2, atol=0.05)
+
+
+def test_head_slide_slider_moves_the_snake(page: Any, served: App) -> None:
+    page.get_by_role("tab", name="Motion").click()
+    label = page.locator("label", has_text="Head slide (mm)")
+    track = page.locator(f"[id='{label.get_attribute('for')}']")
+    box = track.bounding_box()
+    assert box is not None
+    before = client_array(page, "/snake/joints", "batched_positions").copy()
+    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] / 2)
+    deadline = time.monotonic() + 10.0
+    while served.editor.head < 100.0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert served.wait_frame()
+    head = served.editor.head
+    length = SlidingControlPoints.from_scene(served.scene).path_length
+    assert head == pytest.approx(0.45 * length, rel=0.1)
+    expected = SlidingControlPoints.from_scene(served.scene.with_path(served.editor.path)).follow(
+        min(head, length)
+    )
+    shown = wait_client_joints(page, expected)
+    np.testing.assert_allclose(shown, expected, atol=0.05)
+    assert np.abs(shown - before / MM).max() > 100.0, "the snake moved"
+
+
+def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
+    page: Any, served: App
+) -> None:
+    served.set_head(1900.0)  # the head is past point 6: moving it moves the body
+    assert served.wait_idle()
+    time.sleep(0.5)
+    page.mouse.click(*point_on_screen(page, 6))  # clicking a point selects it
+    deadline = time.monotonic() + 10.0
+    while served.editor.selected != 6 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert served.editor.selected == 6
+    assert served.wait_idle()
+    time.sleep(0.5)  # the handle's move reaches the browser
+    path_before = served.editor.path.copy()
+    joints_before = wait_client_joints(
+        page, SlidingControlPoints.from_scene(served.scene.with_path(path_before)).follow(1900.0)
+    )
+    origin, arrow = gizmo_arrow(page, axis=2)  # z: up on the screen
+    page.mouse.move(*arrow)
+    page.mouse.down()
+    for step in range(1, 9):  # 12 px up: about 45 mm, within the working range
+        page.mouse.move(arrow[0], arrow[1] - 1.5 * step)
+        time.sleep(0.03)
+    page.mouse.up()
+    deadline = time.monotonic() + 10.0
+    while np.array_equal(served.editor.path, path_before) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert served.wait_idle()
+    moved = served.editor.path[6] - path_before[6]
+    assert moved[2] > 5.0, f"the point rose ({moved})"
+    assert np.abs(moved[:2]).max() < 1e-6, "only along the dragged axis"
+    np.testing.assert_array_equal(np.delete(served.editor.path, 6, 0), np.delete(path_before, 6, 0))
+    shown_path = client_array(page, "/path/points", "batched_positions") / MM
+    np.testing.assert_allclose(shown_path[6], served.editor.path[6], atol=0.05)
+    frame = served.frame
+    assert frame is not None and frame.joints is not None
+    if frame.valid:
+        solver = SlidingControlPoints.from_scene(served.scene.with_path(served.editor.path))
+        np.testing.assert_allclose(frame.joints, solver.follow(frame.head), atol=1e-9)
+    shown = wait_client_joints(page, frame.joints)
+    np.testing.assert_allclose(shown, frame.joints, atol=0.05)
+    assert np.abs(shown - joints_before).max() > 0.1, "the snake followed"
+
+
+def test_a_second_browser_shares_the_editing_state(browser: Any, page: Any, served: App) -> None:
+    other = browser.new_page(viewport={"width": 640, "height": 480})
+    other.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
+    other.wait_for_function(
+        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
+        timeout=TIMEOUT_MS,
+    )
+    served.set_head(300.0)
+    assert served.wait_frame()
+    expected = SlidingControlPoints.from_scene(served.scene.with_path(served.editor.path)).follow(
+        300.0
+    )
+    for pg in (page, other):
+        np.testing.assert_allclose(wait_client_joints(pg, expected), expected, atol=0.05)
+    other.close()
+
+
+def test_save_export_and_upload_in_the_browser(page: Any, served: App, tmp_path) -> None:
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_download(timeout=TIMEOUT_MS) as saved:
+        page.get_by_role("button", name="Save edited scene").click()
+    file = tmp_path / "saved.json"
+    saved.value.save_as(file)
+    np.testing.assert_allclose(Scene.load(file).path, served.editor.path)
+    with page.expect_download(timeout=TIMEOUT_MS) as exported:
+        page.get_by_role("button", name="Export trajectory (CSV)").click()
+    csv = tmp_path / "t.csv"
+    exported.value.save_as(csv)
+    assert csv.read_text().splitlines()[0].startswith("t,head_length")
+    feeder = pathlib.Path(__file__).resolve().parents[1] / "assets/scenes/feeder_cavity.json"
+    page.locator("input[type=file]").first.set_input_files(str(feeder))
+    deadline = time.monotonic() + 20.0
+    while served.scene.name != "feeder_cavity" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.scene.name == "feeder_cavity"
+    assert served.wait_idle(60)
+    expected = SlidingControlPoints.from_scene(served.scene).follow(0.0)
+    np.testing.assert_allclose(wait_client_joints(page, expected), expected, atol=0.05)
+
+
+def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path) -> None:
+    """The demo mid-way renders to a full picture (SCDM_UPDATE_SCREENSHOT=1 refreshes docs/)."""
+    page.close()  # one page renders at a time: software rendering is slow
+    refresh = os.environ.get("SCDM_UPDATE_SCREENSHOT") == "1"
+    target = SCREENSHOT if refresh else tmp_path / "screenshot.png"
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, Scene.load(demo_scene_path()))
+    try:
+        app.set_head(1200.0)
+        app.select(7)
+        app.panels.labels.value = True
+        assert app.wait_idle(60)
+        pg = browser.new_page(viewport={"width": 1400, "height": 850})
+        pg.goto(f"http://127.0.0.1:{server.get_port()}/")
+        pg.wait_for_function(
+            "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
+            timeout=TIMEOUT_MS,
+        )
+        pg.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+        time.sleep(7.0)  # software rendering fades the scene in slowly
+        target.parent.mkdir(exist_ok=True)
+        pg.screenshot(path=str(target))
+        pg.close()
+        assert target.stat().st_size > 50_000
+    finally:
+        app.close()
+        server.stop()
