@@ -32,7 +32,7 @@ def _load(scene: str | None) -> Scene:
 def cmd_follow(args: argparse.Namespace) -> int:
     scene = _load(args.scene)
     scp = SlidingControlPoints.from_scene(scene)
-    spec = args.head or f"0:{scp.path_length}:{scp.link_length / 4}"
+    spec = args.head or f"0:end:{scp.link_length / 4}"
     heads = parse_head_spec(spec, path_length=scp.path_length)
     sol = scp.solve(heads, raw=args.raw)
     messages = [str(v) for v in sol.violations]
@@ -45,8 +45,9 @@ def cmd_follow(args: argparse.Namespace) -> int:
             "messages": messages,
         }
         if not args.raw and isinstance(scene.robot.base, DrumBase):
-            out["drum_rotation_deg"] = np.degrees(sol.drum_rotation).tolist()
-        json.dump(out, sys.stdout)
+            rotation = np.degrees(sol.drum_rotation)
+            out["drum_rotation_deg"] = [None if np.isnan(r) else float(r) for r in rotation]
+        json.dump(out, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
         for h, ok, joints in zip(heads, sol.ok, sol.joints, strict=True):
@@ -121,7 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("follow", help="joint points for head sliding lengths (SCP, Algorithm 2)")
     p.add_argument("scene", nargs="?", help="scene JSON file (default: the built-in demo)")
-    p.add_argument("--head", help="lengths: '0,100,250.5' or START:STOP:STEP (default 0:end:L/4)")
+    p.add_argument(
+        "--head",
+        help="lengths: '0,100,250.5' or START:STOP:STEP, 'end' for the path length "
+        "(default 0:end:L/4; write --head=-5,0 for a list starting with a minus)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument(
         "--raw",

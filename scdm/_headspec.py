@@ -8,6 +8,9 @@ import numpy as np
 
 from scdm._errors import Problem, ScdmError
 
+MAX_LENGTHS = 10_000_000
+"""The most head lengths one specification may ask for."""
+
 
 def parse_head_spec(spec: str, *, path_length: float | None = None) -> np.ndarray:
     """Head sliding lengths from ``"0,100,250.5"`` or ``"START:STOP:STEP"`` (STOP included).
@@ -40,8 +43,11 @@ def parse_head_spec(spec: str, *, path_length: float | None = None) -> np.ndarra
         count = math.floor((stop - start) / step * (1 + 1e-12) + 1e-9) + 1
         if count < 1:
             raise ScdmError(Problem("--head", f"range {spec!r} is empty"))
-        values = start + step * np.arange(count)
-        return np.minimum(values, stop) if stop >= start else values
+        if count > MAX_LENGTHS:
+            raise ScdmError(
+                Problem("--head", f"range {spec!r} has {count} lengths, more than {MAX_LENGTHS}")
+            )
+        return np.minimum(start + step * np.arange(count), stop)
     items = [s for s in spec.split(",") if s.strip()]
     if not items:
         raise ScdmError(Problem("--head", "no head lengths given"))

@@ -195,10 +195,13 @@ def auxiliary_angle(points: np.ndarray) -> np.ndarray:
     lines = points[..., 1:, :] - points[..., :-1, :]
     normal = np.cross(lines[..., :-2, :], lines[..., 1:-1, :])
     nxt = lines[..., 2:, :]
-    cos = np.einsum("...i,...i->...", nxt, normal) / (
-        np.linalg.norm(nxt, axis=-1) * np.linalg.norm(normal, axis=-1)
-    )
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    norm = np.linalg.norm(normal, axis=-1)
+    flat = norm <= 1e-12 * np.linalg.norm(lines[..., :-2, :], axis=-1) ** 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.einsum("...i,...i->...", nxt, normal) / (np.linalg.norm(nxt, axis=-1) * norm)
+    # Collinear C_i, C_{i+1}, C_{i+2} span no plane; any plane through the line will
+    # do, and one containing C_{i+2}C_{i+3} gives phi = pi / 2.
+    return np.where(flat, np.pi / 2, np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def planning_angles_from_joints(joints: np.ndarray) -> np.ndarray:

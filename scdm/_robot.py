@@ -81,27 +81,6 @@ class DrumBase:
         points[-1] = exit_point
         return points
 
-    def wound_angle(
-        self, exit_point: np.ndarray, anchor: np.ndarray, link_length: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Angle of the circle point one link behind ``anchor`` (...,3), on the wound side.
-
-        Solves |c + r u(phi) - anchor| = L for phi, taking the root towards the
-        tail. Returns ``(phi, feasible)``; where no root exists (the anchor is
-        too far from the circle) phi is the closest angle and feasible is False.
-        """
-        e1, e2 = self.plane_axes(exit_point)
-        rel = np.asarray(anchor, dtype=float) - self.center
-        a1, a2 = rel @ e1, rel @ e2
-        rho = np.hypot(a1, a2)
-        q = (self.radius**2 + np.einsum("...i,...i->...", rel, rel) - link_length**2) / (
-            2.0 * self.radius
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = q / rho
-        feasible = np.abs(ratio) <= 1.0 + 1e-12
-        return np.arctan2(a2, a1) + np.arccos(np.clip(ratio, -1.0, 1.0)), feasible
-
     def circle(self, exit_point: np.ndarray, link_length: float) -> DrumCircle:
         """The drum circle with its in-plane axes fixed at ``exit_point`` (for fast queries)."""
         e1, e2 = self.plane_axes(exit_point)
@@ -124,6 +103,7 @@ class DrumCircle:
 
     @property
     def step(self) -> float:
+        """Angle between neighbouring wound joints, 2 asin(L / 2r)."""
         return 2.0 * math.asin(self.link_length / (2.0 * self.radius))
 
     def points(self, angles: np.ndarray) -> np.ndarray:
@@ -131,7 +111,12 @@ class DrumCircle:
         return self.center + self.radius * (np.cos(a) * self.e1 + np.sin(a) * self.e2)
 
     def behind(self, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Angle of the circle point one link behind ``anchor`` (see DrumBase.wound_angle)."""
+        """Angle of the circle point one link behind ``anchor`` (...,3), on the wound side.
+
+        Solves |c + r u(phi) - anchor| = L for phi, taking the root towards the
+        tail. Returns ``(phi, feasible)``; where no root exists (the anchor is
+        too far from the circle) phi is the closest angle and feasible is False.
+        """
         rel = np.asarray(anchor, dtype=float) - self.center
         a1, a2 = rel @ self.e1, rel @ self.e2
         rho = np.hypot(a1, a2)
@@ -142,8 +127,8 @@ class DrumCircle:
         feasible = np.abs(ratio) <= 1.0 + 1e-12
         return np.arctan2(a2, a1) + np.arccos(np.clip(ratio, -1.0, 1.0)), feasible
 
-    def behind_scalar(self, x: float, y: float, z: float) -> float:
-        """:meth:`behind` for one anchor, in plain floats (the wound phase's root search)."""
+    def behind_scalar(self, x: float, y: float, z: float) -> float | None:
+        """:meth:`behind` for one anchor in plain floats; None where no root exists."""
         cx, cy, cz = self.center
         rx, ry, rz = x - cx, y - cy, z - cz
         e1, e2 = self.e1, self.e2
@@ -151,8 +136,10 @@ class DrumCircle:
         a2 = rx * e2[0] + ry * e2[1] + rz * e2[2]
         r = self.radius
         q = (r * r + rx * rx + ry * ry + rz * rz - self.link_length**2) / (2.0 * r)
-        ratio = max(-1.0, min(1.0, q / math.hypot(a1, a2)))
-        return math.atan2(a2, a1) + math.acos(ratio)
+        rho = math.hypot(a1, a2)
+        if rho == 0.0 or abs(q / rho) > 1.0 + 1e-12:
+            return None
+        return math.atan2(a2, a1) + math.acos(max(-1.0, min(1.0, q / rho)))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -173,7 +173,9 @@ class _Parser:
             obstacles = self.obstacles(data.get("obstacles", []), base_dir)
         limits = self.limits(data.get("limits", {}))
         if path is not None:
-            for i in np.flatnonzero(np.linalg.norm(np.diff(path, axis=0), axis=1) < 1e-9):
+            # The solver's own tolerance, so that every scene that loads also solves.
+            tiny = 1e-9 * (robot.link_length if robot is not None else 1.0)
+            for i in np.flatnonzero(np.linalg.norm(np.diff(path, axis=0), axis=1) <= tiny):
                 self.err(f"path[{i + 1}]", "repeats the previous control point")
         if robot is None or path is None or limits is None:
             return None
@@ -272,8 +274,10 @@ class _Parser:
                 f"{where}.points[{i + 1}]",
                 f"is {gaps[i]:.6f} mm from the previous point; must be link_length {length} mm",
             )
-        if path is not None and np.linalg.norm(pts[-1] - path[0]) > 1e-9 * length:
-            self.err(f"{where}.points[{n}]", f"must equal path[0] {path[0].tolist()}")
+        if path is not None:
+            if np.linalg.norm(pts[-1] - path[0]) > 1e-9 * length:
+                self.err(f"{where}.points[{n}]", f"must equal path[0] {path[0].tolist()}")
+            path[0] = pts[-1]  # equal within rounding: make it exact
         return PointsBase(pts, up)
 
     def drum(self, data: dict, length: float, path: np.ndarray | None) -> DrumBase | None:
@@ -299,6 +303,8 @@ class _Parser:
                     f"{center.tolist()}), but is {off:.4f} mm off it",
                 )
                 return None
+            if off > 1e-9:  # on the circle within the tolerance: put it exactly there
+                path[0] = drum.circle_points(path[0], 0.0)
         return drum
 
     def obstacles(self, data: object, base_dir: pathlib.Path | None) -> list[Any]:

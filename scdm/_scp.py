@@ -63,11 +63,6 @@ class Windows:
     source: np.ndarray
 
     @property
-    def start_joints(self) -> np.ndarray:
-        """(M + 1, N + 1, 3) joint points at the start of each window, then the final ones."""
-        return np.concatenate([self.control[:, :-1], self.final[None]], axis=0)
-
-    @property
     def theta(self) -> np.ndarray:
         """(M, N) control angles with the case split of Eq. (5)."""
         return control_angles(self.control)
@@ -175,7 +170,7 @@ class Answer:
         drum_rotation: (T,) drum rotation (rad) since L_H = 0, positive about
             the drum axis; NaN without a drum or in raw mode.
         valid: (T,) the recursion stayed on its control lines (tau in [0, 1]).
-        bad_joint: (T,) first joint (tail-most) whose tau left [0, 1], or -1.
+        bad_joint: (T,) the head-most joint whose tau left [0, 1], or -1.
         drum_feasible: (T,) the wound part could be closed on the circle.
     """
 
@@ -217,8 +212,8 @@ class Query:
         self.circle = drum.circle(exit_point, link_length) if drum is not None else None
         self._lists: tuple[list, list, list] | None = None
         self.released = math.nan  # drum rotation once the tail has left the drum
-        tail_leaves = self.n * self.link_length
-        if self.circle is not None and tail_leaves <= self.x_end[-1] + 1e-9:
+        tail_leaves = min(self.n * self.link_length, float(self.x_end[-1]))
+        if self.circle is not None and self.wound(np.array(self.x_end[-1])) == 0:
             _, _, joints = self._raw(np.array([tail_leaves]))
             self.released = float(_close_on_drum(joints, np.array([1]), self.circle, 0.0)[0][0])
 
@@ -287,20 +282,10 @@ class Query:
         if m:
             a = joints[m]
             phi = self.circle.behind_scalar(a[0], a[1], a[2])
+            if phi is None:
+                return None  # the batch path reports why
             joints[:m] = self.circle.points(phi + (m - 1 - np.arange(m)) * self.circle.step)
         return joints
-
-
-def answer(
-    windows: Windows,
-    head_lengths: np.ndarray,
-    link_length: float,
-    *,
-    drum: DrumBase | None,
-    exit_point: np.ndarray,
-) -> Answer:
-    """Answer head sliding lengths (T,) against windows (see :class:`Query`)."""
-    return Query(windows, link_length, drum=drum, exit_point=exit_point).batch(head_lengths)
 
 
 def _close_on_drum(

@@ -65,11 +65,11 @@ class Violation:
             "out_of_range": "head length outside the path [0, {limit:.3f}]",
             "off_control_line": "no exact configuration: tau {value:.4f} leaves [0, 1]",
             "drum": "the wound body cannot be closed on the drum",
-            "control_angle": "control angle {value:.2f} deg outside the working range "
-            "180 +- {limit:.1f}",
+            "control_angle": "control angle {value:.4f} deg, {dev:.4f} from 180, outside the "
+            "working range 180 +- {limit:.1f}",
             "planning_angle": "planning angle {value:.2f} deg over the limit {limit:.1f}",
             "joint_angle": "joint angle {value:.2f} deg over the limit {limit:.1f}",
-        }[self.kind].format(value=self.value, limit=self.limit)
+        }[self.kind].format(value=self.value, limit=self.limit, dev=abs(self.value - 180.0))
         return f"L_H={self.head_length:.3f}: {self.where}: {text}"
 
 
@@ -87,7 +87,8 @@ class SCPSolution:
         control_angles: (T, N) control angles of the window (rad, Eq. 5).
         planning_angles: (T, N - 1) gamma at each interior joint (rad, Eq. 14).
         joint_angles: (T, N, 2) (alpha, beta) of every joint (rad, Eq. 3).
-        drum_rotation: (T,) drum rotation since L_H = 0 (rad); NaN for a feeder.
+        drum_rotation: (T,) drum rotation since L_H = 0 (rad); NaN for a feeder
+            and in raw mode.
         wound: (T,) joints still on the drum.
         violations: every problem found, in head-length order.
     """
@@ -133,12 +134,14 @@ class SlidingControlPoints:
         *,
         drum: DrumBase | None = None,
         robot: Robot | None = None,
-        _reuse: tuple[SlidingControlPoints, int] | None = None,
+        _reuse: SlidingControlPoints | None = None,
     ) -> None:
         base = np.asarray(base_points, dtype=float)
         path = np.asarray(path_points, dtype=float)
-        if path.ndim != 2 or not np.array_equal(path[0], base[-1]):
-            path = np.vstack([base[-1:], path.reshape(-1, 3)])
+        if path.ndim != 2 or path.shape[1] != 3 or len(path) < 1:
+            raise SolverError(Problem("path", f"need a (K, 3) array of points, got {path.shape}"))
+        if not np.array_equal(path[0], base[-1]):
+            path = np.vstack([base[-1:], path])
         self.base_points = base
         self.path = path
         self.link_length = float(link_length)
@@ -152,7 +155,7 @@ class SlidingControlPoints:
         self._windows: dict[bool, Windows] = {}
         self._queries: dict[bool, Query] = {}
         if _reuse is not None:
-            self._windows = _reused_windows(self, *_reuse)
+            self._windows = _reused_windows(self, _reuse)
 
     @classmethod
     def from_scene(cls, scene: object) -> SlidingControlPoints:
@@ -186,15 +189,22 @@ class SlidingControlPoints:
         return np.vstack([self.base_points, self.path[1:]])
 
     def with_path(self, path_points: np.ndarray) -> SlidingControlPoints:
-        """A solver for an edited path, reusing every window that comes before the edit."""
+        """A solver for an edited path, reusing every window that comes before the edit.
+
+        Raises:
+            SolverError: the edit moves path[0], where the base ends (build a
+                new solver from the robot for that).
+        """
         path = np.asarray(path_points, dtype=float)
+        if path.ndim != 2 or path.shape[1] != 3 or not np.array_equal(path[0], self.path[0]):
+            raise SolverError(Problem("path[0]", "an edit must keep path[0], where the base ends"))
         return SlidingControlPoints(
             self.base_points,
             path,
             self.link_length,
             drum=self.drum,
             robot=self.robot,
-            _reuse=(self, 0),
+            _reuse=self,
         )
 
     # -- answers -------------------------------------------------------------------------
@@ -247,7 +257,7 @@ class SlidingControlPoints:
             raise SolverError(
                 [
                     Problem(
-                        "head_lengths", f"L_H={x!r} is outside the path [0, {self.path_length:.3f}]"
+                        "head_lengths", f"L_H={x:g} is outside the path [0, {self.path_length:.3f}]"
                     )
                     for x in h[~inside][:5]
                 ]
@@ -382,6 +392,10 @@ class SlidingControlPoints:
                 )
             )
         over = np.abs(angles).max(axis=2)
+        if raw:
+            # Without the drum step the tail frame does not turn with the drum, so joint 0's
+            # angles are measured against the starting frame and mean nothing.
+            over[:, 0] = 0.0
         for t, j in zip(*np.nonzero(inside[:, None] & (over > joint_limit + 1e-9)), strict=True):
             out.append(
                 Violation(
@@ -425,9 +439,7 @@ def _check_inputs(base: np.ndarray, path: np.ndarray, link_length: float) -> lis
     return problems
 
 
-def _reused_windows(
-    new: SlidingControlPoints, old: SlidingControlPoints, _unused: int
-) -> dict[bool, Windows]:
+def _reused_windows(new: SlidingControlPoints, old: SlidingControlPoints) -> dict[bool, Windows]:
     """Windows of ``new`` that reuse ``old``'s up to the first control line an edit changed."""
     if not np.array_equal(new.base_points, old.base_points) or not old._windows:
         return {}

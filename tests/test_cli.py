@@ -96,7 +96,7 @@ def test_head_specs(spec, expected):
     assert np.allclose(parse_head_spec(spec, path_length=1000.0), expected)
 
 
-@pytest.mark.parametrize("spec", ["", "a", "0:1", "0:10:0", "1:0:-1", "nan"])
+@pytest.mark.parametrize("spec", ["", "a", "0:1", "0:10:0", "1:0:-1", "nan", "0:1e6:1e-6"])
 def test_bad_head_specs_are_refused(spec):
     with pytest.raises(ScdmError):
         parse_head_spec(spec)

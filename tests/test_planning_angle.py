@@ -41,7 +41,11 @@ def test_analytic_gamma_equals_the_angle_between_links(tau, t1, t2, n1, n2, leng
         [c[0] + tau * (c[1] - c[0]), c[1] + tau1 * (c[2] - c[1]), c[2] + tau2 * (c[3] - c[2])]
     )
     direct = planning_angles_from_joints(joints)[0]  # Eq. (14) from the joint points
-    assert abs(planning_angle(tau, theta[0], theta[1], phi) - direct) < 1e-9
+    # Where C_{i+2}C_{i+3} projects onto the line C_{i+1}C_{i+2} (sin phi = |cos theta_{i+1}|),
+    # sin(psi_1) is the root of a vanishing difference and carries sqrt(eps) of rounding.
+    edge = abs(np.sin(phi) ** 2 - np.cos(theta[1]) ** 2) < 1e-6
+    error = abs(planning_angle(tau, theta[0], theta[1], phi) - direct)
+    assert error < (1e-7 if edge else 1e-9)
 
 
 @given(st.floats(0.05, 0.94), st.floats(0.05, 0.5), st.floats(0.05, 0.5), vec, vec)
@@ -72,3 +76,18 @@ def test_rates_follow_the_chain_rule():
     dt = t[1] - t[0]
     assert np.allclose(np.gradient(g, dt)[5:-5], gd[5:-5], atol=1e-5)
     assert np.allclose(np.gradient(np.gradient(g, dt), dt)[10:-10], gdd[10:-10], atol=1e-3)
+
+
+def test_collinear_control_points_give_phi_a_right_angle():
+    c = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [2.0 + np.cos(0.3), np.sin(0.3), 0]])
+    phi = auxiliary_angle(c)[0]
+    assert phi == np.pi / 2
+    theta = control_angles(c)
+    for tau in (0.0, 0.3, 0.9):
+        tau1 = tau_next(tau, np.cos(theta[0]))
+        tau2 = tau_next(tau1, np.cos(theta[1]))
+        joints = np.array(
+            [c[0] + tau * (c[1] - c[0]), c[1] + tau1 * (c[2] - c[1]), c[2] + tau2 * (c[3] - c[2])]
+        )
+        direct = planning_angles_from_joints(joints)[0]
+        assert abs(planning_angle(tau, theta[0], theta[1], phi) - direct) < 1e-9

@@ -118,3 +118,17 @@ def test_not_an_object_and_unknown_base():
 def test_a_missing_file_is_a_scene_error(tmp_path):
     with pytest.raises(SceneError, match="cannot be read"):
         Scene.load(tmp_path / "nope.json")
+
+
+def test_a_start_within_rounding_of_the_drum_is_snapped_onto_it(demo_path):
+    data = _demo_dict(demo_path)
+    data["path"][0][0] += 9e-4
+    scene = Scene.from_dict(data)
+    assert scene.robot.base.circle_error(scene.path[0]) < 1e-9
+    SlidingControlPoints.from_scene(scene).follow(np.linspace(0, 100, 5))
+
+
+def test_steps_below_the_solvers_tolerance_are_repeats(demo_path):
+    data = _demo_dict(demo_path)
+    data["path"][5] = [c + 1e-8 for c in data["path"][4]]
+    assert any(p.startswith("path[5]: repeats") for p in _problems(data))

@@ -202,3 +202,36 @@ def test_bad_inputs_name_the_point():
         SlidingControlPoints(base, np.array([[200.0, 0, 0], [300, 0, 0], [300, 0, 0]]), 100.0)
     with pytest.raises(SolverError, match=r"path\[1\]"):
         SlidingControlPoints(base, np.array([[200.0, 0, 0], [np.nan, 0, 0]]), 100.0)
+
+
+def test_scalar_follow_refuses_a_body_that_cannot_close_on_the_drum():
+    drum = DrumBase(np.zeros(3), 120.0, np.array([0.0, 1, 0]))
+    base = drum.base_points(np.array([0.0, 0, 120]), 4, 200.0)
+    scp = SlidingControlPoints(base, np.array([[0.0, 0, 120], [0, 0, -150]]), 200.0, drum=drum)
+    with pytest.raises(SolverError, match="cannot be closed on the drum"):
+        scp.follow(47.25)
+    with pytest.raises(SolverError, match="cannot be closed on the drum"):
+        scp.follow(np.array([47.25]))
+
+
+def test_drum_rotation_is_held_when_the_tail_leaves_just_before_the_path_end():
+    drum = DrumBase(np.zeros(3), 500.0, np.array([0.0, 1, 0]))
+    start = np.array([500.0, 0, 0])
+    base = drum.base_points(start, 3, 200.0)
+    path = np.vstack([start, start + [[0, 0, -200.0], [0, 0, -400.0], [0, 0, -600.0 + 1e-7]]])
+    sol = SlidingControlPoints(base, path, 200.0, drum=drum).solve(np.array([599.9999999]))
+    assert sol.wound[0] == 0 and np.isfinite(sol.drum_rotation[0])
+    assert not [v for v in sol.violations if v.kind == "joint_angle" and v.index == 0]
+
+
+def test_an_edit_must_keep_the_start(demo_path):
+    scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
+    with pytest.raises(SolverError, match=r"path\[0\]"):
+        scp.with_path(scp.path + [0.0, 0.0, 1.0])
+
+
+def test_malformed_path_arrays_are_refused():
+    base = np.array([[0.0, 0, 0], [100, 0, 0], [200, 0, 0]])
+    for bad in (np.zeros((3, 2)), np.zeros((0, 3)), np.zeros(3)):
+        with pytest.raises(SolverError, match="path"):
+            SlidingControlPoints(base, bad, 100.0)
