@@ -1,0 +1,75 @@
+"""R-SCP speed and quality: plan time, and motion time against the time-optimal one (toppra)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm._rscp import rscp
+from scdm._sequences import uncoil_sequence
+from scdm._table1 import generated_scenes, toppra_bounds
+from scdm._trajectory import MotionLimits, finite_differences
+
+
+def _best(fn, repeat: int = 7) -> float:
+    """Best wall time of ``fn()`` over ``repeat`` runs (seconds)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _uncoil(scene: Scene) -> tuple[SlidingControlPoints, object, MotionLimits]:
+    solver = SlidingControlPoints.from_scene(scene)
+    lim = MotionLimits.from_scene(scene)
+    request = uncoil_sequence(path_length=solver.path_length, speed=lim.v_max, period=lim.period)
+    return solver, request, lim
+
+
+def rows() -> list[tuple[str, float, str]]:
+    out: list[tuple[str, float, str]] = []
+    demo = Scene.load(demo_scene_path())
+    solver, request, lim = _uncoil(demo)
+    traj = rscp(solver, request, limits=lim)
+    label = f"demo uncoil, {traj.n_samples} samples at T = {lim.period} s"
+    t = _best(lambda: rscp(solver, request, limits=lim))
+    out.append((f"R-SCP optimal, {label}", t * 1e3, "ms"))
+    t = _best(lambda: rscp(solver, request, limits=lim, method="paper"), 3)
+    out.append((f"R-SCP paper, {label}", t * 1e3, "ms"))
+    t = _best(lambda: SlidingControlPoints.from_scene(demo).windows(), 5)
+    out.append(("SCP windows of the demo (once per control-point set)", t * 1e3, "ms"))
+    v, a = finite_differences(traj.joints, lim.period)
+    out.append(("demo: max joint speed / v_max (finite differences)", v.max() / lim.v_max, ""))
+    fixable = sum(1 for i in traj.issues if i.fixable)
+    out.append(("demo: speed/acceleration violations left", fixable, ""))
+    steps = sum(1 for i in traj.issues if i.kind == "step")
+    out.append(("demo: samples where the body's step breaks a_max anyway", steps, ""))
+    scenes = [demo, *generated_scenes(8, seed=0)]
+    ratios, paper_ratios = [], []
+    for scene in scenes:
+        solver, request, lim = _uncoil(scene)
+        lower, _ = toppra_bounds(solver, lim)
+        ours = rscp(solver, request, limits=lim)
+        paper = rscp(solver, request, limits=lim, method="paper")
+        ratios.append(ours.duration / lower)
+        paper_ratios.append(paper.duration / lower)
+        out.append((f"{scene.name}: R-SCP duration / toppra lower bound", ratios[-1], ""))
+    out.append(("R-SCP / toppra, worst of these scenes", max(ratios), ""))
+    out.append(("paper method / toppra, worst of these scenes", max(paper_ratios), ""))
+    out.append(("paper method / toppra, median", float(np.median(paper_ratios)), ""))
+    return out
+
+
+def main() -> None:
+    print("## R-SCP (Algorithms 1 and 3)")
+    for name, value, unit in rows():
+        text = f"{value:.3g}" if isinstance(value, float) else str(value)
+        print(f"| {name} | {text}{' ' + unit if unit else ''} |")
+
+
+if __name__ == "__main__":
+    main()
