@@ -274,7 +274,7 @@ class SlidingControlPoints:
         joints = np.where(ok[:, None, None], res.joints, np.nan)
         theta = windows.theta[res.window]
         gamma = planning_angles_from_joints(res.joints)
-        angles = inverse_kinematics(res.joints, base_rotation=self._tail_frames(res))
+        angles = inverse_kinematics(res.joints, base_rotation=self.tail_frames(res.drum_rotation))
         violations = self._violations(h, inside, res, theta, gamma, angles, raw=raw)
         return SCPSolution(
             head_lengths=h,
@@ -291,7 +291,12 @@ class SlidingControlPoints:
             violations=violations,
         )
 
-    def _tail_frames(self, res: Answer) -> np.ndarray:
+    def tail_frames(self, drum_rotation: np.ndarray) -> np.ndarray:
+        """Tail frame T_1 (columns x, y, z) per sample, (T, 3, 3): turned with the drum.
+
+        ``drum_rotation`` (T,) as in :attr:`SCPSolution.drum_rotation`; NaN
+        (a feeder, or raw mode) keeps the starting frame.
+        """
         robot = self.robot or Robot(
             n_links=self.n_links,
             link_length=self.link_length,
@@ -299,9 +304,10 @@ class SlidingControlPoints:
             base=self.drum if self.drum else PointsBase(self.base_points),
         )
         frame0 = robot.initial_tail_frame(self.base_points)
-        if self.drum is None or np.isnan(res.drum_rotation).all():
-            return frame0
-        return self.drum.rotation_matrix(np.nan_to_num(res.drum_rotation)) @ frame0
+        rotation = np.asarray(drum_rotation, dtype=float)
+        if self.drum is None or np.isnan(rotation).all():
+            return np.broadcast_to(frame0, rotation.shape + (3, 3)).copy()
+        return self.drum.rotation_matrix(np.nan_to_num(rotation)) @ frame0
 
     # -- diagnostics ---------------------------------------------------------------------
 

@@ -30,7 +30,7 @@ from scdm._control_points import WORKING_RANGE_HALF_WIDTH
 from scdm._errors import Problem, ScdmError
 from scdm._kinematics import inverse_kinematics
 from scdm._planning_angle import planning_angles_from_joints
-from scdm._robot import DrumBase, PointsBase, Robot
+from scdm._robot import DrumBase
 from scdm._scp import Answer, validate_lengths
 from scdm._sliding_control_points import SlidingControlPoints
 
@@ -442,21 +442,6 @@ def step_cycles(steps: list[Step], head_lengths: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------- evaluation
 
 
-def tail_frames(solver: SlidingControlPoints, drum_rotation: np.ndarray) -> np.ndarray:
-    """Tail frame T_1 (columns x, y, z) per sample: the initial one turned with the drum."""
-    robot = solver.robot or Robot(
-        n_links=solver.n_links,
-        link_length=solver.link_length,
-        link_diameter=0.0,
-        base=solver.drum if solver.drum else PointsBase(solver.base_points),
-    )
-    frame0 = robot.initial_tail_frame(solver.base_points)
-    count = drum_rotation.shape[0]
-    if solver.drum is None or np.isnan(drum_rotation).all():
-        return np.broadcast_to(frame0, (count, 3, 3)).copy()
-    return solver.drum.rotation_matrix(np.nan_to_num(drum_rotation)) @ frame0
-
-
 def evaluate(
     solver: SlidingControlPoints,
     head_lengths: np.ndarray,
@@ -490,7 +475,7 @@ def evaluate(
         solver.follow(h)  # raises the solver's own, precise error
         raise AssertionError("unreachable: follow() accepted what batch() rejected")
     joints = res.joints
-    frames = tail_frames(solver, res.drum_rotation)
+    frames = solver.tail_frames(res.drum_rotation)
     angles = inverse_kinematics(joints, base_rotation=frames)
     gamma = planning_angles_from_joints(joints)
     steps = find_steps(solver, breakpoints(solver, float(h.min()), float(h.max())))
@@ -834,5 +819,4 @@ __all__ = [
     "finite_differences",
     "motion_excess",
     "plan_for_controller",
-    "tail_frames",
 ]
