@@ -8,7 +8,6 @@ import math
 import subprocess
 import sys
 import time
-import types
 
 import numpy as np
 import pytest
@@ -330,44 +329,34 @@ def test_connect_to_a_missing_port_is_an_error() -> None:
         SerialController(port="/dev/pts/does-not-exist").connect()
 
 
-def test_send_command_over_the_emulator(
-    emulator: DeviceEmulator, monkeypatch, demo_path, capsys
-) -> None:
+def test_send_command_over_the_emulator(scenes_dir, demo_path, capsys) -> None:
+    """`scdm send` plans with R-SCP and plays the first 300 mm on the emulated device."""
     from scdm import _cli_send
 
-    planned = wave(samples=60, links=4)
-    calls = []
-
-    def plan_for_controller(scene, *, start, stop):
-        calls.append((scene.robot.n_links, start, stop))
-        return planned
-
-    monkeypatch.setitem(
-        sys.modules,
-        "scdm._trajectory",
-        types.SimpleNamespace(plan_for_controller=plan_for_controller),
-    )
+    scene_path = scenes_dir / "external_maintenance.json"
     parser = argparse.ArgumentParser()
     _cli_send.add_send_parser(parser.add_subparsers())
-    args = parser.parse_args(
-        [
-            "send",
-            str(demo_path),
-            "--controller",
-            "serial",
-            "--port",
-            emulator.port,
-            "--to",
-            "300",
-            "--json",
-        ]
-    )
-    assert args.func(args) == 0
+    with DeviceEmulator(n_links=12, watchdog_timeout=0.5) as emulator:
+        args = parser.parse_args(
+            [
+                "send",
+                str(scene_path),
+                "--controller",
+                "serial",
+                "--port",
+                emulator.port,
+                "--to",
+                "300",
+                "--json",
+            ]
+        )
+        assert args.func(args) == 0
     report = json.loads(capsys.readouterr().out)
-    assert calls == [(12, 0.0, 300.0)]
     assert report["ok"] and report["state"] == "finished"
-    assert report["targets"] == {"total": 60, "acked": 60, "not_delivered": [], "not_sent": 0}
-    assert report["frames"]["sent"] >= 60 and report["frames"]["retried"] == 0
+    total = report["targets"]["total"]
+    assert total > 100  # 300 mm at v_max = 50 mm/s and T = 20 ms, plus ramps
+    assert report["targets"] == {"total": total, "acked": total, "not_delivered": [], "not_sent": 0}
+    assert report["frames"]["sent"] >= total and report["frames"]["retried"] == 0
     assert report["tracking_mm"]["max"] >= 0.0
     args = parser.parse_args(["send", str(demo_path), "--controller", "serial"])
     assert args.func(args) == 2
