@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from benchmarks.bench_scp import best_time
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm._rscp import rscp
 from scdm._sequences import uncoil_sequence
 from scdm._table1 import generated_scenes, toppra_bounds
 from scdm._trajectory import MotionLimits, finite_differences
-
-
-def _best(fn, repeat: int = 7) -> float:
-    """Best wall time of ``fn()`` over ``repeat`` runs (seconds)."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _uncoil(scene: Scene) -> tuple[SlidingControlPoints, object, MotionLimits]:
@@ -36,11 +25,11 @@ def rows() -> list[tuple[str, float, str]]:
     solver, request, lim = _uncoil(demo)
     traj = rscp(solver, request, limits=lim)
     label = f"demo uncoil, {traj.n_samples} samples at T = {lim.period} s"
-    t = _best(lambda: rscp(solver, request, limits=lim))
+    t = best_time(lambda: rscp(solver, request, limits=lim), 7)
     out.append((f"R-SCP optimal, {label}", t * 1e3, "ms"))
-    t = _best(lambda: rscp(solver, request, limits=lim, method="paper"), 3)
+    t = best_time(lambda: rscp(solver, request, limits=lim, method="paper"), 3)
     out.append((f"R-SCP paper, {label}", t * 1e3, "ms"))
-    t = _best(lambda: SlidingControlPoints.from_scene(demo).windows(), 5)
+    t = best_time(lambda: SlidingControlPoints.from_scene(demo).windows(), 5)
     out.append(("SCP windows of the demo (once per control-point set)", t * 1e3, "ms"))
     v, a = finite_differences(traj.joints, lim.period)
     out.append(("demo: max joint speed / v_max (finite differences)", v.max() / lim.v_max, ""))

@@ -9,7 +9,7 @@ import numpy as np
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 
 
-def _best(fn, repeat: int = 5) -> float:
+def best_time(fn, repeat: int = 5) -> float:
     """Best wall time of ``fn()`` over ``repeat`` runs (seconds)."""
     best = float("inf")
     for _ in range(repeat):
@@ -48,26 +48,26 @@ def rows() -> list[tuple[str, float, str]]:
         label = "demo (12 links, drum)" + (" raw" if raw else "")
         scp.follow(heads[:10], raw=raw)
         one = heads[:2000]
-        t = _best(lambda one=one, raw=raw: [scp.follow(float(h), raw=raw) for h in one], 3)
+        t = best_time(lambda one=one, raw=raw: [scp.follow(float(h), raw=raw) for h in one], 3)
         out.append((f"{label}: one head length at a time", t / len(one) * 1e6, "us/length"))
-        t = _best(lambda raw=raw: scp.follow(heads, raw=raw))
+        t = best_time(lambda raw=raw: scp.follow(heads, raw=raw))
         out.append((f"{label}: batch of 10,000", t / len(heads) * 1e6, "us/length"))
-        t = _best(lambda raw=raw: SlidingControlPoints.from_scene(scene).windows(raw=raw), 20)
+        t = best_time(lambda raw=raw: SlidingControlPoints.from_scene(scene).windows(raw=raw), 20)
         out.append((f"{label}: windows ({scp.n_windows} units)", t * 1e3, "ms"))
     for n_links, n_points in ((12, 1000), (100, 1000), (100, 500), (50, 1000)):
         base, path, link = long_feeder_problem(n_links, n_points)
-        t = _best(lambda b=base, p=path, k=link: SlidingControlPoints(b, p, k).windows(), 3)
+        t = best_time(lambda b=base, p=path, k=link: SlidingControlPoints(b, p, k).windows(), 3)
         out.append((f"{n_links} links, {n_points} control points: windows", t * 1e3, "ms"))
         if (n_links, n_points) == (100, 1000):
             big = SlidingControlPoints(base, path, link)
             hb = rng.uniform(0, big.path_length, 10_000)
             big.follow(hb[:10])
-            t = _best(lambda big=big, hb=hb: big.follow(hb))
+            t = best_time(lambda big=big, hb=hb: big.follow(hb))
             out.append(
                 (f"{n_links} links, {n_points} points: batch of 10,000", t / 1e4 * 1e6, "us/length")
             )
             one = hb[:500]
-            t = _best(lambda big=big, one=one: [big.follow(float(h)) for h in one], 3)
+            t = best_time(lambda big=big, one=one: [big.follow(float(h)) for h in one], 3)
             out.append(
                 (
                     f"{n_links} links, {n_points} points: one at a time",
