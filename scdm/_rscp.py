@@ -514,14 +514,19 @@ def _sample(s: np.ndarray, x: np.ndarray, period: float) -> np.ndarray:
     """
     ds = np.diff(s)
     v = np.sqrt(x)
-    dt = 2.0 * ds / (v[:-1] + v[1:])
+    both = v[:-1] + v[1:]
+    # A segment with no speed at either end is a step of the body (its speed cap is
+    # zero): it is crossed in one control period, as the step issues report.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = np.where(both > 0.0, 2.0 * ds / both, period)
     t = np.concatenate([[0.0], np.cumsum(dt)])
     total = t[-1]
     count = max(1, math.ceil(total / period - 1e-9))
     tau = np.arange(1, count) * (total / count)
     g = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, s.size - 2)
     local = tau - t[g]
-    u = (x[g + 1] - x[g]) / (2.0 * ds[g])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.nan_to_num((x[g + 1] - x[g]) / (2.0 * ds[g]))
     pos = np.clip(s[g] + v[g] * local + 0.5 * u * local * local, s[g], s[g + 1])
     return np.concatenate([[0.0], pos, [s[-1]]])
 

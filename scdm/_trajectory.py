@@ -627,9 +627,13 @@ class _Checks:
                 continue
             size = np.degrees(st.gamma_size) if gamma else st.size
             floor = size / self.limits.period ** (1 if interval else 2)
+            # An excess in a cycle where the joint's own position steps is the step's doing
+            # (the cycle has to carry the step); joints that do not step stay fixable.
+            moves = size > 1e-9 * max(1.0, float(np.max(size)))
+            del floor
             for r in [k] if interval else [k, k + 1]:
                 last = r + 1 if interval else r
-                for j in np.flatnonzero(over[r] & (floor >= limit)):
+                for j in np.flatnonzero(over[r] & moves):
                     over[r, j] = False
                     self.status[r : last + 1] |= STATUS_BITS["step"]
                     where = (
