@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from benchmarks.bench_scp import wandering_feeder
 from scdm import Scene, demo_scene_path
 
 UPDATES = 200
@@ -29,19 +30,9 @@ def long_scene(
     control lines 60..100 mm long. A few spheres sit beside the path.
     """
     rng = np.random.default_rng(seed)
-    base = np.column_stack(
-        [np.arange(-n_links, 1) * link, np.zeros(n_links + 1), np.full(n_links + 1, 500.0)]
+    base, path = wandering_feeder(
+        n_links, n_points, link=link, max_turn_deg=6.0, height=500.0, rng=rng
     )
-    d = np.array([1.0, 0.0, 0.0])
-    points = [base[-1]]
-    for _ in range(n_points - 1):
-        v = rng.normal(size=3)
-        v -= v @ d * d
-        v /= np.linalg.norm(v)
-        angle = rng.uniform(0.0, np.radians(6.0))
-        d = np.cos(angle) * d + np.sin(angle) * v
-        points.append(points[-1] + d * link * rng.uniform(0.6, 1.0))
-    path = np.array(points)
     picks = path[rng.choice(np.arange(20, n_points), size=12, replace=False)]
     offsets = rng.normal(size=(12, 3))
     offsets /= np.linalg.norm(offsets, axis=1, keepdims=True)

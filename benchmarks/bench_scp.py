@@ -19,12 +19,22 @@ def best_time(fn, repeat: int = 5) -> float:
     return best
 
 
-def long_feeder_problem(n_links: int = 100, n_points: int = 1000, seed: int = 0):
-    """A straight feeder with ``n_links`` links and a wandering path of ``n_points`` points."""
-    rng = np.random.default_rng(seed)
-    link = 100.0
+def wandering_feeder(
+    n_links: int,
+    n_points: int,
+    *,
+    link: float,
+    max_turn_deg: float,
+    height: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A straight feeder along X at ``height`` and a path turning <= ``max_turn_deg`` per point.
+
+    Returns the feeder's N + 1 points (ending at x = 0) and the path; control
+    lines are 0.6..1 link long.
+    """
     base = np.column_stack(
-        [np.arange(-n_links, 1) * link, np.zeros(n_links + 1), np.zeros(n_links + 1)]
+        [np.arange(-n_links, 1) * link, np.zeros(n_links + 1), np.full(n_links + 1, height)]
     )
     d = np.array([1.0, 0.0, 0.0])
     pts = [base[-1]]
@@ -32,10 +42,24 @@ def long_feeder_problem(n_links: int = 100, n_points: int = 1000, seed: int = 0)
         v = rng.normal(size=3)
         v -= v @ d * d
         v /= np.linalg.norm(v)
-        a = rng.uniform(0, np.radians(12))
+        a = rng.uniform(0, np.radians(max_turn_deg))
         d = np.cos(a) * d + np.sin(a) * v
         pts.append(pts[-1] + d * link * rng.uniform(0.6, 1.0))
-    return base, np.array(pts), link
+    return base, np.array(pts)
+
+
+def long_feeder_problem(n_links: int = 100, n_points: int = 1000, seed: int = 0):
+    """A straight feeder with ``n_links`` links and a wandering path of ``n_points`` points."""
+    link = 100.0
+    base, path = wandering_feeder(
+        n_links,
+        n_points,
+        link=link,
+        max_turn_deg=12.0,
+        height=0.0,
+        rng=np.random.default_rng(seed),
+    )
+    return base, path, link
 
 
 def rows() -> list[tuple[str, float, str]]:

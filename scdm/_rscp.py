@@ -572,6 +572,28 @@ def _has_gamma_limits(lim: MotionLimits) -> bool:
     return bool(lim.planning_rate_max or lim.planning_accel_max)
 
 
+def _overshoot_spans(
+    model: PathModel,
+    heads: np.ndarray,
+    over_v: np.ndarray,
+    over_a: np.ndarray,
+    *,
+    margin: int,
+) -> list[tuple[float, float, float]]:
+    """(lo, hi, ratio) head distances around each overshooting sample, ``margin`` samples wide.
+
+    A speed excess spans samples k and k + 1, an acceleration excess sample k.
+    """
+    s = np.abs(heads - model.start)
+    last = heads.size - 1
+    items = [(k, k + 1, r) for k, r in zip(*_over(over_v), strict=True)]
+    items += [(k, k, r) for k, r in zip(*_over(over_a), strict=True)]
+    return [
+        (s[max(lo_k - margin, 0)], s[min(hi_k + margin, last)], ratio)
+        for lo_k, hi_k, ratio in items
+    ]
+
+
 def _tighten(
     model: PathModel,
     heads: np.ndarray,
@@ -581,13 +603,7 @@ def _tighten(
     alpha: np.ndarray,
 ) -> None:
     """Lower the profile around every overshooting sample (in place)."""
-    s = np.abs(heads - model.start)
-    k_last = heads.size - 1
-    items = [(k, k + 1, r) for k, r in zip(*_over(over_v), strict=True)]
-    items += [(k, k, r) for k, r in zip(*_over(over_a), strict=True)]
-    for lo_k, hi_k, ratio in items:
-        lo = s[max(lo_k - 2, 0)]
-        hi = s[min(hi_k + 2, k_last)]
+    for lo, hi, ratio in _overshoot_spans(model, heads, over_v, over_a, margin=2):
         f = REPAIR_SHRINK / ratio
         nodes = slice(np.searchsorted(model.s, lo, "left"), np.searchsorted(model.s, hi, "right"))
         cap[nodes] *= f * f
@@ -857,12 +873,7 @@ def _lower_caps(
     local_cap: np.ndarray,
 ) -> None:
     """Lower the local limit of dq/dt where the exact check failed (the limits {C_i})."""
-    s = np.abs(heads - model.start)
-    last = heads.size - 1
-    items = [(k, k + 1, r) for k, r in zip(*_over(over_v), strict=True)]
-    items += [(k, k, r) for k, r in zip(*_over(over_a), strict=True)]
-    for lo_k, hi_k, ratio in items:
-        lo, hi = s[max(lo_k - 1, 0)], s[min(hi_k + 1, last)]
+    for lo, hi, ratio in _overshoot_spans(model, heads, over_v, over_a, margin=1):
         nodes = slice(np.searchsorted(model.s, lo, "left"), np.searchsorted(model.s, hi, "right"))
         local_cap[nodes] = np.maximum(local_cap[nodes] * (REPAIR_SHRINK / ratio), MIN_LOCAL_CAP)
 
