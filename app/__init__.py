@@ -9,7 +9,7 @@ drive a simulated or serial controller. All planning is done by
 
 from __future__ import annotations
 
-from app._app import App, load_scene
-from app._main import main
+from ._app import App, load_scene
+from ._main import main
 
 __all__ = ["App", "load_scene", "main"]

@@ -19,22 +19,23 @@ import threading
 import time
 import traceback
 from collections.abc import Iterator
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import viser
 
-from app._compute import Analysis, Frame, Planner
-from app._device import DevicePanel
-from app._motion import Motion, MotionPlanner, rscp_available
-from app._panels import Panels
-from app._player import Player
-from app._scene_view import MM, SceneView
-from app._state import PathEditor, Snapshot
-from app._worker import LatestWorker
 from scdm import DrumBase, ScdmError, Scene
 
-ExportFormat = Literal["csv", "json"]
+from ._compute import Analysis, Frame, Planner
+from ._device import DevicePanel
+from ._interfaces import ExportFormat
+from ._motion import Motion, MotionPlanner
+from ._panels import Panels
+from ._player import Direction, LoopMode, Player
+from ._scene_view import MM, SceneView
+from ._state import PathEditor, Snapshot
+from ._worker import LatestWorker
+
 LATENCY_WINDOW = 200
 """Frames kept for the latency statistics."""
 
@@ -67,8 +68,14 @@ class App:
         self.view = SceneView(server, on_point_click=self.select)
         self.view.build(scene)
         self.gizmo = self.view.add_gizmo(self.handle_gizmo)
-        self.panels = Panels(server, self)
-        self.device = DevicePanel(server, self)
+        self.panels = Panels(server, state=self, actions=self)
+        self.device = DevicePanel(
+            server,
+            host=self,
+            tab=self.panels.device_tab,
+            notify=self.panels.notify,
+            guarded=self.panels.guarded,
+        )
         self.player = Player(
             get_motion=self.motion,
             get_head=lambda: self.editor.head,
@@ -101,12 +108,27 @@ class App:
 
     def rscp_state(self) -> str:
         """Where R-SCP planning of the current path stands, in words."""
-        if not rscp_available():
-            return "R-SCP not installed: the head slides at v_max"
         rscp = self.rscp
         if rscp is None or rscp[0] != self.editor.version:
             return "R-SCP planning ..."
         return "R-SCP planned" if rscp[1] is not None else f"R-SCP failed: {rscp[2]}"
+
+    @property
+    def head(self) -> float:
+        """The head sliding length being edited (mm)."""
+        return self.editor.head
+
+    @property
+    def can_undo(self) -> bool:
+        return self.editor.can_undo
+
+    @property
+    def can_redo(self) -> bool:
+        return self.editor.can_redo
+
+    @property
+    def playing(self) -> bool:
+        return self.player.playing
 
     def edited_scene(self) -> Scene:
         """The scene with the edited path (raises SceneError for an unusable path)."""
@@ -143,6 +165,33 @@ class App:
     def _play_head(self, head: float) -> None:
         """The player's head moves go through the same request as the slider's."""
         self.set_head(head)
+
+    def show_labels(self, visible: bool) -> None:
+        """Show or hide the control-point labels."""
+        self.view.labels_visible = visible
+        self.redraw()
+
+    def show_region(self, visible: bool) -> None:
+        """Show or hide the safety region."""
+        self.view.region_visible = visible
+        self.redraw()
+
+    def set_playback(self, *, speed: float, direction: Direction, loop: LoopMode) -> None:
+        """Playback speed (times real time), direction and loop mode."""
+        self.player.speed = speed
+        self.player.direction = direction
+        self.player.loop = loop
+
+    def play(self) -> None:
+        self.player.play()
+
+    def pause(self) -> None:
+        self.player.pause()
+
+    def show_actual(self, joints: np.ndarray | None) -> None:
+        """Draw the measured robot (None hides it), in one atomic update."""
+        with self.server.atomic():
+            self.view.show_actual(joints)
 
     def select(self, index: int) -> None:
         """Select control point ``index`` (path[0] cannot be selected: it is fixed)."""
@@ -257,7 +306,7 @@ class App:
         otherwise it is planned now (or, without R-SCP, the constant-speed
         motion at the control period).
         """
-        from app._motion import export_motion, plan_motion
+        from ._motion import export_motion, plan_motion
 
         motion = self.motion()
         if motion is None or motion.source != "R-SCP":
@@ -343,11 +392,7 @@ class App:
         self._analysis_job = None
         with self.server.atomic():
             self.panels.show_analysis(analysis, self.motion())
-        if (
-            analysis.motion is not None
-            and rscp_available()
-            and self._rscp_asked != analysis.version
-        ):
+        if analysis.motion is not None and self._rscp_asked != analysis.version:
             self._rscp_asked = analysis.version
             with contextlib.suppress(ScdmError):  # the analysis shows why the path is unusable
                 self.motion_planner.request(analysis.version, self.edited_scene())

@@ -23,16 +23,19 @@ from typing import Any
 
 import numpy as np
 
-from app._motion import Motion
-from scdm import ScdmError, Scene, SlidingControlPoints, control_angles
-from scdm._control_points import WORKING_RANGE_HALF_WIDTH
+from scdm import (
+    ControlRegion,
+    Problem,
+    ScdmError,
+    Scene,
+    SlidingControlPoints,
+    check_body,
+    check_region,
+)
+from scdm.model import control_angles
+from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 
-try:  # the safety module is built in parallel; draw a plain tube until it is there
-    from scdm._safety import ControlRegion, check_body, check_region
-except ImportError:  # pragma: no cover - exercised only without scdm._safety
-    ControlRegion = None  # type: ignore[assignment,misc]
-    check_body = None  # type: ignore[assignment]
-    check_region = None  # type: ignore[assignment]
+from ._motion import Motion
 
 FINE, NEAR, OVER, COLLIDING, WOUND = 0, 1, 2, 3, 4
 STATUS_NAMES = {FINE: "fine", NEAR: "near a limit", OVER: "over a limit", COLLIDING: "colliding"}
@@ -238,6 +241,7 @@ class Planner:
         self._good: SlidingControlPoints | None = None
         self._body_nearest = np.zeros(scene.robot.n_links, dtype=int)
         self._scp_error: str | None = None
+        self._scp_error_point: int | None = None
         self._path: np.ndarray | None = None
         self._region: Any = None
         self._chunks: dict[bytes, RegionChunk] = {}
@@ -269,9 +273,10 @@ class Planner:
                 scp = SlidingControlPoints.from_scene(self.scene.with_path(path))
             scp.windows()
             self._scp = self._good = scp
-            self._scp_error = None
+            self._scp_error, self._scp_error_point = None, None
         except ScdmError as exc:
             self._scp, self._scp_error = None, "; ".join(str(p) for p in exc.problems)
+            self._scp_error_point = _problem_point(exc.problems)
         self._path = path
         return self._scp
 
@@ -280,7 +285,8 @@ class Planner:
         t0 = time.perf_counter()
         scp = self.solver(path)
         if scp is None:
-            return self._invalid_frame(path, head, version, t0, self._scp_error or "unusable path")
+            problem = self._scp_error or "unusable path"
+            return self._invalid_frame(path, head, version, t0, problem, self._scp_error_point)
         h = float(min(max(head, 0.0), scp.path_length))
         sol = scp.solve(h)
         scp_ms = (time.perf_counter() - t0) * 1e3
@@ -344,10 +350,15 @@ class Planner:
         )
 
     def _invalid_frame(
-        self, path: np.ndarray, head: float, version: int, t0: float, problem: str
+        self,
+        path: np.ndarray,
+        head: float,
+        version: int,
+        t0: float,
+        problem: str,
+        point: int | None,
     ) -> Frame:
         k = len(path)
-        point = _point_from_problem(problem)
         status = np.full(k, FINE)
         if point is not None and 0 <= point < k:
             status[point] = OVER
@@ -418,10 +429,6 @@ class Planner:
         points = scp.control_points
         key = points.tobytes()
         none = np.zeros(len(self.obstacles), bool)
-        if ControlRegion is None:
-            return _RegionState(
-                key, (tube_chunk(points, self.robot.link_diameter),), frozenset(), none
-            )
         region = self._updated_region(points)
         chunks = self._region_chunks(region, points)
         contacts = self._region_contacts(region, points)
@@ -602,17 +609,13 @@ def _blocking_problem(sol: Any) -> tuple[str | None, int | None]:
         return (str(v) if v else "no configuration"), (v.index if v and v.index >= 0 else None)
     for v in sol.violations:
         if v.kind == "control_angle" and significant(v):
-            return str(v), v.index if v.where.startswith("path control point") else None
+            return str(v), v.control_point
     return None, None
 
 
-def _point_from_problem(problem: str) -> int | None:
-    """The path index named in a scene problem such as ``path[5]: repeats ...``."""
-    if problem.startswith("path["):
-        head = problem[5:].split("]", 1)[0]
-        if head.isdigit():
-            return int(head)
-    return None
+def _problem_point(problems: list[Problem]) -> int | None:
+    """The path control point the first located problem names (e.g. ``path[5]: repeats ...``)."""
+    return next((p.control_point for p in problems if p.control_point is not None), None)
 
 
 def _chunk_mesh(region: Any, start: int, stop: int, key: bytes) -> RegionChunk:
@@ -621,20 +624,6 @@ def _chunk_mesh(region: Any, start: int, stop: int, key: bytes) -> RegionChunk:
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
     faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])
     return RegionChunk(key, vertices, faces)
-
-
-def tube_chunk(points: np.ndarray, diameter: float) -> RegionChunk:
-    """A plain tube along the control polyline (shown when no safety module is installed)."""
-    import trimesh
-
-    parts = []
-    for a, b in zip(points[:-1], points[1:], strict=True):
-        if np.linalg.norm(b - a) > 1e-9:
-            parts.append(
-                trimesh.creation.cylinder(radius=diameter / 2, segment=[a, b], sections=12)
-            )
-    mesh = trimesh.util.concatenate(parts)
-    return RegionChunk(points.tobytes(), np.asarray(mesh.vertices), np.asarray(mesh.faces))
 
 
 def group_problems(
@@ -681,8 +670,8 @@ _JOINT_KINDS = ("planning_angle", "joint_angle")
 def _violation_point(
     v: Any, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
 ) -> int | None:
-    if v.where.startswith("path control point"):
-        return int(v.index)
+    if v.control_point is not None:
+        return v.control_point
     if v.kind in ("planning_angle", "joint_angle") and v.head_length in row:
         point = joints[row[v.head_length], min(max(v.index, 0), n_links)]
         if np.isfinite(point).all():

@@ -1,8 +1,8 @@
 """The controller panel: off, simulated or serial; connect, send the motion, e-stop, telemetry.
 
-The controllers are scdm's (:mod:`scdm._sim_controller`,
-:mod:`scdm._serial_controller`); the motion they are sent is planned by
-``scdm._trajectory.plan_for_controller`` (the R-SCP trajectory at the control
+The controllers are scdm's (:mod:`scdm.hardware.sim`,
+:mod:`scdm.hardware.serial`); the motion they are sent is planned by
+``scdm.hardware.plan_for_controller`` (the R-SCP trajectory at the control
 period, checked against every cable and drum limit when it is loaded). A
 poll thread reads the status and the latest telemetry ten times a second and
 draws the actual robot (forward kinematics of the measured cable lengths)
@@ -11,29 +11,22 @@ beside the planned one.
 
 from __future__ import annotations
 
-import importlib
+import contextlib
 import threading
-from typing import TYPE_CHECKING, Any, Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import numpy as np
 import viser
 
-from scdm import ScdmError
+from scdm import ScdmError, Scene, plan
+from scdm.hardware import Controller, SerialController, SimController, plan_for_controller
 
-if TYPE_CHECKING:
-    from app._app import App
+from ._interfaces import Callback, DeviceHost, Notify
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
 """Seconds between status and telemetry reads."""
-
-
-def _optional(module: str, name: str) -> Any | None:
-    """``module.name`` when that part of scdm is installed, else None."""
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
-        return None
 
 
 class DevicePanel:
@@ -41,18 +34,31 @@ class DevicePanel:
 
     Args:
         server: the viser server.
-        app: the app (for the edited scene, the head length and the view).
+        host: the app, as far as the panel needs it (edited scene, head, view).
+        tab: the GUI container the panel is built in.
+        notify: shows a notification.
+        guarded: wraps a GUI callback so that it never raises.
     """
 
-    def __init__(self, server: viser.ViserServer, app: App) -> None:
-        self.app = app
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        host: DeviceHost,
+        tab: contextlib.AbstractContextManager[Any],
+        notify: Notify,
+        guarded: Callable[[Callback], Callback],
+    ) -> None:
+        self.host = host
+        self.notify = notify
+        self.guarded = guarded
         self.gui = server.gui
-        self._controller: Any = None
+        self._controller: Controller | None = None
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._last_text = ""
-        self._timing: tuple[Any, Any] | None = None  # (t, head lengths) of the run
-        with app.panels.device_tab:
+        self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
+        with tab:
             self._build()
         self._thread = threading.Thread(target=self._poll, name="scdm-app-device", daemon=True)
         self._thread.start()
@@ -79,14 +85,14 @@ class DevicePanel:
             hint="During a run, move the head slider to the sample the device is at",
         )
         self.info = gui.add_markdown("Controller off.")
-        panels = self.app.panels
-        self.mode.on_update(panels.guarded(self._mode_changed))
-        self.connect.on_click(panels.guarded(self._toggle_connect))
-        self.send.on_click(panels.guarded(self._send))
-        self.stop.on_click(panels.guarded(lambda _: self._call("stop")))
-        self.estop.on_click(panels.guarded(self._estop))
-        self.reset.on_click(panels.guarded(lambda _: self._call("reset")))
-        self.show_actual.on_update(panels.guarded(lambda _: self._draw_actual(None)))
+        guarded = self.guarded
+        self.mode.on_update(guarded(self._mode_changed))
+        self.connect.on_click(guarded(self._toggle_connect))
+        self.send.on_click(guarded(self._send))
+        self.stop.on_click(guarded(lambda _: self._call("stop")))
+        self.estop.on_click(guarded(self._estop))
+        self.reset.on_click(guarded(lambda _: self._call("reset")))
+        self.show_actual.on_update(guarded(lambda _: self._draw_actual(None)))
 
     # -- callbacks ---------------------------------------------------------------------------
 
@@ -98,16 +104,10 @@ class DevicePanel:
             connected = self._controller is not None
         self.connect.disabled = self.mode.value == "off" and not connected
 
-    def _make_controller(self) -> Any:
+    def _make_controller(self) -> Controller:
         if self.mode.value == "serial":
-            cls = _optional("scdm._serial_controller", "SerialController")
-            if cls is None:
-                raise RuntimeError("the serial controller (scdm._serial_controller) is missing")
-            return cls(port=str(self.port.value), baudrate=int(self.baud.value))
-        cls = _optional("scdm._sim_controller", "SimController")
-        if cls is None:
-            raise RuntimeError("the simulated controller (scdm._sim_controller) is missing")
-        return cls(realtime=True)
+            return SerialController(port=str(self.port.value), baudrate=int(self.baud.value))
+        return SimController(realtime=True)
 
     def _toggle_connect(self, _: Any) -> None:
         with self._lock:
@@ -121,7 +121,7 @@ class DevicePanel:
         try:
             controller.connect()
         except ScdmError as exc:
-            self.app.panels.notify("Cannot connect", _problems(exc), error=True)
+            self.notify("Cannot connect", _problems(exc), error=True)
             return
         with self._lock:
             self._controller = controller
@@ -134,7 +134,7 @@ class DevicePanel:
         if controller is not None:
             controller.close()
         self._buttons(connected=False)
-        self.app.view.show_actual(None)
+        self.host.show_actual(None)
         self.info.content = "Disconnected."
 
     def _buttons(self, *, connected: bool) -> None:
@@ -146,43 +146,31 @@ class DevicePanel:
         self.reset.disabled = not connected
 
     def _send(self, _: Any) -> None:
-        plan = _optional("scdm._trajectory", "plan_for_controller")
-        if plan is None:
-            self.app.panels.notify(
-                "Cannot send",
-                "Planning for controllers needs scdm._trajectory.plan_for_controller "
-                "(the R-SCP trajectory), which is not installed.",
-                error=True,
-            )
-            return
         with self._lock:
             controller = self._controller
         if controller is None:
             return
-        scene = self.app.edited_scene()
-        stop = None if self.range.value == "whole path" else float(self.app.editor.head)
+        scene = self.host.edited_scene()
+        stop = None if self.range.value == "whole path" else float(self.host.head)
         try:
-            trajectory = plan(scene, start=0.0, stop=stop)
+            trajectory = plan_for_controller(scene, start=0.0, stop=stop)
             controller.load(trajectory)
             self._timing = self._run_timing(scene, stop)
             controller.start()
         except ScdmError as exc:
-            self.app.panels.notify("Trajectory refused", _problems(exc), error=True)
+            self.notify("Trajectory refused", _problems(exc), error=True)
 
-    def _run_timing(self, scene: Any, stop: float | None) -> tuple[Any, Any] | None:
+    def _run_timing(self, scene: Scene, stop: float | None) -> tuple[np.ndarray, np.ndarray]:
         """Sample times and head lengths of the run's R-SCP plan (to follow it on screen)."""
-        rscp = _optional("scdm._rscp", "plan")
-        if rscp is None:
-            return None
-        run = rscp(scene, start=0.0, stop=stop)
+        run = plan(scene, start=0.0, stop=stop)
         return run.t, run.head_lengths
 
     def _estop(self, _: Any) -> None:
         with self._lock:
             controller = self._controller
-        self.app.player.pause()
+        self.host.pause()
         if controller is None:
-            self.app.panels.notify("E-stop", "No controller is connected.")
+            self.notify("E-stop", "No controller is connected.")
             return
         controller.emergency_stop("emergency stop pressed in the app")
 
@@ -194,7 +182,7 @@ class DevicePanel:
         try:
             getattr(controller, action)()
         except ScdmError as exc:
-            self.app.panels.notify(f"Cannot {action}", _problems(exc), error=True)
+            self.notify(f"Cannot {action}", _problems(exc), error=True)
 
     # -- polling -----------------------------------------------------------------------------
 
@@ -209,7 +197,7 @@ class DevicePanel:
             except Exception as exc:
                 self.info.content = f"Telemetry error: {type(exc).__name__}: {exc}"
 
-    def _show(self, controller: Any) -> None:
+    def _show(self, controller: Controller) -> None:
         status = controller.status()
         telemetry = controller.telemetry()
         lines = [f"**State:** {status.state}" + (f" ({status.reason})" if status.reason else "")]
@@ -233,17 +221,16 @@ class DevicePanel:
         timing = self._timing
         running = status.state in ("running", "paused")
         if self.follow.value and running and timing is not None and telemetry is not None:
-            self.app.set_head(float(np.interp(telemetry.time, timing[0], timing[1])))
+            self.host.set_head(float(np.interp(telemetry.time, timing[0], timing[1])))
 
-    def _draw_actual(self, joints: Any) -> None:
+    def _draw_actual(self, joints: np.ndarray | None) -> None:
         if joints is None:
             with self._lock:
                 controller = self._controller
             telemetry = controller.telemetry() if controller is not None else None
             joints = None if telemetry is None else telemetry.joints
         shown = joints if self.show_actual.value else None
-        with self.app.server.atomic():
-            self.app.view.show_actual(shown)
+        self.host.show_actual(shown)
 
     def close(self) -> None:
         """Stop polling and close the controller."""

@@ -28,8 +28,9 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
     or the port cannot be opened.
     """
     args = build_parser().parse_args(argv)
-    from app._app import App, load_scene
     from scdm import ScdmError
+
+    from ._app import App, load_scene
 
     try:
         scene = load_scene(args.scene)

@@ -1,7 +1,7 @@
 """The planned motion over time, from scdm's R-SCP planner when it is installed.
 
 The app plays, plots and exports one :class:`Motion`: head sliding lengths
-against time with the joint points. With :mod:`scdm._rscp` present it is the
+against time with the joint points. With :mod:`scdm.motion.optimal` present it is the
 time-scaled R-SCP trajectory (Algorithm 1 with motion smoothing), planned by
 :class:`MotionPlanner` on its own thread because one plan can take seconds
 on a long path and cannot be interrupted. Until it is ready (or without
@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from scdm import ScdmError, Scene, SlidingControlPoints
+from scdm import MotionLimits, ScdmError, Scene, SlidingControlPoints, plan
 
 MotionSource = Literal["R-SCP", "constant head speed"]
 
@@ -40,7 +40,7 @@ class Motion:
         joints: (T, N + 1, 3) joint points (mm), tail first.
         planning_angles: (T, N - 1) planning angles (rad).
         source: how the timing was planned.
-        trajectory: scdm's :class:`~scdm._trajectory.Trajectory` (R-SCP), or None.
+        trajectory: scdm's :class:`~scdm.motion.trajectory.Trajectory` (R-SCP), or None.
     """
 
     t: np.ndarray
@@ -79,28 +79,13 @@ class Motion:
         return np.vstack([v, v[-1:]])
 
 
-def rscp_available() -> bool:
-    """True when scdm can time-scale the motion (R-SCP)."""
-    try:
-        from scdm._rscp import plan  # noqa: F401
-        from scdm._trajectory import MotionLimits  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def plan_motion(scene: Scene) -> Motion:
-    """The R-SCP motion over the scene's whole path (the constant-speed one without R-SCP).
+    """The R-SCP motion over the scene's whole path.
 
     Raises:
         scdm.ScdmError: the path cannot be planned (the message says where).
     """
     solver = SlidingControlPoints.from_scene(scene)
-    if not rscp_available():
-        return uniform_motion(scene, solver)
-    from scdm._rscp import plan
-    from scdm._trajectory import MotionLimits
-
     traj = plan(solver, limits=MotionLimits.from_scene(scene))
     return Motion(
         t=np.asarray(traj.t, dtype=float),

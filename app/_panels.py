@@ -15,13 +15,15 @@ import contextlib
 import math
 import threading
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 import viser.uplot
 
-from app._compute import (
+from scdm import Scene
+
+from ._compute import (
     COLLIDING,
     FINE,
     NEAR,
@@ -32,13 +34,11 @@ from app._compute import (
     PointProblem,
     plot_series,
 )
-from app._motion import Motion
-from app._scene_view import MM, STATUS_COLORS
-from app._state import Snapshot
-from scdm import Scene
-
-if TYPE_CHECKING:
-    from app._app import App
+from ._interfaces import ExportFormat, PanelActions, StateView
+from ._motion import Motion
+from ._player import Direction, LoopMode
+from ._scene_view import MM, STATUS_COLORS
+from ._state import Snapshot
 
 KIND_WORDS = {
     "control_angle": "control angle",
@@ -62,12 +62,16 @@ class Panels:
 
     Args:
         server: the viser server.
-        app: the app whose requests the callbacks make.
+        state: what the panels show (read only).
+        actions: the requests their callbacks make.
     """
 
-    def __init__(self, server: viser.ViserServer, app: App) -> None:
+    def __init__(
+        self, server: viser.ViserServer, *, state: StateView, actions: PanelActions
+    ) -> None:
         self.server = server
-        self.app = app
+        self.state = state
+        self.actions = actions
         self.gui = server.gui
         self._local = threading.local()
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=50)
@@ -85,7 +89,7 @@ class Panels:
         with tabs.add_tab("Files"):
             self._build_files_tab()
         self.device_tab = tabs.add_tab("Device")
-        self.scene_changed(app.scene)
+        self.scene_changed(state.scene)
 
     # -- building ----------------------------------------------------------------------------
 
@@ -105,7 +109,7 @@ class Panels:
             self.beta = gui.add_slider("Beta (deg)", min=-60, max=60, step=1, initial_value=0)
             self.step_button = gui.add_button("Append step", icon=viser.Icon.ARROW_RIGHT)
         self.legend = gui.add_markdown(LEGEND)
-        app = self.app
+        app = self.actions
         self.selected.on_update(self.guarded(lambda e: app.select(int(e.target.value))))
         self.position.on_update(self.guarded(self._position_edited))
         self.insert.on_click(self.guarded(lambda _: app.insert_after_selected()))
@@ -137,7 +141,7 @@ class Panels:
             "Loop", ("off", "repeat", "back and forth"), initial_value="off"
         )
         self.motion_info = gui.add_markdown("")
-        self.head.on_update(self.guarded(lambda e: self.app.set_head(float(e.target.value))))
+        self.head.on_update(self.guarded(lambda e: self.actions.set_head(float(e.target.value))))
         self.play.on_click(self.guarded(self._toggle_play))
         self.focus.on_click(self.guarded(self._look_at_head))
         self.speed.on_update(self.guarded(self._player_options))
@@ -220,19 +224,17 @@ class Panels:
 
     def _position_edited(self, event: Any) -> None:
         index = int(self.selected.value)
-        self.app.move_point(index, np.asarray(event.target.value, dtype=float))
+        self.actions.move_point(index, np.asarray(event.target.value, dtype=float))
 
     def _toggle_labels(self, event: Any) -> None:
-        self.app.view.labels_visible = bool(event.target.value)
-        self.app.redraw()
+        self.actions.show_labels(bool(event.target.value))
 
     def _toggle_region(self, event: Any) -> None:
-        self.app.view.region_visible = bool(event.target.value)
-        self.app.redraw()
+        self.actions.show_region(bool(event.target.value))
 
     def _look_at_head(self, event: Any) -> None:
         """Turn the clicking browser's camera (only its own) to the head, about 1 m away."""
-        frame = self.app.frame
+        frame = self.state.frame
         client = event.client
         if frame is None or frame.joints is None or client is None:
             return
@@ -245,26 +247,28 @@ class Panels:
         client.camera.position = tuple(head + away * span)
 
     def _toggle_play(self, _: Any) -> None:
-        player = self.app.player
-        if player.playing:
-            player.pause()
+        if self.state.playing:
+            self.actions.pause()
         else:
             self._player_options(None)
-            player.play()
+            self.actions.play()
         self._show_play_button()
 
     def _player_options(self, _: Any) -> None:
-        player = self.app.player
-        player.speed = float(self.speed.value)
-        player.direction = self.direction.value  # type: ignore[assignment]
-        player.loop = self.loop.value  # type: ignore[assignment]
+        direction: Direction = "coil back" if self.direction.value == "coil back" else "uncoil"
+        loop: LoopMode = "off"
+        if self.loop.value == "repeat":
+            loop = "repeat"
+        elif self.loop.value == "back and forth":
+            loop = "back and forth"
+        self.actions.set_playback(speed=float(self.speed.value), direction=direction, loop=loop)
 
     def playback_stopped(self) -> None:
         """The player reached an end: show the Play button again."""
         self._show_play_button()
 
     def _show_play_button(self) -> None:
-        playing = self.app.player.playing
+        playing = self.state.playing
         self.play.label = "Pause" if playing else "Play"
         self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
 
@@ -276,16 +280,16 @@ class Panels:
         except UnicodeDecodeError:
             self.notify(f"Cannot open {file.name}", "The file is not UTF-8 text.", error=True)
             return
-        if self.app.load_scene_text(text, name=name):
+        if self.actions.load_scene_text(text, name=name):
             self.notify("Scene opened", file.name, client=event.client)
 
     def _save(self, event: Any) -> None:
-        text = self.app.scene_json()
-        self._download(event, f"{self.app.scene.name}_edited.json", text.encode("utf-8"))
+        text = self.actions.scene_json()
+        self._download(event, f"{self.state.scene.name}_edited.json", text.encode("utf-8"))
 
-    def _export(self, event: Any, fmt: str) -> None:
-        data = self.app.export_motion(fmt)  # type: ignore[arg-type]
-        self._download(event, f"{self.app.scene.name}_trajectory.{fmt}", data)
+    def _export(self, event: Any, fmt: ExportFormat) -> None:
+        data = self.actions.export_motion(fmt)
+        self._download(event, f"{self.state.scene.name}_trajectory.{fmt}", data)
 
     def _download(self, event: Any, filename: str, data: bytes) -> None:
         client = event.client
@@ -339,17 +343,17 @@ class Panels:
             head = round(min(snap.head, frame.path_length), 3)
             if abs(self.head.value - head) > 1e-6:
                 self.head.value = head
-        self.undo.disabled = not self.app.editor.can_undo
-        self.redo.disabled = not self.app.editor.can_redo
+        self.undo.disabled = not self.state.can_undo
+        self.redo.disabled = not self.state.can_redo
         self.status.content = self._status_text(frame)
         self._show_play_button()
-        motion = self.app.motion()
+        motion = self.state.motion()
         if motion is not None:
             self.motion_info.content = self._motion_text(motion, frame.head)
 
     def _status_text(self, frame: Frame) -> str:
         lines = [
-            f"**{self.app.scene.name}**: path {frame.path_length:.1f} mm, "
+            f"**{self.state.scene.name}**: path {frame.path_length:.1f} mm, "
             f"{len(frame.path)} control points, {frame.n_windows} windows  ",
             f"SCP {frame.scp_ms:.1f} ms per update; head at {frame.head:.1f} mm",
         ]
@@ -374,18 +378,19 @@ class Panels:
         """Write the whole-path results: problems, and the plots of ``motion``."""
         self.problems.content = _problems_text(analysis)
         if motion is not None:
-            p = plot_series(motion, self.app.scene)
+            p = plot_series(motion, self.state.scene)
             self.speed_plot.data = (p["t"], p["joint_speed"], p["head_speed"], p["v_max"])
             self.angle_plot.data = (p["t"], p["planning"], p["planning_limit"])
             self.head_plot.data = (p["t"], p["head_x"], p["head_y"], p["head_z"])
-            head = self.app.frame.head if self.app.frame is not None else 0.0
+            frame = self.state.frame
+            head = frame.head if frame is not None else 0.0
             self.motion_info.content = self._motion_text(motion, head)
         elif analysis.error:
             self.motion_info.content = f"No motion: {_escape(analysis.error)}"
 
     def _motion_text(self, motion: Motion, head: float) -> str:
         return (
-            f"{self.app.rscp_state()}  \n"
+            f"{self.state.rscp_state()}  \n"
             f"Motion ({motion.source}): duration **{motion.duration:.2f} s**  \n"
             f"t = {motion.time_at(head):.2f} s at head {head:.1f} mm"
         )

@@ -19,9 +19,10 @@ import numpy as np
 import trimesh
 import viser
 
-from app._compute import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
 from scdm import DrumBase, Scene
-from scdm._obstacles import Box, Capsule, MeshObstacle, Sphere
+from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
+
+from ._compute import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
 
 MM = 1e-3
 """Metres per millimetre: scene units to display units."""

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from scdm._kinematics import frame_from_direction, rot_y, rot_z
+from scdm.rotations import frame_from_direction, rot_y, rot_z
 
 HISTORY_LIMIT = 200
 """Undo steps kept; older ones are forgotten."""

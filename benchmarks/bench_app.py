@@ -66,9 +66,8 @@ def drag_latencies(
         until the safety region is sent too (it follows in a second batch).
     """
     import viser
-
-    from app._app import App
-    from app._scene_view import MM
+    from scdm_app._app import App
+    from scdm_app._scene_view import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks.bench_scp import best_time
+from benchmarks.reproduction.table1 import generated_scenes, toppra_bounds
 from scdm import Scene, SlidingControlPoints, demo_scene_path
-from scdm._rscp import rscp
-from scdm._sequences import uncoil_sequence
-from scdm._table1 import generated_scenes, toppra_bounds
-from scdm._trajectory import MotionLimits, finite_differences
+from scdm.motion import rscp
+from scdm.motion.sequences import uncoil_sequence
+from scdm.motion.trajectory import MotionLimits, finite_differences
 
 
 def _uncoil(scene: Scene) -> tuple[SlidingControlPoints, object, MotionLimits]:

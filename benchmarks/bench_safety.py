@@ -17,12 +17,13 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
-from scdm._obstacles import MeshObstacle, Sphere, parse_obstacles
-from scdm._safety import ControlRegion, check_body, check_body_in_region, check_region
+from scdm.safety import ControlRegion, check_body, check_body_in_region, check_region
+from scdm.scene import demo_scene_path
+from scdm.scene.obstacles import MeshObstacle, Sphere, parse_obstacles
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "ccdhrm_reference_outputs.json"
-DEMO_SCENE = ROOT / "assets" / "scenes" / "ccdhrm_demo.json"
+DEMO_SCENE = demo_scene_path()
 DIAMETER = 40.0
 
 

@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from scdm._cables import CableGeometry
-from scdm._device_sim import DeviceEmulator
-from scdm._protocol import ACK_FRAME_SIZE, Hello, SetTargets, set_targets_frame_size
-from scdm._serial_controller import SerialLink
+from scdm.hardware.cables import CableGeometry
+from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.protocol import ACK_FRAME_SIZE, Hello, SetTargets, set_targets_frame_size
+from scdm.hardware.serial import SerialLink
 
 N_LINKS = 12
 FRAMES = 1000

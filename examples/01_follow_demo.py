@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 import scdm
-from scdm._safety import ControlRegion, check_body, check_region
+from scdm.safety import ControlRegion, check_body, check_region
 
 
 def main() -> None:

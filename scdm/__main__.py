@@ -1,5 +1,5 @@
-"""``python -m scdm`` runs the command line."""
+"""``python -m scdm``: the ``scdm`` command line."""
 
-from scdm._cli import main
+from scdm.cli import main
 
 raise SystemExit(main())

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+from scdm import demo_scene_path
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 
@@ -30,12 +32,12 @@ def reference() -> dict:
 
 @pytest.fixture(scope="session")
 def demo_path() -> pathlib.Path:
-    return ROOT / "assets" / "scenes" / "ccdhrm_demo.json"
+    return demo_scene_path()
 
 
 @pytest.fixture(scope="session")
 def scenes_dir() -> pathlib.Path:
-    return ROOT / "assets" / "scenes"
+    return demo_scene_path().parent
 
 
 @pytest.fixture()

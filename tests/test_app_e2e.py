@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import pytest
 import viser
+from scdm_app import App
+from scdm_app._scene_view import MM
 
-from app import App
-from app._scene_view import MM
 from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm.scene import bundled_scene_path
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
 ARGS = [
@@ -272,7 +273,7 @@ def test_save_export_and_upload_in_the_browser(page: Any, served: App, tmp_path)
     csv = tmp_path / "t.csv"
     exported.value.save_as(csv)
     assert csv.read_text().splitlines()[0].startswith("t,head_length")
-    feeder = pathlib.Path(__file__).resolve().parents[1] / "assets/scenes/feeder_cavity.json"
+    feeder = bundled_scene_path("feeder_cavity")
     page.locator("input[type=file]").first.set_input_files(str(feeder))
     deadline = time.monotonic() + 20.0
     while served.scene.name != "feeder_cavity" and time.monotonic() < deadline:

@@ -15,10 +15,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import viser
+from scdm_app import App
+from scdm_app._main import main
+from scdm_app._scene_view import MM
 
-from app import App
-from app._main import main
-from app._scene_view import MM
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 
 TOL = 2e-5  # m; the scene is sent as float32
@@ -391,37 +391,6 @@ def test_a_refused_trajectory_is_reported(app: App) -> None:
     title, body = app.panels.notices[-1]
     assert title == "Trajectory refused" and "joint angle" in body
     app.device.disconnect()
-
-
-def test_without_the_safety_module_the_region_is_a_tube(
-    demo: Scene, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import app._compute as compute
-
-    for name in ("ControlRegion", "check_region", "check_body"):
-        monkeypatch.setattr(compute, name, None)
-    planner = compute.Planner(demo)
-    frame = planner.with_region(planner.frame(demo.path, 500.0, version=0))
-    assert frame.valid and frame.region_current and len(frame.region) == 1
-    vertices = frame.region[0].vertices
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    assert np.all(lo <= demo.path.min(axis=0)) and np.all(hi >= demo.path.max(axis=0))
-    assert not frame.obstacle_hit.any()
-
-
-def test_without_rscp_the_motion_is_at_constant_speed(
-    demo: Scene, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import app._motion as motion
-
-    monkeypatch.setattr(motion, "rscp_available", lambda: False)
-    planned = motion.plan_motion(demo)
-    assert planned.source == "constant head speed" and planned.trajectory is None
-    speed = np.diff(planned.head_lengths) / np.diff(planned.t)
-    np.testing.assert_allclose(speed, demo.limits.v_max)
-    assert planned.t[1] - planned.t[0] == pytest.approx(demo.limits.period, rel=0.01)
-    rows = motion.export_motion(planned, "csv").decode().splitlines()
-    assert rows[0].startswith("t,head_length,J0_x") and len(rows) == len(planned.t) + 1
 
 
 def test_index_labels_on_demand(app: App, demo: Scene) -> None:

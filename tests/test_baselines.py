@@ -6,8 +6,12 @@ import numpy as np
 from _strategies import scp_problems
 from hypothesis import given, settings
 
+from benchmarks.reproduction.baselines import (
+    GeometricSegmentation,
+    GradientSearch,
+    scp_follow_timed,
+)
 from scdm import Scene, SlidingControlPoints
-from scdm._baselines import GeometricSegmentation, GradientSearch, scp_follow_timed
 
 
 def _dist_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:

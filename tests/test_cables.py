@@ -9,7 +9,8 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from scdm._cables import (
+from scdm.errors import ScdmError
+from scdm.hardware.cables import (
     CableGeometry,
     cable_lengths_to_joint_angles,
     check_actuator_limits,
@@ -18,8 +19,7 @@ from scdm._cables import (
     joint_angles_to_cable_lengths,
     parse_cable_geometry,
 )
-from scdm._errors import ScdmError
-from scdm._kinematics import rot_y, rot_z
+from scdm.model.kinematics import rot_y, rot_z
 
 GEOMETRY = CableGeometry()
 

@@ -9,8 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from scdm import ScdmError, parse_head_spec
-from scdm._cli import main
+from scdm import ScdmError
+from scdm.cli.main import main
+from scdm.scene import parse_head_spec
 
 
 def _run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -68,7 +69,7 @@ def test_exit_status_2_for_unusable_input(capsys, tmp_path):
 def test_info_reports_the_scene(capsys, demo_path):
     code, out, _ = _run(capsys, "info", str(demo_path))
     assert code == 0
-    assert "path length 2399.506 mm" in out.replace("length", "length", 1) or "2399.506" in out
+    assert "13 control points, length 2399.506 mm" in out
     assert "windows" in out and "80" in out
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from scdm._cli import main
+from scdm.cli.main import main
 
 
 def _check(capsys, *argv: str) -> tuple[int, dict]:

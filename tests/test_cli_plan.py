@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from scdm import Scene, SlidingControlPoints
-from scdm._cli import main
+from scdm.cli.main import main
 
 
 def _run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -92,13 +92,3 @@ def test_plan_unusable_input_exits_2(capsys, tmp_path, scenes_dir) -> None:
     ):
         code, _, err = _run(capsys, *argv)
         assert code == 2 and err.startswith("error: ")
-
-
-def test_bench_table1_on_two_small_scenes(capsys) -> None:
-    code, out, _ = _run(capsys, "bench", "table1", "--scenes", "2", "--no-demo")
-    assert code == 0
-    for method in ("| GS |", "| SEG |", "| SCP |", "| R-SCP |"):
-        assert method in out
-    assert "toppra" in out and "| rscp_motion_violations | 0 |" in out
-    ratio = float(out.split("| rscp_ratio_max |")[1].split("|")[0])
-    assert 1.0 <= ratio < 1.15

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from scdm import control_angles, dtau_next, dtau_zero, split_path, tau_next, tau_prev
+from scdm.model import control_angles, dtau_next, dtau_zero, split_path, tau_next, tau_prev
 
 taus = st.floats(0.0, 1.0)
 thetas = st.floats(np.pi / 2, 3 * np.pi / 2)

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from scdm._cables import CableGeometry, joint_angles_to_cable_lengths
-from scdm._controller import (
+from scdm.hardware.cables import CableGeometry, joint_angles_to_cable_lengths
+from scdm.hardware.controller import (
     ControllerError,
     ControllerStatus,
     ControllerTrajectory,
@@ -19,8 +19,8 @@ from scdm._controller import (
     trajectory_from_angles,
     trajectory_targets,
 )
-from scdm._kinematics import axis_angle_matrix, forward_kinematics
-from scdm._sim_controller import SimController, SimulatedActuators
+from scdm.hardware.sim import SimController, SimulatedActuators
+from scdm.model.kinematics import axis_angle_matrix, forward_kinematics
 
 
 def wave(

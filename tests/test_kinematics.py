@@ -9,14 +9,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from scdm import (
-    DrumBase,
-    Robot,
-    forward_kinematics,
-    inverse_kinematics,
-    planning_angles_from_joints,
-)
-from scdm._kinematics import frame_from_direction
+from scdm import DrumBase, Robot
+from scdm.model import forward_kinematics, inverse_kinematics, planning_angles_from_joints
+from scdm.model.kinematics import frame_from_direction
 
 angle_arrays = arrays(
     float, st.tuples(st.integers(1, 20), st.just(2)), elements=st.floats(-1.2, 1.2)

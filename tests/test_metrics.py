@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from benchmarks.reproduction.metrics import following_metrics, obstacles_outside_region, path_errors
 from scdm import Scene, SlidingControlPoints
-from scdm._metrics import following_metrics, obstacles_outside_region, path_errors
-from scdm._obstacles import Sphere
+from scdm.scene.obstacles import Sphere
 
 
 def _straight() -> SlidingControlPoints:

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from scdm._errors import Problem, SceneError
-from scdm._obstacles import (
+from scdm.errors import Problem, SceneError
+from scdm.scene import demo_scene_path
+from scdm.scene.obstacles import (
     Box,
     Capsule,
     MeshObstacle,
@@ -22,7 +23,7 @@ from scdm._obstacles import (
 )
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-DEMO_SCENE = ROOT / "assets" / "scenes" / "ccdhrm_demo.json"
+DEMO_SCENE = demo_scene_path()
 DEMO_TEXT = ROOT / "tests" / "data" / "planning_results.txt"
 
 

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from scdm import (
+from scdm.model import (
     auxiliary_angle,
     control_angles,
     planning_angle,

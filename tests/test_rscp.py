@@ -11,22 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import ScdmError, Scene, SlidingControlPoints
-from scdm._kinematics import forward_kinematics
-from scdm._planning_angle import planning_angles_from_joints
-from scdm._rscp import (
-    _forward_backward,
-    motion_restriction,
-    plan,
-    planning_angle_slopes,
-    rscp,
-)
-from scdm._sequences import head_sequence
-from scdm._trajectory import (
-    STATUS_BITS,
-    MotionLimits,
-    finite_differences,
-    plan_for_controller,
-)
+from scdm.hardware import plan_for_controller
+from scdm.model.kinematics import forward_kinematics
+from scdm.model.planning_angle import planning_angles_from_joints
+from scdm.motion import motion_restriction, plan, planning_angle_slopes, rscp
+from scdm.motion.optimal import _forward_backward
+from scdm.motion.sequences import head_sequence
+from scdm.motion.trajectory import STATUS_BITS, MotionLimits, finite_differences
 
 RTOL = 1e-6
 
@@ -187,7 +178,7 @@ def test_exports(tmp_path, scenes_dir) -> None:
 
 
 def test_plan_for_controller_builds_a_playable_trajectory(scenes_dir) -> None:
-    from scdm._controller import ControllerTrajectory, actual_joints
+    from scdm.hardware.controller import ControllerTrajectory, actual_joints
 
     scene = Scene.load(scenes_dir / "external_maintenance.json")
     ctl = plan_for_controller(scene, start=0.0, stop=400.0)

@@ -12,23 +12,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from scdm._errors import SceneError
-from scdm._obstacles import Box, Capsule, Sphere, parse_obstacles
-from scdm._safety import (
-    ControlRegion,
-    _point_triangle_distance,
+from scdm.errors import SceneError
+from scdm.safety import ControlRegion, check_body, check_body_in_region, check_region, safety_report
+from scdm.safety.kernels import (
     _segment_segment_distance,
     _segment_triangle_distance,
     _triangle_box_signed_distance,
-    check_body,
-    check_body_in_region,
-    check_region,
-    safety_report,
+    point_triangle_distance,
 )
+from scdm.scene import demo_scene_path
+from scdm.scene.obstacles import Box, Capsule, Sphere, parse_obstacles
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "ccdhrm_reference_outputs.json"
-DEMO_SCENE = ROOT / "assets" / "scenes" / "ccdhrm_demo.json"
+DEMO_SCENE = demo_scene_path()
 
 # An L-shaped bend in the z = 0 plane: block 0 is the triangle (0,0)-(100,0)-(100,100),
 # block 1 is (100,0)-(100,100)-(200,100). Diameter 40, so r = 20.
@@ -62,14 +59,14 @@ def test_point_triangle_distance_matches_trimesh() -> None:
     tri = rng.normal(size=(500, 3, 3))
     p = rng.normal(size=(500, 3)) * 2
     expected = np.linalg.norm(p - trimesh.triangles.closest_point(tri, p), axis=1)
-    got = _point_triangle_distance(p, tri[:, 0], tri[:, 1], tri[:, 2])
+    got = point_triangle_distance(p, tri[:, 0], tri[:, 1], tri[:, 2])
     np.testing.assert_allclose(got, expected, atol=1e-12)
     # Degenerate triangles behave as segments and points.
-    seg = _point_triangle_distance(
+    seg = point_triangle_distance(
         np.array([0.0, 3.0, 0.0]), *np.array([[0, 0, 0], [1, 0, 0.0]])[[0, 1, 1]]
     )
     assert seg == pytest.approx(3.0)
-    assert _point_triangle_distance(
+    assert point_triangle_distance(
         np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3)
     ) == pytest.approx(np.sqrt(3))
 
@@ -98,7 +95,7 @@ def test_segment_distances_match_sampling() -> None:
     assert np.all(got <= brute + 1e-12) and np.all(got >= brute - 2e-3)
     tri = rng.normal(size=(300, 3, 3))
     dist, _ = _segment_triangle_distance(p0, p1, tri[:, 0], tri[:, 1], tri[:, 2])
-    brute = np.array([_point_triangle_distance(s, *tri[i]).min() for i, s in enumerate(samples)])
+    brute = np.array([point_triangle_distance(s, *tri[i]).min() for i, s in enumerate(samples)])
     assert np.all(dist <= brute + 1e-12) and np.all(dist >= brute - 2e-3)
     # Parallel and zero-length segments.
     z = np.zeros(3)

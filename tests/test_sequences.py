@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from scdm import ScdmError
-from scdm._sequences import coil_sequence, head_sequence, uncoil_sequence
+from scdm.motion.sequences import coil_sequence, head_sequence, uncoil_sequence
 
 
 @given(

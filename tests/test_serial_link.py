@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from scdm._controller import ControllerError, ControllerStatus, trajectory_from_angles
-from scdm._device_sim import DeviceEmulator
-from scdm._protocol import (
+from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
+from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.protocol import (
     MAX_PAYLOAD,
     Ack,
     BadFrame,
@@ -38,7 +38,7 @@ from scdm._protocol import (
     encode_message,
     set_targets_frame_size,
 )
-from scdm._serial_controller import SerialController, SerialLink
+from scdm.hardware.serial import SerialController, SerialLink
 
 INT32 = st.integers(-(2**31), 2**31 - 1)
 U32 = st.integers(0, 2**32 - 1)
@@ -216,7 +216,7 @@ def test_corrupted_and_dropped_replies_are_retried() -> None:
 
 def test_killed_device_gives_a_fault_within_a_second_and_no_more_sends() -> None:
     device = subprocess.Popen(
-        [sys.executable, "-m", "scdm._device_sim", "--links", "4"],
+        [sys.executable, "-m", "scdm.hardware.emulator", "--links", "4"],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -331,11 +331,11 @@ def test_connect_to_a_missing_port_is_an_error() -> None:
 
 def test_send_command_over_the_emulator(scenes_dir, demo_path, capsys) -> None:
     """`scdm send` plans with R-SCP and plays the first 300 mm on the emulated device."""
-    from scdm import _cli_send
+    from scdm.cli import send as cli_send
 
     scene_path = scenes_dir / "external_maintenance.json"
     parser = argparse.ArgumentParser()
-    _cli_send.add_send_parser(parser.add_subparsers())
+    cli_send.add_send_parser(parser.add_subparsers())
     with DeviceEmulator(n_links=12, watchdog_timeout=0.5) as emulator:
         args = parser.parse_args(
             [

@@ -1,0 +1,112 @@
+"""What the panels may see of the app and ask of it: small interfaces instead of the whole App.
+
+:class:`App` implements all three; the panels are typed against these, so a
+panel can neither reach into the app's editor, player or view nor call
+anything the app does not offer it. Data flows one way: the app writes the
+panels (``show_frame``, ``show_analysis``); the panels only make requests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from scdm import Scene
+
+from ._compute import Frame
+from ._motion import Motion
+from ._player import Direction, LoopMode
+
+ExportFormat = Literal["csv", "json"]
+Callback = Callable[[Any], None]
+"""A viser event callback."""
+
+
+class StateView(Protocol):
+    """A read-only view of the editing state."""
+
+    @property
+    def scene(self) -> Scene: ...
+
+    @property
+    def frame(self) -> Frame | None: ...
+
+    @property
+    def can_undo(self) -> bool: ...
+
+    @property
+    def can_redo(self) -> bool: ...
+
+    @property
+    def playing(self) -> bool: ...
+
+    @property
+    def head(self) -> float: ...
+
+    def motion(self) -> Motion | None: ...
+
+    def rscp_state(self) -> str: ...
+
+
+class PanelActions(Protocol):
+    """The requests the panels may make. Each is cheap and never raises."""
+
+    def select(self, index: int) -> None: ...
+
+    def move_point(self, index: int, point_mm: np.ndarray) -> None: ...
+
+    def insert_after_selected(self) -> None: ...
+
+    def delete_selected(self) -> None: ...
+
+    def undo(self) -> None: ...
+
+    def redo(self) -> None: ...
+
+    def step_move(self, *, step: float, alpha_deg: float, beta_deg: float) -> None: ...
+
+    def set_head(self, head: float) -> None: ...
+
+    def show_labels(self, visible: bool) -> None: ...
+
+    def show_region(self, visible: bool) -> None: ...
+
+    def set_playback(self, *, speed: float, direction: Direction, loop: LoopMode) -> None: ...
+
+    def play(self) -> None: ...
+
+    def pause(self) -> None: ...
+
+    def load_scene_text(self, text: str, *, name: str = "scene") -> bool: ...
+
+    def scene_json(self) -> str: ...
+
+    def export_motion(self, fmt: ExportFormat) -> bytes: ...
+
+
+class DeviceHost(Protocol):
+    """What the controller panel needs of the app."""
+
+    @property
+    def head(self) -> float: ...
+
+    def edited_scene(self) -> Scene: ...
+
+    def set_head(self, head: float) -> None: ...
+
+    def pause(self) -> None: ...
+
+    def show_actual(self, joints: np.ndarray | None) -> None: ...
+
+
+class Notify(Protocol):
+    """Show a notification (to one client, or to all when ``client`` is None)."""
+
+    def __call__(
+        self, title: str, body: str, *, error: bool = False, client: Any | None = None
+    ) -> None: ...
+
+
+__all__ = ["Callback", "DeviceHost", "ExportFormat", "Notify", "PanelActions", "StateView"]

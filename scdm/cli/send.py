@@ -1,0 +1,171 @@
+"""``scdm send``: plan a scene's motion and play it on a simulated or serial controller.
+
+Exit status: 0 when every target was delivered and the run finished, 1 on a
+fault (the reason is printed), 2 for unusable input (scene problems, a plan
+that breaks a limit, missing options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from scdm.errors import InputError, Problem, ScdmError
+from scdm.hardware.controller import (
+    Controller,
+    ControllerError,
+    ControllerStatus,
+    ControllerTrajectory,
+    TrackingSummary,
+)
+from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.serial import SerialController
+from scdm.hardware.sim import SimController
+from scdm.scene.scene_file import Scene
+
+
+def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``scdm send`` on the main parser's sub-commands."""
+    p = subparsers.add_parser(
+        "send",
+        help="plan a scene's motion and play it on a controller (sim or serial)",
+        description="Plan the motion for head sliding lengths FROM..TO and stream it at the "
+        "control period. Exit 0 on success, 1 on a fault, 2 for unusable input.",
+    )
+    p.add_argument("scene", help="scene JSON file")
+    p.add_argument("--controller", choices=("sim", "serial"), default="sim")
+    p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--from", dest="start", type=float, default=0.0, help="start head length (mm)")
+    p.add_argument("--to", dest="stop", type=float, default=None, help="end head length (mm)")
+    p.add_argument("--realtime", action="store_true", help="sim: follow the wall clock")
+    p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=cmd_send)
+
+
+def cmd_send(args: argparse.Namespace) -> int:
+    """Run ``scdm send``; returns the exit status."""
+    try:
+        controller, trajectory = _prepare(args)
+    except ScdmError as exc:
+        return _fail(args, 2, [str(p) for p in exc.problems])
+    with controller:
+        try:
+            controller.connect()
+        except ControllerError as exc:
+            return _fail(args, 1, [str(p) for p in exc.problems])
+        try:
+            controller.load(trajectory)
+        except ControllerError as exc:
+            return _fail(args, 2, [str(p) for p in exc.problems])
+        wall = time.monotonic()
+        status = _play(controller, args.timeout)
+        report = _report(args, status, controller.tracking(), time.monotonic() - wall)
+        report["trajectory_seconds"] = float(trajectory.t[-1] - trajectory.t[0])
+    _print(args, report)
+    return 0 if status.state == "finished" and not status.not_delivered else 1
+
+
+def _prepare(args: argparse.Namespace) -> tuple[Controller, ControllerTrajectory]:
+    if args.controller == "serial" and not args.port:
+        raise InputError(Problem("--port", "is required with --controller serial"))
+    if args.baud <= 0:
+        raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
+    if args.stop is not None and args.stop < args.start:
+        raise InputError(Problem("--to", f"must not be below --from ({args.start})"))
+    scene = Scene.load(args.scene)
+    trajectory = plan_for_controller(scene, start=args.start, stop=args.stop)
+    return _controller(args), trajectory
+
+
+def _controller(args: argparse.Namespace) -> Controller:
+    if args.controller == "serial":
+        return SerialController(port=args.port, baudrate=args.baud)
+    return SimController(realtime=args.realtime)
+
+
+def _play(controller: Controller, timeout: float | None) -> ControllerStatus:
+    controller.start()
+    try:
+        status = controller.wait(timeout)
+    except KeyboardInterrupt:
+        controller.emergency_stop("interrupted by the user (Ctrl-C)")
+        return controller.wait(5.0)
+    if status.state in ("running", "paused"):
+        controller.emergency_stop(f"timed out after {timeout} s")
+        status = controller.wait(5.0)
+    return status
+
+
+def _report(
+    args: argparse.Namespace,
+    status: ControllerStatus,
+    tracking: TrackingSummary | None,
+    wall_seconds: float,
+) -> dict[str, Any]:
+    return {
+        "ok": status.state == "finished" and not status.not_delivered,
+        "controller": args.controller,
+        "port": args.port,
+        "state": status.state,
+        "reason": status.reason,
+        "targets": {
+            "total": status.n_targets,
+            "acked": status.targets_acked,
+            "not_delivered": list(status.not_delivered),
+            "not_sent": status.not_sent,
+        },
+        "frames": {
+            "sent": status.frames_sent,
+            "acked": status.frames_acked,
+            "retried": status.retries,
+        },
+        "tracking_mm": None
+        if tracking is None
+        else {
+            "max": tracking.max_error,
+            "mean": tracking.mean_error,
+            "max_tip": tracking.max_tip_error,
+            "final_tip": tracking.final_tip_error,
+            "worst_time": tracking.worst_time,
+            "worst_joint": tracking.worst_joint,
+        },
+        "wall_seconds": wall_seconds,
+    }
+
+
+def _fail(args: argparse.Namespace, code: int, messages: list[str]) -> int:
+    if args.json:
+        print(json.dumps({"ok": False, "exit": code, "errors": messages}, indent=1))
+    else:
+        for message in messages:
+            print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+def _print(args: argparse.Namespace, report: dict[str, Any]) -> None:
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return
+    targets, frames, tracking = report["targets"], report["frames"], report["tracking_mm"]
+    print(f"state: {report['state']}" + (f" ({report['reason']})" if report["reason"] else ""))
+    print(
+        f"targets: {targets['acked']}/{targets['total']} acknowledged, "
+        f"{len(targets['not_delivered'])} not delivered, {targets['not_sent']} not sent"
+    )
+    print(f"frames: {frames['sent']} sent, {frames['acked']} acked, {frames['retried']} retried")
+    if tracking is not None:
+        print(
+            f"tracking error: max {tracking['max']:.2f} mm (joint {tracking['worst_joint']} "
+            f"at t={tracking['worst_time']:.2f} s), mean {tracking['mean']:.2f} mm, "
+            f"final tip {tracking['final_tip']:.2f} mm"
+        )
+    print(f"time: {report['trajectory_seconds']:.2f} s of motion in {report['wall_seconds']:.2f} s")
+    if not report["ok"]:
+        print(
+            f"error: run did not complete: {report['reason'] or report['state']}", file=sys.stderr
+        )

@@ -1,0 +1,60 @@
+"""Hardware: the cable model, controllers (simulated and serial), the protocol, the emulator.
+
+Owns everything that talks to actuators: cable lengths from joint angles
+and back, actuator limits, the controller state machine and its
+trajectory, the wire protocol and an emulated device. May import every
+stage before it (:mod:`scdm.errors` .. :mod:`scdm.motion`); never
+:mod:`scdm.safety` or :mod:`scdm.cli`.
+"""
+
+from __future__ import annotations
+
+from scdm.hardware.cables import (
+    LimitViolation,
+    cable_lengths_to_joint_angles,
+    check_actuator_limits,
+    check_joint_limits,
+    joint_angles_to_cable_lengths,
+)
+from scdm.hardware.controller import (
+    Controller,
+    ControllerError,
+    ControllerFault,
+    ControllerState,
+    ControllerStatus,
+    ControllerTrajectory,
+    Telemetry,
+    TrackingSummary,
+    trajectory_from_angles,
+)
+from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
+from scdm.hardware.serial import LinkStats, SerialController
+from scdm.hardware.sim import SimController, SimulatedActuators
+
+__all__ = [
+    "Controller",
+    "ControllerError",
+    "ControllerFault",
+    "ControllerState",
+    "ControllerStatus",
+    "ControllerTrajectory",
+    "DeviceEmulator",
+    "LimitViolation",
+    "LinkStats",
+    "PROTOCOL_VERSION",
+    "ProtocolError",
+    "SerialController",
+    "SimController",
+    "SimulatedActuators",
+    "Telemetry",
+    "TrackingSummary",
+    "cable_lengths_to_joint_angles",
+    "check_actuator_limits",
+    "check_joint_limits",
+    "crc16_ccitt",
+    "joint_angles_to_cable_lengths",
+    "plan_for_controller",
+    "trajectory_from_angles",
+]

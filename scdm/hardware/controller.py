@@ -1,0 +1,928 @@
+"""Controller interface: what a planned motion looks like to the actuators, and how it is played.
+
+A :class:`ControllerTrajectory` is the plan sampled at the control period
+(joint angles, drum angle, planned joint points and the base frame for forward
+kinematics). :func:`trajectory_targets` turns it into actuator targets (3N
+cable lengths and the drum angle per sample) and :func:`check_trajectory`
+lists every joint, speed or acceleration limit it breaks, so a controller can
+refuse it before anything moves.
+
+:class:`Controller` is the interface every controller offers (connect, load,
+start, pause, resume, stop, emergency stop, reset, status, telemetry).
+:class:`StreamingController` implements the playback for both the simulated
+and the serial controller: an approach move to the first sample, then one
+target per control period, each acknowledged or recorded as not delivered,
+with the measured actuator positions checked against their targets. Faults
+are states with a reason, never silent.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import threading
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+
+from scdm.errors import Problem, ScdmError
+from scdm.hardware.cables import (
+    CableGeometry,
+    LimitViolation,
+    actuator_name,
+    cable_lengths_to_joint_angles,
+    check_actuator_limits,
+    check_joint_limits,
+    joint_angles_to_cable_lengths,
+)
+from scdm.model.kinematics import axis_angle_matrix, forward_kinematics
+
+ControllerState = Literal[
+    "disconnected", "idle", "running", "paused", "finished", "stopped", "estopped", "fault"
+]
+"""Controller states. ``estopped`` and ``fault`` are latched until :meth:`Controller.reset`."""
+
+_PLAYING: frozenset[str] = frozenset({"running", "paused"})
+_STARTABLE: frozenset[str] = frozenset({"idle", "finished", "stopped"})
+
+
+class ControllerError(ScdmError):
+    """A request the controller refuses (bad trajectory, wrong state, incompatible device)."""
+
+
+class ControllerFault(ScdmError):
+    """Raised inside a controller when the hardware or link fails; becomes the fault state."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerTrajectory:
+    """A planned motion sampled at the control period, as a controller needs it.
+
+    Attributes:
+        t: (T,) sample times (s), ``t[k] = t[0] + k * period``.
+        joint_angles: (T, N, 2) joint angles (alpha, beta), radians, tail first.
+        drum_angle: (T,) drum rotation (rad).
+        joints: (T, N + 1, 3) planned joint points (mm), tail first.
+        period: control period (s).
+        link_length: L (mm).
+        base_position: (T, 3) or (3,) tail joint position for forward kinematics.
+        base_rotation: (T, 3, 3) or (3, 3) tail frame T_1 (columns x, y, z).
+        cables: cable geometry and actuator limits.
+        drum_center: (3,) drum centre, or None. With the axis, it lets the
+            measured drum angle move the base frame (the tail turns with the
+            drum), so drum tracking errors show in the joint points.
+        drum_axis: (3,) unit drum axis, or None.
+    """
+
+    t: np.ndarray
+    joint_angles: np.ndarray
+    drum_angle: np.ndarray
+    joints: np.ndarray
+    period: float
+    link_length: float
+    base_position: np.ndarray
+    base_rotation: np.ndarray
+    cables: CableGeometry = CableGeometry()
+    drum_center: np.ndarray | None = None
+    drum_axis: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float)
+        n_samples = t.shape[0] if t.ndim == 1 else 0
+        fields = {
+            "t": t,
+            "joint_angles": np.asarray(self.joint_angles, dtype=float),
+            "drum_angle": np.asarray(self.drum_angle, dtype=float),
+            "joints": np.asarray(self.joints, dtype=float),
+            "base_position": np.array(
+                np.broadcast_to(self.base_position, (n_samples, 3)), dtype=float
+            )
+            if np.shape(self.base_position) in ((3,), (n_samples, 3))
+            else np.asarray(self.base_position, dtype=float),
+            "base_rotation": np.array(
+                np.broadcast_to(self.base_rotation, (n_samples, 3, 3)), dtype=float
+            )
+            if np.shape(self.base_rotation) in ((3, 3), (n_samples, 3, 3))
+            else np.asarray(self.base_rotation, dtype=float),
+        }
+        if self.drum_center is not None:
+            fields["drum_center"] = np.asarray(self.drum_center, dtype=float)
+        if self.drum_axis is not None:
+            axis = np.asarray(self.drum_axis, dtype=float)
+            fields["drum_axis"] = axis / np.linalg.norm(axis)
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+        problems = _trajectory_problems(self)
+        if problems:
+            raise ControllerError(problems)
+
+    @property
+    def n_samples(self) -> int:
+        """T, the number of control samples."""
+        return int(self.t.shape[0])
+
+    @property
+    def n_links(self) -> int:
+        """N, the number of links (and joints)."""
+        return int(self.joint_angles.shape[1])
+
+    @property
+    def n_cables(self) -> int:
+        """3N cable actuators (the drum comes on top)."""
+        return 3 * self.n_links
+
+
+def trajectory_from_angles(
+    joint_angles: np.ndarray,
+    *,
+    period: float,
+    link_length: float,
+    base_position: np.ndarray,
+    base_rotation: np.ndarray,
+    drum_angle: np.ndarray | None = None,
+    start_time: float = 0.0,
+    cables: CableGeometry | None = None,
+    drum_center: np.ndarray | None = None,
+    drum_axis: np.ndarray | None = None,
+) -> ControllerTrajectory:
+    """A trajectory from joint angles (T, N, 2), with planned joints by forward kinematics.
+
+    The base frame may be fixed ((3,), (3, 3)) or per sample ((T, 3), (T, 3, 3));
+    the drum angle defaults to zero throughout.
+    """
+    angles = np.asarray(joint_angles, dtype=float)
+    t_count = angles.shape[0]
+    joints = forward_kinematics(
+        angles,
+        base_position=np.asarray(base_position, dtype=float),
+        base_rotation=np.asarray(base_rotation, dtype=float),
+        link_length=link_length,
+    )
+    return ControllerTrajectory(
+        t=start_time + period * np.arange(t_count),
+        joint_angles=angles,
+        drum_angle=np.zeros(t_count) if drum_angle is None else drum_angle,
+        joints=joints,
+        period=period,
+        link_length=link_length,
+        base_position=base_position,
+        base_rotation=base_rotation,
+        cables=CableGeometry() if cables is None else cables,
+        drum_center=drum_center,
+        drum_axis=drum_axis,
+    )
+
+
+def _trajectory_problems(traj: ControllerTrajectory) -> list[Problem]:
+    where = "trajectory"
+    t_count = traj.t.shape[0] if traj.t.ndim == 1 else -1
+    if t_count < 1:
+        return [Problem(f"{where}.t", f"expected a non-empty (T,) array, got {traj.t.shape}")]
+    n = traj.joint_angles.shape[1] if traj.joint_angles.ndim == 3 else -1
+    expected = {
+        "joint_angles": (t_count, n, 2),
+        "drum_angle": (t_count,),
+        "joints": (t_count, n + 1, 3),
+        "base_position": (t_count, 3),
+        "base_rotation": (t_count, 3, 3),
+    }
+    problems = [
+        Problem(f"{where}.{name}", f"expected shape {shape}, got {getattr(traj, name).shape}")
+        for name, shape in expected.items()
+        if n < 1 or getattr(traj, name).shape != shape
+    ]
+    for name in ("drum_center", "drum_axis"):
+        value = getattr(traj, name)
+        if value is not None and value.shape != (3,):
+            problems.append(Problem(f"{where}.{name}", f"expected shape (3,), got {value.shape}"))
+    if (traj.drum_center is None) != (traj.drum_axis is None):
+        problems.append(Problem(where, "give both drum_center and drum_axis, or neither"))
+    if not traj.period > 0:
+        problems.append(Problem(f"{where}.period", f"must be positive, got {traj.period!r}"))
+    elif t_count > 1 and not np.allclose(np.diff(traj.t), traj.period, rtol=1e-6, atol=1e-9):
+        problems.append(Problem(f"{where}.t", f"samples are not {traj.period} s apart"))
+    if not traj.link_length > 0:
+        problems.append(Problem(f"{where}.link_length", "must be positive"))
+    for name in ("t", "joint_angles", "drum_angle", "joints"):
+        if not np.all(np.isfinite(getattr(traj, name))):
+            problems.append(Problem(f"{where}.{name}", "contains NaN or infinite values"))
+    return problems
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorTargets:
+    """Actuator positions per control sample.
+
+    Attributes:
+        t: (T,) sample times (s).
+        positions: (T, 3N + 1) cable lengths (mm), then the drum angle (rad).
+        period: control period (s).
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    period: float
+
+    @property
+    def cable_lengths(self) -> np.ndarray:
+        """(T, 3N) cable lengths (mm)."""
+        return self.positions[:, :-1]
+
+    @property
+    def drum_angle(self) -> np.ndarray:
+        """(T,) drum angles (rad)."""
+        return self.positions[:, -1]
+
+
+def trajectory_targets(trajectory: ControllerTrajectory) -> ActuatorTargets:
+    """Cable lengths and drum angle for every sample of ``trajectory``."""
+    lengths = joint_angles_to_cable_lengths(trajectory.joint_angles, geometry=trajectory.cables)
+    positions = np.column_stack([lengths, trajectory.drum_angle])
+    return ActuatorTargets(t=trajectory.t, positions=positions, period=trajectory.period)
+
+
+def check_trajectory(
+    trajectory: ControllerTrajectory, *, targets: ActuatorTargets | None = None
+) -> list[LimitViolation]:
+    """Every joint, actuator speed and actuator acceleration limit ``trajectory`` breaks."""
+    targets = trajectory_targets(trajectory) if targets is None else targets
+    geometry, period, t0 = trajectory.cables, trajectory.period, float(trajectory.t[0])
+    found = check_joint_limits(
+        trajectory.joint_angles, geometry=geometry, period=period, start_time=t0
+    )
+    found += check_actuator_limits(
+        targets.cable_lengths,
+        targets.drum_angle,
+        period=period,
+        geometry=geometry,
+        start_time=t0,
+    )
+    return found
+
+
+def actual_joints(
+    trajectory: ControllerTrajectory,
+    *,
+    index: np.ndarray,
+    joint_angles: np.ndarray,
+    drum_angle: np.ndarray,
+) -> np.ndarray:
+    """Joint points (K, N + 1, 3) of measured joint angles (K, N, 2) at samples ``index`` (K,).
+
+    The base frame is the planned one at each sample, turned about the drum
+    axis by the drum's deviation from plan when the trajectory has a drum.
+    """
+    index = np.asarray(index, dtype=int)
+    position = trajectory.base_position[index]
+    rotation = trajectory.base_rotation[index]
+    if trajectory.drum_center is not None and trajectory.drum_axis is not None:
+        turn = axis_angle_matrix(trajectory.drum_axis, drum_angle - trajectory.drum_angle[index])
+        center = trajectory.drum_center
+        position = center + np.einsum("kij,kj->ki", turn, position - center)
+        rotation = turn @ rotation
+    return forward_kinematics(
+        joint_angles,
+        base_position=position,
+        base_rotation=rotation,
+        link_length=trajectory.link_length,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Telemetry:
+    """One measurement turned into the robot's actual shape and its error against the plan.
+
+    Attributes:
+        index: the trajectory sample the robot should be at.
+        time: that sample's time (s).
+        cable_lengths: (3N,) measured cable lengths (mm).
+        drum_angle: measured drum angle (rad).
+        joint_angles: (N, 2) joint angles from the measured lengths (rad).
+        joints: (N + 1, 3) actual joint points by forward kinematics (mm).
+        planned_joints: (N + 1, 3) planned joint points at that sample (mm).
+        joint_errors: (N + 1,) distance of each actual joint from plan (mm).
+    """
+
+    index: int
+    time: float
+    cable_lengths: np.ndarray
+    drum_angle: float
+    joint_angles: np.ndarray
+    joints: np.ndarray
+    planned_joints: np.ndarray
+    joint_errors: np.ndarray
+
+    @property
+    def tracking_error(self) -> float:
+        """Largest joint error (mm)."""
+        return float(np.max(self.joint_errors))
+
+    @property
+    def tip_error(self) -> float:
+        """Error of the head joint (mm)."""
+        return float(self.joint_errors[-1])
+
+
+def telemetry_from_measurements(
+    trajectory: ControllerTrajectory, *, index: np.ndarray, positions: np.ndarray
+) -> list[Telemetry]:
+    """Telemetry for measured actuator positions (K, 3N + 1) at samples ``index`` (K,), batched."""
+    index = np.asarray(index, dtype=int)
+    positions = np.asarray(positions, dtype=float)
+    angles = cable_lengths_to_joint_angles(positions[:, :-1], geometry=trajectory.cables)
+    joints = actual_joints(
+        trajectory, index=index, joint_angles=angles, drum_angle=positions[:, -1]
+    )
+    planned = trajectory.joints[index]
+    errors = np.linalg.norm(joints - planned, axis=-1)
+    return [
+        Telemetry(
+            index=int(k),
+            time=float(trajectory.t[k]),
+            cable_lengths=positions[i, :-1],
+            drum_angle=float(positions[i, -1]),
+            joint_angles=angles[i],
+            joints=joints[i],
+            planned_joints=planned[i],
+            joint_errors=errors[i],
+        )
+        for i, k in enumerate(index)
+    ]
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingSummary:
+    """Tracking error over the measurements of one run.
+
+    Attributes:
+        samples: number of measurements.
+        max_error: the largest joint error seen (mm).
+        mean_error: mean over measurements of the largest joint error (mm).
+        max_tip_error: the largest head error (mm).
+        final_tip_error: head error at the last measurement (mm).
+        worst_time: trajectory time of the largest error (s).
+        worst_joint: joint of the largest error.
+    """
+
+    samples: int
+    max_error: float
+    mean_error: float
+    max_tip_error: float
+    final_tip_error: float
+    worst_time: float
+    worst_joint: int
+
+
+def summarise_tracking(telemetry: list[Telemetry]) -> TrackingSummary | None:
+    """Summary of a run's telemetry, None if there is none."""
+    if not telemetry:
+        return None
+    errors = np.stack([item.joint_errors for item in telemetry])
+    worst_sample, worst_joint = np.unravel_index(int(np.argmax(errors)), errors.shape)
+    return TrackingSummary(
+        samples=len(telemetry),
+        max_error=float(errors.max()),
+        mean_error=float(errors.max(axis=1).mean()),
+        max_tip_error=float(errors[:, -1].max()),
+        final_tip_error=float(errors[-1, -1]),
+        worst_time=telemetry[int(worst_sample)].time,
+        worst_joint=int(worst_joint),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerStatus:
+    """Where a controller is and what happened to every target.
+
+    Targets: ``targets_acked + len(not_delivered) + not_sent == n_targets``
+    once a run has ended, so nothing is lost silently.
+
+    Attributes:
+        state: the controller state.
+        reason: why it is in a fault, e-stop or stopped state (else None).
+        n_targets: targets in the loaded trajectory (0 if none).
+        next_index: the next target to send.
+        targets_acked: targets the actuators accepted.
+        not_delivered: targets that were tried and not accepted (indices).
+        not_sent: targets never tried because the run ended early.
+        frames_sent: frames written (every retry counts).
+        frames_acked: frames answered with an acceptance.
+        retries: frames written again after a timeout or a garbled exchange.
+    """
+
+    state: ControllerState
+    reason: str | None
+    n_targets: int
+    next_index: int
+    targets_acked: int
+    not_delivered: tuple[int, ...]
+    not_sent: int
+    frames_sent: int
+    frames_acked: int
+    retries: int
+
+
+class Controller(abc.ABC):
+    """What every controller offers. Use as a context manager to close it reliably."""
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the link to the actuators; the state becomes ``idle`` (or a latched stop)."""
+
+    @abc.abstractmethod
+    def load(self, trajectory: ControllerTrajectory) -> None:
+        """Check ``trajectory`` against every limit and the device, and keep it for start().
+
+        Raises:
+            ControllerError: a limit is broken, the device does not fit, or
+                the controller is not idle.
+        """
+
+    @abc.abstractmethod
+    def start(self) -> None:
+        """Stream the loaded trajectory at its control period (returns at once)."""
+
+    @abc.abstractmethod
+    def pause(self) -> None:
+        """Hold position; resume() carries on from the next target."""
+
+    @abc.abstractmethod
+    def resume(self) -> None:
+        """Carry on after pause()."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """End the run with a controlled hold; later targets are not sent."""
+
+    @abc.abstractmethod
+    def emergency_stop(self, reason: str = "emergency stop requested") -> None:
+        """Stop all motors at once; latched until reset()."""
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Clear a latched e-stop or fault; the state becomes ``idle``."""
+
+    @abc.abstractmethod
+    def status(self) -> ControllerStatus:
+        """The current state and target accounting."""
+
+    @abc.abstractmethod
+    def telemetry(self) -> Telemetry | None:
+        """The latest measurement as actual shape and tracking error (None before any)."""
+
+    @abc.abstractmethod
+    def tracking(self) -> TrackingSummary | None:
+        """Tracking error over the run's measurements so far."""
+
+    @abc.abstractmethod
+    def wait(self, timeout: float | None = None) -> ControllerStatus:
+        """Block until the run ends (finished, stopped, e-stopped or fault) or ``timeout``."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop any run with a hold and release the link."""
+
+    def run(
+        self, trajectory: ControllerTrajectory, *, timeout: float | None = None
+    ) -> ControllerStatus:
+        """Load, start and wait for ``trajectory``."""
+        self.load(trajectory)
+        self.start()
+        return self.wait(timeout)
+
+    def __enter__(self) -> Controller:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class StreamingController(Controller):
+    """Playback shared by the simulated and serial controllers.
+
+    Subclasses provide the device actions (``_open``, ``_send``, ``_measure``,
+    ``_hold``, ``_release``, ``_halt``, ``_clear``, ``_shutdown``) and the clock
+    (``_now``, ``_wait_until``, ``_keepalive``). A worker thread lives from
+    connect() to close(): it streams while a run is on and keeps the link
+    alive otherwise. User commands act on the device at once from the
+    caller's thread.
+
+    Args:
+        max_following_error: fault when a measured cable is farther than this
+            from the target it should have reached (mm): a stuck actuator or
+            lost updates.
+        max_drum_following_error: the same for the drum (rad).
+        telemetry_every: measure every this many targets (the last is always measured).
+        keepalive_interval: how often the idle worker calls ``_keepalive`` (s).
+    """
+
+    def __init__(
+        self,
+        *,
+        max_following_error: float = 5.0,
+        max_drum_following_error: float = 0.05,
+        telemetry_every: int = 1,
+        keepalive_interval: float = 0.05,
+    ) -> None:
+        if telemetry_every < 1:
+            raise ControllerError(Problem("telemetry_every", "must be at least 1"))
+        self._max_following = max_following_error
+        self._max_drum_following = max_drum_following_error
+        self._telemetry_every = telemetry_every
+        self._keepalive_interval = keepalive_interval
+        self._cond = threading.Condition(threading.RLock())
+        self._state: ControllerState = "disconnected"
+        self._reason: str | None = None
+        self._trajectory: ControllerTrajectory | None = None
+        self._targets: ActuatorTargets | None = None
+        self._play_requested = False
+        self._closing = False
+        self._worker: threading.Thread | None = None
+        self._reset_run()
+
+    # -- hooks -----------------------------------------------------------------------------
+
+    @abc.abstractmethod
+    def _open(self) -> tuple[ControllerState, str | None]:
+        """Open the device; return the state it is found in (idle or a latched stop)."""
+
+    @abc.abstractmethod
+    def _shutdown(self) -> None:
+        """Release the device."""
+
+    def _prepare(self, trajectory: ControllerTrajectory, targets: ActuatorTargets) -> None:
+        """Check the device fits ``trajectory`` (raise ControllerError) and get ready for it."""
+
+    @abc.abstractmethod
+    def _measure(self) -> np.ndarray:
+        """Measured actuator positions (3N + 1,): cable lengths (mm) and drum angle (rad)."""
+
+    @abc.abstractmethod
+    def _send(self, index: int, positions: np.ndarray, duration: float) -> str | None:
+        """Send one target; None if accepted, else why it was refused."""
+
+    @abc.abstractmethod
+    def _hold(self) -> None:
+        """Make the actuators hold position (pause or controlled stop)."""
+
+    @abc.abstractmethod
+    def _release(self) -> None:
+        """Let the actuators accept targets again after _hold."""
+
+    @abc.abstractmethod
+    def _halt(self) -> None:
+        """Stop the motors at once and latch the stop."""
+
+    @abc.abstractmethod
+    def _clear(self) -> None:
+        """Clear a latched stop on the device."""
+
+    @abc.abstractmethod
+    def _now(self) -> float:
+        """The controller clock (s)."""
+
+    @abc.abstractmethod
+    def _wait_until(self, deadline: float) -> None:
+        """Wait until the clock reaches ``deadline``, keeping the link alive."""
+
+    def _keepalive(self) -> None:
+        """Called periodically while idle (heartbeats, physics)."""
+
+    def _frame_counts(self) -> tuple[int, int, int]:
+        """(frames sent, frames acked, retries) so far."""
+        return self._targets_sent, self._targets_acked, 0
+
+    # -- user commands ---------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Open the device and start the worker thread."""
+        with self._cond:
+            if self._state != "disconnected":
+                raise ControllerError(Problem("controller", f"already connected ({self._state})"))
+            try:
+                state, reason = self._open()
+            except ControllerFault as exc:
+                raise ControllerError(Problem("controller", f"cannot connect: {exc}")) from exc
+            self._state, self._reason = state, reason
+            self._closing = False
+            self._worker = threading.Thread(target=self._worker_main, daemon=True)
+            self._worker.start()
+
+    def load(self, trajectory: ControllerTrajectory) -> None:
+        """Check every limit and the device, and keep the trajectory for start()."""
+        with self._cond:
+            self._require(_STARTABLE, "load a trajectory")
+            targets = trajectory_targets(trajectory)
+            violations = check_trajectory(trajectory, targets=targets)
+            if violations:
+                raise ControllerError([Problem("trajectory", f"refused: {v}") for v in violations])
+            self._prepare(trajectory, targets)
+            self._trajectory, self._targets = trajectory, targets
+            self._reset_run()
+
+    def start(self) -> None:
+        """Begin streaming the loaded trajectory."""
+        with self._cond:
+            self._require(_STARTABLE, "start")
+            if self._trajectory is None:
+                raise ControllerError(Problem("controller", "load a trajectory before start()"))
+            self._reset_run()
+            self._state, self._reason = "running", None
+            self._play_requested = True
+            self._cond.notify_all()
+
+    def pause(self) -> None:
+        """Hold position until resume()."""
+        with self._cond:
+            self._require(frozenset({"running"}), "pause")
+            self._state = "paused"
+        self._device_action(self._hold)
+
+    def resume(self) -> None:
+        """Carry on streaming after pause()."""
+        with self._cond:
+            self._require(frozenset({"paused"}), "resume")
+        self._device_action(self._release)
+        with self._cond:
+            if self._state == "paused":
+                self._state = "running"
+                self._cond.notify_all()
+
+    def stop(self) -> None:
+        """End the run with a hold."""
+        with self._cond:
+            if self._state not in _PLAYING:
+                return
+            self._state, self._reason = "stopped", "stopped by request"
+            self._cond.notify_all()
+        self._device_action(self._hold)
+
+    def emergency_stop(self, reason: str = "emergency stop requested") -> None:
+        """Stop the motors at once; latched until reset()."""
+        with self._cond:
+            if self._state == "disconnected":
+                raise ControllerError(Problem("controller", "not connected"))
+            self._state, self._reason = "estopped", reason
+            self._cond.notify_all()
+        self._device_action(self._halt)
+
+    def reset(self) -> None:
+        """Clear a latched stop or fault on the device and here."""
+        with self._cond:
+            self._require(frozenset({"estopped", "fault", "stopped", "finished", "idle"}), "reset")
+        try:
+            self._clear()
+        except ControllerFault as exc:
+            self._fault(f"reset failed: {exc}")
+            raise ControllerError(Problem("controller", f"reset failed: {exc}")) from exc
+        with self._cond:
+            self._state, self._reason = "idle", None
+
+    def status(self) -> ControllerStatus:
+        """The current state and target accounting."""
+        with self._cond:
+            n_targets = 0 if self._targets is None else self._targets.positions.shape[0]
+            frames_sent, frames_acked, retries = self._frame_counts()
+            return ControllerStatus(
+                state=self._state,
+                reason=self._reason,
+                n_targets=n_targets,
+                next_index=self._next_index,
+                targets_acked=self._targets_acked,
+                not_delivered=tuple(self._not_delivered),
+                not_sent=self._not_sent,
+                frames_sent=frames_sent,
+                frames_acked=frames_acked,
+                retries=retries,
+            )
+
+    def telemetry(self) -> Telemetry | None:
+        """The latest recorded measurement as shape and tracking error."""
+        with self._cond:
+            if self._trajectory is None or not self._records:
+                return None
+            index, positions = self._records[-1]
+            trajectory = self._trajectory
+        return telemetry_from_measurements(trajectory, index=[index], positions=positions[None])[0]
+
+    def telemetry_history(self) -> list[Telemetry]:
+        """Every measurement of the current run, batched through the cable model."""
+        with self._cond:
+            if self._trajectory is None or not self._records:
+                return []
+            index = np.array([k for k, _ in self._records])
+            positions = np.stack([p for _, p in self._records])
+            trajectory = self._trajectory
+        return telemetry_from_measurements(trajectory, index=index, positions=positions)
+
+    def tracking(self) -> TrackingSummary | None:
+        """Tracking error over the current run's measurements."""
+        return summarise_tracking(self.telemetry_history())
+
+    def wait(self, timeout: float | None = None) -> ControllerStatus:
+        """Block until the run has ended or ``timeout`` passed."""
+        with self._cond:
+            self._cond.wait_for(lambda: not self._play_requested and not self._playing, timeout)
+        return self.status()
+
+    def close(self) -> None:
+        """Hold any run, stop the worker and release the device."""
+        self.stop()
+        with self._cond:
+            if self._state == "disconnected":
+                return
+            self._closing = True
+            self._cond.notify_all()
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
+        self._shutdown()
+        with self._cond:
+            self._state = "disconnected"
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _reset_run(self) -> None:
+        self._next_index = 0
+        self._targets_sent = 0
+        self._targets_acked = 0
+        self._not_delivered: list[int] = []
+        self._not_sent = 0
+        self._records: list[tuple[int, np.ndarray]] = []
+        self._last_delivered: np.ndarray | None = None
+        self._playing = False
+
+    def _require(self, allowed: frozenset[str], action: str) -> None:
+        if self._state not in allowed:
+            why = f" ({self._reason})" if self._reason else ""
+            raise ControllerError(
+                Problem("controller", f"cannot {action} while {self._state}{why}")
+            )
+
+    def _device_action(self, action: Callable[[], None]) -> None:
+        try:
+            action()
+        except ControllerFault as exc:
+            self._fault(str(exc))
+
+    def _fault(self, reason: str) -> None:
+        with self._cond:
+            if self._state in ("estopped", "disconnected", "fault"):
+                return  # a latched stop keeps its first reason
+            self._state, self._reason = "fault", reason
+            self._cond.notify_all()
+
+    def _worker_main(self) -> None:
+        while True:
+            with self._cond:
+                if self._closing:
+                    return
+                play = self._play_requested
+                if play:
+                    self._playing = True
+                    self._play_requested = False
+                else:
+                    self._cond.wait(self._keepalive_interval)
+            if play:
+                self._play_safely()
+            else:
+                self._device_action(self._keepalive)
+
+    def _play_safely(self) -> None:
+        try:
+            self._play()
+        except ControllerFault as exc:
+            self._fault(str(exc))
+            self._device_action(self._hold)
+        except Exception as exc:  # a bug must still end the run as a visible fault
+            self._fault(f"internal error: {exc!r}")
+            self._device_action(self._halt)
+        finally:
+            with self._cond:
+                total = 0 if self._targets is None else self._targets.positions.shape[0]
+                self._not_sent = total - self._next_index
+                self._playing = False
+                self._cond.notify_all()
+
+    def _play(self) -> None:
+        trajectory, targets = self._trajectory, self._targets
+        assert trajectory is not None and targets is not None
+        start = self._measure()
+        approach = self._approach_duration(start, targets.positions[0], trajectory)
+        self._deliver(0, approach)
+        deadline = self._now() + approach
+        self._wait_until(deadline)
+        for k in range(1, targets.positions.shape[0]):
+            resumed = self._await_running()
+            if resumed is None:
+                return
+            if resumed:
+                deadline = self._now()
+            if (k - 1) % self._telemetry_every == 0:
+                self._record(k - 1)
+            self._deliver(k, trajectory.period)
+            deadline = max(deadline + trajectory.period, self._now())
+            self._wait_until(deadline)
+        self._wait_until(self._now() + trajectory.period)
+        if self._await_running() is None:
+            return
+        self._record(targets.positions.shape[0] - 1)
+        with self._cond:
+            if self._state == "running":
+                self._state = "finished"
+
+    def _await_running(self) -> bool | None:
+        """Block while paused; None if the run must end, True if it was paused."""
+        was_paused = False
+        while True:
+            with self._cond:
+                if self._closing or self._state not in _PLAYING:
+                    return None
+                if self._state == "running":
+                    return was_paused
+                was_paused = True
+                self._cond.wait(self._keepalive_interval)
+            self._keepalive()
+
+    def _approach_duration(
+        self, start: np.ndarray, first: np.ndarray, trajectory: ControllerTrajectory
+    ) -> float:
+        """Time to move from the measured pose to the first sample at half the speed limits."""
+        limits = trajectory.cables.actuator_speed_limits(trajectory.n_links)
+        slowest = float(np.max(np.abs(first - start) / (0.5 * limits)))
+        return max(trajectory.period, slowest)
+
+    def _deliver(self, index: int, duration: float) -> None:
+        targets, trajectory = self._targets, self._trajectory
+        assert targets is not None and trajectory is not None
+        positions = targets.positions[index]
+        refusal = self._guard(index, positions, duration, trajectory)
+        with self._cond:
+            if self._state != "running":
+                return
+            self._next_index = index + 1
+            self._targets_sent += 1
+            if refusal is not None:
+                self._not_delivered.append(index)
+        if refusal is not None:
+            raise ControllerFault(refusal)
+        try:
+            refusal = self._send(index, positions, duration)
+        except ControllerFault:
+            with self._cond:
+                self._not_delivered.append(index)
+            raise
+        with self._cond:
+            if refusal is None:
+                self._targets_acked += 1
+                self._last_delivered = positions
+                return
+            self._not_delivered.append(index)
+            if self._state != "running":
+                return
+        raise ControllerFault(f"target {index} not delivered: {refusal}")
+
+    def _guard(
+        self,
+        index: int,
+        positions: np.ndarray,
+        duration: float,
+        trajectory: ControllerTrajectory,
+    ) -> str | None:
+        """Why target ``index`` must not be sent (speed or joint limit), or None."""
+        geometry = trajectory.cables
+        angles = trajectory.joint_angles[index]
+        if np.max(np.abs(angles)) > geometry.joint_limit + 1e-12:
+            joint = int(np.argmax(np.abs(angles).max(axis=1)))
+            return f"target {index} refused: joint {joint} beyond the joint limit"
+        if self._last_delivered is None:
+            return None
+        speeds = np.abs(positions - self._last_delivered) / duration
+        limits = geometry.actuator_speed_limits(trajectory.n_links)
+        over = speeds > limits * (1.0 + 1e-9)
+        if not over.any():
+            return None
+        worst = int(np.argmax(speeds / limits))
+        name = actuator_name(worst, trajectory.n_links)
+        return (
+            f"target {index} refused: {name} would move at {speeds[worst]:.4g}/s, "
+            f"over its limit {limits[worst]:.4g}/s"
+        )
+
+    def _record(self, index: int) -> None:
+        positions = np.asarray(self._measure(), dtype=float)
+        targets, trajectory = self._targets, self._trajectory
+        assert targets is not None and trajectory is not None
+        with self._cond:
+            self._records.append((index, positions))
+        error = np.abs(positions - targets.positions[index])
+        limits = np.append(
+            np.full(trajectory.n_cables, self._max_following), self._max_drum_following
+        )
+        if np.any(error > limits):
+            worst = int(np.argmax(error / limits))
+            name = actuator_name(worst, trajectory.n_links)
+            raise ControllerFault(
+                f"{name} is {error[worst]:.4g} from its target at t={trajectory.t[index]:.3f} s "
+                f"(limit {limits[worst]:.4g}): stuck actuator or lost updates"
+            )

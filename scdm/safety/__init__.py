@@ -1,0 +1,37 @@
+"""Safety: the control region of Section II-B and clearance checks against obstacles.
+
+Owns the exact distance kernels, the region and the reports. May import
+:mod:`scdm.errors`, :mod:`scdm.tolerances`, :mod:`scdm.scene`,
+:mod:`scdm.model`, :mod:`scdm.scp` and :mod:`scdm.motion`; never
+:mod:`scdm.hardware`.
+"""
+
+from __future__ import annotations
+
+from scdm.safety.checks import (
+    BodyContact,
+    BodyReport,
+    RegionContact,
+    RegionExit,
+    RegionExitReport,
+    RegionReport,
+    check_body,
+    check_body_in_region,
+    check_region,
+    safety_report,
+)
+from scdm.safety.region import ControlRegion
+
+__all__ = [
+    "BodyContact",
+    "BodyReport",
+    "ControlRegion",
+    "RegionContact",
+    "RegionExit",
+    "RegionExitReport",
+    "RegionReport",
+    "check_body",
+    "check_body_in_region",
+    "check_region",
+    "safety_report",
+]

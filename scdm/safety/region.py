@@ -1,0 +1,525 @@
+"""The control region of Section II-B (:class:`ControlRegion`).
+
+The paper (Section II-B) plans the body's motion inside a safety region made of
+the control points: joint points are interpolated on the control lines
+(Eq. 4), so each link is a chord between two neighbouring control lines and,
+swept by the segment's radius, stays inside "the central triangular block
+formed by stretching the control lines symmetrically along their normal
+direction by d_max" and "the cylindrical sections with a diameter of d_max".
+If that region meets no obstacle, no intermediate motion collides. This module
+implements that region exactly; :mod:`scdm.safety.checks` checks it, and the
+body, against the obstacles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from scipy.spatial import ConvexHull, cKDTree
+
+from scdm.errors import Problem, SceneError
+from scdm.safety.kernels import (
+    BATCH_PAIRS,
+    DENSE_BLOCKS,
+    barycentric,
+    dot,
+    flatten_ball_query,
+    loosen,
+    pairwise_min,
+    point_triangle_distance,
+    rowwise,
+    safe_div,
+)
+from scdm.tolerances import SAFETY_TOL
+
+if TYPE_CHECKING:
+    import trimesh
+
+# ============================================================================ the region
+
+
+def as_points(value: object, location: str, *, min_count: int) -> np.ndarray:
+    """``value`` as a finite (K, 3) float array with K >= ``min_count``, or SceneError."""
+    try:
+        points = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise SceneError(
+            [Problem(location, f"must be a list of [x, y, z] points ({exc})")]
+        ) from exc
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < min_count:
+        message = f"must be at least {min_count} points [x, y, z], got shape {points.shape}"
+        raise SceneError([Problem(location, message)])
+    bad = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
+    if len(bad):
+        raise SceneError(
+            [Problem(f"{location}[{i}]", f"must be finite, got {points[i].tolist()}") for i in bad]
+        )
+    return points
+
+
+def as_length(value: object, location: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise SceneError([Problem(location, f"must be a positive number, got {value!r}")])
+    if not (math.isfinite(value) and value > 0):
+        raise SceneError([Problem(location, f"must be a positive number, got {value!r}")])
+    return float(value)
+
+
+@functools.lru_cache(maxsize=8)
+def _ball_polytope(subdivisions: int, fit: Literal["outer", "inner"]) -> np.ndarray:
+    """Vertices of a unit-ball polytope: inscribed in the ball ("inner") or containing it."""
+    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions)
+    vertices = np.asarray(sphere.vertices, dtype=np.float64)
+    if fit == "inner":
+        return vertices
+    face_normals = np.asarray(sphere.face_normals)
+    inradius = np.min(np.einsum("fk,fk->f", face_normals, vertices[sphere.faces[:, 0]]))
+    return vertices / inradius
+
+
+def _convex_hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
+    """Watertight, outward-oriented convex hull of ``points`` (qhull, no vertex merging)."""
+    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+    hull = ConvexHull(points)
+    faces = hull.simplices.copy()
+    corners = points[faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    flip = np.einsum("fk,fk->f", normals, hull.equations[:, :3]) < 0.0
+    faces[flip] = faces[flip][:, ::-1]
+    used, faces = np.unique(faces, return_inverse=True)
+    return trimesh.Trimesh(points[used], faces.reshape(-1, 3), process=False)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ControlRegion:
+    """The safety region of a control polyline (paper, Section II-B).
+
+    Definition used here (exact): with control points C_0..C_{K-1}, blocks
+    B_j = triangle(C_j, C_{j+1}, C_{j+2}) for j = 0..K-3, and r = d_max / 2,
+
+        region = union over j of (B_j ⊕ ball(r)),
+
+    the Minkowski sum of each triangle with a ball of radius r; for K = 2 the
+    single block is the segment C_0 C_1 (a capsule). Each piece is the
+    paper's triangular block stretched by d_max/2 on either side of its plane
+    (the prism of thickness d_max), together with the cylinders (capsules) of
+    diameter d_max along its three edges, which include the two control lines
+    C_j C_{j+1} and C_{j+1} C_{j+2}. A link whose ends lie on two
+    neighbouring control lines (Eq. 4) is a chord of B_j, so its capsule of
+    radius <= r lies in B_j ⊕ ball(r), whatever the interpolation factors.
+    Conversely every point of B_j lies on some such chord, so with the link
+    length left free the region is exactly the set those capsules can sweep:
+    nothing smaller is safe. It adds to the paper's literal prism plus
+    cylinders only the rounded rim along the third edge C_j C_{j+2}, which a
+    link with ends near C_j and C_{j+2} reaches.
+
+    Attributes:
+        control_points: Control points (K, 3), K >= 2, read-only.
+        diameter: d_max, the region's diameter (> 0), usually the body's.
+    """
+
+    control_points: np.ndarray
+    diameter: float
+    _meshes: dict[tuple[int, int, str], trimesh.Trimesh] = dataclasses.field(
+        default_factory=dict, init=False, repr=False
+    )
+
+    def __post_init__(self) -> None:
+        points = as_points(self.control_points, "control_points", min_count=2)
+        points.setflags(write=False)
+        object.__setattr__(self, "control_points", points)
+        object.__setattr__(self, "diameter", as_length(self.diameter, "diameter"))
+
+    @classmethod
+    def from_points(cls, control_points: object, *, diameter: float) -> ControlRegion:
+        """Build the region of ``control_points`` (K, 3) for a body of diameter ``diameter``.
+
+        Raises:
+            SceneError: When the points are not a finite (K, 3) array with K >= 2
+                or the diameter is not a positive number.
+        """
+        return cls(control_points, diameter)  # type: ignore[arg-type]  # validated on init
+
+    @property
+    def radius(self) -> float:
+        """d_max / 2."""
+        return self.diameter / 2.0
+
+    @property
+    def n_blocks(self) -> int:
+        """Number of triangular blocks: K - 2 (1 when K = 2)."""
+        return max(len(self.control_points) - 2, 1)
+
+    @property
+    def n_control_lines(self) -> int:
+        """Number of control lines C_i C_{i+1}: K - 1."""
+        return len(self.control_points) - 1
+
+    def block_point_indices(self, block: int) -> tuple[int, int, int]:
+        """Indices of the control points spanning ``block`` (repeated when K = 2)."""
+        last = len(self.control_points) - 1
+        return block, min(block + 1, last), min(block + 2, last)
+
+    @functools.cached_property
+    def blocks(self) -> np.ndarray:
+        """Block triangles (n_blocks, 3, 3); for K = 2 the degenerate (C_0, C_1, C_1)."""
+        p = self.control_points
+        if len(p) == 2:
+            return np.stack([p[0], p[1], p[1]])[None]
+        return np.stack([p[:-2], p[1:-1], p[2:]], axis=1)
+
+    @functools.cached_property
+    def control_lines(self) -> np.ndarray:
+        """Control lines as degenerate triangles (K - 1, 3, 3): (C_i, C_{i+1}, C_{i+1})."""
+        p = self.control_points
+        return np.stack([p[:-1], p[1:], p[1:]], axis=1)
+
+    @functools.cached_property
+    def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, cKDTree]:
+        """Block bounding balls (centres, radii) and a KD-tree over the centres."""
+        centers = self.blocks.mean(axis=1)
+        radii = np.linalg.norm(self.blocks - centers[:, None], axis=-1).max(axis=1)
+        return centers, radii, cKDTree(centers)
+
+    @functools.cached_property
+    def _point_tree(self) -> cKDTree:
+        return cKDTree(self.control_points)
+
+    def _candidates(self, centers: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (query, block) whose balls (centre, reach) and block bounding balls meet."""
+        block_centers, block_radii, tree = self._block_bounds
+        query = tree.query_ball_point(centers, loosen(reach + block_radii.max()))
+        qi, bj = flatten_ball_query(query)
+        gap = np.linalg.norm(centers[qi] - block_centers[bj], axis=1)
+        keep = gap <= loosen(reach[qi] + block_radii[bj])
+        return qi[keep], bj[keep]
+
+    def _core_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from points (M, 3) to the union of block triangles (exact).
+
+        Few blocks: all pairs. Many: the distance to the nearest control point
+        bounds the answer, and only blocks within that bound are evaluated.
+        """
+        tri = self.blocks
+        if len(tri) <= DENSE_BLOCKS:
+            return rowwise(
+                lambda s: point_triangle_distance(
+                    points[s, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
+                ).min(axis=1),
+                len(points),
+                len(tri),
+                4,
+            )
+        ub = self._point_tree.query(points)[0]
+        qi, bj = self._candidates(points, ub)
+        return pairwise_min(
+            len(points),
+            qi,
+            lambda k: point_triangle_distance(
+                points[qi[k]], tri[bj[k], 0], tri[bj[k], 1], tri[bj[k], 2]
+            ),
+        )
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance to the region: negative inside; shape ``points.shape[:-1]``.
+
+        Exact outside and on the boundary. Inside it is minus the depth in the
+        deepest single piece (the exact value whenever that piece's boundary is
+        the nearest part of the region's boundary, a conservative, smaller
+        depth otherwise).
+        """
+        points = np.asarray(points, dtype=np.float64)
+        flat = points.reshape(-1, 3)
+        return (self._core_distance(flat) - self.radius).reshape(points.shape[:-1])
+
+    def contains_capsules(
+        self, a: np.ndarray, b: np.ndarray, radius: float, *, tol: float = SAFETY_TOL
+    ) -> np.ndarray:
+        """Whether each capsule (segment a-b swept by ``radius``) lies inside the region.
+
+        Conservative (never True for a capsule that leaves the region by more
+        than ``tol``): True exactly when every ball of the capsule's axis fits
+        inside one single piece B_j ⊕ ball(r). That holds for a whole segment in
+        one piece iff both ends are within r - radius of B_j (distance to a
+        convex set is convex); a segment spread over several pieces is
+        accepted when the exact intervals where its axis is within
+        r - radius of each B_j (line against prism and edge capsules) cover it.
+        A ball straddling two pieces is refused although the union may hold it.
+
+        Args:
+            a: Axis starts (..., 3).
+            b: Axis ends, same shape.
+            radius: The capsules' radius (the link's diameter / 2).
+            tol: Length slack that absorbs rounding (scene units).
+
+        Returns:
+            Boolean array of shape ``a.shape[:-1]``.
+        """
+        a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+        shape = a.shape[:-1]
+        a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+        rho = self.radius - float(radius) + tol
+        inside = np.zeros(len(a), dtype=bool)
+        if rho < 0.0 or len(a) == 0:
+            return inside.reshape(shape)
+        mid = (a + b) / 2.0
+        half = np.linalg.norm(b - a, axis=1) / 2.0
+        qi, bj = self._candidates(mid, half + rho)
+        tri = self.blocks
+        ends = np.empty(len(qi))
+        for start in range(0, len(qi), BATCH_PAIRS):
+            sl = slice(start, start + BATCH_PAIRS)
+            t = tri[bj[sl]]
+            ends[sl] = np.maximum(
+                point_triangle_distance(a[qi[sl]], t[:, 0], t[:, 1], t[:, 2]),
+                point_triangle_distance(b[qi[sl]], t[:, 0], t[:, 1], t[:, 2]),
+            )
+        np.logical_or.at(inside, qi[ends <= rho], True)
+        rest = ~inside[qi] & (half[qi] > 0.0)
+        if np.any(rest):
+            qi, bj = qi[rest], bj[rest]
+            lo, hi = _line_block_intervals(a[qi], b[qi] - a[qi], tri[bj], rho)
+            covered = _intervals_cover(qi, lo, hi, eps=tol / np.maximum(2.0 * half[qi], tol))
+            inside[covered] = True
+        return inside.reshape(shape)
+
+    def capsule_excess(
+        self, a: np.ndarray, b: np.ndarray, radius: float, *, samples: int = 33
+    ) -> np.ndarray:
+        """How far each capsule reaches out of the region: max over its axis of sd + radius.
+
+        ``sd`` is :meth:`signed_distance`; positive means the capsule leaves the
+        region by that much (it is inside iff <= 0, up to the sampling). The axis
+        is sampled at ``samples`` points and refined around the worst one, so
+        the result is a lower bound within ``|b - a| / (2 * (samples - 1))`` of
+        the maximum (the signed distance is 1-Lipschitz), usually far closer.
+
+        Returns:
+            Array of shape ``a.shape[:-1]``.
+        """
+        a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+        shape = a.shape[:-1]
+        a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+        if len(a) == 0:
+            return np.empty(shape)
+        t = np.broadcast_to(np.linspace(0.0, 1.0, samples), (len(a), samples))
+        values = self._axis_distance(a, b, t)
+        step = 1.0 / (samples - 1)
+        best = t[np.arange(len(a)), values.argmax(axis=1)]
+        fine = np.clip(best[:, None] + np.linspace(-step, step, samples)[None], 0.0, 1.0)
+        worst = np.maximum(values.max(axis=1), self._axis_distance(a, b, fine).max(axis=1))
+        return (worst - self.radius + radius).reshape(shape)
+
+    def _axis_distance(self, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Core distance at points a + t (b - a) of each segment: (M, S) for t (M, S).
+
+        Only blocks that can be nearest to some point of a segment are
+        evaluated: the core distance is 1-Lipschitz, so along the segment it
+        stays below the mean of its end values plus half the length.
+        """
+        mid = (a + b) / 2.0
+        half = np.linalg.norm(b - a, axis=1) / 2.0
+        ends = self._core_distance(np.concatenate([a, b])).reshape(2, -1)
+        qi, bj = self._candidates(mid, ends.mean(axis=0) + 2.0 * half)
+        out = np.full(t.shape, np.inf)
+        tri = self.blocks
+        rows = max(1, BATCH_PAIRS // (4 * t.shape[1]))
+        for start in range(0, len(qi), rows):
+            q, j = qi[start : start + rows], bj[start : start + rows]
+            points = a[q, None] + t[q][..., None] * (b - a)[q, None]
+            corners = tri[j, None]
+            dist = point_triangle_distance(
+                points, corners[..., 0, :], corners[..., 1, :], corners[..., 2, :]
+            )
+            np.minimum.at(out, q, dist)
+        return out
+
+    def block_mesh(
+        self, block: int, *, subdivisions: int = 2, fit: Literal["outer", "inner"] = "outer"
+    ) -> trimesh.Trimesh:
+        """Closed convex mesh of one piece B_j ⊕ ball(r), cached.
+
+        The ball is replaced by an icosphere polytope with ``subdivisions``;
+        ``fit="outer"`` circumscribes it (the mesh contains the exact piece,
+        overshooting by at most 1.8 % of r at 2 subdivisions) and
+        ``fit="inner"`` inscribes it (the mesh lies inside the piece).
+        """
+        key = (block, subdivisions, fit)
+        if key not in self._meshes:
+            ball = _ball_polytope(subdivisions, fit) * self.radius
+            points = (self.blocks[block][:, None, :] + ball[None]).reshape(-1, 3)
+            self._meshes[key] = _convex_hull_mesh(points)
+        return self._meshes[key]
+
+    def mesh(
+        self, *, subdivisions: int = 2, fit: Literal["outer", "inner"] = "outer"
+    ) -> trimesh.Trimesh:
+        """Mesh of the region for display and export: one closed convex shell per block.
+
+        The shells overlap where the blocks do (no boolean union is computed:
+        no boolean engine is available without extra dependencies), so the
+        result is watertight and consistently oriented, but not a single
+        boundary surface, and its ``volume`` counts overlaps more than once.
+        Block shells are cached; see :meth:`with_point` for fast updates.
+        """
+        import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+        shells = [
+            self.block_mesh(j, subdivisions=subdivisions, fit=fit) for j in range(self.n_blocks)
+        ]
+        offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
+        vertices = np.concatenate([shell.vertices for shell in shells])
+        faces = np.concatenate(
+            [shell.faces + off for shell, off in zip(shells, offsets, strict=True)]
+        )
+        return trimesh.Trimesh(vertices, faces, process=False)
+
+    def with_point(self, index: int, point: np.ndarray) -> ControlRegion:
+        """A copy with control point ``index`` moved to ``point``, sharing unchanged meshes.
+
+        Only the (at most three) blocks that use the moved point get new shells
+        when :meth:`mesh` is next called; the others are reused as they are.
+        """
+        k = len(self.control_points)
+        if not -k <= index < k:
+            raise IndexError(f"control point index {index} out of range for {k} points")
+        index %= k
+        points = self.control_points.copy()
+        points[index] = np.asarray(point, dtype=np.float64)
+        region = ControlRegion(points, self.diameter)
+        affected = set(range(max(index - 2, 0), index + 1)) if k > 2 else {0}
+        region._meshes.update(
+            {key: mesh for key, mesh in self._meshes.items() if key[0] not in affected}
+        )
+        return region
+
+
+def _clip_halfspace(
+    lo: np.ndarray, hi: np.ndarray, alpha: np.ndarray, beta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Intersect t-intervals with {t : alpha + beta * t >= 0}."""
+    root = safe_div(-alpha, np.abs(beta)) * np.sign(beta)
+    lo = np.where(beta > 0.0, np.maximum(lo, root), lo)
+    hi = np.where(beta < 0.0, np.minimum(hi, root), hi)
+    empty = (beta == 0.0) & (alpha < 0.0)
+    return np.where(empty, np.inf, lo), np.where(empty, -np.inf, hi)
+
+
+def _quadratic_interval(
+    qa: np.ndarray, qb: np.ndarray, qc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The t-interval where qa t^2 + 2 qb t + qc <= 0 (qa >= 0); empty as (inf, -inf)."""
+    disc = qb * qb - qa * qc
+    root = np.sqrt(np.maximum(disc, 0.0))
+    has = (qa > 0.0) & (disc >= 0.0)
+    lo = np.where(
+        has, safe_div(-qb - root, qa), np.where((qa <= 0.0) & (qc <= 0.0), -np.inf, np.inf)
+    )
+    hi = np.where(
+        has, safe_div(-qb + root, qa), np.where((qa <= 0.0) & (qc <= 0.0), np.inf, -np.inf)
+    )
+    return lo, hi
+
+
+def _hull(
+    lo: np.ndarray, hi: np.ndarray, lo2: np.ndarray, hi2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hull of two intervals, ignoring empty ones (lo > hi)."""
+    e1 = lo > hi
+    e2 = lo2 > hi2
+    return (
+        np.where(e1, lo2, np.where(e2, lo, np.minimum(lo, lo2))),
+        np.where(e1, hi2, np.where(e2, hi, np.maximum(hi, hi2))),
+    )
+
+
+def _line_block_intervals(
+    p: np.ndarray, d: np.ndarray, tri: np.ndarray, rho: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact t-interval where p + t d lies in triangle ⊕ ball(rho), for (n,) pairs.
+
+    The piece is convex and equals the prism (triangle ± rho along its normal)
+    united with the capsules of radius rho around its edges; the line meets
+    each part in an interval and, the whole being convex, the answer is the
+    hull of those intervals.
+    """
+    lo = np.full(len(p), np.inf)
+    hi = np.full(len(p), -np.inf)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        s, e = tri[:, i], tri[:, j]
+        w = p - s
+        for cap in (_line_sphere(w, d, rho), _line_cylinder(w, d, e - s, rho)):
+            lo, hi = _hull(lo, hi, *cap)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    _, _, flat_ok = barycentric(tri[:, 0], tri[:, 0], tri[:, 1], tri[:, 2])
+    unit = normal / np.where(flat_ok, np.linalg.norm(normal, axis=1), 1.0)[:, None]
+    plo = np.full(len(p), -np.inf)
+    phi = np.full(len(p), np.inf)
+    h0 = dot(p - tri[:, 0], unit)
+    hd = dot(d, unit)
+    plo, phi = _clip_halfspace(plo, phi, rho - h0, -hd)
+    plo, phi = _clip_halfspace(plo, phi, rho + h0, hd)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        inward = np.cross(unit, tri[:, j] - tri[:, i])
+        plo, phi = _clip_halfspace(plo, phi, dot(p - tri[:, i], inward), dot(d, inward))
+    plo = np.where(flat_ok, plo, np.inf)
+    phi = np.where(flat_ok, phi, -np.inf)
+    return _hull(lo, hi, plo, phi)
+
+
+def _line_sphere(w: np.ndarray, d: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """t-interval where |w + t d| <= rho."""
+    return _quadratic_interval(dot(d, d), dot(w, d), dot(w, w) - rho * rho)
+
+
+def _line_cylinder(
+    w: np.ndarray, d: np.ndarray, axis: np.ndarray, rho: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """t-interval where w + t d is within rho of the axis segment's cylinder (no caps)."""
+    length = np.linalg.norm(axis, axis=1)
+    u = axis / np.where(length > 0.0, length, 1.0)[:, None]
+    wu = dot(w, u)
+    du = dot(d, u)
+    wp = w - wu[:, None] * u
+    dp = d - du[:, None] * u
+    lo, hi = _quadratic_interval(dot(dp, dp), dot(dp, wp), dot(wp, wp) - rho * rho)
+    lo, hi = _clip_halfspace(lo, hi, wu, du)
+    lo, hi = _clip_halfspace(lo, hi, length - wu, -du)
+    return np.where(length > 0.0, lo, np.inf), np.where(length > 0.0, hi, -np.inf)
+
+
+def _intervals_cover(
+    group: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, eps: np.ndarray
+) -> np.ndarray:
+    """Groups (capsule indices) whose intervals cover [0, 1] up to ``eps``.
+
+    Intervals are clipped to [0, 1] and swept in order of their start; a gap is
+    a start beyond the reach of all earlier intervals of the same group.
+    """
+    lo = np.clip(lo, 0.0, 1.0)
+    hi = np.clip(hi, 0.0, 1.0)
+    keep = hi + eps >= lo
+    group, lo, hi, eps = group[keep], lo[keep], hi[keep], eps[keep]
+    if len(group) == 0:
+        return np.empty(0, dtype=np.int64)
+    order = np.lexsort((lo, group))
+    group, lo, hi, eps = group[order], lo[order], hi[order], eps[order]
+    reach = np.maximum.accumulate(hi + 4.0 * group) - 4.0 * group  # per-group running max
+    first = np.r_[True, group[1:] != group[:-1]]
+    before = np.where(first, 0.0, np.r_[0.0, reach[:-1]])
+    gap = (lo > before + eps) & (before + eps < 1.0)
+    starts = np.flatnonzero(first)
+    has_gap = np.logical_or.reduceat(gap, starts)
+    ends = np.r_[starts[1:] - 1, len(group) - 1]
+    ok = ~has_gap & (reach[ends] + eps[ends] >= 1.0)
+    return group[starts][ok]
+
+
+__all__ = ["ControlRegion", "as_length", "as_points"]

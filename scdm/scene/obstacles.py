@@ -1,0 +1,556 @@
+"""Obstacle types and their parsing from scene JSON.
+
+An obstacle is a closed solid that neither the robot body nor the planned
+safety region (Section II-B of the paper) may enter. Four kinds are supported:
+
+* :class:`Sphere` and :class:`Capsule` (a segment swept by a ball), exact and
+  cheap, which is how the authors' demo scene describes its obstacles;
+* :class:`Box`, an oriented box;
+* :class:`MeshObstacle`, a triangle mesh read from STL, OBJ or PLY. A
+  watertight mesh is a solid; any other mesh is a surface (only its triangles
+  are obstacles).
+
+Every type is a frozen dataclass holding read-only arrays, so obstacles are
+plain values that can be shared freely. :func:`parse_obstacles` turns the
+scene's JSON list into obstacles and reports every problem it finds with its
+location instead of raising, and :func:`obstacle_to_json` is its inverse.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import numbers
+import pathlib
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from scdm.errors import Problem, SceneError
+
+if TYPE_CHECKING:
+    import trimesh
+
+__all__ = [
+    "Box",
+    "Capsule",
+    "MeshObstacle",
+    "Obstacle",
+    "OBSTACLE_TYPES",
+    "Sphere",
+    "load_sphere_list",
+    "obstacle_to_json",
+    "parse_obstacles",
+]
+
+#: The ``"type"`` values a scene may use, in the order they are documented.
+OBSTACLE_TYPES: tuple[str, ...] = ("sphere", "box", "capsule", "mesh")
+
+_FIELDS: dict[str, tuple[str, ...]] = {
+    "sphere": ("center", "radius"),
+    "box": ("center", "size", "rotation_deg"),
+    "capsule": ("a", "b", "radius"),
+    "mesh": ("file",),
+}
+_COMMON_FIELDS: tuple[str, ...] = ("type", "name")
+_MESH_SUFFIXES: tuple[str, ...] = (".stl", ".obj", ".ply")
+
+
+def _frozen_vector(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """Return ``value`` as a read-only float64 array of ``shape`` with finite entries."""
+    array = np.array(value, dtype=np.float64)
+    if array.shape != shape:
+        raise ValueError(f"{what} must have shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} must be finite, got {array.tolist()}")
+    array.setflags(write=False)
+    return array
+
+
+def _positive(value: float, what: str) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{what} must be a positive finite number, got {value}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Sphere:
+    """A solid ball.
+
+    Attributes:
+        center: Centre, shape (3,).
+        radius: Radius, > 0.
+        name: Name used in reports.
+    """
+
+    center: np.ndarray
+    radius: float
+    name: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _frozen_vector(self.center, (3,), "center"))
+        object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Sphere)
+            and np.array_equal(self.center, other.center)
+            and self.radius == other.radius
+            and self.name == other.name
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Capsule:
+    """A solid capsule: the points within ``radius`` of the segment ``a``-``b``.
+
+    Attributes:
+        a: First end of the axis, shape (3,).
+        b: Second end of the axis, shape (3,); may equal ``a`` (a ball).
+        radius: Radius, > 0.
+        name: Name used in reports.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+    name: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "a", _frozen_vector(self.a, (3,), "a"))
+        object.__setattr__(self, "b", _frozen_vector(self.b, (3,), "b"))
+        object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Capsule)
+            and np.array_equal(self.a, other.a)
+            and np.array_equal(self.b, other.b)
+            and self.radius == other.radius
+            and self.name == other.name
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Box:
+    """A solid oriented box.
+
+    Attributes:
+        center: Centre, shape (3,).
+        size: Full edge lengths along the box's own axes, shape (3,), all > 0.
+        rotation: Rotation matrix (3, 3) whose columns are the box's axes in
+            world coordinates; world = center + rotation @ local.
+        name: Name used in reports.
+    """
+
+    center: np.ndarray
+    size: np.ndarray
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    name: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _frozen_vector(self.center, (3,), "center"))
+        size = _frozen_vector(self.size, (3,), "size")
+        if not np.all(size > 0.0):
+            raise ValueError(f"size must be positive, got {size.tolist()}")
+        object.__setattr__(self, "size", size)
+        rotation = _frozen_vector(self.rotation, (3, 3), "rotation")
+        if not (
+            np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)
+            and np.linalg.det(rotation) > 0.0
+        ):
+            raise ValueError("rotation must be a proper rotation matrix")
+        object.__setattr__(self, "rotation", rotation)
+
+    @property
+    def half_size(self) -> np.ndarray:
+        """Half edge lengths, shape (3,)."""
+        return self.size / 2.0
+
+    def vertices(self) -> np.ndarray:
+        """The 8 corners in world coordinates, shape (8, 3)."""
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+        return self.center + (signs * self.half_size) @ self.rotation.T
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Box)
+            and np.array_equal(self.center, other.center)
+            and np.array_equal(self.size, other.size)
+            and np.array_equal(self.rotation, other.rotation)
+            and self.name == other.name
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+class MeshGeometry(NamedTuple):
+    """Precomputed arrays and search trees of a mesh, for distance queries.
+
+    Attributes:
+        triangles: Corner coordinates, shape (F, 3, 3).
+        centroids: Triangle centroids, shape (F, 3).
+        radii: Distance from each centroid to its triangle's farthest corner, (F,).
+        max_radius: The largest of ``radii``.
+        centroid_tree: KD-tree over ``centroids``.
+        vertex_tree: KD-tree over the mesh's vertices.
+        bounds: Axis-aligned bounds, shape (2, 3).
+        solid: Whether the mesh is watertight, so its inside is an obstacle too.
+    """
+
+    triangles: np.ndarray
+    centroids: np.ndarray
+    radii: np.ndarray
+    max_radius: float
+    centroid_tree: cKDTree
+    vertex_tree: cKDTree
+    bounds: np.ndarray
+    solid: bool
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MeshObstacle:
+    """A triangle mesh obstacle: a solid if watertight, otherwise a surface.
+
+    The mesh is treated as immutable once wrapped; do not edit it in place.
+
+    Attributes:
+        mesh: The triangles, at least one, with finite vertices.
+        name: Name used in reports.
+        source: The file reference as written in the scene (kept so that saving a
+            scene writes the same relative path back).
+    """
+
+    mesh: trimesh.Trimesh
+    name: str = "obstacle"
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+        if not isinstance(self.mesh, trimesh.Trimesh) or len(self.mesh.faces) == 0:
+            raise ValueError("mesh must be a trimesh.Trimesh with at least one triangle")
+        if not np.all(np.isfinite(self.mesh.vertices)):
+            raise ValueError("mesh vertices must be finite")
+
+    @functools.cached_property
+    def geometry(self) -> MeshGeometry:
+        """Arrays and trees used by the distance queries, built on first use."""
+        triangles = np.asarray(self.mesh.triangles, dtype=np.float64)
+        centroids = triangles.mean(axis=1)
+        radii = np.linalg.norm(triangles - centroids[:, None, :], axis=2).max(axis=1)
+        vertices = np.asarray(self.mesh.vertices, dtype=np.float64)
+        return MeshGeometry(
+            triangles=triangles,
+            centroids=centroids,
+            radii=radii,
+            max_radius=float(radii.max()),
+            centroid_tree=cKDTree(centroids),
+            vertex_tree=cKDTree(vertices),
+            bounds=np.array([vertices.min(axis=0), vertices.max(axis=0)]),
+            solid=bool(self.mesh.is_watertight),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, MeshObstacle)
+            and self.name == other.name
+            and self.source == other.source
+            and np.array_equal(self.mesh.vertices, other.mesh.vertices)
+            and np.array_equal(self.mesh.faces, other.mesh.faces)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+Obstacle: TypeAlias = Sphere | Box | Capsule | MeshObstacle
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _show(value: object) -> str:
+    """A short rendering of a bad input value for a problem message."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_finite_number(value: object) -> bool:
+    """True for a real, finite, non-boolean number (huge integers count as infinite)."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+def _read_number(
+    item: dict[str, Any], key: str, loc: str, problems: list[Problem], *, positive: bool
+) -> float | None:
+    """Read ``item[key]`` as a finite (and, if asked, positive) number."""
+    if key not in item:
+        problems.append(Problem(f"{loc}.{key}", "missing"))
+        return None
+    value = item[key]
+    want = "a positive number" if positive else "a finite number"
+    if not _is_finite_number(value) or (positive and value <= 0):
+        problems.append(Problem(f"{loc}.{key}", f"must be {want}, got {_show(value)}"))
+        return None
+    return float(value)
+
+
+def _read_vec3(
+    item: dict[str, Any],
+    key: str,
+    loc: str,
+    problems: list[Problem],
+    *,
+    positive: bool = False,
+    required: bool = True,
+) -> np.ndarray | None:
+    """Read ``item[key]`` as a list of 3 finite (and, if asked, positive) numbers."""
+    if key not in item:
+        if required:
+            problems.append(Problem(f"{loc}.{key}", "missing"))
+        return None
+    value = item[key]
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        problems.append(Problem(f"{loc}.{key}", f"must be a list of 3 numbers, got {_show(value)}"))
+        return None
+    want = "a positive number" if positive else "a finite number"
+    ok = True
+    for j, entry in enumerate(value):
+        if not _is_finite_number(entry) or (positive and entry <= 0):
+            problems.append(Problem(f"{loc}.{key}[{j}]", f"must be {want}, got {_show(entry)}"))
+            ok = False
+    return np.array(value, dtype=np.float64) if ok else None
+
+
+def _load_mesh(
+    item: dict[str, Any], loc: str, base_dir: pathlib.Path | None, problems: list[Problem]
+) -> tuple[trimesh.Trimesh, str] | None:
+    """Read the mesh file named by ``item["file"]``; report why when it cannot be used."""
+    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+    if "file" not in item:
+        problems.append(Problem(f"{loc}.file", "missing"))
+        return None
+    source = item["file"]
+    if not isinstance(source, str) or not source.strip():
+        problems.append(Problem(f"{loc}.file", f"must be a file path, got {_show(source)}"))
+        return None
+    path = pathlib.Path(source).expanduser()
+    if not path.is_absolute():
+        path = (base_dir if base_dir is not None else pathlib.Path.cwd()) / path
+    suffix = path.suffix.lower()
+    if suffix not in _MESH_SUFFIXES:
+        problems.append(
+            Problem(f"{loc}.file", f"unsupported mesh format {suffix!r} (use .stl, .obj or .ply)")
+        )
+        return None
+    if not path.is_file():
+        problems.append(Problem(f"{loc}.file", f"file not found: {path}"))
+        return None
+    try:
+        mesh = trimesh.load(path, file_type=suffix[1:], force="mesh")
+    except Exception as exc:  # any reader failure means a bad input file
+        problems.append(Problem(f"{loc}.file", f"cannot read mesh file {path}: {exc}"))
+        return None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        problems.append(Problem(f"{loc}.file", f"no triangles in mesh file {path}"))
+        return None
+    if not np.all(np.isfinite(mesh.vertices)):
+        problems.append(Problem(f"{loc}.file", f"non-finite vertex coordinates in {path}"))
+        return None
+    return mesh, source
+
+
+def _read_name(item: dict[str, Any], loc: str, index: int, problems: list[Problem]) -> str:
+    name = item.get("name", f"obstacle[{index}]")
+    if not isinstance(name, str) or not name.strip():
+        problems.append(Problem(f"{loc}.name", f"must be a non-empty string, got {_show(name)}"))
+        return f"obstacle[{index}]"
+    return name
+
+
+def _parse_one(
+    item: object, loc: str, index: int, base_dir: pathlib.Path | None, problems: list[Problem]
+) -> Obstacle | None:
+    """Parse one obstacle object, appending every problem found to ``problems``."""
+    if not isinstance(item, dict):
+        problems.append(Problem(loc, f"must be an object with a 'type', got {_show(item)}"))
+        return None
+    kind = item.get("type")
+    if not isinstance(kind, str) or kind not in _FIELDS:
+        expected = ", ".join(OBSTACLE_TYPES)
+        message = "missing" if "type" not in item else f"unknown obstacle type {_show(kind)}"
+        problems.append(Problem(f"{loc}.type", f"{message} (expected one of {expected})"))
+        return None
+    allowed = _COMMON_FIELDS + _FIELDS[kind]
+    for key in item:
+        if key not in allowed:
+            problems.append(
+                Problem(
+                    f"{loc}.{key}", f"unknown field for a {kind} (allowed: {', '.join(allowed)})"
+                )
+            )
+    count = len(problems)
+    name = _read_name(item, loc, index, problems)
+    if kind == "sphere":
+        center = _read_vec3(item, "center", loc, problems)
+        radius = _read_number(item, "radius", loc, problems, positive=True)
+        if len(problems) == count:
+            return Sphere(center=center, radius=radius, name=name)
+    elif kind == "capsule":
+        a = _read_vec3(item, "a", loc, problems)
+        b = _read_vec3(item, "b", loc, problems)
+        radius = _read_number(item, "radius", loc, problems, positive=True)
+        if len(problems) == count:
+            return Capsule(a=a, b=b, radius=radius, name=name)
+    elif kind == "box":
+        center = _read_vec3(item, "center", loc, problems)
+        size = _read_vec3(item, "size", loc, problems, positive=True)
+        angles = _read_vec3(item, "rotation_deg", loc, problems, required=False)
+        if len(problems) == count:
+            rotation = np.eye(3) if angles is None else _euler_matrix(angles)
+            return Box(center=center, size=size, rotation=rotation, name=name)
+    else:
+        loaded = _load_mesh(item, loc, base_dir, problems)
+        if loaded is not None and len(problems) == count:
+            return MeshObstacle(mesh=loaded[0], name=name, source=loaded[1])
+    return None
+
+
+def _euler_matrix(angles_deg: np.ndarray) -> np.ndarray:
+    """Rotation for ``rotation_deg``: extrinsic rotations about x, then y, then z."""
+    return Rotation.from_euler("xyz", angles_deg, degrees=True).as_matrix()
+
+
+def parse_obstacles(
+    value: object, *, location: str = "obstacles", base_dir: pathlib.Path | None = None
+) -> tuple[list[Obstacle], list[Problem]]:
+    """Parse a scene's obstacle list, collecting every problem instead of raising.
+
+    Accepted entries (each may also have a ``"name"``, default ``"obstacle[i]"``)::
+
+        {"type": "sphere", "center": [x, y, z], "radius": r}
+        {"type": "box", "center": [x, y, z], "size": [sx, sy, sz],
+         "rotation_deg": [rx, ry, rz]}          # optional; extrinsic x, y, z
+        {"type": "capsule", "a": [x, y, z], "b": [x, y, z], "radius": r}
+        {"type": "mesh", "file": "parts/pillar.stl"}   # STL, OBJ or PLY
+
+    Args:
+        value: The decoded JSON value (expected: a list of objects).
+        location: Where the list sits in the scene, used as the prefix of
+            problem locations, e.g. ``obstacles[3].radius``.
+        base_dir: Directory relative mesh paths are resolved against (usually
+            the scene file's directory); the working directory when None.
+
+    Returns:
+        The obstacles that parsed cleanly, in order, and every problem found
+        (bad types, NaN or infinite numbers, missing or unknown fields, unknown
+        obstacle types, unreadable or empty mesh files, duplicate names). The
+        input is usable only when the problem list is empty.
+    """
+    if not isinstance(value, list | tuple):
+        return [], [Problem(location, f"must be a list of obstacles, got {_show(value)}")]
+    problems: list[Problem] = []
+    obstacles: list[Obstacle] = []
+    first_use: dict[str, int] = {}
+    for index, item in enumerate(value):
+        loc = f"{location}[{index}]"
+        obstacle = _parse_one(item, loc, index, base_dir, problems)
+        if isinstance(item, dict):
+            name = item.get("name", f"obstacle[{index}]")
+            if isinstance(name, str) and name in first_use:
+                other = f"{location}[{first_use[name]}]"
+                problems.append(Problem(f"{loc}.name", f"duplicate name {name!r} (also {other})"))
+            elif isinstance(name, str):
+                first_use[name] = index
+        if obstacle is not None:
+            obstacles.append(obstacle)
+    return obstacles, problems
+
+
+def _floats(array: np.ndarray) -> list[float]:
+    return [float(x) for x in np.asarray(array).ravel()]
+
+
+def obstacle_to_json(obstacle: Obstacle) -> dict[str, Any]:
+    """The scene JSON object for ``obstacle``; :func:`parse_obstacles` reads it back.
+
+    A box's rotation is written as ``rotation_deg`` (extrinsic x, y, z Euler
+    angles) and left out for an axis-aligned box. A mesh is written as its
+    ``source`` file reference, so the file itself must be kept next to the scene.
+    """
+    if isinstance(obstacle, Sphere):
+        return {
+            "type": "sphere",
+            "name": obstacle.name,
+            "center": _floats(obstacle.center),
+            "radius": obstacle.radius,
+        }
+    if isinstance(obstacle, Capsule):
+        return {
+            "type": "capsule",
+            "name": obstacle.name,
+            "a": _floats(obstacle.a),
+            "b": _floats(obstacle.b),
+            "radius": obstacle.radius,
+        }
+    if isinstance(obstacle, Box):
+        out: dict[str, Any] = {
+            "type": "box",
+            "name": obstacle.name,
+            "center": _floats(obstacle.center),
+            "size": _floats(obstacle.size),
+        }
+        if not np.allclose(obstacle.rotation, np.eye(3), rtol=0.0, atol=1e-12):
+            angles = Rotation.from_matrix(obstacle.rotation).as_euler("xyz", degrees=True)
+            out["rotation_deg"] = _floats(angles)
+        return out
+    if isinstance(obstacle, MeshObstacle):
+        return {"type": "mesh", "name": obstacle.name, "file": obstacle.source}
+    raise TypeError(f"not an obstacle: {obstacle!r}")
+
+
+def load_sphere_list(text: str) -> list[Sphere]:
+    """Read spheres in the authors' ``x,y,z,r;x,y,z,r;...`` format.
+
+    This is line 1 of the C-CDHRM ``planning_results.txt``. Whitespace and a
+    trailing ``;`` are allowed. Spheres are named ``obstacle[i]``.
+
+    Raises:
+        SceneError: With one problem per malformed entry (``spheres[i]``).
+    """
+    problems: list[Problem] = []
+    spheres: list[Sphere] = []
+    entries = [entry.strip() for entry in text.strip().split(";")]
+    if entries and not entries[-1]:
+        entries.pop()
+    for index, entry in enumerate(entries):
+        loc = f"spheres[{index}]"
+        parts = [part.strip() for part in entry.split(",")]
+        try:
+            numbers_ = [float(part) for part in parts]
+        except ValueError:
+            problems.append(Problem(loc, f"must be 4 numbers x,y,z,r, got {_show(entry)}"))
+            continue
+        if len(numbers_) != 4 or not all(math.isfinite(x) for x in numbers_):
+            problems.append(Problem(loc, f"must be 4 finite numbers x,y,z,r, got {_show(entry)}"))
+        elif numbers_[3] <= 0:
+            problems.append(Problem(loc, f"radius must be positive, got {_show(numbers_[3])}"))
+        else:
+            spheres.append(Sphere(np.array(numbers_[:3]), numbers_[3], f"obstacle[{index}]"))
+    if problems:
+        raise SceneError(problems)
+    return spheres

@@ -1,0 +1,324 @@
+"""Sliding control points (SCP), Algorithm 2, computed exactly and vectorised.
+
+Algorithm 2 slides a window of N + 2 control points along the path. Each
+window ends with its head joint on the next path control point; the joint
+points at that moment become the next window's control points (line 16).
+Everything about a window (its control points, control angles and the span
+of head sliding lengths it answers) depends only on the control points, so
+the windows are computed once per control-point set (:class:`Windows`) and
+any number of head sliding lengths are then answered against them with one
+vectorised recursion over the links.
+
+Computing the windows is itself a recursion in two directions: joint j of
+window w depends on joints j, j + 1, j + 2 of window w - 1 and on joint
+j + 1 of window w. All cells with the same ``s = w - j`` are therefore
+independent, and the windows are filled one anti-diagonal at a time (a
+wavefront), each a single numpy step over up to N cells, stored skewed so
+that every step reads and writes contiguous slices.
+
+With a drum base the physical robot keeps its wound joints on the drum
+circle, one chord L apart, where Algorithm 2 moves them along the drum's
+chords. That is a step after Algorithm 2 (:func:`_close_on_drum`): joint j
+is on the drum while L_H < (N - j) L, the body length between it and the
+head, and the wound joints are placed on the circle behind the first free
+joint, so every link stays L long and the free joints are exactly
+Algorithm 2's. ``raw=True`` skips the step (the reference solver's ``scp``
+output).
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+
+import numpy as np
+
+from scdm.model.control_points import control_angles, cos_control_angles, split_path, tau_prev
+from scdm.scene.robot import DrumBase, DrumCircle
+from scdm.tolerances import LENGTH_RTOL, TAU_TOL
+
+
+@dataclasses.dataclass(frozen=True)
+class Windows:
+    """The sliding windows of one control-point set (Algorithm 2, lines 1-5 and 16).
+
+    Attributes:
+        control: (M, N + 2, 3) control points C_S of each window; unit j runs
+            from point j to point j + 1, and every unit is exactly L long.
+        cos_theta: (M, N) cos of the control angle at window point j + 1.
+        x_start: (M,) head sliding length where each window begins.
+        x_end: (M,) head sliding length where it ends (x_H of line 3).
+        final: (N + 1, 3) joint points at the end of the last window.
+        source: (M,) index of the scene's control line each window's head
+            unit lies on.
+    """
+
+    control: np.ndarray
+    cos_theta: np.ndarray
+    x_start: np.ndarray
+    x_end: np.ndarray
+    final: np.ndarray
+    source: np.ndarray
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(M, N) control angles with the case split of Eq. (5)."""
+        return control_angles(self.control)
+
+
+def compute_windows(
+    start: np.ndarray,
+    path: np.ndarray,
+    link_length: float,
+    *,
+    x0: float = 0.0,
+    first_segment: int = 0,
+) -> Windows:
+    """All windows for the path ``path`` (original control points), starting from joints ``start``.
+
+    Args:
+        start: (N + 1, 3) joint points when the first window begins;
+            ``start[-1]`` is ``path[0]``.
+        path: (K, 3) path control points, before clipping.
+        link_length: L.
+        x0: head sliding length at which the first window begins.
+        first_segment: index in the scene's path of the control line
+            ``path[0] -> path[1]`` (for :attr:`Windows.source`).
+    """
+    split, source = split_path(path, link_length)
+    return _wavefront(start, split, source + first_segment, link_length, x0)
+
+
+def _concat_windows(parts: list[Windows], final: np.ndarray) -> Windows:
+    parts = [p for p in parts if p.x_end.size]
+    if not parts:
+        raise ValueError("no windows")
+    if len(parts) == 1:
+        return parts[0]
+    return Windows(
+        control=np.concatenate([p.control for p in parts]),
+        cos_theta=np.concatenate([p.cos_theta for p in parts]),
+        x_start=np.concatenate([p.x_start for p in parts]),
+        x_end=np.concatenate([p.x_end for p in parts]),
+        final=parts[-1].final,
+        source=np.concatenate([p.source for p in parts]),
+    )
+
+
+def _wavefront(
+    start: np.ndarray, split: np.ndarray, source: np.ndarray, link_length: float, x0: float
+) -> Windows:
+    """Windows with nothing on a drum, filled one anti-diagonal ``s = w - j`` at a time."""
+    n = start.shape[0] - 1
+    m = split.shape[0] - 1
+    big_l = float(link_length)
+    seg = split[1:] - split[:-1]
+    d_head = np.linalg.norm(seg, axis=1)
+    e_head = split[:-1] + seg * (big_l / d_head)[:, None]  # Algorithm 2, line 4
+
+    # Skewed storage: row s + off of y holds X[s + j, j] where X[w] are the
+    # window-w control points; step s then reads rows s, s-1, s-2 and writes s+1.
+    off = n + 1
+    rows = m + n + 3
+    y = np.full((rows, n + 2, 3), np.nan)
+    ty = np.full((rows, n + 1), np.nan)
+    cols = np.arange(n + 1)
+    y[off - cols, cols] = start
+    w_all = np.arange(m + 1)
+    y[w_all - n + off, n] = split
+    y[w_all[:-1] - n - 1 + off, n + 1] = e_head
+    ty[w_all[:-1] - n + off, n] = d_head / big_l  # line 3
+    for s in range(1 - n, m):
+        j_lo, j_hi = max(0, -s), min(n - 1, m - 1 - s)
+        if j_lo > j_hi:
+            continue
+        r = s + off
+        a = y[r, j_lo : j_hi + 1]
+        b = y[r - 1, j_lo + 1 : j_hi + 2]
+        c = y[r - 2, j_lo + 2 : j_hi + 3]
+        u, v = a - b, c - b
+        cos = np.einsum("ij,ij->i", u, v) / np.sqrt(
+            np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)
+        )
+        tau = tau_prev(ty[r - 1, j_lo + 1 : j_hi + 2], cos)  # line 11
+        ty[r, j_lo : j_hi + 1] = tau
+        y[r + 1, j_lo : j_hi + 1] = a + tau[:, None] * (b - a)  # line 10, Eq. (4)
+
+    x = y[np.arange(m + 1)[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
+    x_end = x0 + np.cumsum(d_head)
+    return Windows(
+        control=x[:m],
+        cos_theta=cos_control_angles(x[:m]),
+        x_start=np.concatenate([[x0], x_end[:-1]]),
+        x_end=x_end,
+        final=x[m, : n + 1],
+        source=source[1:],
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Answer:
+    """Joint points for a batch of head sliding lengths, with the recursion's state.
+
+    Attributes:
+        joints: (T, N + 1, 3) joint points, tail first.
+        window: (T,) window index answering each length.
+        taus: (T, N + 1) interpolation coefficients on each window unit.
+        wound: (T,) joints held on the drum (0 without a drum or in raw mode).
+        drum_rotation: (T,) drum rotation (rad) since L_H = 0, positive about
+            the drum axis; NaN without a drum or in raw mode.
+        valid: (T,) the recursion stayed on its control lines (tau in [0, 1]).
+        bad_joint: (T,) the head-most joint whose tau left [0, 1], or -1.
+        drum_feasible: (T,) the wound part could be closed on the circle.
+    """
+
+    joints: np.ndarray
+    window: np.ndarray
+    taus: np.ndarray
+    wound: np.ndarray
+    drum_rotation: np.ndarray
+    valid: np.ndarray
+    bad_joint: np.ndarray
+    drum_feasible: np.ndarray
+
+
+class Query:
+    """Answers head sliding lengths against one set of windows (Algorithm 2, lines 6-14).
+
+    Everything that depends only on the windows (unit directions, cosines,
+    the drum circle) is prepared once here, so that a batch costs one
+    vectorised recursion over the links and a single length a few
+    microseconds of plain float arithmetic.
+    """
+
+    def __init__(
+        self,
+        windows: Windows,
+        link_length: float,
+        *,
+        drum: DrumBase | None,
+        exit_point: np.ndarray,
+    ) -> None:
+        self.windows = windows
+        self.link_length = float(link_length)
+        self.n = windows.cos_theta.shape[1]
+        self.x_start, self.x_end = windows.x_start, windows.x_end
+        self.start = np.ascontiguousarray(windows.control[:, :-1])
+        self.diff = np.ascontiguousarray(windows.control[:, 1:] - windows.control[:, :-1])
+        self.cos_t = np.ascontiguousarray(windows.cos_theta.T)  # (N, M): one row per joint
+        self.sin2_t = 1.0 - self.cos_t * self.cos_t
+        self.circle = drum.circle(exit_point, link_length) if drum is not None else None
+        self._lists: tuple[list, list, list] | None = None
+        self.released = math.nan  # drum rotation once the tail has left the drum
+        tail_leaves = min(self.n * self.link_length, float(self.x_end[-1]))
+        if self.circle is not None and self.wound(np.array(self.x_end[-1])) == 0:
+            _, _, joints = self._raw(np.array([tail_leaves]))
+            self.released = float(_close_on_drum(joints, np.array([1]), self.circle, 0.0)[0][0])
+
+    def wound(self, head_lengths: np.ndarray) -> np.ndarray:
+        """Joints still on the drum: joint j leaves when L_H reaches (N - j) L."""
+        h = np.asarray(head_lengths, dtype=float)
+        if self.circle is None:
+            return np.zeros(h.shape, int)
+        fed = np.floor(h / self.link_length + LENGTH_RTOL).astype(int)
+        return np.clip(self.n - fed, 0, self.n)
+
+    def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
+        n, big_l = self.n, self.link_length
+        w = np.minimum(np.searchsorted(self.x_end, h, side="left"), len(self.x_end) - 1)
+        taus = np.empty((n + 1,) + h.shape)
+        taus[n] = (h - self.x_start[w]) / big_l  # line 7
+        cos, sin2 = self.cos_t[:, w], self.sin2_t[:, w]
+        with np.errstate(invalid="ignore"):
+            for j in range(n - 1, -1, -1):  # lines 9-12, vectorised over the lengths
+                t = taus[j + 1]
+                taus[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
+        taus = taus.T
+        return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
+
+    def batch(self, head_lengths: np.ndarray) -> Answer:
+        """Answer (T,) lengths inside the windows' span in one vectorised pass."""
+        h = np.asarray(head_lengths, dtype=float)
+        n = self.n
+        w, taus, joints = self._raw(h)
+        wound = self.wound(h)
+        unwound = np.arange(n + 1)[None, :] >= wound[:, None]
+        off_line = ~((taus >= -TAU_TOL) & (taus <= 1.0 + TAU_TOL)) & unwound
+        valid = ~off_line.any(axis=1)
+        bad = np.where(valid, -1, n - np.argmax(off_line[:, ::-1], axis=1))
+        rotation = np.full(h.shape, np.nan)
+        feasible = np.ones(h.shape, bool)
+        if self.circle is not None:
+            rotation, feasible = _close_on_drum(joints, wound, self.circle, self.released)
+        return Answer(joints, w, taus, wound, rotation, valid, bad, feasible)
+
+    def single(self, head_length: float) -> np.ndarray | None:
+        """Joint points (N + 1, 3) for one length in plain floats; None if not exact."""
+        if self._lists is None:
+            self._lists = (
+                self.x_end.tolist(),
+                self.x_start.tolist(),
+                self.windows.cos_theta.tolist(),
+            )
+        x_end, x_start, cos_rows = self._lists
+        w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
+        n = self.n
+        m = int(self.wound(np.array(head_length)))
+        t = (head_length - x_start[w]) / self.link_length
+        taus = [0.0] * (n + 1)
+        taus[n] = t
+        cos = cos_rows[w]
+        for j in range(n - 1, -1, -1):
+            c = cos[j]
+            root = 1.0 - t * t * (1.0 - c * c)
+            t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
+            if j >= m and not -TAU_TOL <= t <= 1.0 + TAU_TOL:
+                return None
+            taus[j] = t
+        joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
+        if m:
+            a = joints[m]
+            phi = self.circle.behind_scalar(a[0], a[1], a[2])
+            if phi is None:
+                return None  # the batch path reports why
+            joints[:m] = self.circle.points(phi + (m - 1 - np.arange(m)) * self.circle.step)
+        return joints
+
+
+def _close_on_drum(
+    joints: np.ndarray,
+    wound: np.ndarray,
+    circle: DrumCircle,
+    release_rotation: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move wound joints onto the drum circle in place; return drum rotation and feasibility."""
+    n = joints.shape[1] - 1
+    rotation = np.full(joints.shape[0], release_rotation)
+    feasible = np.ones(joints.shape[0], bool)
+    on = np.flatnonzero(wound > 0)
+    if on.size:
+        m = wound[on]
+        phi, feasible[on] = circle.behind(joints[on, m])
+        rows, cols = np.nonzero(np.arange(n + 1)[None, :] < m[:, None])
+        # Slot k behind the anchor's neighbour is at phi + k step: rotate (cos phi, sin phi)
+        # by precomputed (cos k step, sin k step) instead of evaluating a cosine per joint.
+        k = m[rows] - 1 - cols
+        ck, sk = np.cos(np.arange(n + 1) * circle.step), np.sin(np.arange(n + 1) * circle.step)
+        cp, sp = np.cos(phi)[rows], np.sin(phi)[rows]
+        ca, sa = cp * ck[k] - sp * sk[k], sp * ck[k] + cp * sk[k]
+        r = circle.radius
+        joints[on[rows], cols] = (
+            circle.center + (r * ca)[:, None] * circle.e1 + (r * sa)[:, None] * circle.e2
+        )
+        # The tail's slot started N steps from the exit; the rotation is how far it moved.
+        rotation[on] = n * circle.step - (phi + (m - 1) * circle.step)
+    return rotation, feasible
+
+
+def validate_lengths(head_lengths: np.ndarray, path_length: float) -> np.ndarray:
+    """Which head lengths are finite and inside [0, path_length] (to 1e-9 relative)."""
+    tol = LENGTH_RTOL * max(path_length, 1.0)
+    h = np.asarray(head_lengths, dtype=float)
+    return np.isfinite(h) & (h >= -tol) & (h <= path_length + tol)

@@ -1,0 +1,151 @@
+"""The package's layering: imports run one way, stage by stage, and ``import scdm`` stays light.
+
+Stages (see each subpackage's docstring): errors/tolerances/rotations -> scene -> model ->
+scp -> motion -> safety | hardware -> cli. A module may import modules of earlier stages
+and of its own subpackage, never a later stage or a peer (safety and hardware are peers).
+Every import counts, also one inside a function or under ``TYPE_CHECKING``.
+"""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCDM = ROOT / "scdm"
+APP = ROOT / "app"
+
+STAGES = {
+    "scdm.errors": 0,
+    "scdm.tolerances": 0,
+    "scdm.rotations": 0.5,  # uses scdm.tolerances
+    "scdm.scene": 1,
+    "scdm.model": 2,
+    "scdm.scp": 3,
+    "scdm.motion": 4,
+    "scdm.safety": 5,
+    "scdm.hardware": 5,
+    "scdm.cli": 6,
+}
+TOP = 7  # scdm/__init__.py and scdm/__main__.py gather the stages
+
+
+def _module_name(path: pathlib.Path, root: pathlib.Path, package: str) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join([package, *parts])
+
+
+def _imports(path: pathlib.Path, module: str) -> set[str]:
+    """Every module ``path`` imports (absolute names; relative imports resolved)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                name = f"{base}.{node.module}" if node.module else base
+            else:
+                name = node.module or ""
+            out.add(name)
+            # ``from scdm.cli import send`` imports the module scdm.cli.send
+            out.update(f"{name}.{alias.name}" for alias in node.names)
+    return out
+
+
+def _graph(root: pathlib.Path, package: str) -> dict[str, set[str]]:
+    modules = {_module_name(p, root, package): p for p in sorted(root.rglob("*.py"))}
+    return {
+        name: {i for i in _imports(path, name) if i in modules and i != name}
+        for name, path in modules.items()
+    }
+
+
+def _stage(module: str) -> float:
+    if module in ("scdm", "scdm.__main__"):
+        return TOP
+    for prefix, stage in STAGES.items():
+        if module == prefix or module.startswith(prefix + "."):
+            return stage
+    raise AssertionError(f"{module} belongs to no stage: add it to STAGES")
+
+
+def _subpackage(module: str) -> str:
+    return ".".join(module.split(".")[:2])
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph``, or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_every_module_belongs_to_a_stage_and_imports_only_earlier_ones() -> None:
+    graph = _graph(SCDM, "scdm")
+    wrong = []
+    for module, imported in graph.items():
+        for other in imported:
+            if other in ("scdm", "scdm.__main__"):
+                wrong.append(f"{module} imports the top-level {other}")
+                continue
+            same = _subpackage(module) == _subpackage(other)
+            if not same and _stage(other) >= _stage(module):
+                wrong.append(f"{module} (stage {_stage(module)}) imports {other}")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+@pytest.mark.parametrize(("root", "package"), [(SCDM, "scdm"), (APP, "scdm_app")])
+def test_no_import_cycles(root: pathlib.Path, package: str) -> None:
+    assert _cycle(_graph(root, package)) is None
+
+
+def test_the_library_imports_neither_the_app_nor_viser_nor_the_benchmarks() -> None:
+    for path in sorted(SCDM.rglob("*.py")):
+        top = {name.split(".")[0] for name in _imports(path, _module_name(path, SCDM, "scdm"))}
+        assert not top & {"viser", "scdm_app", "app", "benchmarks", "toppra"}, path
+
+
+def test_import_scdm_loads_no_optimiser_and_no_mesh_library() -> None:
+    code = (
+        "import sys, scdm\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('toppra', 'trimesh', 'viser')"
+        " or m.startswith('scipy.optimize'))\n"
+        "print(','.join(heavy))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert done.stdout.strip() == ""
+
+
+def test_the_public_api_is_small_and_importable() -> None:
+    import scdm
+
+    assert len(scdm.__all__) <= 20
+    for name in scdm.__all__:
+        assert getattr(scdm, name) is not None
