@@ -59,11 +59,35 @@ def test_analytic_derivatives_match_finite_differences(tau, t1, t2, n1, n2):
     def f(x):
         return planning_angle(x, theta[0], theta[1], phi)
 
-    h = 1e-4
-    assert abs((f(tau + h) - f(tau - h)) / (2 * h) - g.d1) < 1e-5 * max(1, abs(g.d1))
-    h = 3e-3  # second differences need a larger step to stay above rounding noise
-    fd2 = (f(tau + h) - 2 * f(tau) + f(tau - h)) / h**2
-    assert abs(fd2 - g.d2) < 1e-3 * max(1.0, abs(g.d2))
+    # gamma(tau) has a corner at gamma = 0, so its n-th derivative grows like gamma^(1 - n):
+    # the steps follow the local scale of gamma (its distance to the corner, its curvature),
+    # and Richardson extrapolation cancels the h^2 error of the central differences.
+    scale = min(1.0, g.v / abs(g.d1), np.sqrt(g.v / abs(g.d2)))
+
+    def richardson(diff, h):
+        return (4.0 * diff(h / 2) - diff(h)) / 3.0
+
+    d1 = richardson(lambda h: (f(tau + h) - f(tau - h)) / (2 * h), 0.02 * scale)
+    d2 = richardson(lambda h: (f(tau + h) - 2 * f(tau) + f(tau - h)) / h**2, 0.1 * scale)
+    assert abs(d1 - g.d1) < 1e-6 * max(1.0, abs(g.d1))
+    assert abs(d2 - g.d2) < 1e-4 * max(1.0, abs(g.d2))
+
+
+@given(st.floats(0.05, 0.94), st.floats(0.05, 0.5), st.floats(0.05, 0.5), st.booleans())
+def test_derivatives_where_the_projected_line_lies_along_the_middle_line(tau, t1, t2, far):
+    """sin phi = |cos theta_{i+1}|: psi_1 is 0 or pi, and gamma must still be smooth in tau."""
+    theta_i, theta_next = np.pi - t1, np.pi - t2
+    phi = np.arcsin(abs(np.cos(theta_next)))
+    phi = np.pi - phi if far else phi
+    g = planning_angle_jet(tau, theta_i, theta_next, phi)
+    assume(g.v > 0.01)
+
+    def f(x):
+        return planning_angle(x, theta_i, theta_next, phi)
+
+    h = 1e-3 * min(1.0, g.v / abs(g.d1))
+    d1 = (4.0 * (f(tau + h / 2) - f(tau - h / 2)) / h - (f(tau + h) - f(tau - h)) / (2 * h)) / 3
+    assert abs(d1 - g.d1) < 1e-6 * max(1.0, abs(g.d1))
 
 
 def test_rates_follow_the_chain_rule():

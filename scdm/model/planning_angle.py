@@ -139,8 +139,7 @@ def planning_angle_jet(
     # sin(psi_2) by the law of sines in the same triangle: smooth where arccos is not.
     sin_psi2 = a * np.sqrt(1.0 - ci * ci) / jc2
     b = t2 * big_l  # |C_{i+2} J_{i+2}|
-    cj2_sq = big_l**2 + b * b - 2.0 * big_l * b * cn  # Eq. (20), angle at C_{i+2}
-    cos_psi1 = _cos_psi1(b, cj2_sq, sin_phi, big_l)  # Eq. (19)
+    cos_psi1 = _cos_psi1(cn, sin_phi)  # Eq. (19)
     sin_psi1 = np.sqrt(np.maximum(0.0, 1.0 - cos_psi1 * cos_psi1))
     sign = np.where(np.asarray(theta_i) <= np.pi, 1.0, -1.0)
     cos_psi = cos_psi1 * cos_psi2 - sign * sin_psi1 * sin_psi2  # Eq. (16), both cases
@@ -150,18 +149,25 @@ def planning_angle_jet(
     return np.pi - jarccos((2.0 * big_l**2 - jj2_sq) / (2.0 * big_l**2))  # Eq. (14)
 
 
-def _cos_psi1(b: Jet, cj2_sq: Jet, sin_phi: np.ndarray, big_l: float) -> np.ndarray:
-    """cos(psi_1) of Eq. (19).
+def _cos_psi1(cos_theta_next: np.ndarray, sin_phi: np.ndarray) -> np.ndarray:
+    """cos(psi_1) of Eq. (19), in the closed form the law of cosines reduces it to.
 
     psi_1 is the angle at C_{i+2} between C_{i+2}C_{i+1} and the projection of
     the line C_{i+2}C_{i+3} on the plane of C_i, C_{i+1}, C_{i+2}: J'_{i+2}
     only moves along that fixed projected line, so psi_1 does not depend on
-    tau_i and its derivatives are zero. Where b sin(phi) = 0 the projection
-    is a point and psi_1 does not matter (it is multiplied by zero in Eq. 16).
+    tau_i and its derivatives are zero. Eq. (19) as printed,
+    (L^2 + b^2 - |C_{i+1}J'_{i+2}|^2) / (2 L b sin phi), is, with Eq. (20)'s
+    |C_{i+1}J'_{i+2}|^2 = L^2 + b^2 - 2 L b cos theta_{i+1}, exactly
+    cos theta_{i+1} / sin phi. Evaluating it as printed subtracts nearly equal
+    squares that depend on tau, and where the projection lies along
+    C_{i+1}C_{i+2} (sin phi = |cos theta_{i+1}|, so |cos psi_1| = 1) the rounding
+    becomes a tau-dependent sin(psi_1) of order sqrt(eps), which no derivative
+    of the (constant) psi_1 can follow. Where sin phi = 0 the projection is a
+    point and psi_1 does not matter (it is multiplied by b sin phi = 0 in Eq. 16).
     """
-    safe = np.abs(b.v * sin_phi) > DEGENERATE_RTOL * big_l
+    safe = np.abs(sin_phi) > DEGENERATE_RTOL
     with np.errstate(divide="ignore", invalid="ignore"):
-        cos = (big_l**2 + b.v * b.v - cj2_sq.v) / (2.0 * big_l * b.v * sin_phi)
+        cos = np.asarray(cos_theta_next) / sin_phi
     return np.where(safe, np.clip(cos, -1.0, 1.0), 1.0)
 
 
