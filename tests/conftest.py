@@ -3,6 +3,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import random
 
 import numpy as np
 import pytest
@@ -19,10 +20,27 @@ settings.register_profile(
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
-# CI replays the same examples on every run, so a result is reproducible; developers'
-# runs keep exploring new ones.
-settings.register_profile("ci", parent=settings.get_profile("default"), derandomize=True)
-settings.load_profile("ci" if os.environ.get("CI") == "true" else "default")
+settings.load_profile("default")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """Every run draws fresh examples from one seed: --hypothesis-seed, $HYPOTHESIS_SEED or random.
+
+    Runs before the hypothesis plugin reads the option, so the seed printed in the header is
+    the one every test uses; ``--hypothesis-seed=N`` (or HYPOTHESIS_SEED=N) replays a run.
+    """
+    if config.getoption("hypothesis_seed", None) is None:
+        seed = os.environ.get("HYPOTHESIS_SEED") or str(random.SystemRandom().randrange(2**32))
+        config.option.hypothesis_seed = seed
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Print the seed even in quiet runs (pytest hides report headers with -q)."""
+    seed = session.config.getoption("hypothesis_seed", None)
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(f"hypothesis seed: {seed} (replay with --hypothesis-seed={seed})")
 
 
 @pytest.fixture(scope="session")
