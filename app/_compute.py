@@ -19,7 +19,6 @@ import dataclasses
 import math
 import time
 from collections.abc import Generator, Iterator
-from typing import Any
 
 import numpy as np
 
@@ -34,6 +33,7 @@ from scdm import (
 )
 from scdm.model import control_angles
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
+from scdm.scp import SCPSolution, Violation
 
 from ._motion import Motion
 
@@ -243,7 +243,7 @@ class Planner:
         self._scp_error: str | None = None
         self._scp_error_point: int | None = None
         self._path: np.ndarray | None = None
-        self._region: Any = None
+        self._region: ControlRegion | None = None
         self._chunks: dict[bytes, RegionChunk] = {}
         self._block_contacts: dict[bytes, list[tuple[int, int]]] = {}
         self._region_state = _RegionState(b"", (), frozenset(), np.zeros(len(self.obstacles), bool))
@@ -386,7 +386,7 @@ class Planner:
             body_hit=self._shown.body_hit,
         )
 
-    def _joint_status(self, sol: Any, wound: int) -> np.ndarray:
+    def _joint_status(self, sol: SCPSolution, wound: int) -> np.ndarray:
         n = self.robot.n_links
         angles = np.abs(sol.joint_angles[0]).max(axis=1)
         status = np.full(n + 1, FINE)
@@ -439,7 +439,7 @@ class Planner:
             hit[obstacle] = True
         return _RegionState(key, chunks, near, hit)
 
-    def _region_contacts(self, region: Any, points: np.ndarray) -> list[tuple[int, int]]:
+    def _region_contacts(self, region: ControlRegion, points: np.ndarray) -> list[tuple[int, int]]:
         """(obstacle, control line) of every contact, checking only blocks that changed.
 
         Contacts are cached per block (keyed by its three control points);
@@ -467,7 +467,7 @@ class Planner:
         self._block_contacts = cache
         return [(ob, j + d) for j, key in enumerate(keys) for ob, d in cache[key]]
 
-    def _updated_region(self, points: np.ndarray) -> Any:
+    def _updated_region(self, points: np.ndarray) -> ControlRegion:
         old = self._region
         if old is not None and old.control_points.shape == points.shape:
             moved = np.flatnonzero(np.any(old.control_points != points, axis=1))
@@ -479,7 +479,7 @@ class Planner:
         self._region = ControlRegion.from_points(points, diameter=self.robot.link_diameter)
         return self._region
 
-    def _region_chunks(self, region: Any, points: np.ndarray) -> tuple[RegionChunk, ...]:
+    def _region_chunks(self, region: ControlRegion, points: np.ndarray) -> tuple[RegionChunk, ...]:
         out = []
         fresh: dict[bytes, RegionChunk] = {}
         for start in range(0, region.n_blocks, CHUNK_BLOCKS):
@@ -509,7 +509,7 @@ class Planner:
             return
         yield None
         heads = np.linspace(0.0, scp.path_length, _sample_count(scp.path_length, scene))
-        violations: list[Any] = []
+        violations: list[Violation] = []
         joints: list[np.ndarray] = []
         gammas: list[np.ndarray] = []
         for start in range(0, len(heads), SOLVE_CHUNK):
@@ -594,14 +594,14 @@ def _link_status(joint_status: np.ndarray, clearance: np.ndarray, wound: int) ->
     return status
 
 
-def significant(violation: Any) -> bool:
+def significant(violation: Violation) -> bool:
     """False for an angle past its limit by no more than :data:`ANGLE_TOLERANCE_DEG`."""
     if violation.fatal:
         return True
     return violation.excess > ANGLE_TOLERANCE_DEG
 
 
-def _blocking_problem(sol: Any) -> tuple[str | None, int | None]:
+def _blocking_problem(sol: SCPSolution) -> tuple[str | None, int | None]:
     """Why the configuration at this head length is not shown, and the point concerned."""
     if not bool(sol.ok[0]):
         fatal = [v for v in sol.violations if v.fatal]
@@ -618,7 +618,7 @@ def _problem_point(problems: list[Problem]) -> int | None:
     return next((p.control_point for p in problems if p.control_point is not None), None)
 
 
-def _chunk_mesh(region: Any, start: int, stop: int, key: bytes) -> RegionChunk:
+def _chunk_mesh(region: ControlRegion, start: int, stop: int, key: bytes) -> RegionChunk:
     shells = [region.block_mesh(j, subdivisions=1) for j in range(start, stop)]
     offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
@@ -627,7 +627,7 @@ def _chunk_mesh(region: Any, start: int, stop: int, key: bytes) -> RegionChunk:
 
 
 def group_problems(
-    violations: list[Any],
+    violations: list[Violation],
     joints: np.ndarray,
     heads: np.ndarray,
     path: np.ndarray,
@@ -639,7 +639,7 @@ def group_problems(
     (planning and joint angles) are given to the path control point nearest
     the joint at that head length.
     """
-    groups: dict[tuple[int, str], list[Any]] = {}
+    groups: dict[tuple[int, str], list[Violation]] = {}
     row = {float(h): i for i, h in enumerate(heads)}
     for v in violations:
         if (v.fatal and v.kind != "off_control_line") or not significant(v):
@@ -668,7 +668,7 @@ _JOINT_KINDS = ("planning_angle", "joint_angle")
 
 
 def _violation_point(
-    v: Any, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
+    v: Violation, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
 ) -> int | None:
     if v.control_point is not None:
         return v.control_point

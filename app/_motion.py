@@ -18,11 +18,11 @@ import tempfile
 import threading
 import traceback
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from scdm import MotionLimits, ScdmError, Scene, SlidingControlPoints, plan
+from scdm import MotionLimits, ScdmError, Scene, SlidingControlPoints, Trajectory, plan
 
 MotionSource = Literal["R-SCP", "constant head speed"]
 
@@ -48,7 +48,7 @@ class Motion:
     joints: np.ndarray
     planning_angles: np.ndarray
     source: MotionSource
-    trajectory: Any = None
+    trajectory: Trajectory | None = None
 
     @property
     def duration(self) -> float:

@@ -151,7 +151,12 @@ class Panels:
     def _build_plots(self) -> None:
         gui = self.gui
         empty = (np.zeros(2), np.zeros(2))
-        limit = {"label": "limit", "stroke": "#d22", "dash": (6.0, 4.0), "width": 1.5}
+        limit: viser.uplot.Series = {
+            "label": "limit",
+            "stroke": "#d22",
+            "dash": (6.0, 4.0),
+            "width": 1.5,
+        }
         time_axis = {"scales": {"x": {"time": False}}, "aspect": 1.6}
         self.speed_plot = gui.add_uplot(
             data=empty + (np.zeros(2), np.zeros(2)),
@@ -334,7 +339,8 @@ class Panels:
             self.selected.max = max(k - 1, 2)
             if self.selected.value != snap.selected:
                 self.selected.value = snap.selected
-            position = tuple(float(x) for x in frame.path[snap.selected])
+            x, y, z = (float(v) for v in frame.path[snap.selected])
+            position = (x, y, z)
             if tuple(self.position.value) != position:
                 self.position.value = position
             length = math.ceil(max(frame.path_length, 1.0) * 10.0) / 10.0  # a readable end mark

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import trimesh
 import viser
+import viser.transforms
 
 from scdm import DrumBase, Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
@@ -175,6 +176,7 @@ class SceneView:
             for a in np.arange(3) * math.pi / 3
         ]
         wheel = trimesh.util.concatenate([disc, hub, *spokes])
+        assert isinstance(wheel, trimesh.Trimesh)  # concatenating meshes gives a mesh
         self._drum_axis_quat = quat_z_to(drum.axis[None])[0]
         self.nodes["drum"] = self.api.add_mesh_simple(
             "/base/drum",
@@ -193,6 +195,7 @@ class SceneView:
             for a, b in zip(points[:-1], points[1:], strict=True)
         ]
         guide = trimesh.util.concatenate(parts)
+        assert isinstance(guide, trimesh.Trimesh)  # concatenating meshes gives a mesh
         self.nodes["feeder"] = self.api.add_mesh_simple(
             "/base/feeder",
             vertices=np.asarray(guide.vertices) * MM,

@@ -66,6 +66,7 @@ def drag_latencies(
         until the safety region is sent too (it follows in a second batch).
     """
     import viser
+
     from scdm_app._app import App
     from scdm_app._scene_view import MM
 

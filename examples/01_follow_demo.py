@@ -15,7 +15,6 @@ import math
 import numpy as np
 
 import scdm
-from scdm.safety import ControlRegion, check_body, check_region
 
 
 def main() -> None:
@@ -35,9 +34,9 @@ def main() -> None:
     for (kind, where), n in counts.most_common(8):
         print(f"  {n:4d}  {kind:15s} {where}")
 
-    region = ControlRegion.from_points(scp.control_points, diameter=scene.robot.link_diameter)
-    report = check_region(region, scene.obstacles)
-    body = check_body(dense.joints, scene.obstacles, diameter=scene.robot.link_diameter)
+    region = scdm.ControlRegion.from_points(scp.control_points, diameter=scene.robot.link_diameter)
+    report = scdm.check_region(region, scene.obstacles)
+    body = scdm.check_body(dense.joints, scene.obstacles, diameter=scene.robot.link_diameter)
     print(f"\nsafety region meets {len({c.obstacle for c in report.contacts})} obstacles")
     print(f"body meets an obstacle in {body.collision_rate:.0%} of the samples")
 

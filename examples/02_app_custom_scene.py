@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 import viser
-from scdm_app import App
 
 import scdm
+from scdm_app import App
 
 LINK = 150.0
 N_LINKS = 30

@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 import pytest
 import viser
-from scdm_app import App
-from scdm_app._scene_view import MM
 
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import bundled_scene_path
+from scdm_app import App
+from scdm_app._scene_view import MM
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
 ARGS = [

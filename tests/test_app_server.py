@@ -15,11 +15,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import viser
+
+from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm_app import App
 from scdm_app._main import main
 from scdm_app._scene_view import MM
-
-from scdm import Scene, SlidingControlPoints, demo_scene_path
 
 TOL = 2e-5  # m; the scene is sent as float32
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import scipy.spatial
@@ -205,12 +205,14 @@ _GRID_POINTS = 61
 
 
 @functools.lru_cache(maxsize=64)
-def _start_grid(phi: tuple[float, float, float], geometry: CableGeometry) -> tuple[Any, np.ndarray]:
+def _start_grid(
+    phi: tuple[float, float, float], geometry: CableGeometry
+) -> tuple[scipy.spatial.KDTree, np.ndarray]:
     """A KD-tree over the lengths of a 2-degree (alpha, beta) grid, and the grid's angles."""
     axis = np.linspace(-_GRID_HALF_WIDTH, _GRID_HALF_WIDTH, _GRID_POINTS)
     grid = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
     lengths, _, _ = _crossing(grid[:, 0:1], grid[:, 1:2], np.asarray(phi), geometry)
-    return scipy.spatial.cKDTree(lengths), grid
+    return scipy.spatial.KDTree(lengths), grid
 
 
 def _start_guess(target: np.ndarray, phi: np.ndarray, geometry: CableGeometry) -> np.ndarray:

@@ -243,10 +243,11 @@ class _Checks:
             self._motion("head_speed", speed, lim.head_speed, "mm/s", interval=True, where=_head)
         if self.gamma.shape[1] and (lim.planning_rate_max or lim.planning_accel_max):
             gv, ga = finite_differences(self.gamma[..., None], t)
-            for kind, values, limit, unit, interval in (
+            rates: tuple[tuple[IssueKind, np.ndarray, float | None, str, bool], ...] = (
                 ("planning_rate", gv, lim.planning_rate_max, "deg/s", True),
                 ("planning_accel", ga, lim.planning_accel_max, "deg/s^2", False),
-            ):
+            )
+            for kind, values, limit, unit, interval in rates:
                 if limit:
                     self._motion(
                         kind,

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from scdm.errors import InputError, Problem
 from scdm.model.planning_angle import (
     planning_angles_from_joints,
 )
@@ -400,14 +401,15 @@ def _sample(s: np.ndarray, x: np.ndarray, period: float) -> np.ndarray:
 def optimal_heads(model: PathModel, *, k_max: int) -> tuple[np.ndarray, Answer]:
     """Head lengths of the near-time-optimal profile, repaired until the samples hold."""
     cap, alpha = model.bounds()
-    for _ in range(k_max):
+    for iteration in range(1, k_max + 1):
         x = _forward_backward(cap, alpha, model.ds)
         heads = to_heads(model, _sample(model.s, x, model.limits.period))
         answer, over_v, over_a = sample_excess(model, heads)
-        if over_v.max(initial=0.0) <= 1.0 and over_a.max(initial=0.0) <= 1.0:
-            break
+        held = over_v.max(initial=0.0) <= 1.0 and over_a.max(initial=0.0) <= 1.0
+        if held or iteration == k_max:
+            return heads, answer
         _tighten(model, heads, over_v, over_a, cap, alpha)
-    return heads, answer
+    raise InputError(Problem("k_max", f"must be a positive integer, got {k_max!r}"))
 
 
 def to_heads(model: PathModel, s: np.ndarray) -> np.ndarray:
@@ -455,7 +457,7 @@ def overshoot_spans(
     items = [(k, k + 1, r) for k, r in zip(*_over(over_v), strict=True)]
     items += [(k, k, r) for k, r in zip(*_over(over_a), strict=True)]
     return [
-        (s[max(lo_k - margin, 0)], s[min(hi_k + margin, last)], ratio)
+        (float(s[max(lo_k - margin, 0)]), float(s[min(hi_k + margin, last)]), float(ratio))
         for lo_k, hi_k, ratio in items
     ]
 

@@ -21,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from scdm.errors import InputError, Problem
+from scdm.scene.scene_file import Scene
 
 IssueKind = Literal[
     "velocity",
@@ -94,7 +95,7 @@ class MotionLimits:
     @classmethod
     def from_scene(
         cls,
-        scene: Any,
+        scene: Scene,
         *,
         v_max: float | None = None,
         a_max: float | None = None,

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from scdm.errors import Problem, SceneError
 from scdm.safety.kernels import obstacle_signed_distances
@@ -124,7 +125,7 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
     return RegionReport(
         contacts=tuple(contacts),
         min_clearance=float(clearance[j, o]),
-        nearest_obstacle=obstacles[o].name,
+        nearest_obstacle=obstacles[int(o)].name,
         nearest_block=int(j),
         nearest_control_line=int(nearest_line[j, o]),
     )
@@ -418,7 +419,7 @@ def safety_report(
     }
 
 
-def _head_labels(head_lengths: object, cycles: int) -> list[float] | list[int]:
+def _head_labels(head_lengths: ArrayLike | None, cycles: int) -> list[float] | list[int]:
     """Per-cycle labels: the head sliding lengths, or the cycle indices."""
     if head_lengths is None:
         return list(range(cycles))

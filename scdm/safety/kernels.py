@@ -242,7 +242,7 @@ def loosen(radius: np.ndarray | float) -> np.ndarray | float:
 
 
 def flatten_ball_query(lists: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Turn cKDTree.query_ball_point's per-query lists into (query index, item index) pairs."""
+    """Turn KDTree.query_ball_point's per-query lists into (query index, item index) pairs."""
     counts = np.fromiter((len(items) for items in lists), dtype=np.int64, count=len(lists))
     items = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=counts.sum())
     return np.repeat(np.arange(len(lists)), counts), items
@@ -312,7 +312,7 @@ def _mesh_core_distance(cores: np.ndarray, geom: MeshGeometry, *, segments: bool
                 geom.centroids[None], chunk[:, None, 0], chunk[:, None, 1], chunk[:, None, 2]
             )
         ub = to_centroid.min(axis=1)
-        q, f = np.nonzero(to_centroid - geom.radii[None] <= loosen(ub)[:, None])
+        q, f = np.nonzero(to_centroid - geom.radii[None] <= np.asarray(loosen(ub))[:, None])
         found.append((q + start, f))
     qi = np.concatenate([q for q, _ in found])
     fi = np.concatenate([f for _, f in found])
@@ -416,14 +416,15 @@ def obstacle_signed_distances(
     """
     out = np.empty((len(cores), len(obstacles)))
     a, b, c = cores[:, 0], cores[:, 1], cores[:, 2]
-    groups: dict[type, list[int]] = {}
-    for index, obstacle in enumerate(obstacles):
-        groups.setdefault(type(obstacle), []).append(index)
+    spheres = [(i, ob) for i, ob in enumerate(obstacles) if isinstance(ob, Sphere)]
+    capsules = [(i, ob) for i, ob in enumerate(obstacles) if isinstance(ob, Capsule)]
+    boxes = [(i, ob) for i, ob in enumerate(obstacles) if isinstance(ob, Box)]
+    meshes = [(i, ob) for i, ob in enumerate(obstacles) if isinstance(ob, MeshObstacle)]
     q = len(cores)
-    if Sphere in groups:
-        idx = groups[Sphere]
-        centers = np.array([obstacles[i].center for i in idx])
-        radii = np.array([obstacles[i].radius for i in idx])
+    if spheres:
+        idx = [i for i, _ in spheres]
+        centers = np.array([ob.center for _, ob in spheres])
+        radii = np.array([ob.radius for _, ob in spheres])
         if segments:
             dist = rowwise(lambda s: _sphere_segment_distance(a[s], b[s], centers), q, len(idx), 1)
         else:
@@ -436,11 +437,11 @@ def obstacle_signed_distances(
                 8,
             )
         out[:, idx] = dist - radii
-    if Capsule in groups:
-        idx = groups[Capsule]
-        ca = np.array([obstacles[i].a for i in idx])[None]
-        cb = np.array([obstacles[i].b for i in idx])[None]
-        radii = np.array([obstacles[i].radius for i in idx])
+    if capsules:
+        idx = [i for i, _ in capsules]
+        ca = np.array([ob.a for _, ob in capsules])[None]
+        cb = np.array([ob.b for _, ob in capsules])[None]
+        radii = np.array([ob.radius for _, ob in capsules])
         if segments:
             sd = rowwise(
                 lambda s: _segment_segment_distance(a[s, None], b[s, None], ca, cb), q, len(idx), 4
@@ -455,14 +456,14 @@ def obstacle_signed_distances(
                 40,
             )
         out[:, idx] = sd - radii
-    if Box in groups:
-        idx = groups[Box]
-        boxes = [obstacles[i] for i in idx]
+    if boxes:
+        idx = [i for i, _ in boxes]
+        box_list = [ob for _, ob in boxes]
         out[:, idx] = rowwise(
-            lambda s: _triangle_box_signed_distance(cores[s], boxes), q, len(idx), 400
+            lambda s: _triangle_box_signed_distance(cores[s], box_list), q, len(idx), 400
         )
-    for index in groups.get(MeshObstacle, []):
-        out[:, index] = _mesh_signed_distance(cores, obstacles[index], segments=segments)
+    for index, mesh in meshes:
+        out[:, index] = _mesh_signed_distance(cores, mesh, segments=segments)
     return out
 
 

@@ -19,7 +19,7 @@ import math
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import ConvexHull, KDTree
 
 from scdm.errors import Problem, SceneError
 from scdm.safety.kernels import (
@@ -182,15 +182,15 @@ class ControlRegion:
         return np.stack([p[:-1], p[1:], p[1:]], axis=1)
 
     @functools.cached_property
-    def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, cKDTree]:
+    def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, KDTree]:
         """Block bounding balls (centres, radii) and a KD-tree over the centres."""
         centers = self.blocks.mean(axis=1)
         radii = np.linalg.norm(self.blocks - centers[:, None], axis=-1).max(axis=1)
-        return centers, radii, cKDTree(centers)
+        return centers, radii, KDTree(centers)
 
     @functools.cached_property
-    def _point_tree(self) -> cKDTree:
-        return cKDTree(self.control_points)
+    def _point_tree(self) -> KDTree:
+        return KDTree(self.control_points)
 
     def _candidates(self, centers: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (query, block) whose balls (centre, reach) and block bounding balls meet."""

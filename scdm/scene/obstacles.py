@@ -26,7 +26,7 @@ import pathlib
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 from scipy.spatial.transform import Rotation
 
 from scdm.errors import Problem, SceneError
@@ -210,8 +210,8 @@ class MeshGeometry(NamedTuple):
     centroids: np.ndarray
     radii: np.ndarray
     max_radius: float
-    centroid_tree: cKDTree
-    vertex_tree: cKDTree
+    centroid_tree: KDTree
+    vertex_tree: KDTree
     bounds: np.ndarray
     solid: bool
 
@@ -253,8 +253,8 @@ class MeshObstacle:
             centroids=centroids,
             radii=radii,
             max_radius=float(radii.max()),
-            centroid_tree=cKDTree(centroids),
-            vertex_tree=cKDTree(vertices),
+            centroid_tree=KDTree(centroids),
+            vertex_tree=KDTree(vertices),
             bounds=np.array([vertices.min(axis=0), vertices.max(axis=0)]),
             solid=bool(self.mesh.is_watertight),
         )
@@ -408,19 +408,19 @@ def _parse_one(
     if kind == "sphere":
         center = _read_vec3(item, "center", loc, problems)
         radius = _read_number(item, "radius", loc, problems, positive=True)
-        if len(problems) == count:
+        if len(problems) == count and center is not None and radius is not None:
             return Sphere(center=center, radius=radius, name=name)
     elif kind == "capsule":
         a = _read_vec3(item, "a", loc, problems)
         b = _read_vec3(item, "b", loc, problems)
         radius = _read_number(item, "radius", loc, problems, positive=True)
-        if len(problems) == count:
+        if len(problems) == count and a is not None and b is not None and radius is not None:
             return Capsule(a=a, b=b, radius=radius, name=name)
     elif kind == "box":
         center = _read_vec3(item, "center", loc, problems)
         size = _read_vec3(item, "size", loc, problems, positive=True)
         angles = _read_vec3(item, "rotation_deg", loc, problems, required=False)
-        if len(problems) == count:
+        if len(problems) == count and center is not None and size is not None:
             rotation = np.eye(3) if angles is None else _euler_matrix(angles)
             return Box(center=center, size=size, rotation=rotation, name=name)
     else:

@@ -65,7 +65,7 @@ class DrumBase:
         radial = float(np.linalg.norm(rel - axial * self.axis))
         return math.hypot(axial, radial - self.radius)
 
-    def circle_points(self, exit_point: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    def circle_points(self, exit_point: np.ndarray, angles: np.ndarray | float) -> np.ndarray:
         """Points on the circle at ``angles`` (...,) measured from ``exit_point`` -> (..., 3)."""
         e1, e2 = self.plane_axes(exit_point)
         angles = np.asarray(angles, dtype=float)[..., None]

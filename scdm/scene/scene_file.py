@@ -18,7 +18,7 @@ import numpy as np
 
 from scdm.errors import FieldPath, Problem, SceneError
 from scdm.scene.cable_geometry import parse_cable_geometry
-from scdm.scene.obstacles import obstacle_to_json, parse_obstacles
+from scdm.scene.obstacles import Obstacle, obstacle_to_json, parse_obstacles
 from scdm.scene.robot import DrumBase, PointsBase, Robot
 from scdm.tolerances import (
     DEGENERATE_RTOL,
@@ -53,7 +53,7 @@ class Scene:
 
     robot: Robot
     path: np.ndarray
-    obstacles: tuple[Any, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
     limits: Limits = Limits()
     name: str = "scene"
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -139,7 +139,7 @@ class Scene:
         return scene
 
 
-def _obstacle_json(ob: Any) -> dict[str, Any]:
+def _obstacle_json(ob: Obstacle | dict[str, Any]) -> dict[str, Any]:
     if isinstance(ob, dict):
         return ob
     return obstacle_to_json(ob)
@@ -160,7 +160,7 @@ class _Parser:
         *,
         name: str,
         base_dir: pathlib.Path | None,
-        obstacles: tuple[Any, ...] | None = None,
+        obstacles: tuple[Obstacle, ...] | None = None,
     ) -> Scene | None:
         if not isinstance(data, dict):
             self.err((), f"the scene must be a JSON object, got {type(data).__name__}")
@@ -172,7 +172,7 @@ class _Parser:
         path = self.points(data["path"], ("path",), min_count=2) if "path" in data else None
         robot = self.robot(robot_data, path) if robot_data is not None else None
         if obstacles is None:
-            obstacles = self.obstacles(data.get("obstacles", []), base_dir)
+            obstacles = tuple(self.obstacles(data.get("obstacles", []), base_dir))
         limits = self.limits(data.get("limits", {}))
         if path is not None:
             # The solver's own tolerance, so that every scene that loads also solves.
@@ -309,7 +309,7 @@ class _Parser:
                 path[0] = drum.circle_points(path[0], 0.0)
         return drum
 
-    def obstacles(self, data: object, base_dir: pathlib.Path | None) -> list[Any]:
+    def obstacles(self, data: object, base_dir: pathlib.Path | None) -> list[Obstacle]:
         obstacles, problems = parse_obstacles(data, location="obstacles", base_dir=base_dir)
         self.problems += problems
         return obstacles

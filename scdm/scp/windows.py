@@ -279,6 +279,7 @@ class Query:
             taus[j] = t
         joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
         if m:
+            assert self.circle is not None  # joints are wound only on a drum
             a = joints[m]
             phi = self.circle.behind_scalar(a[0], a[1], a[2])
             if phi is None:
