@@ -19,7 +19,6 @@ import math
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy.spatial import ConvexHull, KDTree
 
 from scdm.errors import Problem, SceneError
 from scdm.safety.kernels import (
@@ -38,6 +37,7 @@ from scdm.tolerances import SAFETY_TOL
 
 if TYPE_CHECKING:
     import trimesh
+    from scipy.spatial import KDTree
 
 # ============================================================================ the region
 
@@ -86,6 +86,7 @@ def _ball_polytope(subdivisions: int, fit: Literal["outer", "inner"]) -> np.ndar
 def _convex_hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
     """Watertight, outward-oriented convex hull of ``points`` (qhull, no vertex merging)."""
     import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+    from scipy.spatial import ConvexHull  # here: scipy.spatial is slow to import
 
     hull = ConvexHull(points)
     faces = hull.simplices.copy()
@@ -186,10 +187,14 @@ class ControlRegion:
         """Block bounding balls (centres, radii) and a KD-tree over the centres."""
         centers = self.blocks.mean(axis=1)
         radii = np.linalg.norm(self.blocks - centers[:, None], axis=-1).max(axis=1)
+        from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
+
         return centers, radii, KDTree(centers)
 
     @functools.cached_property
     def _point_tree(self) -> KDTree:
+        from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
+
         return KDTree(self.control_points)
 
     def _candidates(self, centers: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

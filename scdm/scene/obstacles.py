@@ -26,13 +26,12 @@ import pathlib
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
 
 import numpy as np
-from scipy.spatial import KDTree
-from scipy.spatial.transform import Rotation
 
 from scdm.errors import Problem, SceneError
 
 if TYPE_CHECKING:
     import trimesh
+    from scipy.spatial import KDTree
 
 __all__ = [
     "Box",
@@ -244,6 +243,8 @@ class MeshObstacle:
     @functools.cached_property
     def geometry(self) -> MeshGeometry:
         """Arrays and trees used by the distance queries, built on first use."""
+        from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
+
         triangles = np.asarray(self.mesh.triangles, dtype=np.float64)
         centroids = triangles.mean(axis=1)
         radii = np.linalg.norm(triangles - centroids[:, None, :], axis=2).max(axis=1)
@@ -432,6 +433,8 @@ def _parse_one(
 
 def _euler_matrix(angles_deg: np.ndarray) -> np.ndarray:
     """Rotation for ``rotation_deg``: extrinsic rotations about x, then y, then z."""
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial is slow to import
+
     return Rotation.from_euler("xyz", angles_deg, degrees=True).as_matrix()
 
 
@@ -515,6 +518,8 @@ def obstacle_to_json(obstacle: Obstacle) -> dict[str, Any]:
             "size": _floats(obstacle.size),
         }
         if not np.allclose(obstacle.rotation, np.eye(3), rtol=0.0, atol=1e-12):
+            from scipy.spatial.transform import Rotation  # here: slow to import
+
             angles = Rotation.from_matrix(obstacle.rotation).as_euler("xyz", degrees=True)
             out["rotation_deg"] = _floats(angles)
         return out
