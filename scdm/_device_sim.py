@@ -6,11 +6,15 @@ and serves until SIGINT or SIGTERM. A host opens that path with pyserial as
 if it were a USB serial adapter. Fault injection (corrupted or dropped
 replies, stuck actuators) exercises the host's retries and fault handling.
 
-Device behaviour (docs/protocol.md): a watchdog stops the motors when no
-valid frame arrived for ``watchdog_timeout`` after a hello, and refuses
-targets until a reset or a new hello; an e-stop stops the motors at once and
-stays latched until a reset; a repeated sequence number is answered from the
-reply cache without acting again.
+Device behaviour (docs/protocol.md): nothing moves before a HELLO; from the
+HELLO on the watchdog is armed and stays armed (a trip, a RESET or an e-stop
+never disarms it), and it stops the motors when no frame was acted on for
+``watchdog_timeout``, refusing targets until a reset or a new hello; an
+e-stop stops the motors at once, whatever its sequence number, and stays
+latched until a reset; a repeated frame is answered from the reply cache
+without acting again, and an older sequence number than the newest one acted
+on is ignored; targets beyond the actuators' travel or speed are refused with
+OUT_OF_RANGE.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import os
 import select
 import signal
@@ -31,7 +36,11 @@ import numpy as np
 
 from scdm._cables import CableGeometry
 from scdm._protocol import (
+    LAG_ALLOWANCE,
+    MAX_DURATION_US,
+    MIN_DURATION_US,
     PROTOCOL_VERSION,
+    WATCHDOG_TIMEOUT,
     Ack,
     BadFrame,
     DeviceState,
@@ -53,6 +62,7 @@ from scdm._protocol import (
     SetTargets,
     decode_message,
     encode_message,
+    seq_newer,
 )
 from scdm._sim_controller import SimulatedActuators
 
@@ -69,6 +79,9 @@ class EmulatorStats:
         replies_dropped: replies not sent (fault injection).
         replies_corrupted: replies sent with a flipped bit (fault injection).
         watchdog_trips: times the watchdog stopped the motors.
+        stale: frames ignored because their sequence number was old (a replay).
+        out_of_range: SetTargets refused with OUT_OF_RANGE.
+        frames_lost: received frames discarded unseen (fault injection).
     """
 
     frames: int = 0
@@ -78,6 +91,30 @@ class EmulatorStats:
     replies_dropped: int = 0
     replies_corrupted: int = 0
     watchdog_trips: int = 0
+    stale: int = 0
+    out_of_range: int = 0
+    frames_lost: int = 0
+
+
+def cable_travel(geometry: CableGeometry, n_links: int) -> tuple[np.ndarray, np.ndarray]:
+    """The lengths (3N,) each cable can take within the joint limit: (shortest, longest), mm.
+
+    A joint crossing is ``|R b - a|`` with ``|b - a| = h1 + h2`` straight
+    (docs of scdm._cables), and ``|R b - b| = 2 sin(theta / 2) |b|`` for the
+    rotation angle theta of ``R = Rot(Z, alpha) Rot(Y, beta)``, at most
+    ``|alpha| + |beta| <= 2 * limit``. By the triangle inequality every
+    crossing lies within ``h1 + h2 -+ 2 sin(limit) sqrt(h2^2 + r^2)``, and a
+    cable of segment s crosses s + 1 joints. The bound is loose but sound: no
+    reachable length is refused.
+    """
+    swing = (
+        2.0
+        * math.sin(min(geometry.joint_limit, math.pi / 2))
+        * math.hypot(geometry.h_after, geometry.radius)
+    )
+    straight = geometry.h_before + geometry.h_after
+    crossings = np.repeat(np.arange(1, n_links + 1), 3)
+    return crossings * max(straight - swing, 0.0), crossings * (straight + swing)
 
 
 class DeviceEmulator:
@@ -86,9 +123,13 @@ class DeviceEmulator:
     Args:
         n_links: N; the device has 3N cables and a drum.
         geometry: actuator limits.
-        watchdog_timeout: stop the motors after this long without a valid frame (s).
+        watchdog_timeout: stop the motors after this long without a frame acted on (s).
         corrupt_fraction: fraction of replies sent with one bit flipped.
         drop_fraction: fraction of replies not sent at all.
+        loss_fraction: fraction of frames lost in each direction: a received
+            frame is discarded before the device sees it (it does not feed the
+            watchdog) and a reply is not sent. It may be changed while serving
+            (1.0 cuts the line).
         stuck: actuators that do not move.
         seed: random seed for fault injection.
         initial: starting actuator positions (3N + 1,); straight and drum at 0 if None.
@@ -99,29 +140,36 @@ class DeviceEmulator:
         *,
         n_links: int = 12,
         geometry: CableGeometry | None = None,
-        watchdog_timeout: float = 0.5,
+        watchdog_timeout: float = WATCHDOG_TIMEOUT,
         corrupt_fraction: float = 0.0,
         drop_fraction: float = 0.0,
+        loss_fraction: float = 0.0,
         stuck: Sequence[int] = (),
         seed: int | None = None,
         initial: np.ndarray | None = None,
     ) -> None:
         self.n_links = n_links
+        self.geometry = CableGeometry() if geometry is None else geometry
+        self._travel = cable_travel(self.geometry, n_links)
+        self._speed_limits = self.geometry.actuator_speed_limits(n_links)
         self.actuators = SimulatedActuators(
             n_segments=n_links,
-            geometry=CableGeometry() if geometry is None else geometry,
+            geometry=self.geometry,
             initial=initial,
             stuck=stuck,
         )
         self.watchdog_timeout = watchdog_timeout
         self.corrupt_fraction = corrupt_fraction
         self.drop_fraction = drop_fraction
+        self.loss_fraction = loss_fraction
         self._rng = np.random.default_rng(seed)
         self._decoder = FrameDecoder()
         self._state = DeviceState.IDLE
         self._fault = 0
         self._armed = False
+        self._last_seq: int | None = None
         self._last_frame = time.monotonic()
+        self._stopped_at: float | None = None
         self._last_target = 0
         self._cache: tuple[int, int, bytes, Message] | None = None
         self._tx = bytearray()
@@ -140,6 +188,24 @@ class DeviceEmulator:
         """The device state."""
         with self._lock:
             return self._state
+
+    @property
+    def armed(self) -> bool:
+        """Whether the watchdog is armed (from the first HELLO on)."""
+        with self._lock:
+            return self._armed
+
+    @property
+    def stopped_at(self) -> float | None:
+        """time.monotonic() when the motors last stopped on an e-stop or watchdog trip."""
+        with self._lock:
+            return self._stopped_at
+
+    @property
+    def last_frame_at(self) -> float:
+        """time.monotonic() of the last frame that fed the watchdog."""
+        with self._lock:
+            return self._last_frame
 
     @property
     def stats(self) -> EmulatorStats:
@@ -196,63 +262,94 @@ class DeviceEmulator:
             self._stop.set()
             return
         for event in self._decoder.feed(data):
+            if self._lost():
+                continue
             if isinstance(event, BadFrame):
                 self._count(bad_frames=1)
                 if event.seq is not None:
                     self._reply(event.seq, Nak(ErrorCode.BAD_CRC, self.state))
                 continue
-            self._handle(event)
+            reply = self.respond(event)
+            if reply is not None:
+                self._reply(event.seq, reply)
 
-    def _handle(self, frame: Frame) -> None:
+    def _lost(self) -> bool:
+        loss = self.loss_fraction
+        if loss and (loss >= 1.0 or self._rng.random() < loss):
+            self._count(frames_lost=1)
+            return True
+        return False
+
+    def respond(self, frame: Frame) -> Message | None:
+        """Act on one received frame; the reply to send, or None for an ignored stale frame.
+
+        HELLO opens a session and sets the sequence reference; ESTOP is acted
+        on whatever its sequence number (stopping again is always safe). In a
+        session, a repeat of the last frame is answered from the cache and a
+        frame whose sequence number is not newer than the last one acted on is
+        ignored without a reply and does not feed the watchdog: a line that
+        duplicates or replays frames cannot move the robot again, nor keep it
+        moving after the host went silent.
+        """
         with self._lock:
-            self._last_frame = time.monotonic()
             self._stats = _bump(self._stats, frames=1)
             cached = self._cache
-        if (
-            cached is not None
-            and cached[:3] == (frame.seq, frame.command, frame.payload)
-            and frame.command != Hello.COMMAND
-        ):
-            self._count(repeats=1)
-            self._reply(frame.seq, cached[3])
-            return
+            last = self._last_seq
+        command = frame.command
+        if command not in (Hello.COMMAND, EStop.COMMAND) and last is not None:
+            if cached is not None and cached[:3] == (frame.seq, command, frame.payload):
+                with self._lock:
+                    self._last_frame = time.monotonic()
+                    self._stats = _bump(self._stats, repeats=1)
+                return cached[3]
+            if not seq_newer(frame.seq, last):
+                self._count(stale=1)
+                return None
         try:
             message = decode_message(frame)
         except ProtocolError as exc:
             reply: Message = Nak(exc.code, self.state)
         else:
-            reply = self._act(message)
+            reply = self._act(message, frame.seq)
         with self._lock:
-            self._cache = (frame.seq, frame.command, frame.payload, reply)
-        self._reply(frame.seq, reply)
+            self._last_frame = time.monotonic()
+            opens = command == Hello.COMMAND and isinstance(reply, HelloReply)
+            if opens or (last is not None and seq_newer(frame.seq, last)):
+                self._last_seq = frame.seq
+            self._cache = (frame.seq, command, frame.payload, reply)
+        return reply
 
-    def _act(self, message: Message) -> Message:
+    def _act(self, message: Message, seq: int) -> Message:
         with self._lock:
             if self._state == DeviceState.MOVING and not self.actuators.moving:
                 self._state = DeviceState.IDLE
             if isinstance(message, Hello):
                 return self._hello(message)
-            if isinstance(message, SetTargets):
-                return self._set_targets(message)
-            if isinstance(message, GetTelemetry):
-                return self._telemetry()
             if isinstance(message, EStop):
                 self.actuators.emergency_stop()
+                if self._state != DeviceState.ESTOP:
+                    self._stopped_at = time.monotonic()
                 self._state, self._fault = DeviceState.ESTOP, ErrorCode.ESTOP_LATCHED
                 return Ack(self._state)
+            if isinstance(message, GetTelemetry):
+                return self._telemetry()
+            if isinstance(message, Heartbeat):
+                return Ack(self._state)
+            if not self._armed:  # no session: nothing that could lead to motion
+                return Nak(ErrorCode.NO_SESSION, self._state)
+            if isinstance(message, SetTargets):
+                return self._set_targets(message)
             if isinstance(message, Reset):
                 self.actuators.enable()
                 self.actuators.hold()
                 self._state, self._fault = DeviceState.IDLE, 0
-                return Ack(self._state)
-            if isinstance(message, Heartbeat):
                 return Ack(self._state)
             return self._pause_resume(message)
 
     def _hello(self, message: Hello) -> Message:
         if message.version != PROTOCOL_VERSION:
             return Nak(ErrorCode.BAD_VERSION, self._state)
-        self._armed = True
+        self._armed = True  # and it stays armed: nothing below disarms it
         if self._state == DeviceState.WATCHDOG:  # a new host session clears a watchdog trip
             self.actuators.enable()
             self._state, self._fault = DeviceState.IDLE, 0
@@ -276,10 +373,31 @@ class DeviceEmulator:
         positions = np.append(
             np.asarray(message.lengths_um, float) * 1e-3, message.drum_urad * 1e-6
         )
+        if not self._in_range(positions, message.duration_us):
+            self._stats = _bump(self._stats, out_of_range=1)
+            return Nak(ErrorCode.OUT_OF_RANGE, self._state)
         self.actuators.set_targets(positions, message.duration_us * 1e-6)
         self._state, self._last_target = DeviceState.MOVING, message.target_id
         self._stats = _bump(self._stats, targets=1)
         return Ack(self._state)
+
+    def _in_range(self, positions: np.ndarray, duration_us: int) -> bool:
+        """Whether a target is one the drives can honour (docs/protocol.md, "Range").
+
+        The duration lies in 1 ms .. 60 s, every cable within its travel
+        (:func:`cable_travel`, plus 1 um for rounding), and every actuator can
+        reach its target from the last one at its speed limit within the
+        duration plus LAG_ALLOWANCE (the drives lag their reference, e.g. after
+        a PAUSE holds where they are).
+        """
+        if not MIN_DURATION_US <= duration_us <= MAX_DURATION_US:
+            return False
+        shortest, longest = self._travel
+        cables = positions[:-1]
+        if np.any(cables < shortest - 1e-3) or np.any(cables > longest + 1e-3):
+            return False
+        reach = self._speed_limits * (duration_us * 1e-6 + LAG_ALLOWANCE)
+        return bool(np.all(np.abs(positions - self.actuators.goal) <= reach))
 
     def _pause_resume(self, message: Message) -> Message:
         refusal = self._refusal()
@@ -314,12 +432,14 @@ class DeviceEmulator:
                 return
             self.actuators.emergency_stop()
             self._state, self._fault = DeviceState.WATCHDOG, ErrorCode.WATCHDOG_TRIPPED
-            self._armed = False
+            self._stopped_at = now
             self._stats = _bump(self._stats, watchdog_trips=1)
 
     def _reply(self, seq: int, message: Message) -> None:
         if self.drop_fraction and self._rng.random() < self.drop_fraction:
             self._count(replies_dropped=1)
+            return
+        if self._lost():
             return
         data = bytearray(encode_message(message, seq=seq))
         if self.corrupt_fraction and self._rng.random() < self.corrupt_fraction:
@@ -373,12 +493,21 @@ def add_device_sim_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the emulator's options to ``parser`` (for the ``scdm device-sim`` sub-command)."""
     parser.add_argument("--links", type=int, default=12, help="number of links N (3N cables)")
     parser.add_argument(
-        "--watchdog", type=float, default=0.5, help="watchdog timeout in seconds (default 0.5)"
+        "--watchdog",
+        type=float,
+        default=WATCHDOG_TIMEOUT,
+        help=f"watchdog timeout in seconds (default {WATCHDOG_TIMEOUT})",
     )
     parser.add_argument(
         "--corrupt", type=float, default=0.0, help="fraction of replies with a flipped bit"
     )
     parser.add_argument("--drop", type=float, default=0.0, help="fraction of replies not sent")
+    parser.add_argument(
+        "--loss",
+        type=float,
+        default=0.0,
+        help="fraction of frames lost in each direction (received frames unseen, replies unsent)",
+    )
     parser.add_argument(
         "--stuck", type=int, action="append", default=[], help="actuator that does not move"
     )
@@ -390,7 +519,7 @@ def _check_options(args: argparse.Namespace) -> str | None:
         return f"--links must be 1..85, got {args.links}"
     if not args.watchdog > 0:
         return f"--watchdog must be positive, got {args.watchdog}"
-    for name in ("corrupt", "drop"):
+    for name in ("corrupt", "drop", "loss"):
         value = getattr(args, name)
         if not 0 <= value < 1:
             return f"--{name} must be in [0, 1), got {value}"
@@ -411,6 +540,7 @@ def run_device_sim(args: argparse.Namespace) -> int:
         watchdog_timeout=args.watchdog,
         corrupt_fraction=args.corrupt,
         drop_fraction=args.drop,
+        loss_fraction=args.loss,
         stuck=args.stuck,
         seed=args.seed,
     )

@@ -26,6 +26,20 @@ OVERHEAD = len(SOF) + HEADER.size + CRC.size
 MAX_ACTUATORS = 255
 MAX_PAYLOAD = 15 + 4 * MAX_ACTUATORS  # the largest message, telemetry of 255 cables
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+SEQ_MODULUS = 0x10000
+
+WATCHDOG_TIMEOUT = 0.5
+"""The device stops its motors after this long (s) without a frame it acts on (docs/protocol.md)."""
+HEARTBEAT_INTERVAL = 0.1
+"""The host writes a frame at least this often (s): five chances per watchdog period."""
+ESTOP_CONFIRM_TIMEOUT = 0.1
+"""The host repeats ESTOP until acknowledged; past this (s) it reports "e-stop not confirmed"."""
+MIN_DURATION_US = 1_000
+"""Shortest SET_TARGETS duration the device accepts (1 ms)."""
+MAX_DURATION_US = 60_000_000
+"""Longest SET_TARGETS duration the device accepts (60 s)."""
+LAG_ALLOWANCE = 0.05
+"""Extra time (s) a target may need at the speed limit: the drives' lag behind their reference."""
 
 
 class Command(enum.IntEnum):
@@ -57,6 +71,7 @@ class ErrorCode(enum.IntEnum):
     ESTOP_LATCHED = 7
     WATCHDOG_TRIPPED = 8
     PAUSED = 9
+    NO_SESSION = 10
 
 
 class DeviceState(enum.IntEnum):
@@ -79,6 +94,16 @@ class ProtocolError(ValueError):
     def __init__(self, code: ErrorCode, message: str) -> None:
         super().__init__(message)
         self.code = code
+
+
+def seq_newer(seq: int, last: int) -> bool:
+    """Whether ``seq`` comes after ``last`` in sequence-number arithmetic (RFC 1982).
+
+    The counter wraps at 65536, so "newer" means 1 to 32767 steps ahead of
+    ``last``; the same number or one up to 32768 steps behind is old. A frame
+    duplicated by the line arrives well within that window.
+    """
+    return 0 < (seq - last) % SEQ_MODULUS < SEQ_MODULUS // 2
 
 
 def _make_table() -> tuple[int, ...]:

@@ -176,6 +176,12 @@ class SimulatedActuators:
             return self._x.copy()
 
     @property
+    def goal(self) -> np.ndarray:
+        """The positions the drives were last told to reach (3N + 1,)."""
+        with self._lock:
+            return self._goal.copy()
+
+    @property
     def velocities(self) -> np.ndarray:
         """Drive velocities (3N + 1,): mm/s for cables, rad/s for the drum."""
         with self._lock:
