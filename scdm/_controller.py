@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import threading
+import time
 from collections.abc import Callable
 from typing import Literal
 
@@ -39,12 +40,30 @@ from scdm._errors import Problem, ScdmError
 from scdm._kinematics import axis_angle_matrix, forward_kinematics
 
 ControllerState = Literal[
-    "disconnected", "idle", "running", "paused", "finished", "stopped", "estopped", "fault"
+    "disconnected",
+    "idle",
+    "running",
+    "paused",
+    "finished",
+    "stopped",
+    "estop_pending",
+    "estopped",
+    "estop_unconfirmed",
+    "fault",
 ]
-"""Controller states. ``estopped`` and ``fault`` are latched until :meth:`Controller.reset`."""
+"""Controller states. The e-stop states and ``fault`` are latched until :meth:`Controller.reset`.
 
+An e-stop is ``estop_pending`` from the request until the device acknowledges
+it (``estopped``: the device confirmed it) or the confirmation time passes
+without an acknowledgement (``estop_unconfirmed``: "e-stop not confirmed"; the
+host keeps repeating it and stays otherwise silent so that the device's
+watchdog stops the motors if the e-stop never arrives).
+"""
+
+ESTOP_STATES: frozenset[str] = frozenset({"estop_pending", "estopped", "estop_unconfirmed"})
 _PLAYING: frozenset[str] = frozenset({"running", "paused"})
 _STARTABLE: frozenset[str] = frozenset({"idle", "finished", "stopped"})
+_LATCHED: frozenset[str] = ESTOP_STATES | {"fault", "disconnected"}
 
 
 class ControllerError(ScdmError):
@@ -409,6 +428,9 @@ class ControllerStatus:
         frames_sent: frames written (every retry counts).
         frames_acked: frames answered with an acceptance.
         retries: frames written again after a timeout or a garbled exchange.
+        estop_confirmed_in: seconds from the last e-stop request to the
+            device's acknowledgement; None if there was none or it is not
+            (yet) confirmed.
     """
 
     state: ControllerState
@@ -421,6 +443,7 @@ class ControllerStatus:
     frames_sent: int
     frames_acked: int
     retries: int
+    estop_confirmed_in: float | None = None
 
 
 class Controller(abc.ABC):
@@ -457,7 +480,11 @@ class Controller(abc.ABC):
 
     @abc.abstractmethod
     def emergency_stop(self, reason: str = "emergency stop requested") -> None:
-        """Stop all motors at once; latched until reset()."""
+        """Stop all motors at once; latched until reset(). Returns at once.
+
+        The state is ``estop_pending`` until the device confirms
+        (``estopped``) or the confirmation time passes (``estop_unconfirmed``).
+        """
 
     @abc.abstractmethod
     def reset(self) -> None:
@@ -539,6 +566,9 @@ class StreamingController(Controller):
         self._play_requested = False
         self._closing = False
         self._worker: threading.Thread | None = None
+        self._estop_requested: float | None = None
+        self._estop_confirmed_in: float | None = None
+        self._estop_reason = ""
         self._reset_run()
 
     # -- hooks -----------------------------------------------------------------------------
@@ -572,7 +602,42 @@ class StreamingController(Controller):
 
     @abc.abstractmethod
     def _halt(self) -> None:
-        """Stop the motors at once and latch the stop."""
+        """Stop the motors at once and latch the stop (returns once the device confirmed it)."""
+
+    def _request_halt(self, requested: float) -> None:
+        """Start the e-stop of a request at ``requested`` (time.monotonic()).
+
+        This default halts at once from the caller's thread, which suits
+        actuators that answer in no time; a link with latency overrides it to
+        return at once and confirm later (:meth:`_estop_outcome`).
+        """
+        try:
+            self._halt()
+        except ControllerFault as exc:
+            self._estop_outcome(requested, confirmed=None, why=str(exc))
+        else:
+            self._estop_outcome(requested, confirmed=time.monotonic())
+
+    def _estop_outcome(
+        self, requested: float, *, confirmed: float | None, why: str | None = None
+    ) -> None:
+        """Record what the device confirmed of the e-stop requested at ``requested``."""
+        with self._cond:
+            if self._estop_requested != requested or self._state not in ESTOP_STATES:
+                return  # a later request or a reset superseded this one
+            if confirmed is not None:
+                late = self._state == "estop_unconfirmed"
+                self._state, self._reason = "estopped", self._estop_reason
+                self._estop_confirmed_in = confirmed - requested
+                if late:
+                    self._reason += f" (confirmed late, {1e3 * (confirmed - requested):.0f} ms)"
+            else:
+                self._state = "estop_unconfirmed"
+                self._reason = f"E-STOP NOT CONFIRMED by the device ({why}); {self._estop_reason}"
+            self._cond.notify_all()
+
+    def _cancel_halt(self) -> None:
+        """Stop any e-stop still being repeated (before a reset or close)."""
 
     @abc.abstractmethod
     def _clear(self) -> None:
@@ -659,18 +724,29 @@ class StreamingController(Controller):
         self._device_action(self._hold)
 
     def emergency_stop(self, reason: str = "emergency stop requested") -> None:
-        """Stop the motors at once; latched until reset()."""
+        """Stop the motors at once; latched until reset(). Returns without waiting for the device.
+
+        The state is ``estop_pending`` until the device acknowledges the stop
+        (``estopped``) or does not in time (``estop_unconfirmed``); no target
+        is sent in any of them.
+        """
         with self._cond:
             if self._state == "disconnected":
                 raise ControllerError(Problem("controller", "not connected"))
-            self._state, self._reason = "estopped", reason
+            if self._state == "fault" and self._reason:
+                reason = f"{reason} (after a fault: {self._reason})"
+            requested = time.monotonic()
+            self._state, self._reason = "estop_pending", reason
+            self._estop_requested, self._estop_confirmed_in = requested, None
+            self._estop_reason = reason
             self._cond.notify_all()
-        self._device_action(self._halt)
+        self._request_halt(requested)
 
     def reset(self) -> None:
         """Clear a latched stop or fault on the device and here."""
         with self._cond:
-            self._require(frozenset({"estopped", "fault", "stopped", "finished", "idle"}), "reset")
+            self._require(ESTOP_STATES | {"fault", "stopped", "finished", "idle"}, "reset")
+        self._cancel_halt()
         try:
             self._clear()
         except ControllerFault as exc:
@@ -678,6 +754,7 @@ class StreamingController(Controller):
             raise ControllerError(Problem("controller", f"reset failed: {exc}")) from exc
         with self._cond:
             self._state, self._reason = "idle", None
+            self._estop_requested = None
 
     def status(self) -> ControllerStatus:
         """The current state and target accounting."""
@@ -695,6 +772,7 @@ class StreamingController(Controller):
                 frames_sent=frames_sent,
                 frames_acked=frames_acked,
                 retries=retries,
+                estop_confirmed_in=self._estop_confirmed_in,
             )
 
     def telemetry(self) -> Telemetry | None:
@@ -736,6 +814,7 @@ class StreamingController(Controller):
             self._cond.notify_all()
         if self._worker is not None:
             self._worker.join(timeout=5.0)
+        self._cancel_halt()
         self._shutdown()
         with self._cond:
             self._state = "disconnected"
@@ -767,7 +846,7 @@ class StreamingController(Controller):
 
     def _fault(self, reason: str) -> None:
         with self._cond:
-            if self._state in ("estopped", "disconnected", "fault"):
+            if self._state in _LATCHED:
                 return  # a latched stop keeps its first reason
             self._state, self._reason = "fault", reason
             self._cond.notify_all()
@@ -793,10 +872,12 @@ class StreamingController(Controller):
             self._play()
         except ControllerFault as exc:
             self._fault(str(exc))
-            self._device_action(self._hold)
+            with self._cond:
+                estop = self._state in ESTOP_STATES
+            if not estop:  # an e-stop already stopped the motors and owns the link
+                self._device_action(self._hold)
         except Exception as exc:  # a bug must still end the run as a visible fault
-            self._fault(f"internal error: {exc!r}")
-            self._device_action(self._halt)
+            self.emergency_stop(f"internal error: {exc!r}")
         finally:
             with self._cond:
                 total = 0 if self._targets is None else self._targets.positions.shape[0]

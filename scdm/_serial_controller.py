@@ -5,11 +5,16 @@ echoes its sequence number. A timeout, a garbled reply or a NAK for a bad CRC
 sends the same frame again (same sequence number, so the device answers a
 repeat from its cache instead of acting twice); when every attempt fails or
 the port breaks, the link is dead: it raises :class:`~scdm._controller.ControllerFault`
-and writes nothing more, and the device's watchdog stops the motors.
+and writes nothing more but ESTOP frames, and the device's watchdog stops the motors.
 
 :class:`SerialController` streams a trajectory through the link, sends
-heartbeats whenever the line has been quiet for ``heartbeat_interval``, and
-refuses targets that would break a speed or joint limit.
+heartbeats whenever the line has been quiet for ``heartbeat_interval`` (sized
+against the device's watchdog), and refuses targets that would break a speed
+or joint limit. Its e-stop returns at once: a thread repeats the ESTOP frame
+until the device acknowledges it, and reports "e-stop not confirmed" when no
+acknowledgement came within ``estop_timeout``; until then the host sends
+nothing else, so a device the e-stop cannot reach hears silence and its
+watchdog stops it.
 """
 
 from __future__ import annotations
@@ -31,15 +36,20 @@ from scdm._controller import (
 )
 from scdm._errors import Problem
 from scdm._protocol import (
+    ESTOP_CONFIRM_TIMEOUT,
+    HEARTBEAT_INTERVAL,
     INT32_MAX,
     INT32_MIN,
+    MIN_DURATION_US,
     PROTOCOL_VERSION,
+    WATCHDOG_TIMEOUT,
     Ack,
     BadFrame,
     DeviceState,
     DeviceTelemetry,
     ErrorCode,
     EStop,
+    Frame,
     FrameDecoder,
     GetTelemetry,
     Heartbeat,
@@ -79,7 +89,15 @@ class LinkStats:
 
 
 class SerialLink:
-    """One request, one reply, with retries, over a pyserial port.
+    """One request, one reply, with retries, over a pyserial port; and an e-stop that overtakes.
+
+    A reader thread decodes every reply as it arrives and hands it to the
+    exchange waiting for its sequence number, so an e-stop does not wait for
+    an exchange in progress: :meth:`estop_begin` takes a new sequence number,
+    aborts the exchange in flight (its retries would carry an older number,
+    which the device ignores) and refuses every other command until
+    :meth:`estop_end`, so that nothing but ESTOP frames leaves the host while
+    an e-stop is unconfirmed.
 
     Args:
         port: device path (``/dev/ttyUSB0``, ``/dev/pts/3``) or a pyserial URL.
@@ -101,30 +119,55 @@ class SerialLink:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise ControllerFault(f"cannot open {port}: {exc}") from exc
         self.port = port
+        self.baudrate = baudrate
         self._reply_timeout = reply_timeout
         self._max_retries = max_retries
         self._decoder = FrameDecoder()
-        self._lock = threading.Lock()
+        self._exchange = threading.Lock()  # one request/reply exchange at a time
+        self._write_lock = threading.Lock()  # whole frames on the wire, never interleaved
+        self._cond = threading.Condition()
         self._seq = 0
+        self._waiting: set[int] = set()
+        self._replies: dict[int, tuple[Message, float]] = {}
+        self._estops: set[int] = set()
+        self._estop_epoch = 0
         self._dead: str | None = None
+        self._port_failed: str | None = None
+        self._closing = False
         self._stats = LinkStats()
         self.last_write = time.monotonic()
+        self._reader = threading.Thread(target=self._read_loop, daemon=True)
+        self._reader.start()
 
     @property
     def stats(self) -> LinkStats:
         """Counters so far."""
-        return self._stats
+        with self._cond:
+            return self._stats
 
     @property
     def dead(self) -> str | None:
         """Why the link gave up, or None while it works."""
-        return self._dead
+        with self._cond:
+            return self._dead
+
+    @property
+    def estop_active(self) -> bool:
+        """Whether an e-stop is being repeated (every other command is refused meanwhile)."""
+        with self._cond:
+            return bool(self._estops)
 
     def close(self) -> None:
-        """Close the port."""
-        with self._lock:
+        """Stop the reader and close the port."""
+        with self._cond:
             if self._dead is None:
                 self._dead = "link closed"
+            self._port_failed = self._port_failed or "link closed"
+            self._closing = True
+            self._cond.notify_all()
+        if self._reader is not threading.current_thread():
+            self._reader.join(timeout=1.0)
+        with self._write_lock:
             self._serial.close()
 
     def transact(self, message: Message) -> Message:
@@ -132,70 +175,163 @@ class SerialLink:
 
         Raises:
             ControllerFault: the port failed or no valid reply came after every
-                retry; the link is then dead and sends nothing more.
+                retry (the link is then dead and sends nothing more but
+                ESTOP), or an e-stop is in progress or overtook the exchange.
         """
-        with self._lock:
-            if self._dead is not None:
-                raise ControllerFault(f"link is down: {self._dead}")
-            self._seq = (self._seq + 1) & 0xFFFF
-            frame = encode_message(message, seq=self._seq)
-            attempts = self._max_retries + 1
-            for attempt in range(attempts):
-                if attempt:
-                    self._count(retries=1)
-                self._write(frame)
-                reply = self._await_reply(self._seq)
-                if reply is None:
+        with self._exchange:
+            with self._cond:
+                if self._dead is not None:
+                    raise ControllerFault(f"link is down: {self._dead}")
+                if self._estops:
+                    raise ControllerFault("an e-stop is in progress: nothing else is sent")
+                seq = self._next_seq()
+                epoch = self._estop_epoch
+            frame = encode_message(message, seq=seq)
+            try:
+                return self._exchange_frame(type(message).__name__, frame, seq, epoch)
+            finally:
+                with self._cond:
+                    self._waiting.discard(seq)
+                    self._replies.pop(seq, None)
+
+    def _exchange_frame(self, name: str, frame: bytes, seq: int, epoch: int) -> Message:
+        attempts = self._max_retries + 1
+        for attempt in range(attempts):
+            if attempt:
+                self._count(retries=1)
+            self._write(frame)
+            with self._cond:
+                self._cond.wait_for(
+                    lambda: (
+                        seq in self._replies
+                        or self._port_failed is not None
+                        or self._estop_epoch != epoch
+                    ),
+                    self._reply_timeout,
+                )
+                if self._estop_epoch != epoch:
+                    raise ControllerFault(f"{name} (seq {seq}) overtaken by an e-stop")
+                if self._port_failed is not None:
+                    raise ControllerFault(f"link is down: {self._port_failed}")
+                got = self._replies.pop(seq, None)
+                if got is None:
+                    self._stats = _bump(self._stats, timeouts=1)
                     continue
+                reply = got[0]
                 if isinstance(reply, Nak) and reply.code == ErrorCode.BAD_CRC:
                     continue
-                self._count(**({"naks": 1} if isinstance(reply, Nak) else {"frames_acked": 1}))
+                self._stats = _bump(
+                    self._stats, **({"naks": 1} if isinstance(reply, Nak) else {"frames_acked": 1})
+                )
                 return reply
-            name = type(message).__name__
-            self._die(
-                f"device did not answer {name} (seq {self._seq}) in {attempts} attempts "
-                f"of {self._reply_timeout * 1000:.0f} ms"
-            )
-            raise AssertionError("unreachable")
-
-    def _count(self, **deltas: int) -> None:
-        stats = self._stats
-        self._stats = dataclasses.replace(
-            stats, **{k: getattr(stats, k) + v for k, v in deltas.items()}
+        reason = (
+            f"device did not answer {name} (seq {seq}) in {attempts} attempts "
+            f"of {self._reply_timeout * 1000:.0f} ms"
         )
-
-    def _die(self, reason: str) -> None:
-        self._dead = reason
+        with self._cond:
+            self._dead = self._dead or reason
         raise ControllerFault(reason)
 
-    def _write(self, frame: bytes) -> None:
+    # -- e-stop ------------------------------------------------------------------------------
+
+    def estop_begin(self) -> int:
+        """Start an e-stop: a new sequence number; abort the exchange in flight; refuse others.
+
+        Works on a link declared dead for want of replies (the device may
+        still hear us); :meth:`estop_send` reports a port that is gone.
+        """
+        with self._cond:
+            seq = self._next_seq()
+            self._estops.add(seq)
+            self._estop_epoch += 1
+            self._cond.notify_all()
+            return seq
+
+    def estop_send(self, seq: int) -> str | None:
+        """Write one ESTOP frame with ``seq``; None if written, else why the port failed."""
+        with self._cond:
+            failed = self._port_failed
+        if failed is not None:
+            return failed
         try:
-            self._serial.write(frame)
-        except (serial.SerialException, OSError) as exc:
-            self._die(f"serial write failed: {exc}")
-        self.last_write = time.monotonic()
+            self._write(encode_message(EStop(), seq=seq))
+        except ControllerFault as exc:
+            return str(exc)
+        return None
+
+    def estop_wait(self, seq: int, timeout: float) -> tuple[Message, float] | None:
+        """The reply to ESTOP ``seq`` and when it arrived, waiting at most ``timeout`` s."""
+        with self._cond:
+            self._cond.wait_for(
+                lambda: seq in self._replies or self._port_failed is not None, timeout
+            )
+            return self._replies.pop(seq, None)
+
+    def estop_end(self, seq: int) -> None:
+        """Stop waiting for ESTOP ``seq``; other commands are sent again once no e-stop is on."""
+        with self._cond:
+            self._estops.discard(seq)
+            self._waiting.discard(seq)
+            self._replies.pop(seq, None)
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFFFF
+        self._waiting.add(self._seq)
+        return self._seq
+
+    def _count(self, **deltas: int) -> None:
+        with self._cond:
+            self._stats = _bump(self._stats, **deltas)
+
+    def _fail_port(self, reason: str) -> None:
+        with self._cond:
+            self._port_failed = self._port_failed or reason
+            self._dead = self._dead or reason
+            self._cond.notify_all()
+
+    def _write(self, frame: bytes) -> None:
+        with self._write_lock:
+            try:
+                self._serial.write(frame)
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                self._fail_port(f"serial write failed: {exc}")
+                raise ControllerFault(f"serial write failed: {exc}") from exc
+            self.last_write = time.monotonic()
         self._count(frames_sent=1)
 
-    def _await_reply(self, seq: int) -> Message | None:
-        deadline = time.monotonic() + self._reply_timeout
-        while time.monotonic() < deadline:
+    def _read_loop(self) -> None:
+        while True:
+            with self._cond:
+                if self._closing:
+                    return
             try:
                 data = self._serial.read(max(1, self._serial.in_waiting))
-            except (serial.SerialException, OSError) as exc:
-                self._die(f"serial read failed: {exc}")
-            for event in self._decoder.feed(data) if data else ():
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                self._fail_port(f"serial read failed: {exc}")
+                return
+            if data:
+                self._dispatch(self._decoder.feed(data), time.monotonic())
+
+    def _dispatch(self, events: list[Frame | BadFrame], now: float) -> None:
+        with self._cond:
+            for event in events:
                 if isinstance(event, BadFrame):
-                    self._count(bad_frames=1)
+                    self._stats = _bump(self._stats, bad_frames=1)
                     continue
                 try:
                     reply = decode_message(event)
                 except ProtocolError:
-                    self._count(bad_frames=1)
+                    self._stats = _bump(self._stats, bad_frames=1)
                     continue
-                if event.seq == seq:
-                    return reply
-        self._count(timeouts=1)
-        return None
+                if event.seq in self._waiting:
+                    self._replies[event.seq] = (reply, now)
+            self._cond.notify_all()
+
+
+def _bump(stats: LinkStats, **deltas: int) -> LinkStats:
+    return dataclasses.replace(stats, **{k: getattr(stats, k) + v for k, v in deltas.items()})
 
 
 def _state_name(state: int) -> str:
@@ -214,7 +350,14 @@ class SerialController(StreamingController):
         reply_timeout: per-attempt reply timeout (s).
         max_retries: retries before the device is declared unreachable.
         heartbeat_interval: send a heartbeat when nothing was written for
-            this long (s); must be well under the device's watchdog timeout.
+            this long (s); at most a quarter of ``watchdog_timeout``, so that
+            three heartbeats in a row may be lost before the watchdog trips.
+        watchdog_timeout: the device's watchdog time (s), 0.5 in the protocol.
+        estop_timeout: report "e-stop not confirmed" when no acknowledgement
+            came this long after the request (s).
+        estop_repeat: seconds between ESTOP frames until acknowledged; None
+            picks 2 ms or twice the wire time of an ESTOP exchange at
+            ``baudrate``, whichever is longer.
         telemetry_every: ask for telemetry every this many targets.
         max_following_error, max_drum_following_error: as for
             :class:`~scdm._controller.StreamingController`.
@@ -227,11 +370,31 @@ class SerialController(StreamingController):
         baudrate: int = 115200,
         reply_timeout: float = 0.1,
         max_retries: int = 3,
-        heartbeat_interval: float = 0.1,
+        heartbeat_interval: float = HEARTBEAT_INTERVAL,
+        watchdog_timeout: float = WATCHDOG_TIMEOUT,
+        estop_timeout: float = ESTOP_CONFIRM_TIMEOUT,
+        estop_repeat: float | None = None,
         telemetry_every: int = 5,
         max_following_error: float = 5.0,
         max_drum_following_error: float = 0.05,
     ) -> None:
+        problems = []
+        if not 0 < heartbeat_interval <= watchdog_timeout / 4:
+            problems.append(
+                Problem(
+                    "heartbeat_interval",
+                    f"must be positive and at most a quarter of the watchdog timeout "
+                    f"{watchdog_timeout} s, got {heartbeat_interval!r}",
+                )
+            )
+        if not estop_timeout > 0:
+            problems.append(Problem("estop_timeout", f"must be positive, got {estop_timeout!r}"))
+        if estop_repeat is not None and not 0 < estop_repeat <= estop_timeout:
+            problems.append(
+                Problem("estop_repeat", f"must be in (0, estop_timeout], got {estop_repeat!r}")
+            )
+        if problems:
+            raise ControllerError(problems)
         super().__init__(
             max_following_error=max_following_error,
             max_drum_following_error=max_drum_following_error,
@@ -243,6 +406,13 @@ class SerialController(StreamingController):
         self._reply_timeout = reply_timeout
         self._max_retries = max_retries
         self._heartbeat_interval = heartbeat_interval
+        self._watchdog_timeout = watchdog_timeout
+        self._estop_timeout = estop_timeout
+        # An ESTOP exchange is 9 + 10 bytes at 10 bits each (8N1).
+        wire = 2 * (9 + 10) * 10 / baudrate
+        self._estop_repeat = max(0.002, wire) if estop_repeat is None else estop_repeat
+        self._estop_thread: threading.Thread | None = None
+        self._estop_cancel = threading.Event()
         self._link: SerialLink | None = None
         self._device: HelloReply | None = None
 
@@ -302,6 +472,14 @@ class SerialController(StreamingController):
             problems.append(Problem("trajectory", "targets exceed the protocol's int32 range"))
         if trajectory.period * 1e6 > 2**32 - 1:
             problems.append(Problem("trajectory.period", "too long for the protocol"))
+        if trajectory.period * 1e6 < MIN_DURATION_US:
+            problems.append(
+                Problem(
+                    "trajectory.period",
+                    f"{trajectory.period} s is below the device's shortest target duration "
+                    f"{MIN_DURATION_US / 1e6} s",
+                )
+            )
         if problems:
             raise ControllerError(problems)
 
@@ -350,7 +528,95 @@ class SerialController(StreamingController):
         self._command(Resume())
 
     def _halt(self) -> None:
-        self._require_link().transact(EStop())
+        link = self._require_link()
+        seq = link.estop_begin()
+        try:
+            confirmed, why = self._repeat_estop(
+                link, seq, until=time.monotonic() + self._estop_timeout, interval=None
+            )
+        finally:
+            link.estop_end(seq)
+        if confirmed is None:
+            raise ControllerFault(f"e-stop not confirmed: {why}")
+
+    def _request_halt(self, requested: float) -> None:
+        link = self._link
+        if link is None:
+            self._estop_outcome(requested, confirmed=None, why="not connected")
+            return
+        self._estop_cancel.set()  # an earlier e-stop's repeats give way to this one
+        cancel = self._estop_cancel = threading.Event()
+        seq = link.estop_begin()
+        self._estop_thread = threading.Thread(
+            target=self._estop_main, args=(link, seq, requested, cancel), daemon=True
+        )
+        self._estop_thread.start()
+
+    def _estop_main(
+        self, link: SerialLink, seq: int, requested: float, cancel: threading.Event
+    ) -> None:
+        """Repeat ESTOP ``seq`` until acknowledged; report the outcome, loudly if unconfirmed."""
+        try:
+            deadline = requested + self._estop_timeout
+            confirmed, why = self._repeat_estop(link, seq, until=deadline, cancel=cancel)
+            if confirmed is None and not cancel.is_set():
+                self._estop_outcome(
+                    requested,
+                    confirmed=None,
+                    why=f"{why}; the host sends nothing else, so the device's watchdog stops "
+                    f"it within {self._watchdog_timeout:g} s of silence",
+                )
+                # Keep trying, more slowly: a late acknowledgement is still the device's word.
+                slow = max(self._estop_repeat, 0.02)
+                confirmed, _ = self._repeat_estop(
+                    link, seq, until=float("inf"), cancel=cancel, interval=slow
+                )
+            if confirmed is not None and not cancel.is_set():
+                self._estop_outcome(requested, confirmed=confirmed)
+        finally:
+            link.estop_end(seq)
+
+    def _repeat_estop(
+        self,
+        link: SerialLink,
+        seq: int,
+        *,
+        until: float,
+        cancel: threading.Event | None = None,
+        interval: float | None = None,
+    ) -> tuple[float | None, str]:
+        """Send ESTOP ``seq`` every ``interval`` until acked, ``until`` or cancelled.
+
+        Returns when the acknowledgement arrived (time.monotonic()), or None
+        and why not.
+        """
+        interval = self._estop_repeat if interval is None else interval
+        start = time.monotonic()
+        sent = 0
+        why = "no acknowledgement"
+        while cancel is None or not cancel.is_set():
+            failure = link.estop_send(seq)
+            if failure is not None:
+                return None, f"{failure} after {sent} ESTOP frames"
+            sent += 1
+            wait = min(interval, max(0.0, until - time.monotonic()))
+            got = link.estop_wait(seq, wait)
+            if got is not None:
+                reply, when = got
+                if isinstance(reply, Ack) and reply.state == DeviceState.ESTOP:
+                    return when, "acknowledged"
+                why = f"the device answered {reply}"
+            if time.monotonic() >= until:
+                break
+        span = 1e3 * (time.monotonic() - start)
+        return None, f"{why} to {sent} ESTOP frames in {span:.0f} ms"
+
+    def _cancel_halt(self) -> None:
+        self._estop_cancel.set()
+        thread = self._estop_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=1.0)
+        self._estop_thread = None
 
     def _clear(self) -> None:
         self._command(Reset())
@@ -370,8 +636,11 @@ class SerialController(StreamingController):
 
     def _keepalive(self) -> None:
         link = self._link
-        if link is None or link.dead is not None:
+        if link is None or link.dead is not None or link.estop_active:
             return
+        with self._cond:
+            if self._state in ("estop_pending", "estop_unconfirmed"):
+                return  # silence, so the watchdog stops a device the e-stop did not reach
         if time.monotonic() - link.last_write >= self._heartbeat_interval:
             link.transact(Heartbeat())
 

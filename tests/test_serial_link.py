@@ -61,6 +61,14 @@ def accounted(status: ControllerStatus) -> bool:
     return total == status.n_targets
 
 
+def settle(controller, timeout: float = 2.0) -> ControllerStatus:
+    """The status once a requested e-stop is no longer pending (or after ``timeout``)."""
+    end = time.monotonic() + timeout
+    while controller.status().state == "estop_pending" and time.monotonic() < end:
+        time.sleep(0.001)
+    return controller.status()
+
+
 # -- protocol ------------------------------------------------------------------------------
 
 
@@ -256,7 +264,8 @@ def test_emergency_stop_stops_motors_and_stays_latched(emulator: DeviceEmulator)
         controller.start()
         time.sleep(1.0)
         assert emulator.actuators.moving
-        controller.emergency_stop("operator")
+        controller.emergency_stop("operator")  # returns at once; the device confirms soon after
+        assert settle(controller).state == "estopped"
         assert emulator.state == DeviceState.ESTOP
         assert np.all(emulator.actuators.velocities == 0.0)
         held = emulator.actuators.positions
