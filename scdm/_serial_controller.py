@@ -115,7 +115,11 @@ class SerialLink:
         max_retries: int = 3,
     ) -> None:
         try:
-            self._serial = serial.serial_for_url(port, baudrate=baudrate, timeout=0.005)
+            # A write that cannot drain in 0.5 s (a hung device, a full buffer) fails the
+            # port rather than blocking an e-stop behind it.
+            self._serial = serial.serial_for_url(
+                port, baudrate=baudrate, timeout=0.005, write_timeout=0.5
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise ControllerFault(f"cannot open {port}: {exc}") from exc
         self.port = port
