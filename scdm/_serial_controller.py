@@ -640,11 +640,16 @@ class SerialController(StreamingController):
 
     def _keepalive(self) -> None:
         link = self._link
-        if link is None or link.dead is not None or link.estop_active:
+        if link is None:
             return
         with self._cond:
             if self._state in ("estop_pending", "estop_unconfirmed"):
                 return  # silence, so the watchdog stops a device the e-stop did not reach
+        dead = link.dead
+        if dead is not None:  # the port may fail while idle: that is a fault too
+            raise ControllerFault(f"link is down: {dead}")
+        if link.estop_active:
+            return
         if time.monotonic() - link.last_write >= self._heartbeat_interval:
             link.transact(Heartbeat())
 
