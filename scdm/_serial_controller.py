@@ -251,12 +251,18 @@ class SerialLink:
             self._cond.notify_all()
             return seq
 
-    def estop_send(self, seq: int) -> str | None:
-        """Write one ESTOP frame with ``seq``; None if written, else why the port failed."""
+    def estop_send(self, seq: int, *, wait: bool = True) -> str | None:
+        """Write one ESTOP frame with ``seq``; None if written, else why not.
+
+        With ``wait=False`` it writes only if no other frame is being written
+        (so a caller's thread never blocks on the line).
+        """
         with self._cond:
             failed = self._port_failed
         if failed is not None:
             return failed
+        if not wait and self._write_lock.locked():
+            return "the line is busy"
         try:
             self._write(encode_message(EStop(), seq=seq))
         except ControllerFault as exc:
@@ -551,6 +557,7 @@ class SerialController(StreamingController):
         self._estop_cancel.set()  # an earlier e-stop's repeats give way to this one
         cancel = self._estop_cancel = threading.Event()
         seq = link.estop_begin()
+        link.estop_send(seq, wait=False)  # the first frame leaves now, from the caller's thread
         self._estop_thread = threading.Thread(
             target=self._estop_main, args=(link, seq, requested, cancel), daemon=True
         )
