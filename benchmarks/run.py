@@ -11,6 +11,7 @@ MODULES = [
     "benchmarks.bench_rscp",
     "benchmarks.bench_app",
     "benchmarks.bench_serial",
+    "benchmarks.bench_estop",
 ]
 
 

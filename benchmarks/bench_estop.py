@@ -1,0 +1,201 @@
+"""E-stop and watchdog figures over a real pty, with frame loss injected in both directions.
+
+For each loss rate the host (pyserial) sets the emulated device moving and
+presses e-stop, many times. It reports how long the device took to
+acknowledge (the host's ``estop_confirmed_in``), how many trials the device
+stopped within the 100 ms bound (by its own clock: it runs in this process),
+how many the host reported as not confirmed, and how many it wrongly called
+"estopped" (the device not in e-stop; this must be 0). Then the watchdog: a
+host process is killed mid-motion and the time until the device stops is
+measured; and a device process is hung (SIGSTOP) or killed and the time until
+the host reports a fault.
+
+Run: ``python -m benchmarks.bench_estop`` from the repository root (about 15 s).
+"""
+
+from __future__ import annotations
+
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from scdm._device_sim import DeviceEmulator
+from scdm._protocol import ESTOP_CONFIRM_TIMEOUT, WATCHDOG_TIMEOUT, DeviceState, SetTargets
+from scdm._serial_controller import SerialController
+
+LINKS = 12
+LOSSES = (0.0, 0.05, 0.2, 0.5)
+TRIALS = 60
+KILLS = 3
+
+HOST = """
+import sys, time
+import numpy as np
+from scdm._controller import trajectory_from_angles
+from scdm._serial_controller import SerialController
+
+t = np.arange(1500) * 0.02
+angles = np.zeros((1500, 12, 2))
+angles[:, :, 0] = np.radians(12.0) * (np.sin(np.pi * t / t[-1]) ** 2)[:, None]
+traj = trajectory_from_angles(
+    angles, period=0.02, link_length=200.0, base_position=np.zeros(3), base_rotation=np.eye(3)
+)
+controller = SerialController(port=sys.argv[1])
+controller.connect()
+controller.load(traj)
+controller.start()
+print("started", flush=True)
+time.sleep(60)
+"""
+
+
+def _wait(condition, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return True
+        time.sleep(0.0005)
+    return condition()
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
+
+
+def estop_trials(loss: float, trials: int) -> dict[str, float]:
+    """E-stop ``trials`` times on a moving device over a link losing ``loss`` of frames."""
+    confirm, device_stop, calls = [], [], []
+    within = unconfirmed = false_estopped = 0
+    with DeviceEmulator(n_links=LINKS, loss_fraction=loss) as device:
+        controller = SerialController(port=device.port, reply_timeout=0.02, max_retries=60)
+        with controller:
+            controller.connect()
+            link = controller.link
+            assert link is not None
+            for k in range(trials):
+                goal = device.actuators.goal
+                by = 4.0 if k % 2 == 0 else -4.0
+                lengths = tuple(int(v) for v in np.rint((goal[:-1] + by) * 1e3))
+                link.transact(SetTargets(k, 2_000_000, lengths, 0))
+                requested = time.monotonic()
+                controller.emergency_stop("benchmark")
+                calls.append(time.monotonic() - requested)
+                _wait(lambda: controller.status().state != "estop_pending", 2.0)
+                status = controller.status()
+                stopped = device.stopped_at
+                if status.state == "estopped":
+                    if device.state != DeviceState.ESTOP:
+                        false_estopped += 1
+                    assert status.estop_confirmed_in is not None
+                    confirm.append(status.estop_confirmed_in)
+                else:
+                    unconfirmed += 1
+                    _wait(lambda: device.state != DeviceState.MOVING, WATCHDOG_TIMEOUT + 0.2)
+                    stopped = device.stopped_at
+                if stopped is not None and stopped >= requested:
+                    device_stop.append(stopped - requested)
+                    within += stopped - requested <= ESTOP_CONFIRM_TIMEOUT
+                controller.reset()
+    return {
+        "loss": loss,
+        "trials": trials,
+        "call_median_ms": 1e3 * statistics.median(calls),
+        "call_max_ms": 1e3 * max(calls),
+        "confirm_median_ms": 1e3 * statistics.median(confirm) if confirm else float("nan"),
+        "confirm_p95_ms": 1e3 * _percentile(confirm, 0.95) if confirm else float("nan"),
+        "confirm_max_ms": 1e3 * max(confirm) if confirm else float("nan"),
+        "stop_max_ms": 1e3 * max(device_stop) if device_stop else float("nan"),
+        "stopped_within_bound": within / trials,
+        "unconfirmed": unconfirmed,
+        "false_estopped": false_estopped,
+    }
+
+
+def host_kill_to_device_stop(runs: int) -> list[float]:
+    """Seconds from SIGKILL of a streaming host process to the device's watchdog stop."""
+    out = []
+    for _ in range(runs):
+        with DeviceEmulator(n_links=LINKS) as device:
+            host = subprocess.Popen(
+                [sys.executable, "-c", HOST, device.port], stdout=subprocess.PIPE, text=True
+            )
+            try:
+                assert host.stdout is not None and host.stdout.readline().strip() == "started"
+                _wait(lambda: device.actuators.moving, 3.0)
+                time.sleep(0.3)
+                host.send_signal(signal.SIGKILL)
+                killed = time.monotonic()
+                host.wait()
+                _wait(lambda: device.state == DeviceState.WATCHDOG, 2.0)
+                stopped = device.stopped_at
+                assert stopped is not None and not device.actuators.moving
+                out.append(stopped - killed)
+            finally:
+                host.kill()
+                host.wait()
+    return out
+
+
+def device_failure_to_host_fault(how: signal.Signals) -> float:
+    """Seconds from SIGSTOP (hung) or SIGKILL (killed) of the device to the host's fault."""
+    device = subprocess.Popen(
+        [sys.executable, "-m", "scdm._device_sim", "--links", str(LINKS)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert device.stdout is not None
+        port = device.stdout.readline().strip()
+        with SerialController(port=port) as controller:
+            controller.connect()
+            time.sleep(0.2)
+            device.send_signal(how)
+            failed = time.monotonic()
+            _wait(lambda: controller.status().state == "fault", 3.0)
+            return time.monotonic() - failed
+    finally:
+        device.send_signal(signal.SIGCONT)
+        device.kill()
+        device.wait()
+
+
+def main() -> dict[str, object]:
+    """Print and return the figures."""
+    print(
+        f"e-stop over a real pty, {LINKS}-link device, {TRIALS} trials per loss rate "
+        f"(frames lost in both directions); bound {1e3 * ESTOP_CONFIRM_TIMEOUT:.0f} ms"
+    )
+    print(
+        "| frame loss | confirmed: median / p95 / max (ms) | device stopped within bound "
+        "| not confirmed | false 'estopped' | e-stop call returns: median / max (ms) |"
+    )
+    print("|---|---|---|---|---|---|")
+    rows = []
+    for loss in LOSSES:
+        r = estop_trials(loss, TRIALS)
+        rows.append(r)
+        print(
+            f"| {100 * loss:.0f}% | {r['confirm_median_ms']:.2f} / {r['confirm_p95_ms']:.2f} / "
+            f"{r['confirm_max_ms']:.2f} | {100 * r['stopped_within_bound']:.0f}% "
+            f"| {r['unconfirmed']} | {r['false_estopped']} | {r['call_median_ms']:.2f} / "
+            f"{r['call_max_ms']:.2f} |"
+        )
+    kills = host_kill_to_device_stop(KILLS)
+    print(
+        f"watchdog {WATCHDOG_TIMEOUT} s: host killed mid-motion -> device stopped after "
+        + ", ".join(f"{k:.3f}" for k in kills)
+        + " s"
+    )
+    hung = device_failure_to_host_fault(signal.SIGSTOP)
+    killed = device_failure_to_host_fault(signal.SIGKILL)
+    print(f"device hung -> host fault after {hung:.3f} s; device killed -> {killed:.3f} s")
+    return {"estop": rows, "kill_to_stop": kills, "hung_to_fault": hung, "killed_to_fault": killed}
+
+
+if __name__ == "__main__":
+    main()
