@@ -318,7 +318,8 @@ def _flips_and_truncations(device: DeviceEmulator, raw: Raw) -> None:
     time.sleep(0.1)
     raw.replies(0.05)
     assert device.stats.targets == 0 and not device.actuators.moving
-    assert raw.ask(decode_message(_frame(good)), 5) == Ack(DeviceState.MOVING)  # the real one works
+    # The real frame works (a new SEQ: replies to the flipped ones echo seq 5).
+    assert raw.ask(decode_message(_frame(good)), 6, wait=2.0) == Ack(DeviceState.MOVING)
 
 
 def test_malformed_but_crc_valid_frames_are_refused(device: DeviceEmulator, raw: Raw) -> None:
