@@ -35,9 +35,12 @@ import math
 import numpy as np
 
 from scdm._control_points import control_angles, cos_control_angles, split_path, tau_prev
+from scdm._handover import ExitSchedule, exit_schedule
 from scdm._robot import DrumBase, DrumCircle
 
 _TAU_TOL = 1e-9
+EXIT_BLEND = 0.5
+"""Head travel, in links, over which a released joint converges on Algorithm 2's free body."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,19 +214,30 @@ class Query:
         self.sin2_t = 1.0 - self.cos_t * self.cos_t
         self.circle = drum.circle(exit_point, link_length) if drum is not None else None
         self._lists: tuple[list, list, list] | None = None
+        self._start_rows: list[list[list[float]]] = []
+        self._diff_rows: list[list[list[float]]] = []
+        self.schedule: ExitSchedule | None = None
         self.released = math.nan  # drum rotation once the tail has left the drum
-        tail_leaves = min(self.n * self.link_length, float(self.x_end[-1]))
-        if self.circle is not None and self.wound(np.array(self.x_end[-1])) == 0:
-            _, _, joints = self._raw(np.array([tail_leaves]))
-            self.released = float(_close_on_drum(joints, np.array([1]), self.circle, 0.0)[0][0])
+        if self.circle is not None:
+            self.schedule = exit_schedule(
+                lambda h: self._raw(h)[2],
+                self._raw_from,
+                exit_point=exit_point,
+                link_length=self.link_length,
+                path_length=float(self.x_end[-1]),
+                n_links=self.n,
+                blend=EXIT_BLEND * self.link_length,
+            )
+            # The tail passes the exit at angle 0, N steps from where it started.
+            self.released = self.n * self.circle.step
+        self._release: list[float] = [] if self.schedule is None else self.schedule.release.tolist()
 
     def wound(self, head_lengths: np.ndarray) -> np.ndarray:
-        """Joints still on the drum: joint j leaves when L_H reaches (N - j) L."""
+        """Joints still on the drum: joint j leaves when L_H reaches its release length."""
         h = np.asarray(head_lengths, dtype=float)
-        if self.circle is None:
+        if self.schedule is None:
             return np.zeros(h.shape, int)
-        fed = np.floor(h / self.link_length + 1e-9).astype(int)
-        return np.clip(self.n - fed, 0, self.n)
+        return self.schedule.wound(h)
 
     def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
@@ -239,12 +253,43 @@ class Query:
         taus = taus.T
         return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
 
+    def _raw_from(self, head_length: float, first: int) -> list[list[float]]:
+        """Algorithm 2's joints ``first..N`` at one head length, in plain floats."""
+        x_end, x_start, cos_rows = self._plain()
+        w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
+        start, diff = self._start_rows[w], self._diff_rows[w]
+        t = (head_length - x_start[w]) / self.link_length
+        cos = cos_rows[w]
+        out = []
+        for j in range(self.n, first - 1, -1):
+            if j < self.n:
+                c = cos[j]
+                root = 1.0 - t * t * (1.0 - c * c)
+                t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
+            s, d = start[j], diff[j]
+            out.append([s[0] + t * d[0], s[1] + t * d[1], s[2] + t * d[2]])
+        return out[::-1]
+
+    def _plain(self) -> tuple[list, list, list]:
+        """The windows as Python lists, for the plain-float answers."""
+        if self._lists is None:
+            self._start_rows = self.start.tolist()
+            self._diff_rows = self.diff.tolist()
+            self._lists = (
+                self.x_end.tolist(),
+                self.x_start.tolist(),
+                self.windows.cos_theta.tolist(),
+            )
+        return self._lists
+
     def batch(self, head_lengths: np.ndarray) -> Answer:
         """Answer (T,) lengths inside the windows' span in one vectorised pass."""
         h = np.asarray(head_lengths, dtype=float)
         n = self.n
         w, taus, joints = self._raw(h)
         wound = self.wound(h)
+        if self.schedule is not None:
+            joints, wound = self.schedule.body(joints, h)
         unwound = np.arange(n + 1)[None, :] >= wound[:, None]
         off_line = ~((taus >= -_TAU_TOL) & (taus <= 1.0 + _TAU_TOL)) & unwound
         valid = ~off_line.any(axis=1)
@@ -257,16 +302,11 @@ class Query:
 
     def single(self, head_length: float) -> np.ndarray | None:
         """Joint points (N + 1, 3) for one length in plain floats; None if not exact."""
-        if self._lists is None:
-            self._lists = (
-                self.x_end.tolist(),
-                self.x_start.tolist(),
-                self.windows.cos_theta.tolist(),
-            )
-        x_end, x_start, cos_rows = self._lists
+        x_end, x_start, cos_rows = self._plain()
+        release = self._release
         w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
         n = self.n
-        m = int(self.wound(np.array(head_length)))
+        m = sum(1 for r in release[:n] if r > head_length)
         t = (head_length - x_start[w]) / self.link_length
         taus = [0.0] * (n + 1)
         taus[n] = t
@@ -279,6 +319,12 @@ class Query:
                 return None
             taus[j] = t
         joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
+        if self.schedule is not None:
+            blend = self.schedule.blend
+            h = np.array([head_length])
+            for j in range(n - 1, m - 1, -1):
+                if release[j] <= head_length < release[j] + blend:
+                    joints[j] = self.schedule._blend(joints[None, j + 1], joints[None, j], h, j)[0]
         if m:
             a = joints[m]
             phi = self.circle.behind_scalar(a[0], a[1], a[2])

@@ -29,17 +29,27 @@ def grow_path(start, direction, steps, turns, normals) -> np.ndarray:
 
 @st.composite
 def scp_problems(
-    draw, *, base: str | None = None, max_turn_deg: float = 25.0, full_units: bool = False
+    draw,
+    *,
+    base: str | None = None,
+    max_turn_deg: float = 25.0,
+    full_units: bool = False,
+    max_lines: int = 9,
 ):
     """A random solver (drum or straight/curved feeder) on a random valid path.
 
-    With ``full_units`` every control line is exactly one link long.
+    Lines are 0.05 to 3 links long (so rarely whole links, and often several short
+    ones next to the base); with ``full_units`` every control line is exactly one
+    link long.
     """
     kind = base or draw(st.sampled_from(["drum", "feeder"]))
     n = draw(st.integers(2, 9))
     length = draw(st.floats(50.0, 300.0))
-    count = draw(st.integers(1, 9))
-    steps = draw(st.lists(st.floats(0.05, 3.0), min_size=count, max_size=count))
+    count = draw(st.integers(1, max_lines))
+    short_first = draw(st.integers(0, min(count, 4)))
+    steps = draw(st.lists(st.floats(0.05, 0.5), min_size=short_first, max_size=short_first))
+    steps += draw(st.lists(st.floats(0.05, 3.0), min_size=count - short_first, max_size=count))
+    steps = steps[:count]
     steps = [length if full_units else s * length for s in steps]
     turns = draw(st.lists(st.floats(0.0, np.radians(max_turn_deg)), min_size=count, max_size=count))
     normals = draw(st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=count, max_size=count))

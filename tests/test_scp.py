@@ -38,19 +38,17 @@ def test_head_is_on_the_path_at_its_arc_length(scp, raw):
     assert np.abs(joints[:, -1] - _arc_point(scp.path, h)).max() < 1e-9 * max(1, scp.path_length)
 
 
-@given(scp_problems(), st.booleans())
-def test_every_joint_lies_on_a_line_of_its_window(scp, raw):
+@given(scp_problems())
+def test_every_joint_lies_on_a_line_of_its_window(scp):
     # Convex hull property (Section II-B): J_j = C_j + tau_j (C_{j+1} - C_j), tau in [0, 1].
     h = _lengths(scp)
-    sol = scp.solve(h, raw=raw)
-    win = scp.windows(raw=raw)
+    sol = scp.solve(h, raw=True)
+    win = scp.windows(raw=True)
     ctrl = win.control[sol.window]
-    n = scp.n_links
-    unwound = np.arange(n + 1)[None, :] >= (0 if raw else sol.wound[:, None])
     taus = sol.taus
-    assert ((taus >= -1e-9) & (taus <= 1 + 1e-9) | ~unwound).all()
+    assert ((taus >= -1e-9) & (taus <= 1 + 1e-9)).all()
     rebuilt = ctrl[:, :-1] + taus[..., None] * (ctrl[:, 1:] - ctrl[:, :-1])
-    assert np.abs(np.where(unwound[..., None], rebuilt - sol.joints, 0.0)).max() < 1e-9
+    assert np.abs(rebuilt - sol.joints).max() < 1e-9
 
 
 def _steps(scp, raw, where):
@@ -71,12 +69,16 @@ def test_the_physical_body_is_continuous_when_units_are_whole_links(scp, where):
     assert _steps(scp, False, where) < 1e-4 * 200
 
 
-def test_a_padded_unit_near_the_drum_makes_the_leaving_joint_step_by_a_quarter_mm(demo_path):
+def test_a_padded_unit_near_the_drum_no_longer_makes_the_leaving_joint_step(demo_path):
+    # After the demo's 199.5 mm line Algorithm 2 misses the exit by 0.25 mm at every
+    # release; the physical body still passes through it without a step.
     scp = SlidingControlPoints.from_scene(Scene.load(demo_path))
-    h = np.linspace(399.9, 400.1, 2001)
-    steps = np.linalg.norm(np.diff(scp.follow(h), axis=0), axis=2).max(axis=1)
-    assert 0.2 < steps.max() < 0.3
-    assert np.linalg.norm(np.diff(scp.follow(h, raw=True), axis=0), axis=2).max() < 0.01
+    h = np.linspace(399.9, 400.5, 6001)
+    moves = np.linalg.norm(np.diff(scp.follow(h), axis=0), axis=2).max(axis=1)
+    assert moves.max() < 5 * (h[1] - h[0])
+    release = scp.query().schedule.release
+    assert np.linalg.norm(scp.follow(float(release[10]))[10] - scp.path[0]) < 1e-9
+    assert 0.2 < np.linalg.norm(scp.query().schedule.offset[10]) < 0.3
 
 
 @given(scp_problems(base="drum"))
@@ -87,10 +89,8 @@ def test_wound_joints_sit_on_the_drum_chord_L_apart(scp):
         for j in range(wound):
             assert drum.circle_error(joints[j]) < 1e-9 * drum.radius
     assert (np.diff(sol.wound) <= 0).all()  # the drum only lets joints go
-    assert (
-        sol.wound
-        == np.clip(scp.n_links - np.floor(sol.head_lengths / scp.link_length + 1e-9), 0, None)
-    ).all()
+    release = scp.query().schedule.release
+    assert (sol.wound == (release[None, :-1] > sol.head_lengths[:, None]).sum(axis=1)).all()
 
 
 @given(scp_problems(base="drum", full_units=True))
@@ -218,9 +218,13 @@ def test_drum_rotation_is_held_when_the_tail_leaves_just_before_the_path_end():
     drum = DrumBase(np.zeros(3), 500.0, np.array([0.0, 1, 0]))
     start = np.array([500.0, 0, 0])
     base = drum.base_points(start, 3, 200.0)
-    path = np.vstack([start, start + [[0, 0, -200.0], [0, 0, -400.0], [0, 0, -600.0 + 1e-7]]])
-    sol = SlidingControlPoints(base, path, 200.0, drum=drum).solve(np.array([599.9999999]))
-    assert sol.wound[0] == 0 and np.isfinite(sol.drum_rotation[0])
+    path = np.vstack([start, start + [[0, 0, -200.0], [0, 0, -400.0], [0, 0, -600.001]]])
+    scp = SlidingControlPoints(base, path, 200.0, drum=drum)
+    tail_leaves = float(scp.query().schedule.release[0])
+    assert 600.0 - 1e-6 < tail_leaves < scp.path_length  # a straight path: exactly at 3 L
+    sol = scp.solve(np.array([tail_leaves - 1e-6, tail_leaves, scp.path_length]))
+    assert list(sol.wound) == [1, 0, 0]
+    assert np.allclose(sol.drum_rotation, 3 * drum.angle_step(200.0), atol=1e-6)
     assert not [v for v in sol.violations if v.kind == "joint_angle" and v.index == 0]
 
 
