@@ -291,7 +291,9 @@ class Query:
         if self.schedule is not None:
             joints, wound = self.schedule.body(joints, h)
         unwound = np.arange(n + 1)[None, :] >= wound[:, None]
-        off_line = ~((taus >= -_TAU_TOL) & (taus <= 1.0 + _TAU_TOL)) & unwound
+        off_line = (
+            ~np.column_stack([_on_line(taus[:, :1], tail=True), _on_line(taus[:, 1:])]) & unwound
+        )
         valid = ~off_line.any(axis=1)
         bad = np.where(valid, -1, n - np.argmax(off_line[:, ::-1], axis=1))
         rotation = np.full(h.shape, np.nan)
@@ -315,7 +317,7 @@ class Query:
             c = cos[j]
             root = 1.0 - t * t * (1.0 - c * c)
             t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
-            if j >= m and not -_TAU_TOL <= t <= 1.0 + _TAU_TOL:
+            if j >= m and not (-math.inf if j == 0 else -_TAU_TOL) <= t <= 1.0 + _TAU_TOL:
                 return None
             taus[j] = t
         joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
@@ -332,6 +334,18 @@ class Query:
                 return None  # the batch path reports why
             joints[:m] = self.circle.points(phi + (m - 1 - np.arange(m)) * self.circle.step)
         return joints
+
+
+def _on_line(taus: np.ndarray, *, tail: bool = False) -> np.ndarray:
+    """Whether joints lie on their units (tau in [0, 1]); the tail may also lie behind its unit.
+
+    On dense paths Algorithm 2's trail can bend the tail unit so sharply that the
+    tail joint must sit slightly behind the unit's start to stay a link from
+    joint 1; it then continues straight back along that unit, as the body
+    continues along its guide, and every link stays exact.
+    """
+    low = -np.inf if tail else -_TAU_TOL
+    return (taus >= low) & (taus <= 1.0 + _TAU_TOL)
 
 
 def _close_on_drum(

@@ -12,8 +12,8 @@ from scdm import SlidingControlPoints
 
 def _sweep(scp: SlidingControlPoints, step_links: float = 0.0025) -> np.ndarray:
     """Head lengths over the whole path, 0.5 mm apart for 200 mm links."""
-    step = step_links * scp.link_length
-    return np.append(np.arange(0.0, scp.path_length, step), scp.path_length)
+    count = int(np.ceil(scp.path_length / (step_links * scp.link_length))) + 1
+    return np.linspace(0.0, scp.path_length, max(count, 2))
 
 
 @given(scp_problems(base="drum", max_lines=14))

@@ -51,9 +51,10 @@ def _over(traj, lim: MotionLimits) -> tuple[np.ndarray, np.ndarray]:
 
 
 @settings(max_examples=30)
-@given(scp_problems(full_units=True), st.floats(0, 1), st.floats(0, 1), limits_st)
+@given(scp_problems(), st.floats(0, 1), st.floats(0, 1), limits_st)
 def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
-    # Whole-link control lines: the body is continuous in L_H, so every limit can be held.
+    # Lines of any length: the physical body is continuous in L_H (the exit hand-over),
+    # so every limit can be held on every sample.
     traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
     over_v, over_a = _over(traj, lim)
     assert not over_v.any() and not over_a.any()

@@ -40,13 +40,14 @@ def test_head_is_on_the_path_at_its_arc_length(scp, raw):
 
 @given(scp_problems())
 def test_every_joint_lies_on_a_line_of_its_window(scp):
-    # Convex hull property (Section II-B): J_j = C_j + tau_j (C_{j+1} - C_j), tau in [0, 1].
+    # Convex hull property (Section II-B): J_j = C_j + tau_j (C_{j+1} - C_j), tau in [0, 1];
+    # only the tail may continue behind its unit, along the unit's line.
     h = _lengths(scp)
     sol = scp.solve(h, raw=True)
     win = scp.windows(raw=True)
     ctrl = win.control[sol.window]
     taus = sol.taus
-    assert ((taus >= -1e-9) & (taus <= 1 + 1e-9)).all()
+    assert (taus[:, 1:] >= -1e-9).all() and (taus <= 1 + 1e-9).all()
     rebuilt = ctrl[:, :-1] + taus[..., None] * (ctrl[:, 1:] - ctrl[:, :-1])
     assert np.abs(rebuilt - sol.joints).max() < 1e-9
 
