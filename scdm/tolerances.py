@@ -22,6 +22,10 @@ TAU_TOL = 1e-9
 """How far a joint's position tau on its control line may leave [0, 1] and still count as on
 it: rounding of the recursion of Eq. (9) over tens of links stays well below this."""
 
+RELEASE_RTOL = 1e-10
+"""Share of L to which a joint's release length (scdm.scp.handover) is found: the body at the
+release is then exact to well below a nanometre, so the hand-over shows no step."""
+
 ANGLE_TOL = 1e-9
 """Radians an angle may exceed its limit (joint, planning or control angle) before it counts
 as broken, so that a value planned exactly at the limit is not reported for rounding."""

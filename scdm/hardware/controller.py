@@ -782,7 +782,9 @@ class StreamingController(Controller):
                 return None
             index, positions = self._records[-1]
             trajectory = self._trajectory
-        return telemetry_from_measurements(trajectory, index=np.array([index]), positions=positions[None])[0]
+        return telemetry_from_measurements(
+            trajectory, index=np.array([index]), positions=positions[None]
+        )[0]
 
     def telemetry_history(self) -> list[Telemetry]:
         """Every measurement of the current run, batched through the cable model."""

@@ -36,6 +36,7 @@ import numpy as np
 
 from scdm.model.control_points import control_angles, cos_control_angles, split_path, tau_prev
 from scdm.scene.robot import DrumBase, DrumCircle
+from scdm.scp.handover import EXIT_BLEND, ExitSchedule, exit_schedule
 from scdm.tolerances import LENGTH_RTOL, TAU_TOL
 
 
@@ -210,19 +211,30 @@ class Query:
         self.sin2_t = 1.0 - self.cos_t * self.cos_t
         self.circle = drum.circle(exit_point, link_length) if drum is not None else None
         self._lists: tuple[list, list, list] | None = None
+        self._start_rows: list[list[list[float]]] = []
+        self._diff_rows: list[list[list[float]]] = []
+        self.schedule: ExitSchedule | None = None
         self.released = math.nan  # drum rotation once the tail has left the drum
-        tail_leaves = min(self.n * self.link_length, float(self.x_end[-1]))
-        if self.circle is not None and self.wound(np.array(self.x_end[-1])) == 0:
-            _, _, joints = self._raw(np.array([tail_leaves]))
-            self.released = float(_close_on_drum(joints, np.array([1]), self.circle, 0.0)[0][0])
+        if self.circle is not None:
+            self.schedule = exit_schedule(
+                lambda h: self._raw(h)[2],
+                self._raw_from,
+                exit_point=exit_point,
+                link_length=self.link_length,
+                path_length=float(self.x_end[-1]),
+                n_links=self.n,
+                blend=EXIT_BLEND * self.link_length,
+            )
+            # The tail passes the exit at angle 0, N steps from where it started.
+            self.released = self.n * self.circle.step
+        self._release: list[float] = [] if self.schedule is None else self.schedule.release.tolist()
 
     def wound(self, head_lengths: np.ndarray) -> np.ndarray:
-        """Joints still on the drum: joint j leaves when L_H reaches (N - j) L."""
+        """Joints still on the drum: joint j leaves when L_H reaches its release length."""
         h = np.asarray(head_lengths, dtype=float)
-        if self.circle is None:
+        if self.schedule is None:
             return np.zeros(h.shape, int)
-        fed = np.floor(h / self.link_length + LENGTH_RTOL).astype(int)
-        return np.clip(self.n - fed, 0, self.n)
+        return self.schedule.wound(h)
 
     def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
@@ -238,14 +250,47 @@ class Query:
         taus = taus.T
         return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
 
+    def _raw_from(self, head_length: float, first: int) -> list[list[float]]:
+        """Algorithm 2's joints ``first..N`` at one head length, in plain floats."""
+        x_end, x_start, cos_rows = self._plain()
+        w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
+        start, diff = self._start_rows[w], self._diff_rows[w]
+        t = (head_length - x_start[w]) / self.link_length
+        cos = cos_rows[w]
+        out = []
+        for j in range(self.n, first - 1, -1):
+            if j < self.n:
+                c = cos[j]
+                root = 1.0 - t * t * (1.0 - c * c)
+                t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
+            s, d = start[j], diff[j]
+            out.append([s[0] + t * d[0], s[1] + t * d[1], s[2] + t * d[2]])
+        return out[::-1]
+
+    def _plain(self) -> tuple[list, list, list]:
+        """The windows as Python lists, for the plain-float answers."""
+        if self._lists is None:
+            self._start_rows = self.start.tolist()
+            self._diff_rows = self.diff.tolist()
+            self._lists = (
+                self.x_end.tolist(),
+                self.x_start.tolist(),
+                self.windows.cos_theta.tolist(),
+            )
+        return self._lists
+
     def batch(self, head_lengths: np.ndarray) -> Answer:
         """Answer (T,) lengths inside the windows' span in one vectorised pass."""
         h = np.asarray(head_lengths, dtype=float)
         n = self.n
         w, taus, joints = self._raw(h)
         wound = self.wound(h)
+        if self.schedule is not None:
+            joints, wound = self.schedule.body(joints, h)
         unwound = np.arange(n + 1)[None, :] >= wound[:, None]
-        off_line = ~((taus >= -TAU_TOL) & (taus <= 1.0 + TAU_TOL)) & unwound
+        off_line = (
+            ~np.column_stack([_on_line(taus[:, :1], tail=True), _on_line(taus[:, 1:])]) & unwound
+        )
         valid = ~off_line.any(axis=1)
         bad = np.where(valid, -1, n - np.argmax(off_line[:, ::-1], axis=1))
         rotation = np.full(h.shape, np.nan)
@@ -256,16 +301,11 @@ class Query:
 
     def single(self, head_length: float) -> np.ndarray | None:
         """Joint points (N + 1, 3) for one length in plain floats; None if not exact."""
-        if self._lists is None:
-            self._lists = (
-                self.x_end.tolist(),
-                self.x_start.tolist(),
-                self.windows.cos_theta.tolist(),
-            )
-        x_end, x_start, cos_rows = self._lists
+        x_end, x_start, cos_rows = self._plain()
+        release = self._release
         w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
         n = self.n
-        m = int(self.wound(np.array(head_length)))
+        m = sum(1 for r in release[:n] if r > head_length)
         t = (head_length - x_start[w]) / self.link_length
         taus = [0.0] * (n + 1)
         taus[n] = t
@@ -274,10 +314,16 @@ class Query:
             c = cos[j]
             root = 1.0 - t * t * (1.0 - c * c)
             t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
-            if j >= m and not -TAU_TOL <= t <= 1.0 + TAU_TOL:
+            if j >= m and not (-math.inf if j == 0 else -TAU_TOL) <= t <= 1.0 + TAU_TOL:
                 return None
             taus[j] = t
         joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
+        if self.schedule is not None:
+            blend = self.schedule.blend
+            h = np.array([head_length])
+            for j in range(n - 1, m - 1, -1):
+                if release[j] <= head_length < release[j] + blend:
+                    joints[j] = self.schedule._blend(joints[None, j + 1], joints[None, j], h, j)[0]
         if m:
             assert self.circle is not None  # joints are wound only on a drum
             a = joints[m]
@@ -286,6 +332,18 @@ class Query:
                 return None  # the batch path reports why
             joints[:m] = self.circle.points(phi + (m - 1 - np.arange(m)) * self.circle.step)
         return joints
+
+
+def _on_line(taus: np.ndarray, *, tail: bool = False) -> np.ndarray:
+    """Whether joints lie on their units (tau in [0, 1]); the tail may also lie behind its unit.
+
+    On dense paths Algorithm 2's trail can bend the tail unit so sharply that the
+    tail joint must sit slightly behind the unit's start to stay a link from
+    joint 1; it then continues straight back along that unit, as the body
+    continues along its guide, and every link stays exact.
+    """
+    low = -np.inf if tail else -TAU_TOL
+    return (taus >= low) & (taus <= 1.0 + TAU_TOL)
 
 
 def _close_on_drum(
