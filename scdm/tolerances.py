@@ -57,13 +57,10 @@ LIMIT_RTOL = 1e-9
 """A motion value breaks its limit when it exceeds it by more than this share of the limit,
 so that a planned value exactly at the limit does not fail the check for rounding."""
 
-STEP_EPS = 1e-7
-"""One-sided limits of J(L_H) are taken this share of L away from a breakpoint: far above
-rounding (LENGTH_RTOL) yet so close that the smooth motion over 2 STEP_EPS is negligible."""
-
-STEP_TOL = 1e-6
-"""A jump larger than this share of L is a step of the joint points (ten times what the
-smooth motion across 2 STEP_EPS can cover)."""
+BREAK_EPS = 1e-7
+"""Share of L that the time-scaling grid keeps between a breakpoint of J(L_H) (a window
+boundary, a release) and its neighbouring nodes: far above rounding (LENGTH_RTOL), so chord
+slopes next to a kink stay reliable, yet far below the grid spacing."""
 
 TINY_MOTION = 1e-9
 """Motions shorter than this share of L take one control period: nothing measurable moves,
@@ -99,8 +96,7 @@ __all__ = [
     "ROUNDING_RTOL",
     "SAFETY_TOL",
     "SPACING_RTOL",
-    "STEP_EPS",
-    "STEP_TOL",
+    "BREAK_EPS",
     "TAU_TOL",
     "TINY_MOTION",
     "V_MARGIN",

@@ -64,7 +64,7 @@ def test_plan_exits_1_and_names_what_it_cannot_hold(capsys, demo_path) -> None:
     assert code == 1
     kinds = {v["kind"] for v in data["violations"]}
     assert "planning_angle" in kinds and "joint 11" in err
-    assert all(not v["fixable"] or v["kind"] == "step" for v in data["violations"])
+    assert all(not v["fixable"] for v in data["violations"])
 
 
 def test_plan_csv(capsys, tmp_path, scenes_dir) -> None:

@@ -52,20 +52,17 @@ def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
     assert traj.motion_ok
 
 
-@settings(max_examples=30)
-@given(scp_problems(), st.floats(0, 1), st.floats(0, 1), limits_st)
-def test_only_steps_of_the_body_can_break_v_or_a(scp, a, b, lim):
-    # With padded units the solver's body can jump where a joint leaves the drum; a jump
-    # bigger than a_max T^2 breaks the limit at any speed, and is reported as a step.
-    traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
-    over_v, over_a = _over(traj, lim)
-    step = (traj.status & STATUS_BITS["step"]) > 0
-    assert not (over_v & ~(step[:-1] | step[1:])).any()
-    assert not (over_a & ~step).any()
-    assert traj.motion_ok
-    for issue in traj.issues:
-        if issue.kind == "step":
-            assert not issue.fixable and issue.value > issue.limit
+@settings(max_examples=20)
+@given(scp_problems(base="drum", max_lines=14), limits_st)
+def test_uncoiling_and_coiling_back_across_every_release_hold_v_and_a(scp, lim):
+    # The whole path out and back: every joint leaves the drum (and is wound again) on
+    # the way, after lines of any length. Nothing is excluded: every sample's finite
+    # differences hold both limits.
+    for a, b in ((0.0, 1.0), (1.0, 0.0)):
+        traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
+        over_v, over_a = _over(traj, lim)
+        assert not over_v.any() and not over_a.any()
+        assert not [i for i in traj.issues if i.fixable]
 
 
 @settings(max_examples=25)
@@ -129,7 +126,7 @@ def test_demo_uncoils_near_the_speed_limit_and_reports_what_it_cannot_fix(demo_p
     lim = scene.limits
     assert traj.motion_ok
     # No faster than the head at v_max, and not much slower (the slowest joint moves
-    # 1.36x the head in places, and the body steps where joints leave the drum).
+    # 1.36x the head in places).
     assert scp.path_length / lim.v_max < traj.duration < 1.3 * scp.path_length / lim.v_max
     kinds = {i.kind for i in traj.issues}
     assert {"planning_angle", "joint_angle", "control_angle"} <= kinds

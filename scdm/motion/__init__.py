@@ -8,7 +8,7 @@ May import :mod:`scdm.errors`, :mod:`scdm.tolerances`, :mod:`scdm.scene`,
 
 from __future__ import annotations
 
-from scdm.motion.limits import Step, breakpoints, evaluate, find_steps, motion_excess
+from scdm.motion.limits import breakpoints, evaluate, motion_excess
 from scdm.motion.paper import motion_restriction, planning_angle_slopes
 from scdm.motion.plan import Method, plan, rscp
 from scdm.motion.sequences import HeadSequence, coil_sequence, head_sequence, uncoil_sequence
@@ -28,12 +28,10 @@ __all__ = [
     "MotionIssue",
     "MotionLimits",
     "STATUS_BITS",
-    "Step",
     "Trajectory",
     "breakpoints",
     "coil_sequence",
     "evaluate",
-    "find_steps",
     "finite_differences",
     "head_sequence",
     "motion_excess",

@@ -1,4 +1,4 @@
-"""Every limit of a sampled motion, checked on the samples, and the steps of the joint points.
+"""Every limit of a sampled motion, checked on the samples, and where the motion has kinks.
 
 :func:`evaluate` turns head sliding lengths (one per control period) into a
 :class:`~scdm.motion.trajectory.Trajectory` whose issues list every limit
@@ -11,7 +11,6 @@ reported, never hidden.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -31,94 +30,25 @@ from scdm.motion.trajectory import (
 )
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer, validate_lengths
-from scdm.tolerances import ANGLE_TOL, LENGTH_RTOL, LIMIT_RTOL, STEP_EPS, STEP_TOL
+from scdm.tolerances import ANGLE_TOL, LENGTH_RTOL, LIMIT_RTOL
 
-# ---------------------------------------------------------------------------- steps
-
-
-@dataclasses.dataclass(frozen=True)
-class Step:
-    """A jump of the solver's joint points at one head sliding length.
-
-    Where a joint leaves the drum after a padded unit, Algorithm 2's joint
-    cuts the exit corner and the physical joint steps (see README, "The
-    drum"). No time scaling can make such a jump slower than one cycle, so
-    it costs at least ``size / T`` of speed and ``size / T^2`` of
-    acceleration; where that is over a limit, the limit cannot be held.
-
-    Attributes:
-        head_length: where it happens (mm).
-        size: (N + 1,) |J(L_H+) - J(L_H-)| of every joint point (mm).
-        gamma_size: (N - 1,) the jump of every planning angle (rad).
-    """
-
-    head_length: float
-    size: np.ndarray
-    gamma_size: np.ndarray
+# ---------------------------------------------------------------------------- breakpoints
 
 
 def breakpoints(solver: SlidingControlPoints, lo: float, hi: float) -> np.ndarray:
     """Head lengths strictly inside (lo, hi) where J(L_H) may not be smooth, sorted.
 
     These are the window boundaries (J' jumps: the body changes control
-    lines) and the lengths where a joint leaves the drum (found by bisection
-    on the solver's own rule, so they follow it exactly).
+    lines) and, on a drum, every joint's release and the end of its blend
+    (:class:`~scdm.scp.handover.ExitSchedule`). J(L_H) itself is continuous
+    everywhere (the exit hand-over), so these are kinks, never steps.
     """
     tiny = LENGTH_RTOL * solver.link_length
     x = solver.windows().x_start[1:]
-    out = [x[(x > lo + tiny) & (x < hi - tiny)]]
-    query = solver.query()
-    if solver.drum is not None and hasattr(query, "wound"):
-        grid = np.linspace(lo, hi, max(2, math.ceil((hi - lo) / (0.25 * solver.link_length)) + 1))
-        wound = query.wound(grid)
-        cells = np.flatnonzero(wound[1:] != wound[:-1])
-        a, b = grid[cells], grid[cells + 1]
-        target = wound[cells]
-        for _ in range(64):
-            mid = 0.5 * (a + b)
-            same = query.wound(mid) == target
-            a, b = np.where(same, mid, a), np.where(same, b, mid)
-        out.append(b[(b > lo + tiny) & (b < hi - tiny)])
-    return np.unique(np.concatenate(out))
-
-
-def find_steps(solver: SlidingControlPoints, points: np.ndarray) -> list[Step]:
-    """The breakpoints ``points`` where the joint points jump (see :class:`Step`)."""
-    if not points.size:
-        return []
-    eps = STEP_EPS * solver.link_length
-    h = np.clip(np.stack([points - eps, points + eps], axis=1).ravel(), 0, solver.path_length)
-    joints = solver.query().batch(h).joints.reshape(points.size, 2, -1, 3)
-    size = np.linalg.norm(joints[:, 1] - joints[:, 0], axis=-1)
-    gamma = planning_angles_from_joints(joints)
-    gamma_size = np.abs(gamma[:, 1] - gamma[:, 0])
-    jump = size.max(axis=1) > STEP_TOL * solver.link_length
-    return [Step(float(points[i]), size[i], gamma_size[i]) for i in np.flatnonzero(jump)]
-
-
-def step_floors(step: Step, limits: MotionLimits) -> tuple[float, float]:
-    """The least (speed, acceleration) ratio to the limit a step costs: size / T and size / T^2."""
-    t = limits.period
-    fv = float(step.size.max()) / t / limits.v_max
-    fa = float(step.size.max()) / t**2 / limits.a_max
-    if step.gamma_size.size:
-        g = float(step.gamma_size.max())
-        if limits.planning_rate_max:
-            fv = max(fv, g / t / limits.planning_rate_max)
-        if limits.planning_accel_max:
-            fa = max(fa, g / t**2 / limits.planning_accel_max)
-    return fv, fa
-
-
-def step_cycles(steps: list[Step], head_lengths: np.ndarray) -> np.ndarray:
-    """(S,) the cycle k (samples k, k + 1) in which each step happens, -1 if none."""
-    h = head_lengths
-    out = np.full(len(steps), -1)
-    for i, st in enumerate(steps):
-        across = np.flatnonzero((h[:-1] - st.head_length) * (h[1:] - st.head_length) <= 0)
-        if across.size:
-            out[i] = int(across[0])
-    return out
+    schedule = solver.query().schedule
+    if schedule is not None:
+        x = np.concatenate([x, schedule.breakpoints()])
+    return np.unique(x[(x > lo + tiny) & (x < hi - tiny)])
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -160,8 +90,7 @@ def evaluate(
     frames = solver.tail_frames(res.drum_rotation)
     angles = inverse_kinematics(joints, base_rotation=frames)
     gamma = planning_angles_from_joints(joints)
-    steps = find_steps(solver, breakpoints(solver, float(h.min()), float(h.max())))
-    checks = _Checks(solver, h, limits, res.window, res.wound, joints, angles, gamma, steps)
+    checks = _Checks(solver, h, limits, res.window, res.wound, joints, angles, gamma)
     issues, status = checks.run()
     return Trajectory(
         t=start_time + limits.period * np.arange(h.size),
@@ -224,10 +153,8 @@ class _Checks:
         joints: np.ndarray,
         angles: np.ndarray,
         gamma: np.ndarray,
-        steps: list[Step],
     ) -> None:
         self.solver, self.h, self.limits = solver, h, limits
-        self.steps = steps
         self.window, self.wound = window, wound
         self.joints, self.angles, self.gamma = joints, angles, gamma
         self.status = np.zeros(h.size, np.int64)
@@ -274,9 +201,6 @@ class _Checks:
         over = values > limit * (1.0 + LIMIT_RTOL)
         if not over.any():
             return
-        over = self._split_steps(kind, values, over, limit, unit, interval=interval)
-        if not over.any():
-            return
         bit = STATUS_BITS[kind]
         rows = np.flatnonzero(over.any(axis=1))
         self.status[rows] |= bit
@@ -288,43 +212,6 @@ class _Checks:
             self._add(
                 kind, where(index), index, first, end, worst, values[worst, index], limit, unit
             )
-
-    def _split_steps(
-        self,
-        kind: IssueKind,
-        values: np.ndarray,
-        over: np.ndarray,
-        limit: float,
-        unit: str,
-        *,
-        interval: bool,
-    ) -> np.ndarray:
-        """Report what a step of the joint points forces as ``step``; return the rest."""
-        if not self.steps or kind == "head_speed":
-            return over
-        over = over.copy()
-        gamma = kind.startswith("planning")
-        name, step_unit = (_gamma_joint, "deg") if gamma else (_joint, "mm")
-        for st, k in zip(self.steps, step_cycles(self.steps, self.h), strict=True):
-            if k < 0:
-                continue
-            size = np.degrees(st.gamma_size) if gamma else st.size
-            floor = size / self.limits.period ** (1 if interval else 2)
-            # An excess in a cycle where the joint's own position steps is the step's doing
-            # (the cycle has to carry the step); joints that do not step stay fixable.
-            moves = size > 1e-9 * max(1.0, float(np.max(size)))
-            del floor
-            for r in [k] if interval else [k, k + 1]:
-                last = r + 1 if interval else r
-                for j in np.flatnonzero(over[r] & moves):
-                    over[r, j] = False
-                    self.status[r : last + 1] |= STATUS_BITS["step"]
-                    where = (
-                        f"{name(int(j))} ({kind}: its position steps {size[j]:.4g} "
-                        f"{step_unit} at L_H={st.head_length:.3f})"
-                    )
-                    self._add("step", where, int(j), r, last, r, values[r, j], limit, unit)
-        return over
 
     def _geometry(self) -> None:
         solver = self.solver
@@ -456,11 +343,7 @@ def _contiguous(rows: np.ndarray) -> list[tuple[int, int]]:
 
 
 __all__ = [
-    "Step",
     "breakpoints",
     "evaluate",
-    "find_steps",
     "motion_excess",
-    "step_cycles",
-    "step_floors",
 ]

@@ -14,11 +14,9 @@ a *kink* at sdot <= rho a_max T / |Delta J'| and keeps the remaining
 profile is then sampled at the control period, and the samples are
 checked by finite differences; where a sample overshoots (the grid model
 is a model), the profile is lowered locally and the pass repeated, up to
-``k_max`` times (the loop of Algorithm 1). Where the solver's joint
-points *jump* (a :class:`~scdm.motion.trajectory.Step`, where a joint leaves
-the drum after a padded unit), the profile comes to a near stop and
-crosses the jump in one cycle, the least it can cost; a jump larger than
-a_max T^2 breaks the limit at any speed and is reported as a ``step``.
+``k_max`` times (the loop of Algorithm 1). J(s) is continuous everywhere
+(joints leave a drum through the exit hand-over of
+:mod:`scdm.scp.handover`), so every speed and acceleration limit can be held.
 
 The path model here (:class:`PathModel`) is shared with the paper's method
 (:mod:`scdm.motion.paper`).
@@ -35,18 +33,11 @@ from scdm.errors import InputError, Problem
 from scdm.model.planning_angle import (
     planning_angles_from_joints,
 )
-from scdm.motion.limits import (
-    Step,
-    breakpoints,
-    find_steps,
-    motion_excess,
-    step_cycles,
-    step_floors,
-)
+from scdm.motion.limits import breakpoints, motion_excess
 from scdm.motion.trajectory import MotionLimits
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer
-from scdm.tolerances import A_MARGIN, STEP_EPS, V_MARGIN
+from scdm.tolerances import A_MARGIN, BREAK_EPS, V_MARGIN
 
 KINK_SHARE = 0.85
 """rho: share of a_max a kink may take; the smooth acceleration around it gets the rest."""
@@ -92,14 +83,11 @@ class PathModel:
     uniform (:data:`GRID_STEP` of v_max T) plus every breakpoint in between
     (window boundaries, joints leaving the drum), so that each segment lies
     where J(s) is smooth, refined around the breakpoints so that the profile
-    can slow down for a kink and speed up right after it. A step of the
-    joint points is bracketed by two nodes at its one-sided limits.
+    can slow down for a kink and speed up right after it.
 
     Attributes:
         s: (G,) grid nodes; h: (G,) their head sliding lengths.
         breaks: nodes where slope changes count as kinks (not curvature).
-        steps: the steps of the joint points within the motion.
-        step_nodes: the nodes bracketing them.
         joints: (G, N + 1, 3) J(s) on the grid; channels: the limited quantities.
     """
 
@@ -110,59 +98,31 @@ class PathModel:
         self.start, self.stop = float(start), float(stop)
         self.sign = 1.0 if stop >= start else -1.0
         self.length = abs(self.stop - self.start)
-        eps = STEP_EPS * solver.link_length
+        eps = BREAK_EPS * solver.link_length
         step = min(GRID_STEP * limits.v_max * limits.period, solver.link_length / 16.0)
         uniform = np.linspace(0.0, self.length, max(8, math.ceil(self.length / step)) + 1)
-        if self.length < 1e3 * eps:  # too short to resolve breakpoints: a plain grid
-            self.steps, nodes, ends = [], np.zeros(0), np.zeros(0)
-        else:
-            self.steps, nodes, ends = self._breakpoint_nodes(eps)
+        # Too short a motion to resolve breakpoints gets a plain grid.
+        nodes = np.zeros(0) if self.length < 1e3 * eps else self._breakpoint_nodes()
         self.s = _refined_grid(uniform, nodes, eps, step)
         self.breaks = _kink_nodes(self.s, nodes, step)
-        self.step_nodes = np.searchsorted(self.s, ends)
         self.h = self.start + self.sign * self.s
         self.h[-1] = self.stop
         self.ds = np.diff(self.s)
         self.joints = solver.follow(self.h)
         self.channels = self._channels()
 
-    def _breakpoint_nodes(self, eps: float) -> tuple[list[Step], np.ndarray, np.ndarray]:
-        """The steps, the breakpoint nodes (in s, sorted) and the nodes bracketing steps."""
-        lo, hi = min(self.start, self.stop), max(self.start, self.stop)
-        points = breakpoints(self.solver, lo, hi)
-        steps = find_steps(self.solver, points)
-        at_step = np.isin(points, [st.head_length for st in steps])
-        pairs = np.abs(points[at_step] - self.start)
-        plain = np.sort(np.abs(points[~at_step] - self.start))
-        if plain.size:
-            # Keep breakpoints apart, however close (a joint leaving the drum 1e-9 L
-            # before a window ends is a kink of its own): only drop duplicates, and
-            # those inside a step's segment.
-            keep = np.concatenate([[True], np.diff(plain) > 1e-12 * self.solver.link_length])
-            if pairs.size:
-                keep &= np.abs(plain[:, None] - pairs[None, :]).min(axis=1) > 2.0 * eps
-            plain = plain[keep]
-        # A step is crossed on a segment of 2 eps between its one-sided limits.
-        ends = np.concatenate([pairs - eps, pairs + eps])
-        ends = np.sort(ends[(ends > 0.0) & (ends < self.length)])
-        nodes = np.sort(np.concatenate([plain[(plain > 0.0) & (plain < self.length)], ends]))
-        return steps, nodes, ends
+    def _breakpoint_nodes(self) -> np.ndarray:
+        """The breakpoints within the motion as head distances s, sorted, duplicates dropped.
 
-    def unfixable(self, heads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cycles (K,) and samples (K + 1,) where a step of the joint points breaks a limit anyway.
-
-        The repair leaves these alone (no slower motion helps) and the
-        trajectory reports them as ``step`` issues.
+        Breakpoints are kept apart however close (a joint leaving the drum
+        1e-9 L before a window ends is a kink of its own).
         """
-        cycles = np.zeros(heads.size - 1, bool)
-        samples = np.zeros(heads.size, bool)
-        for st, k in zip(self.steps, step_cycles(self.steps, heads), strict=True):
-            if k < 0:
-                continue
-            fv, fa = step_floors(st, self.limits)
-            cycles[k] |= fv >= 1.0
-            samples[k : k + 2] |= fa >= 1.0
-        return cycles, samples
+        lo, hi = min(self.start, self.stop), max(self.start, self.stop)
+        nodes = np.sort(np.abs(breakpoints(self.solver, lo, hi) - self.start))
+        if nodes.size:
+            keep = np.concatenate([[True], np.diff(nodes) > 1e-12 * self.solver.link_length])
+            nodes = nodes[keep]
+        return nodes[(nodes > 0.0) & (nodes < self.length)]
 
     def _channels(self) -> list[Channel]:
         lim = self.limits
@@ -200,7 +160,6 @@ class PathModel:
         smooth = np.ones(values.shape[0], bool)
         smooth[self.breaks] = False
         kink[smooth] = 0.0
-        kink[self.step_nodes] = 0.0
         return Channel(name, _norm(m), kink, curvature, v_limit, a_limit)
 
     # -- bounds for the passes --------------------------------------------------------------
@@ -224,11 +183,6 @@ class PathModel:
             gain[1:] = np.maximum(gain[1:], ch.slope.max(axis=1))
             with np.errstate(divide="ignore"):
                 cap = np.minimum(cap, (ch.v_limit * (1.0 - V_MARGIN) / gain) ** 2)
-        # A step (a jump of the joint points) is crossed in one cycle, whatever its size:
-        # the samples see the jump once, so crawling across it would only cost time.
-        if self.step_nodes.size:
-            width = 2.0 * STEP_EPS * self.solver.link_length
-            cap[self.step_nodes] = (width / lim.period) ** 2
         cap[[0, -1]] = 0.0
         zone = np.zeros(g - 1, bool)
         top = float(np.sqrt(cap[np.isfinite(cap)].max(initial=0.0)))
@@ -363,7 +317,7 @@ def _forward_backward(cap: np.ndarray, alpha: np.ndarray, ds: np.ndarray) -> np.
     x = r + np.minimum.accumulate(back - r)
     x = np.clip(np.minimum(x, back), 0.0, None)
     # The running sums carry an absolute rounding error of a few ulps of r[-1]: where
-    # x is below that, it is the cap (a crawl over a step) rounded away; restore it.
+    # x is below that, it is a tiny cap rounded away; restore it.
     tol = 64.0 * np.finfo(float).eps * r[-1]
     low = x < tol
     x[low] = np.minimum(cap[low], tol)
@@ -382,8 +336,8 @@ def _sample(s: np.ndarray, x: np.ndarray, period: float) -> np.ndarray:
     ds = np.diff(s)
     v = np.sqrt(x)
     both = v[:-1] + v[1:]
-    # A segment with no speed at either end is a step of the body (its speed cap is
-    # zero): it is crossed in one control period, as the step issues report.
+    # A segment with no speed at either end (a motion too short to leave rest) is
+    # crossed in one control period.
     with np.errstate(divide="ignore", invalid="ignore"):
         dt = np.where(both > 0.0, 2.0 * ds / both, period)
     t = np.concatenate([[0.0], np.cumsum(dt)])
@@ -419,20 +373,13 @@ def to_heads(model: PathModel, s: np.ndarray) -> np.ndarray:
 
 
 def sample_excess(model: PathModel, heads: np.ndarray) -> tuple[Answer, np.ndarray, np.ndarray]:
-    """The samples' answer and exact finite-difference ratios value / limit (motion_excess).
-
-    Ratios a step of the joint points forces over 1 anyway are set to 0:
-    they are reported, not repaired.
-    """
+    """The samples' answer and exact finite-difference ratios value / limit (motion_excess)."""
     solver, lim = model.solver, model.limits
     answer = solver.query().batch(heads)
     gamma = None
     if _has_gamma_limits(lim):
         gamma = planning_angles_from_joints(answer.joints)
     over_v, over_a = motion_excess(answer.joints, heads, lim, gamma)
-    if model.steps:
-        cycles, samples = model.unfixable(heads)
-        over_v[cycles], over_a[samples] = 0.0, 0.0
     return answer, over_v, over_a
 
 

@@ -32,12 +32,9 @@ IssueKind = Literal[
     "planning_angle",
     "joint_angle",
     "control_angle",
-    "step",
 ]
-"""What a :class:`MotionIssue` is about. The first five can be fixed by time scaling.
-
-``step`` is a speed or acceleration over its limit where the solver's joint
-points jump (:class:`Step`) by more than the limit allows in one cycle."""
+"""What a :class:`MotionIssue` is about. The first five can be fixed by time scaling; the
+rest are properties of the path (its angles), reported where they occur."""
 
 #: Bit of :attr:`Trajectory.status` set for each kind of issue at a sample.
 STATUS_BITS: dict[str, int] = {
@@ -49,7 +46,6 @@ STATUS_BITS: dict[str, int] = {
     "planning_angle": 32,
     "joint_angle": 64,
     "control_angle": 128,
-    "step": 256,
 }
 TIME_SCALING_KINDS = frozenset(
     {"velocity", "acceleration", "head_speed", "planning_rate", "planning_accel"}
@@ -174,7 +170,6 @@ class MotionIssue:
             "planning_angle": "planning angle",
             "joint_angle": "joint angle",
             "control_angle": "control angle deviation from 180 deg",
-            "step": "speed or acceleration at a step of the joint points,",
         }[self.kind]
         a, b = self.head_lengths
         return (
