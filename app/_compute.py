@@ -33,6 +33,7 @@ from scdm import (
 )
 from scdm.model import control_angles
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
+from scdm.safety import grown_contacts
 from scdm.scp import SCPSolution, Violation
 
 from ._motion import Motion
@@ -429,9 +430,9 @@ class Planner:
         points = scp.control_points
         key = points.tobytes()
         none = np.zeros(len(self.obstacles), bool)
-        region = self._updated_region(points)
+        region = self._updated_region(scp)
         chunks = self._region_chunks(region, points)
-        contacts = self._region_contacts(region, points)
+        contacts = self._region_contacts(region, points) + self._piece_contacts(region)
         n = self.robot.n_links
         near = frozenset(line + d - n for _, line in contacts for d in (0, 1))
         hit = none.copy()
@@ -467,27 +468,37 @@ class Planner:
         self._block_contacts = cache
         return [(ob, j + d) for j, key in enumerate(keys) for ob, d in cache[key]]
 
-    def _updated_region(self, points: np.ndarray) -> ControlRegion:
+    def _updated_region(self, scp: SlidingControlPoints) -> ControlRegion:
+        """The region that holds this solver's body, reusing the previous one's meshes."""
         old = self._region
-        if old is not None and old.control_points.shape == points.shape:
-            moved = np.flatnonzero(np.any(old.control_points != points, axis=1))
-            if moved.size == 0:
-                return old
-            if moved.size == 1:
-                self._region = old.with_point(int(moved[0]), points[moved[0]])
-                return self._region
-        self._region = ControlRegion.from_points(points, diameter=self.robot.link_diameter)
+        if old is not None and np.array_equal(old.control_points, scp.control_points):
+            return old
+        self._region = ControlRegion.holding(scp, diameter=self.robot.link_diameter, previous=old)
         return self._region
+
+    def _piece_contacts(self, region: ControlRegion) -> list[tuple[int, int]]:
+        """(obstacle, control line) where a grown block or a piece meets an obstacle."""
+        return grown_contacts(region, self.obstacles)
 
     def _region_chunks(self, region: ControlRegion, points: np.ndarray) -> tuple[RegionChunk, ...]:
         out = []
         fresh: dict[bytes, RegionChunk] = {}
         for start in range(0, region.n_blocks, CHUNK_BLOCKS):
             stop = min(start + CHUNK_BLOCKS, region.n_blocks)
-            key = points[start : stop + 2].tobytes()
+            key = region.cores[start:stop].tobytes() + region.core_margins[start:stop].tobytes()
             chunk = self._chunks.get(key)
             if chunk is None:
                 chunk = _chunk_mesh(region, start, stop, key)
+            fresh[key] = chunk
+            out.append(chunk)
+        total = len(region.cores)
+        for start in range(region.n_blocks, total, CHUNK_BLOCKS):
+            stop = min(start + CHUNK_BLOCKS, total)
+            key = region.cores[start:stop].tobytes() + region.core_margins[start:stop].tobytes()
+            chunk = self._chunks.get(key)
+            if chunk is None:
+                # The pieces are many and small: their shells use a coarser (outer) ball.
+                chunk = _chunk_mesh(region, start, stop, key, subdivisions=0)
             fresh[key] = chunk
             out.append(chunk)
         self._chunks = fresh
@@ -618,8 +629,10 @@ def _problem_point(problems: list[Problem]) -> int | None:
     return next((p.control_point for p in problems if p.control_point is not None), None)
 
 
-def _chunk_mesh(region: ControlRegion, start: int, stop: int, key: bytes) -> RegionChunk:
-    shells = [region.block_mesh(j, subdivisions=1) for j in range(start, stop)]
+def _chunk_mesh(
+    region: ControlRegion, start: int, stop: int, key: bytes, *, subdivisions: int = 1
+) -> RegionChunk:
+    shells = [region.block_mesh(j, subdivisions=subdivisions) for j in range(start, stop)]
     offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
     faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])

@@ -20,8 +20,8 @@ def test_the_demo_region_meets_six_spheres(capsys, demo_path):
     deepest = max(report["region_collisions"], key=lambda c: c["depth"])
     assert deepest["obstacle"] == "obstacle[23]" and abs(deepest["depth"] - 57.79) < 0.01
     assert report["body_collisions"] and report["min_clearance"] < 0
-    # The free body leaves the region only by Algorithm 2's corner cutting, < 0.3 mm.
-    assert max(o["excess"] for o in report["body_outside_region"]) < 0.3
+    # The region holds the solver's whole body, wound part and exit included.
+    assert report["body_outside_region"] == []
 
 
 def test_our_external_maintenance_scene_is_clear(capsys, scenes_dir):

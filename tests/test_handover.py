@@ -1,13 +1,14 @@
-"""The exit hand-over (scdm.scp.handover): the physical body is continuous, exact and causal."""
+"""The executed body: a continuous, exact, causal exit hand-over, and a region that holds it."""
 
 from __future__ import annotations
 
 import numpy as np
 from _strategies import scp_problems
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scdm import SlidingControlPoints
+from scdm import DrumBase, SlidingControlPoints
+from scdm.safety import ControlRegion, check_body_in_region
 
 
 def _sweep(scp: SlidingControlPoints, step_links: float = 0.0025) -> np.ndarray:
@@ -90,3 +91,38 @@ def test_a_point_appended_ahead_never_moves_the_body_behind_the_old_end(scp, ste
         scp.base_points, np.vstack([path, new]), scp.link_length, drum=scp.drum
     )
     assert np.abs(grown.follow(h) - before).max() < 1e-9 * scp.link_length
+
+
+@settings(max_examples=40)
+@given(scp_problems(max_lines=10), st.lists(st.floats(0.0, 1.0), min_size=1, max_size=40))
+def test_the_region_holds_every_link_the_solver_outputs(scp, where):
+    # Lines of any length, drum and feeder: the region drawn and checked contains the body
+    # at any head length, on and off every sample grid (random lengths, and a sweep).
+    region = ControlRegion.holding(scp, diameter=scp.robot.link_diameter)
+    h = np.concatenate([np.asarray(where) * scp.path_length, _sweep(scp, 0.013)])
+    sol = scp.solve(h)
+    report = check_body_in_region(sol.joints[sol.ok], region, diameter=scp.robot.link_diameter)
+    assert report.all_inside, report.max_excess
+
+
+def test_the_paper_region_alone_does_not_hold_the_body_on_short_lines():
+    # The pieces are needed: without them the trail's corner cutting leaves the blocks.
+    drum = DrumBase(np.zeros(3), 420.0, np.array([0.0, 1.0, 0.0]))
+    base = drum.base_points(np.array([420.0, 0.0, 0.0]), 6, 200.0)
+    steps = [60.0, 90.0, 130.0, 70.0, 150.0, 110.0, 80.0, 140.0]
+    turns = np.radians([15.0, -12.0, 18.0, -15.0, 10.0, -18.0, 12.0, -10.0])
+    path = [base[-1]]
+    heading = base[-1] - base[-2]
+    heading /= np.linalg.norm(heading)
+    for step, turn in zip(steps, turns, strict=True):
+        c, s = np.cos(turn), np.sin(turn)
+        heading = np.array(
+            [c * heading[0] + s * heading[2], heading[1], -s * heading[0] + c * heading[2]]
+        )
+        path.append(path[-1] + step * heading)
+    scp = SlidingControlPoints(base, np.array(path), 200.0, drum=drum)
+    joints = scp.follow(_sweep(scp, 0.01))
+    paper = ControlRegion.from_points(scp.control_points, diameter=40.0)
+    held = ControlRegion.holding(scp, diameter=40.0)
+    assert check_body_in_region(joints, paper, diameter=40.0).max_excess > 1.0
+    assert check_body_in_region(joints, held, diameter=40.0).all_inside

@@ -6,9 +6,7 @@ import argparse
 import json
 import sys
 
-import numpy as np
-
-from scdm.safety import safety_report
+from scdm.safety import ControlRegion, safety_report
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.headspec import parse_head_spec
 from scdm.scene.scene_file import Scene
@@ -39,7 +37,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         obstacles=scene.obstacles,
         joints=sol.joints[ok],
         head_lengths=heads[ok],
-        free_links=np.arange(scene.robot.n_links)[None, :] >= sol.wound[ok, None],
+        region=ControlRegion.holding(scp, diameter=scene.robot.link_diameter),
     )
     unanswered = [float(h) for h in heads[~ok]]
     report["unanswered_head_lengths"] = unanswered

@@ -18,6 +18,7 @@ from scdm.safety.checks import (
     check_body,
     check_body_in_region,
     check_region,
+    grown_contacts,
     safety_report,
 )
 from scdm.safety.region import ControlRegion
@@ -33,5 +34,6 @@ __all__ = [
     "check_body",
     "check_body_in_region",
     "check_region",
+    "grown_contacts",
     "safety_report",
 ]

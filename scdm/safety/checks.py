@@ -92,7 +92,9 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
     """Check the safety region against the obstacles (Section II-B's condition).
 
     For each block B_j and obstacle, the clearance is the signed distance
-    between the triangle and the obstacle minus r; it is exact when positive
+    between the triangle and the obstacle minus r (and minus the margin of a
+    piece of :meth:`~scdm.safety.region.ControlRegion.holding`, which counts
+    for the block it is named after); it is exact when positive
     and, when negative, minus the obstacle's depth into the piece (exact for
     spheres, capsules and boxes, a lower bound for meshes). The control line
     named for a contact is the one of the block's two lines nearest the
@@ -100,8 +102,11 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
     """
     if not obstacles:
         return RegionReport((), math.inf, None, None, None)
-    clearance = obstacle_signed_distances(region.blocks, obstacles, segments=False)
-    clearance -= region.radius
+    cores = obstacle_signed_distances(region.cores, obstacles, segments=False)
+    cores -= region.radius + region.core_margins[:, None]
+    # A piece's contact is the one of the block it is named after.
+    clearance = np.full((region.n_blocks, len(obstacles)), np.inf)
+    np.minimum.at(clearance, region.core_blocks, cores)
     lines = obstacle_signed_distances(region.control_lines, obstacles, segments=True)
     last_line = region.n_control_lines - 1
     first = np.arange(region.n_blocks)
@@ -129,6 +134,22 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
         nearest_block=int(j),
         nearest_control_line=int(nearest_line[j, o]),
     )
+
+
+def grown_contacts(region: ControlRegion, obstacles: Sequence[Obstacle]) -> list[tuple[int, int]]:
+    """(obstacle, block) pairs where a grown block or a piece of the region meets an obstacle.
+
+    The part of :func:`check_region` that goes beyond the paper's blocks (a
+    piece counts for the block it is named after), for callers that check
+    the plain blocks themselves (the app caches them block by block).
+    """
+    grown = np.flatnonzero(region.core_margins > 0.0)
+    if not obstacles or not grown.size:
+        return []
+    clearance = obstacle_signed_distances(region.cores[grown], obstacles, segments=False)
+    clearance -= region.radius + region.core_margins[grown, None]
+    named = region.core_blocks[grown]
+    return sorted({(int(o), int(named[c])) for c, o in np.argwhere(clearance < 0.0)})
 
 
 def _as_joints(joints: object) -> np.ndarray:
@@ -356,12 +377,14 @@ def safety_report(
     joints: np.ndarray | None = None,
     head_lengths: np.ndarray | None = None,
     free_links: np.ndarray | None = None,
+    region: ControlRegion | None = None,
 ) -> dict[str, Any]:
     """All safety checks of a scene as one JSON-ready dict (for ``scdm check``).
 
-    ``free_links`` (T, N), when given, says which links the region check
-    applies to: links still wound on a drum lie on the drum's arc, not on
-    the base control lines, and are the base's business, not the region's.
+    ``region`` is the region to check (by default the paper's region of
+    ``control_points``; ``scdm check`` passes :meth:`ControlRegion.holding`,
+    which holds the solver's whole body). ``free_links`` (T, N), when given,
+    says which links the containment check applies to.
 
     Returns:
         ``{"region_collisions": [{"obstacle", "control_line", "depth"}],
@@ -377,7 +400,8 @@ def safety_report(
     Raises:
         SceneError: For malformed control points, diameter, joints or head lengths.
     """
-    region = ControlRegion.from_points(control_points, diameter=diameter)
+    if region is None:
+        region = ControlRegion.from_points(control_points, diameter=diameter)
     report = check_region(region, obstacles)
     deepest: dict[tuple[str, int], float] = {}
     for contact in report.contacts:
@@ -442,5 +466,6 @@ __all__ = [
     "check_body",
     "check_body_in_region",
     "check_region",
+    "grown_contacts",
     "safety_report",
 ]

@@ -39,6 +39,8 @@ if TYPE_CHECKING:
     import trimesh
     from scipy.spatial import KDTree
 
+    from scdm.scp.solver import SlidingControlPoints
+
 # ============================================================================ the region
 
 
@@ -121,14 +123,31 @@ class ControlRegion:
     cylinders only the rounded rim along the third edge C_j C_{j+2}, which a
     link with ends near C_j and C_{j+2} reaches.
 
+    :meth:`holding` adds *pieces*: triangles T_p, each grown by its own
+    margin m_p (then by r, as the blocks are), where the solver's own body
+    goes beyond the blocks (Algorithm 2's trail cuts the polygon's corners,
+    the wound body rides the drum's arc, and released joints blend near the
+    exit; :mod:`scdm.safety.holding`). The region is then the union of
+    B_j ⊕ ball(r) and T_p ⊕ ball(r + m_p), and holds every link the solver
+    outputs for the path, by construction.
+
+    Pieces that a block holds once grown by a little are absorbed instead:
+    that block B_j grows to B_j ⊕ ball(r + g_j).
+
     Attributes:
         control_points: Control points (K, 3), K >= 2, read-only.
         diameter: d_max, the region's diameter (> 0), usually the body's.
+        pieces: (P, 3, 3) the pieces' triangles (none for the paper's region).
+        margins: (P,) each piece's margin (mm, >= 0).
+        growth: (n_blocks,) each block's growth (mm, >= 0; zero for the paper's).
     """
 
     control_points: np.ndarray
     diameter: float
-    _meshes: dict[tuple[int, int, str], trimesh.Trimesh] = dataclasses.field(
+    pieces: np.ndarray | None = None
+    margins: np.ndarray | None = None
+    growth: np.ndarray | None = None
+    _meshes: dict[tuple[bytes, float, int, str], trimesh.Trimesh] = dataclasses.field(
         default_factory=dict, init=False, repr=False
     )
 
@@ -137,6 +156,74 @@ class ControlRegion:
         points.setflags(write=False)
         object.__setattr__(self, "control_points", points)
         object.__setattr__(self, "diameter", as_length(self.diameter, "diameter"))
+        pieces = np.zeros((0, 3, 3)) if self.pieces is None else np.array(self.pieces, float)
+        margins = np.zeros(len(pieces)) if self.margins is None else np.array(self.margins, float)
+        if pieces.ndim != 3 or pieces.shape[1:] != (3, 3) or margins.shape != (len(pieces),):
+            raise SceneError([Problem("pieces", "need (P, 3, 3) triangles and (P,) margins")])
+        if not (np.isfinite(pieces).all() and np.isfinite(margins).all() and (margins >= 0).all()):
+            raise SceneError([Problem("pieces", "must be finite, with margins >= 0")])
+        n_blocks = max(len(points) - 2, 1)
+        growth = np.zeros(n_blocks) if self.growth is None else np.array(self.growth, float)
+        if growth.shape != (n_blocks,) or not (np.isfinite(growth).all() and (growth >= 0).all()):
+            raise SceneError([Problem("growth", f"must be {n_blocks} finite values >= 0")])
+        for array in (pieces, margins, growth):
+            array.setflags(write=False)
+        object.__setattr__(self, "pieces", pieces)
+        object.__setattr__(self, "margins", margins)
+        object.__setattr__(self, "growth", growth)
+
+    @classmethod
+    def holding(
+        cls,
+        solver: SlidingControlPoints,
+        *,
+        diameter: float,
+        previous: ControlRegion | None = None,
+    ) -> ControlRegion:
+        """The paper's region of ``solver``'s control points plus the pieces that hold its body.
+
+        Every link :meth:`~scdm.scp.solver.SlidingControlPoints.follow` can
+        return for this path lies inside (:mod:`scdm.safety.holding`).
+        ``previous`` (the region before an edit) lends its meshes to every
+        block and piece that did not change.
+        """
+        from scdm.safety.holding import body_sweep
+
+        points = solver.control_points
+        pieces, margins, growth = body_sweep(solver, _blocks_of(points))
+        region = cls(points, diameter, pieces, margins, growth)
+        if previous is not None and previous.diameter == region.diameter:
+            region._meshes.update(previous._meshes)
+        return region
+
+    @property
+    def n_pieces(self) -> int:
+        """Number of pieces beyond the paper's blocks (0 for the paper's region)."""
+        return len(self.core_margins) - self.n_blocks
+
+    @functools.cached_property
+    def cores(self) -> np.ndarray:
+        """(n_blocks + n_pieces, 3, 3) the blocks' triangles, then the pieces'."""
+        assert self.pieces is not None  # set in __post_init__
+        return np.concatenate([self.blocks, self.pieces])
+
+    @functools.cached_property
+    def core_margins(self) -> np.ndarray:
+        """(n_blocks + n_pieces,) extra radius of every core: g_j for blocks, m_p for pieces."""
+        assert self.margins is not None and self.growth is not None  # set in __post_init__
+        return np.concatenate([self.growth, self.margins])
+
+    @functools.cached_property
+    def core_blocks(self) -> np.ndarray:
+        """(n_blocks + n_pieces,) the block each core is named after: itself, or the nearest."""
+        own = np.arange(self.n_blocks)
+        if not self.n_pieces:
+            return own
+        from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
+
+        assert self.pieces is not None
+        _, nearest = KDTree(self.blocks.mean(axis=1)).query(self.pieces.mean(axis=1))
+        return np.concatenate([own, np.asarray(nearest, dtype=int).reshape(-1)])
 
     @classmethod
     def from_points(cls, control_points: object, *, diameter: float) -> ControlRegion:
@@ -171,10 +258,7 @@ class ControlRegion:
     @functools.cached_property
     def blocks(self) -> np.ndarray:
         """Block triangles (n_blocks, 3, 3); for K = 2 the degenerate (C_0, C_1, C_1)."""
-        p = self.control_points
-        if len(p) == 2:
-            return np.stack([p[0], p[1], p[1]])[None]
-        return np.stack([p[:-2], p[1:-1], p[2:]], axis=1)
+        return _blocks_of(self.control_points)
 
     @functools.cached_property
     def control_lines(self) -> np.ndarray:
@@ -184,15 +268,17 @@ class ControlRegion:
 
     @functools.cached_property
     def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, KDTree]:
-        """Block bounding balls (centres, radii) and a KD-tree over the centres."""
-        centers = self.blocks.mean(axis=1)
-        radii = np.linalg.norm(self.blocks - centers[:, None], axis=-1).max(axis=1)
+        """Core bounding balls (centres, radii with margins) and a KD-tree over the centres."""
+        centers = self.cores.mean(axis=1)
+        radii = np.linalg.norm(self.cores - centers[:, None], axis=-1).max(axis=1)
+        radii = radii + self.core_margins
         from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
         return centers, radii, KDTree(centers)
 
     @functools.cached_property
     def _point_tree(self) -> KDTree:
+        """A KD-tree over the control points (block corners, so they bound the distance)."""
         from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
         return KDTree(self.control_points)
@@ -207,16 +293,19 @@ class ControlRegion:
         return qi[keep], bj[keep]
 
     def _core_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance from points (M, 3) to the union of block triangles (exact).
+        """min over cores of (distance to the core - its margin) for points (M, 3) (exact).
 
-        Few blocks: all pairs. Many: the distance to the nearest control point
-        bounds the answer, and only blocks within that bound are evaluated.
+        Few cores: all pairs. Many: the distance to the nearest core corner
+        bounds the answer, and only cores within that bound are evaluated.
         """
-        tri = self.blocks
+        tri, g = self.cores, self.core_margins
         if len(tri) <= DENSE_BLOCKS:
             return rowwise(
-                lambda s: point_triangle_distance(
-                    points[s, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
+                lambda s: (
+                    point_triangle_distance(
+                        points[s, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
+                    )
+                    - g[None, :]
                 ).min(axis=1),
                 len(points),
                 len(tri),
@@ -227,8 +316,9 @@ class ControlRegion:
         return pairwise_min(
             len(points),
             qi,
-            lambda k: point_triangle_distance(
-                points[qi[k]], tri[bj[k], 0], tri[bj[k], 1], tri[bj[k], 2]
+            lambda k: (
+                point_triangle_distance(points[qi[k]], tri[bj[k], 0], tri[bj[k], 1], tri[bj[k], 2])
+                - g[bj[k]]
             ),
         )
 
@@ -270,14 +360,17 @@ class ControlRegion:
         a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
         shape = a.shape[:-1]
         a, b = a.reshape(-1, 3), b.reshape(-1, 3)
-        rho = self.radius - float(radius) + tol
+        slack = self.radius - float(radius) + tol
         inside = np.zeros(len(a), dtype=bool)
-        if rho < 0.0 or len(a) == 0:
+        if slack + float(self.core_margins.max()) < 0.0 or len(a) == 0:
             return inside.reshape(shape)
         mid = (a + b) / 2.0
         half = np.linalg.norm(b - a, axis=1) / 2.0
-        qi, bj = self._candidates(mid, half + rho)
-        tri = self.blocks
+        qi, bj = self._candidates(mid, half + max(slack, 0.0))
+        rho = slack + self.core_margins[bj]
+        keep = rho >= 0.0
+        qi, bj, rho = qi[keep], bj[keep], rho[keep]
+        tri = self.cores
         ends = np.empty(len(qi))
         for start in range(0, len(qi), BATCH_PAIRS):
             sl = slice(start, start + BATCH_PAIRS)
@@ -289,7 +382,7 @@ class ControlRegion:
         np.logical_or.at(inside, qi[ends <= rho], True)
         rest = ~inside[qi] & (half[qi] > 0.0)
         if np.any(rest):
-            qi, bj = qi[rest], bj[rest]
+            qi, bj, rho = qi[rest], bj[rest], rho[rest]
             lo, hi = _line_block_intervals(a[qi], b[qi] - a[qi], tri[bj], rho)
             covered = _intervals_cover(qi, lo, hi, eps=tol / np.maximum(2.0 * half[qi], tol))
             inside[covered] = True
@@ -334,7 +427,7 @@ class ControlRegion:
         ends = self._core_distance(np.concatenate([a, b])).reshape(2, -1)
         qi, bj = self._candidates(mid, ends.mean(axis=0) + 2.0 * half)
         out = np.full(t.shape, np.inf)
-        tri = self.blocks
+        tri = self.cores
         rows = max(1, BATCH_PAIRS // (4 * t.shape[1]))
         for start in range(0, len(qi), rows):
             q, j = qi[start : start + rows], bj[start : start + rows]
@@ -343,23 +436,27 @@ class ControlRegion:
             dist = point_triangle_distance(
                 points, corners[..., 0, :], corners[..., 1, :], corners[..., 2, :]
             )
-            np.minimum.at(out, q, dist)
+            np.minimum.at(out, q, dist - self.core_margins[j, None])
         return out
 
     def block_mesh(
         self, block: int, *, subdivisions: int = 2, fit: Literal["outer", "inner"] = "outer"
     ) -> trimesh.Trimesh:
-        """Closed convex mesh of one piece B_j ⊕ ball(r), cached.
+        """Closed convex mesh of one core (block j < n_blocks, else a piece) ⊕ its ball, cached.
 
-        The ball is replaced by an icosphere polytope with ``subdivisions``;
-        ``fit="outer"`` circumscribes it (the mesh contains the exact piece,
-        overshooting by at most 1.8 % of r at 2 subdivisions) and
-        ``fit="inner"`` inscribes it (the mesh lies inside the piece).
+        The ball (radius r, plus the margin of a piece) is replaced by an
+        icosphere polytope with ``subdivisions``; ``fit="outer"`` circumscribes
+        it (the mesh contains the exact piece, overshooting by at most 1.8 % of
+        the radius at 2 subdivisions) and ``fit="inner"`` inscribes it (the mesh
+        lies inside the piece). Meshes are cached by the core's corners and
+        radius, so regions built from one another share them.
         """
-        key = (block, subdivisions, fit)
+        core = self.cores[block]
+        radius = self.radius + float(self.core_margins[block])
+        key = (core.tobytes(), radius, subdivisions, fit)
         if key not in self._meshes:
-            ball = _ball_polytope(subdivisions, fit) * self.radius
-            points = (self.blocks[block][:, None, :] + ball[None]).reshape(-1, 3)
+            ball = _ball_polytope(subdivisions, fit) * radius
+            points = (core[:, None, :] + ball[None]).reshape(-1, 3)
             self._meshes[key] = _convex_hull_mesh(points)
         return self._meshes[key]
 
@@ -372,12 +469,12 @@ class ControlRegion:
         no boolean engine is available without extra dependencies), so the
         result is watertight and consistently oriented, but not a single
         boundary surface, and its ``volume`` counts overlaps more than once.
-        Block shells are cached; see :meth:`with_point` for fast updates.
+        Shells are cached by their corners; see :meth:`with_point` and :meth:`holding`.
         """
         import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
 
         shells = [
-            self.block_mesh(j, subdivisions=subdivisions, fit=fit) for j in range(self.n_blocks)
+            self.block_mesh(j, subdivisions=subdivisions, fit=fit) for j in range(len(self.cores))
         ]
         offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
         vertices = np.concatenate([shell.vertices for shell in shells])
@@ -389,8 +486,10 @@ class ControlRegion:
     def with_point(self, index: int, point: np.ndarray) -> ControlRegion:
         """A copy with control point ``index`` moved to ``point``, sharing unchanged meshes.
 
-        Only the (at most three) blocks that use the moved point get new shells
-        when :meth:`mesh` is next called; the others are reused as they are.
+        The pieces stay as they are (use :meth:`holding` for a region that
+        follows the solver's body). Only the (at most three) blocks that use
+        the moved point get new shells when :meth:`mesh` is next called; the
+        others are reused as they are (meshes are cached by their corners).
         """
         k = len(self.control_points)
         if not -k <= index < k:
@@ -398,12 +497,16 @@ class ControlRegion:
         index %= k
         points = self.control_points.copy()
         points[index] = np.asarray(point, dtype=np.float64)
-        region = ControlRegion(points, self.diameter)
-        affected = set(range(max(index - 2, 0), index + 1)) if k > 2 else {0}
-        region._meshes.update(
-            {key: mesh for key, mesh in self._meshes.items() if key[0] not in affected}
-        )
+        region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
+        region._meshes.update(self._meshes)
         return region
+
+
+def _blocks_of(points: np.ndarray) -> np.ndarray:
+    """Block triangles (K - 2, 3, 3) of control points (K, 3); (C_0, C_1, C_1) for K = 2."""
+    if len(points) == 2:
+        return np.stack([points[0], points[1], points[1]])[None]
+    return np.stack([points[:-2], points[1:-1], points[2:]], axis=1)
 
 
 def _clip_halfspace(
@@ -446,7 +549,7 @@ def _hull(
 
 
 def _line_block_intervals(
-    p: np.ndarray, d: np.ndarray, tri: np.ndarray, rho: float
+    p: np.ndarray, d: np.ndarray, tri: np.ndarray, rho: np.ndarray | float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact t-interval where p + t d lies in triangle ⊕ ball(rho), for (n,) pairs.
 
@@ -479,13 +582,15 @@ def _line_block_intervals(
     return _hull(lo, hi, plo, phi)
 
 
-def _line_sphere(w: np.ndarray, d: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+def _line_sphere(
+    w: np.ndarray, d: np.ndarray, rho: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
     """t-interval where |w + t d| <= rho."""
     return _quadratic_interval(dot(d, d), dot(w, d), dot(w, w) - rho * rho)
 
 
 def _line_cylinder(
-    w: np.ndarray, d: np.ndarray, axis: np.ndarray, rho: float
+    w: np.ndarray, d: np.ndarray, axis: np.ndarray, rho: np.ndarray | float
 ) -> tuple[np.ndarray, np.ndarray]:
     """t-interval where w + t d is within rho of the axis segment's cylinder (no caps)."""
     length = np.linalg.norm(axis, axis=1)

@@ -236,6 +236,10 @@ class Query:
             return np.zeros(h.shape, int)
         return self.schedule.wound(h)
 
+    def raw(self, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Algorithm 2 as printed for lengths (T,): windows (T,), taus (T, N + 1), joints."""
+        return self._raw(np.asarray(head_lengths, dtype=float))
+
     def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
         n, big_l = self.n, self.link_length

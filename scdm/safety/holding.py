@@ -1,0 +1,256 @@
+"""Where the solver's own body goes beyond the paper's blocks: the pieces that hold it.
+
+The paper's region (Section II-B) holds every chord between neighbouring
+control lines. The body the solver returns is not always such a chord:
+Algorithm 2's later windows run on the *trail* of earlier joints, which cuts
+the corners of the control polygon; the wound joints ride the drum's arc,
+outside its chords; and near the exit the hand-over of
+:mod:`scdm.scp.handover` blends each released joint back onto Algorithm 2's.
+:func:`body_sweep` returns triangles that, grown by their own margin (then by
+the body's radius, as the blocks are), contain every link the solver can
+output for the path:
+
+* Algorithm 2's links. In window w, joints j and j + 1 move monotonically
+  along the window's units j and j + 1 (Eq. 4; Eq. 8 keeps tau increasing in
+  the head's), so while link j is Algorithm 2's (from joint j's settling on)
+  it is a chord between two segments of one plane: it lies in their convex
+  quadrilateral, exactly (margin 0). The tail, which may continue behind its
+  unit, extends its segment along the unit. Quadrilaterals already inside a
+  block are dropped.
+* The wound links, chords of the drum circle one step long. For a grid of
+  angles Delta apart, the chord's ends between two grid chords lie on arcs
+  of angle Delta: the quadrilateral of the two grid chords holds it within
+  the arc's sagitta r (1 - cos(Delta / 2)), its margin.
+* While a joint is released and blends, its two links are sampled every
+  L / :data:`SAMPLES_PER_LINK` of head travel and covered, :data:`GROUP`
+  samples at a time, by a triangle whose margin bounds how far the link
+  strays from it (see :func:`_exit_links`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from scdm.safety.kernels import point_triangle_distance
+
+if TYPE_CHECKING:
+    from scdm.scp.solver import SlidingControlPoints
+
+SAMPLES_PER_LINK = 256
+"""Head-length samples per link of head travel where a released joint blends."""
+COARSE = 64
+"""Samples per piece of a blending link where it moves nearly straight (L / 4 of head travel)."""
+GROUP = 16
+"""Samples per piece of a blending link where it does not (L / 16 of head travel)."""
+DRUM_GRID = 4
+"""Grid angles per drum step for the wound links (margin r (1 - cos(step / 8)))."""
+CANDIDATE_BLOCKS = 6
+"""Blocks (nearest by centre) checked for holding a piece."""
+ABSORB = 0.005
+"""Share of L up to which a block grows to hold a piece rather than the piece being kept:
+Algorithm 2's trail strays from the polygon by that little after a slightly short line."""
+MAX_MARGIN = 0.005
+"""Share of L above which a blending link's piece is split into shorter ones."""
+
+
+def body_sweep(
+    solver: SlidingControlPoints, blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pieces that hold every link the solver outputs: (P, 3, 3), margins (P,), block growth (B,).
+
+    A piece that one of its nearest blocks holds once grown by at most
+    :data:`ABSORB` L is absorbed: that block grows instead (``growth``); the
+    others are returned as pieces.
+    """
+    parts = [_window_quads(solver), _wound_quads(solver), _exit_links(solver)]
+    pieces = np.concatenate([p for p, _ in parts])
+    margins = np.concatenate([m for _, m in parts])
+    growth = np.zeros(len(blocks))
+    if not len(pieces):
+        return pieces, margins, growth
+    block, need = _nearest_holder(pieces, margins, blocks)
+    absorbed = need <= ABSORB * solver.link_length
+    np.maximum.at(growth, block[absorbed], np.maximum(need[absorbed], 0.0))
+    return pieces[~absorbed], margins[~absorbed], growth
+
+
+def _quads(a0: np.ndarray, a1: np.ndarray, b1: np.ndarray, b0: np.ndarray) -> np.ndarray:
+    """The convex quadrilaterals (a0, a1, b1, b0) (Q, 3) each as two triangles (2Q, 3, 3)."""
+    first = np.stack([a0, a1, b1], axis=1)
+    second = np.stack([a0, b1, b0], axis=1)
+    return np.stack([first, second], axis=1).reshape(-1, 3, 3)
+
+
+def _window_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
+    """Algorithm 2's links, window by window, as the quadrilaterals they sweep."""
+    windows = solver.windows()
+    n = solver.n_links
+    start = np.repeat(windows.x_start[:, None], n, axis=1)  # (M, N): link j's first length
+    schedule = solver.query().schedule
+    if schedule is not None:
+        settle = schedule.release[:n] + schedule.blend
+        start = np.maximum(start, settle[None, :])
+    used = start < windows.x_end[:, None]
+    w, j = np.nonzero(used)
+    if not w.size:
+        return np.zeros((0, 3, 3)), np.zeros(0)
+    query = solver.query(raw=True)
+    lo = query.raw(start[w, j])[2]
+    hi = query.raw(windows.x_end[w])[2]
+    rows = np.arange(w.size)
+    a0, a1 = lo[rows, j], hi[rows, j]
+    b0, b1 = lo[rows, j + 1], hi[rows, j + 1]
+    tail = j == 0
+    if tail.any():
+        control = windows.control
+        reach = _tail_reach(solver)[w[tail]]
+        a0[tail] = np.where(
+            (reach < 0.0)[:, None],
+            control[w[tail], 0] + reach[:, None] * (control[w[tail], 1] - control[w[tail], 0]),
+            a0[tail],
+        )
+    quads = _quads(a0, a1, b1, b0)
+    quads = quads[np.isfinite(quads).all(axis=(1, 2))]  # no configuration: nothing to hold
+    return quads, np.zeros(len(quads))
+
+
+def _tail_reach(solver: SlidingControlPoints) -> np.ndarray:
+    """(M,) the least tail tau in each window (< 0 where the tail goes behind its unit)."""
+    windows = solver.windows()
+    frac = np.linspace(0.0, 1.0, 9)
+    h = windows.x_start[:, None] + frac[None, :] * (windows.x_end - windows.x_start)[:, None]
+    _, taus, _ = solver.query(raw=True).raw(np.clip(h.ravel(), 0.0, solver.path_length))
+    tail = taus[:, 0].reshape(h.shape)
+    return np.minimum(np.nan_to_num(tail, nan=0.0).min(axis=1), 0.0)
+
+
+def _wound_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
+    """The wound links: quadrilaterals between drum chords on a grid of angles."""
+    drum = solver.drum
+    if drum is None or solver.n_links < 2:
+        return np.zeros((0, 3, 3)), np.zeros(0)
+    circle = solver.query().circle
+    assert circle is not None  # a drum solver's physical query has its circle
+    step = circle.step
+    delta = step / DRUM_GRID
+    phi = np.arange((solver.n_links - 1) * DRUM_GRID + 1) * delta
+    near, far = circle.points(phi), circle.points(phi + step)
+    quads = _quads(near[:-1], near[1:], far[1:], far[:-1])
+    margin = circle.radius * (1.0 - math.cos(delta / 2.0))
+    return quads, np.full(len(quads), margin)
+
+
+def _exit_links(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
+    """Links while released joints blend, as triangles with margins.
+
+    Over a group of samples t0..t1, joint j stays within e_j of its chord
+    J_j(t0) J_j(t1) (measured on the samples, plus the curve's bulge between
+    samples, bounded by a quarter of its largest second difference), so link
+    j lies in the tetrahedron of the two chords grown by max(e_j, e_{j+1});
+    that tetrahedron lies within the height of its fourth corner of the
+    triangle of the other three. Groups of :data:`COARSE` samples are split
+    into groups of :data:`GROUP` where their margin exceeds :data:`MAX_MARGIN`.
+    """
+    schedule = solver.query().schedule
+    if schedule is None:
+        return np.zeros((0, 3, 3)), np.zeros(0)
+    n, big_l = solver.n_links, solver.link_length
+    release = schedule.release
+    settle = release[:n] + schedule.blend
+    # Blending goes on to the path's end while some joint has not settled.
+    end = float(settle.max()) if np.isfinite(settle).all() else solver.path_length
+    end = min(end, solver.path_length)
+    count = COARSE * max(1, math.ceil(SAMPLES_PER_LINK * end / big_l / COARSE)) + 1
+    h = np.linspace(0.0, end, count)
+    joints = solver.solve(h).joints  # NaN where no configuration exists
+    second = np.zeros(joints.shape[:2])
+    second[1:-1] = np.linalg.norm(joints[2:] - 2.0 * joints[1:-1] + joints[:-2], axis=2)
+    # Link j is not Algorithm 2's from joint j + 1's release until joint j settles.
+    span = (release[1:], settle)
+    coarse, coarse_m, cg, cj = _link_pieces(joints, h, second, span, COARSE)
+    fine, fine_m, fg, fj = _link_pieces(joints, h, second, span, GROUP)
+    split = coarse_m > MAX_MARGIN * big_l
+    per = COARSE // GROUP
+    wanted = np.zeros((count // GROUP + 1, n), bool)
+    wanted[(cg[split, None] * per + np.arange(per)[None, :]).ravel(), np.repeat(cj[split], per)] = (
+        True
+    )
+    use_fine = wanted[fg, fj]
+    pieces = np.concatenate([coarse[~split], fine[use_fine]])
+    margins = np.concatenate([coarse_m[~split], fine_m[use_fine]])
+    # Groups with lengths that have no configuration: every other sample's link on its own.
+    broken = ~np.isfinite(margins) | ~np.isfinite(pieces).all(axis=(1, 2))
+    lone, lone_m = _lone_links(joints, h, span)
+    return np.concatenate([pieces[~broken], lone]), np.concatenate([margins[~broken], lone_m])
+
+
+def _lone_links(
+    joints: np.ndarray, h: np.ndarray, span: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled links next to a length without configuration, each with half its joints' move."""
+    bad = ~np.isfinite(joints).all(axis=(1, 2))
+    if not bad.any():
+        return np.zeros((0, 3, 3)), np.zeros(0)
+    near_bad = bad.copy()
+    near_bad[1:] |= bad[:-1]
+    near_bad[:-1] |= bad[1:]
+    move = np.linalg.norm(np.diff(joints, axis=0), axis=2)
+    move = np.where(np.isfinite(move), move, 0.0)
+    near = np.maximum(np.vstack([move[:1], move]), np.vstack([move, move[-1:]]))
+    first, last = span
+    active = (h[:, None] >= first[None, :]) & (h[:, None] < last[None, :])
+    active &= (near_bad & ~bad)[:, None]
+    t, j = np.nonzero(active)
+    a, b = joints[t, j], joints[t, j + 1]
+    margins = 0.75 * np.maximum(near[t, j], near[t, j + 1])
+    return np.stack([a, b, b], axis=1), margins
+
+
+def _link_pieces(
+    joints: np.ndarray,
+    h: np.ndarray,
+    second: np.ndarray,
+    span: tuple[np.ndarray, np.ndarray],
+    group: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pieces (G', 3, 3), margins, group and link indices for groups of ``group`` samples."""
+    starts = np.arange(0, len(h) - 1, group)
+    rows = starts[:, None] + np.arange(group + 1)[None, :]  # (G, group + 1) sample rows
+    ends = joints[rows[:, [0, -1]]]  # (G, 2, N + 1, 3): chord ends of every joint
+    dev = point_triangle_distance(
+        joints[rows], ends[:, None, 0], ends[:, None, 1], ends[:, None, 1]
+    ).max(axis=1)  # (G, N + 1): farthest sample from its chord
+    dev += 0.25 * second[rows].max(axis=1)
+    first, last = span
+    active = (h[rows[:, -1], None] >= first[None, :]) & (h[rows[:, 0], None] < last[None, :])
+    g, j = np.nonzero(active)
+    a0, a1 = ends[g, 0, j], ends[g, 1, j]
+    b0, b1 = ends[g, 0, j + 1], ends[g, 1, j + 1]
+    margins = np.maximum(dev[g, j], dev[g, j + 1]) + point_triangle_distance(b0, a0, a1, b1)
+    return np.stack([a0, a1, b1], axis=1), margins, g, j
+
+
+def _nearest_holder(
+    pieces: np.ndarray, margins: np.ndarray, blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each piece, the nearby block that needs the least growth to hold it, and that growth.
+
+    Distance to a block is convex, so a grown triangle lies in the grown
+    block iff its corners do: the growth needed is its farthest corner's
+    distance plus its margin.
+    """
+    from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
+
+    k = min(CANDIDATE_BLOCKS, len(blocks))
+    _, near = KDTree(blocks.mean(axis=1)).query(pieces.mean(axis=1), k=k)
+    near = np.asarray(near).reshape(len(pieces), k)
+    cand = blocks[near]  # (P, k, 3, 3)
+    dist = point_triangle_distance(
+        pieces[:, None, :, :], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
+    ).max(axis=2)
+    best = dist.argmin(axis=1)
+    rows = np.arange(len(pieces))
+    return near[rows, best], dist[rows, best] + margins
