@@ -5,10 +5,16 @@ client throttles them): each update moves the selected control point a
 little, and the time from the gizmo callback to the end of the
 ``server.atomic()`` block that queues the scene updates is recorded. Run on
 the demo scene and on a 100-link, 500-point feeder scene built here.
+
+The update rate (:func:`drag_rate`) is measured as a browser drives it: a
+gizmo update every 50 ms whether or not the last one is drawn (the app
+drops what arrives while it computes); the rate is the frames drawn per
+second of dragging.
 """
 
 from __future__ import annotations
 
+import collections
 import time
 
 import numpy as np
@@ -97,6 +103,41 @@ def drag_latencies(
         server.stop()
 
 
+def drag_rate(scene: Scene, *, seconds: float = 10.0, index: int | None = None) -> float:
+    """Frames drawn per second while gizmo updates arrive every 50 ms, not waited for."""
+    import viser
+
+    from scdm_app._app import App
+    from scdm_app._scene_view import MM
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        app.wait_idle(120.0)
+        index = len(scene.path) // 2 if index is None else index
+        app.select(index)
+        app.set_head(float(app.frame.path_length) * 0.5 if app.frame else 0.0)
+        app.wait_idle(120.0)
+        start = np.asarray(scene.path[index], dtype=float)
+        app.frame_ms = collections.deque()  # unbounded: one entry per frame drawn
+        app.begin_drag()
+        t0 = time.perf_counter()
+        i = 0
+        while time.perf_counter() - t0 < seconds:
+            offset = 20.0 * np.array([np.sin(i / 9.0), np.cos(i / 7.0) - 1.0, np.sin(i / 5.0)])
+            app.gizmo.position = tuple((start + offset) * MM)
+            app.handle_gizmo(_Event(app.gizmo))
+            i += 1
+            time.sleep(max(0.0, t0 + i * DRAG_PERIOD - time.perf_counter()))
+        app.wait_frame(10.0)
+        elapsed = time.perf_counter() - t0
+        app.end_drag()
+        return len(app.frame_ms) / elapsed
+    finally:
+        app.close()
+        server.stop()
+
+
 class _Event:
     """A gizmo update event as viser passes it (phase "update")."""
 
@@ -106,14 +147,17 @@ class _Event:
         self.target = target
 
 
+SCENES = {
+    "demo (12 links, 13 points, 80 spheres)": lambda: Scene.load(demo_scene_path()),
+    "feeder (100 links, 500 points, 12 spheres)": long_scene,
+}
+
+
 def rows() -> list[tuple[str, str, float, float]]:
     """(scene, what was sent, median ms, p95 ms) for the demo and the long feeder scene."""
     out = []
-    for label, scene in (
-        ("demo (12 links, 13 points, 80 spheres)", Scene.load(demo_scene_path())),
-        ("feeder (100 links, 500 points, 12 spheres)", long_scene()),
-    ):
-        snake, region = drag_latencies(scene)
+    for label, make in SCENES.items():
+        snake, region = drag_latencies(make())
         for what, ms in (("snake, path, status", snake), ("+ safety region", region)):
             out.append((label, what, float(np.median(ms)), float(np.percentile(ms, 95))))
     return out
@@ -125,6 +169,11 @@ def main() -> None:
     print("| --- | --- | --- | --- |")
     for label, what, median, p95 in rows():
         print(f"| {label} | {what} | {median:.1f} ms | {p95:.1f} ms |")
+    print()
+    print("| scene | frames drawn per second, updates arriving at 20 Hz for 10 s |")
+    print("| --- | --- |")
+    for label, make in SCENES.items():
+        print(f"| {label} | {drag_rate(make()):.1f} |")
 
 
 if __name__ == "__main__":

@@ -1,18 +1,19 @@
-"""R-SCP speed and quality: plan time, and motion time against the time-optimal one (toppra)."""
+"""R-SCP speed on the demo: plan time of both modes, and the limits checked on its samples.
+
+Motion time against the toppra reference is Table I's comparison, on all 21
+scenes: ``python -m benchmarks.reproduction.table1``.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-
 from benchmarks.bench_scp import best_time
-from benchmarks.reproduction.table1 import generated_scenes, toppra_bounds
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.motion import rscp
-from scdm.motion.sequences import uncoil_sequence
+from scdm.motion.sequences import HeadSequence, uncoil_sequence
 from scdm.motion.trajectory import MotionLimits, finite_differences
 
 
-def _uncoil(scene: Scene) -> tuple[SlidingControlPoints, object, MotionLimits]:
+def _uncoil(scene: Scene) -> tuple[SlidingControlPoints, HeadSequence, MotionLimits]:
     solver = SlidingControlPoints.from_scene(scene)
     lim = MotionLimits.from_scene(scene)
     request = uncoil_sequence(path_length=solver.path_length, speed=lim.v_max, period=lim.period)
@@ -37,19 +38,6 @@ def rows() -> list[tuple[str, float, str]]:
     out.append(("demo: speed/acceleration violations left", fixable, ""))
     steps = sum(1 for i in traj.issues if i.kind == "step")
     out.append(("demo: samples where the body's step breaks a_max anyway", steps, ""))
-    scenes = [demo, *generated_scenes(8, seed=0)]
-    ratios, paper_ratios = [], []
-    for scene in scenes:
-        solver, request, lim = _uncoil(scene)
-        lower, _ = toppra_bounds(solver, lim)
-        ours = rscp(solver, request, limits=lim)
-        paper = rscp(solver, request, limits=lim, method="paper")
-        ratios.append(ours.duration / lower)
-        paper_ratios.append(paper.duration / lower)
-        out.append((f"{scene.name}: R-SCP duration / toppra lower bound", ratios[-1], ""))
-    out.append(("R-SCP / toppra, worst of these scenes", max(ratios), ""))
-    out.append(("paper method / toppra, worst of these scenes", max(paper_ratios), ""))
-    out.append(("paper method / toppra, median", float(np.median(paper_ratios)), ""))
     return out
 
 

@@ -53,11 +53,12 @@ def test_velocity_angle_and_time() -> None:
         np.array([0.0, 10.0, 40.0]),
         solver=scp,
         diameter=20.0,
-        cycle_seconds=[1e-3, 2e-3, 3e-3],
+        cycle_seconds=np.array([1e-3, 2e-3, 3e-3]),
     )
     assert m.velocity.max == pytest.approx(np.hypot(30.0, 5.0))
     assert m.velocity.mean == pytest.approx((10.0 + np.hypot(30.0, 5.0)) / 2)
     assert m.angle.max == pytest.approx(np.degrees(np.arctan2(5.0, 100.0)), rel=1e-6)
+    assert m.time_ms is not None
     assert (m.time_ms.mean, m.time_ms.max) == pytest.approx((2.0, 3.0))
 
 

@@ -1,20 +1,31 @@
 """The two baselines of Table I, on SCP's interfaces: a solver and head lengths in, joints out.
 
-Both put the body on the *control polyline* (``solver.control_points``: the
-base control points, then the path) behind the head, whose place on it is
-the arc length base length + L_H, exactly where SCP's head is.
+Both follow the *control polyline* (``solver.control_points``: the base
+control points, then the path), whose arc length at the head is the base
+polyline's length plus L_H, exactly where SCP's head is; joint j's
+follow-the-leader target is the polyline's point (N - j) L of arc behind
+the head's, j = 0 (tail) .. N (head).
 
-GS, search-based ([23], [20])
-    Each control cycle, the joint points J_0..J_{N-1} (the head J_N is put
-    on the polyline at L_H) are found by iterative gradient-based
-    optimisation (``scipy.optimize.least_squares``, Levenberg-Marquardt,
-    analytic Jacobian), warm-started from the previous cycle's answer, so
-    that every joint lies on the polyline behind the head and every link is
-    L long: residuals w (|J_{j+1} - J_j| - L) / L and dist(J_j, polyline) / L,
-    plus a small damping r |J_j - J_j,prev| / L that picks, among the
-    configurations that fit, the one nearest the previous cycle (the fit
-    alone leaves the joints free to slide along the polyline). Nothing keeps
-    the joints on the right lines, so a link may cut across.
+GS, Gradient Search: search-based following ([19], [20], [23])
+    An optimisation over the joint angles of the whole body. The tail joint
+    J_0 is where the base puts it (its target, the feed), with the tail
+    frame T_1 along the link behind it, which follows the leader too (from
+    the polyline point L of arc behind J_0's target to that target; Y
+    towards the drum axis or the feeder's ``up``, as
+    :meth:`scdm.scene.robot.Robot.initial_tail_frame`);
+    the free variables are all N pairs (alpha_i, beta_i), and J_1 .. J_N,
+    the head included, follow from them by forward kinematics (Eq. 1). The
+    cost is the sum of squared distances of J_1 .. J_N to their targets,
+    divided by L^2; the head is not pinned to the path, its tip error is part
+    of the cost. The joint limits |alpha_i|, |beta_i| <= joint limit are box
+    bounds. Each control cycle runs a fixed budget of projected
+    Levenberg-Marquardt iterations (analytic Jacobian: d J_k / d q_i is the
+    joint axis crossed with J_k - J_i; a step is clipped to the bounds and
+    kept only if it lowers the cost), warm-started from the previous cycle's
+    angles. Targets L of arc apart are closer than L across a bend, so no
+    configuration meets them all: tip and path errors are those of the best
+    compromise found within the budget, and nothing keeps the links in the
+    control region, so they cut corners (the collisions of Table I).
 
 SEG, geometry-based ([21], [22])
     Each joint is found backwards from the head: J_j is the intersection of
@@ -22,16 +33,24 @@ SEG, geometry-based ([21], [22])
     behind J_{j+1} along the polyline. Every link is exactly L long and every
     joint on the polyline; the motion may jump where the nearest
     intersection changes line.
+
+Timing (Table I's time column, the same for every method): :func:`run_timed`
+runs a method's whole sequence of cycles, one cycle at a time as a
+controller would, and returns the wall time of the whole run.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+from collections.abc import Callable
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from scdm.model.kinematics import inverse_kinematics
+from scdm.rotations import frame_from_direction
+from scdm.scene.robot import PointsBase
 from scdm.scp.solver import SlidingControlPoints
 
 
@@ -63,129 +82,154 @@ class _Polyline:
 
 
 class GradientSearch:
-    """GS: joints by warm-started least squares onto the polyline behind the head (module doc).
+    """GS: a bounded Levenberg-Marquardt search over all joint angles, per cycle (module doc).
 
     Args:
-        solver: the SCP solver (its control polyline, N and L).
-        link_weight: weight w of the link-length residuals.
-        damping: weight r of the pull towards the previous cycle.
-        tol: relative tolerance of the solver (xtol and ftol).
-        max_nfev: evaluation budget per cycle.
+        solver: the SCP solver (its control polyline, base, N and L).
+        iterations: the budget of LM iterations per control cycle (each one
+            forward kinematics evaluation; fewer when a step no longer moves).
+        joint_limit: bound of |alpha_i| and |beta_i| (radians); default the
+            solver's robot's, else 30 degrees.
+        damping: the first cycle's LM damping (relative to diag(J^T J)); it
+            adapts (x 1/3 on a kept step, x 4 on a rejected one) and carries
+            over between cycles with the warm start.
     """
 
     def __init__(
         self,
         solver: SlidingControlPoints,
         *,
-        link_weight: float = 10.0,
+        iterations: int = 10,
+        joint_limit: float | None = None,
         damping: float = 1e-3,
-        tol: float = 1e-9,
-        max_nfev: int = 50,
     ) -> None:
+        if not (isinstance(iterations, int) and iterations >= 1):
+            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
         self.solver = solver
         self.poly = _Polyline.of(solver)
         self.n, self.big_l = solver.n_links, solver.link_length
-        self.link_weight, self.damping = float(link_weight), float(damping)
-        self.tol, self.max_nfev = float(tol), int(max_nfev)
-        self._x: np.ndarray | None = None
+        robot = solver.robot
+        limit = robot.joint_limit if robot is not None and joint_limit is None else joint_limit
+        self.joint_limit = math.radians(30.0) if limit is None else float(limit)
+        if not 0.0 < self.joint_limit <= math.pi / 2:
+            raise ValueError(f"joint_limit must be in (0, pi/2], got {self.joint_limit!r}")
+        base = robot.base if robot is not None else None
+        if solver.drum is not None:
+            self.up = np.asarray(solver.drum.axis, dtype=float)
+        elif isinstance(base, PointsBase):
+            self.up = np.asarray(base.up, dtype=float)
+        else:
+            self.up = np.array([0.0, 0.0, 1.0])
+        self.iterations, self.damping = iterations, float(damping)
+        self._q: np.ndarray | None = None
+        self._lam = self.damping
+        #: The last cycle's joint angles (N, 2) and cost (sum of squared errors / L^2).
+        self.angles = np.zeros((self.n, 2))
+        self.cost = math.nan
 
     def reset(self) -> None:
         """Forget the warm start."""
-        self._x = None
+        self._q, self._lam = None, self.damping
 
-    def initial_guess(self, head_length: float) -> np.ndarray:
-        """Polyline points one L of arc apart behind the head (the first cycle's start)."""
-        s = self.poly.base_length + head_length - self.big_l * np.arange(self.n, 0, -1)
+    def targets(self, head_length: float) -> np.ndarray:
+        """(N + 1, 3) follow-the-leader targets: the polyline every L of arc behind the head."""
+        s = self.poly.base_length + head_length - self.big_l * np.arange(self.n, -1, -1)
         return self.poly.point_at(s)[0]
+
+    def tail_frame(self, head_length: float) -> np.ndarray:
+        """Frame T_1 at the tail: X along the link behind it, itself following the leader.
+
+        That link runs from the polyline point L of arc behind the tail's
+        target (the polyline continued straight before its start) to the
+        tail's target, so the frame turns continuously with L_H, as the
+        body's own last link would; Y is nearest the drum axis or ``up``.
+        """
+        s = self.poly.base_length + head_length - self.big_l * self.n
+        tail = self.poly.point_at(np.array(s))[0]
+        behind = s - self.big_l
+        if behind >= 0.0:
+            back = self.poly.point_at(np.array(behind))[0]
+        else:
+            first = self.poly.direction[0] / self.poly.length[0]
+            back = self.poly.points[0] + behind * first
+        return frame_from_direction(tail - back, self.up)
 
     def step(self, head_length: float) -> np.ndarray:
         """Joint points (N + 1, 3) for one cycle, warm-started from the previous one."""
-        head, seg = self.poly.point_at(self.poly.base_length + head_length)
-        behind = self.poly.points[: int(seg) + 1]
-        starts = np.vstack([behind[:-1], behind[-1:]])
-        ends = np.vstack([behind[1:], head[None]])
-        x0 = self.initial_guess(head_length) if self._x is None else self._x
-        res = least_squares(
-            self._residuals,
-            x0.ravel(),
-            jac=self._jacobian,
-            args=(head, starts, ends, x0.ravel()),
-            method="lm",
-            max_nfev=self.max_nfev,
-            xtol=self.tol,
-            ftol=self.tol,
-        )
-        self._x = res.x.reshape(self.n, 3)
-        return np.vstack([self._x, head[None]])
+        target = self.targets(head_length)
+        frame = self.tail_frame(head_length)
+        lim = self.joint_limit
+        if self._q is None:
+            q = np.clip(inverse_kinematics(target, base_rotation=frame), -lim, lim)
+        else:
+            q = self._q
+        pts, axes = self._forward(q, target[0], frame)
+        res = (pts[1:] - target[1:]).ravel() / self.big_l
+        cost = float(res @ res)
+        lam = self._lam
+        for _ in range(self.iterations):
+            jac = self._jacobian(pts, axes)
+            grad = jac.T @ res
+            hess = jac.T @ jac
+            diag = np.diag(hess) + 1e-12
+            q_new = np.clip(
+                q - np.linalg.solve(hess + lam * np.diag(diag), grad).reshape(self.n, 2), -lim, lim
+            )
+            moved = float(np.abs(q_new - q).max())
+            pts_new, axes_new = self._forward(q_new, target[0], frame)
+            res_new = (pts_new[1:] - target[1:]).ravel() / self.big_l
+            cost_new = float(res_new @ res_new)
+            if cost_new < cost:
+                q, pts, axes, res, cost = q_new, pts_new, axes_new, res_new, cost_new
+                lam = max(lam / 3.0, 1e-9)
+            else:
+                lam = min(lam * 4.0, 1e9)
+            if moved < 1e-12:
+                break
+        self._q, self._lam = q, lam
+        self.angles, self.cost = q, cost
+        return pts
 
     def follow(self, head_lengths: np.ndarray) -> np.ndarray:
         """(T, N + 1, 3) for the cycles in order (warm-started along them)."""
-        return self.follow_timed(head_lengths)[0]
+        return np.array([self.step(float(h)) for h in np.atleast_1d(head_lengths)])
 
-    def follow_timed(self, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joints and the computation time of every cycle (s)."""
-        return _timed(self.step, head_lengths)
-
-    # -- least squares ---------------------------------------------------------------------
-
-    def _closest(
-        self, joints: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    def _forward(
+        self, q: np.ndarray, tail: np.ndarray, frame: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        d = ends - starts
-        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-        rel = joints[:, None, :] - starts[None]
-        t = np.clip(np.einsum("kij,ij->ki", rel, d) / dd, 0.0, 1.0)
-        foot = starts[None] + t[..., None] * d[None]
-        dist = np.linalg.norm(joints[:, None, :] - foot, axis=-1)
-        k = np.argmin(dist, axis=1)
-        rows = np.arange(joints.shape[0])
-        return dist[rows, k], foot[rows, k]
-
-    def _residuals(
-        self,
-        x: np.ndarray,
-        head: np.ndarray,
-        starts: np.ndarray,
-        ends: np.ndarray,
-        prev: np.ndarray,
-    ) -> np.ndarray:
-        joints = x.reshape(self.n, 3)
-        chain = np.vstack([joints, head[None]])
-        links = np.linalg.norm(np.diff(chain, axis=0), axis=1)
-        dist, _ = self._closest(joints, starts, ends)
-        return np.concatenate(
+        """Joint points (N + 1, 3) by Eq. (1) and the world axes of alpha_i, beta_i (N, 2, 3)."""
+        ca, sa = np.cos(q[:, 0]), np.sin(q[:, 0])
+        cb, sb = np.cos(q[:, 1]), np.sin(q[:, 1])
+        z = np.zeros_like(ca)
+        # Rot(Z, a) Rot(Y, b) for every joint at once, and the Y axis of Rot(Z, a).
+        rzy = np.stack(
             [
-                self.link_weight * (links / self.big_l - 1.0),
-                dist / self.big_l,
-                self.damping * (x - prev) / self.big_l,
-            ]
+                np.stack([ca * cb, -sa, ca * sb], -1),
+                np.stack([sa * cb, ca, sa * sb], -1),
+                np.stack([-sb, z, cb], -1),
+            ],
+            -2,
         )
+        y_after_a = np.stack([-sa, ca, z], -1)
+        axes = np.empty((self.n, 2, 3))
+        dirs = np.empty((self.n, 3))
+        f = frame
+        for i in range(self.n):
+            axes[i, 0] = f[:, 2]  # alpha_i turns about the parent frame's Z ...
+            axes[i, 1] = f @ y_after_a[i]  # ... beta_i about the Y axis after alpha_i
+            f = f @ rzy[i]
+            dirs[i] = f[:, 0]
+        pts = np.vstack([tail[None], tail[None] + self.big_l * np.cumsum(dirs, axis=0)])
+        return pts, axes
 
-    def _jacobian(
-        self,
-        x: np.ndarray,
-        head: np.ndarray,
-        starts: np.ndarray,
-        ends: np.ndarray,
-        prev: np.ndarray,
-    ) -> np.ndarray:
-        n, big_l = self.n, self.big_l
-        joints = x.reshape(n, 3)
-        chain = np.vstack([joints, head[None]])
-        d = np.diff(chain, axis=0)
-        u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-300)[:, None]
-        jac = np.zeros((5 * n, 3 * n))
-        jac[2 * n :] = np.eye(3 * n) * (self.damping / big_l)
-        w = self.link_weight / big_l
-        rows = np.arange(n)
-        cols = 3 * rows[:, None] + np.arange(3)[None, :]
-        jac[rows[:, None], cols] = -w * u  # link j starts at joint j ...
-        jac[rows[:-1, None], cols[1:]] = w * u[:-1]  # ... and ends at joint j + 1 (not the head)
-        dist, foot = self._closest(joints, starts, ends)
-        grad = (joints - foot) / np.maximum(dist, 1e-12)[:, None]
-        grad[dist < 1e-12] = 0.0
-        jac[n + rows[:, None], cols] = grad / big_l
-        return jac
+    def _jacobian(self, pts: np.ndarray, axes: np.ndarray) -> np.ndarray:
+        """d(J_k - target_k) / L for k = 1..N by (alpha_i, beta_i): axis x (J_k - J_i), k > i."""
+        n = self.n
+        rel = pts[None, 1:, :] - pts[:-1, None, :]  # (i, k - 1, 3): J_k - J_i
+        cols = np.cross(axes[:, :, None, :], rel[:, None, :, :])  # (i, a|b, k - 1, 3)
+        mask = np.arange(1, n + 1)[None, :] > np.arange(n)[:, None]  # k > i
+        cols = cols * mask[:, None, :, None]
+        return cols.reshape(2 * n, 3 * n).T / self.big_l
 
 
 class GeometricSegmentation:
@@ -212,10 +256,6 @@ class GeometricSegmentation:
         """Joint points (N + 1, 3) for one cycle."""
         return self.follow(np.array([head_length]))[0]
 
-    def follow_timed(self, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joints computed one cycle at a time, with each cycle's computation time (s)."""
-        return _timed(self.step, head_lengths)
-
     def _behind(self, center: np.ndarray, arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The sphere-polyline intersection nearest behind arc length ``arc`` (T,)."""
         poly = self.poly
@@ -240,22 +280,20 @@ class GeometricSegmentation:
 _T_TOL = 1e-9
 
 
-def _timed(step, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def run_timed(
+    step: Callable[[float], np.ndarray], head_lengths: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Joints (T, N + 1, 3) from ``step`` called once per cycle, and the run's wall time (s).
+
+    The one timing of Table I's GS, SEG and SCP rows: the whole run, one
+    cycle at a time in order (so warm starts carry over), timed as a whole;
+    the table divides it by the cycles.
+    """
     h = np.atleast_1d(np.asarray(head_lengths, dtype=float))
-    out = []
-    seconds = np.empty(h.size)
-    for k, x in enumerate(h):
-        t0 = time.perf_counter()
-        out.append(step(float(x)))
-        seconds[k] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = [step(float(x)) for x in h]
+    seconds = time.perf_counter() - t0
     return np.array(out), seconds
 
 
-def scp_follow_timed(
-    solver: SlidingControlPoints, head_lengths: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """SCP one cycle at a time (``solver.follow(float)``), with each cycle's time (s)."""
-    return _timed(solver.follow, head_lengths)
-
-
-__all__ = ["GeometricSegmentation", "GradientSearch", "scp_follow_timed"]
+__all__ = ["GeometricSegmentation", "GradientSearch", "run_timed"]

@@ -9,7 +9,8 @@ How each column is measured (cycle = one row of the joints array):
 
 time (ms)
     Computation time per control cycle, given by the caller
-    (``cycle_seconds``): mean and max over the cycles.
+    (``cycle_seconds``: Table I gives every method its whole run's wall
+    time divided by its cycles): mean and max over the cycles.
 path error PE and tip error TE (mm)
     The paper's PE = sum_c |p_C(c) - p_J(c)| / n over discrete path
     elements c. Here the body polyline J_N (head) ... J_0 (tail) is cut into
@@ -20,7 +21,7 @@ path error PE and tip error TE (mm)
     being the control polyline (the base points, then the path:
     ``SlidingControlPoints.control_points``) whose arc length at the head is
     the base polyline's length plus L_H. PE of a cycle is the mean over its
-    elements; the table gives the mean over cycles and the largest element
+    elements: mean and max over cycles, and separately the largest element
     error of any cycle. TE = |p_C(0) - p_J(0)| = |path point at L_H - head|,
     mean and max over cycles.
 velocity (mm per control cycle)
@@ -72,7 +73,8 @@ class FollowingMetrics:
     Attributes:
         cycles: number of control cycles.
         time_ms: computation time per cycle (ms), or None when not measured.
-        path_error: PE (mm): mean over cycles, largest element error.
+        path_error: PE (mm): mean and max over cycles of the cycle's PE.
+        element_error_max: the largest single element error (mm).
         tip_error: TE (mm).
         velocity: fastest joint's motion per cycle (mm per cycle).
         angle: largest planning angle per cycle (degrees).
@@ -84,6 +86,7 @@ class FollowingMetrics:
     cycles: int
     time_ms: Stat | None
     path_error: Stat
+    element_error_max: float
     tip_error: Stat
     velocity: Stat
     angle: Stat
@@ -129,7 +132,8 @@ def following_metrics(
     return FollowingMetrics(
         cycles=int(len(joints)),
         time_ms=time_ms,
-        path_error=Stat(float(pe_cycle.mean()), float(pe_max)),
+        path_error=Stat.of(pe_cycle),
+        element_error_max=float(pe_max),
         tip_error=Stat.of(te),
         velocity=Stat.of(steps),
         angle=Stat.of(angle),
@@ -214,7 +218,7 @@ def collisions(
     if not outside:
         return np.zeros(len(joints), bool)
     report = check_body(joints, outside, diameter=diameter)
-    return report.collision.any(axis=1)
+    return np.asarray(report.collision.any(axis=1), dtype=bool)
 
 
 def obstacles_outside_region(

@@ -1,20 +1,30 @@
-"""Table I, reproduced: GS, SEG, SCP and R-SCP on a seeded set of scenes, plus optimality.
+"""Table I, reproduced: GS, SEG, SCP and R-SCP (both modes) on a seeded set of scenes.
 
-``scdm bench table1`` runs every method on the demo scene and on generated
-scenes (drum and feeder robots, random paths, spheres placed just outside
-the control region), measures Table I's columns (:mod:`benchmarks.reproduction.metrics`) and
-prints them as the paper does, then compares R-SCP's motion time with the
-time-optimal one (toppra, :func:`toppra_bounds`).
+``python -m benchmarks.reproduction.table1`` runs every method on the demo
+scene and on generated scenes (drum and feeder robots, random paths,
+spheres placed just outside the control region), measures Table I's columns
+(:mod:`benchmarks.reproduction.metrics`) and prints them as the paper does,
+then compares R-SCP's motion time with a time-optimal reference (toppra,
+:func:`toppra_reference`).
 
-Inputs per method: GS, SEG and SCP follow the commanded head sliding
-sequence (uncoiling at v_max, one length per control period) one cycle at a
-time, each cycle timed; R-SCP plans the whole uncoiling once (timed, and
-amortised over its cycles) and is measured on its own samples.
+Rows. GS, SEG and SCP follow the commanded head sliding sequence (uncoiling
+at v_max, one length per control period) one cycle at a time; the two
+R-SCP rows are :func:`scdm.motion.rscp` with ``method="optimal"`` (the
+default: time-optimal scaling) and ``method="paper"`` (Algorithms 1 and 3 as
+printed), each planned once for the whole uncoiling and measured on its own
+samples (its cycles).
 
-Aggregation over scenes: means are over all cycles of all scenes, maxima
-over all cycles; the collision row gives the share of all cycles and, as
-its maximum, the worst scene's share. Time of R-SCP: plan time per cycle,
-mean over all cycles and worst scene.
+Time, the same quantity for every row: the wall time of the method's whole
+run on a scene divided by its cycles (GS, SEG, SCP: all cycles one after
+the other, :func:`~benchmarks.reproduction.baselines.run_timed`; R-SCP: the
+one plan), after one untimed warm-up (the solver's windows and query built;
+GS, SEG and SCP run their first cycles once, R-SCP plans once).
+
+Aggregation over scenes, the same for every column: a column's value in a
+cycle (time: the scene's time per cycle; collision: 1 or 0) is averaged
+over the scene's cycles; **Avg.** is the mean over all cycles of all
+scenes, **Max.** the largest scene mean (the worst scene). The worst single
+cycle of the per-cycle columns is a second table (:func:`worst_cycle_markdown`).
 """
 
 from __future__ import annotations
@@ -35,7 +45,7 @@ import numpy as np
 from benchmarks.reproduction.baselines import (
     GeometricSegmentation,
     GradientSearch,
-    scp_follow_timed,
+    run_timed,
 )
 from benchmarks.reproduction.metrics import (
     FollowingMetrics,
@@ -53,7 +63,10 @@ from scdm.scene.robot import DrumBase, PointsBase, Robot
 from scdm.scene.scene_file import Limits, Scene
 from scdm.scp.solver import SlidingControlPoints
 
-METHODS = ("GS", "SEG", "SCP", "R-SCP")
+METHODS = ("GS", "SEG", "SCP", "R-SCP optimal", "R-SCP paper")
+
+#: Cycles each of GS, SEG and SCP runs once, untimed, before its timed run.
+WARM_UP_CYCLES = 50
 
 
 # ============================================================================ scenes
@@ -151,62 +164,88 @@ class SceneResult:
 
     Attributes:
         name: the scene.
-        metrics: Table I metrics per method.
-        rscp_seconds: R-SCP (optimal) plan time (s).
-        trajectory: R-SCP's trajectory (optimal method).
-        paper: R-SCP's trajectory with the paper's method.
-        toppra: (lower, upper) bounds on the time-optimal duration (s), or None.
+        metrics: Table I metrics per method (:data:`METHODS`).
+        seconds: wall time of each method's whole run (s).
+        trajectory: R-SCP's trajectory (``optimal``).
+        paper: R-SCP's trajectory (``paper``).
+        toppra: the toppra reference durations (relaxed, inner) (s), or None.
     """
 
     name: str
     metrics: dict[str, FollowingMetrics]
-    rscp_seconds: float
+    seconds: dict[str, float]
     trajectory: Trajectory
     paper: Trajectory
     toppra: tuple[float, float] | None
 
 
-def run_scene(scene: Scene, *, with_toppra: bool = True) -> SceneResult:
-    """Run GS, SEG, SCP and R-SCP (both methods) on one scene (uncoiling the whole path)."""
+def run_scene(
+    scene: Scene,
+    *,
+    with_toppra: bool = True,
+    gs_iterations: int = 10,
+    toppra_spacing: float | None = None,
+) -> SceneResult:
+    """Run GS, SEG, SCP and R-SCP (both modes) on one scene, uncoiling the whole path."""
     solver = SlidingControlPoints.from_scene(scene)
     solver.follow(0.0)  # windows and query built once, outside every timing
+    solver.query()
     lim = scene.limits
     request = head_sequence(start=0.0, stop=solver.path_length, speed=lim.v_max, period=lim.period)
     h = request.head_lengths
     diameter = scene.robot.link_diameter
     obstacles = obstacles_outside_region(solver, scene.obstacles, diameter=diameter)
+    gs = GradientSearch(solver, iterations=gs_iterations)
+    steps = {"GS": gs.step, "SEG": GeometricSegmentation(solver).step, "SCP": solver.follow}
     metrics: dict[str, FollowingMetrics] = {}
-    runs = {
-        "GS": GradientSearch(solver).follow_timed,
-        "SEG": GeometricSegmentation(solver).follow_timed,
-        "SCP": lambda x: scp_follow_timed(solver, x),
-    }
-    for name, run in runs.items():
-        joints, seconds = run(h)
+    seconds: dict[str, float] = {}
+    for name, step in steps.items():
+        run_timed(step, h[:WARM_UP_CYCLES])
+        gs.reset()
+        joints, seconds[name] = run_timed(step, h)
         metrics[name] = following_metrics(
-            joints, h, solver=solver, obstacles=obstacles, diameter=diameter, cycle_seconds=seconds
+            joints,
+            h,
+            solver=solver,
+            obstacles=obstacles,
+            diameter=diameter,
+            cycle_seconds=seconds[name] / len(h),
         )
     limits = MotionLimits.from_scene(scene)
-    rscp(solver, request, limits=limits)  # warm caches, as for the others
-    t0 = time.perf_counter()
-    traj = rscp(solver, request, limits=limits)
-    seconds = time.perf_counter() - t0
-    metrics["R-SCP"] = following_metrics(
-        traj.joints,
-        traj.head_lengths,
-        solver=solver,
-        obstacles=obstacles,
-        diameter=diameter,
-        cycle_seconds=seconds / traj.n_samples,
-    )
-    paper = rscp(solver, request, limits=limits, method="paper")
-    bounds = toppra_bounds(solver, limits) if with_toppra else None
-    return SceneResult(scene.name, metrics, seconds, traj, paper, bounds)
+    plans: dict[str, Trajectory] = {}
+    for method in ("optimal", "paper"):
+        name = f"R-SCP {method}"
+        rscp(solver, request, limits=limits, method=method)  # the warm-up
+        t0 = time.perf_counter()
+        plans[method] = rscp(solver, request, limits=limits, method=method)
+        seconds[name] = time.perf_counter() - t0
+        traj = plans[method]
+        metrics[name] = following_metrics(
+            traj.joints,
+            traj.head_lengths,
+            solver=solver,
+            obstacles=obstacles,
+            diameter=diameter,
+            cycle_seconds=seconds[name] / traj.n_samples,
+        )
+    reference = toppra_reference(solver, limits, spacing=toppra_spacing) if with_toppra else None
+    return SceneResult(scene.name, metrics, seconds, plans["optimal"], plans["paper"], reference)
 
 
-def run_table(scenes: list[Scene], *, with_toppra: bool = True) -> list[SceneResult]:
+def run_table(
+    scenes: list[Scene],
+    *,
+    with_toppra: bool = True,
+    gs_iterations: int = 10,
+    toppra_spacing: float | None = None,
+) -> list[SceneResult]:
     """:func:`run_scene` on every scene."""
-    return [run_scene(s, with_toppra=with_toppra) for s in scenes]
+    return [
+        run_scene(
+            s, with_toppra=with_toppra, gs_iterations=gs_iterations, toppra_spacing=toppra_spacing
+        )
+        for s in scenes
+    ]
 
 
 def default_scenes(*, generated: int = 20, seed: int = 0) -> list[Scene]:
@@ -252,36 +291,39 @@ def _inner_factor() -> float:
     return 1.0 / best
 
 
-def toppra_bounds(
+def toppra_reference(
     solver: SlidingControlPoints, limits: MotionLimits, *, spacing: float | None = None
 ) -> tuple[float, float]:
-    """Bounds on the time-optimal duration of uncoiling the whole path, by toppra.
+    """A time-optimal reference for uncoiling the whole path, by toppra: not a lower bound.
 
-    The path is J(s), s the head distance, as a cubic spline through
+    toppra solves a neighbouring continuous problem, not R-SCP's sampled
+    one: the path is J(s), s the head distance, as a cubic spline through
     ``follow()`` every ``spacing`` (default v_max T: each kink of J(s) is
-    spread over one cycle's travel at full speed, as the samples see it).
-    Speeds are limited exactly: the spline also carries every joint's arc
+    spread over one cycle's travel at full speed, as the samples see it), so
+    its optimum moves with the spacing (the spline rounds the kinks of J(s)
+    differently) and R-SCP, held to its limits on its own samples, may beat
+    it. Speeds are limited exactly: the spline also carries every joint's arc
     length w_j(s) (cumulative |Delta J_j|), whose rate is the joint's speed,
     with the first-order bound |w_j'| sdot <= v_max. The acceleration limit
     |J_j''| <= a_max is a ball, not a box; toppra gets it as a polyhedron:
     the projections n . J_j on 13 directions (axes, face and body diagonals)
-    with |n . J_j''| <= a_max contain the ball (a relaxation: the lower
-    bound), and with a_max / R (R = 1.13, the polytope's largest radius) they
-    lie inside it (the upper bound). The head speed is the head's own
-    arc-length rate, held by the same bound. Constraints are enforced at the
-    gridpoints (collocation) with toppra's seidel solver, in metres; where
-    that solver still fails numerically (it returns NaN), the grid is shifted
-    by a few per cent and the solve repeated.
+    with |n . J_j''| <= a_max contain the ball (the relaxed reference), and
+    with a_max / R (R = 1.13, the polytope's largest radius) they lie inside
+    it (the inner reference). The head speed is the head's own arc-length
+    rate, held by the same bound. Constraints are enforced at the gridpoints
+    (collocation) with toppra's seidel solver, in metres; where that solver
+    still fails numerically (it returns NaN), the grid is shifted by a few
+    per cent and the solve repeated.
 
     Returns:
-        ``(lower, upper)`` durations (s) for the spline path from rest to rest;
-        NaN when no grid worked.
+        ``(relaxed, inner)`` durations (s) of the spline path from rest to
+        rest, relaxed <= inner; NaN when no grid worked.
     """
     step = limits.v_max * limits.period if spacing is None else spacing
     for factor in (1.0, 0.97, 1.03, 0.94, 1.06):
-        lower, upper = _toppra_solve(solver, limits, step * factor)
-        if math.isfinite(lower) and math.isfinite(upper):
-            return lower, upper
+        relaxed, inner = _toppra_solve(solver, limits, step * factor)
+        if math.isfinite(relaxed) and math.isfinite(inner):
+            return relaxed, inner
     return math.nan, math.nan
 
 
@@ -318,7 +360,7 @@ def _toppra_solve(
             gridpoints=s * k,
             solver_wrapper="seidel",
         )
-        _, sd, _, _ = inst.compute_parameterization(0.0, 0.0, return_data=True)
+        sd = inst.compute_parameterization(0.0, 0.0, return_data=True)[1]
         if sd is None or not np.isfinite(sd).all():
             return math.nan, math.nan
         out.append(float(np.sum(2.0 * np.diff(s * k) / (sd[1:] + sd[:-1]))))
@@ -346,57 +388,78 @@ def _speed_constraint(tc: Any, dims: int, v_max: float, dof: int) -> Any:
 # ============================================================================ tables
 
 
+COLUMNS = ("time_ms", "path_error", "tip_error", "velocity", "angle", "collision_pct")
+
+
 def aggregate(results: list[SceneResult], method: str) -> dict[str, Stat]:
-    """Pool one method's metrics over the scenes (see the module docstring)."""
+    """One method's columns over the scenes: Avg. over all cycles, Max. the worst scene's mean."""
     ms = [r.metrics[method] for r in results]
     cycles = np.array([m.cycles for m in ms], float)
 
-    def pooled(get) -> Stat:
-        means = np.array([get(m).mean for m in ms])
-        maxes = np.array([get(m).max for m in ms])
-        return Stat(float((means * cycles).sum() / cycles.sum()), float(maxes.max()))
+    def pooled(scene_means: np.ndarray) -> Stat:
+        return Stat(float((scene_means * cycles).sum() / cycles.sum()), float(scene_means.max()))
 
-    out = {
-        "path_error": pooled(lambda m: m.path_error),
-        "tip_error": pooled(lambda m: m.tip_error),
-        "velocity": pooled(lambda m: m.velocity),
-        "angle": pooled(lambda m: m.angle),
+    def means(get: Any) -> np.ndarray:
+        return np.array([get(m).mean for m in ms])
+
+    return {
+        "time_ms": pooled(np.array([r.seconds[method] for r in results]) / cycles * 1e3),
+        "path_error": pooled(means(lambda m: m.path_error)),
+        "tip_error": pooled(means(lambda m: m.tip_error)),
+        "velocity": pooled(means(lambda m: m.velocity)),
+        "angle": pooled(means(lambda m: m.angle)),
+        "collision_pct": pooled(np.array([m.collision_rate for m in ms]) * 100.0),
     }
-    if method == "R-SCP":
-        per_cycle = np.array([r.rscp_seconds / r.metrics[method].cycles for r in results])
-        total = sum(r.rscp_seconds for r in results)
-        out["time_ms"] = Stat(total / cycles.sum() * 1e3, float(per_cycle.max()) * 1e3)
-    else:
-        out["time_ms"] = pooled(lambda m: m.time_ms)
-    hits = np.array([m.collision_cycles for m in ms], float)
-    rates = np.array([m.collision_rate for m in ms])
-    out["collision_pct"] = Stat(float(hits.sum() / cycles.sum() * 100.0), float(rates.max() * 100))
-    return out
+
+
+def worst_cycles(results: list[SceneResult], method: str) -> dict[str, float]:
+    """The worst single cycle of any scene: PE, TE, velocity, angle, and the worst PE element."""
+    ms = [r.metrics[method] for r in results]
+    return {
+        "path_error": max(m.path_error.max for m in ms),
+        "element_error": max(m.element_error_max for m in ms),
+        "tip_error": max(m.tip_error.max for m in ms),
+        "velocity": max(m.velocity.max for m in ms),
+        "angle": max(m.angle.max for m in ms),
+    }
 
 
 def table1_markdown(results: list[SceneResult]) -> str:
-    """The paper's Table I from our runs (two rows per method: Avg. and Max.)."""
+    """The paper's Table I from our runs (two rows per method: Avg. and Max., module doc)."""
     lines = [
         "| Method | | Time (ms) | Path Error (mm) | Tip Error (mm) | Velocity (mm/u) "
         "| Angle (deg) | Collision (%) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    keys = ("time_ms", "path_error", "tip_error", "velocity", "angle", "collision_pct")
     for method in METHODS:
         agg = aggregate(results, method)
         for label, pick in (("Avg.", "mean"), ("Max.", "max")):
-            cells = [_fmt(getattr(agg[k], pick)) for k in keys]
+            cells = [_fmt(getattr(agg[k], pick)) for k in COLUMNS]
             lines.append(
                 f"| {method if label == 'Avg.' else ''} | {label} | " + " | ".join(cells) + " |"
             )
     return "\n".join(lines)
 
 
-def optimality_markdown(results: list[SceneResult]) -> str:
-    """Per scene: R-SCP's motion time against toppra's bounds, and what it breaks."""
+def worst_cycle_markdown(results: list[SceneResult]) -> str:
+    """Per method, the worst single cycle over all scenes (:func:`worst_cycles`)."""
     lines = [
-        "| scene | samples | R-SCP (s) | paper (s) | toppra lower (s) | toppra upper (s) "
-        "| R-SCP / lower | paper / lower | R-SCP motion violations | paper motion violations "
+        "| Method | Path Error (mm) | largest element error (mm) | Tip Error (mm) "
+        "| Velocity (mm/u) | Angle (deg) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for method in METHODS:
+        w = worst_cycles(results, method)
+        cells = [_fmt(w[k]) for k in ("path_error", "element_error", "tip_error", "velocity")]
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {_fmt(w['angle'])} |")
+    return "\n".join(lines)
+
+
+def optimality_markdown(results: list[SceneResult]) -> str:
+    """Per scene: R-SCP's motion time against the toppra reference, and what it breaks."""
+    lines = [
+        "| scene | samples | R-SCP (s) | paper (s) | toppra relaxed (s) | toppra inner (s) "
+        "| R-SCP / toppra | paper / toppra | R-SCP motion violations | paper motion violations "
         "| step issues | plan (ms) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -407,22 +470,25 @@ def optimality_markdown(results: list[SceneResult]) -> str:
             f"| {r.name} | {traj.n_samples} | {traj.duration:.2f} | {paper.duration:.2f} "
             f"| {lo:.2f} | {hi:.2f} | {traj.duration / lo:.3f} | {paper.duration / lo:.3f} "
             f"| {_fixable(traj)} | {_fixable(paper)} | {_steps(traj)} "
-            f"| {r.rscp_seconds * 1e3:.1f} |"
+            f"| {r.seconds['R-SCP optimal'] * 1e3:.1f} |"
         )
     return "\n".join(lines)
 
 
 def summary(results: list[SceneResult]) -> dict[str, Any]:
-    """Headline figures: worst ratios to toppra's lower bound (None without it), violations."""
+    """Headline figures: ratios to the toppra reference (relaxed; None without it), violations."""
     ratios = [r.trajectory.duration / r.toppra[0] for r in results if r.toppra]
     paper = [r.paper.duration / r.toppra[0] for r in results if r.toppra]
     return {
         "scenes": len(results),
+        "rscp_ratio_min": min(ratios) if ratios else None,
         "rscp_ratio_max": max(ratios) if ratios else None,
         "rscp_ratio_mean": float(np.mean(ratios)) if ratios else None,
+        "paper_ratio_median": float(np.median(paper)) if paper else None,
         "paper_ratio_max": max(paper) if paper else None,
         "rscp_motion_violations": sum(_fixable(r.trajectory) for r in results),
         "paper_motion_violations": sum(_fixable(r.paper) for r in results),
+        "paper_scenes_with_violations": sum(1 for r in results if _fixable(r.paper)),
         "step_issues": sum(_steps(r.trajectory) for r in results),
     }
 
@@ -456,6 +522,18 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0, help="seed of the generated scenes")
     t.add_argument("--no-toppra", action="store_true", help="skip the toppra comparison")
     t.add_argument("--no-demo", action="store_true", help="generated scenes only")
+    t.add_argument(
+        "--gs-iterations",
+        type=int,
+        default=10,
+        help="GS's Levenberg-Marquardt budget per control cycle (default 10)",
+    )
+    t.add_argument(
+        "--toppra-spacing",
+        type=float,
+        default=None,
+        help="spacing (mm) of toppra's spline samples (default v_max T)",
+    )
     t.add_argument("--json", action="store_true", help="print the figures as JSON instead")
     return t
 
@@ -474,6 +552,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     if args.scenes < 0:
         raise InputError(Problem("--scenes", f"must not be negative, got {args.scenes}"))
+    if args.gs_iterations < 1:
+        raise InputError(
+            Problem("--gs-iterations", f"must be at least 1, got {args.gs_iterations}")
+        )
+    spacing = args.toppra_spacing
+    if spacing is not None and not (math.isfinite(spacing) and spacing > 0.0):
+        raise InputError(Problem("--toppra-spacing", f"must be positive, got {spacing}"))
     with_toppra = not args.no_toppra
     if with_toppra:
         try:
@@ -488,7 +573,9 @@ def _run(args: argparse.Namespace) -> int:
     if not scenes:
         raise InputError(Problem("--scenes", "no scenes to run"))
     t0 = time.perf_counter()
-    results = run_table(scenes, with_toppra=with_toppra)
+    results = run_table(
+        scenes, with_toppra=with_toppra, gs_iterations=args.gs_iterations, toppra_spacing=spacing
+    )
     head = summary(results)
     if args.json:
         json.dump({"summary": head, "scenes": _per_scene(results)}, sys.stdout, default=_jsonable)
@@ -497,9 +584,12 @@ def _run(args: argparse.Namespace) -> int:
     cycles = sum(r.metrics["SCP"].cycles for r in results)
     print(f"## Table I: {len(results)} scenes, {cycles} control cycles of SCP\n")
     print(table1_markdown(results))
+    print("\nAvg.: mean over all cycles of all scenes; Max.: the worst scene's mean.\n")
+    print("## The worst single cycle of any scene\n")
+    print(worst_cycle_markdown(results))
     print()
     if with_toppra:
-        print("## R-SCP against the time-optimal motion (toppra)\n")
+        print("## R-SCP against the toppra reference (a neighbouring problem, not a bound)\n")
         print(optimality_markdown(results))
         print()
     for key, value in head.items():
@@ -517,7 +607,7 @@ def _per_scene(results: list) -> list[dict]:
             "rscp_duration": r.trajectory.duration,
             "paper_duration": r.paper.duration,
             "toppra": list(r.toppra) if r.toppra else None,
-            "rscp_plan_ms": r.rscp_seconds * 1e3,
+            "seconds": r.seconds,
         }
         for r in results
     ]
@@ -530,7 +620,9 @@ def _jsonable(x: object) -> object:
 
 
 __all__ = [
+    "COLUMNS",
     "METHODS",
+    "WARM_UP_CYCLES",
     "SceneResult",
     "aggregate",
     "default_scenes",
@@ -540,7 +632,9 @@ __all__ = [
     "run_table",
     "summary",
     "table1_markdown",
-    "toppra_bounds",
+    "toppra_reference",
+    "worst_cycle_markdown",
+    "worst_cycles",
 ]
 
 
