@@ -14,6 +14,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from scdm.errors import Problem
+from scdm.scene.bounds import MAX_COORDINATE, excerpt, finite_float
 
 CABLES_PER_SEGMENT = 3
 
@@ -118,12 +119,16 @@ def parse_cable_geometry(
         if key not in _POSITIVE_FIELDS and key not in _ANY_FIELDS:
             known = ", ".join(_POSITIVE_FIELDS + _ANY_FIELDS)
             problems.append(Problem(where, f"unknown field (known: {known})"))
-        elif isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
-            problems.append(Problem(where, f"expected a finite number, got {item!r}"))
-        elif key in _POSITIVE_FIELDS and item <= 0:
-            problems.append(Problem(where, f"must be positive, got {item!r}"))
+        elif (number := finite_float(item)) is None or abs(number) > MAX_COORDINATE:
+            problems.append(
+                Problem(
+                    where, f"expected a number within +-{MAX_COORDINATE:g}, got {excerpt(item)}"
+                )
+            )
+        elif key in _POSITIVE_FIELDS and number <= 0:
+            problems.append(Problem(where, f"must be positive, got {excerpt(item)}"))
         else:
-            fields[key] = float(item)
+            fields[key] = number
     geometry = CableGeometry(**fields)
     if not problems:
         problems = geometry_problems(geometry, location=location)

@@ -6,9 +6,15 @@ safety region (Section II-B of the paper) may enter. Four kinds are supported:
 * :class:`Sphere` and :class:`Capsule` (a segment swept by a ball), exact and
   cheap, which is how the authors' demo scene describes its obstacles;
 * :class:`Box`, an oriented box;
-* :class:`MeshObstacle`, a triangle mesh read from STL, OBJ or PLY. A
+* :class:`MeshObstacle`, a triangle mesh, embedded in the scene as
+  ``vertices`` and ``faces`` or read from an STL, OBJ or PLY file. A
   watertight mesh is a solid; any other mesh is a surface (only its triangles
   are obstacles).
+
+Where mesh files may come from is the caller's choice (``base_dir`` for a
+scene file the operator opened, ``mesh_dir`` for an uploaded scene, neither:
+embedded meshes only); an uploaded scene can never make the server read a
+file outside the mesh directory, nor learn whether one exists.
 
 Every type is a frozen dataclass holding read-only arrays, so obstacles are
 plain values that can be shared freely. :func:`parse_obstacles` turns the
@@ -21,13 +27,21 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import numbers
+import os
 import pathlib
+import stat
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
 
 import numpy as np
 
 from scdm.errors import Problem, SceneError
+from scdm.scene.bounds import (
+    MAX_COORDINATE,
+    MAX_MESH_TRIANGLES,
+    MAX_OBSTACLES,
+    excerpt,
+    finite_float,
+)
 
 if TYPE_CHECKING:
     import trimesh
@@ -52,8 +66,13 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     "sphere": ("center", "radius"),
     "box": ("center", "size", "rotation_deg"),
     "capsule": ("a", "b", "radius"),
-    "mesh": ("file",),
+    "mesh": ("file", "vertices", "faces"),
 }
+MAX_NAME_CHARS = 200
+"""Longest obstacle name."""
+MAX_MESH_FILE_BYTES = 50_000_000
+"""Largest mesh file read from the scene's folder or the mesh directory."""
+_UNUSABLE_IN_MESH_DIR = "is not a readable STL, OBJ or PLY mesh in the mesh directory"
 _COMMON_FIELDS: tuple[str, ...] = ("type", "name")
 _MESH_SUFFIXES: tuple[str, ...] = (".stl", ".obj", ".ply")
 
@@ -280,18 +299,13 @@ Obstacle: TypeAlias = Sphere | Box | Capsule | MeshObstacle
 
 def _show(value: object) -> str:
     """A short rendering of a bad input value for a problem message."""
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    return excerpt(value)
 
 
 def _is_finite_number(value: object) -> bool:
-    """True for a real, finite, non-boolean number (huge integers count as infinite)."""
-    if not isinstance(value, numbers.Real) or isinstance(value, bool):
-        return False
-    try:
-        return math.isfinite(float(value))
-    except OverflowError:
-        return False
+    """True for a real, non-boolean number within +-MAX_COORDINATE (huge integers are not)."""
+    number = finite_float(value)
+    return number is not None and abs(number) <= MAX_COORDINATE
 
 
 def _read_number(
@@ -303,8 +317,11 @@ def _read_number(
         return None
     value = item[key]
     want = "a positive number" if positive else "a finite number"
-    if not _is_finite_number(value) or (positive and value <= 0):
+    if finite_float(value) is None or (positive and value <= 0):  # type: ignore[operator]
         problems.append(Problem(f"{loc}.{key}", f"must be {want}, got {_show(value)}"))
+        return None
+    if not _is_finite_number(value):
+        problems.append(Problem(f"{loc}.{key}", f"must be within +-{MAX_COORDINATE:g} (mm)"))
         return None
     return float(value)
 
@@ -330,49 +347,213 @@ def _read_vec3(
     want = "a positive number" if positive else "a finite number"
     ok = True
     for j, entry in enumerate(value):
-        if not _is_finite_number(entry) or (positive and entry <= 0):
+        if finite_float(entry) is None or (positive and entry <= 0):
             problems.append(Problem(f"{loc}.{key}[{j}]", f"must be {want}, got {_show(entry)}"))
+            ok = False
+        elif not _is_finite_number(entry):
+            problems.append(Problem(f"{loc}.{key}[{j}]", f"must be within +-{MAX_COORDINATE:g}"))
             ok = False
     return np.array(value, dtype=np.float64) if ok else None
 
 
-def _load_mesh(
-    item: dict[str, Any], loc: str, base_dir: pathlib.Path | None, problems: list[Problem]
-) -> tuple[trimesh.Trimesh, str] | None:
-    """Read the mesh file named by ``item["file"]``; report why when it cannot be used."""
-    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+class _MeshBudget:
+    """Mesh triangles still allowed in the scene (:data:`MAX_MESH_TRIANGLES` in all)."""
 
+    def __init__(self) -> None:
+        self.left = MAX_MESH_TRIANGLES
+
+    def take(self, count: int, loc: str, problems: list[Problem]) -> bool:
+        if count > self.left:
+            problems.append(
+                Problem(
+                    loc,
+                    f"has {count} triangles; a scene may have at most {MAX_MESH_TRIANGLES} "
+                    f"mesh triangles in all ({self.left} left)",
+                )
+            )
+            return False
+        self.left -= count
+        return True
+
+
+class _MeshSources:
+    """Where mesh files may come from: the scene's own folder, a mesh directory, or nowhere.
+
+    ``base_dir`` (a scene file the operator opened): relative to it, or
+    absolute, as written. ``mesh_dir`` (an uploaded scene): plain relative
+    names inside it only; every failure gives one message, so an uploader
+    learns nothing about which files exist. Neither: no files at all.
+    """
+
+    def __init__(self, base_dir: pathlib.Path | None, mesh_dir: pathlib.Path | None) -> None:
+        self.base_dir = base_dir
+        self.mesh_dir = None if base_dir is not None or mesh_dir is None else mesh_dir.resolve()
+
+    @property
+    def confined(self) -> bool:
+        return self.base_dir is None
+
+    def resolve(self, source: str, where: str, problems: list[Problem]) -> pathlib.Path | None:
+        if self.base_dir is not None:
+            path = pathlib.Path(source).expanduser()
+            return path if path.is_absolute() else self.base_dir / path
+        if self.mesh_dir is None:
+            problems.append(
+                Problem(
+                    where,
+                    "mesh files are not read for an uploaded scene: embed the mesh as "
+                    '"vertices" and "faces", or have the app started with --mesh-dir',
+                )
+            )
+            return None
+        pure = pathlib.PurePosixPath(source)
+        if (
+            pure.is_absolute()
+            or ".." in pure.parts
+            or "\\" in source
+            or ":" in source
+            or source.startswith("~")
+            or "\x00" in source
+        ):
+            problems.append(
+                Problem(
+                    where,
+                    "must be a plain name inside the mesh directory (no absolute path, no '..')",
+                )
+            )
+            return None
+        path = (self.mesh_dir / pure).resolve()
+        if not path.is_relative_to(self.mesh_dir):  # a symbolic link out of the directory
+            problems.append(Problem(where, _UNUSABLE_IN_MESH_DIR))
+            return None
+        return path
+
+
+def _load_mesh(
+    item: dict[str, Any],
+    loc: str,
+    sources: _MeshSources,
+    budget: _MeshBudget,
+    problems: list[Problem],
+) -> tuple[trimesh.Trimesh, str] | None:
+    """The mesh of ``item``: embedded (vertices and faces) or from its ``file``."""
+    embedded = "vertices" in item or "faces" in item
+    if embedded and "file" in item:
+        problems.append(Problem(f"{loc}.file", "give either a file or vertices and faces"))
+        return None
+    if embedded:
+        mesh = _embedded_mesh(item, loc, budget, problems)
+        return None if mesh is None else (mesh, "")
     if "file" not in item:
-        problems.append(Problem(f"{loc}.file", "missing"))
+        problems.append(Problem(f"{loc}.file", "missing (or give vertices and faces)"))
         return None
     source = item["file"]
     if not isinstance(source, str) or not source.strip():
         problems.append(Problem(f"{loc}.file", f"must be a file path, got {_show(source)}"))
         return None
-    path = pathlib.Path(source).expanduser()
-    if not path.is_absolute():
-        path = (base_dir if base_dir is not None else pathlib.Path.cwd()) / path
-    suffix = path.suffix.lower()
+    suffix = pathlib.PurePath(source).suffix.lower()
     if suffix not in _MESH_SUFFIXES:
         problems.append(
-            Problem(f"{loc}.file", f"unsupported mesh format {suffix!r} (use .stl, .obj or .ply)")
+            Problem(
+                f"{loc}.file", f"unsupported mesh format {_show(suffix)} (use .stl, .obj or .ply)"
+            )
         )
         return None
-    if not path.is_file():
-        problems.append(Problem(f"{loc}.file", f"file not found: {path}"))
+    path = sources.resolve(source, f"{loc}.file", problems)
+    if path is None:
+        return None
+    mesh = _read_mesh_file(path, suffix, f"{loc}.file", sources, problems)
+    if mesh is None or not budget.take(len(mesh.faces), f"{loc}.file", problems):
+        return None
+    return mesh, source
+
+
+def _read_mesh_file(
+    path: pathlib.Path, suffix: str, where: str, sources: _MeshSources, problems: list[Problem]
+) -> trimesh.Trimesh | None:
+    """Read a mesh file: a regular file of bounded size with finite triangles."""
+    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+    def refuse(message: str) -> None:
+        problems.append(Problem(where, _UNUSABLE_IN_MESH_DIR if sources.confined else message))
+
+    shown = excerpt(str(path))
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError):
+        refuse(f"file not found: {shown}")
+        return None
+    if not stat.S_ISREG(info.st_mode):
+        refuse(f"not a regular file: {shown}")
+        return None
+    if info.st_size > MAX_MESH_FILE_BYTES:
+        refuse(f"mesh file {shown} is larger than {MAX_MESH_FILE_BYTES} bytes")
         return None
     try:
         mesh = trimesh.load(path, file_type=suffix[1:], force="mesh")
     except Exception as exc:  # any reader failure means a bad input file
-        problems.append(Problem(f"{loc}.file", f"cannot read mesh file {path}: {exc}"))
+        refuse(f"cannot read mesh file {shown}: {excerpt(str(exc))}")
         return None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        problems.append(Problem(f"{loc}.file", f"no triangles in mesh file {path}"))
+        refuse(f"no triangles in mesh file {shown}")
         return None
-    if not np.all(np.isfinite(mesh.vertices)):
-        problems.append(Problem(f"{loc}.file", f"non-finite vertex coordinates in {path}"))
+    vertices = np.asarray(mesh.vertices)
+    if not np.all(np.isfinite(vertices)) or np.abs(vertices).max() > MAX_COORDINATE:
+        refuse(f"vertex coordinates not finite or beyond +-{MAX_COORDINATE:g} in {shown}")
         return None
-    return mesh, source
+    return mesh
+
+
+def _embedded_mesh(
+    item: dict[str, Any], loc: str, budget: _MeshBudget, problems: list[Problem]
+) -> trimesh.Trimesh | None:
+    """A mesh given in the scene: ``vertices`` [[x, y, z], ...] and ``faces`` [[i, j, k], ...]."""
+    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+    vertices, faces = item.get("vertices"), item.get("faces")
+    if not isinstance(vertices, list) or not vertices:
+        problems.append(
+            Problem(f"{loc}.vertices", f"must be a non-empty list, got {_show(vertices)}")
+        )
+        return None
+    if not isinstance(faces, list) or not faces:
+        problems.append(Problem(f"{loc}.faces", f"must be a non-empty list, got {_show(faces)}"))
+        return None
+    if not budget.take(len(faces), f"{loc}.faces", problems):
+        return None
+    if len(vertices) > 3 * len(faces):
+        problems.append(
+            Problem(f"{loc}.vertices", f"has {len(vertices)} vertices for {len(faces)} faces")
+        )
+        return None
+    for i, v in enumerate(vertices):
+        if not (isinstance(v, list) and len(v) == 3 and all(_is_finite_number(x) for x in v)):
+            problems.append(
+                Problem(
+                    f"{loc}.vertices[{i}]",
+                    f"must be 3 numbers within +-{MAX_COORDINATE:g}, got {_show(v)}",
+                )
+            )
+            return None
+    n = len(vertices)
+    for i, f in enumerate(faces):
+        if not (
+            isinstance(f, list)
+            and len(f) == 3
+            and all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < n for j in f)
+        ):
+            problems.append(
+                Problem(
+                    f"{loc}.faces[{i}]",
+                    f"must be 3 vertex indices from 0 to {n - 1}, got {_show(f)}",
+                )
+            )
+            return None
+    mesh = trimesh.Trimesh(np.array(vertices, dtype=float), np.array(faces, dtype=np.int64))
+    if len(mesh.faces) == 0:
+        problems.append(Problem(f"{loc}.faces", "has no triangle of positive area"))
+        return None
+    return mesh
 
 
 def _read_name(item: dict[str, Any], loc: str, index: int, problems: list[Problem]) -> str:
@@ -380,11 +561,19 @@ def _read_name(item: dict[str, Any], loc: str, index: int, problems: list[Proble
     if not isinstance(name, str) or not name.strip():
         problems.append(Problem(f"{loc}.name", f"must be a non-empty string, got {_show(name)}"))
         return f"obstacle[{index}]"
+    if len(name) > MAX_NAME_CHARS:
+        problems.append(Problem(f"{loc}.name", f"may have at most {MAX_NAME_CHARS} characters"))
+        return f"obstacle[{index}]"
     return name
 
 
 def _parse_one(
-    item: object, loc: str, index: int, base_dir: pathlib.Path | None, problems: list[Problem]
+    item: object,
+    loc: str,
+    index: int,
+    sources: _MeshSources,
+    budget: _MeshBudget,
+    problems: list[Problem],
 ) -> Obstacle | None:
     """Parse one obstacle object, appending every problem found to ``problems``."""
     if not isinstance(item, dict):
@@ -425,7 +614,7 @@ def _parse_one(
             rotation = np.eye(3) if angles is None else _euler_matrix(angles)
             return Box(center=center, size=size, rotation=rotation, name=name)
     else:
-        loaded = _load_mesh(item, loc, base_dir, problems)
+        loaded = _load_mesh(item, loc, sources, budget, problems)
         if loaded is not None and len(problems) == count:
             return MeshObstacle(mesh=loaded[0], name=name, source=loaded[1])
     return None
@@ -439,7 +628,11 @@ def _euler_matrix(angles_deg: np.ndarray) -> np.ndarray:
 
 
 def parse_obstacles(
-    value: object, *, location: str = "obstacles", base_dir: pathlib.Path | None = None
+    value: object,
+    *,
+    location: str = "obstacles",
+    base_dir: pathlib.Path | None = None,
+    mesh_dir: pathlib.Path | None = None,
 ) -> tuple[list[Obstacle], list[Problem]]:
     """Parse a scene's obstacle list, collecting every problem instead of raising.
 
@@ -450,13 +643,17 @@ def parse_obstacles(
          "rotation_deg": [rx, ry, rz]}          # optional; extrinsic x, y, z
         {"type": "capsule", "a": [x, y, z], "b": [x, y, z], "radius": r}
         {"type": "mesh", "file": "parts/pillar.stl"}   # STL, OBJ or PLY
+        {"type": "mesh", "vertices": [[x, y, z], ...], "faces": [[i, j, k], ...]}
 
     Args:
         value: The decoded JSON value (expected: a list of objects).
         location: Where the list sits in the scene, used as the prefix of
             problem locations, e.g. ``obstacles[3].radius``.
-        base_dir: Directory relative mesh paths are resolved against (usually
-            the scene file's directory); the working directory when None.
+        base_dir: The folder of the scene file the operator opened: mesh
+            files are read relative to it (or by absolute path).
+        mesh_dir: Without ``base_dir`` (an uploaded scene): the one folder
+            mesh files may be read from, by plain relative names inside it.
+            Without either, only embedded meshes are accepted.
 
     Returns:
         The obstacles that parsed cleanly, in order, and every problem found
@@ -466,12 +663,17 @@ def parse_obstacles(
     """
     if not isinstance(value, list | tuple):
         return [], [Problem(location, f"must be a list of obstacles, got {_show(value)}")]
+    if len(value) > MAX_OBSTACLES:
+        message = f"may have at most {MAX_OBSTACLES} obstacles, got {len(value)}"
+        return [], [Problem(location, message)]
     problems: list[Problem] = []
     obstacles: list[Obstacle] = []
     first_use: dict[str, int] = {}
+    sources = _MeshSources(base_dir, mesh_dir)
+    budget = _MeshBudget()
     for index, item in enumerate(value):
         loc = f"{location}[{index}]"
-        obstacle = _parse_one(item, loc, index, base_dir, problems)
+        obstacle = _parse_one(item, loc, index, sources, budget, problems)
         if isinstance(item, dict):
             name = item.get("name", f"obstacle[{index}]")
             if isinstance(name, str) and name in first_use:
@@ -493,7 +695,8 @@ def obstacle_to_json(obstacle: Obstacle) -> dict[str, Any]:
 
     A box's rotation is written as ``rotation_deg`` (extrinsic x, y, z Euler
     angles) and left out for an axis-aligned box. A mesh is written as its
-    ``source`` file reference, so the file itself must be kept next to the scene.
+    ``source`` file reference, so the file itself must be kept next to the scene;
+    an embedded mesh (no source) as its vertices and faces.
     """
     if isinstance(obstacle, Sphere):
         return {
@@ -524,6 +727,13 @@ def obstacle_to_json(obstacle: Obstacle) -> dict[str, Any]:
             out["rotation_deg"] = _floats(angles)
         return out
     if isinstance(obstacle, MeshObstacle):
+        if not obstacle.source:  # embedded: written back embedded
+            return {
+                "type": "mesh",
+                "name": obstacle.name,
+                "vertices": np.asarray(obstacle.mesh.vertices, dtype=float).tolist(),
+                "faces": np.asarray(obstacle.mesh.faces, dtype=int).tolist(),
+            }
         return {"type": "mesh", "name": obstacle.name, "file": obstacle.source}
     raise TypeError(f"not an obstacle: {obstacle!r}")
 

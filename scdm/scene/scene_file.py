@@ -3,7 +3,13 @@
 Units are millimetres, seconds, mm/s and mm/s^2; angles are degrees in files
 and radians in code. The loader checks everything and reports every problem
 with its location (``robot.link_length``, ``path[3][1]``) in a
-:class:`~scdm.SceneError`, never a traceback.
+:class:`~scdm.SceneError`, never a traceback. Every input is bounded
+(:mod:`scdm.scene.bounds`): file size, nesting, counts and magnitudes.
+
+Mesh obstacles: a scene opened from a file (:meth:`Scene.load`) may name mesh
+files relative to its own folder. A scene from anywhere else (an upload) may
+only embed its meshes (``vertices`` and ``faces``) or name files in the
+``mesh_dir`` the operator gave; see :func:`scdm.scene.obstacles.parse_obstacles`.
 """
 
 from __future__ import annotations
@@ -16,7 +22,21 @@ from typing import Any
 
 import numpy as np
 
-from scdm.errors import FieldPath, Problem, SceneError
+from scdm.errors import FieldPath, Problem, ScdmError, SceneError
+from scdm.scene.bounds import (
+    MAX_CONTROL_POINTS,
+    MAX_COORDINATE,
+    MAX_N_LINKS,
+    MAX_NESTING,
+    MAX_SCENE_BYTES,
+    excerpt,
+    finite_float,
+    json_nesting,
+    limit_problems,
+    plan_size_problems,
+    read_text_file,
+    tree_problems,
+)
 from scdm.scene.cable_geometry import parse_cable_geometry
 from scdm.scene.obstacles import Obstacle, obstacle_to_json, parse_obstacles
 from scdm.scene.robot import DrumBase, PointsBase, Robot
@@ -60,36 +80,72 @@ class Scene:
 
     @staticmethod
     def load(path: str | pathlib.Path) -> Scene:
-        """Read and validate a scene file.
+        """Read and validate a scene file (a regular file of at most 5 MB, UTF-8 JSON).
+
+        Mesh obstacles may name files relative to the scene's folder.
 
         Raises:
-            SceneError: the file is missing, not JSON, or has bad fields.
+            SceneError: the file is missing, not a regular file, too large,
+                not UTF-8 JSON, or has bad fields.
         """
         file = pathlib.Path(path)
         try:
-            text = file.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise SceneError(Problem(str(file), f"cannot be read: {exc.strerror}")) from None
+            text = read_text_file(file)
+        except ScdmError as exc:
+            raise SceneError(exc.problems) from None
         return Scene.from_json(text, name=file.stem, base_dir=file.parent)
 
     @staticmethod
-    def from_json(text: str, *, name: str = "scene", base_dir: pathlib.Path | None = None) -> Scene:
-        """Parse scene JSON text (see :meth:`load`)."""
+    def from_json(
+        text: str,
+        *,
+        name: str = "scene",
+        base_dir: pathlib.Path | None = None,
+        mesh_dir: pathlib.Path | None = None,
+    ) -> Scene:
+        """Parse scene JSON text (see :meth:`load` and :meth:`from_dict`)."""
+        if len(text) > MAX_SCENE_BYTES:
+            raise SceneError(Problem("", f"is larger than {MAX_SCENE_BYTES} bytes"))
+        depth = json_nesting(text)
+        if depth > MAX_NESTING:
+            raise SceneError(
+                Problem("", f"nests arrays and objects {depth} deep, more than {MAX_NESTING}")
+            )
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise SceneError(
                 Problem("", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}")
             ) from None
-        return Scene.from_dict(data, name=name, base_dir=base_dir)
+        except (ValueError, RecursionError) as exc:  # e.g. an integer of over 4300 digits
+            raise SceneError(Problem("", f"not usable JSON: {excerpt(str(exc))}")) from None
+        return Scene.from_dict(data, name=name, base_dir=base_dir, mesh_dir=mesh_dir)
 
     @staticmethod
     def from_dict(
-        data: object, *, name: str = "scene", base_dir: pathlib.Path | None = None
+        data: object,
+        *,
+        name: str = "scene",
+        base_dir: pathlib.Path | None = None,
+        mesh_dir: pathlib.Path | None = None,
     ) -> Scene:
-        """Build a scene from already-decoded JSON (see :meth:`load`)."""
+        """Build a scene from already-decoded JSON.
+
+        Args:
+            data: the decoded JSON.
+            name: the scene's label.
+            base_dir: the folder of the scene file the operator opened: mesh
+                files are found relative to it (or by absolute path). None for
+                a scene from elsewhere (an upload).
+            mesh_dir: for a scene without ``base_dir``, the one folder its mesh
+                files may come from (relative names inside it only). Without
+                either, mesh obstacles must embed their vertices and faces.
+        """
+        problems = tree_problems(data)
+        if problems:
+            raise SceneError(problems)
         p = _Parser()
-        scene = p.scene(data, name=name, base_dir=base_dir)
+        scene = p.scene(data, name=name, base_dir=base_dir, mesh_dir=mesh_dir)
         if p.problems or scene is None:
             raise SceneError(p.problems)
         return scene
@@ -133,7 +189,9 @@ class Scene:
         data = self.to_dict()
         data["path"] = np.asarray(path, dtype=float).tolist()
         p = _Parser()
-        scene = p.scene(data, name=self.name, base_dir=None, obstacles=self.obstacles)
+        scene = p.scene(
+            data, name=self.name, base_dir=None, mesh_dir=None, obstacles=self.obstacles
+        )
         if p.problems or scene is None:
             raise SceneError(p.problems)
         return scene
@@ -160,6 +218,7 @@ class _Parser:
         *,
         name: str,
         base_dir: pathlib.Path | None,
+        mesh_dir: pathlib.Path | None,
         obstacles: tuple[Obstacle, ...] | None = None,
     ) -> Scene | None:
         if not isinstance(data, dict):
@@ -169,11 +228,24 @@ class _Parser:
             if key not in data:
                 self.err((key,), "is missing")
         robot_data = data.get("robot")
-        path = self.points(data["path"], ("path",), min_count=2) if "path" in data else None
+        path = (
+            self.points(data["path"], ("path",), min_count=2, max_count=MAX_CONTROL_POINTS)
+            if "path" in data
+            else None
+        )
         robot = self.robot(robot_data, path) if robot_data is not None else None
         if obstacles is None:
-            obstacles = tuple(self.obstacles(data.get("obstacles", []), base_dir))
+            obstacles = tuple(self.obstacles(data.get("obstacles", []), base_dir, mesh_dir))
         limits = self.limits(data.get("limits", {}))
+        if limits is not None and path is not None and robot is not None:
+            length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+            self.problems += plan_size_problems(
+                length,
+                v_max=limits.v_max,
+                a_max=limits.a_max,
+                period=limits.period,
+                n_links=robot.n_links,
+            )
         if path is not None:
             # The solver's own tolerance, so that every scene that loads also solves.
             tiny = LENGTH_RTOL * (robot.link_length if robot is not None else 1.0)
@@ -187,29 +259,38 @@ class _Parser:
 
     def number(self, value: object, where: FieldPath, *, positive: bool = True) -> float | None:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            self.err(where, f"must be a number, got {json.dumps(value)}")
+            self.err(where, f"must be a number, got {excerpt(value)}")
             return None
-        if not math.isfinite(value):
-            self.err(where, f"must be finite, got {value}")
+        number = finite_float(value)
+        if number is None:
+            self.err(where, f"must be finite, got {excerpt(value)}")
             return None
-        if positive and value <= 0:
-            self.err(where, f"must be positive, got {value}")
+        if abs(number) > MAX_COORDINATE:
+            self.err(where, f"must be within +-{MAX_COORDINATE:g} (mm), got {excerpt(value)}")
             return None
-        return float(value)
+        if positive and number <= 0:
+            self.err(where, f"must be positive, got {excerpt(value)}")
+            return None
+        return number
 
     def vector(self, value: object, where: FieldPath) -> np.ndarray | None:
         if not isinstance(value, list) or len(value) != 3:
-            self.err(where, f"must be a list of 3 numbers [x, y, z], got {json.dumps(value)}")
+            self.err(where, f"must be a list of 3 numbers [x, y, z], got {excerpt(value)}")
             return None
         out = [self.number(v, (*where, i), positive=False) for i, v in enumerate(value)]
         return None if any(v is None for v in out) else np.array(out, dtype=float)
 
-    def points(self, value: object, where: FieldPath, *, min_count: int) -> np.ndarray | None:
+    def points(
+        self, value: object, where: FieldPath, *, min_count: int, max_count: int
+    ) -> np.ndarray | None:
         if not isinstance(value, list):
             self.err(where, f"must be a list of [x, y, z] points, got {type(value).__name__}")
             return None
         if len(value) < min_count:
             self.err(where, f"needs at least {min_count} points, got {len(value)}")
+            return None
+        if len(value) > max_count:
+            self.err(where, f"may have at most {max_count} points, got {len(value)}")
             return None
         pts = [self.vector(v, (*where, i)) for i, v in enumerate(value)]
         return None if any(p is None for p in pts) else np.array(pts)
@@ -219,8 +300,11 @@ class _Parser:
             self.err(("robot",), "must be an object")
             return None
         n = data.get("n_links")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-            self.err(("robot", "n_links"), f"must be an integer >= 2, got {json.dumps(n)}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= MAX_N_LINKS:
+            self.err(
+                ("robot", "n_links"),
+                f"must be an integer from 2 to {MAX_N_LINKS}, got {excerpt(n)}",
+            )
             n = None
         fields = {}
         for key in ("link_length", "link_diameter"):
@@ -263,7 +347,7 @@ class _Parser:
             return None
         if data["type"] == "drum":
             return self.drum(data, length, path)
-        pts = self.points(data.get("points"), (*where, "points"), min_count=2)
+        pts = self.points(data.get("points"), (*where, "points"), min_count=2, max_count=n + 1)
         up = self.vector(data.get("up", [0.0, 0.0, 1.0]), (*where, "up"))
         if pts is None or up is None:
             return None
@@ -309,8 +393,12 @@ class _Parser:
                 path[0] = drum.circle_points(path[0], 0.0)
         return drum
 
-    def obstacles(self, data: object, base_dir: pathlib.Path | None) -> list[Obstacle]:
-        obstacles, problems = parse_obstacles(data, location="obstacles", base_dir=base_dir)
+    def obstacles(
+        self, data: object, base_dir: pathlib.Path | None, mesh_dir: pathlib.Path | None
+    ) -> list[Obstacle]:
+        obstacles, problems = parse_obstacles(
+            data, location="obstacles", base_dir=base_dir, mesh_dir=mesh_dir
+        )
         self.problems += problems
         return obstacles
 
@@ -319,10 +407,9 @@ class _Parser:
             self.err(("limits",), "must be an object")
             return None
         default = Limits()
-        values = {
-            k: self.number(data.get(k, getattr(default, k)), ("limits", k))
-            for k in ("v_max", "a_max", "period")
-        }
-        if any(v is None for v in values.values()):
+        raw = {k: data.get(k, getattr(default, k)) for k in ("v_max", "a_max", "period")}
+        problems = limit_problems(raw)
+        if problems:
+            self.problems += problems
             return None
-        return Limits(**values)  # type: ignore[arg-type]
+        return Limits(**{k: float(v) for k, v in raw.items()})
