@@ -9,6 +9,7 @@ import sys
 import numpy as np
 
 from scdm.safety import safety_report
+from scdm.scene.bounds import max_heads
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.headspec import parse_head_spec
 from scdm.scene.scene_file import Scene
@@ -30,7 +31,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     """Exit 0 when clear, 1 when anything collides or leaves the region, 2 for bad input."""
     scene = Scene.load(args.scene or demo_scene_path())
     scp = SlidingControlPoints.from_scene(scene)
-    heads = parse_head_spec(args.head or "0:end:10", path_length=scp.path_length)
+    heads = parse_head_spec(
+        args.head or "0:end:10", path_length=scp.path_length, max_count=max_heads(scp.n_links)
+    )
     sol = scp.solve(heads)
     ok = sol.ok
     report = safety_report(

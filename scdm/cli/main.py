@@ -15,6 +15,7 @@ from scdm.cli.plan import add_plan_parser
 from scdm.cli.send import add_send_parser
 from scdm.errors import ScdmError
 from scdm.hardware.emulator import add_device_sim_parser
+from scdm.scene.bounds import max_heads
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.headspec import parse_head_spec
 from scdm.scene.robot import DrumBase
@@ -30,7 +31,7 @@ def cmd_follow(args: argparse.Namespace) -> int:
     scene = _load(args.scene)
     scp = SlidingControlPoints.from_scene(scene)
     spec = args.head or f"0:end:{scp.link_length / 4}"
-    heads = parse_head_spec(spec, path_length=scp.path_length)
+    heads = parse_head_spec(spec, path_length=scp.path_length, max_count=max_heads(scp.n_links))
     sol = scp.solve(heads, raw=args.raw)
     messages = [str(v) for v in sol.violations]
     if args.json:

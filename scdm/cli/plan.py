@@ -6,8 +6,10 @@ import argparse
 import json
 import sys
 
+from scdm.errors import InputError, Problem
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import MotionLimits, Trajectory
+from scdm.scene.bounds import MAX_COORDINATE, finite_float, limit_problems
 from scdm.scene.scene_file import Scene
 
 
@@ -42,6 +44,13 @@ def add_plan_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Run ``scdm plan``; returns the exit status."""
+    flags = {"v_max": args.v_max, "a_max": args.a_max, "period": args.period}
+    problems = limit_problems(flags, prefix="--")
+    for flag, value in (("--from", args.start), ("--to", args.stop)):
+        if value is not None and (finite_float(value) is None or abs(value) > MAX_COORDINATE):
+            problems.append(Problem(flag, f"must be a length within +-{MAX_COORDINATE:g} mm"))
+    if problems:
+        raise InputError(problems)
     scene = Scene.load(args.scene)
     limits = MotionLimits.from_scene(scene, v_max=args.v_max, a_max=args.a_max, period=args.period)
     traj = plan(scene, start=args.start, stop=args.stop, limits=limits, method=args.method)

@@ -40,6 +40,7 @@ from scdm.motion.optimal import PathModel, optimal_heads
 from scdm.motion.paper import paper_heads
 from scdm.motion.sequences import HeadSequence, head_sequence
 from scdm.motion.trajectory import MotionLimits, Trajectory
+from scdm.scene.bounds import limit_problems, plan_size_problems
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
 from scdm.tolerances import TINY_MOTION
@@ -75,6 +76,19 @@ def plan(
     first = 0.0 if start is None else start
     last = solver.path_length if stop is None else stop
     speed = limits.head_speed or limits.v_max
+    # Bounded work (scdm.scene.bounds): limits in range, and no more samples than allowed.
+    problems = limit_problems(
+        {"v_max": limits.v_max, "a_max": limits.a_max, "period": limits.period}
+    )
+    problems = problems or plan_size_problems(
+        last - first,
+        v_max=min(speed, limits.v_max),
+        a_max=limits.a_max,
+        period=limits.period,
+        n_links=solver.n_links,
+    )
+    if problems:
+        raise InputError(problems)
     request = head_sequence(
         start=first, stop=last, speed=speed, period=limits.period, path_length=solver.path_length
     )

@@ -271,12 +271,9 @@ def plan_size_problems(
     ]
 
 
-def head_count_problems(count: int, n_links: int, *, where: str = "--head") -> list[Problem]:
-    """Problems of solving ``count`` head lengths for a robot of ``n_links`` links."""
-    cap = min(MAX_HEAD_LENGTHS, MAX_JOINT_SAMPLES // (n_links + 1))
-    if count <= cap:
-        return []
-    return [Problem(where, f"asks for {count} head lengths; at most {cap} for {n_links} links")]
+def max_heads(n_links: int) -> int:
+    """Most head lengths one solve may ask for with ``n_links`` links (a joint-point budget)."""
+    return max(1, min(MAX_HEAD_LENGTHS, MAX_JOINT_SAMPLES // (n_links + 1)))
 
 
 __all__ = [
@@ -295,7 +292,7 @@ __all__ = [
     "decode_text",
     "excerpt",
     "finite_float",
-    "head_count_problems",
+    "max_heads",
     "json_nesting",
     "limit_problems",
     "min_plan_samples",

@@ -262,10 +262,10 @@ class _Parser:
             self.err(where, f"must be a number, got {excerpt(value)}")
             return None
         number = finite_float(value)
-        if number is None:
+        if number is None and not isinstance(value, int):
             self.err(where, f"must be finite, got {excerpt(value)}")
             return None
-        if abs(number) > MAX_COORDINATE:
+        if number is None or abs(number) > MAX_COORDINATE:
             self.err(where, f"must be within +-{MAX_COORDINATE:g} (mm), got {excerpt(value)}")
             return None
         if positive and number <= 0:
