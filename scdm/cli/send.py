@@ -22,6 +22,7 @@ from scdm.hardware.controller import (
     TrackingSummary,
 )
 from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.ports import port_problems
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.scene.scene_file import Scene
@@ -38,6 +39,14 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("scene", help="scene JSON file")
     p.add_argument("--controller", choices=("sim", "serial"), default="sim")
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
+    p.add_argument(
+        "--allow-port",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="also allow port names matching this shell-style pattern (repeatable); by "
+        "default only device paths (/dev/tty*, /dev/pts/N, /dev/serial/by-id/..., COMn)",
+    )
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--from", dest="start", type=float, default=0.0, help="start head length (mm)")
     p.add_argument("--to", dest="stop", type=float, default=None, help="end head length (mm)")
@@ -73,6 +82,10 @@ def cmd_send(args: argparse.Namespace) -> int:
 def _prepare(args: argparse.Namespace) -> tuple[Controller, ControllerTrajectory]:
     if args.controller == "serial" and not args.port:
         raise InputError(Problem("--port", "is required with --controller serial"))
+    if args.controller == "serial":
+        problems = port_problems(args.port, allowed=args.allow_port, where="--port")
+        if problems:
+            raise InputError(problems)
     if args.baud <= 0:
         raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
     if args.stop is not None and args.stop < args.start:
@@ -84,7 +97,9 @@ def _prepare(args: argparse.Namespace) -> tuple[Controller, ControllerTrajectory
 
 def _controller(args: argparse.Namespace) -> Controller:
     if args.controller == "serial":
-        return SerialController(port=args.port, baudrate=args.baud)
+        return SerialController(
+            port=args.port, baudrate=args.baud, allowed_ports=tuple(args.allow_port)
+        )
     return SimController(realtime=args.realtime)
 
 

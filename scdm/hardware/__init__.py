@@ -29,11 +29,13 @@ from scdm.hardware.controller import (
 )
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.ports import port_problems
 from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
 
 __all__ = [
+    "port_problems",
     "Controller",
     "ControllerError",
     "ControllerFault",

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import serial
@@ -35,6 +36,7 @@ from scdm.hardware.controller import (
     ControllerTrajectory,
     StreamingController,
 )
+from scdm.hardware.ports import port_problems
 from scdm.hardware.protocol import (
     ESTOP_CONFIRM_TIMEOUT,
     HEARTBEAT_INTERVAL,
@@ -100,10 +102,12 @@ class SerialLink:
     an e-stop is unconfirmed.
 
     Args:
-        port: device path (``/dev/ttyUSB0``, ``/dev/pts/3``) or a pyserial URL.
+        port: device path (``/dev/ttyUSB0``, ``/dev/pts/3``), or a name matching
+            one of ``allowed_ports`` (see :mod:`scdm.hardware.ports`).
         baudrate: line speed (a pseudo-terminal ignores it).
         reply_timeout: how long to wait for each reply (s).
         max_retries: attempts after the first before the link is declared dead.
+        allowed_ports: shell-style patterns of other port names the operator allows.
     """
 
     def __init__(
@@ -113,7 +117,11 @@ class SerialLink:
         baudrate: int = 115200,
         reply_timeout: float = 0.1,
         max_retries: int = 3,
+        allowed_ports: Sequence[str] = (),
     ) -> None:
+        problems = port_problems(port, allowed=allowed_ports)
+        if problems:
+            raise ControllerError(problems)
         try:
             # A write that cannot drain in 0.5 s (a hung device, a full buffer) fails the
             # port rather than blocking an e-stop behind it.
@@ -355,7 +363,9 @@ class SerialController(StreamingController):
     """A controller talking the scdm protocol to a device on a serial port.
 
     Args:
-        port: device path or pyserial URL.
+        port: device path, or a name matching one of ``allowed_ports``; any
+            other name (``socket://``, ``spy://``, ...) is refused here, before
+            anything is opened (:mod:`scdm.hardware.ports`).
         baudrate: line speed.
         reply_timeout: per-attempt reply timeout (s).
         max_retries: retries before the device is declared unreachable.
@@ -371,6 +381,8 @@ class SerialController(StreamingController):
         telemetry_every: ask for telemetry every this many targets.
         max_following_error, max_drum_following_error: as for
             :class:`~scdm.hardware.controller.StreamingController`.
+        allowed_ports: shell-style patterns of port names the operator allows
+            besides device paths (e.g. ``loop://`` in tests).
     """
 
     def __init__(
@@ -387,8 +399,9 @@ class SerialController(StreamingController):
         telemetry_every: int = 5,
         max_following_error: float = 5.0,
         max_drum_following_error: float = 0.05,
+        allowed_ports: Sequence[str] = (),
     ) -> None:
-        problems = []
+        problems = port_problems(port, allowed=allowed_ports)
         if not 0 < heartbeat_interval <= watchdog_timeout / 4:
             problems.append(
                 Problem(
@@ -412,6 +425,7 @@ class SerialController(StreamingController):
             keepalive_interval=heartbeat_interval / 2,
         )
         self._port = port
+        self._allowed_ports = tuple(allowed_ports)
         self._baudrate = baudrate
         self._reply_timeout = reply_timeout
         self._max_retries = max_retries
@@ -444,6 +458,7 @@ class SerialController(StreamingController):
             baudrate=self._baudrate,
             reply_timeout=self._reply_timeout,
             max_retries=self._max_retries,
+            allowed_ports=self._allowed_ports,
         )
         try:
             hello = link.transact(Hello(version=PROTOCOL_VERSION))
