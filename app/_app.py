@@ -44,12 +44,24 @@ class App:
     """The scdm web app on a viser server.
 
     Args:
-        server: the viser server to draw into (its scene and GUI are taken over).
+        server: the viser server to draw into (its scene and GUI are taken over);
+            :func:`scdm_app._origin.make_server` makes one that refuses foreign origins.
         scene: the scene to open.
+        mesh_dir: the folder uploaded scenes may take mesh files from; None:
+            uploaded scenes must embed their meshes.
+        allowed_ports: serial port name patterns allowed besides device paths.
     """
 
-    def __init__(self, server: viser.ViserServer, scene: Scene) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        scene: Scene,
+        *,
+        mesh_dir: pathlib.Path | None = None,
+        allowed_ports: tuple[str, ...] = (),
+    ) -> None:
         self.server = server
+        self.mesh_dir = mesh_dir
         self.lock = threading.RLock()
         self.scene = scene
         self.editor = PathEditor(scene.path)
@@ -75,6 +87,7 @@ class App:
             tab=self.panels.device_tab,
             notify=self.panels.notify,
             guarded=self.panels.guarded,
+            allowed_ports=allowed_ports,
         )
         self.player = Player(
             get_motion=self.motion,
@@ -208,17 +221,24 @@ class App:
         if ok:
             self.redraw()
 
-    def begin_drag(self) -> None:
-        """A drag starts: one undo step for all its moves; the analysis waits for its end."""
-        with self.lock:
-            self.editor.begin_gesture()
-        self.view.set_dragging(True)
+    def begin_drag(self, drag: object = None) -> None:
+        """A drag starts on the selected point: one undo step for all its moves.
 
-    def end_drag(self) -> None:
+        ``drag`` names the drag (the browser's client id): its updates move
+        the point it started on, whatever anyone selects, inserts or deletes
+        meanwhile. The analysis waits for its end.
+        """
+        with self.lock:
+            self.editor.begin_gesture(drag)
+            dragging = self.editor.in_gesture
+        self.view.set_dragging(dragging)
+
+    def end_drag(self, drag: object = None) -> None:
         """A drag ends: analyse the new path."""
         with self.lock:
-            self.editor.end_gesture()
-        self.view.set_dragging(False)
+            self.editor.end_gesture(drag)
+            dragging = self.editor.in_gesture
+        self.view.set_dragging(dragging)
         self.redraw()
 
     def insert_after_selected(self) -> None:
@@ -260,9 +280,15 @@ class App:
         self.redraw()
 
     def load_scene_text(self, text: str, *, name: str = "scene") -> bool:
-        """Open a scene from JSON text; False (with the problems shown) when it is unusable."""
+        """Open an uploaded scene from JSON text; False (with the problems shown) when unusable.
+
+        Called on viser's callback thread pool, not on the thread that serves
+        the browsers; the text is at most MAX_SCENE_BYTES and every count in
+        it is bounded, so parsing it is bounded too. Mesh files come only
+        from :attr:`mesh_dir` (or are embedded).
+        """
         try:
-            scene = Scene.from_json(text, name=name)
+            scene = Scene.from_json(text, name=name, mesh_dir=self.mesh_dir)
         except ScdmError as exc:
             body = "\n".join(str(p) for p in exc.problems[:8])
             self.panels.notify(f"Cannot open {name}", body, error=True)
@@ -282,14 +308,17 @@ class App:
     def handle_gizmo(self, event: Any) -> None:
         """The handle's callback: a drag's start, its pose updates and its end."""
         try:
+            drag = getattr(event, "client_id", None)
             if event.phase == "start":
-                self.begin_drag()
+                self.begin_drag(drag)
             elif event.phase == "end":
-                self.end_drag()
+                self.end_drag(drag)
             else:
+                point = np.asarray(event.target.position, dtype=float) / MM
                 with self.lock:
-                    index = self.editor.selected
-                self.move_point(index, np.asarray(event.target.position, dtype=float) / MM)
+                    ok = self.editor.move_dragged(drag, point)
+                if ok:
+                    self.redraw()
         except Exception:
             self._worker_error(traceback.format_exc())
 
@@ -329,7 +358,7 @@ class App:
                 self.view.build(scene)
                 self.gizmo = self.view.add_gizmo(self.handle_gizmo)
                 self.panels.scene_changed(scene)
-            self.view.show(frame, selected=snap.selected)
+            self.view.show(frame, selected=snap.selected, handle=snap.handle)
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)
         self.frame = frame

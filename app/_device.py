@@ -23,6 +23,7 @@ from scdm import ScdmError, Scene, plan
 from scdm.hardware import Controller, SerialController, SimController, plan_for_controller
 
 from ._interfaces import Callback, DeviceHost, Notify
+from ._markup import md_text
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -38,6 +39,8 @@ class DevicePanel:
         tab: the GUI container the panel is built in.
         notify: shows a notification.
         guarded: wraps a GUI callback so that it never raises.
+        allowed_ports: port name patterns the operator allowed besides device
+            paths (:mod:`scdm.hardware.ports`); the port box is client input.
     """
 
     def __init__(
@@ -48,8 +51,10 @@ class DevicePanel:
         tab: contextlib.AbstractContextManager[Any],
         notify: Notify,
         guarded: Callable[[Callback], Callback],
+        allowed_ports: tuple[str, ...] = (),
     ) -> None:
         self.host = host
+        self.allowed_ports = allowed_ports
         self.notify = notify
         self.guarded = guarded
         self.gui = server.gui
@@ -106,7 +111,11 @@ class DevicePanel:
 
     def _make_controller(self) -> Controller:
         if self.mode.value == "serial":
-            return SerialController(port=str(self.port.value), baudrate=int(self.baud.value))
+            return SerialController(
+                port=str(self.port.value),
+                baudrate=int(self.baud.value),
+                allowed_ports=self.allowed_ports,
+            )
         return SimController(realtime=True)
 
     def _toggle_connect(self, _: Any) -> None:
@@ -117,8 +126,8 @@ class DevicePanel:
             return
         if self.mode.value == "off":
             return
-        controller = self._make_controller()
         try:
+            controller = self._make_controller()
             controller.connect()
         except ScdmError as exc:
             self.notify("Cannot connect", _problems(exc), error=True)
@@ -195,12 +204,13 @@ class DevicePanel:
             try:
                 self._show(controller)
             except Exception as exc:
-                self.info.content = f"Telemetry error: {type(exc).__name__}: {exc}"
+                self.info.content = f"Telemetry error: {md_text(f'{type(exc).__name__}: {exc}')}"
 
     def _show(self, controller: Controller) -> None:
         status = controller.status()
         telemetry = controller.telemetry()
-        lines = [f"**State:** {status.state}" + (f" ({status.reason})" if status.reason else "")]
+        reason = f" ({md_text(status.reason)})" if status.reason else ""
+        lines = [f"**State:** {md_text(status.state)}{reason}"]
         if status.n_targets:
             lines.append(
                 f"targets {status.targets_acked}/{status.n_targets} acknowledged, "

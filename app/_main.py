@@ -1,4 +1,11 @@
-"""Command line of the web app: ``scdm-app [--scene FILE] [--host HOST] [--port PORT]``."""
+"""Command line of the web app: ``scdm-app [--scene FILE] [--host HOST] [--port PORT] ...``.
+
+Who may act through the app is decided here, at start-up: it listens on
+127.0.0.1 unless ``--host`` says otherwise, admits websocket clients only
+from its own origin and the ``--allow-origin`` ones (:mod:`._origin`), reads
+mesh files of uploaded scenes only from ``--mesh-dir``, and opens only
+serial device paths and ``--allow-port`` patterns.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +25,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="scene JSON file (default: the built-in demo scene)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="also admit browsers showing pages from ORIGIN (scheme://host:port; repeatable), "
+        "e.g. http://robot-pc:8080 with --host 0.0.0.0",
+    )
+    p.add_argument(
+        "--mesh-dir",
+        help="folder that uploaded scenes may take mesh files from (by plain relative name); "
+        "without it, uploaded scenes must embed their meshes",
+    )
+    p.add_argument(
+        "--allow-port",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="also allow serial port names matching this shell-style pattern (repeatable), "
+        "besides device paths",
+    )
     return p
 
 
@@ -38,14 +66,27 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
         for problem in exc.problems:
             print(f"error: {problem}", file=sys.stderr)
         return 2
-    import viser
+    import pathlib
+
+    from ._origin import make_server, normalize_origin
 
     try:
-        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        origins = [normalize_origin(o) for o in args.allow_origin]
+    except ValueError as exc:
+        print(f"error: --allow-origin: {exc}", file=sys.stderr)
+        return 2
+    mesh_dir = None
+    if args.mesh_dir is not None:
+        mesh_dir = pathlib.Path(args.mesh_dir)
+        if not mesh_dir.is_dir():
+            print(f"error: --mesh-dir: {args.mesh_dir!r} is not a folder", file=sys.stderr)
+            return 2
+    try:
+        server = make_server(host=args.host, port=args.port, allowed_origins=origins)
     except OSError as exc:
         print(f"error: cannot listen on {args.host}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2
-    app = App(server, scene)
+    app = App(server, scene, mesh_dir=mesh_dir, allowed_ports=tuple(args.allow_port))
     host = "localhost" if args.host in ("0.0.0.0", "::") else args.host
     print(f"scdm-app: {scene.name} at http://{host}:{server.get_port()}", flush=True)
     stop = stop or threading.Event()

@@ -21,7 +21,8 @@ import numpy as np
 import viser
 import viser.uplot
 
-from scdm import Scene
+from scdm import ScdmError, Scene
+from scdm.scene.bounds import MAX_SCENE_BYTES, decode_text
 
 from ._compute import (
     COLLIDING,
@@ -35,6 +36,7 @@ from ._compute import (
     plot_series,
 )
 from ._interfaces import ExportFormat, PanelActions, StateView
+from ._markup import MAX_TEXT_CHARS, file_stem, md_text
 from ._motion import Motion
 from ._player import Direction, LoopMode
 from ._scene_view import MM, STATUS_COLORS
@@ -278,23 +280,35 @@ class Panels:
         self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
 
     def _uploaded(self, event: Any) -> None:
+        """An uploaded scene: bounded and decoded here, parsed by the app (off the event loop)."""
         file = event.target.value
-        name = file.name.rsplit(".", 1)[0] or "scene"
+        filename = str(file.name)[:MAX_TEXT_CHARS]
+        name = filename.rsplit(".", 1)[0] or "scene"
+        content = file.content
+        if len(content) > MAX_SCENE_BYTES:
+            self.notify(
+                f"Cannot open {filename}",
+                f"The file has {len(content)} bytes; a scene may have at most {MAX_SCENE_BYTES}.",
+                error=True,
+                client=event.client,
+            )
+            return
         try:
-            text = file.content.decode("utf-8")
-        except UnicodeDecodeError:
-            self.notify(f"Cannot open {file.name}", "The file is not UTF-8 text.", error=True)
+            text = decode_text(content, where=filename)
+        except ScdmError as exc:
+            self.notify(f"Cannot open {filename}", str(exc.problems[0]), error=True)
             return
         if self.actions.load_scene_text(text, name=name):
-            self.notify("Scene opened", file.name, client=event.client)
+            self.notify("Scene opened", filename, client=event.client)
 
     def _save(self, event: Any) -> None:
         text = self.actions.scene_json()
-        self._download(event, f"{self.state.scene.name}_edited.json", text.encode("utf-8"))
+        stem = file_stem(self.state.scene.name)
+        self._download(event, f"{stem}_edited.json", text.encode("utf-8"))
 
     def _export(self, event: Any, fmt: ExportFormat) -> None:
         data = self.actions.export_motion(fmt)
-        self._download(event, f"{self.state.scene.name}_trajectory.{fmt}", data)
+        self._download(event, f"{file_stem(self.state.scene.name)}_trajectory.{fmt}", data)
 
     def _download(self, event: Any, filename: str, data: bytes) -> None:
         client = event.client
@@ -359,20 +373,20 @@ class Panels:
 
     def _status_text(self, frame: Frame) -> str:
         lines = [
-            f"**{self.state.scene.name}**: path {frame.path_length:.1f} mm, "
+            f"**{md_text(self.state.scene.name)}**: path {frame.path_length:.1f} mm, "
             f"{len(frame.path)} control points, {frame.n_windows} windows  ",
             f"SCP {frame.scp_ms:.1f} ms per update; head at {frame.head:.1f} mm",
         ]
         if not frame.valid:
             lines.append(
-                f'\n<span style="color:#d22">&#9888; {_escape(frame.problem or "")}</span>  \n'
+                f'\n<span style="color:#d22">&#9888; {md_text(frame.problem or "")}</span>  \n'
                 "showing the last valid configuration"
             )
         elif frame.limit_messages:
             worst = frame.limit_messages[0].split(": ", 1)[-1]
             more = len(frame.limit_messages) - 1
             suffix = f" (+{more} more)" if more else ""
-            lines.append(f'\n<span style="color:#e07b10">{_escape(worst)}{suffix}</span>')
+            lines.append(f'\n<span style="color:#e07b10">{md_text(worst)}{suffix}</span>')
         if not frame.region_clear:
             hit = int(frame.obstacle_hit.sum())
             lines.append(
@@ -392,23 +406,19 @@ class Panels:
             head = frame.head if frame is not None else 0.0
             self.motion_info.content = self._motion_text(motion, head)
         elif analysis.error:
-            self.motion_info.content = f"No motion: {_escape(analysis.error)}"
+            self.motion_info.content = f"No motion: {md_text(analysis.error)}"
 
     def _motion_text(self, motion: Motion, head: float) -> str:
         return (
-            f"{self.state.rscp_state()}  \n"
+            f"{md_text(self.state.rscp_state())}  \n"
             f"Motion ({motion.source}): duration **{motion.duration:.2f} s**  \n"
             f"t = {motion.time_at(head):.2f} s at head {head:.1f} mm"
         )
 
 
-def _escape(text: str) -> str:
-    return text.replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
-
-
 def _problems_text(analysis: Analysis) -> str:
     if analysis.error and analysis.motion is None and not analysis.problems:
-        return f'<span style="color:#d22">&#9888; {_escape(analysis.error)}</span>'
+        return f'<span style="color:#d22">&#9888; {md_text(analysis.error)}</span>'
     parts = [LEGEND, ""]
     if analysis.body_collisions:
         parts.append(
@@ -427,7 +437,7 @@ def _problems_text(analysis: Analysis) -> str:
 
 
 def _problem_row(p: PointProblem) -> str:
-    kind = KIND_WORDS.get(p.kind, p.kind)
+    kind = md_text(KIND_WORDS.get(p.kind, p.kind))
     if p.kind == "control_angle":
         worst = f"{p.worst:.1f} deg (180 +- {p.limit:.0f})"
     elif p.kind == "off_control_line":
@@ -439,7 +449,7 @@ def _problem_row(p: PointProblem) -> str:
         if math.isclose(p.first_head, p.last_head)
         else (f"{p.first_head:.0f}-{p.last_head:.0f}")
     )
-    where = f" ({p.where})" if p.where else ""
+    where = f" ({md_text(p.where)})" if p.where else ""
     return f"| {p.index} | {kind}{where} | {worst} | {span} |"
 
 

@@ -305,10 +305,14 @@ class SceneView:
 
     # -- per-frame nodes ---------------------------------------------------------------------
 
-    def show(self, frame: Frame, *, selected: int) -> None:
-        """Draw one frame: the snake, the path, the region, statuses and the problem."""
+    def show(self, frame: Frame, *, selected: int, handle: int | None = None) -> None:
+        """Draw one frame: the snake, the path, the region, statuses and the problem.
+
+        ``handle`` is the point the gizmo sits on (the dragged one during a
+        drag); the selected point by default.
+        """
         self._show_snake(frame)
-        self._show_path(frame, selected)
+        self._show_path(frame, selected, selected if handle is None else handle)
         self._show_problem(frame)
         self.show_region(frame, selected=selected)
 
@@ -342,7 +346,7 @@ class SceneView:
             spin = viser.transforms.SO3.exp(base.axis * frame.drum_rotation)
             drum.wxyz = spin.multiply(viser.transforms.SO3(self._drum_axis_quat)).wxyz
 
-    def _show_path(self, frame: Frame, selected: int) -> None:
+    def _show_path(self, frame: Frame, selected: int, handle: int) -> None:
         path = frame.path * MM
         k = len(path)
         size = (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.55
@@ -359,7 +363,7 @@ class SceneView:
             points.batched_colors = colors
             self.nodes["polyline"].points = np.stack([path[:-1], path[1:]], axis=1)
         self._show_labels(path)
-        self._place_gizmo(path, selected)
+        self._place_gizmo(path, handle)
 
     @staticmethod
     def _point_colors(frame: Frame, selected: int) -> np.ndarray:

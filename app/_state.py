@@ -31,12 +31,15 @@ class Snapshot:
         head: requested head sliding length (mm); may exceed the path.
         selected: index of the selected control point.
         version: increases with every path change (not with head moves).
+        handle: the point the gizmo sits on: the one being dragged during a
+            drag (the latest drag's, when two browsers drag), else the selected one.
     """
 
     path: np.ndarray
     head: float
     selected: int
     version: int
+    handle: int
 
 
 def _frozen(points: np.ndarray) -> np.ndarray:
@@ -49,8 +52,12 @@ class PathEditor:
     """The edited path with a selection and an undo/redo history.
 
     A drag is one gesture: :meth:`begin_gesture` records one undo step and
-    the many :meth:`move` calls that follow do not, so one undo takes the
-    whole drag back.
+    the many :meth:`move_dragged` calls that follow do not, so one undo takes
+    the whole drag back. A drag holds the index of the point it started on
+    and keeps it pointing at that same point when other edits (another
+    browser's insert or delete) shift the indices; a selection made meanwhile
+    does not change it. A drag whose point is deleted, or taken away by an
+    undo, moves nothing more.
 
     Args:
         path: (K, 3) control points (mm), K >= 2.
@@ -60,7 +67,7 @@ class PathEditor:
         self._path = _frozen(path)
         self._undo: list[np.ndarray] = []
         self._redo: list[np.ndarray] = []
-        self._in_gesture = False
+        self._drags: dict[object, int | None] = {}
         self.version = 0
         self.selected = min(1, len(self._path) - 1)
         self.head = 0.0
@@ -75,7 +82,11 @@ class PathEditor:
     @property
     def in_gesture(self) -> bool:
         """True while a drag is going on."""
-        return self._in_gesture
+        return bool(self._drags)
+
+    def dragged(self, drag: object) -> int | None:
+        """The index of the point drag ``drag`` moves (None: no such drag, or its point is gone)."""
+        return self._drags.get(drag)
 
     @property
     def can_undo(self) -> bool:
@@ -87,7 +98,9 @@ class PathEditor:
 
     def snapshot(self) -> Snapshot:
         """The state as one immutable value."""
-        return Snapshot(self._path, self.head, self.selected, self.version)
+        live = [i for i in self._drags.values() if i is not None]
+        handle = live[-1] if live else self.selected
+        return Snapshot(self._path, self.head, self.selected, self.version, handle)
 
     # -- selection and head ----------------------------------------------------------------
 
@@ -102,15 +115,45 @@ class PathEditor:
 
     # -- edits -----------------------------------------------------------------------------
 
-    def begin_gesture(self) -> None:
-        """Start a drag: record one undo step for all the moves that follow."""
-        if not self._in_gesture:
-            self._record()
-            self._in_gesture = True
+    def begin_gesture(self, drag: object = None) -> None:
+        """Start drag ``drag`` on the selected point: one undo step for all its moves.
 
-    def end_gesture(self) -> None:
-        """End a drag."""
-        self._in_gesture = False
+        A drag that is going on already keeps its point (an update may be
+        handled before its own start).
+        """
+        if drag in self._drags:
+            return
+        if not self._drags:
+            self._record()
+        self._drags[drag] = self.selected
+
+    def end_gesture(self, drag: object = None) -> None:
+        """End drag ``drag``."""
+        self._drags.pop(drag, None)
+
+    def move_dragged(self, drag: object, point: np.ndarray) -> bool:
+        """Move the point drag ``drag`` started on (starting the drag when it has not)."""
+        if drag not in self._drags:
+            self.begin_gesture(drag)
+        index = self._drags[drag]
+        return index is not None and self.move(index, point)
+
+    def _shift_drags(self, *, inserted: int | None = None, deleted: int | None = None) -> None:
+        """Keep every drag on its own point after an insert at or a delete of an index."""
+        for drag, index in self._drags.items():
+            if index is None:
+                continue
+            if inserted is not None and inserted <= index:
+                self._drags[drag] = index + 1
+            elif deleted is not None and deleted == index:
+                self._drags[drag] = None
+            elif deleted is not None and deleted < index:
+                self._drags[drag] = index - 1
+
+    def _drop_drag_points(self) -> None:
+        """The whole path changed (undo, redo, replace): no drag knows its point any more."""
+        for drag in self._drags:
+            self._drags[drag] = None
 
     def move(self, index: int, point: np.ndarray) -> bool:
         """Move control point ``index`` (1..K-1) to ``point`` (mm).
@@ -124,7 +167,7 @@ class PathEditor:
             return False
         if np.array_equal(self._path[index], p):
             return True
-        if not self._in_gesture:
+        if not self._drags:
             self._record()
         path = self._path.copy()
         path[index] = p
@@ -147,6 +190,7 @@ class PathEditor:
             new = 2.0 * path[-1] - path[-2]
         self._record()
         self._set(np.insert(path, index + 1, new, axis=0))
+        self._shift_drags(inserted=index + 1)
         self.selected = index + 1
         return self.selected
 
@@ -160,6 +204,7 @@ class PathEditor:
             return False
         self._record()
         self._set(np.delete(self._path, index, axis=0))
+        self._shift_drags(deleted=index)
         self.select(index - 1)
         return True
 
@@ -205,6 +250,7 @@ class PathEditor:
             self._undo.clear()
             self._redo.clear()
         self._set(path)
+        self._drop_drag_points()
         self.select(self.selected)
 
     def undo(self) -> bool:
@@ -213,6 +259,7 @@ class PathEditor:
             return False
         self._redo.append(self._path)
         self._set(self._undo.pop())
+        self._drop_drag_points()
         self.select(self.selected)
         return True
 
@@ -222,6 +269,7 @@ class PathEditor:
             return False
         self._undo.append(self._path)
         self._set(self._redo.pop())
+        self._drop_drag_points()
         self.select(self.selected)
         return True
 
