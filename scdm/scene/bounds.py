@@ -191,8 +191,9 @@ def tree_problems(data: object) -> list[Problem]:
         elif isinstance(value, dict):
             for key, item in value.items():
                 if isinstance(key, str) and not _encodable(key):
+                    # Located by the key itself, written with escapes (it cannot be shown raw).
                     problems.append(
-                        Problem(where, f"has a key that is not valid Unicode text: {excerpt(key)}")
+                        Problem((*where, excerpt(key)), "is a key that is not valid Unicode text")
                     )
                     continue
                 stack.append((item, (*where, str(key))))
