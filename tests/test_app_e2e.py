@@ -14,9 +14,13 @@ three.js objects (``window.__viserMutable.nodeRefFromName``).
 
 from __future__ import annotations
 
+import functools
+import http.server
 import os
 import pathlib
+import threading
 import time
+import types
 from collections.abc import Iterator
 from typing import Any
 
@@ -27,6 +31,7 @@ import viser
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
+from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
@@ -73,7 +78,7 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    server = make_server(host="127.0.0.1", port=0)  # as scdm-app serves: Origin checked
     app = App(server, Scene.load(demo_scene_path()))
     assert app.wait_idle(60)
     yield app
@@ -282,6 +287,94 @@ def test_save_export_and_upload_in_the_browser(page: Any, served: App, tmp_path)
     assert served.wait_idle(60)
     expected = SlidingControlPoints.from_scene(served.scene).follow(0.0)
     np.testing.assert_allclose(wait_client_joints(page, expected), expected, atol=0.05)
+
+
+FOREIGN_PAGE = """<!doctype html><html><body><script>
+window.result = {opened: false, messages: 0, bytes: 0, closed: false, error: false};
+const ws = new WebSocket("ws://127.0.0.1:APP_PORT/", ["PROTOCOL"]);
+ws.binaryType = "arraybuffer";
+ws.onopen = () => { window.result.opened = true; };
+ws.onmessage = (e) => {
+  window.result.messages += 1; window.result.bytes += e.data.byteLength || 0;
+};
+ws.onerror = () => { window.result.error = true; };
+ws.onclose = () => { window.result.closed = true; };
+</script></body></html>"""
+
+
+def test_a_page_from_another_origin_cannot_open_the_websocket(
+    browser: Any, page: Any, served: App, tmp_path: pathlib.Path
+) -> None:
+    """A page served from another local port tries the app's websocket: refused, no scene sent."""
+    app_port = served.server.get_port()
+    html = FOREIGN_PAGE.replace("APP_PORT", str(app_port)).replace(
+        "PROTOCOL", f"viser-v{viser.__version__}"
+    )
+    (tmp_path / "index.html").write_text(html)
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    foreign = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=foreign.serve_forever, daemon=True).start()
+    clients_before = len(served.server.get_clients())
+    other = browser.new_page()
+    try:
+        other.goto(f"http://127.0.0.1:{foreign.server_address[1]}/index.html")
+        other.wait_for_function("() => window.result.closed", timeout=TIMEOUT_MS)
+        result = other.evaluate("() => window.result")
+        assert result == {"opened": False, "messages": 0, "bytes": 0, "closed": True, "error": True}
+        assert len(served.server.get_clients()) == clients_before
+        # The app's own page still connects and draws (the same browser, its own origin).
+        assert page.evaluate("() => !!window.__viserSceneTree.getState()['/snake/joints']")
+    finally:
+        other.close()
+        foreign.shutdown()
+        foreign.server_close()
+
+
+def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: App) -> None:
+    """An uploaded file's name with a fixed-position span: shown as text; e-stop still clicks."""
+    hostile = (
+        '<span style="position:fixed;left:0;top:0;width:100vw;height:100vh;'
+        'z-index:2147483647;background:rgba(255,0,0,0.5)">covered.json'
+    )
+    page.get_by_role("tab", name="Files").click()
+    page.locator("input[type=file]").first.set_input_files(
+        files=[
+            {
+                "name": hostile,
+                "mimeType": "application/json",
+                "buffer": demo_scene_path().read_bytes(),
+            }
+        ]
+    )
+    deadline = time.monotonic() + 20.0
+    while "covered" not in served.scene.name and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.wait_idle(60)
+    page.wait_for_function(
+        "() => document.body.innerText.includes('position:fixed')", timeout=TIMEOUT_MS
+    )  # the name is on screen as text ...
+    fixed = page.evaluate(
+        "() => [...document.querySelectorAll('span')].filter("
+        "s => getComputedStyle(s).position === 'fixed').length"
+    )
+    assert fixed == 0  # ... and no element of it is live markup
+    device = served.device
+    device.mode.value = "simulated"
+    for cb in list(device.connect._impl.update_cb):
+        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
+    assert device._controller is not None
+    page.get_by_role("tab", name="Device").click()
+    page.get_by_role("button", name="EMERGENCY STOP").click(timeout=10_000)  # must be hittable
+    deadline = time.monotonic() + 10.0
+    state = ""
+    while time.monotonic() < deadline:
+        state = device._controller.status().state
+        if state in ("estopped", "estop_pending"):
+            break
+        time.sleep(0.05)
+    assert state in ("estopped", "estop_pending"), state
+    device.disconnect()
+    device.mode.value = "off"
 
 
 def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path) -> None:
