@@ -335,7 +335,7 @@ def test_host_refuses_limit_breaking_and_mismatched_trajectories(emulator: Devic
 
 def test_connect_to_a_missing_port_is_an_error() -> None:
     with pytest.raises(ControllerError, match="cannot connect"):
-        SerialController(port="/dev/pts/does-not-exist").connect()
+        SerialController(port="/dev/pts/987654").connect()
 
 
 def test_send_command_over_the_emulator(scenes_dir, demo_path, capsys) -> None:
@@ -371,6 +371,6 @@ def test_send_command_over_the_emulator(scenes_dir, demo_path, capsys) -> None:
     assert args.func(args) == 2
     assert "--port: is required" in capsys.readouterr().err
     args = parser.parse_args(
-        ["send", str(demo_path), "--controller", "serial", "--port", "/dev/pts/does-not-exist"]
+        ["send", str(demo_path), "--controller", "serial", "--port", "/dev/pts/987654"]
     )
     assert args.func(args) == 1

@@ -81,7 +81,7 @@ def plan(
         {"v_max": limits.v_max, "a_max": limits.a_max, "period": limits.period}
     )
     problems = problems or plan_size_problems(
-        last - first,
+        min(abs(last - first), solver.path_length),  # off the path: head_sequence says so
         v_max=min(speed, limits.v_max),
         a_max=limits.a_max,
         period=limits.period,

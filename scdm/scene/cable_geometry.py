@@ -122,7 +122,8 @@ def parse_cable_geometry(
         elif (number := finite_float(item)) is None or abs(number) > MAX_COORDINATE:
             problems.append(
                 Problem(
-                    where, f"expected a number within +-{MAX_COORDINATE:g}, got {excerpt(item)}"
+                    where,
+                    f"expected a finite number within +-{MAX_COORDINATE:g}, got {excerpt(item)}",
                 )
             )
         elif key in _POSITIVE_FIELDS and number <= 0:
