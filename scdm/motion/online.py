@@ -1,0 +1,831 @@
+"""Online following: the head follows the operator's latest command, period by period, in limits.
+
+The offline planner (:mod:`scdm.motion.optimal`) time-scales a whole known
+move. A teleoperated robot does not know its move in advance: every control
+period the operator may ask for a new target head length, a new signed head
+speed, or a stop. :class:`OnlineFollower` answers each period with the next
+sample, such that for *any* command sequence every joint point's speed and
+acceleration, as the finite differences of the samples it returns
+(:func:`scdm.motion.trajectory.finite_differences`), stay within v_max and
+a_max, the head never leaves [0, path length], and a held target is reached
+exactly and held at rest.
+
+How. Joint velocity is J'(h) hdot and acceleration J''(h) hdot^2 + J'(h) hddot
+(h the head sliding length), so the joint limits become limits of a 1-D
+motion with state-dependent bounds. :class:`FollowerModel` computes them once
+per control-point set on a fine grid of h (vectorised), exactly as the
+offline method does: a cap on x = hdot^2 at every node (speed, and the kinks
+where the body changes control lines or a joint leaves the drum), and a bound
+alpha on |hddot| on every segment (the acceleration budget left after the
+curvature term). It also runs the backward pass twice, once towards each end
+of the path: B_f(h) (resp. B_b(h)) is the largest x from which the head can
+still brake to rest before the end while holding every cap on the way.
+Because a stop at a target t is a cap x = 0 there, the braking curve to t is
+min(B_f(h), r(t) - r(h)) with r the running sum of 2 alpha dh, so a new
+target costs nothing to plan.
+
+Each period the follower then *integrates* the time-optimal rule of a 1-D
+double integrator over the period in continuous time (accelerate at alpha
+until the braking curve, follow it, brake at alpha when above it), in closed
+form on the grid segments, and samples the result at the period's end. A
+continuous motion with |hddot| <= alpha sampled every T has second differences
+within alpha T^2, so the samples inherit the model's guarantees. The sample
+is then VERIFIED by finite differences against the previous two samples, and
+if it breaks a limit anyway (the grid is a model) the follower picks, among
+constant-acceleration motions over the period, the feasible one closest to
+the plan: the guarantee does not rest on the model alone.
+
+The path may grow while the robot moves (:meth:`OnlineFollower.with_path`):
+control points appended ahead of the head never move the body already
+followed (the exit hand-over is causal, :mod:`scdm.scp.handover`), so the new
+path takes effect at once. An edit that would move the body where it is now,
+or that the head can no longer brake for, is refused with
+:class:`PathEditError`; the robot is never moved there silently.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+
+from scdm.errors import InputError, Problem
+from scdm.motion.trajectory import MotionLimits
+from scdm.scene.robot import DrumBase
+from scdm.scene.scene_file import Scene
+from scdm.scp.solver import SlidingControlPoints
+from scdm.tolerances import A_MARGIN, LENGTH_RTOL, V_MARGIN
+
+KINK_SHARE = 0.85
+"""Share of a_max a kink of J(h) may take (the smooth acceleration around it gets the rest);
+the offline optimal method's value, so that both plan the same profile."""
+GRID_STEP = 0.5
+"""Grid spacing as a share of v_max T (the head's travel per period at full speed)."""
+REFINE_LEVELS = 8
+"""Nodes at step / 2, step / 4, ... on both sides of each breakpoint, so the profile can slow
+down right at a kink and speed up right after it."""
+CANDIDATES = 33
+"""Constant-acceleration motions tried when a planned sample fails its finite-difference check."""
+EDIT_RTOL = 1e-9
+"""Share of L by which an edited path may move the joints the follower already commanded."""
+
+FollowerState = Literal["moving", "at_target", "at_end", "stopped"]
+"""What a sample is: moving, or at rest on a held target, at a path end, or after a stop."""
+
+
+# ============================================================================ commands
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """Go to head length ``head_length`` (mm) and stay there; clipped to the path."""
+
+    head_length: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Speed:
+    """Slide at ``fraction`` of the maximum head speed (-1 .. 1; negative coils back)."""
+
+    fraction: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Stop:
+    """Brake to rest as fast as the limits allow, wherever that is."""
+
+
+Command = Target | Speed | Stop
+
+
+class PathEditError(InputError):
+    """A path edit the follower refuses: it would move the body where it is now."""
+
+
+# ============================================================================ values
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Sample:
+    """One control period's output.
+
+    Attributes:
+        t: time (s), a multiple of the period after the start.
+        head_length: L_H (mm).
+        head_speed: signed head speed at the end of the period (mm/s).
+        joints: (N + 1, 3) joint points (mm), tail first.
+        joint_angles: (N, 2) joint angles (alpha, beta), radians (Eq. 3).
+        drum_angle: drum rotation since L_H = 0 (rad); NaN for a feeder.
+        state: see :data:`FollowerState`.
+        speed_ratio: largest joint speed over v_max of the period that ended here.
+        accel_ratio: largest joint acceleration over a_max at the previous sample.
+    """
+
+    t: float
+    head_length: float
+    head_speed: float
+    joints: np.ndarray
+    joint_angles: np.ndarray
+    drum_angle: float
+    state: FollowerState
+    speed_ratio: float
+    accel_ratio: float
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FollowerStatus:
+    """The follower's state as a plain value (enough to resume it).
+
+    Attributes:
+        t: time of the last sample (s).
+        head_length: L_H of the last sample (mm).
+        head_speed: signed head speed (mm/s) of the continuous motion there.
+        joints: (N + 1, 3) the last sample's joint points.
+        previous_joints: (N + 1, 3) the sample before (equal to ``joints`` at rest).
+        state: what the last sample was.
+    """
+
+    t: float
+    head_length: float
+    head_speed: float
+    joints: np.ndarray
+    previous_joints: np.ndarray
+    state: FollowerState
+
+
+# ============================================================================ the model
+
+
+class FollowerModel:
+    """Speed caps, acceleration bounds and braking curves of one control-point set.
+
+    Built once per solver (a few tens of ms on the demo) and shared by every
+    follower on that path.
+
+    Attributes:
+        solver: the SCP solver.
+        limits: the motion limits.
+        s: (G,) grid of head lengths, 0 .. path length.
+        cap: (G,) cap on x = hdot^2 at every node (speed limits and kinks); inside a
+            segment x stays below the larger of its two nodes' caps.
+        alpha: (G - 1,) bound on |hddot| on every segment.
+        r: (G,) running sum of 2 alpha ds.
+        forward: (G,) B_f, the largest x at each node from which the head can
+            brake to rest at the path end, holding every cap ahead.
+        backward: (G,) B_b, the same towards L_H = 0.
+    """
+
+    def __init__(self, solver: SlidingControlPoints, limits: MotionLimits) -> None:
+        self.solver, self.limits = solver, limits
+        self.path_length = solver.path_length
+        big_l = solver.link_length
+        step = min(GRID_STEP * limits.v_max * limits.period, big_l / 16.0)
+        breaks = _breakpoints(solver)
+        self.s = _grid(self.path_length, step, breaks, eps=1e-6 * big_l)
+        self.breaks = np.flatnonzero(np.isin(self.s, breaks))
+        joints = solver.follow(self.s)  # raises where no configuration exists
+        self.cap, self.alpha = _bounds(self.s, joints, self.breaks, limits)
+        self.r = np.concatenate([[0.0], np.cumsum(2.0 * self.alpha * np.diff(self.s))])
+        cap_f, cap_b = self.cap.copy(), self.cap.copy()
+        cap_f[-1] = cap_b[0] = 0.0
+        self.forward = np.minimum.accumulate((cap_f + self.r)[::-1])[::-1] - self.r
+        self.backward = np.minimum.accumulate(cap_b - self.r) + self.r
+        head = limits.head_speed
+        self.head_speed = limits.v_max if head is None else min(head, limits.v_max)
+        self._s_list: list[float] = self.s.tolist()
+        self._r_list: list[float] = self.r.tolist()
+        self._a_list: list[float] = self.alpha.tolist()
+        self._f_list: list[float] = self.forward.tolist()
+        self._b_list: list[float] = self.backward.tolist()
+        self._seg_list: list[float] = np.maximum(self.cap[:-1], self.cap[1:]).tolist()
+        self._query = solver.query()
+        self._tail = _TailFrames(solver)
+
+    @classmethod
+    def from_scene(cls, scene: Scene, limits: MotionLimits | None = None) -> FollowerModel:
+        """The model of a scene's path, with the scene's limits unless given."""
+        solver = SlidingControlPoints.from_scene(scene)
+        return cls(solver, MotionLimits.from_scene(scene) if limits is None else limits)
+
+    # -- the grid as functions of h -------------------------------------------------------
+
+    def segment(self, h: float) -> int:
+        """The grid segment containing h (the last one at the path end)."""
+        i = bisect.bisect_right(self._s_list, h) - 1
+        return min(max(i, 0), len(self._s_list) - 2)
+
+    def r_at(self, h: float) -> float:
+        i = self.segment(h)
+        return self._r_list[i] + 2.0 * self._a_list[i] * (h - self._s_list[i])
+
+    def brake_curve(self, h: float, direction: int) -> float:
+        """The largest x = hdot^2 at h moving in ``direction`` that can still stop before the end."""
+        i = self.segment(h)
+        if direction > 0:
+            return self._f_list[i + 1] + self._r_list[i + 1] - self.r_at(h)
+        return self._b_list[i] - self._r_list[i] + self.r_at(h)
+
+    # -- the body -------------------------------------------------------------------------
+
+    def joints(self, h: float) -> np.ndarray:
+        """Joint points (N + 1, 3) at one head length (the solver's own answer)."""
+        out = self._query.single(h)
+        return self.solver.follow(h) if out is None else out
+
+    def joints_batch(self, h: np.ndarray) -> np.ndarray:
+        return self._query.batch(h).joints
+
+    def angles(self, joints: np.ndarray, head_length: float) -> tuple[np.ndarray, float]:
+        """Joint angles (N, 2) and drum rotation of one body, as ``solver.solve`` has them."""
+        return self._tail.angles(joints, head_length)
+
+
+def _breakpoints(solver: SlidingControlPoints) -> np.ndarray:
+    """Head lengths where J'(h) jumps: window boundaries and releases from the drum.
+
+    (The ends of the exit blends are C^1, so they count as curvature.)
+    """
+    x = solver.windows().x_start[1:]
+    schedule = solver.query().schedule
+    extra = np.zeros(0) if schedule is None else schedule.release[np.isfinite(schedule.release)]
+    b = np.unique(np.concatenate([x, extra]))
+    tiny = LENGTH_RTOL * solver.link_length
+    return b[(b > tiny) & (b < solver.path_length - tiny)]
+
+
+def _grid(length: float, step: float, breaks: np.ndarray, *, eps: float) -> np.ndarray:
+    """Nodes at multiples of ``step`` (so a longer path keeps the old ones), the breakpoints,
+    and refined nodes around them."""
+    uniform = np.arange(0.0, length, step)
+    offsets = step * 0.5 ** np.arange(1, REFINE_LEVELS + 1)
+    refine = np.concatenate([(breaks[:, None] - offsets).ravel(), (breaks[:, None] + offsets).ravel()])
+    extra = np.concatenate([uniform, refine])
+    extra = extra[(extra > 0.0) & (extra < length)]
+    if breaks.size:
+        pos = np.searchsorted(breaks, extra)
+        near = np.minimum(
+            np.abs(extra - breaks[np.minimum(pos, breaks.size - 1)]),
+            np.abs(extra - breaks[np.maximum(pos - 1, 0)]),
+        )
+        extra = extra[near > eps]
+    plain = np.unique(np.concatenate([[0.0, length], extra]))
+    plain = plain[np.concatenate([[True], np.diff(plain) > eps])]
+    if plain[-1] != length:
+        plain = np.append(plain[plain < length - eps], length)
+    return np.unique(np.concatenate([plain, breaks]))
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
+
+
+def _bounds(
+    s: np.ndarray, joints: np.ndarray, breaks: np.ndarray, limits: MotionLimits
+) -> tuple[np.ndarray, np.ndarray]:
+    """Caps on x at the nodes and bounds on |hddot| on the segments (as scdm.motion.optimal).
+
+    Velocity: x <= (v / |J'|)^2 on both neighbouring segments. Kinks: the
+    samples straddling a jump dJ' of the slope see |dJ'| hdot / T of
+    acceleration, so x <= (rho a T / sum |dJ'|)^2 over each cluster of kinks
+    closer than two periods' travel. Acceleration: |J' hddot + J'' x| <= a gives
+    |hddot| <= (a - |J''| x) / |J'|, with a reduced to (1 - rho) a within two
+    periods' travel of a kink.
+    """
+    v, a, period = limits.v_max, limits.a_max, limits.period
+    ds = np.diff(s)
+    m = np.diff(joints, axis=0) / ds[:, None, None]  # (G-1, N+1, 3) chord slopes
+    slope = _norm(m)
+    g = s.size
+    jump = np.zeros(joints.shape[:2])
+    jump[1:-1] = _norm(m[1:] - m[:-1])
+    half = np.ones(g)
+    half[1:-1] = 0.5 * (ds[1:] + ds[:-1])
+    curvature = jump / half[:, None]
+    is_break = np.zeros(g, bool)
+    is_break[breaks] = True
+    curvature[is_break] = 0.0
+    kink = np.where(is_break[:, None], jump, 0.0)
+
+    gain = np.zeros(g)
+    gain[:-1] = slope.max(axis=1)
+    gain[1:] = np.maximum(gain[1:], slope.max(axis=1))
+    with np.errstate(divide="ignore"):
+        cap = (v * (1.0 - V_MARGIN) / gain) ** 2
+    if limits.head_speed is not None:
+        cap = np.minimum(cap, (limits.head_speed * (1.0 - V_MARGIN)) ** 2)
+    zone = np.zeros(g - 1, bool)
+    top = float(np.sqrt(cap[np.isfinite(cap)].max(initial=v * v)))
+    a_eff = a * (1.0 - A_MARGIN)
+    if breaks.size:
+        split = np.flatnonzero(np.diff(s[breaks]) > 2.2 * top * period)
+        firsts = np.concatenate([[breaks[0]], breaks[split + 1]])
+        lasts = np.concatenate([breaks[split], [breaks[-1]]])
+        for first, last in zip(firsts.tolist(), lasts.tolist(), strict=True):
+            total = kink[first : last + 1].sum(axis=0).max()
+            if total <= 0.0:
+                continue
+            x_kink = (KINK_SHARE * a_eff * period / total) ** 2
+            members = breaks[(breaks >= first) & (breaks <= last)]
+            cap[members] = np.minimum(cap[members], x_kink)
+            reach = 2.0 * period * (min(math.sqrt(x_kink), top) + period * a)
+            zone |= (s[1:] > s[first] - reach) & (s[:-1] < s[last] + reach)
+    budget = np.where(zone, (1.0 - KINK_SHARE) * a_eff, a_eff)
+    curv = np.maximum(curvature[:-1], curvature[1:])  # (G-1, N+1)
+    with np.errstate(divide="ignore"):
+        x_curv = budget / (2.0 * curv.max(axis=1))
+    np.minimum(cap[:-1], x_curv, out=cap[:-1])
+    np.minimum(cap[1:], x_curv, out=cap[1:])
+    # Inside a segment the profile may rise above both nodes' x (it accelerates, then brakes):
+    # it is held below the larger of the two, so the curvature term is bounded with that.
+    x_seg = np.maximum(cap[:-1], cap[1:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per = (budget[:, None] - curv * x_seg[:, None]) / slope
+    per = np.where(slope > 0.0, per, np.inf)
+    alpha = per.min(axis=1)
+    # The head is a joint point on the path: |J_N'| = 1 bounds alpha by the budget itself.
+    return cap, np.minimum(alpha, budget)
+
+
+class _TailFrames:
+    """Joint angles and drum rotation of one body in plain floats (the period's hot path).
+
+    Same definitions as :meth:`SlidingControlPoints.solve`: the tail frame
+    turns with the drum, whose rotation is how far the tail joint's slot has
+    moved along the circle since L_H = 0 (constant once the tail has left).
+    """
+
+    def __init__(self, solver: SlidingControlPoints) -> None:
+        self.drum = solver.drum
+        self.frame0 = solver.tail_frames(np.array([0.0]))[0]
+        query = solver.query()
+        self.circle = query.circle
+        self.released = query.released
+        self.release = [] if query.schedule is None else query.schedule.release[:-1].tolist()
+        self.n = solver.n_links
+        self.axis = None if solver.drum is None else np.asarray(solver.drum.axis, dtype=float)
+
+    def rotation(self, joints: np.ndarray, head_length: float) -> float:
+        circle = self.circle
+        if circle is None:
+            return math.nan
+        m = sum(1 for r in self.release if r > head_length)
+        if m == 0:
+            return self.released  # the tail has left: the drum turns no more
+        a = joints[m].tolist()
+        phi = circle.behind_scalar(a[0], a[1], a[2])
+        if phi is None:
+            return math.nan
+        # The tail's slot started N steps from the exit; the rotation is how far it moved.
+        return self.n * circle.step - (phi + (m - 1) * circle.step)
+
+    def angles(self, joints: np.ndarray, head_length: float) -> tuple[np.ndarray, float]:
+        rotation = self.rotation(joints, head_length)
+        frame = self.frame0
+        if self.axis is not None and not math.isnan(rotation):
+            k = self.axis
+            kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+            turn = np.eye(3) + math.sin(rotation) * kx + (1.0 - math.cos(rotation)) * (kx @ kx)
+            frame = turn @ frame
+        f = frame.tolist()
+        p = joints.tolist()
+        out = []
+        for i in range(self.n):
+            d = [p[i + 1][c] - p[i][c] for c in range(3)]
+            # p = frame^T d
+            x = f[0][0] * d[0] + f[1][0] * d[1] + f[2][0] * d[2]
+            y = f[0][1] * d[0] + f[1][1] * d[1] + f[2][1] * d[2]
+            z = f[0][2] * d[0] + f[1][2] * d[1] + f[2][2] * d[2]
+            alpha = math.atan2(y, x)
+            beta = math.atan2(-z, math.hypot(x, y))
+            out.append((alpha, beta))
+            ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+            # frame = frame @ Rz(alpha) @ Ry(beta), Rz Ry = [[ca cb, -sa, ca sb],
+            # [sa cb, ca, sa sb], [-sb, 0, cb]]
+            m = ((ca * cb, -sa, ca * sb), (sa * cb, ca, sa * sb), (-sb, 0.0, cb))
+            f = [
+                [row[0] * m[0][j] + row[1] * m[1][j] + row[2] * m[2][j] for j in range(3)]
+                for row in f
+            ]
+        return np.array(out), rotation
+
+
+# ============================================================================ the follower
+
+
+class OnlineFollower:
+    """Follows the operator's latest command one control period at a time (see the module).
+
+    Args:
+        model: the path's :class:`FollowerModel` (or build one with :meth:`from_scene`).
+        head_length: where the head is now (mm).
+        head_speed: its signed speed now (mm/s); 0 at rest. Moving, the
+            previous sample is taken one period back at that speed.
+        t: the time of the current sample (s).
+
+    Raises:
+        InputError: the head is off the path, or moving too fast to stop
+            within the limits before the path's end.
+    """
+
+    def __init__(
+        self,
+        model: FollowerModel,
+        *,
+        head_length: float,
+        head_speed: float = 0.0,
+        t: float = 0.0,
+    ) -> None:
+        self.model = model
+        h, v = float(head_length), float(head_speed)
+        length = model.path_length
+        tol = LENGTH_RTOL * max(length, 1.0)
+        problems = []
+        if not (math.isfinite(h) and -tol <= h <= length + tol):
+            problems.append(Problem("head_length", f"{h!r} is outside the path [0, {length:.3f}]"))
+        if not (math.isfinite(v) and abs(v) <= model.head_speed):
+            problems.append(
+                Problem("head_speed", f"{v!r} mm/s is beyond the head speed {model.head_speed:g}")
+            )
+        if problems:
+            raise InputError(problems)
+        h = min(max(h, 0.0), length)
+        if v != 0.0 and v * v > model.brake_curve(h, 1 if v > 0 else -1) * (1.0 + 1e-6):
+            raise InputError(
+                Problem("head_speed", f"{v:g} mm/s at L_H={h:g} cannot stop before the path end")
+            )
+        joints = model.joints(h)
+        previous = joints if v == 0.0 else model.joints(min(max(h - v * model.limits.period, 0), length))
+        state: FollowerState = "moving" if v else "stopped"
+        self._status = FollowerStatus(t, h, v, joints, previous, state)
+
+    @classmethod
+    def from_scene(
+        cls,
+        scene: Scene,
+        *,
+        head_length: float = 0.0,
+        head_speed: float = 0.0,
+        limits: MotionLimits | None = None,
+    ) -> OnlineFollower:
+        """A follower on a scene's path and limits, from the given state."""
+        model = FollowerModel.from_scene(scene, limits)
+        return cls(model, head_length=head_length, head_speed=head_speed)
+
+    @property
+    def status(self) -> FollowerStatus:
+        """The current state as a plain value."""
+        return self._status
+
+    @property
+    def limits(self) -> MotionLimits:
+        return self.model.limits
+
+    @property
+    def at_rest(self) -> bool:
+        return self._status.state != "moving"
+
+    def restore(self, status: FollowerStatus) -> None:
+        """Carry on from a state this follower (or one on the same path) produced."""
+        self._status = status
+
+    # -- one period -----------------------------------------------------------------------
+
+    def step(self, command: Command) -> Sample:
+        """The next sample under ``command`` (the operator's latest)."""
+        model, st = self.model, self._status
+        period = model.limits.period
+        h1, v1, state = _advance(model, st.head_length, st.head_speed, command, period)
+        joints = model.joints(h1)
+        ratio_v, ratio_a = self._ratios(joints)
+        if ratio_v > 1.0 or ratio_a > 1.0:
+            planned = h1
+            h1, v1, joints, ratio_v, ratio_a = self._repair(h1)
+            if h1 != planned or v1 != 0.0:
+                state = "moving"
+        self._status = FollowerStatus(st.t + period, h1, v1, joints, st.joints, state)
+        angles, drum = model.angles(joints, h1)
+        return Sample(st.t + period, h1, v1, joints, angles, drum, state, ratio_v, ratio_a)
+
+    def current(self) -> Sample:
+        """The current sample again (what the robot was last told)."""
+        st = self._status
+        angles, drum = self.model.angles(st.joints, st.head_length)
+        return Sample(
+            st.t, st.head_length, st.head_speed, st.joints, angles, drum, st.state, 0.0, 0.0
+        )
+
+    def _ratios(self, joints: np.ndarray) -> tuple[float, float]:
+        st, lim = self._status, self.model.limits
+        t = lim.period
+        step = joints - st.joints
+        bend = step - (st.joints - st.previous_joints)
+        v = float(np.sqrt(np.einsum("ij,ij->i", step, step).max())) / t
+        a = float(np.sqrt(np.einsum("ij,ij->i", bend, bend).max())) / (t * t)
+        return v / lim.v_max, a / lim.a_max
+
+    def _repair(self, planned: float) -> tuple[float, float, np.ndarray, float, float]:
+        """The feasible constant-acceleration motion over the period closest to the plan."""
+        model, st = self.model, self._status
+        lim = model.limits
+        t = lim.period
+        h0, v0 = st.head_length, st.head_speed
+        acc = lim.a_max * np.linspace(-1.0, 1.0, CANDIDATES)
+        h = h0 + v0 * t + 0.5 * acc * t * t
+        v = v0 + acc * t
+        # A motion that turns within the period ends where the turn and the rest put it.
+        inside = (h >= 0.0) & (h <= model.path_length)
+        h, v = h[inside], v[inside]
+        joints = model.joints_batch(h)
+        step = joints - st.joints
+        bend = step - (st.joints - st.previous_joints)
+        rv = np.sqrt(np.einsum("kij,kij->ki", step, step).max(axis=1)) / t / lim.v_max
+        ra = np.sqrt(np.einsum("kij,kij->ki", bend, bend).max(axis=1)) / t**2 / lim.a_max
+        worst = np.maximum(rv, ra)
+        ok = np.flatnonzero(worst <= 1.0 - 1e-6)
+        if ok.size:
+            pick = int(ok[np.argmin(np.abs(h[ok] - planned))])
+        else:
+            pick = int(np.argmin(worst))
+        h1, v1 = float(h[pick]), float(v[pick])
+        if v1 * v1 > model.brake_curve(h1, 1 if v1 > 0 else -1) and v1 != 0.0:
+            v1 = math.copysign(math.sqrt(max(model.brake_curve(h1, 1 if v1 > 0 else -1), 0.0)), v1)
+        joints1 = model.joints(h1)
+        ratio_v, ratio_a = self._ratios(joints1)
+        return h1, v1, joints1, ratio_v, ratio_a
+
+    # -- a growing path -------------------------------------------------------------------
+
+    def with_path(self, new: SlidingControlPoints | FollowerModel) -> OnlineFollower:
+        """A follower on an edited path, carrying on from this one's state without a stop.
+
+        Control points appended ahead of the head (or moved where the body has
+        not been yet) take effect at once. Build the :class:`FollowerModel` in
+        a worker and pass it here to keep the control loop free of the cost.
+
+        Raises:
+            PathEditError: the edit moves the joints already commanded (the
+                body where it is now), the new path ends behind the head, or
+                the head, at its speed, can no longer brake for the new path.
+                Stop first and build a new follower from the robot's state.
+        """
+        model = new if isinstance(new, FollowerModel) else FollowerModel(new, self.model.limits)
+        st = self._status
+        where = f"L_H={st.head_length:.3f}"
+        if st.head_length > model.path_length:
+            raise PathEditError(
+                Problem("path", f"the edited path ends at {model.path_length:.3f}, behind {where}")
+            )
+        tol = EDIT_RTOL * model.solver.link_length
+        period = model.limits.period
+        back = min(max(st.head_length - st.head_speed * period, 0.0), model.path_length)
+        for name, h, old in (
+            ("now", st.head_length, st.joints),
+            ("one period ago", back, st.previous_joints),
+        ):
+            moved = float(np.max(np.linalg.norm(model.joints(h) - old, axis=1)))
+            if moved > tol:
+                raise PathEditError(
+                    Problem(
+                        "path",
+                        f"the edit moves the body where it is {name} ({where}) by {moved:.3g} mm; "
+                        "edit only ahead of the head, or stop and start a new follower",
+                    )
+                )
+        v = st.head_speed
+        if v != 0.0:
+            curve = model.brake_curve(st.head_length, 1 if v > 0 else -1)
+            if v * v > curve * (1.0 + 1e-6) + 1e-12:
+                raise PathEditError(
+                    Problem(
+                        "path",
+                        f"at {abs(v):.3g} mm/s the head cannot brake in time for the edit "
+                        f"ahead of {where}; edit farther ahead or slow down first",
+                    )
+                )
+        out = OnlineFollower.__new__(OnlineFollower)
+        out.model = model
+        out._status = st
+        return out
+
+
+# ============================================================================ the 1-D motion
+
+
+def _advance(
+    model: FollowerModel, h: float, v: float, command: Command, period: float
+) -> tuple[float, float, FollowerState]:
+    """Integrate the time-optimal rule over one period: (head length, speed, state) at its end."""
+    left = period
+    length = model.path_length
+    state: FollowerState = "moving"
+    for _ in range(16):
+        if isinstance(command, Speed) and command.fraction != 0.0:
+            frac = max(-1.0, min(1.0, float(command.fraction)))
+            goal = length if frac > 0 else 0.0
+            cap = (abs(frac) * model.head_speed) ** 2
+            rest: FollowerState = "at_end"
+        elif isinstance(command, Target):
+            goal = min(max(float(command.head_length), 0.0), length)
+            cap = math.inf
+            rest = "at_target"
+        else:
+            goal, cap, rest = None, math.inf, "stopped"
+        if goal is None:
+            if v == 0.0:
+                return h, 0.0, "stopped"
+            h, u, left, _ = _run(model, h, abs(v), 1 if v > 0 else -1, None, 0.0, left, brake=True)
+            v = math.copysign(u, v) if u else 0.0
+            if v == 0.0:
+                return h, 0.0, "stopped"
+            if left <= 0.0:
+                return h, v, "moving"
+            continue
+        if h != goal and abs(h - goal) <= _snap(model) and abs(v) <= model.limits.a_max * left:
+            h, v = goal, 0.0  # rounding of the last approach: the rest of the way is nothing
+        if v == 0.0 and h == goal:
+            return h, 0.0, rest
+        toward = 1 if goal > h else -1 if goal < h else (-1 if v > 0 else 1)
+        if v != 0.0 and (v > 0) != (toward > 0):
+            h, u, left, _ = _run(model, h, abs(v), 1 if v > 0 else -1, None, 0.0, left, brake=True)
+            v = math.copysign(u, v) if u else 0.0
+        else:
+            h, u, left, landed = _run(model, h, abs(v), toward, goal, cap, left, brake=False)
+            v = toward * u
+            if landed:
+                h, v = goal, 0.0
+                return h, v, rest
+        if left <= 0.0:
+            return h, v, "moving"
+    return h, v, state
+
+
+def _snap(model: FollowerModel) -> float:
+    """Distance (mm) under which the head is on its goal: rounding of the closed-form approach."""
+    return LENGTH_RTOL * max(model.path_length, 1.0)
+
+
+def _run(
+    model: FollowerModel,
+    h: float,
+    u: float,
+    d: int,
+    goal: float | None,
+    cap: float,
+    left: float,
+    *,
+    brake: bool,
+) -> tuple[float, float, float, bool]:
+    """Move from h at speed u >= 0 in direction d for at most ``left`` seconds.
+
+    ``brake``: decelerate at alpha until rest. Otherwise follow the rule
+    towards ``goal`` under the soft cap x <= ``cap``. Works segment by segment
+    in w = d r(h), in which the acceleration line is x = x0 + (w - w0), the
+    braking line x = x0 - (w - w0) and the braking curve x = M - w (alpha is
+    constant on a segment, so all are straight).
+
+    Returns (h, u, time left, landed on the goal at rest).
+    """
+    s, r, alpha = model._s_list, model._r_list, model._a_list
+    fwd, bwd, seg = model._f_list, model._b_list, model._seg_list
+    length = model.path_length
+    x = u * u
+    overshoot = False
+    if not brake:
+        assert goal is not None
+        r_goal = model.r_at(goal)
+        # Above the braking curve to the goal: it cannot be held; brake through and come back.
+        curve = d * (r_goal - model.r_at(h))
+        overshoot = x > curve + 1e-9 * (x + abs(curve)) + 1e-18
+    for _ in range(4 * len(s)):
+        if left <= 0.0:
+            break
+        i = model.segment(h)
+        if d > 0 and h >= s[i + 1] and i + 1 < len(s) - 1:
+            i += 1
+        if d < 0 and h <= s[i] and i > 0:
+            i -= 1
+        a_i = alpha[i]
+        w0 = d * model.r_at(h)
+        if d > 0:
+            w_node = r[i + 1]
+            m_line = fwd[i + 1] + r[i + 1]
+        else:
+            w_node = -r[i]
+            m_line = bwd[i] - r[i]
+        if not brake and not overshoot:
+            m_line = min(m_line, d * r_goal)
+            w_end = min(w_node, d * r_goal)
+        else:
+            w_end = w_node
+        pieces = _pieces(x, w0, w_end, m_line, min(cap, seg[i]), brake or overshoot)
+        for w_a, x_a, w_b, x_b in pieces:
+            dist = (w_b - w_a) / (2.0 * a_i)  # head travel along d (mm)
+            va, vb = math.sqrt(max(x_a, 0.0)), math.sqrt(max(x_b, 0.0))
+            dt = 2.0 * dist / (va + vb) if va + vb > 0.0 else 0.0
+            if dt > left:
+                acc = (x_b - x_a) / (2.0 * dist)
+                travel = va * left + 0.5 * acc * left * left
+                travel = min(max(travel, 0.0), dist)
+                h = h + d * travel
+                u = max(va + acc * left, 0.0)
+                return min(max(h, 0.0), length), u, 0.0, False
+            left -= dt
+            h = h + d * dist
+            x = x_b
+            if x_b <= 0.0:
+                if not brake and not overshoot and abs(h - goal) <= _snap(model):  # type: ignore[operator]
+                    return goal, 0.0, left, True  # type: ignore[return-value]
+                return min(max(h, 0.0), length), 0.0, left, False
+        # snap to the node (or goal) exactly
+        if not brake and not overshoot and w_end >= d * r_goal:
+            h = goal  # type: ignore[assignment]
+            return h, math.sqrt(max(x, 0.0)), left, x <= 0.0
+        h = s[i + 1] if d > 0 else s[i]
+        if (d > 0 and h >= length) or (d < 0 and h <= 0.0):
+            return h, 0.0, left, False
+    return min(max(h, 0.0), length), math.sqrt(max(x, 0.0)), left, False
+
+
+def _pieces(
+    x0: float, w0: float, w_end: float, m_line: float, cap: float, brake: bool
+) -> list[tuple[float, float, float, float]]:
+    """Straight pieces (w_a, x_a, w_b, x_b) of the profile from w0 to w_end (see :func:`_run`)."""
+    out: list[tuple[float, float, float, float]] = []
+    if w_end <= w0:
+        return out
+    if brake:
+        w_stop = w0 + x0
+        w_b = min(w_end, w_stop)
+        out.append((w0, x0, w_b, max(x0 - (w_b - w0), 0.0) if w_b < w_stop else 0.0))
+        return out
+    upper = min(cap, m_line - w0)
+    if x0 > upper:
+        if x0 > m_line - w0:  # parallel to the curve: brake the whole way
+            w_stop = w0 + x0
+            w_b = min(w_end, w_stop)
+            out.append((w0, x0, w_b, 0.0 if w_b >= w_stop else x0 - (w_b - w0)))
+            return out
+        w_c = min(w0 + (x0 - cap), w_end)  # down to the soft cap
+        out.append((w0, x0, w_c, x0 - (w_c - w0)))
+        w0, x0 = w_c, x0 - (w_c - w0)
+        if w0 >= w_end:
+            return out
+    # accelerate until the cap or the curve
+    w_meet = 0.5 * (m_line - x0 + w0)
+    w_cap = w0 + (cap - x0)
+    w1 = min(w_meet, w_cap, w_end)
+    if w1 > w0:
+        out.append((w0, x0, w1, x0 + (w1 - w0)))
+        w0, x0 = w1, x0 + (w1 - w0)
+    if w0 >= w_end:
+        return out
+    if w_cap < w_meet:  # cruise at the cap until the curve comes down to it
+        w2 = min(m_line - cap, w_end)
+        if w2 > w0:
+            out.append((w0, cap, w2, cap))
+            w0, x0 = w2, cap
+        if w0 >= w_end:
+            return out
+    out.append((w0, x0, w_end, max(m_line - w_end, 0.0)))
+    return out
+
+
+# ============================================================================ offline helpers
+
+
+def follow_to(
+    follower: OnlineFollower, target: float, *, max_samples: int = 10_000_000
+) -> list[Sample]:
+    """Samples from the follower's state until it is at rest on ``target`` (clipped to the path)."""
+    out: list[Sample] = []
+    command = Target(target)
+    for _ in range(max_samples):
+        sample = follower.step(command)
+        out.append(sample)
+        if sample.state == "at_target":
+            return out
+    raise InputError(Problem("target", f"not reached within {max_samples} samples"))
+
+
+def is_drum(solver: SlidingControlPoints) -> bool:
+    return isinstance(solver.drum, DrumBase)
+
+
+__all__ = [
+    "CANDIDATES",
+    "Command",
+    "FollowerModel",
+    "FollowerState",
+    "FollowerStatus",
+    "KINK_SHARE",
+    "OnlineFollower",
+    "PathEditError",
+    "Sample",
+    "Speed",
+    "Stop",
+    "Target",
+    "follow_to",
+]
