@@ -9,6 +9,17 @@ May import :mod:`scdm.errors`, :mod:`scdm.tolerances`, :mod:`scdm.scene`,
 from __future__ import annotations
 
 from scdm.motion.limits import Step, breakpoints, evaluate, find_steps, motion_excess
+from scdm.motion.online import (
+    Command,
+    FollowerModel,
+    OnlineFollower,
+    PathEditError,
+    Sample,
+    Speed,
+    Stop,
+    Target,
+    follow_to,
+)
 from scdm.motion.paper import motion_restriction, planning_angle_slopes
 from scdm.motion.plan import Method, plan, rscp
 from scdm.motion.sequences import HeadSequence, coil_sequence, head_sequence, uncoil_sequence
@@ -22,6 +33,15 @@ from scdm.motion.trajectory import (
 )
 
 __all__ = [
+    "Command",
+    "FollowerModel",
+    "OnlineFollower",
+    "PathEditError",
+    "Sample",
+    "Speed",
+    "Stop",
+    "Target",
+    "follow_to",
     "HeadSequence",
     "IssueKind",
     "Method",

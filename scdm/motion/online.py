@@ -146,6 +146,7 @@ class FollowerStatus:
         joints: (N + 1, 3) the last sample's joint points.
         previous_joints: (N + 1, 3) the sample before (equal to ``joints`` at rest).
         state: what the last sample was.
+        previous_head_length: L_H of the sample before.
     """
 
     t: float
@@ -154,6 +155,7 @@ class FollowerStatus:
     joints: np.ndarray
     previous_joints: np.ndarray
     state: FollowerState
+    previous_head_length: float
 
 
 # ============================================================================ the model
@@ -454,12 +456,17 @@ class OnlineFollower:
         h = min(max(h, 0.0), length)
         if v != 0.0 and v * v > model.brake_curve(h, 1 if v > 0 else -1) * (1.0 + 1e-6):
             raise InputError(
-                Problem("head_speed", f"{v:g} mm/s at L_H={h:g} cannot stop before the path end")
+                Problem(
+                    "head_speed",
+                    f"{v:g} mm/s at L_H={h:g} is faster than the limits allow "
+                    "there (the head could not slow down in time for the path ahead)",
+                )
             )
         joints = model.joints(h)
-        previous = joints if v == 0.0 else model.joints(min(max(h - v * model.limits.period, 0), length))
+        back = min(max(h - v * model.limits.period, 0.0), length)
+        previous = joints if v == 0.0 else model.joints(back)
         state: FollowerState = "moving" if v else "stopped"
-        self._status = FollowerStatus(t, h, v, joints, previous, state)
+        self._status = FollowerStatus(t, h, v, joints, previous, state, back)
 
     @classmethod
     def from_scene(
@@ -505,7 +512,9 @@ class OnlineFollower:
             h1, v1, joints, ratio_v, ratio_a = self._repair(h1)
             if h1 != planned or v1 != 0.0:
                 state = "moving"
-        self._status = FollowerStatus(st.t + period, h1, v1, joints, st.joints, state)
+        self._status = FollowerStatus(
+            st.t + period, h1, v1, joints, st.joints, state, st.head_length
+        )
         angles, drum = model.angles(joints, h1)
         return Sample(st.t + period, h1, v1, joints, angles, drum, state, ratio_v, ratio_a)
 
@@ -579,11 +588,9 @@ class OnlineFollower:
                 Problem("path", f"the edited path ends at {model.path_length:.3f}, behind {where}")
             )
         tol = EDIT_RTOL * model.solver.link_length
-        period = model.limits.period
-        back = min(max(st.head_length - st.head_speed * period, 0.0), model.path_length)
         for name, h, old in (
             ("now", st.head_length, st.joints),
-            ("one period ago", back, st.previous_joints),
+            ("one period ago", st.previous_head_length, st.previous_joints),
         ):
             moved = float(np.max(np.linalg.norm(model.joints(h) - old, axis=1)))
             if moved > tol:
