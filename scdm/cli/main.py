@@ -13,6 +13,7 @@ import numpy as np
 from scdm.cli.check import add_check_parser
 from scdm.cli.plan import add_plan_parser
 from scdm.cli.send import add_send_parser
+from scdm.cli.teleop import add_teleop_parser
 from scdm.errors import ScdmError
 from scdm.hardware.emulator import add_device_sim_parser
 from scdm.scene.bundled import demo_scene_path
@@ -134,7 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="robot, path length, windows and limit problems")
     p.add_argument("scene", nargs="?", help="scene JSON file (default: the built-in demo)")
     p.set_defaults(func=cmd_info)
-    for register in (add_check_parser, add_plan_parser, add_send_parser, add_device_sim_parser):
+    for register in (
+        add_check_parser,
+        add_plan_parser,
+        add_send_parser,
+        add_teleop_parser,
+        add_device_sim_parser,
+    ):
         register(sub)
     return parser
 

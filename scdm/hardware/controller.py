@@ -569,6 +569,9 @@ class StreamingController(Controller):
         self._estop_requested: float | None = None
         self._estop_confirmed_in: float | None = None
         self._estop_reason = ""
+        self._streaming = False
+        self._stream_last: tuple[ControllerTrajectory, np.ndarray] | None = None
+        self._stream_deadline = 0.0
         self._reset_run()
 
     # -- hooks -----------------------------------------------------------------------------
@@ -678,6 +681,7 @@ class StreamingController(Controller):
         """Check every limit and the device, and keep the trajectory for start()."""
         with self._cond:
             self._require(_STARTABLE, "load a trajectory")
+            self._streaming = False
             targets = trajectory_targets(trajectory)
             violations = check_trajectory(trajectory, targets=targets)
             if violations:
@@ -760,6 +764,8 @@ class StreamingController(Controller):
         """The current state and target accounting."""
         with self._cond:
             n_targets = 0 if self._targets is None else self._targets.positions.shape[0]
+            if self._streaming:
+                n_targets = self._next_index  # a streamed run has as many as were sent
             frames_sent, frames_acked, retries = self._frame_counts()
             return ControllerStatus(
                 state=self._state,
@@ -799,6 +805,99 @@ class StreamingController(Controller):
     def tracking(self) -> TrackingSummary | None:
         """Tracking error over the current run's measurements."""
         return summarise_tracking(self.telemetry_history())
+
+    def stream(self, sample: ControllerTrajectory) -> Telemetry | None:
+        """Send one target now, from the caller's thread, and wait out its period (live following).
+
+        ``sample`` is a one-sample trajectory: the next commanded pose. The
+        first call from ``idle``, ``finished`` or ``stopped`` starts a streamed
+        run (state ``running``) whose first target is approached from the
+        measured pose at half the speed limits; each later call sends one
+        target to be reached in one period, guarded like a played target
+        (joint limit; actuator speed against the last target). Every
+        ``telemetry_every`` targets the actuators are measured against the
+        previous target (a following error over the limit is a fault). stop()
+        ends the run with a hold; emergency_stop() works as always.
+
+        Returns:
+            The measurement against the previous target, or None when none was taken.
+
+        Raises:
+            ControllerError: the controller cannot stream now (its state says
+                why), or the target faulted the run (the state is then ``fault``).
+        """
+        if sample.n_samples != 1:
+            raise ControllerError(Problem("sample", f"needs one sample, got {sample.n_samples}"))
+        with self._cond:
+            fresh = not (self._state == "running" and self._streaming)
+            if fresh:
+                self._require(_STARTABLE, "stream a target")
+                if self._playing or self._play_requested:
+                    raise ControllerError(Problem("controller", "a loaded trajectory is playing"))
+        targets = trajectory_targets(sample)
+        if fresh:
+            self._prepare(sample, targets)
+            with self._cond:
+                self._trajectory, self._targets = sample, targets
+                self._reset_run()
+                self._state, self._reason = "running", None
+                self._streaming, self._stream_last = True, None
+        try:
+            return self._stream_one(sample, targets.positions[0], fresh)
+        except ControllerFault as exc:
+            self._fault(str(exc))
+            with self._cond:
+                estop = self._state in ESTOP_STATES
+            if not estop:
+                self._device_action(self._hold)
+            raise ControllerError(Problem("controller", f"fault: {exc}")) from exc
+
+    def _stream_one(
+        self, sample: ControllerTrajectory, positions: np.ndarray, fresh: bool
+    ) -> Telemetry | None:
+        duration = sample.period
+        if fresh:
+            duration = self._approach_duration(self._measure(), positions, sample)
+            self._stream_deadline = self._now()
+        with self._cond:
+            if self._state != "running":
+                self._require(frozenset(), "stream a target")
+            index = self._next_index
+        refusal = self._guard(0, positions, duration, sample)
+        if refusal is None:
+            refusal = self._send(index, positions, duration)
+            if refusal is not None:
+                refusal = f"target {index} not delivered: {refusal}"
+        with self._cond:
+            self._next_index = index + 1
+            self._targets_sent += 1
+            if refusal is not None:
+                self._not_delivered.append(index)
+                raise ControllerFault(refusal)
+            self._targets_acked += 1
+            self._last_delivered = positions
+            last, self._stream_last = self._stream_last, (sample, positions)
+        telemetry = None
+        if last is not None and index % self._telemetry_every == 0:
+            measured = np.asarray(self._measure(), dtype=float)
+            before, expected = last
+            error = np.abs(measured - expected)
+            limits = np.append(
+                np.full(before.n_cables, self._max_following), self._max_drum_following
+            )
+            if np.any(error > limits):
+                worst = int(np.argmax(error / limits))
+                name = actuator_name(worst, before.n_links)
+                raise ControllerFault(
+                    f"{name} is {error[worst]:.4g} from its target (limit {limits[worst]:.4g}): "
+                    "stuck actuator or lost updates"
+                )
+            telemetry = telemetry_from_measurements(
+                before, index=np.array([0]), positions=measured[None]
+            )[0]
+        self._stream_deadline = max(self._stream_deadline + duration, self._now())
+        self._wait_until(self._stream_deadline)
+        return telemetry
 
     def wait(self, timeout: float | None = None) -> ControllerStatus:
         """Block until the run has ended or ``timeout`` passed."""

@@ -244,6 +244,10 @@ class FollowerModel:
         """Joint angles (N, 2) and drum rotation of one body, as ``solver.solve`` has them."""
         return self._tail.angles(joints, head_length)
 
+    def tail_frame(self, drum_angle: float) -> np.ndarray:
+        """The tail frame T_1 (3, 3) at a drum rotation (NaN: a feeder's fixed frame)."""
+        return self._tail.frame(drum_angle)
+
 
 def _breakpoints(solver: SlidingControlPoints) -> np.ndarray:
     """Head lengths where J'(h) jumps: window boundaries and releases from the drum.
@@ -383,15 +387,17 @@ class _TailFrames:
         # The tail's slot started N steps from the exit; the rotation is how far it moved.
         return self.n * circle.step - (phi + (m - 1) * circle.step)
 
+    def frame(self, rotation: float) -> np.ndarray:
+        if self.axis is None or math.isnan(rotation):
+            return self.frame0
+        k = self.axis
+        kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        turn = np.eye(3) + math.sin(rotation) * kx + (1.0 - math.cos(rotation)) * (kx @ kx)
+        return turn @ self.frame0
+
     def angles(self, joints: np.ndarray, head_length: float) -> tuple[np.ndarray, float]:
         rotation = self.rotation(joints, head_length)
-        frame = self.frame0
-        if self.axis is not None and not math.isnan(rotation):
-            k = self.axis
-            kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-            turn = np.eye(3) + math.sin(rotation) * kx + (1.0 - math.cos(rotation)) * (kx @ kx)
-            frame = turn @ frame
-        f = frame.tolist()
+        f = self.frame(rotation).tolist()
         p = joints.tolist()
         out = []
         for i in range(self.n):

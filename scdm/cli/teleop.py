@@ -1,0 +1,285 @@
+"""``scdm teleop``: the robot follows commands read from stdin, one control period at a time.
+
+One command per line: ``target L`` (mm), ``speed F`` (a signed fraction of the
+maximum head speed, -1 .. 1), ``stop``, ``estop``, ``wait S`` (let S seconds
+pass before reading the next line, for scripts); blank lines and ``#``
+comments are ignored. Every period the latest command goes through the
+online follower (:class:`scdm.motion.OnlineFollower`) and its sample is
+streamed to the controller; one JSON line per period goes to stdout with
+``t``, ``head_length``, ``head_speed``, ``joints`` (commanded, tail first),
+``state``, ``command`` and ``tracking_error_mm`` (the latest measurement's
+largest joint error, null before the first).
+
+Dead man: in ``speed`` mode the command must be repeated at least every
+0.5 s (time inside a ``wait`` counts as commanded); otherwise the follower
+brakes to rest within a_max. At end of input the last command is kept until
+the robot is at rest (a held target reached, a path end, a stop), then the
+run ends. Exit status: 0 at rest, 1 on a fault or an e-stop, 2 for unusable
+input (a bad line names its number; the robot is first braked to rest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import queue
+import sys
+import threading
+from typing import IO, Any
+
+import numpy as np
+
+from scdm.errors import InputError, Problem, ScdmError
+from scdm.hardware.controller import Controller, ControllerError, ControllerTrajectory
+from scdm.hardware.serial import SerialController
+from scdm.hardware.sim import SimController
+from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
+from scdm.scene.cable_geometry import CableGeometry
+from scdm.scene.robot import DrumBase
+from scdm.scene.scene_file import Scene
+
+DEAD_MAN = 0.5
+"""Seconds without a command after which a ``speed`` motion is braked to rest."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Wait:
+    """Let ``seconds`` pass under the current command before reading the next line."""
+
+    seconds: float
+
+
+@dataclasses.dataclass(frozen=True)
+class EStop:
+    """Stop the motors at once (latched on the device)."""
+
+
+Line = Command | Wait | EStop
+
+
+def parse_line(text: str, number: int) -> Line | None:
+    """One command line; None for a blank line or a comment.
+
+    Raises:
+        InputError: the line is not a command (the problem names the line).
+    """
+    words = text.split("#", 1)[0].split()
+    where = f"line {number}"
+    if not words:
+        return None
+    name, rest = words[0].lower(), words[1:]
+    arity = {"target": 1, "speed": 1, "wait": 1, "stop": 0, "estop": 0}
+    if name not in arity:
+        raise InputError(
+            Problem(where, f"unknown command {words[0]!r} (target, speed, stop, estop, wait)")
+        )
+    if len(rest) != arity[name]:
+        raise InputError(Problem(where, f"{name} takes {arity[name]} value(s), got {len(rest)}"))
+    if name == "stop":
+        return Stop()
+    if name == "estop":
+        return EStop()
+    try:
+        value = float(rest[0])
+    except ValueError:
+        raise InputError(Problem(where, f"{name}: {rest[0]!r} is not a number")) from None
+    if not math.isfinite(value):
+        raise InputError(Problem(where, f"{name}: {rest[0]!r} is not a finite number"))
+    if name == "target":
+        return Target(value)
+    if name == "speed":
+        if abs(value) > 1.0:
+            raise InputError(Problem(where, f"speed {value:g} is outside -1 .. 1"))
+        return Speed(value)
+    if value < 0.0:
+        raise InputError(Problem(where, f"wait {value:g}: seconds must not be negative"))
+    return Wait(value)
+
+
+def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``scdm teleop`` on the main parser's sub-commands."""
+    p = subparsers.add_parser(
+        "teleop",
+        help="follow commands from stdin in real time on a controller (sim or serial)",
+        description="Read target/speed/stop/estop/wait lines on stdin and stream the online "
+        "follower's samples at the control period. Exit 0 at rest, 1 on a fault or e-stop, "
+        "2 for unusable input.",
+    )
+    p.add_argument("scene", help="scene JSON file")
+    p.add_argument("--controller", choices=("sim", "serial"), default="sim")
+    p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--from", dest="start", type=float, default=0.0, help="head length now (mm)")
+    p.add_argument(
+        "--fast", action="store_true", help="sim: a virtual clock, as fast as possible"
+    )
+    p.set_defaults(func=cmd_teleop)
+
+
+def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int:
+    """Run ``scdm teleop``; returns the exit status."""
+    try:
+        if args.controller == "serial" and not args.port:
+            raise InputError(Problem("--port", "is required with --controller serial"))
+        if args.baud <= 0:
+            raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
+        scene = Scene.load(args.scene)
+        model = FollowerModel.from_scene(scene)
+        follower = OnlineFollower(model, head_length=args.start)
+    except ScdmError as exc:
+        return _fail(2, [str(p) for p in exc.problems])
+    controller: Controller
+    if args.controller == "serial":
+        controller = SerialController(port=args.port, baudrate=args.baud)
+    else:
+        controller = SimController(realtime=not args.fast)
+    with controller:
+        try:
+            controller.connect()
+        except ControllerError as exc:
+            return _fail(1, [str(p) for p in exc.problems])
+        lines = _Reader(sys.stdin if stdin is None else stdin)
+        return Teleop(scene, follower, controller, lines).run()
+
+
+class _Reader:
+    """Lines of stdin read by a thread, so the control loop never blocks on input."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.lines: queue.Queue[tuple[int, str] | None] = queue.Queue()
+        self.eof = False
+        thread = threading.Thread(target=self._main, args=(stream,), daemon=True)
+        thread.start()
+
+    def _main(self, stream: IO[str]) -> None:
+        for number, text in enumerate(stream, start=1):
+            self.lines.put((number, text))
+        self.lines.put(None)
+
+    def next(self) -> tuple[int, str] | None:
+        """The next line if one has arrived, else None (``eof`` tells the end)."""
+        try:
+            item = self.lines.get_nowait()
+        except queue.Empty:
+            return None
+        if item is None:
+            self.eof = True
+        return item
+
+
+class Teleop:
+    """The control loop: the latest command, one follower sample, one streamed target."""
+
+    def __init__(
+        self, scene: Scene, follower: OnlineFollower, controller: Controller, lines: _Reader
+    ) -> None:
+        self.scene, self.follower, self.controller, self.lines = scene, follower, controller, lines
+        robot = scene.robot
+        self.drum = robot.base if isinstance(robot.base, DrumBase) else None
+        self.cables = CableGeometry(joint_limit_deg=math.degrees(robot.joint_limit))
+        self.command: Command = Stop()
+        self.text = "stop"
+        self.wait_until: float | None = None
+        self.last_command = 0.0
+        self.tracking: float | None = None
+        self.error: list[str] | None = None
+
+    def run(self) -> int:
+        period = self.follower.limits.period
+        sample = self.follower.current()
+        while True:
+            code = self._read(sample.t)
+            if code is not None:
+                return code
+            if (
+                isinstance(self.command, Speed)
+                and self.wait_until is None
+                and sample.t - self.last_command >= DEAD_MAN - 1e-9
+                and sample.state == "moving"
+            ):
+                self.command, self.text = Stop(), "stop (dead man: no command for 0.5 s)"
+            sample = self.follower.step(self.command)
+            try:
+                telemetry = self.controller.stream(self._for_controller(sample, period))  # type: ignore[attr-defined]
+            except ControllerError as exc:
+                status = self.controller.status()
+                self._print(sample, state=status.state)
+                return _fail(1, [str(p) for p in exc.problems])
+            if telemetry is not None:
+                self.tracking = telemetry.tracking_error
+            self._print(sample)
+            idle = self.wait_until is None and self.lines.eof
+            if sample.state != "moving" and (idle or self.error is not None):
+                self.controller.stop()
+                if self.error is not None:
+                    return _fail(2, self.error)
+                return 0
+
+    def _read(self, now: float) -> int | None:
+        """Take every line that has arrived (up to a ``wait``); an exit status for an e-stop."""
+        if self.wait_until is not None:
+            if now < self.wait_until - 1e-9:
+                return None
+            self.wait_until, self.last_command = None, now
+        while self.error is None and not self.lines.eof:
+            item = self.lines.next()
+            if item is None:
+                return None
+            number, text = item
+            try:
+                line = parse_line(text, number)
+            except InputError as exc:
+                self.error = [str(p) for p in exc.problems]
+                self.command, self.text = Stop(), "stop (bad input)"
+                return None
+            if line is None:
+                continue
+            self.last_command = now
+            if isinstance(line, EStop):
+                self.controller.emergency_stop(f"estop on line {number}")
+                status = self.controller.wait(1.0)
+                return _fail(1, [f"line {number}: emergency stop ({status.state})"])
+            if isinstance(line, Wait):
+                self.wait_until = now + line.seconds
+                return None
+            self.command, self.text = line, text.split("#", 1)[0].strip()
+        return None
+
+    def _for_controller(self, sample: Sample, period: float) -> ControllerTrajectory:
+        frame = self.follower.model.tail_frame(sample.drum_angle)
+        return ControllerTrajectory(
+            t=np.array([sample.t]),
+            joint_angles=sample.joint_angles[None],
+            drum_angle=np.array([0.0 if math.isnan(sample.drum_angle) else sample.drum_angle]),
+            joints=sample.joints[None],
+            period=period,
+            link_length=self.scene.robot.link_length,
+            base_position=sample.joints[0],
+            base_rotation=frame,
+            cables=self.cables,
+            drum_center=None if self.drum is None else self.drum.center,
+            drum_axis=None if self.drum is None else self.drum.axis,
+        )
+
+    def _print(self, sample: Sample, *, state: str | None = None) -> None:
+        record: dict[str, Any] = {
+            "t": round(sample.t, 9),
+            "head_length": sample.head_length,
+            "head_speed": sample.head_speed,
+            "joints": sample.joints.tolist(),
+            "state": sample.state if state is None else state,
+            "command": self.text,
+            "tracking_error_mm": self.tracking,
+        }
+        print(json.dumps(record), flush=True)
+
+
+def _fail(code: int, messages: list[str]) -> int:
+    for message in messages:
+        print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+__all__ = ["DEAD_MAN", "EStop", "Teleop", "Wait", "add_teleop_parser", "cmd_teleop", "parse_line"]
