@@ -12,6 +12,7 @@ MODULES = [
     "benchmarks.bench_app",
     "benchmarks.bench_serial",
     "benchmarks.bench_estop",
+    "benchmarks.bench_online",
 ]
 
 

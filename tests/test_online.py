@@ -7,8 +7,6 @@ before the first sample.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -25,6 +23,7 @@ from scdm.motion import (
     Target,
     finite_differences,
     follow_to,
+    plan_from_state,
 )
 from scdm.scene.bundled import bundled_scene_names, bundled_scene_path
 from tests._strategies import scp_problems
@@ -267,3 +266,22 @@ def test_an_edit_ahead_is_refused_or_honoured_within_the_limits() -> None:
         samples += _run(follower, [(Speed(1.0), 200)])
         _check(follower.model, first, samples)
     assert accepted >= 2
+
+
+def test_plan_from_state_starts_where_the_robot_is_and_ends_at_rest() -> None:
+    scene = Scene.load(bundled_scene_path("external_maintenance"))
+    limits = MotionLimits.from_scene(scene)
+    back = plan_from_state(scene, head_length=800.0, stop=300.0)  # at rest: coil back
+    assert back.head_lengths[0] == 800.0 and back.head_lengths[-1] == 300.0 and back.motion_ok
+    moving = plan_from_state(scene, head_length=850.0, head_speed=30.0, stop=300.0)
+    assert moving.head_lengths[-1] == 300.0
+    # The trajectory's own checks assume a rest before its first sample; the robot was moving,
+    # so only that first acceleration is reported (the true one, below, holds).
+    assert all(i.kind == "acceleration" and i.last_sample == 0 for i in moving.issues)
+    # It carries on from the moving state: the first sample is ahead, within a_max of coasting.
+    assert moving.head_lengths[0] > 850.0
+    model = FollowerModel.from_scene(scene)
+    before = np.stack([model.joints(850.0 - 30.0 * limits.period), model.joints(850.0)])
+    joints = np.concatenate([before, moving.joints])
+    v, a = finite_differences(joints, limits.period)
+    assert v.max() <= limits.v_max * (1 + TOL) and a[1:].max() <= limits.a_max * (1 + TOL)

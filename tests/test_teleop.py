@@ -68,7 +68,9 @@ def test_parse_line() -> None:
 
 
 def test_a_script_ends_at_its_target_within_the_limits() -> None:
-    done = _teleop("target 140\nwait 0.3\nspeed -0.8\nwait 0.3\ntarget 120\n", "--fast", "--from", "100")
+    done = _teleop(
+        "target 140\nwait 0.3\nspeed -0.8\nwait 0.3\ntarget 120\n", "--fast", "--from", "100"
+    )
     assert done.returncode == 0, done.stderr
     records = _records(done.stdout)
     assert records[-1]["head_length"] == 120.0 and records[-1]["state"] == "at_target"

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import math
 import queue
@@ -29,15 +30,12 @@ import sys
 import threading
 from typing import IO, Any
 
-import numpy as np
-
 from scdm.errors import InputError, Problem, ScdmError
-from scdm.hardware.controller import Controller, ControllerError, ControllerTrajectory
+from scdm.hardware.controller import ControllerError, StreamingController
+from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
-from scdm.scene.cable_geometry import CableGeometry
-from scdm.scene.robot import DrumBase
 from scdm.scene.scene_file import Scene
 
 DEAD_MAN = 0.5
@@ -112,9 +110,7 @@ def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--from", dest="start", type=float, default=0.0, help="head length now (mm)")
-    p.add_argument(
-        "--fast", action="store_true", help="sim: a virtual clock, as fast as possible"
-    )
+    p.add_argument("--fast", action="store_true", help="sim: a virtual clock, as fast as possible")
     p.set_defaults(func=cmd_teleop)
 
 
@@ -130,7 +126,7 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
         follower = OnlineFollower(model, head_length=args.start)
     except ScdmError as exc:
         return _fail(2, [str(p) for p in exc.problems])
-    controller: Controller
+    controller: StreamingController
     if args.controller == "serial":
         controller = SerialController(port=args.port, baudrate=args.baud)
     else:
@@ -173,12 +169,13 @@ class Teleop:
     """The control loop: the latest command, one follower sample, one streamed target."""
 
     def __init__(
-        self, scene: Scene, follower: OnlineFollower, controller: Controller, lines: _Reader
+        self,
+        scene: Scene,
+        follower: OnlineFollower,
+        controller: StreamingController,
+        lines: _Reader,
     ) -> None:
         self.scene, self.follower, self.controller, self.lines = scene, follower, controller, lines
-        robot = scene.robot
-        self.drum = robot.base if isinstance(robot.base, DrumBase) else None
-        self.cables = CableGeometry(joint_limit_deg=math.degrees(robot.joint_limit))
         self.command: Command = Stop()
         self.text = "stop"
         self.wait_until: float | None = None
@@ -187,8 +184,9 @@ class Teleop:
         self.error: list[str] | None = None
 
     def run(self) -> int:
-        period = self.follower.limits.period
         sample = self.follower.current()
+        gc.collect()
+        gc.freeze()  # the model's arrays leave the collector's generations: no long pauses
         while True:
             code = self._read(sample.t)
             if code is not None:
@@ -202,7 +200,8 @@ class Teleop:
                 self.command, self.text = Stop(), "stop (dead man: no command for 0.5 s)"
             sample = self.follower.step(self.command)
             try:
-                telemetry = self.controller.stream(self._for_controller(sample, period))  # type: ignore[attr-defined]
+                target = sample_for_controller(sample, self.scene, self.follower.model)
+                telemetry = self.controller.stream(target)
             except ControllerError as exc:
                 status = self.controller.status()
                 self._print(sample, state=status.state)
@@ -247,22 +246,6 @@ class Teleop:
             self.command, self.text = line, text.split("#", 1)[0].strip()
         return None
 
-    def _for_controller(self, sample: Sample, period: float) -> ControllerTrajectory:
-        frame = self.follower.model.tail_frame(sample.drum_angle)
-        return ControllerTrajectory(
-            t=np.array([sample.t]),
-            joint_angles=sample.joint_angles[None],
-            drum_angle=np.array([0.0 if math.isnan(sample.drum_angle) else sample.drum_angle]),
-            joints=sample.joints[None],
-            period=period,
-            link_length=self.scene.robot.link_length,
-            base_position=sample.joints[0],
-            base_rotation=frame,
-            cables=self.cables,
-            drum_center=None if self.drum is None else self.drum.center,
-            drum_axis=None if self.drum is None else self.drum.axis,
-        )
-
     def _print(self, sample: Sample, *, state: str | None = None) -> None:
         record: dict[str, Any] = {
             "t": round(sample.t, 9),
@@ -282,4 +265,12 @@ def _fail(code: int, messages: list[str]) -> int:
     return code
 
 
-__all__ = ["DEAD_MAN", "EStop", "Teleop", "Wait", "add_teleop_parser", "cmd_teleop", "parse_line"]
+__all__ = [
+    "DEAD_MAN",
+    "EStop",
+    "Teleop",
+    "Wait",
+    "add_teleop_parser",
+    "cmd_teleop",
+    "parse_line",
+]

@@ -28,7 +28,7 @@ from scdm.hardware.controller import (
     trajectory_from_angles,
 )
 from scdm.hardware.emulator import DeviceEmulator
-from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.plans import plan_for_controller, plan_from_current, sample_for_controller
 from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
@@ -56,5 +56,7 @@ __all__ = [
     "crc16_ccitt",
     "joint_angles_to_cable_lengths",
     "plan_for_controller",
+    "plan_from_current",
+    "sample_for_controller",
     "trajectory_from_angles",
 ]

@@ -7,7 +7,9 @@ import math
 import numpy as np
 
 from scdm.hardware.controller import ControllerTrajectory
+from scdm.motion.online import FollowerModel, Sample, plan_from_state
 from scdm.motion.plan import plan
+from scdm.motion.trajectory import Trajectory
 from scdm.scene.cable_geometry import CableGeometry
 from scdm.scene.robot import DrumBase
 from scdm.scene.scene_file import Scene
@@ -33,7 +35,10 @@ def plan_for_controller(
     Raises:
         InputError: unusable input (lengths off the path, bad limits).
     """
-    traj = plan(scene, start=start, stop=stop)
+    return _to_controller(plan(scene, start=start, stop=stop), scene)
+
+
+def _to_controller(traj: Trajectory, scene: Scene) -> ControllerTrajectory:
     robot = scene.robot
     drum = robot.base if isinstance(robot.base, DrumBase) else None
     return ControllerTrajectory(
@@ -51,4 +56,38 @@ def plan_for_controller(
     )
 
 
-__all__ = ["plan_for_controller"]
+def sample_for_controller(
+    sample: Sample, scene: Scene, model: FollowerModel
+) -> ControllerTrajectory:
+    """One follower sample as the one-sample trajectory :meth:`StreamingController.stream` takes."""
+    robot = scene.robot
+    drum = robot.base if isinstance(robot.base, DrumBase) else None
+    return ControllerTrajectory(
+        t=np.array([sample.t]),
+        joint_angles=sample.joint_angles[None],
+        drum_angle=np.array([0.0 if math.isnan(sample.drum_angle) else sample.drum_angle]),
+        joints=sample.joints[None],
+        period=model.limits.period,
+        link_length=robot.link_length,
+        base_position=sample.joints[0],
+        base_rotation=model.tail_frame(sample.drum_angle),
+        cables=CableGeometry(joint_limit_deg=math.degrees(robot.joint_limit)),
+        drum_center=None if drum is None else drum.center,
+        drum_axis=None if drum is None else drum.axis,
+    )
+
+
+def plan_from_current(
+    scene: Scene, *, head_length: float, stop: float, head_speed: float = 0.0
+) -> ControllerTrajectory:
+    """:func:`plan_for_controller` from the robot's current state (send from anywhere).
+
+    Uses :func:`scdm.motion.plan_from_state`: at rest, the time-optimal plan
+    from ``head_length`` to ``stop`` (either way); moving, the online
+    follower's way there within the limits.
+    """
+    traj = plan_from_state(scene, head_length=head_length, stop=stop, head_speed=head_speed)
+    return _to_controller(traj, scene)
+
+
+__all__ = ["plan_for_controller", "plan_from_current", "sample_for_controller"]

@@ -19,6 +19,7 @@ from scdm.motion.online import (
     Stop,
     Target,
     follow_to,
+    plan_from_state,
 )
 from scdm.motion.paper import motion_restriction, planning_angle_slopes
 from scdm.motion.plan import Method, plan, rscp
@@ -42,6 +43,7 @@ __all__ = [
     "Stop",
     "Target",
     "follow_to",
+    "plan_from_state",
     "HeadSequence",
     "IssueKind",
     "Method",

@@ -53,8 +53,9 @@ from typing import Literal
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.motion.trajectory import MotionLimits
-from scdm.scene.robot import DrumBase
+from scdm.motion.limits import evaluate
+from scdm.motion.plan import plan
+from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
 from scdm.tolerances import A_MARGIN, LENGTH_RTOL, V_MARGIN
@@ -224,7 +225,7 @@ class FollowerModel:
         return self._r_list[i] + 2.0 * self._a_list[i] * (h - self._s_list[i])
 
     def brake_curve(self, h: float, direction: int) -> float:
-        """The largest x = hdot^2 at h moving in ``direction`` that can still stop before the end."""
+        """The largest x = hdot^2 at h, moving in ``direction``, that can still stop in time."""
         i = self.segment(h)
         if direction > 0:
             return self._f_list[i + 1] + self._r_list[i + 1] - self.r_at(h)
@@ -267,7 +268,9 @@ def _grid(length: float, step: float, breaks: np.ndarray, *, eps: float) -> np.n
     and refined nodes around them."""
     uniform = np.arange(0.0, length, step)
     offsets = step * 0.5 ** np.arange(1, REFINE_LEVELS + 1)
-    refine = np.concatenate([(breaks[:, None] - offsets).ravel(), (breaks[:, None] + offsets).ravel()])
+    refine = np.concatenate(
+        [(breaks[:, None] - offsets).ravel(), (breaks[:, None] + offsets).ravel()]
+    )
     extra = np.concatenate([uniform, refine])
     extra = extra[(extra > 0.0) & (extra < length)]
     if breaks.size:
@@ -560,10 +563,8 @@ class OnlineFollower:
         ra = np.sqrt(np.einsum("kij,kij->ki", bend, bend).max(axis=1)) / t**2 / lim.a_max
         worst = np.maximum(rv, ra)
         ok = np.flatnonzero(worst <= 1.0 - 1e-6)
-        if ok.size:
-            pick = int(ok[np.argmin(np.abs(h[ok] - planned))])
-        else:
-            pick = int(np.argmin(worst))
+        # The feasible motion nearest the plan; if none (never seen), the least excess.
+        pick = int(ok[np.argmin(np.abs(h[ok] - planned))]) if ok.size else int(np.argmin(worst))
         h1, v1 = float(h[pick]), float(v[pick])
         if v1 * v1 > model.brake_curve(h1, 1 if v1 > 0 else -1) and v1 != 0.0:
             v1 = math.copysign(math.sqrt(max(model.brake_curve(h1, 1 if v1 > 0 else -1), 0.0)), v1)
@@ -706,9 +707,10 @@ def _run(
     length = model.path_length
     x = u * u
     overshoot = False
+    target = 0.0 if goal is None else goal
+    r_goal = 0.0
     if not brake:
-        assert goal is not None
-        r_goal = model.r_at(goal)
+        r_goal = model.r_at(target)
         # Above the braking curve to the goal: it cannot be held; brake through and come back.
         curve = d * (r_goal - model.r_at(h))
         overshoot = x > curve + 1e-9 * (x + abs(curve)) + 1e-18
@@ -749,12 +751,12 @@ def _run(
             h = h + d * dist
             x = x_b
             if x_b <= 0.0:
-                if not brake and not overshoot and abs(h - goal) <= _snap(model):  # type: ignore[operator]
-                    return goal, 0.0, left, True  # type: ignore[return-value]
+                if not brake and not overshoot and abs(h - target) <= _snap(model):
+                    return target, 0.0, left, True
                 return min(max(h, 0.0), length), 0.0, left, False
         # snap to the node (or goal) exactly
         if not brake and not overshoot and w_end >= d * r_goal:
-            h = goal  # type: ignore[assignment]
+            h = target
             return h, math.sqrt(max(x, 0.0)), left, x <= 0.0
         h = s[i + 1] if d > 0 else s[i]
         if (d > 0 and h >= length) or (d < 0 and h <= 0.0):
@@ -823,8 +825,41 @@ def follow_to(
     raise InputError(Problem("target", f"not reached within {max_samples} samples"))
 
 
-def is_drum(solver: SlidingControlPoints) -> bool:
-    return isinstance(solver.drum, DrumBase)
+def plan_from_state(
+    scene: Scene | SlidingControlPoints,
+    *,
+    head_length: float,
+    stop: float,
+    head_speed: float = 0.0,
+    limits: MotionLimits | None = None,
+) -> Trajectory:
+    """A whole motion from the robot's current state to ``stop``: send from anywhere.
+
+    At rest this is the offline time-optimal plan from the current head
+    length (uncoiling or coiling back). Moving, the online follower first
+    brakes or carries on within the limits and then goes to ``stop``; its
+    samples start one period after the current state. Either way the result
+    is a checked :class:`~scdm.motion.trajectory.Trajectory`, at rest at ``stop``
+    (its checks assume a rest before the first sample, so a moving start shows
+    as an acceleration issue at sample 0; with the state before, it holds).
+
+    Raises:
+        InputError: a length off the path, a speed the limits cannot stop, bad limits.
+    """
+    if isinstance(scene, SlidingControlPoints):
+        if limits is None:
+            raise InputError(Problem("limits", "are required with a bare solver"))
+        solver, lim = scene, limits
+    else:
+        solver = SlidingControlPoints.from_scene(scene)
+        lim = MotionLimits.from_scene(scene) if limits is None else limits
+    if head_speed == 0.0:
+        return plan(solver, start=head_length, stop=stop, limits=lim)
+    follower = OnlineFollower(
+        FollowerModel(solver, lim), head_length=head_length, head_speed=head_speed
+    )
+    heads = np.array([s.head_length for s in follow_to(follower, stop)])
+    return evaluate(solver, heads, limits=lim, method="online", start_time=lim.period)
 
 
 __all__ = [
@@ -841,4 +876,5 @@ __all__ = [
     "Stop",
     "Target",
     "follow_to",
+    "plan_from_state",
 ]
