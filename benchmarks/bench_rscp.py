@@ -36,8 +36,6 @@ def rows() -> list[tuple[str, float, str]]:
     out.append(("demo: max joint speed / v_max (finite differences)", v.max() / lim.v_max, ""))
     fixable = sum(1 for i in traj.issues if i.fixable)
     out.append(("demo: speed/acceleration violations left", fixable, ""))
-    steps = sum(1 for i in traj.issues if i.kind == "step")
-    out.append(("demo: samples where the body's step breaks a_max anyway", steps, ""))
     return out
 
 

@@ -460,8 +460,8 @@ def optimality_markdown(results: list[SceneResult]) -> str:
     lines = [
         "| scene | samples | R-SCP (s) | paper (s) | toppra relaxed (s) | toppra inner (s) "
         "| R-SCP / toppra | paper / toppra | R-SCP motion violations | paper motion violations "
-        "| step issues | plan (ms) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| plan (ms) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         lo, hi = r.toppra if r.toppra else (math.nan, math.nan)
@@ -469,7 +469,7 @@ def optimality_markdown(results: list[SceneResult]) -> str:
         lines.append(
             f"| {r.name} | {traj.n_samples} | {traj.duration:.2f} | {paper.duration:.2f} "
             f"| {lo:.2f} | {hi:.2f} | {traj.duration / lo:.3f} | {paper.duration / lo:.3f} "
-            f"| {_fixable(traj)} | {_fixable(paper)} | {_steps(traj)} "
+            f"| {_fixable(traj)} | {_fixable(paper)} "
             f"| {r.seconds['R-SCP optimal'] * 1e3:.1f} |"
         )
     return "\n".join(lines)
@@ -489,16 +489,11 @@ def summary(results: list[SceneResult]) -> dict[str, Any]:
         "rscp_motion_violations": sum(_fixable(r.trajectory) for r in results),
         "paper_motion_violations": sum(_fixable(r.paper) for r in results),
         "paper_scenes_with_violations": sum(1 for r in results if _fixable(r.paper)),
-        "step_issues": sum(_steps(r.trajectory) for r in results),
     }
 
 
 def _fixable(traj: Trajectory) -> int:
     return sum(1 for i in traj.issues if i.fixable)
-
-
-def _steps(traj: Trajectory) -> int:
-    return sum(1 for i in traj.issues if i.kind == "step")
 
 
 def _fmt(x: float) -> str:

@@ -191,7 +191,7 @@ def _lone_links(
     joints: np.ndarray, h: np.ndarray, span: tuple[np.ndarray, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sampled links next to a length without configuration, each with half its joints' move."""
-    bad = ~np.isfinite(joints).all(axis=(1, 2))
+    bad = np.asarray(~np.isfinite(joints).all(axis=(1, 2)), dtype=bool)
     if not bad.any():
         return np.zeros((0, 3, 3)), np.zeros(0)
     near_bad = bad.copy()
