@@ -12,7 +12,7 @@ of 20 to 300 mm turning up to 20 degrees; seeds 0..19), it prints:
 * the deviation of the free joints from Algorithm 2's (max, mean) and the
   largest miss of the exit at a release (Algorithm 2's corner cut there);
 * the region: pieces beyond the paper's blocks, its volume against the
-  paper's region (Monte Carlo, 200,000 points), build time, and whether
+  paper's region (Monte Carlo, 50,000 points), build time, and whether
   every link at 3,000 random head lengths lies inside;
 * R-SCP: the uncoil of each scene checked by finite differences.
 """
@@ -97,7 +97,7 @@ def region_figures(scp: SlidingControlPoints, diameter: float) -> dict[str, floa
     rng = np.random.default_rng(0)
     points = scp.control_points
     lo, hi = points.min(axis=0) - diameter, points.max(axis=0) + diameter
-    sample = rng.uniform(lo, hi, size=(200_000, 3))
+    sample = rng.uniform(lo, hi, size=(50_000, 3))
     ratio = (region.signed_distance(sample) <= 0).sum() / max(
         (paper.signed_distance(sample) <= 0).sum(), 1
     )

@@ -39,7 +39,7 @@ def breakpoints(solver: SlidingControlPoints, lo: float, hi: float) -> np.ndarra
     """Head lengths strictly inside (lo, hi) where J(L_H) may not be smooth, sorted.
 
     These are the window boundaries (J' jumps: the body changes control
-    lines) and, on a drum, every joint's release and the end of its blend
+    lines) and, on a drum, every joint's release
     (:class:`~scdm.scp.handover.ExitSchedule`). J(L_H) itself is continuous
     everywhere (the exit hand-over), so these are kinks, never steps.
     """

@@ -86,9 +86,12 @@ class ExitSchedule:
         return self.n_links - np.searchsorted(rising, h, side="right")
 
     def breakpoints(self) -> np.ndarray:
-        """Head lengths where the body's motion is not smooth: releases and blend ends."""
-        r = self.release[np.isfinite(self.release)]
-        return np.unique(np.concatenate([r, r + self.blend]))
+        """Head lengths where the body's velocity jumps: the releases.
+
+        (A blend's end is C^1, the smoothstep's slope being zero there, so it
+        is no kink.)
+        """
+        return np.unique(self.release[np.isfinite(self.release)])
 
     def body(self, raw: np.ndarray, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The free part of the physical body from Algorithm 2's joints.
