@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scdm import Scene, SceneError
+from scdm import InputError, Scene, SceneError, plan
 from scdm.cli.main import main as scdm_main
 from scdm.hardware import ControllerError, SerialController, port_problems
 from scdm.scene import bounds
@@ -94,7 +94,6 @@ def test_deep_nesting_is_refused_before_parsing() -> None:
         (("limits", "v_max"), 1e-9, "limits.v_max: must be from"),
         (("limits", "a_max"), 5e-324, "limits.a_max: must be from"),
         (("limits", "period"), 1e308, "limits.period: must be from"),
-        (("limits", "v_max"), 1e-3, "limits: a motion over"),
         (("path", 2, 0), 1e308, "path[2][0]: must be within"),
     ],
 )
@@ -107,6 +106,16 @@ def test_extreme_numbers_are_located(field: tuple, value: object, expected: str)
     with pytest.raises(SceneError) as info:
         Scene.from_dict(data)
     assert any(str(p).startswith(expected) for p in info.value.problems), info.value.problems
+
+
+def test_a_scene_too_slow_to_plan_loads_but_its_plan_is_refused() -> None:
+    # A scene is a path and a robot; only the plan of its whole path needs too many samples.
+    data = demo_data()
+    data["limits"]["v_max"] = 1e-3
+    scene = Scene.from_dict(data)
+    with pytest.raises(InputError) as info:
+        plan(scene)
+    assert any(str(p).startswith("limits: a motion over") for p in info.value.problems)
 
 
 def test_a_huge_integer_beyond_pythons_digit_limit_is_located() -> None:

@@ -33,7 +33,6 @@ from scdm.scene.bounds import (
     finite_float,
     json_nesting,
     limit_problems,
-    plan_size_problems,
     read_text_file,
     tree_problems,
 )
@@ -237,15 +236,6 @@ class _Parser:
         if obstacles is None:
             obstacles = tuple(self.obstacles(data.get("obstacles", []), base_dir, mesh_dir))
         limits = self.limits(data.get("limits", {}))
-        if limits is not None and path is not None and robot is not None:
-            length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-            self.problems += plan_size_problems(
-                length,
-                v_max=limits.v_max,
-                a_max=limits.a_max,
-                period=limits.period,
-                n_links=robot.n_links,
-            )
         if path is not None:
             # The solver's own tolerance, so that every scene that loads also solves.
             tiny = LENGTH_RTOL * (robot.link_length if robot is not None else 1.0)
