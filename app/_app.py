@@ -175,6 +175,20 @@ class App:
             self.editor.set_head(head)
         self.redraw()
 
+    def head_slider(self, head: float, *, client: int) -> None:
+        """The head slider moved: in Live mode a target for the robot, else the edited head."""
+        if self.device.live_loop is None:
+            self.set_head(head)
+            return
+        refusal = self.device.live_target(head, client)
+        if refusal is not None:
+            self.panels.notify("Live", refusal, error=True)
+
+    def path_length(self) -> float:
+        """Length of the drawn path (mm; 0 before the first frame)."""
+        frame = self.frame
+        return frame.path_length if frame is not None else 0.0
+
     def _play_head(self, head: float) -> None:
         """The player's head moves go through the same request as the slider's."""
         self.set_head(head)
@@ -277,6 +291,7 @@ class App:
         except ValueError as exc:
             self.panels.notify("Step move", str(exc), error=True)
             return
+        self.device.live_path_changed()  # in Live mode the robot steers onto the new point
         self.redraw()
 
     def load_scene_text(self, text: str, *, name: str = "scene") -> bool:
@@ -289,6 +304,22 @@ class App:
         """
         try:
             scene = Scene.from_json(text, name=name, mesh_dir=self.mesh_dir)
+        except ScdmError as exc:
+            body = "\n".join(str(p) for p in exc.problems[:8])
+            self.panels.notify(f"Cannot open {name}", body, error=True)
+            return False
+        self.open_scene(scene)
+        return True
+
+    def open_bundled(self, name: str) -> bool:
+        """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened)."""
+        from scdm.scene import bundled_scene_names, bundled_scene_path
+
+        if name not in bundled_scene_names():
+            self.panels.notify("Cannot open", f"no bundled scene {name[:80]!r}", error=True)
+            return False
+        try:
+            scene = Scene.load(bundled_scene_path(name))
         except ScdmError as exc:
             body = "\n".join(str(p) for p in exc.problems[:8])
             self.panels.notify(f"Cannot open {name}", body, error=True)
@@ -474,7 +505,7 @@ class App:
 
 
 def load_scene(path: str | pathlib.Path | None) -> Scene:
-    """The scene at ``path``, or the demo scene (raises SceneError)."""
-    from scdm import demo_scene_path
+    """The scene at ``path``, or the app's default bundled scene (raises SceneError)."""
+    from scdm.scene import app_scene_path
 
-    return Scene.load(path if path is not None else demo_scene_path())
+    return Scene.load(path if path is not None else app_scene_path())

@@ -21,8 +21,10 @@ import viser
 
 from scdm import ScdmError, Scene, plan
 from scdm.hardware import Controller, SerialController, SimController, plan_for_controller
+from scdm.motion import Command, Speed, Stop, Target
 
 from ._interfaces import Callback, DeviceHost, Notify
+from ._live import ClientId, LiveEnd, LiveLoop
 from ._markup import md_text
 
 ControllerMode = Literal["off", "simulated", "serial"]
@@ -63,6 +65,10 @@ class DevicePanel:
         self._stop = threading.Event()
         self._last_text = ""
         self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
+        self._live: LiveLoop | None = None
+        self._robot_head = 0.0  # where the robot was last commanded to (mm)
+        self._live_ended: tuple[LiveEnd, str | None] | None = None
+        server.on_client_disconnect(self._client_gone)
         with tab:
             self._build()
         self._thread = threading.Thread(target=self._poll, name="scdm-app-device", daemon=True)
@@ -89,8 +95,36 @@ class DevicePanel:
             initial_value=True,
             hint="During a run, move the head slider to the sample the device is at",
         )
+        with gui.add_folder("Live (the robot follows you)"):
+            self.live = gui.add_checkbox(
+                "Live",
+                initial_value=False,
+                disabled=True,
+                hint="Stream the online follower to the controller: the head slider is the "
+                "target; forward/back drive at the chosen speed",
+            )
+            self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB, disabled=True)
+            self.release = gui.add_button(
+                "Release control", icon=viser.Icon.HAND_STOP, disabled=True
+            )
+            self.live_speed = gui.add_slider(
+                "Speed (of max)", min=0.05, max=1.0, step=0.05, initial_value=0.5
+            )
+            self.forward = gui.add_button("Forward", icon=viser.Icon.PLAYER_TRACK_NEXT)
+            self.back = gui.add_button("Back", icon=viser.Icon.PLAYER_TRACK_PREV)
+            self.live_stop = gui.add_button("Stop motion", icon=viser.Icon.PLAYER_PAUSE)
+            self.live_info = gui.add_markdown(
+                "Live is off. Forward/back drive for 0.5 s per click (the dead man): click "
+                "again to keep going, or set a target with the head slider."
+            )
         self.info = gui.add_markdown("Controller off.")
         guarded = self.guarded
+        self.live.on_update(guarded(self._toggle_live))
+        self.take.on_click(guarded(self._take))
+        self.release.on_click(guarded(self._release))
+        self.forward.on_click(guarded(lambda e: self._speed(e, 1.0)))
+        self.back.on_click(guarded(lambda e: self._speed(e, -1.0)))
+        self.live_stop.on_click(guarded(lambda e: self._live_command(e, Stop())))
         self.mode.on_update(guarded(self._mode_changed))
         self.connect.on_click(guarded(self._toggle_connect))
         self.send.on_click(guarded(self._send))
@@ -137,7 +171,12 @@ class DevicePanel:
         self._buttons(connected=True)
 
     def disconnect(self) -> None:
-        """Close the controller (holding any run) and forget it."""
+        """Close the controller (braking and holding any run) and forget it."""
+        with self._lock:
+            live, self._live = self._live, None
+        if live is not None:
+            live.finish()
+            live.join(5.0)
         with self._lock:
             controller, self._controller = self._controller, None
         if controller is not None:
@@ -153,11 +192,20 @@ class DevicePanel:
         self.send.disabled = not connected
         self.stop.disabled = not connected
         self.reset.disabled = not connected
+        self.live.disabled = not connected
+        if not connected:
+            with self._quiet_live():
+                self.live.value = False
+        self.take.disabled = self.release.disabled = not connected
 
-    def _send(self, _: Any) -> None:
+    def _send(self, event: Any) -> None:
         with self._lock:
             controller = self._controller
+            live = self._live
         if controller is None:
+            return
+        if live is not None:
+            self.notify("Send", "Turn Live off first.", error=True, client=event.client)
             return
         scene = self.host.edited_scene()
         stop = None if self.range.value == "whole path" else float(self.host.head)
@@ -175,6 +223,7 @@ class DevicePanel:
         return run.t, run.head_lengths
 
     def _estop(self, _: Any) -> None:
+        # Anyone may stop the robot, control or not; the live loop ends when its stream is refused.
         with self._lock:
             controller = self._controller
         self.host.pause()
@@ -193,15 +242,185 @@ class DevicePanel:
         except ScdmError as exc:
             self.notify(f"Cannot {action}", _problems(exc), error=True)
 
+    # -- live mode -----------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def _quiet_live(self) -> Any:
+        self._live_quiet = True
+        try:
+            yield
+        finally:
+            self._live_quiet = False
+
+    def _toggle_live(self, event: Any) -> None:
+        if getattr(self, "_live_quiet", False):
+            return
+        client = client_of(event)
+        message = self.start_live(client) if self.live.value else self.stop_live(client)
+        if message is not None:
+            with self._quiet_live():
+                self.live.value = not self.live.value
+            self.notify("Live", message, error=True, client=event.client)
+
+    def start_live(self, client: ClientId) -> str | None:
+        """Turn Live on for ``client`` (it takes control); the refusal message, or None.
+
+        The robot starts from where it was last commanded to: the end of the
+        last run or of the last Live session (0 for a fresh connection).
+        """
+        with self._lock:
+            controller, live = self._controller, self._live
+            if controller is None:
+                return "Connect a controller first."
+            if live is not None:
+                return None
+            if not isinstance(controller, SimController | SerialController):
+                return "This controller cannot stream."
+            state = controller.status().state
+            if state not in ("idle", "finished", "stopped"):
+                return f"The controller is {state}; stop or reset it first."
+            scene = self.host.edited_scene()
+            self._live_ended = None
+            self._timing = None  # the streamed run has no plan to follow on screen
+            self._live = LiveLoop(
+                controller,
+                scene,
+                head_length=min(self._robot_head, float(self.host.path_length())),
+                owner=client,
+                on_end=self._live_end,
+            )
+        self.host.pause()
+        self.send.disabled = True
+        return None
+
+    def stop_live(self, client: ClientId) -> str | None:
+        """Turn Live off (the robot brakes to rest first); only the holder may (None if done)."""
+        with self._lock:
+            live = self._live
+        if live is None:
+            return None
+        if live.owner not in (None, client):
+            return f"browser {live.owner} holds control; you are watching"
+        live.finish()
+        return None
+
+    def _live_end(self, end: LiveEnd, error: str | None) -> None:
+        """The loop ended (on its thread): remember where the robot is and tell the poll thread."""
+        with self._lock:
+            live, self._live = self._live, None
+            if live is not None:
+                self._robot_head = live.head_length()
+            self._live_ended = (end, error)
+
+    def _take(self, event: Any) -> None:
+        self._report(self.take_control(client_of(event)), event)
+
+    def _release(self, event: Any) -> None:
+        with self._lock:
+            live = self._live
+        self._report(None if live is None else live.release(client_of(event)), event)
+
+    def take_control(self, client: ClientId) -> str | None:
+        """``client`` takes control of Live mode; the refusal message, or None."""
+        with self._lock:
+            live = self._live
+        if live is None:
+            return "Live is off."
+        return live.take_control(client)
+
+    def live_command(self, command: Command, client: ClientId) -> str | None:
+        """The operator's latest Live command; the refusal message, or None."""
+        with self._lock:
+            live = self._live
+        if live is None:
+            return "Live is off."
+        return live.command(command, client=client)
+
+    @property
+    def live_loop(self) -> LiveLoop | None:
+        """The running Live loop, if any."""
+        with self._lock:
+            return self._live
+
+    def live_target(self, head: float, client: ClientId) -> str | None:
+        """The head slider in Live mode: a target for the follower."""
+        return self.live_command(Target(head), client)
+
+    def live_path_changed(self) -> None:
+        """The path was edited: hand it to the Live loop (taken ahead of the head, or refused)."""
+        with self._lock:
+            live = self._live
+        if live is not None:
+            live.path_changed(self.host.edited_scene())
+
+    def _speed(self, event: Any, sign: float) -> None:
+        self._live_command(event, Speed(sign * float(np.clip(self.live_speed.value, 0.0, 1.0))))
+
+    def _live_command(self, event: Any, command: Command) -> None:
+        self._report(self.live_command(command, client_of(event)), event)
+
+    def _report(self, refusal: str | None, event: Any) -> None:
+        if refusal is not None:
+            self.notify("Live", refusal, error=True, client=event.client)
+
+    def _client_gone(self, client: Any) -> None:
+        with self._lock:
+            live = self._live
+        if live is not None:
+            live.client_gone(int(client.client_id))
+
+    def _show_live(self, live: LiveLoop) -> None:
+        view = live.view()
+        while live.messages:
+            self.notify("Step move refused while moving", live.messages.popleft(), error=True)
+        sample, telemetry = view.sample, view.telemetry
+        holder = "nobody (braked)" if view.owner is None else f"browser {view.owner}"
+        lines = [f"**Live** - control: {md_text(holder)}; command: {md_text(view.command)}"]
+        if sample is not None:
+            lines.append(
+                f"head {sample.head_length:.1f} mm at {sample.head_speed:+.1f} mm/s "
+                f"({md_text(sample.state)})"
+            )
+        if telemetry is not None:
+            lines.append(
+                f"tracking error {telemetry.tracking_error:.2f} mm, "
+                f"head error {telemetry.tip_error:.2f} mm"
+            )
+        text = "  \n".join(lines)
+        if text != self.live_info.content:
+            self.live_info.content = text
+        if telemetry is not None:
+            self._draw_actual(telemetry.joints)
+        if sample is not None and self.follow.value:
+            self.host.set_head(sample.head_length)
+
+    def _show_live_end(self) -> None:
+        with self._lock:
+            ended, self._live_ended = self._live_ended, None
+        if ended is None:
+            return
+        end, error = ended
+        with self._quiet_live():
+            self.live.value = False
+        with self._lock:
+            connected = self._controller is not None
+        self.send.disabled = not connected
+        word = {"released": "Live off", "estop": "Live ended: e-stop", "fault": "Live ended"}
+        body = f"{word.get(end, 'Live ended')}; the robot is at {self._robot_head:.1f} mm."
+        self.live_info.content = md_text(body + (f" {error}" if error else ""))
+        if error:
+            self.notify("Live ended", error, error=True)
+
     # -- polling -----------------------------------------------------------------------------
 
     def _poll(self) -> None:
         while not self._stop.wait(POLL_PERIOD):
             with self._lock:
                 controller = self._controller
-            if controller is None:
-                continue
             try:
+                self._show_live_end()
+                if controller is None:
+                    continue
                 self._show(controller)
             except Exception as exc:
                 self.info.content = f"Telemetry error: {md_text(f'{type(exc).__name__}: {exc}')}"
@@ -227,11 +446,19 @@ class DevicePanel:
         if text != self._last_text:
             self.info.content = text
             self._last_text = text
+        with self._lock:
+            live = self._live
+        if live is not None:
+            self._show_live(live)
+            return
         self._draw_actual(None if telemetry is None else telemetry.joints)
         timing = self._timing
-        running = status.state in ("running", "paused")
-        if self.follow.value and running and timing is not None and telemetry is not None:
-            self.host.set_head(float(np.interp(telemetry.time, timing[0], timing[1])))
+        if timing is not None and telemetry is not None:
+            head = float(np.interp(telemetry.time, timing[0], timing[1]))
+            if status.state in ("running", "paused", "finished", "stopped"):
+                self._robot_head = head
+            if self.follow.value and status.state in ("running", "paused"):
+                self.host.set_head(head)
 
     def _draw_actual(self, joints: np.ndarray | None) -> None:
         if joints is None:
@@ -247,6 +474,12 @@ class DevicePanel:
         self._stop.set()
         self.disconnect()
         self._thread.join(1.0)
+
+
+def client_of(event: Any) -> ClientId:
+    """The id of the browser an event came from (-1: not from a browser, e.g. a test)."""
+    client = getattr(event, "client_id", None)
+    return -1 if client is None else int(client)
 
 
 def _problems(exc: ScdmError) -> str:

@@ -22,7 +22,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Serve the scdm web app: edit a path, follow it with the snake, "
         "play the uncoiling and drive a controller. Open the printed URL in a browser.",
     )
-    p.add_argument("--scene", help="scene JSON file (default: the built-in demo scene)")
+    p.add_argument(
+        "--scene",
+        help="scene JSON file (default: the bundled scene first_reach; the Files tab lists "
+        "every bundled scene)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
     p.add_argument(

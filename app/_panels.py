@@ -22,6 +22,7 @@ import viser
 import viser.uplot
 
 from scdm import ScdmError, Scene
+from scdm.scene import bundled_scene_names
 from scdm.scene.bounds import MAX_SCENE_BYTES, decode_text
 
 from ._compute import (
@@ -143,7 +144,7 @@ class Panels:
             "Loop", ("off", "repeat", "back and forth"), initial_value="off"
         )
         self.motion_info = gui.add_markdown("")
-        self.head.on_update(self.guarded(lambda e: self.actions.set_head(float(e.target.value))))
+        self.head.on_update(self.guarded(self._head_moved))
         self.play.on_click(self.guarded(self._toggle_play))
         self.focus.on_click(self.guarded(self._look_at_head))
         self.speed.on_update(self.guarded(self._player_options))
@@ -195,6 +196,14 @@ class Panels:
 
     def _build_files_tab(self) -> None:
         gui = self.gui
+        names = tuple(bundled_scene_names())
+        self.scene_picker = gui.add_dropdown(
+            "Bundled scene",
+            names,
+            initial_value=self.state.scene.name if self.state.scene.name in names else names[0],
+            hint="Open one of the scenes that ship with scdm",
+        )
+        self.scene_picker.on_update(self.guarded(self._pick_scene))
         self.upload = gui.add_upload_button(
             "Open scene (JSON)", icon=viser.Icon.UPLOAD, mime_type="application/json"
         )
@@ -228,6 +237,12 @@ class Panels:
             yield
         finally:
             self._local.quiet = False
+
+    def _head_moved(self, event: Any) -> None:
+        client = getattr(event, "client_id", None)
+        self.actions.head_slider(
+            float(event.target.value), client=-1 if client is None else int(client)
+        )
 
     def _position_edited(self, event: Any) -> None:
         index = int(self.selected.value)
@@ -301,6 +316,11 @@ class Panels:
         if self.actions.load_scene_text(text, name=name):
             self.notify("Scene opened", filename, client=event.client)
 
+    def _pick_scene(self, event: Any) -> None:
+        name = str(event.target.value)[:MAX_TEXT_CHARS]
+        if self.actions.open_bundled(name):
+            self.notify("Scene opened", name, client=event.client)
+
     def _save(self, event: Any) -> None:
         text = self.actions.scene_json()
         stem = file_stem(self.state.scene.name)
@@ -343,6 +363,8 @@ class Panels:
             self.alpha.value = 0
             self.beta.value = 0
             self.head.value = 0.0
+            if scene.name in self.scene_picker.options:
+                self.scene_picker.value = scene.name
         self.problems.content = "Analysing the path ..."
         self.motion_info.content = ""
 

@@ -339,7 +339,7 @@ def test_cli_serves_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
     threading.Timer(3.0, stop.set).start()
     assert main(["--port", "0"], stop=stop) == 0
     out = capsys.readouterr().out
-    assert "ccdhrm_demo at http://127.0.0.1:" in out
+    assert "first_reach at http://127.0.0.1:" in out  # the app opens on its own scene
 
 
 def test_simulated_controller_sends_and_shows_the_actual_robot(
@@ -409,3 +409,25 @@ def test_index_labels_on_demand(app: App, demo: Scene) -> None:
     app.panels.region.value = True
     assert app.wait_idle()
     assert not app.view._labels and app.view._chunks
+
+
+def test_opens_on_the_app_scene_and_the_picker_opens_every_bundled_scene(
+    server: viser.ViserServer,
+) -> None:
+    from scdm.scene import APP_SCENE, bundled_scene_names
+    from scdm_app._app import load_scene
+
+    app = App(server, load_scene(None))
+    try:
+        assert app.wait_idle(60)
+        picker = app.panels.scene_picker
+        assert picker.value == APP_SCENE and tuple(picker.options) == tuple(bundled_scene_names())
+        for name in ("ccdhrm_demo", APP_SCENE):
+            assert app.open_bundled(name)
+            assert app.wait_idle(60)
+            assert app.scene.name == name and picker.value == name
+        before = app.scene.name
+        assert not app.open_bundled("../../../etc/passwd")  # a browser's value is hostile
+        assert app.scene.name == before and "no bundled scene" in app.panels.notices[-1][1]
+    finally:
+        app.close()

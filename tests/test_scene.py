@@ -27,7 +27,9 @@ def test_the_demo_scene_loads(demo_path):
     assert scene.limits.v_max == 50.0 and scene.limits.period == 0.02
 
 
-@pytest.mark.parametrize("name", ["ccdhrm_demo", "feeder_cavity", "external_maintenance"])
+@pytest.mark.parametrize(
+    "name", ["ccdhrm_demo", "feeder_cavity", "external_maintenance", "first_reach"]
+)
 def test_every_shipped_scene_is_followed_to_its_end(scenes_dir, name):
     scene = Scene.load(scenes_dir / f"{name}.json")
     scp = SlidingControlPoints.from_scene(scene)
@@ -132,3 +134,32 @@ def test_steps_below_the_solvers_tolerance_are_repeats(demo_path):
     data = _demo_dict(demo_path)
     data["path"][5] = [c + 1e-8 for c in data["path"][4]]
     assert any(p.startswith("path[5]: repeats") for p in _problems(data))
+
+
+def test_the_app_scene_is_clear_and_inside_every_limit(capsys) -> None:
+    """The app's default scene: every flow works on it (check, plan, send, teleop)."""
+    import io
+    import math
+
+    from scdm.cli.main import main
+    from scdm.scene import app_scene_path
+
+    path = str(app_scene_path())
+    scene = Scene.load(path)
+    scp = SlidingControlPoints.from_scene(scene)
+    sol = scp.solve(np.linspace(0, scp.path_length, 400))
+    assert sol.ok.all() and not sol.violations
+    worst = float(np.max(np.abs(sol.joint_angles))) if sol.joint_angles.size else 0.0
+    assert worst < math.radians(30.0)
+    assert main(["check", path]) == 0
+    assert main(["plan", path]) == 0 and "limits: all hold" in capsys.readouterr().out
+    assert main(["send", path, "--controller", "sim"]) == 0
+    script = io.StringIO("speed 1\nwait 2\nstop\n")
+    import argparse
+
+    from scdm.cli.teleop import cmd_teleop
+
+    args = argparse.Namespace(
+        scene=path, controller="sim", port=None, baud=115200, start=0.0, fast=True
+    )
+    assert cmd_teleop(args, stdin=script) == 0

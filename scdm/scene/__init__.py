@@ -10,7 +10,13 @@ bundled scenes are package data (``scdm/scene/scenes/*.json``), found with
 
 from __future__ import annotations
 
-from scdm.scene.bundled import bundled_scene_names, bundled_scene_path, demo_scene_path
+from scdm.scene.bundled import (
+    APP_SCENE,
+    app_scene_path,
+    bundled_scene_names,
+    bundled_scene_path,
+    demo_scene_path,
+)
 from scdm.scene.cable_geometry import CableGeometry, geometry_problems, parse_cable_geometry
 from scdm.scene.headspec import parse_head_spec
 from scdm.scene.obstacles import (
@@ -27,6 +33,7 @@ from scdm.scene.robot import Base, DrumBase, DrumCircle, PointsBase, Robot
 from scdm.scene.scene_file import Limits, Scene
 
 __all__ = [
+    "APP_SCENE",
     "Base",
     "Box",
     "CableGeometry",
@@ -40,6 +47,7 @@ __all__ = [
     "Robot",
     "Scene",
     "Sphere",
+    "app_scene_path",
     "bundled_scene_names",
     "bundled_scene_path",
     "demo_scene_path",

@@ -12,7 +12,12 @@ import pathlib
 from scdm.errors import InputError, Problem
 
 DEMO_SCENE = "ccdhrm_demo"
-"""The authors' C-CDHRM scene (with its 80 spherical obstacles): the default everywhere."""
+"""The authors' C-CDHRM scene (with its 80 spherical obstacles): the command line's default."""
+
+APP_SCENE = "first_reach"
+"""The scene the web app opens on: clear of its obstacles and inside every limit, so that
+checking, planning, sending and Live mode all work on it (the demo's first send is refused:
+a joint angle exceeds 30 deg)."""
 
 
 def _scenes_dir() -> pathlib.Path:
@@ -32,11 +37,11 @@ def bundled_scene_path(name: str = DEMO_SCENE) -> pathlib.Path:
     Raises:
         InputError: there is no bundled scene of that name.
     """
-    path = _scenes_dir() / f"{name}.json"
-    if not path.is_file():
+    # Only a listed name is joined to the folder: a name from a browser may hold "../".
+    if name not in bundled_scene_names():
         known = ", ".join(bundled_scene_names())
         raise InputError(Problem("scene", f"no bundled scene {name!r} (bundled: {known})"))
-    return path
+    return _scenes_dir() / f"{name}.json"
 
 
 def demo_scene_path() -> pathlib.Path:
@@ -44,4 +49,16 @@ def demo_scene_path() -> pathlib.Path:
     return bundled_scene_path(DEMO_SCENE)
 
 
-__all__ = ["DEMO_SCENE", "bundled_scene_names", "bundled_scene_path", "demo_scene_path"]
+def app_scene_path() -> pathlib.Path:
+    """Path of the scene the web app opens on by default (:data:`APP_SCENE`)."""
+    return bundled_scene_path(APP_SCENE)
+
+
+__all__ = [
+    "APP_SCENE",
+    "DEMO_SCENE",
+    "app_scene_path",
+    "bundled_scene_names",
+    "bundled_scene_path",
+    "demo_scene_path",
+]

@@ -1,0 +1,313 @@
+"""Live mode: the robot follows the operator continuously through scdm's online follower.
+
+GUI callbacks only record the operator's latest command (a target head
+length, a signed speed fraction or stop) under :attr:`LiveLoop.lock`; one
+thread (``scdm-app-live``) reads it once per control period, steps the
+:class:`scdm.motion.OnlineFollower` and streams the sample to the controller
+(:meth:`scdm.hardware.StreamingController.stream`, which waits out the
+period). The follower keeps every joint within v_max and a_max whatever the
+commands, so the loop only decides *which* command counts:
+
+- Control: one client holds it at a time (:meth:`LiveLoop.take_control`,
+  :meth:`LiveLoop.release`); a command from any other client is refused with
+  a message that says who holds it.
+- Dead man: when the holder's browser disconnects, or a speed command is not
+  repeated within :data:`DEAD_MAN` seconds, the command becomes Stop and the
+  follower brakes to rest within a_max. A held target needs no repetition
+  (it stops by itself), but a disconnect stops it too.
+- The path may grow while moving (step-move): the new path's model is built
+  on a helper thread and taken with ``follower.with_path`` without a stop;
+  an edit that would move the body where it is now is refused.
+
+The loop starts from the head length the robot was last commanded to, never
+from L_H = 0 unless that is where it is.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from typing import Literal
+
+from scdm import ScdmError, Scene
+from scdm.hardware import ControllerError, Telemetry, sample_for_controller
+from scdm.hardware.controller import StreamingController
+from scdm.motion import (
+    Command,
+    FollowerModel,
+    OnlineFollower,
+    PathEditError,
+    Sample,
+    Speed,
+    Stop,
+    Target,
+)
+
+DEAD_MAN = 0.5
+"""Seconds without a repeated speed command after which the robot is braked to rest."""
+HISTORY = 3000
+"""Commanded samples kept (60 s at 50 Hz) for the view and the tests."""
+
+ClientId = int
+LiveEnd = Literal["released", "estop", "fault", "closed"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LiveView:
+    """What the loop last did, as one value (read by the poll thread to draw it).
+
+    Attributes:
+        sample: the last commanded sample (None before the first).
+        telemetry: the latest measurement against the previous target.
+        command: the command in force, in words (with the dead man's reason).
+        owner: the client holding control (None: nobody; the robot is braked).
+        running: the streaming thread is on.
+        error: why the loop ended, when it ended on its own (fault, e-stop).
+    """
+
+    sample: Sample | None
+    telemetry: Telemetry | None
+    command: str
+    owner: ClientId | None
+    running: bool
+    error: str | None
+
+
+class LiveLoop:
+    """The Live-mode control loop on a connected streaming controller.
+
+    Args:
+        controller: the connected controller (simulated or serial).
+        scene: the scene whose path the robot follows.
+        head_length: where the robot is now (mm): the last commanded head length.
+        owner: the client turning Live on; it holds control.
+        on_end: called (on the loop's thread) with the reason when the loop ends.
+
+    The follower is built on the loop's thread (it costs a solve of the
+    path); when it cannot start there (head off the path, unusable path) the
+    loop ends at once with ``on_end("fault", why)``.
+    """
+
+    def __init__(
+        self,
+        controller: StreamingController,
+        scene: Scene,
+        *,
+        head_length: float,
+        owner: ClientId | None,
+        on_end: Callable[[LiveEnd, str | None], None] | None = None,
+    ) -> None:
+        self.controller = controller
+        self.lock = threading.Lock()
+        self._scene = scene
+        self._start = float(head_length)
+        self._follower: OnlineFollower | None = None
+        self._command: Command = Stop()
+        self._text = "stop"
+        self._commanded_at = time.monotonic()
+        self._owner = owner
+        self._want = True
+        self._pending_model: tuple[Scene, FollowerModel] | None = None
+        self._building = False
+        self._build_request: Scene | None = None
+        self._sample: Sample | None = None
+        self._telemetry: Telemetry | None = None
+        self._error: str | None = None
+        self._running = True
+        self._on_end = on_end
+        self.samples: collections.deque[Sample] = collections.deque(maxlen=HISTORY)
+        self.messages: collections.deque[str] = collections.deque(maxlen=50)
+        self._thread = threading.Thread(target=self._run, name="scdm-app-live", daemon=True)
+        self._thread.start()
+
+    # -- requests (GUI callbacks; cheap, never block on the loop) ------------------------------
+
+    def command(self, command: Command, *, client: ClientId | None) -> str | None:
+        """Record ``command`` from ``client`` as the latest; the refusal message, or None."""
+        with self.lock:
+            refusal = self._refusal(client)
+            if refusal is None:
+                self._command, self._commanded_at = command, time.monotonic()
+                self._text = _describe(command)
+        return refusal
+
+    def take_control(self, client: ClientId | None) -> str | None:
+        """Give control to ``client`` if nobody holds it; the refusal message, or None."""
+        with self.lock:
+            if self._owner is not None and self._owner != client:
+                return f"browser {self._owner} holds control; it must release it first"
+            self._owner = client
+        return None
+
+    def release(self, client: ClientId | None) -> str | None:
+        """``client`` gives control up: the robot brakes to rest; the refusal, or None."""
+        with self.lock:
+            refusal = self._refusal(client)
+            if refusal is None:
+                self._owner = None
+                self._command, self._text = Stop(), "stop (control released)"
+        return refusal
+
+    def client_gone(self, client: ClientId) -> None:
+        """A browser disconnected: if it held control, brake to rest (the dead man)."""
+        with self.lock:
+            if self._owner == client:
+                self._owner = None
+                self._command, self._text = Stop(), "stop (dead man: the browser disconnected)"
+
+    def path_changed(self, scene: Scene) -> None:
+        """The path was edited (step-move): build its model off the loop, then take it."""
+        with self.lock:
+            self._build_request = scene
+            if self._building:
+                return
+            self._building = True
+        threading.Thread(target=self._build, name="scdm-app-live-model", daemon=True).start()
+
+    def finish(self) -> None:
+        """Brake to rest, hold the controller and end the loop (returns at once)."""
+        with self.lock:
+            self._want = False
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait for the loop to end; True once it has."""
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    # -- reading -------------------------------------------------------------------------------
+
+    @property
+    def owner(self) -> ClientId | None:
+        with self.lock:
+            return self._owner
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def head_length(self) -> float:
+        """Where the robot was last commanded to (mm)."""
+        with self.lock:
+            follower = self._follower
+        return self._start if follower is None else follower.status.head_length
+
+    def view(self) -> LiveView:
+        """The loop's latest output as one value."""
+        with self.lock:
+            return LiveView(
+                self._sample, self._telemetry, self._text, self._owner, self._running, self._error
+            )
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def _refusal(self, client: ClientId | None) -> str | None:
+        if self._owner is None:
+            return "nobody holds control: take control first"
+        if client != self._owner:
+            return f"browser {self._owner} holds control; you are watching"
+        return None
+
+    def _latest(self, moving: bool) -> tuple[Command, bool]:
+        """The command that counts this period (the dead man applied) and whether Live is on."""
+        with self.lock:
+            command = self._command
+            if (
+                isinstance(command, Speed)
+                and moving
+                and time.monotonic() - self._commanded_at >= DEAD_MAN
+            ):
+                command, self._command = Stop(), Stop()
+                self._text = f"stop (dead man: no command for {DEAD_MAN:g} s)"
+            if not self._want:
+                command = Stop()
+            return command, self._want
+
+    def _run(self) -> None:
+        end: LiveEnd = "released"
+        error: str | None = None
+        try:
+            model = FollowerModel.from_scene(self._scene)
+            follower = OnlineFollower(model, head_length=self._start)
+            with self.lock:
+                self._follower = follower
+            while True:
+                follower = self._take_new_path(follower)
+                command, want = self._latest(not follower.at_rest)
+                sample = follower.step(command)
+                target = sample_for_controller(sample, self._scene, follower.model)
+                try:
+                    telemetry = self.controller.stream(target)
+                except ControllerError as exc:
+                    state = self.controller.status().state
+                    end = "estop" if state.startswith("estop") else "fault"
+                    error = "; ".join(str(p) for p in exc.problems)
+                    break
+                with self.lock:
+                    self._sample = sample
+                    if telemetry is not None:
+                        self._telemetry = telemetry
+                    self.samples.append(sample)
+                if not want and sample.state != "moving":
+                    self.controller.stop()
+                    break
+        except ScdmError as exc:
+            end, error = "fault", "; ".join(str(p) for p in exc.problems)
+            self._hold()
+        except Exception as exc:  # the loop must end cleanly: the robot is held
+            end, error = "fault", f"{type(exc).__name__}: {exc}"
+            self._hold()
+        with self.lock:
+            self._running = False
+            self._error = error
+        if self._on_end is not None:
+            self._on_end(end, error)
+
+    def _hold(self) -> None:
+        with contextlib.suppress(ScdmError):
+            self.controller.stop()
+
+    def _take_new_path(self, follower: OnlineFollower) -> OnlineFollower:
+        """The follower on the newest built path, if one is waiting and it may be taken."""
+        with self.lock:
+            pending, self._pending_model = self._pending_model, None
+        if pending is None:
+            return follower
+        scene, model = pending
+        try:
+            new = follower.with_path(model)
+        except PathEditError as exc:
+            self.messages.append("; ".join(str(p) for p in exc.problems))
+            return follower
+        with self.lock:
+            self._follower, self._scene = new, scene
+        return new
+
+    def _build(self) -> None:
+        while True:
+            with self.lock:
+                scene, self._build_request = self._build_request, None
+                if scene is None:
+                    self._building = False
+                    return
+            try:
+                model = FollowerModel.from_scene(scene)
+            except ScdmError as exc:
+                self.messages.append("; ".join(str(p) for p in exc.problems))
+                continue
+            with self.lock:
+                self._pending_model = (scene, model)
+
+
+def _describe(command: Command) -> str:
+    if isinstance(command, Target):
+        return f"target {command.head_length:.1f} mm"
+    if isinstance(command, Speed):
+        return f"speed {command.fraction:+.2f}"
+    return "stop"
+
+
+__all__ = ["DEAD_MAN", "ClientId", "LiveEnd", "LiveLoop", "LiveView"]

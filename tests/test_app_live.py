@@ -1,0 +1,190 @@
+"""Live mode on a real viser server with the simulated controller in real time (no browser).
+
+The app is driven through the controller panel's requests, the way its GUI
+callbacks drive it; the commanded samples the Live loop streamed are checked
+by finite differences against v_max and a_max.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import viser
+
+from scdm import Scene
+from scdm.motion import Speed, Stop, Target
+from scdm.scene import app_scene_path
+from scdm_app import App
+from scdm_app._live import DEAD_MAN, LiveLoop
+
+OWNER, WATCHER = 11, 22
+RTOL = 1e-6
+
+
+@pytest.fixture()
+def scene() -> Scene:
+    return Scene.load(app_scene_path())
+
+
+@pytest.fixture()
+def live_app(scene: Scene) -> Iterator[App]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        assert app.wait_idle(60)
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        assert app.device._controller is not None
+        assert app.device.start_live(OWNER) is None
+        yield app
+    finally:
+        app.close()
+        server.stop()
+
+
+def loop_of(app: App) -> LiveLoop:
+    loop = app.device.live_loop
+    assert loop is not None
+    return loop
+
+
+def wait_for(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def samples_since(loop: LiveLoop, t0: float) -> list:
+    return [s for s in list(loop.samples) if s.t >= t0]
+
+
+def assert_within_limits(samples: list, scene: Scene) -> None:
+    """Joint speed and acceleration by finite differences over consecutive samples."""
+    assert len(samples) >= 3
+    period, lim = scene.limits.period, scene.limits
+    joints = np.stack([s.joints for s in samples])
+    t = np.array([s.t for s in samples])
+    np.testing.assert_allclose(np.diff(t), period, atol=1e-9)  # no sample was skipped
+    v = np.linalg.norm(np.diff(joints, axis=0), axis=-1) / period
+    a = np.linalg.norm(np.diff(joints, 2, axis=0), axis=-1) / period**2
+    assert v.max() <= lim.v_max * (1 + RTOL) + 1e-9
+    assert a.max() <= lim.a_max * (1 + RTOL) + 1e-6
+
+
+def test_speed_moves_the_head_and_stop_brings_it_to_rest(live_app: App, scene: Scene) -> None:
+    loop = loop_of(live_app)
+    assert wait_for(lambda: loop.view().sample is not None)
+    start = loop.head_length()
+    assert start == 0.0  # a fresh connection: the robot is at the start of the path
+    t0 = loop.view().sample.t
+    for _ in range(8):  # the operator repeats the command faster than the dead man
+        assert live_app.device.live_command(Speed(1.0), OWNER) is None
+        time.sleep(DEAD_MAN / 4)
+    moved = loop.head_length()
+    assert moved > start + 20.0
+    view = loop.view()
+    assert view.telemetry is not None and np.isfinite(view.telemetry.tracking_error)
+    assert live_app.device.live_command(Stop(), OWNER) is None
+    assert wait_for(lambda: loop.view().sample.state != "moving")
+    rest = loop.head_length()
+    time.sleep(0.2)
+    assert loop.head_length() == rest  # at rest it stays
+    assert_within_limits(samples_since(loop, t0), scene)
+    assert wait_for(lambda: "Live" in live_app.device.live_info.content)
+    # the measured snake is drawn from the stream's telemetry
+    assert wait_for(lambda: "actual" in live_app.view.nodes)
+
+
+def test_a_held_target_is_reached_from_where_the_robot_is(live_app: App, scene: Scene) -> None:
+    loop = loop_of(live_app)
+    assert live_app.device.live_target(40.0, OWNER) is None
+    assert wait_for(lambda: loop.view().sample is not None and loop.head_length() == 40.0, 15)
+    live_app.device.stop_live(OWNER)
+    assert loop.join(10.0)
+    assert wait_for(lambda: live_app.device.live_loop is None)
+    # Live on again: it starts at 40 mm, not by a return to L_H = 0
+    assert live_app.device.start_live(OWNER) is None
+    again = loop_of(live_app)
+    assert wait_for(lambda: again.view().sample is not None)
+    assert again.view().sample.head_length == pytest.approx(40.0)
+    assert min(s.head_length for s in again.samples) == pytest.approx(40.0)
+
+
+def test_a_disconnect_while_moving_brakes_within_a_max(live_app: App, scene: Scene) -> None:
+    loop = loop_of(live_app)
+    assert wait_for(lambda: loop.view().sample is not None)
+    t0 = loop.view().sample.t
+    for _ in range(6):
+        live_app.device.live_command(Speed(1.0), OWNER)
+        time.sleep(0.1)
+    assert loop.view().sample.state == "moving"
+    loop.client_gone(OWNER)  # what the server's disconnect hook calls
+    gone = loop.view().sample.t
+    assert loop.owner is None
+    assert wait_for(lambda: loop.view().sample.state != "moving")
+    samples = samples_since(loop, t0)
+    assert_within_limits(samples, scene)
+    braking = [s for s in samples if s.t > gone]
+    speeds = np.abs([s.head_speed for s in braking])
+    assert speeds[-1] == 0.0 and np.all(np.diff(speeds) <= 1e-9)  # it only slows down
+    # nobody holds control now: commands are refused until someone takes it
+    assert "take control" in live_app.device.live_command(Speed(1.0), OWNER)
+
+
+def test_the_dead_man_stops_an_unrepeated_speed_command(live_app: App, scene: Scene) -> None:
+    loop = loop_of(live_app)
+    assert live_app.device.live_command(Speed(1.0), OWNER) is None
+    assert wait_for(lambda: "dead man" in loop.view().command, 5.0)
+    assert wait_for(lambda: loop.view().sample.state != "moving")
+    assert_within_limits(list(loop.samples), scene)
+
+
+def test_a_second_browser_watches_until_control_is_released(live_app: App) -> None:
+    loop = loop_of(live_app)
+    device = live_app.device
+    refusal = device.live_command(Speed(1.0), WATCHER)
+    assert refusal is not None and f"browser {OWNER} holds control" in refusal
+    assert device.take_control(WATCHER) is not None
+    assert device.stop_live(WATCHER) is not None  # a watcher cannot turn Live off either
+    time.sleep(0.3)
+    assert loop.head_length() == 0.0  # the refused command moved nothing
+    assert loop.release(OWNER) is None
+    assert device.take_control(WATCHER) is None
+    assert device.live_command(Target(10.0), WATCHER) is None
+    assert device.live_command(Stop(), OWNER) is not None
+    assert wait_for(lambda: loop.head_length() == 10.0)
+
+
+def test_e_stop_ends_live_and_latches(live_app: App) -> None:
+    loop = loop_of(live_app)
+    live_app.device.live_command(Speed(1.0), OWNER)
+    time.sleep(0.2)
+    live_app.device._estop(None)
+    assert loop.join(5.0)
+    assert wait_for(lambda: live_app.device.live_loop is None)
+    controller = live_app.device._controller
+    assert controller is not None
+    assert controller.status().state.startswith("estop")
+    assert live_app.device.start_live(OWNER) is not None  # latched: reset first
+    assert wait_for(lambda: not live_app.device.live.value)
+
+
+def test_step_move_while_moving_extends_the_path_without_a_stop(
+    live_app: App, scene: Scene
+) -> None:
+    loop = loop_of(live_app)
+    end = scene.with_path(live_app.editor.path)
+    length = float(np.sum(np.linalg.norm(np.diff(end.path, axis=0), axis=1)))
+    live_app.step_move(step=150.0, alpha_deg=5.0, beta_deg=0.0)
+    assert wait_for(lambda: len(live_app.editor.path) == len(scene.path) + 1)
+    assert live_app.device.live_target(length + 100.0, OWNER) is None
+    # the robot may pass the old path's end only once it follows the new path
+    assert wait_for(lambda: loop.view().sample is not None, 5.0)
+    follower = lambda: loop._follower  # noqa: E731
+    assert wait_for(lambda: (f := follower()) is not None and f.model.path_length > length)
