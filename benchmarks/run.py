@@ -13,6 +13,7 @@ MODULES = [
     "benchmarks.bench_serial",
     "benchmarks.bench_estop",
     "benchmarks.bench_online",
+    "benchmarks.bench_live",
 ]
 
 
