@@ -21,6 +21,7 @@ import viser
 
 from scdm import ScdmError, Scene, plan
 from scdm.hardware import Controller, SerialController, SimController, plan_for_controller
+from scdm.hardware.controller import StreamingController
 from scdm.motion import Command, Speed, Stop, Target
 
 from ._interfaces import Callback, DeviceHost, Notify
@@ -274,7 +275,7 @@ class DevicePanel:
                 return "Connect a controller first."
             if live is not None:
                 return None
-            if not isinstance(controller, SimController | SerialController):
+            if not isinstance(controller, StreamingController):
                 return "This controller cannot stream."
             state = controller.status().state
             if state not in ("idle", "finished", "stopped"):
@@ -354,7 +355,8 @@ class DevicePanel:
             live.path_changed(self.host.edited_scene())
 
     def _speed(self, event: Any, sign: float) -> None:
-        self._live_command(event, Speed(sign * float(np.clip(self.live_speed.value, 0.0, 1.0))))
+        fraction = float(self.live_speed.value)  # a browser's value: checked by the loop
+        self._live_command(event, Speed(sign * fraction))
 
     def _live_command(self, event: Any, command: Command) -> None:
         self._report(self.live_command(command, client_of(event)), event)
@@ -372,7 +374,7 @@ class DevicePanel:
     def _show_live(self, live: LiveLoop) -> None:
         view = live.view()
         while live.messages:
-            self.notify("Step move refused while moving", live.messages.popleft(), error=True)
+            self.notify("Live: path edit refused", live.messages.popleft(), error=True)
         sample, telemetry = view.sample, view.telemetry
         holder = "nobody (braked)" if view.owner is None else f"browser {view.owner}"
         lines = [f"**Live** - control: {md_text(holder)}; command: {md_text(view.command)}"]

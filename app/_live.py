@@ -28,6 +28,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -127,7 +128,15 @@ class LiveLoop:
     # -- requests (GUI callbacks; cheap, never block on the loop) ------------------------------
 
     def command(self, command: Command, *, client: ClientId | None) -> str | None:
-        """Record ``command`` from ``client`` as the latest; the refusal message, or None."""
+        """Record ``command`` from ``client`` as the latest; the refusal message, or None.
+
+        The values come from a browser: a target that is not a finite number
+        or a speed fraction outside -1 .. 1 is refused (a target beyond the
+        path is clipped to it by the follower).
+        """
+        problem = _command_problem(command)
+        if problem is not None:
+            return problem
         with self.lock:
             refusal = self._refusal(client)
             if refusal is None:
@@ -215,13 +224,13 @@ class LiveLoop:
         """The command that counts this period (the dead man applied) and whether Live is on."""
         with self.lock:
             command = self._command
-            if (
-                isinstance(command, Speed)
-                and moving
-                and time.monotonic() - self._commanded_at >= DEAD_MAN
-            ):
+            # Also at rest (a path end): a stale speed must not start a motion later.
+            if isinstance(command, Speed) and time.monotonic() - self._commanded_at >= DEAD_MAN:
                 command, self._command = Stop(), Stop()
-                self._text = f"stop (dead man: no command for {DEAD_MAN:g} s)"
+                if moving:
+                    self._text = f"stop (dead man: no command for {DEAD_MAN:g} s)"
+                else:
+                    self._text = "stop"
             if not self._want:
                 command = Stop()
             return command, self._want
@@ -300,6 +309,16 @@ class LiveLoop:
                 continue
             with self.lock:
                 self._pending_model = (scene, model)
+
+
+def _command_problem(command: Command) -> str | None:
+    if isinstance(command, Target) and not math.isfinite(command.head_length):
+        return f"target {command.head_length!r} is not a finite head length"
+    if isinstance(command, Speed) and not (
+        math.isfinite(command.fraction) and -1.0 <= command.fraction <= 1.0
+    ):
+        return f"speed {command.fraction!r} is outside -1 .. 1"
+    return None
 
 
 def _describe(command: Command) -> str:

@@ -188,3 +188,15 @@ def test_step_move_while_moving_extends_the_path_without_a_stop(
     assert wait_for(lambda: loop.view().sample is not None, 5.0)
     follower = lambda: loop._follower  # noqa: E731
     assert wait_for(lambda: (f := follower()) is not None and f.model.path_length > length)
+
+
+@pytest.mark.parametrize(
+    "command",
+    [Target(float("nan")), Target(float("inf")), Speed(float("nan")), Speed(1.5), Speed(-2.0)],
+)
+def test_hostile_command_values_are_refused(live_app: App, command) -> None:
+    loop = loop_of(live_app)
+    refusal = live_app.device.live_command(command, OWNER)
+    assert refusal is not None and ("finite" in refusal or "outside -1 .. 1" in refusal)
+    time.sleep(0.1)
+    assert loop.view().command == "stop" and loop.head_length() == 0.0
