@@ -13,14 +13,17 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import viser
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from scdm import Scene
+from scdm import Scene, SlidingControlPoints
 from scdm.motion import Speed, Stop, Target
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._live import DEAD_MAN, LiveLoop
 
 OWNER, WATCHER = 11, 22
+SCENE = Scene.load(app_scene_path())
 RTOL = 1e-6
 
 
@@ -200,3 +203,54 @@ def test_hostile_command_values_are_refused(live_app: App, command) -> None:
     assert refusal is not None and ("finite" in refusal or "outside -1 .. 1" in refusal)
     time.sleep(0.1)
     assert loop.view().command == "stop" and loop.head_length() == 0.0
+
+
+_commands = st.one_of(
+    st.builds(Target, st.floats(-500.0, 3000.0)),
+    st.builds(Speed, st.floats(-1.0, 1.0)),
+    st.just(Stop()),
+)
+_actions = st.lists(
+    st.tuples(
+        st.sampled_from(["owner", "watcher", "gone", "take"]), _commands, st.floats(0.0, 0.03)
+    ),
+    min_size=1,
+    max_size=12,
+)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(actions=_actions)
+def test_any_operator_sequence_keeps_the_commanded_motion_within_the_limits(actions: list) -> None:
+    """Random commands, watchers, disconnects and takeovers on a virtual-clock simulator."""
+    from scdm.hardware import SimController
+
+    scene = SCENE
+    controller = SimController(realtime=False)
+    controller.connect()
+    loop = LiveLoop(controller, scene, head_length=0.0, owner=OWNER)
+    try:
+        assert wait_for(lambda: loop.view().sample is not None)
+        for who, command, pause in actions:
+            if who == "owner":
+                loop.command(command, client=OWNER)
+            elif who == "watcher":
+                assert loop.command(command, client=WATCHER) is not None
+            elif who == "gone":
+                loop.client_gone(OWNER)
+            else:
+                loop.take_control(OWNER)
+            time.sleep(pause)
+        loop.finish()
+        assert loop.join(30.0)
+    finally:
+        loop.finish()
+        loop.join(30.0)
+        controller.close()
+    samples = list(loop.samples)
+    assert samples[-1].state != "moving"  # Live off only at rest
+    heads = np.array([s.head_length for s in samples])
+    length = SlidingControlPoints.from_scene(scene).path_length
+    assert heads.min() >= 0.0 and heads.max() <= length
+    if len(samples) >= 3:
+        assert_within_limits(samples, scene)
