@@ -47,11 +47,15 @@ GROUP = 16
 """Samples per piece of a blending link where it does not (L / 16 of head travel)."""
 DRUM_GRID = 4
 """Grid angles per drum step for the wound links (margin r (1 - cos(step / 8)))."""
+BATCH = 4096
+"""Pieces handled per batch when finding their blocks."""
 CANDIDATE_BLOCKS = 6
 """Blocks (nearest by centre) checked for holding a piece."""
 ABSORB = 0.005
 """Share of L up to which a block grows to hold a piece rather than the piece being kept:
 Algorithm 2's trail strays from the polygon by that little after a slightly short line."""
+MAX_PIECES = 1000
+"""At most this many pieces are kept beside the blocks; the rest grow their blocks instead."""
 MAX_MARGIN = 0.005
 """Share of L above which a blending link's piece is split into shorter ones."""
 
@@ -62,8 +66,10 @@ def body_sweep(
     """Pieces that hold every link the solver outputs: (P, 3, 3), margins (P,), block growth (B,).
 
     A piece that one of its nearest blocks holds once grown by at most
-    :data:`ABSORB` L is absorbed: that block grows instead (``growth``); the
-    others are returned as pieces.
+    :data:`ABSORB` L is absorbed: that block grows instead (``growth``). So
+    are all but the :data:`MAX_PIECES` pieces that need the most growth
+    (long robots on long paths sweep very many), which keeps the region's
+    size, and its display, bounded at a cost in tightness only.
     """
     parts = [_window_quads(solver), _wound_quads(solver), _exit_links(solver)]
     pieces = np.concatenate([p for p, _ in parts])
@@ -73,6 +79,9 @@ def body_sweep(
         return pieces, margins, growth
     block, need = _nearest_holder(pieces, margins, blocks)
     absorbed = need <= ABSORB * solver.link_length
+    kept = np.flatnonzero(~absorbed)
+    if kept.size > MAX_PIECES:
+        absorbed[kept[np.argsort(need[kept])[: kept.size - MAX_PIECES]]] = True
     np.maximum.at(growth, block[absorbed], np.maximum(need[absorbed], 0.0))
     return pieces[~absorbed], margins[~absorbed], growth
 
@@ -247,10 +256,13 @@ def _nearest_holder(
     k = min(CANDIDATE_BLOCKS, len(blocks))
     _, near = KDTree(blocks.mean(axis=1)).query(pieces.mean(axis=1), k=k)
     near = np.asarray(near).reshape(len(pieces), k)
-    cand = blocks[near]  # (P, k, 3, 3)
-    dist = point_triangle_distance(
-        pieces[:, None, :, :], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
-    ).max(axis=2)
+    dist = np.empty(near.shape)
+    for start in range(0, len(pieces), BATCH):  # bounded temporaries for long robots
+        sl = slice(start, start + BATCH)
+        cand = blocks[near[sl]]  # (b, k, 3, 3)
+        dist[sl] = point_triangle_distance(
+            pieces[sl, None, :, :], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
+        ).max(axis=2)
     best = dist.argmin(axis=1)
     rows = np.arange(len(pieces))
     return near[rows, best], dist[rows, best] + margins
