@@ -174,7 +174,9 @@ def _exit_links(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
     end = min(end, solver.path_length)
     count = COARSE * max(1, math.ceil(SAMPLES_PER_LINK * end / big_l / COARSE)) + 1
     h = np.linspace(0.0, end, count)
-    joints = solver.solve(h).joints  # NaN where no configuration exists
+    answer = solver.query().batch(h)
+    ok = answer.valid & answer.drum_feasible
+    joints = np.where(ok[:, None, None], answer.joints, np.nan)  # NaN: no configuration
     second = np.zeros(joints.shape[:2])
     second[1:-1] = np.linalg.norm(joints[2:] - 2.0 * joints[1:-1] + joints[:-2], axis=2)
     # Link j is not Algorithm 2's from joint j + 1's release until joint j settles.
@@ -228,17 +230,20 @@ def _link_pieces(
     """Pieces (G', 3, 3), margins, group and link indices for groups of ``group`` samples."""
     starts = np.arange(0, len(h) - 1, group)
     rows = starts[:, None] + np.arange(group + 1)[None, :]  # (G, group + 1) sample rows
-    ends = joints[rows[:, [0, -1]]]  # (G, 2, N + 1, 3): chord ends of every joint
-    dev = point_triangle_distance(
-        joints[rows], ends[:, None, 0], ends[:, None, 1], ends[:, None, 1]
-    ).max(axis=1)  # (G, N + 1): farthest sample from its chord
-    dev += 0.25 * second[rows].max(axis=1)
     first, last = span
     active = (h[rows[:, -1], None] >= first[None, :]) & (h[rows[:, 0], None] < last[None, :])
     g, j = np.nonzero(active)
-    a0, a1 = ends[g, 0, j], ends[g, 1, j]
-    b0, b1 = ends[g, 0, j + 1], ends[g, 1, j + 1]
-    margins = np.maximum(dev[g, j], dev[g, j + 1]) + point_triangle_distance(b0, a0, a1, b1)
+    # Only the joints of active links: (pairs, 2) joint indices j, j + 1.
+    both = np.stack([j, j + 1], axis=1)
+    path = joints[rows[g][:, :, None], both[:, None, :]]  # (pairs, group + 1, 2, 3)
+    a0, a1 = path[:, 0, 0], path[:, -1, 0]
+    b0, b1 = path[:, 0, 1], path[:, -1, 1]
+    ends = path[:, [0, -1]]  # (pairs, 2, 2, 3)
+    dev = point_triangle_distance(path, ends[:, None, 0], ends[:, None, 1], ends[:, None, 1]).max(
+        axis=1
+    )  # (pairs, 2): farthest sample of each joint from its chord
+    dev += 0.25 * second[rows[g][:, :, None], both[:, None, :]].max(axis=1)
+    margins = dev.max(axis=1) + point_triangle_distance(b0, a0, a1, b1)
     return np.stack([a0, a1, b1], axis=1), margins, g, j
 
 
