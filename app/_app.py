@@ -397,7 +397,9 @@ class App:
             self.frame_ms.append((time.perf_counter() - poked) * 1e3)
         if frame.region_current or self.worker.pending():
             return  # the next frame draws the region of the newer path
-        frame = self._merge_analysis(self.planner.with_region(frame))
+        with self.lock:
+            dragging = self.editor.in_gesture
+        frame = self._merge_analysis(self.planner.with_region(frame, dragging=dragging))
         with self.server.atomic():
             self.view.show_region(frame, selected=snap.selected)
             self.panels.show_frame(frame, snap)

@@ -245,6 +245,7 @@ class Planner:
         self._scp_error_point: int | None = None
         self._path: np.ndarray | None = None
         self._region: ControlRegion | None = None
+        self._region_held = False
         self._chunks: dict[bytes, RegionChunk] = {}
         self._block_contacts: dict[bytes, list[tuple[int, int]]] = {}
         self._region_state = _RegionState(b"", (), frozenset(), np.zeros(len(self.obstacles), bool))
@@ -335,12 +336,17 @@ class Planner:
             body_hit=shown.body_hit,
         )
 
-    def with_region(self, frame: Frame) -> Frame:
-        """``frame`` with the safety region of its path (the slower half of a frame)."""
+    def with_region(self, frame: Frame, *, dragging: bool = False) -> Frame:
+        """``frame`` with the safety region of its path (the slower half of a frame).
+
+        While a point is dragged the region follows it cheaply (the last
+        holding region's pieces, its blocks moved with the point); the region
+        that holds the new body is built when the drag ends.
+        """
         scp = self._scp
         if scp is None or frame.region_current or self._path is not frame.path:
             return frame
-        self._region_state = self._compute_region(scp)
+        self._region_state = self._compute_region(scp, quick=dragging)
         state = self._region_state
         return dataclasses.replace(
             frame,
@@ -425,12 +431,13 @@ class Planner:
 
     # -- the safety region --------------------------------------------------------------------
 
-    def _compute_region(self, scp: SlidingControlPoints) -> _RegionState:
+    def _compute_region(self, scp: SlidingControlPoints, *, quick: bool = False) -> _RegionState:
         """The region's chunks, the obstacles it meets and the path points next to them."""
         points = scp.control_points
-        key = points.tobytes()
+        region, held = self._updated_region(scp, quick=quick)
+        # A region that follows a drag is not the final one: keyed apart, it is redone after.
+        key = points.tobytes() + (b"" if held else b"~dragging")
         none = np.zeros(len(self.obstacles), bool)
-        region = self._updated_region(scp)
         chunks = self._region_chunks(region, points)
         contacts = self._region_contacts(region, points) + self._piece_contacts(region)
         n = self.robot.n_links
@@ -468,13 +475,28 @@ class Planner:
         self._block_contacts = cache
         return [(ob, j + d) for j, key in enumerate(keys) for ob, d in cache[key]]
 
-    def _updated_region(self, scp: SlidingControlPoints) -> ControlRegion:
-        """The region that holds this solver's body, reusing the previous one's meshes."""
-        old = self._region
-        if old is not None and np.array_equal(old.control_points, scp.control_points):
-            return old
+    def _updated_region(
+        self, scp: SlidingControlPoints, *, quick: bool
+    ) -> tuple[ControlRegion, bool]:
+        """The region of this solver, and whether it holds its body (built for it).
+
+        ``quick`` (a drag in progress): a single moved point moves the blocks
+        of the last region and keeps its pieces, which is fast; otherwise the
+        region that holds the body is built, reusing the previous meshes.
+        """
+        old, held = self._region, self._region_held
+        points = scp.control_points
+        if old is not None and np.array_equal(old.control_points, points):
+            return old, held
+        if quick and old is not None and old.control_points.shape == points.shape:
+            moved = np.flatnonzero(np.any(old.control_points != points, axis=1))
+            if moved.size == 1:
+                self._region = old.with_point(int(moved[0]), points[moved[0]])
+                self._region_held = False
+                return self._region, False
         self._region = ControlRegion.holding(scp, diameter=self.robot.link_diameter, previous=old)
-        return self._region
+        self._region_held = True
+        return self._region, True
 
     def _piece_contacts(self, region: ControlRegion) -> list[tuple[int, int]]:
         """(obstacle, control line) where a grown block or a piece meets an obstacle."""

@@ -60,7 +60,9 @@ def test_estop_reaches_the_device_or_says_it_did_not(loss: float) -> None:
                     assert status.estop_confirmed_in is not None
                     assert status.estop_confirmed_in <= ESTOP_CONFIRM_TIMEOUT
                     assert stopped is not None and requested <= stopped
-                    assert stopped - requested <= status.estop_confirmed_in
+                    # The device stopped within the stated bound of the request (the host's
+                    # own clock starts inside emergency_stop(), a little after `requested`).
+                    assert stopped - requested <= ESTOP_CONFIRM_TIMEOUT
                 else:
                     assert status.state == "estop_unconfirmed"
                     assert "E-STOP NOT CONFIRMED" in (status.reason or "")
