@@ -65,8 +65,8 @@ def test_algorithm_2_is_continuous_in_head_length(scp, where):
 
 @given(scp_problems(full_units=True), st.floats(0.0, 1.0))
 def test_the_physical_body_is_continuous_when_units_are_whole_links(scp, where):
-    # A joint leaves the drum when L_H reaches (N - j) L; Algorithm 2 puts it exactly
-    # at the exit then only if the units before are whole links (README, "The drum").
+    # With whole-link units Algorithm 2 itself passes the exit, so the hand-over has no
+    # miss to fade out (README, "The drum"); lines of any length: tests/test_handover.py.
     assert _steps(scp, False, where) < 1e-4 * 200
 
 
