@@ -288,9 +288,10 @@ class Query:
         h = np.asarray(head_lengths, dtype=float)
         n = self.n
         w, taus, joints = self._raw(h)
-        wound = self.wound(h)
         if self.schedule is not None:
             joints, wound = self.schedule.body(joints, h)
+        else:
+            wound = np.zeros(h.shape, int)
         unwound = np.arange(n + 1)[None, :] >= wound[:, None]
         off_line = (
             ~np.column_stack([_on_line(taus[:, :1], tail=True), _on_line(taus[:, 1:])]) & unwound
