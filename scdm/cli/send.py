@@ -13,15 +13,16 @@ import sys
 import time
 from typing import Any
 
+from scdm.cli.start import add_start_argument, parse_start, start_head_length
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import (
     Controller,
     ControllerError,
     ControllerStatus,
-    ControllerTrajectory,
+    StreamingController,
     TrackingSummary,
 )
-from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.plans import plan_from_current
 from scdm.hardware.ports import port_problems
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
@@ -48,8 +49,14 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
         "default only device paths (/dev/tty*, /dev/pts/N, /dev/serial/by-id/..., COMn)",
     )
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
-    p.add_argument("--from", dest="start", type=float, default=0.0, help="start head length (mm)")
-    p.add_argument("--to", dest="stop", type=float, default=None, help="end head length (mm)")
+    add_start_argument(p)
+    p.add_argument(
+        "--to",
+        dest="stop",
+        type=float,
+        default=None,
+        help="end head length (mm; below --from coils back); default the path's end",
+    )
     p.add_argument("--realtime", action="store_true", help="sim: follow the wall clock")
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -59,14 +66,21 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
 def cmd_send(args: argparse.Namespace) -> int:
     """Run ``scdm send``; returns the exit status."""
     try:
-        controller, trajectory = _prepare(args)
+        start = _check(args)
+        scene = Scene.load(args.scene)
     except ScdmError as exc:
         return _fail(args, 2, [str(p) for p in exc.problems])
+    controller = _controller(args)
     with controller:
         try:
             controller.connect()
         except ControllerError as exc:
             return _fail(args, 1, [str(p) for p in exc.problems])
+        try:
+            head, located = start_head_length(controller, scene, start)
+            trajectory = plan_from_current(scene, head_length=head, stop=args.stop)
+        except ScdmError as exc:
+            return _fail(args, 2, [str(p) for p in exc.problems])
         try:
             controller.load(trajectory)
         except ControllerError as exc:
@@ -75,11 +89,13 @@ def cmd_send(args: argparse.Namespace) -> int:
         status = _play(controller, args.timeout)
         report = _report(args, status, controller.tracking(), time.monotonic() - wall)
         report["trajectory_seconds"] = float(trajectory.t[-1] - trajectory.t[0])
+        report["from"] = {"head_length": head, "located_error_mm": located}
     _print(args, report)
     return 0 if status.state == "finished" and not status.not_delivered else 1
 
 
-def _prepare(args: argparse.Namespace) -> tuple[Controller, ControllerTrajectory]:
+def _check(args: argparse.Namespace) -> float | None:
+    """Check the options before connecting; the start head length (None: 'current')."""
     if args.controller == "serial" and not args.port:
         raise InputError(Problem("--port", "is required with --controller serial"))
     if args.controller == "serial":
@@ -88,14 +104,10 @@ def _prepare(args: argparse.Namespace) -> tuple[Controller, ControllerTrajectory
             raise InputError(problems)
     if args.baud <= 0:
         raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
-    if args.stop is not None and args.stop < args.start:
-        raise InputError(Problem("--to", f"must not be below --from ({args.start})"))
-    scene = Scene.load(args.scene)
-    trajectory = plan_for_controller(scene, start=args.start, stop=args.stop)
-    return _controller(args), trajectory
+    return parse_start(args.start)
 
 
-def _controller(args: argparse.Namespace) -> Controller:
+def _controller(args: argparse.Namespace) -> StreamingController:
     if args.controller == "serial":
         return SerialController(
             port=args.port, baudrate=args.baud, allowed_ports=tuple(args.allow_port)
@@ -167,6 +179,10 @@ def _print(args: argparse.Namespace, report: dict[str, Any]) -> None:
         print(json.dumps(report, indent=1))
         return
     targets, frames, tracking = report["targets"], report["frames"], report["tracking_mm"]
+    start = report["from"]
+    located = start["located_error_mm"]
+    how = "" if located is None else f" (located from the measured pose, fit {located:.2f} mm)"
+    print(f"from: head length {start['head_length']:.1f} mm{how}")
     print(f"state: {report['state']}" + (f" ({report['reason']})" if report["reason"] else ""))
     print(
         f"targets: {targets['acked']}/{targets['total']} acknowledged, "

@@ -30,6 +30,7 @@ import sys
 import threading
 from typing import IO, Any
 
+from scdm.cli.start import add_start_argument, parse_start, start_head_length
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import ControllerError, StreamingController
 from scdm.hardware.plans import sample_for_controller
@@ -109,7 +110,7 @@ def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", choices=("sim", "serial"), default="sim")
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
-    p.add_argument("--from", dest="start", type=float, default=0.0, help="head length now (mm)")
+    add_start_argument(p)
     p.add_argument("--fast", action="store_true", help="sim: a virtual clock, as fast as possible")
     p.set_defaults(func=cmd_teleop)
 
@@ -121,9 +122,9 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
             raise InputError(Problem("--port", "is required with --controller serial"))
         if args.baud <= 0:
             raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
+        start = parse_start(args.start)
         scene = Scene.load(args.scene)
         model = FollowerModel.from_scene(scene)
-        follower = OnlineFollower(model, head_length=args.start)
     except ScdmError as exc:
         return _fail(2, [str(p) for p in exc.problems])
     controller: StreamingController
@@ -136,6 +137,11 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
             controller.connect()
         except ControllerError as exc:
             return _fail(1, [str(p) for p in exc.problems])
+        try:
+            head, _ = start_head_length(controller, scene, start)
+            follower = OnlineFollower(model, head_length=head)
+        except ScdmError as exc:
+            return _fail(2, [str(p) for p in exc.problems])
         lines = _Reader(sys.stdin if stdin is None else stdin)
         return Teleop(scene, follower, controller, lines).run()
 

@@ -64,6 +64,7 @@ ESTOP_STATES: frozenset[str] = frozenset({"estop_pending", "estopped", "estop_un
 _PLAYING: frozenset[str] = frozenset({"running", "paused"})
 _STARTABLE: frozenset[str] = frozenset({"idle", "finished", "stopped"})
 _LATCHED: frozenset[str] = ESTOP_STATES | {"fault", "disconnected"}
+_CONNECTED: frozenset[str] = ESTOP_STATES | _PLAYING | _STARTABLE | {"fault"}
 
 
 class ControllerError(ScdmError):
@@ -805,6 +806,26 @@ class StreamingController(Controller):
     def tracking(self) -> TrackingSummary | None:
         """Tracking error over the current run's measurements."""
         return summarise_tracking(self.telemetry_history())
+
+    def measured_positions(self) -> np.ndarray | None:
+        """The actuators' positions now: 3N cable lengths (mm), then the drum angle (rad).
+
+        Where the robot is, whatever it last did (another program may have
+        moved it): :func:`scdm.hardware.locate.locate_head` turns it into a
+        head length. None when the device has no pose yet (a simulator before
+        its first trajectory).
+
+        Raises:
+            ControllerError: not connected, or the device did not answer.
+        """
+        with self._cond:
+            self._require(_CONNECTED, "measure")
+        try:
+            return np.asarray(self._measure(), dtype=float).copy()
+        except ControllerError:
+            return None  # a simulator without actuators yet
+        except ControllerFault as exc:
+            raise ControllerError(Problem("controller", f"cannot measure: {exc}")) from exc
 
     def stream(self, sample: ControllerTrajectory) -> Telemetry | None:
         """Send one target now, from the caller's thread, and wait out its period (live following).

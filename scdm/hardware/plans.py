@@ -78,7 +78,7 @@ def sample_for_controller(
 
 
 def plan_from_current(
-    scene: Scene, *, head_length: float, stop: float, head_speed: float = 0.0
+    scene: Scene, *, head_length: float, stop: float | None, head_speed: float = 0.0
 ) -> ControllerTrajectory:
     """:func:`plan_for_controller` from the robot's current state (send from anywhere).
 

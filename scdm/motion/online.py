@@ -829,7 +829,7 @@ def plan_from_state(
     scene: Scene | SlidingControlPoints,
     *,
     head_length: float,
-    stop: float,
+    stop: float | None,
     head_speed: float = 0.0,
     limits: MotionLimits | None = None,
 ) -> Trajectory:
@@ -839,7 +839,8 @@ def plan_from_state(
     length (uncoiling or coiling back). Moving, the online follower first
     brakes or carries on within the limits and then goes to ``stop``; its
     samples start one period after the current state. Either way the result
-    is a checked :class:`~scdm.motion.trajectory.Trajectory`, at rest at ``stop``
+    is a checked :class:`~scdm.motion.trajectory.Trajectory`, at rest at ``stop`` (None:
+    the path's end)
     (its checks assume a rest before the first sample, so a moving start shows
     as an acceleration issue at sample 0; with the state before, it holds).
 
@@ -853,6 +854,7 @@ def plan_from_state(
     else:
         solver = SlidingControlPoints.from_scene(scene)
         lim = MotionLimits.from_scene(scene) if limits is None else limits
+    stop = solver.path_length if stop is None else stop
     if head_speed == 0.0:
         return plan(solver, start=head_length, stop=stop, limits=lim)
     follower = OnlineFollower(

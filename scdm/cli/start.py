@@ -1,0 +1,62 @@
+"""``--from MM|current`` of ``scdm send`` and ``scdm teleop``: where the robot starts."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from scdm.errors import InputError, Problem
+from scdm.hardware.controller import StreamingController
+from scdm.hardware.locate import locate_head
+from scdm.scene.scene_file import Scene
+
+
+def add_start_argument(parser: argparse.ArgumentParser) -> None:
+    """Register ``--from`` (a head length in mm, or ``current``; default 0)."""
+    parser.add_argument(
+        "--from",
+        dest="start",
+        default="0",
+        metavar="MM|current",
+        help="head length the robot is at (mm), or 'current': located from the actuators the "
+        "device measures (refused when the pose fits no length, or several); default 0",
+    )
+
+
+def parse_start(text: str) -> float | None:
+    """``--from``: a finite head length in mm, or ``current`` (None)."""
+    if text.strip().lower() == "current":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(
+            Problem("--from", f"must be a head length in mm or 'current', got {text[:40]!r}")
+        ) from None
+    if not math.isfinite(value):
+        raise InputError(Problem("--from", f"must be a finite head length, got {text[:40]!r}"))
+    return value
+
+
+def start_head_length(
+    controller: StreamingController, scene: Scene, start: float | None
+) -> tuple[float, float | None]:
+    """The head length to start from, and the fit error (mm) when it was located.
+
+    Raises:
+        InputError: ``current`` on a controller without a measured pose, or a
+            pose that fits no head length (or several).
+        ControllerError: the device did not answer the measurement.
+    """
+    if start is not None:
+        return start, None
+    positions = controller.measured_positions()
+    if positions is None:
+        raise InputError(
+            Problem("--from", "current: the controller has no measured pose yet; give a length")
+        )
+    estimate = locate_head(scene, positions)
+    return estimate.head_length, estimate.error
+
+
+__all__ = ["add_start_argument", "parse_start", "start_head_length"]

@@ -1,0 +1,151 @@
+"""Where the robot is: the head length that fits measured actuators, and ``--from current``.
+
+A pose measured at any head length of a drum scene is located back to that
+length; a pose off the path, or one that fits several lengths (a straight
+feeder body), is refused with the figures; ``scdm send --from current`` over a
+real pty continues from where the last run left the emulated device.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from scdm import Scene, SlidingControlPoints
+from scdm.errors import InputError
+from scdm.hardware import joint_angles_to_cable_lengths
+from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head
+from scdm.scene.bundled import bundled_scene_path
+from scdm.scene.cable_geometry import CableGeometry
+
+DRUM_SCENES = ("ccdhrm_demo", "first_reach", "external_maintenance")
+SOLVERS = {
+    name: SlidingControlPoints.from_scene(Scene.load(bundled_scene_path(name)))
+    for name in (*DRUM_SCENES, "feeder_cavity")
+}
+
+
+def measured(solver: SlidingControlPoints, head: float, *, noise: np.ndarray | None = None):
+    """Actuator positions (3N cables, drum) of the planned body at ``head``, as a device reads."""
+    sol = solver.solve(np.array([head]))
+    assert sol.ok[0]
+    limit = solver.robot.joint_limit if solver.robot else math.radians(30.0)
+    lengths = joint_angles_to_cable_lengths(
+        sol.joint_angles, geometry=CableGeometry(joint_limit_deg=math.degrees(limit))
+    )[0]
+    if noise is not None:
+        lengths = lengths + noise
+    return np.append(lengths, np.nan_to_num(sol.drum_rotation[0]))
+
+
+@given(name=st.sampled_from(DRUM_SCENES), share=st.floats(0.0, 1.0))
+def test_a_pose_on_a_drum_path_is_located_at_its_head_length(name: str, share: float) -> None:
+    solver = SOLVERS[name]
+    head = share * solver.path_length
+    estimate = locate_head(solver, measured(solver, head))
+    assert abs(estimate.head_length - head) <= 1e-3
+    assert estimate.error <= 1e-3
+
+
+@given(
+    name=st.sampled_from(DRUM_SCENES),
+    share=st.floats(0.05, 0.95),
+    seed=st.integers(0, 2**31),
+)
+def test_cable_noise_moves_the_estimate_by_little(name: str, share: float, seed: int) -> None:
+    """Cables read 0.05 mm off (an encoder count or two): the length stays within 0.1 L."""
+    solver = SOLVERS[name]
+    head = share * solver.path_length
+    noise = np.random.default_rng(seed).uniform(-0.05, 0.05, 3 * solver.n_links)
+    estimate = locate_head(solver, measured(solver, head, noise=noise))
+    assert abs(estimate.head_length - head) <= 0.1 * solver.link_length
+    assert estimate.error <= LOCATE_MAX_ERROR
+
+
+def test_a_pose_off_the_path_is_refused_with_its_distance() -> None:
+    solver = SOLVERS["first_reach"]
+    zero = np.zeros((1, solver.n_links, 2))
+    lengths = joint_angles_to_cable_lengths(zero, geometry=CableGeometry())[0]
+    straight = np.append(lengths, 0.0)  # a fresh emulator lies straight, its drum at 0
+    with pytest.raises(InputError, match="fits no head length") as info:
+        locate_head(solver, straight)
+    assert "mm away" in str(info.value)
+
+
+def test_a_pose_that_fits_far_apart_lengths_is_refused() -> None:
+    """The feeder's body is straight over its first lengths: the pose does not tell where."""
+    solver = SOLVERS["feeder_cavity"]
+    with pytest.raises(InputError, match="alike"):
+        locate_head(solver, measured(solver, 0.0))
+
+
+def test_positions_of_another_robot_are_refused() -> None:
+    solver = SOLVERS["first_reach"]
+    with pytest.raises(InputError, match=f"needs {3 * solver.n_links + 1} finite"):
+        locate_head(solver, np.zeros(7))
+
+
+def _device_sim(links: int) -> tuple[subprocess.Popen, str]:
+    device = subprocess.Popen(
+        [sys.executable, "-m", "scdm", "device-sim", "--links", str(links)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert device.stdout is not None
+    port = device.stdout.readline().strip()
+    assert port.startswith("/dev/pts/"), port
+    return device, port
+
+
+def _send(scene: str, port: str, *extra: str) -> tuple[int, dict]:
+    done = subprocess.run(
+        [sys.executable, "-m", "scdm", "send", scene, "--controller", "serial", "--port", port,
+         "--baud", "1000000", "--json", *extra],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    return done.returncode, json.loads(done.stdout)
+
+
+def test_send_from_current_continues_where_the_last_run_left_the_device() -> None:
+    """Out to 300 mm, then back from 'current' to 100 mm: the second run starts at 300."""
+    scene = str(bundled_scene_path("first_reach"))
+    device, port = _device_sim(SOLVERS["first_reach"].n_links)
+    try:
+        code, report = _send(scene, port, "--to", "300")
+        assert code == 0, report
+        assert report["from"] == {"head_length": 0.0, "located_error_mm": None}
+        code, report = _send(scene, port, "--from", "current", "--to", "100")
+        assert code == 0, report
+        assert abs(report["from"]["head_length"] - 300.0) <= 0.05
+        assert report["from"]["located_error_mm"] <= 0.5
+        assert report["tracking_mm"]["final_tip"] <= 0.5
+    finally:
+        device.kill()
+        device.wait()
+
+
+def test_send_from_current_refuses_a_device_that_is_off_the_path() -> None:
+    """A fresh emulator lies straight: 'current' fits no length, so nothing moves (exit 2)."""
+    scene = str(bundled_scene_path("first_reach"))
+    device, port = _device_sim(SOLVERS["first_reach"].n_links)
+    try:
+        code, report = _send(scene, port, "--from", "current")
+        assert code == 2 and "fits no head length" in report["errors"][0], report
+    finally:
+        device.kill()
+        device.wait()
+
+
+def test_from_must_be_a_length_or_current(capsys: pytest.CaptureFixture[str]) -> None:
+    from scdm.cli.main import main
+
+    code = main(["send", str(bundled_scene_path("first_reach")), "--from", "somewhere"])
+    assert code == 2 and "--from" in capsys.readouterr().err
