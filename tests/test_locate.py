@@ -114,8 +114,8 @@ def _send(scene: str, port: str, *extra: str) -> tuple[int, dict]:
     return done.returncode, json.loads(done.stdout)
 
 
-def test_send_from_current_continues_where_the_last_run_left_the_device() -> None:
-    """Out to 300 mm, then back from 'current' to 100 mm: the second run starts at 300."""
+def test_send_and_teleop_from_current_continue_where_the_last_run_left_the_device() -> None:
+    """Out to 300 mm, back from 'current' to 100 mm, then teleop from 'current' to 120 mm."""
     scene = str(bundled_scene_path("first_reach"))
     device, port = _device_sim(SOLVERS["first_reach"].n_links)
     try:
@@ -127,6 +127,15 @@ def test_send_from_current_continues_where_the_last_run_left_the_device() -> Non
         assert abs(report["from"]["head_length"] - 300.0) <= 0.05
         assert report["from"]["located_error_mm"] <= 0.5
         assert report["tracking_mm"]["final_tip"] <= 0.5
+        done = subprocess.run(
+            [sys.executable, "-m", "scdm", "teleop", scene, "--controller", "serial",
+             "--port", port, "--baud", "1000000", "--from", "current"],
+            input="target 120\n", capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        records = [json.loads(line) for line in done.stdout.splitlines()]
+        assert abs(records[0]["head_length"] - 100.0) <= 2.0  # one period from 100 mm
+        assert records[-1]["head_length"] == 120.0
     finally:
         device.kill()
         device.wait()
