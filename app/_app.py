@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import math
 import pathlib
 import threading
 import time
@@ -28,6 +29,7 @@ from scdm import DrumBase, ScdmError, Scene
 
 from ._compute import Analysis, Frame, Planner
 from ._device import DevicePanel
+from ._highlight import Highlight
 from ._interfaces import ExportFormat
 from ._motion import Motion, MotionPlanner
 from ._panels import Panels
@@ -80,6 +82,8 @@ class App:
         self.view = SceneView(server, on_point_click=self.select)
         self.view.build(scene)
         self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+        self.highlight = Highlight(server)
+        self._highlight_version = -1
         self.panels = Panels(server, state=self, actions=self)
         self.device = DevicePanel(
             server,
@@ -152,6 +156,13 @@ class App:
         """The axis a step move keeps its frame's Y near: the drum axis or the feeder's up."""
         base = self.scene.robot.base
         return base.axis if isinstance(base, DrumBase) else base.up
+
+    def path_key(self) -> object | None:
+        """Changes with every edit of the path and every scene opened; None while dragging."""
+        with self.lock:
+            if self.editor.in_gesture:
+                return None
+            return (id(self.scene), id(self._pending_scene), self.editor.version)
 
     def _limits(self) -> tuple[float, float]:
         """``(path length, v_max)`` for the player."""
@@ -226,6 +237,22 @@ class App:
             self.panels.notify("path[0] is fixed", "It is where the head leaves the base.")
         with self.lock:
             self.editor.select(index)
+        self.redraw()
+
+    def go_to_problem(
+        self, *, head: float | None, point: int | None, obstacle: int | None = None
+    ) -> None:
+        """Show a problem: the head at ``head``, ``point`` selected, both caged in 3D."""
+        with self.lock:
+            path = self.editor.path
+            if point is not None and 0 < point < len(path):
+                self.editor.select(point)
+            if head is not None and math.isfinite(head):
+                self.editor.set_head(float(head))
+            self._highlight_version = self.editor.version
+            scene = self.scene
+        with self.server.atomic():
+            self.highlight.show(scene, path, point=point, obstacle=obstacle)
         self.redraw()
 
     def move_point(self, index: int, point_mm: np.ndarray) -> None:
@@ -388,6 +415,7 @@ class App:
             if scene is not None:
                 self.view.build(scene)
                 self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+                self.highlight.clear()
                 self.panels.scene_changed(scene)
             self.view.show(frame, selected=snap.selected, handle=snap.handle)
             self.panels.show_frame(frame, snap)
@@ -453,6 +481,8 @@ class App:
         self.analysis = analysis
         self._analysis_job = None
         with self.server.atomic():
+            if analysis.version != self._highlight_version:
+                self.highlight.clear()  # it showed a problem of an earlier path
             self.panels.show_analysis(analysis, self.motion())
         if analysis.motion is not None and self._rscp_asked != analysis.version:
             self._rscp_asked = analysis.version

@@ -181,6 +181,10 @@ class PointProblem:
         last_head: last head length where it happens (mm).
         count: head lengths sampled where it happens.
         joints: the joints concerned (empty for control angles).
+        worst_head: head length of the worst sample (mm; NaN when unknown).
+        at_base: the joints are at the base (leaving it, or wound on the drum):
+            path[0] is fixed, so the point given is path[1], which sets the
+            direction the body leaves the base in.
     """
 
     index: int
@@ -191,6 +195,8 @@ class PointProblem:
     last_head: float
     count: int
     joints: tuple[int, ...]
+    worst_head: float = math.nan
+    at_base: bool = False
 
     @property
     def where(self) -> str:
@@ -206,6 +212,33 @@ class PointProblem:
 
 
 @dataclasses.dataclass(frozen=True)
+class ObstacleProblem:
+    """One obstacle the body meets over the whole path.
+
+    Attributes:
+        obstacle: its index in the scene's obstacles.
+        name: its name in the scene.
+        point: the movable path control point nearest the deepest contact.
+        links: the links that meet it (tail first).
+        first_head: first sampled head length where a link meets it (mm).
+        last_head: last one (mm).
+        worst_head: head length of the deepest contact (mm).
+        depth: the deepest penetration (mm, > 0).
+        count: sampled head lengths where it is met.
+    """
+
+    obstacle: int
+    name: str
+    point: int
+    links: tuple[int, ...]
+    first_head: float
+    last_head: float
+    worst_head: float
+    depth: float
+    count: int
+
+
+@dataclasses.dataclass(frozen=True)
 class Analysis:
     """The whole-path results of one path version.
 
@@ -217,6 +250,7 @@ class Analysis:
         problems: limits broken, grouped by control point, worst first.
         point_status: (K,) status codes of the control points over the path.
         body_collisions: head lengths sampled where a link meets an obstacle.
+        obstacle_problems: the obstacles met, in order of first contact.
     """
 
     version: int
@@ -225,6 +259,7 @@ class Analysis:
     problems: tuple[PointProblem, ...]
     point_status: np.ndarray
     body_collisions: int
+    obstacle_problems: tuple[ObstacleProblem, ...] = ()
 
 
 class Planner:
@@ -552,7 +587,7 @@ class Planner:
             gammas.append(sol.planning_angles)
             yield None
         all_joints = np.concatenate(joints)
-        collisions = yield from self._path_collisions(all_joints)
+        collisions, met = yield from self._path_collisions(all_joints, heads, path)
         motion = Motion(
             t=heads / scene.limits.v_max,
             head_lengths=heads,
@@ -571,22 +606,36 @@ class Planner:
             problems=problems,
             point_status=status,
             body_collisions=collisions,
+            obstacle_problems=met,
         )
 
-    def _path_collisions(self, joints: np.ndarray) -> Generator[None, None, int]:
-        """Count the sampled configurations where a link meets an obstacle, in short steps."""
+    def _path_collisions(
+        self, joints: np.ndarray, heads: np.ndarray, path: np.ndarray
+    ) -> Generator[None, None, tuple[int, tuple[ObstacleProblem, ...]]]:
+        """The sampled configurations where a link meets an obstacle, and which, in short steps."""
         ok = np.isfinite(joints).all(axis=(1, 2))
         if check_body is None or not self.obstacles or not ok.any():
-            return 0
+            return 0, ()
         count = 0
-        good = joints[ok]
+        good, good_heads = joints[ok], heads[ok]
+        clearance, nearest = [], []
         for start in range(0, len(good), BODY_CHUNK):
             report = check_body(
                 good[start : start + BODY_CHUNK], self.obstacles, diameter=self.robot.link_diameter
             )
             count += int(report.collision.any(axis=1).sum())
+            clearance.append(report.clearance)
+            nearest.append(report.nearest)
             yield None
-        return count
+        met = obstacle_problems(
+            good,
+            good_heads,
+            np.concatenate(clearance),
+            np.concatenate(nearest),
+            path,
+            tuple(ob.name for ob in self.obstacles),
+        )
+        return count, met
 
 
 def _runs(indices: list[int]) -> list[tuple[int, int]]:
@@ -598,6 +647,65 @@ def _runs(indices: list[int]) -> list[tuple[int, int]]:
         else:
             runs.append((i, i))
     return runs
+
+
+def obstacle_problems(
+    joints: np.ndarray,
+    heads: np.ndarray,
+    clearance: np.ndarray,
+    nearest: np.ndarray,
+    path: np.ndarray,
+    names: tuple[str, ...],
+) -> tuple[ObstacleProblem, ...]:
+    """The obstacles the body meets, one row each, in order of first contact.
+
+    Args:
+        joints: (T, N + 1, 3) sampled configurations (mm).
+        heads: (T,) their head lengths (mm).
+        clearance: (T, N) each link's clearance to its nearest obstacle (mm).
+        nearest: (T, N) that obstacle's index.
+        path: (K, 3) the control points.
+        names: the obstacles' names.
+    """
+    rows, links = np.nonzero(clearance < 0.0)
+    out = []
+    for ob in np.unique(nearest[rows, links]):
+        mine = nearest[rows, links] == ob
+        r, ln = rows[mine], links[mine]
+        deepest = int(np.argmin(clearance[r, ln]))
+        t, link = int(r[deepest]), int(ln[deepest])
+        middle = (joints[t, link] + joints[t, link + 1]) / 2
+        out.append(
+            ObstacleProblem(
+                obstacle=int(ob),
+                name=names[int(ob)] if 0 <= ob < len(names) else f"obstacle[{int(ob)}]",
+                point=point_near(path, middle),
+                links=tuple(int(x) for x in np.unique(ln)),
+                first_head=float(heads[r].min()),
+                last_head=float(heads[r].max()),
+                worst_head=float(heads[t]),
+                depth=float(-clearance[t, link]),
+                count=int(len(np.unique(r))),
+            )
+        )
+    out.sort(key=lambda p: (p.first_head, p.obstacle))
+    return tuple(out)
+
+
+def point_near(path: np.ndarray, where: np.ndarray) -> int:
+    """The movable path control point nearest ``where`` (mm).
+
+    A joint near path[0] (leaving the base, or still wound on the drum) is
+    bent by the first segment's direction, which path[1] sets: path[0] is
+    fixed where the head leaves the base, so it is never the answer.
+    """
+    if len(path) < 2 or not np.isfinite(where).all():
+        return min(1, len(path) - 1)
+    return max(_nearest_point(path, where), 1)
+
+
+def _nearest_point(path: np.ndarray, where: np.ndarray) -> int:
+    return int(np.argmin(np.linalg.norm(path - where, axis=1)))
 
 
 def _failed(version: int, k: int, error: str) -> Analysis:
@@ -674,14 +782,14 @@ def group_problems(
     (planning and joint angles) are given to the path control point nearest
     the joint at that head length.
     """
-    groups: dict[tuple[int, str], list[Violation]] = {}
+    groups: dict[tuple[int, str, bool], list[Violation]] = {}
     row = {float(h): i for i, h in enumerate(heads)}
     for v in violations:
         if (v.fatal and v.kind != "off_control_line") or not significant(v):
             continue
-        index = _violation_point(v, joints, row, path, n_links)
-        if index is not None:
-            groups.setdefault((index, v.kind), []).append(v)
+        located = _violation_point(v, joints, row, path, n_links)
+        if located is not None:
+            groups.setdefault((located[0], v.kind, located[1]), []).append(v)
     out = [
         PointProblem(
             index=index,
@@ -692,8 +800,10 @@ def group_problems(
             last_head=max(v.head_length for v in items),
             count=len(items),
             joints=tuple(sorted({v.index for v in items if v.kind in _JOINT_KINDS})),
+            worst_head=max(items, key=lambda v: v.excess).head_length,
+            at_base=at_base,
         )
-        for (index, kind), items in groups.items()
+        for (index, kind, at_base), items in groups.items()
     ]
     out.sort(key=lambda p: (p.index, p.kind))
     return tuple(out)
@@ -704,13 +814,18 @@ _JOINT_KINDS = ("planning_angle", "joint_angle")
 
 def _violation_point(
     v: Violation, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
-) -> int | None:
+) -> tuple[int, bool] | None:
+    """The control point a violation is given to, and whether its joint is at the base.
+
+    A joint nearest path[0] is at the base (wound on the drum or leaving
+    it): the row names path[1], the point that can change its bend.
+    """
     if v.control_point is not None:
-        return v.control_point
+        return v.control_point, False
     if v.kind in ("planning_angle", "joint_angle") and v.head_length in row:
         point = joints[row[v.head_length], min(max(v.index, 0), n_links)]
-        if np.isfinite(point).all():
-            return int(np.argmin(np.linalg.norm(path - point, axis=1)))
+        if np.isfinite(point).all() and len(path) >= 2:
+            return point_near(path, point), _nearest_point(path, point) == 0
     return None
 
 

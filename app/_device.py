@@ -1,9 +1,11 @@
 """The controller panel: off, simulated or serial; connect, send the motion, e-stop, telemetry.
 
 The controllers are scdm's (:mod:`scdm.hardware.sim`,
-:mod:`scdm.hardware.serial`); the motion they are sent is planned by
-``scdm.hardware.plan_for_controller`` (the R-SCP trajectory at the control
-period, checked against every cable and drum limit when it is loaded). A
+:mod:`scdm.hardware.serial`); the motion they are sent starts where the
+robot is (send from anywhere: ``scdm.hardware.plan_from_current`` through
+:func:`scdm_app._verdict.plan_send`, checked against every cable and drum
+limit when it is loaded). Beside Send a verdict says, before it is pressed,
+whether that motion can be executed, or the first problem and where it is. A
 poll thread reads the status and the latest telemetry ten times a second and
 draws the actual robot (forward kinematics of the measured cable lengths)
 beside the planned one.
@@ -13,20 +15,22 @@ from __future__ import annotations
 
 import contextlib
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
 import viser
 
-from scdm import ScdmError, Scene, plan
-from scdm.hardware import Controller, SerialController, SimController, plan_for_controller
+from scdm import ScdmError
+from scdm.hardware import Controller, SerialController, SimController
 from scdm.hardware.controller import StreamingController
 from scdm.motion import Command, Speed, Stop, Target
 
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
 from ._markup import md_text
+from ._verdict import SAME_HEAD_MM, SendRequest, Verdict, VerdictRunner, plan_send
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -69,6 +73,9 @@ class DevicePanel:
         self._live: LiveLoop | None = None
         self._robot_head = 0.0  # where the robot was last commanded to (mm)
         self._live_ended: tuple[LiveEnd, str | None] | None = None
+        self._verdict: Verdict | None = None
+        self._verdict_inputs: tuple[object, ...] | None = None
+        self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
         server.on_client_disconnect(self._client_gone)
         with tab:
             self._build()
@@ -87,6 +94,13 @@ class DevicePanel:
             "Send", ("whole path", "up to the head slider"), initial_value="whole path"
         )
         self.send = gui.add_button("Send trajectory", icon=viser.Icon.SEND, disabled=True)
+        self.verdict = gui.add_markdown("Checking what Send would send ...")
+        self.goto = gui.add_button(
+            "Go to the problem",
+            icon=viser.Icon.FOCUS_2,
+            visible=False,
+            hint="Set the head slider where the problem starts and select its control point",
+        )
         self.stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
         self.estop = gui.add_button("EMERGENCY STOP", color="red", icon=viser.Icon.ALERT_OCTAGON)
         self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH, disabled=True)
@@ -129,6 +143,7 @@ class DevicePanel:
         self.mode.on_update(guarded(self._mode_changed))
         self.connect.on_click(guarded(self._toggle_connect))
         self.send.on_click(guarded(self._send))
+        self.goto.on_click(guarded(self._go_to_problem))
         self.stop.on_click(guarded(lambda _: self._call("stop")))
         self.estop.on_click(guarded(self._estop))
         self.reset.on_click(guarded(lambda _: self._call("reset")))
@@ -169,6 +184,9 @@ class DevicePanel:
             return
         with self._lock:
             self._controller = controller
+            self._last_text = ""  # the poll thread writes this connection's state next
+            mode = md_text(str(self.mode.value))
+            self.info.content = f"Connected ({mode}); reading its state ..."
         self._buttons(connected=True)
 
     def disconnect(self) -> None:
@@ -184,7 +202,10 @@ class DevicePanel:
             controller.close()
         self._buttons(connected=False)
         self.host.show_actual(None)
-        self.info.content = "Disconnected."
+        with self._lock:
+            if self._controller is None:  # not reconnected meanwhile
+                self._last_text = ""
+                self.info.content = "Disconnected."
 
     def _buttons(self, *, connected: bool) -> None:
         self.connect.label = "Disconnect" if connected else "Connect"
@@ -200,28 +221,99 @@ class DevicePanel:
         self.take.disabled = self.release.disabled = not connected
 
     def _send(self, event: Any) -> None:
+        """Send the plan from where the robot is to the chosen end (send from anywhere).
+
+        The robot's head length is where the last run or Live session left it;
+        the controller approaches the first sample within its limits.
+        """
         with self._lock:
             controller = self._controller
             live = self._live
+            start = self._robot_head
         if controller is None:
             return
         if live is not None:
             self.notify("Send", "Turn Live off first.", error=True, client=event.client)
             return
         scene = self.host.edited_scene()
-        stop = None if self.range.value == "whole path" else float(self.host.head)
         try:
-            trajectory = plan_for_controller(scene, start=0.0, stop=stop)
-            controller.load(trajectory)
-            self._timing = self._run_timing(scene, stop)
+            sent = plan_send(scene, start=start, stop=self._send_stop())
+            if abs(sent.stop - sent.start) <= SAME_HEAD_MM:
+                self.notify("Send", f"The robot is at {sent.stop:.1f} mm already.", error=True)
+                return
+            controller.load(sent.controller)
+            self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
             controller.start()
         except ScdmError as exc:
-            self.notify("Trajectory refused", _problems(exc), error=True)
+            text = _problems(exc)
+            self.notify("Trajectory refused", text, error=True)
+            self.verdict.content = _verdict_markup(False, "Refused: " + text.replace("\n", "; "))
+            self._verdicts.forget()  # judged again when anything changes
 
-    def _run_timing(self, scene: Scene, stop: float | None) -> tuple[np.ndarray, np.ndarray]:
-        """Sample times and head lengths of the run's R-SCP plan (to follow it on screen)."""
-        run = plan(scene, start=0.0, stop=stop)
-        return run.t, run.head_lengths
+    def _send_stop(self) -> float | None:
+        """The chosen end: None for the path's end, else the head slider (mm)."""
+        return None if self.range.value == "whole path" else float(self.host.head)
+
+    @staticmethod
+    def _run_timing(t: np.ndarray, heads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sample times and head lengths of the plan sent (to follow the run on screen)."""
+        return np.asarray(t, dtype=float), np.asarray(heads, dtype=float)
+
+    # -- the verdict beside Send -------------------------------------------------------------
+
+    def _ask_verdict(self, controller: Controller | None) -> None:
+        """Ask for a verdict when what Send would send changed (poll thread; cheap)."""
+        key = self.host.path_key()
+        if key is None:
+            return  # a drag is in progress: judged when it ends
+        with self._lock:
+            start, live = self._robot_head, self._live is not None
+        state = None if controller is None else controller.status().state
+        stop = self._send_stop()
+        inputs = (key, round(start, 6), stop, state, live)
+        if inputs == self._verdict_inputs:
+            return
+        self._verdict_inputs = inputs
+        try:
+            scene = self.host.edited_scene()
+        except ScdmError as exc:
+            self._show_verdict(Verdict(False, False, f"Cannot plan: {_problems(exc)}"), None)
+            return
+        self._verdicts.request(SendRequest(scene, start, stop, state, live))
+
+    def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
+        self._verdict = verdict
+        self.verdict.content = _verdict_markup(verdict.executable, verdict.text)
+        located = verdict.head is not None or verdict.point is not None
+        if self.goto.visible != located:
+            self.goto.visible = located
+
+    def _verdict_error(self, text: str) -> None:
+        last = text.strip().splitlines()[-1] if text.strip() else "error"
+        self.verdict.content = _verdict_markup(False, f"Cannot judge the send: {last}")
+
+    def _go_to_problem(self, _: Any) -> None:
+        verdict = self._verdict
+        if verdict is not None:
+            self.host.go_to_problem(head=verdict.head, point=verdict.point, obstacle=None)
+
+    @property
+    def verdict_now(self) -> Verdict | None:
+        """The verdict shown beside Send (None before the first)."""
+        return self._verdict
+
+    def wait_verdict(self, timeout: float = 30.0) -> bool:
+        """Block until the verdict answers the state now (tests): two polls and the judging."""
+        deadline = time.monotonic() + timeout
+        seen = self._verdict_inputs
+        while time.monotonic() < deadline:
+            time.sleep(2.5 * POLL_PERIOD)
+            if self._verdict_inputs == seen and self._verdicts.wait_idle(
+                max(deadline - time.monotonic(), 0.0)
+            ):
+                return self._verdict is not None
+            seen = self._verdict_inputs
+        return False
 
     def _estop(self, _: Any) -> None:
         # Anyone may stop the robot, control or not; the live loop ends when its stream is refused.
@@ -421,11 +513,17 @@ class DevicePanel:
                 controller = self._controller
             try:
                 self._show_live_end()
+                self._ask_verdict(controller)
                 if controller is None:
                     continue
                 self._show(controller)
             except Exception as exc:
-                self.info.content = f"Telemetry error: {md_text(f'{type(exc).__name__}: {exc}')}"
+                with self._lock:
+                    if controller is not None and self._controller is controller:
+                        self._last_text = ""
+                        self.info.content = (
+                            f"Telemetry error: {md_text(f'{type(exc).__name__}: {exc}')}"
+                        )
 
     def _show(self, controller: Controller) -> None:
         status = controller.status()
@@ -445,9 +543,10 @@ class DevicePanel:
                 f"head error {telemetry.tip_error:.2f} mm, drum {telemetry.drum_angle:.3f} rad"
             )
         text = "\n\n".join(lines)
-        if text != self._last_text:
-            self.info.content = text
-            self._last_text = text
+        with self._lock:  # only the current connection's state, never a closed one's
+            if text != self._last_text and self._controller is controller:
+                self.info.content = text
+                self._last_text = text
         with self._lock:
             live = self._live
         if live is not None:
@@ -476,12 +575,20 @@ class DevicePanel:
         self._stop.set()
         self.disconnect()
         self._thread.join(1.0)
+        self._verdicts.close()
 
 
 def client_of(event: Any) -> ClientId:
     """The id of the browser an event came from (-1: not from a browser, e.g. a test)."""
     client = getattr(event, "client_id", None)
     return -1 if client is None else int(client)
+
+
+def _verdict_markup(ok: bool, text: str) -> str:
+    """The verdict as markdown: a green tick or a red warning, then the (escaped) words."""
+    if ok:
+        return f'<span style="color:#1a8f3c">&#10004; {md_text(text, limit=400)}</span>'
+    return f'<span style="color:#d22">&#9888; {md_text(text, limit=400)}</span>'
 
 
 def _problems(exc: ScdmError) -> str:

@@ -37,9 +37,11 @@ from ._compute import (
     plot_series,
 )
 from ._interfaces import ExportFormat, PanelActions, StateView
+from ._log import MessageLog
 from ._markup import MAX_TEXT_CHARS, file_stem, md_text
 from ._motion import Motion
 from ._player import Direction, LoopMode
+from ._problems import ProblemList
 from ._scene_view import MM, STATUS_COLORS
 from ._state import Snapshot
 
@@ -88,10 +90,15 @@ class Panels:
         with tabs.add_tab("Plots"):
             self._build_plots()
         with tabs.add_tab("Problems"):
+            self.problem_list = ProblemList(
+                self.gui, go=actions.go_to_problem, guarded=self.guarded
+            )
             self.problems = self.gui.add_markdown("Analysing the path ...")
         with tabs.add_tab("Files"):
             self._build_files_tab()
         self.device_tab = tabs.add_tab("Device")
+        with tabs.add_tab("Log"):
+            self.log = MessageLog(self.gui)
         self.scene_changed(state.scene)
 
     # -- building ----------------------------------------------------------------------------
@@ -342,8 +349,12 @@ class Panels:
     def notify(
         self, title: str, body: str, *, error: bool = False, client: Any | None = None
     ) -> None:
-        """A notification for one client, or for every connected one (kept in :attr:`notices`)."""
+        """A notification for one client, or for every connected one (kept in :attr:`notices`).
+
+        Every message is also appended to the Log tab, which stays.
+        """
         self.notices.append((title, body))
+        self.log.add(title, body, error=error)
         clients = [client] if client is not None else list(self.server.get_clients().values())
         for c in clients:
             try:
@@ -366,6 +377,7 @@ class Panels:
             if scene.name in self.scene_picker.options:
                 self.scene_picker.value = scene.name
         self.problems.content = "Analysing the path ..."
+        self.problem_list.clear()
         self.motion_info.content = ""
 
     def show_frame(self, frame: Frame, snap: Snapshot) -> None:
@@ -419,6 +431,7 @@ class Panels:
     def show_analysis(self, analysis: Analysis, motion: Motion | None) -> None:
         """Write the whole-path results: problems, and the plots of ``motion``."""
         self.problems.content = _problems_text(analysis)
+        self.problem_list.show(analysis)
         if motion is not None:
             p = plot_series(motion, self.state.scene)
             self.speed_plot.data = (p["t"], p["joint_speed"], p["head_speed"], p["v_max"])
@@ -444,9 +457,17 @@ def _problems_text(analysis: Analysis) -> str:
     parts = [LEGEND, ""]
     if analysis.body_collisions:
         parts.append(
-            f'<span style="color:#d22">the body meets an obstacle at '
-            f"{analysis.body_collisions} sampled head lengths</span>\n"
+            f'<span style="color:#d22">the body meets {len(analysis.obstacle_problems)} '
+            f"obstacle(s) at {analysis.body_collisions} sampled head lengths</span>\n"
         )
+        parts += ["| obstacle | point | links | head (mm) |", "| --- | --- | --- | --- |"]
+        for o in analysis.obstacle_problems[:MAX_PROBLEM_ROWS]:
+            links = f"{o.links[0]}" if len(o.links) == 1 else f"{o.links[0]}-{o.links[-1]}"
+            parts.append(
+                f"| {md_text(o.name)} (#{o.obstacle}) | {o.point} | {links} | "
+                f"{o.first_head:.0f}-{o.last_head:.0f} (deepest {o.depth:.0f} mm) |"
+            )
+        parts.append("")
     if not analysis.problems:
         parts.append("No limit is broken along the whole path.")
         return "\n".join(parts)
@@ -471,7 +492,7 @@ def _problem_row(p: PointProblem) -> str:
         if math.isclose(p.first_head, p.last_head)
         else (f"{p.first_head:.0f}-{p.last_head:.0f}")
     )
-    where = f" ({md_text(p.where)})" if p.where else ""
+    where = f" ({md_text(p.where)}{', leaving the base' if p.at_base else ''})" if p.where else ""
     return f"| {p.index} | {kind}{where} | {worst} | {span} |"
 
 
