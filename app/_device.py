@@ -30,7 +30,7 @@ from scdm.motion import Command, Speed, Stop, Target
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
 from ._markup import md_text
-from ._verdict import SAME_HEAD_MM, SendRequest, Verdict, VerdictRunner, plan_send
+from ._verdict import SAME_HEAD_MM, STARTABLE, SendRequest, Verdict, VerdictRunner, plan_send
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -70,11 +70,14 @@ class DevicePanel:
         self._stop = threading.Event()
         self._last_text = ""
         self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
+        self._follow_end = False  # the run's end is still to be shown on the head slider
         self._live: LiveLoop | None = None
         self._robot_head = 0.0  # where the robot was last commanded to (mm)
         self._live_ended: tuple[LiveEnd, str | None] | None = None
         self._verdict: Verdict | None = None
-        self._verdict_inputs: tuple[object, ...] | None = None
+        self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
+        self._verdict_seen: tuple[object, ...] | None = None  # what the last poll saw
+        self._polls = 0
         self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
         server.on_client_disconnect(self._client_gone)
         with tab:
@@ -244,6 +247,7 @@ class DevicePanel:
             controller.load(sent.controller)
             self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
             controller.start()
+            self._follow_end = True
         except ScdmError as exc:
             text = _problems(exc)
             self.notify("Trajectory refused", text, error=True)
@@ -270,9 +274,12 @@ class DevicePanel:
             start, live = self._robot_head, self._live is not None
         state = None if controller is None else controller.status().state
         stop = self._send_stop()
-        inputs = (key, round(start, 6), stop, state, live)
-        if inputs == self._verdict_inputs:
-            return
+        inputs: tuple[object, ...] = (key, round(start, 6), stop, state, live)
+        if state is not None and state not in STARTABLE:
+            inputs = (state, live)  # nothing can be sent: the path and the ends do not count
+        seen, self._verdict_seen = self._verdict_seen, inputs
+        if inputs == self._verdict_inputs or inputs != seen:
+            return  # judged already, or still changing (a scrubbed slider): judge it at rest
         self._verdict_inputs = inputs
         try:
             scene = self.host.edited_scene()
@@ -303,16 +310,15 @@ class DevicePanel:
         return self._verdict
 
     def wait_verdict(self, timeout: float = 30.0) -> bool:
-        """Block until the verdict answers the state now (tests): two polls and the judging."""
+        """Block until the verdict answers the state now (tests): polls at rest, then judged."""
         deadline = time.monotonic() + timeout
-        seen = self._verdict_inputs
+        first = self._polls
         while time.monotonic() < deadline:
-            time.sleep(2.5 * POLL_PERIOD)
-            if self._verdict_inputs == seen and self._verdicts.wait_idle(
-                max(deadline - time.monotonic(), 0.0)
-            ):
+            time.sleep(POLL_PERIOD / 2)
+            if self._polls < first + 3 or self._verdict_seen != self._verdict_inputs:
+                continue
+            if self._verdicts.wait_idle(max(deadline - time.monotonic(), 0.0)):
                 return self._verdict is not None
-            seen = self._verdict_inputs
         return False
 
     def _estop(self, _: Any) -> None:
@@ -514,6 +520,7 @@ class DevicePanel:
             try:
                 self._show_live_end()
                 self._ask_verdict(controller)
+                self._polls += 1
                 if controller is None:
                     continue
                 self._show(controller)
@@ -559,6 +566,9 @@ class DevicePanel:
             if status.state in ("running", "paused", "finished", "stopped"):
                 self._robot_head = head
             if self.follow.value and status.state in ("running", "paused"):
+                self.host.set_head(head)
+            elif self.follow.value and self._follow_end and status.state in ("finished", "stopped"):
+                self._follow_end = False  # once: the slider shows where the run ended
                 self.host.set_head(head)
 
     def _draw_actual(self, joints: np.ndarray | None) -> None:

@@ -136,10 +136,13 @@ def plan_send(scene: Scene, *, start: float, stop: float | None) -> SendPlan:
 def judge(request: SendRequest) -> Verdict:
     """The verdict on what Send would send for ``request`` (never raises for bad input)."""
     scene = request.scene
-    if request.controller is not None and request.controller not in STARTABLE:
-        return Verdict(
-            False, False, f"The controller is {request.controller}: stop or reset it first."
-        )
+    state = request.controller
+    if state is not None and state not in STARTABLE:
+        if state in ("running", "paused"):
+            text = f"A run is in progress ({state}): wait for its end, or stop it."
+        else:
+            text = f"The controller is {state}: reset it first."
+        return Verdict(False, False, text)
     try:
         first, last = send_range(scene, start=request.start, stop=request.stop)
         if abs(last - first) <= SAME_HEAD_MM:
@@ -185,7 +188,7 @@ def _blocked(sent: SendPlan, violations: list[LimitViolation], scene: Scene) -> 
     text = (
         f"Blocked: {v.name}: {v.quantity} {abs(v.worst_value) * scale:.1f} {unit} over "
         f"{v.limit * scale:.1f} {unit}, from head {head:.0f} mm, near control point "
-        f"{point}{more}"
+        f"{point}{more}; sending {sent.start:.1f} -> {sent.stop:.1f} mm"
     )
     return Verdict(False, False, text, head=head, point=point, joint=joint)
 

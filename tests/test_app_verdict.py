@@ -130,7 +130,7 @@ def test_the_verdict_follows_the_head_slider_and_the_controller(feeder_app: App)
         assert device.verdict_now.text.startswith("Executable: 0.0 -> 900.0 mm")  # type: ignore[union-attr]
         click(device.estop)
         assert wait_for(lambda: "estop" in (device.verdict_now.text if device.verdict_now else ""))
-        assert "stop or reset it first" in device.verdict_now.text  # type: ignore[union-attr]
+        assert "reset it first" in device.verdict_now.text  # type: ignore[union-attr]
         click(device.reset)
         assert wait_for(lambda: device.verdict_now is not None and device.verdict_now.sendable)
     finally:
@@ -201,7 +201,12 @@ def test_send_starts_where_the_robot_is_uncoiling_or_coiling_back(feeder_app: Ap
         device.range.value = "up to the head slider"
         feeder_app.set_head(60.0)
         click(device.send)  # a short real run: 0 -> 60 mm
+        assert wait_for(lambda: "in progress" in device.verdict.content, 10.0)
+        assert not device.verdict_now.executable  # type: ignore[union-attr]
         assert wait_for(lambda: device._controller.status().state == "finished", 30.0)
+        assert device.wait_verdict()  # at rest again: the next send starts at 60 mm
+        assert "60.0 -> 20.0 mm" not in device.verdict_now.text  # type: ignore[union-attr]
+        assert device.verdict_now.text.startswith("Nothing to send")  # type: ignore[union-attr]
         assert wait_for(lambda: abs(device._robot_head - 60.0) < 1e-6, 5.0)
         loaded = device._controller._trajectory
         np.testing.assert_allclose(loaded.joints[0], solver.follow(0.0), atol=1e-6)
