@@ -302,7 +302,16 @@ class Panels:
         self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
 
     def _uploaded(self, event: Any) -> None:
-        """An uploaded scene: bounded and decoded here, parsed by the app (off the event loop)."""
+        """An uploaded scene: bounded and decoded here, parsed by the app (off the event loop).
+
+        viser 1.1.1's client shows its own "File uploaded successfully."
+        notification when the bytes have arrived, whatever the app then
+        makes of them (``UploadButton.tsx``: its id is ``"upload-" +`` a
+        transfer uuid made in the browser, which ``UploadedFile`` and the
+        upload event do not carry), so the app can neither suppress nor
+        replace it. An unusable file therefore shows that notice next to
+        the app's "Cannot open ..." error; the Log tab keeps the error.
+        """
         file = event.target.value
         filename = str(file.name)[:MAX_TEXT_CHARS]
         name = filename.rsplit(".", 1)[0] or "scene"
