@@ -473,7 +473,7 @@ def _problems_text(analysis: Analysis) -> str:
         for o in analysis.obstacle_problems[:MAX_PROBLEM_ROWS]:
             links = f"{o.links[0]}" if len(o.links) == 1 else f"{o.links[0]}-{o.links[-1]}"
             parts.append(
-                f"| {md_text(o.name)} (#{o.obstacle}) | {o.point} | {links} | "
+                f"| {md_text(_obstacle_name(o.name, o.obstacle))} | {o.point} | {links} | "
                 f"{o.first_head:.0f}-{o.last_head:.0f} (deepest {o.depth:.0f} mm) |"
             )
         parts.append("")
@@ -486,6 +486,11 @@ def _problems_text(analysis: Analysis) -> str:
     if len(analysis.problems) > MAX_PROBLEM_ROWS:
         parts.append(f"\n... and {len(analysis.problems) - MAX_PROBLEM_ROWS} more")
     return "\n".join(parts)
+
+
+def _obstacle_name(name: str, index: int) -> str:
+    """An obstacle's name, with its index unless the name is the default ``obstacle[i]``."""
+    return name if name == f"obstacle[{index}]" else f"{name} (#{index})"
 
 
 def _problem_row(p: PointProblem) -> str:

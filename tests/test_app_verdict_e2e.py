@@ -124,4 +124,5 @@ def test_choosing_a_problems_row_moves_the_head_slider_there(page: Any, served: 
     # The Problems table names the obstacle of the row.
     page.get_by_role("tab", name="Problems").click()
     ob = served.scene.obstacles[row.obstacle]  # type: ignore[index]
-    assert page.get_by_text(f"{ob.name} (#{row.obstacle})").count() >= 1
+    assert ob.name == f"obstacle[{row.obstacle}]"  # the demo's obstacles have no own names
+    assert page.get_by_role("cell", name=ob.name, exact=True).count() == 1
