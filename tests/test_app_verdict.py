@@ -23,6 +23,8 @@ from scdm.hardware.controller import check_trajectory
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.scene import bundled_scene_path
 from scdm_app import App, _verdict
+from scdm_app._compute import point_near
+from scdm_app._log import LOG_ENTRIES
 from scdm_app._markup import md_text
 from scdm_app._problems import NO_ROW, problem_rows
 from scdm_app._scene_view import MM
@@ -341,3 +343,29 @@ def test_choosing_a_problem_row_goes_there_and_highlights_it(demo_app: App) -> N
     demo_app.move_point(row.point, demo_app.editor.path[row.point] + np.array([0.0, 0.0, 1.0]))
     assert demo_app.wait_idle(60)
     assert not demo_app.highlight.nodes
+
+
+def test_the_log_keeps_the_newest_messages_newest_first(demo_app: App) -> None:
+    log = demo_app.panels.log
+    log.reset()
+    for i in range(LOG_ENTRIES + 5):
+        demo_app.panels.notify(f"m{i}", f"body {i}", error=i % 2 == 0)
+    texts = log.texts()
+    assert len(texts) == LOG_ENTRIES and texts[-1] == f"m{LOG_ENTRIES + 4}: body {LOG_ENTRIES + 4}"
+    assert texts[0] == "m5: body 5"  # the oldest were dropped
+    content = log.view.content
+    assert content.index(f"m{LOG_ENTRIES + 4}") < content.index("m5**")  # newest first
+
+
+@given(
+    path=st.lists(st.tuples(*[st.floats(-1e3, 1e3, allow_nan=False)] * 3), min_size=2, max_size=12),
+    where=st.tuples(*[st.floats(-2e3, 2e3, allow_nan=False)] * 3),
+)
+def test_a_problem_is_never_placed_on_the_fixed_first_point(path, where) -> None:
+    pts, w = np.asarray(path, dtype=float), np.asarray(where, dtype=float)
+    index = point_near(pts, w)
+    assert 1 <= index < len(pts)
+    distances = np.linalg.norm(pts - w, axis=1)
+    nearest = int(np.argmin(distances))
+    if nearest != 0:
+        assert distances[index] == distances[nearest]  # the nearest point, unless it is path[0]
