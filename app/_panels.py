@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 import viser
-import viser.uplot
 
 from scdm import ScdmError, Scene
 from scdm.scene import bundled_scene_names
@@ -34,12 +33,12 @@ from ._compute import (
     Analysis,
     Frame,
     PointProblem,
-    plot_series,
 )
 from ._interfaces import ExportFormat, PanelActions, StateView
 from ._markup import MAX_TEXT_CHARS, file_stem, md_text
 from ._motion import Motion
 from ._player import Direction, LoopMode
+from ._plots import Plots
 from ._scene_view import MM, STATUS_COLORS
 from ._state import Snapshot
 
@@ -86,7 +85,7 @@ class Panels:
         with tabs.add_tab("Motion"):
             self._build_motion_tab()
         with tabs.add_tab("Plots"):
-            self._build_plots()
+            self.plots = Plots(self.gui, guarded=self.guarded, quiet=self._quiet, seek=self._seek)
         with tabs.add_tab("Problems"):
             self.problems = self.gui.add_markdown("Analysing the path ...")
         with tabs.add_tab("Files"):
@@ -151,49 +150,6 @@ class Panels:
         self.direction.on_update(self.guarded(self._player_options))
         self.loop.on_update(self.guarded(self._player_options))
 
-    def _build_plots(self) -> None:
-        gui = self.gui
-        empty = (np.zeros(2), np.zeros(2))
-        limit: viser.uplot.Series = {
-            "label": "limit",
-            "stroke": "#d22",
-            "dash": (6.0, 4.0),
-            "width": 1.5,
-        }
-        time_axis = {"scales": {"x": {"time": False}}, "aspect": 1.6}
-        self.speed_plot = gui.add_uplot(
-            data=empty + (np.zeros(2), np.zeros(2)),
-            series=(
-                {"label": "t (s)"},
-                {"label": "max joint speed", "stroke": "#2a7ad6", "width": 1.5},
-                {"label": "head speed", "stroke": "#2aa05a", "width": 1.5},
-                limit,
-            ),
-            title="Joint speed (mm/s)",
-            **time_axis,
-        )
-        self.angle_plot = gui.add_uplot(
-            data=empty + (np.zeros(2),),
-            series=(
-                {"label": "t (s)"},
-                {"label": "max planning angle", "stroke": "#e07b10", "width": 1.5},
-                limit,
-            ),
-            title="Planning angle (deg)",
-            **time_axis,
-        )
-        self.head_plot = gui.add_uplot(
-            data=empty + (np.zeros(2), np.zeros(2)),
-            series=(
-                {"label": "t (s)"},
-                {"label": "x", "stroke": "#d33", "width": 1.5},
-                {"label": "y", "stroke": "#3a3", "width": 1.5},
-                {"label": "z", "stroke": "#33d", "width": 1.5},
-            ),
-            title="Head position (mm)",
-            **time_axis,
-        )
-
     def _build_files_tab(self) -> None:
         gui = self.gui
         names = tuple(bundled_scene_names())
@@ -243,6 +199,9 @@ class Panels:
         self.actions.head_slider(
             float(event.target.value), client=-1 if client is None else int(client)
         )
+
+    def _seek(self, head: float, client: int) -> None:
+        self.actions.head_slider(head, client=client)
 
     def _position_edited(self, event: Any) -> None:
         index = int(self.selected.value)
@@ -367,6 +326,7 @@ class Panels:
                 self.scene_picker.value = scene.name
         self.problems.content = "Analysing the path ..."
         self.motion_info.content = ""
+        self.plots.clear()
 
     def show_frame(self, frame: Frame, snap: Snapshot) -> None:
         """Write one frame's numbers into the panel."""
@@ -388,6 +348,7 @@ class Panels:
         self.undo.disabled = not self.state.can_undo
         self.redo.disabled = not self.state.can_redo
         self.status.content = self._status_text(frame)
+        self.plots.show_cursor(frame.head)
         self._show_play_button()
         motion = self.state.motion()
         if motion is not None:
@@ -420,12 +381,9 @@ class Panels:
         """Write the whole-path results: problems, and the plots of ``motion``."""
         self.problems.content = _problems_text(analysis)
         if motion is not None:
-            p = plot_series(motion, self.state.scene)
-            self.speed_plot.data = (p["t"], p["joint_speed"], p["head_speed"], p["v_max"])
-            self.angle_plot.data = (p["t"], p["planning"], p["planning_limit"])
-            self.head_plot.data = (p["t"], p["head_x"], p["head_y"], p["head_z"])
             frame = self.state.frame
             head = frame.head if frame is not None else 0.0
+            self.plots.show_motion(motion, self.state.scene, head)
             self.motion_info.content = self._motion_text(motion, head)
         elif analysis.error:
             self.motion_info.content = f"No motion: {md_text(analysis.error)}"

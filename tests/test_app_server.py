@@ -261,13 +261,13 @@ def test_analysis_fills_plots_and_problems(app: App, demo: Scene) -> None:
     assert analysis is not None and analysis.version == app.editor.version
     motion = app.motion()
     assert motion is not None and motion.source == "R-SCP"
-    t = app.panels.speed_plot.data[0]
+    t = app.panels.plots.speed_plot.data[0]
     assert 10 < len(t) <= 700 and t[-1] == pytest.approx(motion.duration)
-    peak = np.asarray(app.panels.speed_plot.data[1]).max()
+    peak = np.asarray(app.panels.plots.speed_plot.data[1]).max()
     assert peak == pytest.approx(motion.trajectory.joint_speeds().max())
     assert peak <= demo.limits.v_max * (1 + 1e-6), "R-SCP holds v_max"
-    assert len(app.panels.angle_plot.data) == 3
-    assert np.all(app.panels.angle_plot.data[2] == pytest.approx(30.0))
+    assert len(app.panels.plots.angle_plot.data) == 3
+    assert np.all(app.panels.plots.angle_plot.data[2] == pytest.approx(30.0))
     # The demo path's planning angles pass 30 degrees at its corners (README).
     assert any(p.kind == "planning_angle" for p in analysis.problems)
     assert "planning angle" in app.panels.problems.content

@@ -1,0 +1,203 @@
+"""The Plots tab on a real viser server (no browser): the time cursor, its legend, seeking.
+
+What is checked is what the handles send: the cursor axis's one split (the
+vertical line), the series labels (the legend) and the Time (s) slider.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scdm import Scene, demo_scene_path
+from scdm_app import App
+from scdm_app._compute import plot_series
+from tests.test_app_server import click
+
+NUMBER = re.compile(r"(-?\d+(?:\.\d+)?)$")
+
+
+class SliderEvent:
+    """What viser passes to a slider callback."""
+
+    def __init__(self, target: object, client_id: int | None = None) -> None:
+        self.target = target
+        self.client = None
+        self.client_id = client_id
+
+
+def move(slider: Any, value: float) -> None:
+    """Move a slider as a browser does: set its value, then run its callbacks."""
+    slider.value = value
+    for cb in list(slider._impl.update_cb):
+        cb(SliderEvent(slider))
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[App]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    a = App(server, Scene.load(demo_scene_path()))
+    assert a.wait_idle(90)
+    motion = a.motion()
+    assert motion is not None and motion.source == "R-SCP"
+    yield a
+    a.close()
+    server.stop()
+
+
+def cursor_of(handle: viser.GuiUplotHandle) -> float | None:
+    """The time (s) of the cursor line a chart is sent (None: not shown)."""
+    axis = handle.axes[2]  # type: ignore[index]
+    return float(axis["splits"][0]) if axis.get("show") else None
+
+
+def legend_of(handle: viser.GuiUplotHandle) -> list[float | None]:
+    """The numbers in a chart's legend labels, one per y series (None: no number)."""
+    out: list[float | None] = []
+    for s in handle.series[1:]:
+        m = NUMBER.search(str(s.get("label", "")))
+        out.append(float(m.group(1)) if m else None)
+    return out
+
+
+def settle(app: App, head: float | None = None, timeout: float = 10.0) -> None:
+    assert app.wait_frame(timeout)
+    if head is None:
+        return
+    deadline = time.monotonic() + timeout
+    while abs(app.editor.head - head) > 1e-9 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert app.wait_frame(timeout)
+
+
+def charts(app: App) -> list[viser.GuiUplotHandle]:
+    p = app.panels.plots
+    return [p.speed_plot, p.angle_plot, p.head_plot]
+
+
+def check_cursor_at_head(app: App) -> float:
+    """Every chart's cursor is at the motion's time at the head; legends hold its values."""
+    motion = app.panels.plots.motion
+    assert motion is not None and motion is app.motion()
+    head = app.frame.head  # type: ignore[union-attr]
+    t = motion.time_at(head)
+    series = plot_series(motion, app.scene)
+    for handle in charts(app):
+        shown = cursor_of(handle)
+        assert shown == pytest.approx(t, abs=1e-9)
+        data = handle.data
+        # The cursor is drawn over the plotted data's time span.
+        assert float(data[0][0]) <= shown <= float(data[0][-1]) + 1e-9
+        want = [float(np.interp(t, data[0], column)) for column in data[1:]]
+        assert legend_of(handle) == pytest.approx(want, abs=0.051)
+    # The legend is the plotted series (peaks per bucket) at the cursor, not another quantity.
+    joint = float(np.interp(t, series["t"], series["joint_speed"]))
+    assert legend_of(app.panels.plots.speed_plot)[0] == pytest.approx(joint, abs=0.051)
+    assert app.panels.plots.time.value == pytest.approx(round(t, 2), abs=1e-9)
+    return t
+
+
+@settings(max_examples=8, deadline=None)
+@given(fraction=st.floats(0.0, 1.0))
+def test_the_cursor_follows_the_head_slider(app: App, fraction: float) -> None:
+    length = app.frame.path_length  # type: ignore[union-attr]
+    head = round(fraction * length, 3)
+    move(app.panels.head, head)
+    settle(app, head)
+    check_cursor_at_head(app)
+
+
+def test_the_cursor_moves_with_playback(app: App) -> None:
+    move(app.panels.head, 0.0)
+    settle(app, 0.0)
+    app.panels.speed.value = 2.0
+    app.panels.loop.value = "off"
+    app.panels.direction.value = "uncoil"
+    seen: list[float] = []
+    click(app.panels.play)
+    try:
+        deadline = time.monotonic() + 10.0
+        while len(set(seen)) < 4 and time.monotonic() < deadline:
+            t = cursor_of(app.panels.plots.speed_plot)
+            if t is not None:
+                seen.append(t)
+            time.sleep(0.05)
+    finally:
+        if app.player.playing:
+            click(app.panels.play)
+    assert len(set(seen)) >= 4, "the cursor moved during playback"
+    assert seen == sorted(seen), "uncoiling moves the cursor forward in time"
+    settle(app)
+    check_cursor_at_head(app)
+
+
+@settings(max_examples=8, deadline=None)
+@given(fraction=st.floats(0.0, 1.0))
+def test_seeking_on_the_time_slider_sets_the_head(app: App, fraction: float) -> None:
+    motion = app.panels.plots.motion
+    assert motion is not None
+    t = round(fraction * motion.duration, 2)
+    move(app.panels.plots.time, t)
+    head = motion.head_at(min(t, motion.duration))
+    settle(app, head)
+    assert app.editor.head == pytest.approx(head, abs=1e-9)
+    # The cursor is where the operator sought, and the legend shows the values there.
+    for handle in charts(app):
+        assert cursor_of(handle) == pytest.approx(min(t, motion.duration), abs=1e-9)
+        data = handle.data
+        want = [float(np.interp(cursor_of(handle), data[0], column)) for column in data[1:]]
+        assert legend_of(handle) == pytest.approx(want, abs=0.051)
+
+
+def test_seeking_refuses_what_is_not_a_time(app: App) -> None:
+    move(app.panels.head, 100.0)
+    settle(app, 100.0)
+    before = app.editor.head
+    for bad in (float("nan"), float("inf")):
+        move(app.panels.plots.time, bad)
+        settle(app)
+        assert app.editor.head == before
+    move(app.panels.plots.time, 1e9)  # beyond the end: the end of the motion
+    motion = app.panels.plots.motion
+    assert motion is not None
+    settle(app, motion.head_at(motion.duration))
+    assert app.editor.head == pytest.approx(float(motion.head_lengths[-1]))
+
+
+def test_a_new_scene_hides_the_cursor_until_its_motion_is_plotted(app: App) -> None:
+    move(app.panels.head, 200.0)
+    settle(app, 200.0)
+    assert cursor_of(app.panels.plots.speed_plot) is not None
+    app.open_bundled(app.scene.name)
+    settle(app)
+    assert app.wait_idle(90)
+    # Plotted again for the new editing state: the cursor is back, at the new head.
+    assert app.editor.head == 0.0
+    check_cursor_at_head(app)
+
+
+def test_unchanged_cursor_sends_nothing(app: App, monkeypatch: pytest.MonkeyPatch) -> None:
+    move(app.panels.head, 300.0)
+    settle(app, 300.0)
+    plots = app.panels.plots
+    sent: list[str] = []
+    original = type(plots.speed_plot).__setattr__
+
+    def spy(self: Any, name: str, value: Any) -> None:
+        if name in ("axes", "series", "data"):
+            sent.append(name)
+        original(self, name, value)
+
+    monkeypatch.setattr(type(plots.speed_plot), "__setattr__", spy)
+    plots.show_cursor(app.frame.head)  # type: ignore[union-attr]
+    assert sent == []
+    plots.show_cursor(app.frame.head + 50.0)  # type: ignore[union-attr]
+    assert "axes" in sent and "series" in sent and "data" not in sent
