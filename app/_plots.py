@@ -171,7 +171,7 @@ class Plots:
             for handle, shown in self._charts:
                 handle.data = (p["t"],) + tuple(p[key] for key, _, _ in shown)
             with self._quiet():
-                self.time.max = max(round(motion.duration, 2), TIME_STEP)
+                self.time.max = max(math.ceil(motion.duration * 100.0) / 100.0, TIME_STEP)
                 self.time.disabled = False
         self.show_cursor(head)
 

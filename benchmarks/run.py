@@ -10,6 +10,7 @@ MODULES = [
     "benchmarks.bench_safety",
     "benchmarks.bench_rscp",
     "benchmarks.bench_app",
+    "benchmarks.bench_plots",
     "benchmarks.bench_serial",
     "benchmarks.bench_estop",
     "benchmarks.bench_online",

@@ -18,11 +18,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import Scene, demo_scene_path
+from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._compute import plot_series
 from tests.test_app_server import click
 
 NUMBER = re.compile(r"(-?\d+(?:\.\d+)?)$")
+OWNER = 7
 
 
 class SliderEvent:
@@ -175,12 +177,19 @@ def test_seeking_refuses_what_is_not_a_time(app: App) -> None:
 def test_a_new_scene_hides_the_cursor_until_its_motion_is_plotted(app: App) -> None:
     move(app.panels.head, 200.0)
     settle(app, 200.0)
-    assert cursor_of(app.panels.plots.speed_plot) is not None
+    plots = app.panels.plots
+    assert cursor_of(plots.speed_plot) is not None
+    plots.clear()  # what a new scene does, before its motion is planned
+    for handle in charts(app):
+        assert cursor_of(handle) is None
+        assert legend_of(handle) == [None] * (len(handle.series) - 1)
+    assert plots.time.disabled and plots.motion is None
+    plots.show_cursor(300.0)  # nothing to place it on
+    assert cursor_of(plots.speed_plot) is None
     app.open_bundled(app.scene.name)
-    settle(app)
     assert app.wait_idle(90)
     # Plotted again for the new editing state: the cursor is back, at the new head.
-    assert app.editor.head == 0.0
+    assert app.editor.head == 0.0 and not plots.time.disabled
     check_cursor_at_head(app)
 
 
@@ -201,3 +210,38 @@ def test_unchanged_cursor_sends_nothing(app: App, monkeypatch: pytest.MonkeyPatc
     assert sent == []
     plots.show_cursor(app.frame.head + 50.0)  # type: ignore[union-attr]
     assert "axes" in sent and "series" in sent and "data" not in sent
+
+
+def test_in_live_mode_the_cursor_follows_the_robots_commanded_head() -> None:
+    """Live, simulated controller: the planned robot follows the stream; so does the cursor."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    live_app = App(server, Scene.load(app_scene_path()))
+    try:
+        assert live_app.wait_idle(90) and live_app.panels.plots.motion is not None
+        assert live_app.device.follow.value
+        live_app.device.mode.value = "simulated"
+        live_app.device._toggle_connect(None)
+        assert live_app.device.start_live(OWNER) is None
+        loop = live_app.device.live_loop
+        assert loop is not None
+        target = min(200.0, 0.5 * live_app.path_length())  # a few seconds of motion
+        assert live_app.device.live_target(target, OWNER) is None
+        seen: list[float] = []
+        deadline = time.monotonic() + 30.0
+        while loop.head_length() != pytest.approx(target) and time.monotonic() < deadline:
+            t = live_app.panels.plots.cursor_time
+            if t is not None and (not seen or t != seen[-1]):
+                seen.append(t)
+            time.sleep(0.02)
+        assert loop.head_length() == pytest.approx(target)
+        assert len(seen) >= 3 and seen == sorted(seen), "the cursor moved forward while streaming"
+        # At rest the planned robot (and the cursor) reach where the robot was commanded to.
+        deadline = time.monotonic() + 5.0
+        while abs(live_app.editor.head - target) > 1e-6 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert live_app.wait_frame()
+        assert live_app.frame.head == pytest.approx(target)  # type: ignore[union-attr]
+        check_cursor_at_head(live_app)
+    finally:
+        live_app.close()
+        server.stop()
