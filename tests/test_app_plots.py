@@ -80,6 +80,19 @@ def settle(app: App, head: float | None = None, timeout: float = 10.0) -> None:
     assert app.wait_frame(timeout)
 
 
+def wait_still(app: App, timeout: float = 10.0) -> None:
+    """Wait until the head stays put for three device poll periods, and is drawn."""
+    deadline = time.monotonic() + timeout
+    last = app.editor.head
+    while time.monotonic() < deadline:
+        time.sleep(0.3)
+        assert app.wait_frame()
+        if app.editor.head == last:
+            return
+        last = app.editor.head
+    raise AssertionError("the head kept moving")
+
+
 def charts(app: App) -> list[viser.GuiUplotHandle]:
     p = app.panels.plots
     return [p.speed_plot, p.angle_plot, p.head_plot]
@@ -244,4 +257,37 @@ def test_in_live_mode_the_cursor_follows_the_robots_commanded_head() -> None:
         check_cursor_at_head(live_app)
     finally:
         live_app.close()
+        server.stop()
+
+
+def test_during_a_controller_run_the_cursor_follows_the_run() -> None:
+    """A sent trajectory on the simulated controller: the planned robot follows, the cursor too."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    run_app = App(server, Scene.load(app_scene_path()))
+    try:
+        assert run_app.wait_idle(90) and run_app.panels.plots.motion is not None
+        device = run_app.device
+        assert device.follow.value
+        device.mode.value = "simulated"
+        click(device.connect)
+        click(device.send)
+        seen: list[float] = []
+        deadline = time.monotonic() + 20.0
+        while len(seen) < 5 and time.monotonic() < deadline:
+            t = run_app.panels.plots.cursor_time
+            if t is not None and t > 0.0 and (not seen or t != seen[-1]):
+                seen.append(t)
+            time.sleep(0.02)
+        assert device._controller is not None
+        assert device._controller.status().state == "running", "the run was accepted"
+        assert len(seen) >= 5 and seen == sorted(seen), "the cursor moved forward with the run"
+        click(device.stop)
+        deadline = time.monotonic() + 5.0
+        while device._controller.status().state == "running" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        wait_still(run_app)  # the poll thread's last follow is drawn
+        check_cursor_at_head(run_app)
+        device.disconnect()
+    finally:
+        run_app.close()
         server.stop()
