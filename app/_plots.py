@@ -12,10 +12,19 @@ What viser 1.1.1's uPlot element can and cannot do decides how:
 - It sends nothing back to the server (no click, hover or zoom event;
   :class:`viser.GuiUplotHandle` has no callback), and its options travel as
   msgpack, so uPlot hooks, plugins, ``cursor.bind`` handlers and legend
-  ``value`` formatters (all JavaScript functions) cannot be given. A click
-  on a plot therefore cannot seek. The closest honest alternative is the
-  *Time (s)* slider under the plots: moving it sets the head to where the
-  motion is at that time (in Live mode it is a target, like the head slider).
+  ``value`` formatters (all JavaScript functions) cannot be given. The
+  public way to seek is therefore the *Time (s)* slider above the plots:
+  moving it sets the head to where the motion is at that time (in Live mode
+  it is a target, like the head slider).
+- A click on a plot seeks too, through viser internals that are not public
+  API: the server sends a small script (viser's ``RunJavascriptMessage``, the
+  one it sends plotly.js with) that finds the charts through the client's
+  ``window.__viserTestpoints.uplots`` registry and, on a click (not a drag,
+  which zooms), sends the clicked time as a value of the Time (s) slider
+  with ``window.__viserMutable.sendMessage``. The server handles it as any
+  browser value of that slider (finite, clamped to the motion). Without
+  those internals (another viser) the script does nothing and the slider
+  still seeks; the browser test of the click fails then, to say so.
 - uPlot's own cursor and live legend follow the mouse only; without a hover
   the legend shows "--". Legend values are therefore written into the series
   labels (``live: False`` drops the hover-only "--" column).
@@ -33,6 +42,7 @@ path being edited) costs nothing here.
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import threading
 from collections.abc import Callable
@@ -41,6 +51,7 @@ from typing import Any
 import numpy as np
 import viser
 import viser.uplot
+from viser import _messages as viser_messages
 
 from scdm import Scene
 
@@ -52,6 +63,36 @@ Seek = Callable[[float, int], None]
 CURSOR_COLOR = "#111"
 TIME_STEP = 0.01
 """Resolution of the Time (s) slider (s)."""
+
+CLICK_TO_SEEK_JS = """
+(() => {
+  const charts = new Set(%(charts)s);
+  const slider = %(slider)s;
+  const bound = new WeakSet();
+  const attach = () => {
+    const reg = window.__viserTestpoints && window.__viserTestpoints.uplots;
+    const viewer = window.__viserMutable;
+    if (!reg || !viewer || typeof viewer.sendMessage !== "function") return;
+    for (const [uuid, entry] of Object.entries(reg)) {
+      const u = entry && entry.chart;
+      if (!charts.has(uuid) || !u || !u.over || bound.has(u)) continue;
+      bound.add(u);
+      let downX = null;
+      u.over.addEventListener("mousedown", (e) => { downX = e.clientX; });
+      u.over.addEventListener("click", (e) => {
+        if (downX !== null && Math.abs(e.clientX - downX) > 4) return;  // a drag zooms
+        const rect = u.over.getBoundingClientRect();
+        const t = u.posToVal(e.clientX - rect.left, "x");
+        if (!Number.isFinite(t)) return;
+        viewer.sendMessage({ type: "GuiUpdateMessage", uuid: slider, updates: { value: t } });
+      });
+    }
+  };
+  attach();
+  setInterval(attach, 500);  // charts mount when their tab opens, and remount on a theme change
+})();
+"""
+"""Seek by clicking a chart: sends the clicked time as the Time (s) slider's value."""
 
 # (key in plot_series, legend name, decimals) of each chart's y series, in order.
 SPEED_SERIES = (("joint_speed", "max joint speed", 1), ("head_speed", "head speed", 1))
@@ -97,7 +138,7 @@ class Plots:
             initial_value=0.0,
             disabled=True,
             hint="Seek: puts the head where the planned motion is at this time "
-            "(viser's plots cannot report a click)",
+            "(a click on a plot does the same; a drag on it zooms, a double click resets)",
         )
         self.time.on_update(guarded(self._time_moved))
         empty = np.zeros(2)
@@ -111,6 +152,16 @@ class Plots:
         self.head_plot = self._chart(
             gui, "Head position (mm)", HEAD_SERIES, None, empty, time_scale
         )
+        self._send_click_to_seek(gui)
+
+    def _send_click_to_seek(self, gui: viser.GuiApi) -> None:
+        """Send the click-to-seek script to every browser (viser replays it to later ones)."""
+        uuids = [handle._impl.uuid for handle, _ in self._charts]
+        source = CLICK_TO_SEEK_JS % {
+            "charts": json.dumps(uuids),
+            "slider": json.dumps(self.time._impl.uuid),
+        }
+        gui._websock_interface.queue_message(viser_messages.RunJavascriptMessage(source=source))
 
     def _chart(
         self,

@@ -140,3 +140,41 @@ def test_seeking_on_the_time_slider_moves_the_head_without_rebuilding_the_charts
     assert served.panels.plots.cursor_time == pytest.approx(sought, abs=1e-9)
     # Applied in place: the charts were not torn down and made again.
     assert [c["created"] for c in charts] == created
+
+
+def test_clicking_on_a_plot_seeks_there(page: Any, served: App) -> None:
+    page.get_by_role("tab", name="Plots").click()
+    motion = served.panels.plots.motion
+    assert motion is not None
+    uuid = served.panels.plots.speed_plot._impl.uuid  # type: ignore[attr-defined]
+    deadline = time.monotonic() + TIMEOUT_MS / 1000
+    while page.evaluate(CHART, uuid) is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    page.locator(".u-over").first.scroll_into_view_if_needed()
+    # The screen point of t = 30 % of the motion on the first chart, from uPlot's own scale.
+    x, y = page.evaluate(
+        """([uuid, t]) => {
+          const u = window.__viserTestpoints.uplots[uuid].chart;
+          const r = u.over.getBoundingClientRect();
+          return [r.left + u.valToPos(t, "x"), r.top + r.height / 2];
+        }""",
+        [uuid, 0.3 * motion.duration],
+    )
+    before = served.editor.head
+    deadline = time.monotonic() + 10.0
+    while abs(served.editor.head - before) < 1.0 and time.monotonic() < deadline:
+        page.mouse.click(x, y)  # again if the script had not bound the chart yet
+        time.sleep(0.3)
+    assert served.wait_frame()
+    t = served.panels.plots.cursor_time
+    assert t == pytest.approx(0.3 * motion.duration, rel=0.03), "seeked where clicked"
+    assert served.editor.head == pytest.approx(motion.head_at(t), abs=1e-6)
+    wait_cursor(page, served, t)  # type: ignore[arg-type]
+    # A drag on the plot zooms (uPlot's own) and does not seek.
+    head = served.editor.head
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 60, y, steps=5)
+    page.mouse.up()
+    time.sleep(0.5)
+    assert served.wait_frame() and served.editor.head == head
