@@ -23,7 +23,7 @@ import numpy as np
 
 from benchmarks.bench_app import long_scene
 
-MOVES = 120
+MOVES = 240
 
 
 def _message_bytes(messages: list[Any]) -> int:
@@ -62,16 +62,17 @@ def cursor_costs(*, moves: int = MOVES) -> dict[str, float]:
             show(head)
             cursor_ms.append((time.perf_counter() - t0) * 1e3)
 
-        def frames(*, cursor: bool) -> np.ndarray:
+        # Moves with the cursor on and off alternate, so that the load of the machine
+        # weighs on both alike.
+        frame_ms: dict[bool, list[float]] = {True: [], False: []}
+        for i, head in enumerate(heads):
+            cursor = i % 2 == 0
             plots.show_cursor = timed if cursor else (lambda head: None)  # type: ignore[method-assign]
             app.frame_ms.clear()
-            for head in heads if cursor else heads[::-1]:
-                app.set_head(float(head))
-                app.wait_frame(30.0)
-            return np.array(app.frame_ms)
-
-        with_cursor = frames(cursor=True)
-        without = frames(cursor=False)
+            app.set_head(float(head))
+            app.wait_frame(30.0)
+            frame_ms[cursor].extend(app.frame_ms)
+        with_cursor, without = np.array(frame_ms[True]), np.array(frame_ms[False])
         plots.show_cursor = show  # type: ignore[method-assign]
         interface.queue_message = capture  # type: ignore[method-assign]
         per_move: list[int] = []
