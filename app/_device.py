@@ -25,6 +25,7 @@ import viser
 from scdm import ScdmError
 from scdm.hardware import Controller, SerialController, SimController
 from scdm.hardware.controller import StreamingController
+from scdm.hardware.locate import locate_head
 from scdm.motion import Command, Speed, Stop, Target
 
 from ._interfaces import Callback, DeviceHost, Notify
@@ -72,7 +73,8 @@ class DevicePanel:
         self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
         self._follow_end = False  # the run's end is still to be shown on the head slider
         self._live: LiveLoop | None = None
-        self._robot_head = 0.0  # where the robot was last commanded to (mm)
+        self._robot_head = 0.0  # where the robot was last commanded to, or located at (mm)
+        self._where = ""  # where the robot was found on connecting, in words
         self._live_ended: tuple[LiveEnd, str | None] | None = None
         self._verdict: Verdict | None = None
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
@@ -185,12 +187,43 @@ class DevicePanel:
         except ScdmError as exc:
             self.notify("Cannot connect", _problems(exc), error=True)
             return
+        where = self._locate(controller)
         with self._lock:
             self._controller = controller
+            self._where = where
             self._last_text = ""  # the poll thread writes this connection's state next
             mode = md_text(str(self.mode.value))
             self.info.content = f"Connected ({mode}); reading its state ..."
         self._buttons(connected=True)
+
+    def _locate(self, controller: Controller) -> str:
+        """Where the newly connected robot is: its measured pose located on the path.
+
+        Sends and Live start from there (never by a silent return to L_H = 0).
+        A pose that fits no head length, or several, keeps the last known one
+        and says so: the first move then approaches the plan's first sample
+        from the measured pose within the controller's limits.
+        """
+        if not isinstance(controller, StreamingController):
+            return ""
+        try:
+            positions = controller.measured_positions()
+            if positions is None:
+                return "Robot: no measured pose yet; its first target sets it."
+            estimate = locate_head(self.host.edited_scene(), positions)
+        except ScdmError as exc:
+            with self._lock:
+                head = self._robot_head
+            return (
+                f"Robot not located: {_problems(exc)}. Sends start from {head:.1f} mm, "
+                "approached from the measured pose."
+            )
+        with self._lock:
+            self._robot_head = estimate.head_length
+        return (
+            f"Robot located at head {estimate.head_length:.1f} mm "
+            f"(measured pose within {estimate.error:.2f} mm)."
+        )
 
     def disconnect(self) -> None:
         """Close the controller (braking and holding any run) and forget it."""
@@ -364,8 +397,8 @@ class DevicePanel:
     def start_live(self, client: ClientId) -> str | None:
         """Turn Live on for ``client`` (it takes control); the refusal message, or None.
 
-        The robot starts from where it was last commanded to: the end of the
-        last run or of the last Live session (0 for a fresh connection).
+        The robot starts from where it is: where connecting located it (its
+        measured pose on the path), or the end of the last run or Live session.
         """
         with self._lock:
             controller, live = self._controller, self._live
@@ -537,6 +570,10 @@ class DevicePanel:
         telemetry = controller.telemetry()
         reason = f" ({md_text(status.reason)})" if status.reason else ""
         lines = [f"**State:** {md_text(status.state)}{reason}"]
+        with self._lock:
+            where = self._where
+        if where:
+            lines.append(md_text(where))
         if status.n_targets:
             lines.append(
                 f"targets {status.targets_acked}/{status.n_targets} acknowledged, "

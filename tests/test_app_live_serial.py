@@ -11,6 +11,7 @@ Live as a fault within a second.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Iterator
@@ -19,10 +20,11 @@ import numpy as np
 import pytest
 import viser
 
-from scdm import Scene
-from scdm.hardware import DeviceEmulator, SerialController
+from scdm import Scene, SlidingControlPoints
+from scdm.hardware import DeviceEmulator, SerialController, joint_angles_to_cable_lengths
 from scdm.motion import Speed, Stop
 from scdm.scene import app_scene_path
+from scdm.scene.cable_geometry import CableGeometry
 from scdm_app import App
 from scdm_app._live import DEAD_MAN, LiveLoop
 
@@ -144,6 +146,36 @@ def test_a_browser_disconnect_over_a_pty_brings_the_drives_to_rest_within_a_max(
     before = speed[t[1:] <= gone]
     after = speed[t[1:] > gone + 0.05]
     assert after.max() <= before.max() * 1.2 + 1e-6
+
+
+def test_a_robot_found_mid_path_is_located_on_connecting_and_live_starts_there(
+    scene: Scene,
+) -> None:
+    """A device left at 300 mm by another program: Live goes on from 300, not from 0."""
+    solver = SlidingControlPoints.from_scene(scene)
+    sol = solver.solve(np.array([300.0]))
+    geometry = CableGeometry(joint_limit_deg=math.degrees(scene.robot.joint_limit))
+    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=geometry)[0]
+    emulator = DeviceEmulator(
+        n_links=scene.robot.n_links, initial=np.append(lengths, sol.drum_rotation[0])
+    ).start()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        assert app.wait_idle(60)
+        device = app.device
+        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, BAUD
+        device._toggle_connect(None)
+        assert wait_for(lambda: "located at head 300.0 mm" in device.info.content, 5.0)
+        assert device.start_live(OWNER) is None
+        loop = loop_of(app)
+        assert wait_for(lambda: loop.view().sample is not None)
+        assert loop.view().sample.head_length == pytest.approx(300.0, abs=0.05)  # um encoders
+        assert loop.view().telemetry is None or loop.view().telemetry.tracking_error < 1.0
+    finally:
+        app.close()
+        server.stop()
+        emulator.stop()
 
 
 def test_a_vanished_device_ends_live_as_a_fault_within_a_second(rig) -> None:
