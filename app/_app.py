@@ -33,6 +33,7 @@ from ._motion import Motion, MotionPlanner
 from ._panels import Panels
 from ._player import Direction, LoopMode, Player
 from ._scene_view import MM, SceneView
+from ._selection import SelectionMarker
 from ._state import PathEditor, Snapshot
 from ._worker import LatestWorker
 
@@ -77,8 +78,9 @@ class App:
         self._rscp_shown = False
         self._rscp_asked = -1
         self.motion_planner = MotionPlanner(self._rscp_done)
-        self.view = SceneView(server, on_point_click=self.select)
+        self.view = SceneView(server, on_point_click=lambda i, c: self.select(i, client=c))
         self.view.build(scene)
+        self.marker = SelectionMarker(server)
         self.gizmo = self.view.add_gizmo(self.handle_gizmo)
         self.panels = Panels(server, state=self, actions=self)
         self.device = DevicePanel(
@@ -176,13 +178,33 @@ class App:
         self.redraw()
 
     def head_slider(self, head: float, *, client: int) -> None:
-        """The head slider moved: in Live mode a target for the robot, else the edited head."""
+        """The head slider's committed value: in Live mode a target for the robot, else the head.
+
+        A value past the path's end (the slider's end mark is rounded up)
+        is the end itself, so the end is reachable exactly.
+        """
         if self.device.live_loop is None:
             self.set_head(head)
             return
+        length = self.path_length()
+        if length > 0.0 and head >= length:
+            head = length
         refusal = self.device.live_target(head, client)
         if refusal is not None:
-            self.panels.notify("Live", refusal, error=True)
+            self.panels.notify("Live", refusal, error=True, client=self._client(client))
+
+    def preview_head(self, head: float) -> None:
+        """A head slider drag's value before it commits: drawn in edit mode, never a Live target."""
+        if self.device.live_loop is None:
+            self.set_head(head)
+
+    def _client(self, client_id: int) -> Any | None:
+        """The connected browser with id ``client_id`` (None: gone, or not a browser)."""
+        return self.server.get_clients().get(client_id)
+
+    def _commit_typed(self) -> None:
+        """Apply a typed point position still pending before another edit (as a blur would)."""
+        self.panels.commit_typed()
 
     def path_length(self) -> float:
         """Length of the drawn path (mm; 0 before the first frame)."""
@@ -220,13 +242,32 @@ class App:
         with self.server.atomic():
             self.view.show_actual(joints)
 
-    def select(self, index: int) -> None:
-        """Select control point ``index`` (path[0] cannot be selected: it is fixed)."""
-        if index == 0:
-            self.panels.notify("path[0] is fixed", "It is where the head leaves the base.")
+    def select(self, index: int, *, client: Any | None = None) -> None:
+        """Select control point ``index`` if it can move; else the selection stays as it was.
+
+        path[0] is fixed (where the head leaves the base) and an index off
+        the path names no point: either selects nothing, and the browser that
+        asked (``client``; every browser when None) is told why.
+        """
+        self._commit_typed()
         with self.lock:
-            self.editor.select(index)
-        self.redraw()
+            count = len(self.editor.path)
+            movable = 1 <= index < count
+            if movable:
+                self.editor.select(index)
+        if index == 0:
+            self.panels.notify(
+                "path[0] is fixed",
+                "It is where the head leaves the base, so it cannot be moved; "
+                "nothing was selected.",
+                client=client,
+            )
+        elif not movable:
+            self.panels.notify(
+                "No such point", f"The path has points 0 to {count - 1}.", client=client
+            )
+        if movable:
+            self.redraw()
 
     def move_point(self, index: int, point_mm: np.ndarray) -> None:
         """Move control point ``index`` to ``point_mm``."""
@@ -242,6 +283,7 @@ class App:
         the point it started on, whatever anyone selects, inserts or deletes
         meanwhile. The analysis waits for its end.
         """
+        self._commit_typed()
         with self.lock:
             self.editor.begin_gesture(drag)
             dragging = self.editor.in_gesture
@@ -257,44 +299,53 @@ class App:
 
     def insert_after_selected(self) -> None:
         """Insert a control point after the selected one (it becomes the selection)."""
+        self._commit_typed()
         with self.lock:
             self.editor.insert_after(self.editor.selected)
         self.redraw()
 
-    def delete_selected(self) -> None:
+    def delete_selected(self, *, client: Any | None = None) -> None:
         """Delete the selected control point (path[0] and the last two stay)."""
+        self._commit_typed()
         with self.lock:
             ok = self.editor.delete(self.editor.selected)
         if not ok:
-            self.panels.notify("Cannot delete", "A path needs its start and one more point.")
+            self.panels.notify(
+                "Cannot delete", "A path needs its start and one more point.", client=client
+            )
         self.redraw()
 
     def undo(self) -> None:
         """Take the last edit back."""
+        self._commit_typed()
         with self.lock:
             self.editor.undo()
         self.redraw()
 
     def redo(self) -> None:
         """Redo the last edit taken back."""
+        self._commit_typed()
         with self.lock:
             self.editor.redo()
         self.redraw()
 
-    def step_move(self, *, step: float, alpha_deg: float, beta_deg: float) -> None:
+    def step_move(
+        self, *, step: float, alpha_deg: float, beta_deg: float, client: Any | None = None
+    ) -> None:
         """Append a control point by turning the head direction (teleoperation step)."""
+        self._commit_typed()
         try:
             with self.lock:
                 self.editor.step_move(
                     step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=self.up_hint()
                 )
         except ValueError as exc:
-            self.panels.notify("Step move", str(exc), error=True)
+            self.panels.notify("Step move", str(exc), error=True, client=client)
             return
         self.device.live_path_changed()  # in Live mode the robot steers onto the new point
         self.redraw()
 
-    def load_scene_text(self, text: str, *, name: str = "scene") -> bool:
+    def load_scene_text(self, text: str, *, name: str = "scene", client: Any | None = None) -> bool:
         """Open an uploaded scene from JSON text; False (with the problems shown) when unusable.
 
         Called on viser's callback thread pool, not on the thread that serves
@@ -306,23 +357,25 @@ class App:
             scene = Scene.from_json(text, name=name, mesh_dir=self.mesh_dir)
         except ScdmError as exc:
             body = "\n".join(str(p) for p in exc.problems[:8])
-            self.panels.notify(f"Cannot open {name}", body, error=True)
+            self.panels.notify(f"Cannot open {name}", body, error=True, client=client)
             return False
         self.open_scene(scene)
         return True
 
-    def open_bundled(self, name: str) -> bool:
+    def open_bundled(self, name: str, *, client: Any | None = None) -> bool:
         """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened)."""
         from scdm.scene import bundled_scene_names, bundled_scene_path
 
         if name not in bundled_scene_names():
-            self.panels.notify("Cannot open", f"no bundled scene {name[:80]!r}", error=True)
+            self.panels.notify(
+                "Cannot open", f"no bundled scene {name[:80]!r}", error=True, client=client
+            )
             return False
         try:
             scene = Scene.load(bundled_scene_path(name))
         except ScdmError as exc:
             body = "\n".join(str(p) for p in exc.problems[:8])
-            self.panels.notify(f"Cannot open {name}", body, error=True)
+            self.panels.notify(f"Cannot open {name}", body, error=True, client=client)
             return False
         self.open_scene(scene)
         return True
@@ -390,6 +443,7 @@ class App:
                 self.gizmo = self.view.add_gizmo(self.handle_gizmo)
                 self.panels.scene_changed(scene)
             self.view.show(frame, selected=snap.selected, handle=snap.handle)
+            self.marker.show(self.scene, frame.path, snap.selected)
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)
         self.frame = frame
@@ -501,6 +555,7 @@ class App:
     def close(self) -> None:
         """Stop the threads and the device link (the server is the caller's)."""
         self.player.close()
+        self.panels.commits.close()
         self.device.close()
         self.motion_planner.close()
         self.worker.stop()

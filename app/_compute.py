@@ -36,6 +36,7 @@ from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.safety import grown_contacts
 from scdm.scp import SCPSolution, Violation
 
+from ._kept import KeptPaths
 from ._motion import Motion
 
 FINE, NEAR, OVER, COLLIDING, WOUND = 0, 1, 2, 3, 4
@@ -93,6 +94,18 @@ class _RegionState:
     chunks: tuple[RegionChunk, ...]
     points: frozenset[int]
     hit: np.ndarray
+
+
+@dataclasses.dataclass
+class _Settled:
+    """What one settled path's frame and analysis took to compute (kept for undo and redo)."""
+
+    scp: SlidingControlPoints
+    region: ControlRegion | None = None
+    region_state: _RegionState | None = None
+    chunks: dict[bytes, RegionChunk] | None = None
+    contacts: dict[bytes, list[tuple[int, int]]] | None = None
+    analysis: Analysis | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,6 +262,7 @@ class Planner:
         self._chunks: dict[bytes, RegionChunk] = {}
         self._block_contacts: dict[bytes, list[tuple[int, int]]] = {}
         self._region_state = _RegionState(b"", (), frozenset(), np.zeros(len(self.obstacles), bool))
+        self._settled: KeptPaths[_Settled] = KeptPaths()
         n = scene.robot.n_links
         self._clearance = np.full(n, math.inf)
         self._shown = _Shown(
@@ -266,6 +280,8 @@ class Planner:
         """The solver for ``path`` (reusing the last good one's windows), None if unusable."""
         if self._path is not None and np.array_equal(self._path, path):
             self._path = path
+            return self._scp
+        if self._restore(path):
             return self._scp
         base = self._scp or self._good
         try:
@@ -348,6 +364,8 @@ class Planner:
             return frame
         self._region_state = self._compute_region(scp, quick=dragging)
         state = self._region_state
+        if self._region_held:
+            self._settle(frame.path, scp)
         return dataclasses.replace(
             frame,
             region=state.chunks,
@@ -355,6 +373,41 @@ class Planner:
             region_points=state.points,
             region_hit=state.hit,
         )
+
+    def _settle(self, path: np.ndarray, scp: SlidingControlPoints) -> None:
+        """Keep what ``path`` took (its solver and holding region) for an undo or redo."""
+        kept = self._settled.get(path)
+        analysis = kept.analysis if kept is not None and kept.scp is scp else None
+        self._settled.put(
+            path,
+            _Settled(
+                scp,
+                self._region,
+                self._region_state,
+                self._chunks,
+                self._block_contacts,
+                analysis,
+            ),
+        )
+
+    def _restore(self, path: np.ndarray) -> bool:
+        """Go back to a settled path: its solver, and its region when it had one built."""
+        kept = self._settled.get(path)
+        if kept is None:
+            return False
+        self._scp = self._good = kept.scp
+        self._scp_error, self._scp_error_point = None, None
+        self._path = path
+        if (
+            kept.region is not None
+            and kept.region_state is not None
+            and kept.chunks is not None
+            and kept.contacts is not None
+        ):
+            self._region, self._region_held = kept.region, True
+            self._region_state = kept.region_state
+            self._chunks, self._block_contacts = kept.chunks, kept.contacts
+        return True
 
     def _invalid_frame(
         self,
@@ -535,6 +588,10 @@ class Planner:
         if scp is None:
             yield _failed(version, k, self._scp_error or "unusable path")
             return
+        kept = self._settled.get(path)
+        if kept is not None and kept.analysis is not None and kept.scp is scp:
+            yield dataclasses.replace(kept.analysis, version=version)
+            return
         try:
             scene = self.scene.with_path(path)
         except ScdmError as exc:
@@ -564,7 +621,7 @@ class Planner:
         status = self._point_status(path)
         for p in problems:
             status[p.index] = max(status[p.index], OVER)
-        yield Analysis(
+        analysis = Analysis(
             version=version,
             motion=motion,
             error=None,
@@ -572,6 +629,12 @@ class Planner:
             point_status=status,
             body_collisions=collisions,
         )
+        kept = self._settled.get(path)
+        if kept is None:
+            self._settled.put(path, _Settled(scp, analysis=analysis))
+        elif kept.scp is scp:
+            kept.analysis = analysis
+        yield analysis
 
     def _path_collisions(self, joints: np.ndarray) -> Generator[None, None, int]:
         """Count the sampled configurations where a link meets an obstacle, in short steps."""

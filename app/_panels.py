@@ -25,6 +25,7 @@ from scdm import ScdmError, Scene
 from scdm.scene import bundled_scene_names
 from scdm.scene.bounds import MAX_SCENE_BYTES, decode_text
 
+from ._commit import Commits
 from ._compute import (
     COLLIDING,
     FINE,
@@ -78,6 +79,11 @@ class Panels:
         self.gui = server.gui
         self._local = threading.local()
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=50)
+        self.commits = Commits(
+            on_error=lambda exc: self.notify(
+                "Request failed", f"{type(exc).__name__}: {exc}", error=True
+            )
+        )
         self.gui.configure_theme(control_width="large", show_share_button=False)
         self.status = self.gui.add_markdown("Loading the scene ...")
         tabs = self.gui.add_tab_group()
@@ -113,27 +119,30 @@ class Panels:
             self.step_button = gui.add_button("Append step", icon=viser.Icon.ARROW_RIGHT)
         self.legend = gui.add_markdown(LEGEND)
         app = self.actions
-        self.selected.on_update(self.guarded(lambda e: app.select(int(e.target.value))))
+        self.selected.on_update(
+            self.guarded(lambda e: app.select(int(e.target.value), client=e.client))
+        )
         self.position.on_update(self.guarded(self._position_edited))
         self.insert.on_click(self.guarded(lambda _: app.insert_after_selected()))
-        self.delete.on_click(self.guarded(lambda _: app.delete_selected()))
+        self.delete.on_click(self.guarded(lambda e: app.delete_selected(client=e.client)))
         self.undo.on_click(self.guarded(lambda _: app.undo()))
         self.redo.on_click(self.guarded(lambda _: app.redo()))
         self.labels.on_update(self.guarded(self._toggle_labels))
         self.region.on_update(self.guarded(self._toggle_region))
         self.step_button.on_click(
             self.guarded(
-                lambda _: app.step_move(
+                lambda e: app.step_move(
                     step=float(self.step.value),
                     alpha_deg=float(self.alpha.value),
                     beta_deg=float(self.beta.value),
+                    client=e.client,
                 )
             )
         )
 
     def _build_motion_tab(self) -> None:
         gui = self.gui
-        self.head = gui.add_slider("Head slide (mm)", min=0.0, max=1.0, step=1.0, initial_value=0.0)
+        self.head = gui.add_slider("Head slide (mm)", min=0.0, max=1.0, step=0.1, initial_value=0.0)
         self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
         self.focus = gui.add_button("Look at the head", icon=viser.Icon.FOCUS_2)
         self.speed = gui.add_slider("Speed (x)", min=0.1, max=5.0, step=0.1, initial_value=1.0)
@@ -226,7 +235,12 @@ class Panels:
             try:
                 func(event)
             except Exception as exc:  # a callback must never raise into viser
-                self.notify("Request failed", f"{type(exc).__name__}: {exc}", error=True)
+                self.notify(
+                    "Request failed",
+                    f"{type(exc).__name__}: {exc}",
+                    error=True,
+                    client=getattr(event, "client", None),
+                )
 
         return callback
 
@@ -239,14 +253,37 @@ class Panels:
             self._local.quiet = False
 
     def _head_moved(self, event: Any) -> None:
+        """The head slider or its box: committed by the rule of :mod:`scdm_app._commit`.
+
+        A drag's values (a stream) are drawn at once in edit mode, where the
+        head is no edit; a Live target is only ever a committed value.
+        """
         client = getattr(event, "client_id", None)
-        self.actions.head_slider(
-            float(event.target.value), client=-1 if client is None else int(client)
-        )
+        head = float(event.target.value)
+        if client is None:
+            self.actions.head_slider(head, client=-1)
+            return
+        cid = int(client)
+        if self.commits.submit(
+            "head", cid, head, lambda value: self.actions.head_slider(value, client=cid)
+        ):
+            self.actions.preview_head(head)
 
     def _position_edited(self, event: Any) -> None:
+        """Position (mm): the point moves once, when the typed value commits (one undo step)."""
         index = int(self.selected.value)
-        self.actions.move_point(index, np.asarray(event.target.value, dtype=float))
+        point = np.asarray(event.target.value, dtype=float)
+        client = getattr(event, "client_id", None)
+        if client is None:
+            self.actions.move_point(index, point)
+            return
+        self.commits.submit(
+            "position", client, point, lambda value: self.actions.move_point(index, value)
+        )
+
+    def commit_typed(self) -> None:
+        """Commit the typed point position now (another request needs the path)."""
+        self.commits.flush("position")
 
     def _toggle_labels(self, event: Any) -> None:
         self.actions.show_labels(bool(event.target.value))
@@ -255,18 +292,19 @@ class Panels:
         self.actions.show_region(bool(event.target.value))
 
     def _look_at_head(self, event: Any) -> None:
-        """Turn the clicking browser's camera (only its own) to the head, about 1 m away."""
+        """Turn the clicking browser's camera (only its own) to the head (see :func:`head_view`)."""
         frame = self.state.frame
         client = event.client
         if frame is None or frame.joints is None or client is None:
             return
-        head = frame.joints[-1] * MM
-        body = frame.joints[max(len(frame.joints) - 6, 0)] * MM
-        span = float(np.clip(np.linalg.norm(head - body) * 2.5, 0.6, 3.0))
-        away = np.asarray(client.camera.position) - np.asarray(client.camera.look_at)
-        away = away / max(float(np.linalg.norm(away)), 1e-9)
-        client.camera.look_at = tuple(head)
-        client.camera.position = tuple(head + away * span)
+        look_at, position = head_view(
+            frame.joints * MM,
+            np.asarray(client.camera.position, dtype=float),
+            np.asarray(client.camera.look_at, dtype=float),
+            diameter=self.state.scene.robot.link_diameter * MM,
+        )
+        client.camera.look_at = tuple(look_at)
+        client.camera.position = tuple(position)
 
     def _toggle_play(self, _: Any) -> None:
         if self.state.playing:
@@ -311,14 +349,16 @@ class Panels:
         try:
             text = decode_text(content, where=filename)
         except ScdmError as exc:
-            self.notify(f"Cannot open {filename}", str(exc.problems[0]), error=True)
+            self.notify(
+                f"Cannot open {filename}", str(exc.problems[0]), error=True, client=event.client
+            )
             return
-        if self.actions.load_scene_text(text, name=name):
+        if self.actions.load_scene_text(text, name=name, client=event.client):
             self.notify("Scene opened", filename, client=event.client)
 
     def _pick_scene(self, event: Any) -> None:
         name = str(event.target.value)[:MAX_TEXT_CHARS]
-        if self.actions.open_bundled(name):
+        if self.actions.open_bundled(name, client=event.client):
             self.notify("Scene opened", name, client=event.client)
 
     def _save(self, event: Any) -> None:
@@ -377,13 +417,14 @@ class Panels:
                 self.selected.value = snap.selected
             x, y, z = (float(v) for v in frame.path[snap.selected])
             position = (x, y, z)
-            if tuple(self.position.value) != position:
+            # A value being typed is not overwritten (it is applied when it commits).
+            if tuple(self.position.value) != position and not self.commits.pending("position"):
                 self.position.value = position
             length = math.ceil(max(frame.path_length, 1.0) * 10.0) / 10.0  # a readable end mark
             if self.head.max != length:
                 self.head.max = length
             head = round(min(snap.head, frame.path_length), 3)
-            if abs(self.head.value - head) > 1e-6:
+            if abs(self.head.value - head) > 1e-6 and not self.commits.pending("head"):
                 self.head.value = head
         self.undo.disabled = not self.state.can_undo
         self.redo.disabled = not self.state.can_redo
@@ -436,6 +477,41 @@ class Panels:
             f"Motion ({motion.source}): duration **{motion.duration:.2f} s**  \n"
             f"t = {motion.time_at(head):.2f} s at head {head:.1f} mm"
         )
+
+
+def head_view(
+    joints: np.ndarray, position: np.ndarray, look_at: np.ndarray, *, diameter: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The camera that looks at the head from where the camera is now: ``(look_at, position)``.
+
+    The camera turns to the head along its current direction and keeps its
+    distance, except that it comes closer when the head's last links would be
+    small on screen (past :data:`HEAD_VIEW_SPAN` times their length) and
+    backs off when it would sit inside the body (under four diameters). It
+    never zooms out to frame more than the head.
+
+    Args:
+        joints: (N + 1, 3) joint points (display units), the head last.
+        position: the camera's position.
+        look_at: the point it looks at.
+        diameter: the body's diameter (display units).
+    """
+    head = joints[-1]
+    body = joints[max(len(joints) - 1 - HEAD_VIEW_LINKS, 0)]
+    near = 4.0 * diameter
+    far = max(HEAD_VIEW_SPAN * float(np.linalg.norm(head - body)), near)
+    away = position - look_at
+    distance = float(np.linalg.norm(away))
+    if not math.isfinite(distance) or distance < 1e-9:
+        away, distance = np.array([1.0, -1.0, 1.0]), far
+    distance = min(max(distance, near), far)
+    return head, head + away / np.linalg.norm(away) * distance
+
+
+HEAD_VIEW_LINKS = 5
+"""Links behind the head that "Look at the head" keeps in view."""
+HEAD_VIEW_SPAN = 2.5
+"""Camera distance, in lengths of those links, beyond which it comes closer."""
 
 
 def _problems_text(analysis: Analysis) -> str:

@@ -89,10 +89,13 @@ class SceneView:
 
     Args:
         server: the viser server whose (shared) scene is drawn into.
-        on_point_click: called with a path control point index when one is clicked.
+        on_point_click: called with a path control point index and the clicking
+            browser's client handle (None if unknown) when a point is clicked.
     """
 
-    def __init__(self, server: viser.ViserServer, *, on_point_click: Callable[[int], None]) -> None:
+    def __init__(
+        self, server: viser.ViserServer, *, on_point_click: Callable[[int, Any], None]
+    ) -> None:
         self.server = server
         self.api = server.scene
         self._on_point_click = on_point_click
@@ -401,7 +404,7 @@ class SceneView:
         if index is None:
             index = self._nearest_to_ray(event.ray_origin, event.ray_direction)
         if index is not None:
-            self._on_point_click(int(index))
+            self._on_point_click(int(index), getattr(event, "client", None))
 
     def _nearest_to_ray(
         self, origin: tuple[float, ...], direction: tuple[float, ...]

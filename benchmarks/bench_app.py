@@ -6,6 +6,12 @@ little, and the time from the gizmo callback to the end of the
 ``server.atomic()`` block that queues the scene updates is recorded. Run on
 the demo scene and on a 100-link, 500-point feeder scene built here.
 
+Undo and redo (:func:`undo_redo_latencies`) are timed the same way, from
+the request to the end of the last ``server.atomic()`` block it causes
+(the snake, the path and the safety region all sent), after a series of
+drags on points spread along the path, each left to settle (its region
+built and its path analysed) before the next.
+
 The update rate (:func:`drag_rate`) is measured as a browser drives it: a
 gizmo update every 50 ms whether or not the last one is drawn (the app
 drops what arrives while it computes); the rate is the frames drawn per
@@ -24,6 +30,8 @@ from scdm import Scene, demo_scene_path
 
 UPDATES = 200
 DRAG_PERIOD = 0.05
+EDITS = 8
+"""Drags made, then undone and redone one by one, for the undo/redo figure."""
 
 
 def long_scene(
@@ -138,6 +146,59 @@ def drag_rate(scene: Scene, *, seconds: float = 10.0, index: int | None = None) 
         server.stop()
 
 
+def undo_redo_latencies(scene: Scene, *, edits: int = EDITS) -> tuple[np.ndarray, np.ndarray]:
+    """Milliseconds from each undo (then each redo) to everything it changes being sent.
+
+    ``edits`` drags (each a few gizmo updates on another point, left to
+    settle) are made, then undone one by one and redone one by one; the app
+    is left idle between requests, as a person clicking Undo would.
+
+    Returns:
+        ``(undo, redo)``, one entry per request.
+    """
+    import viser
+
+    from scdm_app._app import App
+    from scdm_app._scene_view import MM
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        app.wait_idle(300.0)
+        app.set_head(float(app.frame.path_length) * 0.5 if app.frame else 0.0)
+        app.wait_idle(300.0)
+        k = len(scene.path)
+        for e, index in enumerate(np.linspace(1, k - 1, edits + 2).astype(int)[1:-1]):
+            app.select(int(index))
+            app.wait_idle(300.0)
+            start = np.asarray(app.editor.path[index], dtype=float)
+            app.begin_drag()
+            for i in range(1, 4):
+                offset = 4.0 * i * np.array([np.sin(e + i), np.cos(e - i), 0.5])
+                app.gizmo.position = tuple((start + offset) * MM)
+                app.handle_gizmo(_Event(app.gizmo))
+                app.wait_frame(60.0)
+            app.end_drag()
+            app.wait_idle(300.0)
+        out = []
+        for request in (app.undo, app.redo):
+            times = []
+            for _ in range(edits):
+                app.frame_ms.clear()
+                app.region_ms.clear()
+                request()
+                app.wait_frame(60.0)
+                # Everything is sent when the last batch is: the region's, when it was redone.
+                last = app.region_ms or app.frame_ms
+                times.append(last[-1])
+                app.wait_idle(300.0)
+            out.append(np.array(times))
+        return out[0], out[1]
+    finally:
+        app.close()
+        server.stop()
+
+
 class _Event:
     """A gizmo update event as viser passes it (phase "update")."""
 
@@ -154,17 +215,23 @@ SCENES = {
 
 
 def rows() -> list[tuple[str, str, float, float]]:
-    """(scene, what was sent, median ms, p95 ms) for the demo and the long feeder scene."""
+    """(scene, what was sent, median ms, p95 ms): drags, undo and redo, on both scenes."""
     out = []
     for label, make in SCENES.items():
         snake, region = drag_latencies(make())
-        for what, ms in (("snake, path, status", snake), ("+ safety region", region)):
+        undo, redo = undo_redo_latencies(make())
+        for what, ms in (
+            ("snake, path, status", snake),
+            ("+ safety region", region),
+            ("undo (everything)", undo),
+            ("redo (everything)", redo),
+        ):
             out.append((label, what, float(np.median(ms)), float(np.percentile(ms, 95))))
     return out
 
 
 def main() -> None:
-    print("## Web app: control-point update to scene updates sent (20 Hz drag)")
+    print("## Web app: control-point update (20 Hz drag), undo or redo to scene updates sent")
     print("| scene | sent | median | p95 |")
     print("| --- | --- | --- | --- |")
     for label, what, median, p95 in rows():

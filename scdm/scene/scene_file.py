@@ -167,8 +167,8 @@ class Scene:
             "n_links": r.n_links,
             "link_length": r.link_length,
             "link_diameter": r.link_diameter,
-            "joint_limit_deg": math.degrees(r.joint_limit),
-            "planning_limit_deg": math.degrees(r.planning_limit),
+            "joint_limit_deg": file_degrees(r.joint_limit),
+            "planning_limit_deg": file_degrees(r.planning_limit),
             "base": base,
             "cables": cables,
         }
@@ -194,6 +194,25 @@ class Scene:
         if p.problems or scene is None:
             raise SceneError(p.problems)
         return scene
+
+
+def file_degrees(radians: float) -> float:
+    """An angle in degrees as a scene file gives it: the shortest decimal that reads back exactly.
+
+    ``math.degrees(math.radians(30.0))`` is 29.999999999999996; a file that
+    said 30 must be written back as 30. The shortest decimal (fewest digits
+    after the point) whose :func:`math.radians` is ``radians`` again is the
+    value read for every angle given with up to 15 significant digits, and
+    loading what is written always gives the same radians.
+    """
+    deg = math.degrees(radians)
+    if not math.isfinite(deg):
+        return deg
+    for digits in range(17):
+        short = round(deg, digits)
+        if math.radians(short) == radians:
+            return short
+    return deg
 
 
 def _obstacle_json(ob: Obstacle | dict[str, Any]) -> dict[str, Any]:
@@ -318,7 +337,7 @@ class _Parser:
         self.problems += problems
         if base is None or limit is None or plan is None:
             return None
-        cables = dataclasses.replace(cables, joint_limit_deg=math.degrees(limit))
+        cables = dataclasses.replace(cables, joint_limit_deg=file_degrees(limit))
         return Robot(n, length, fields["link_diameter"], base, limit, plan, cables)
 
     def angle(self, value: object, where: FieldPath) -> float | None:

@@ -1,0 +1,147 @@
+"""Typed numbers apply once: a browser's value is committed when its field goes quiet.
+
+viser 1.1.1's client sends a number, vector or slider input's whole value on
+every change (``setValue`` in its ``GuiComponentContextProvider``): each
+keystroke of a typed number ("1", "10", "105", "1050"), each arrow step and
+each step of a slider drag, at most one message per 50 ms (its throttled
+sender keeps the latest). It sends nothing when a field loses focus or Enter
+is pressed: there is no commit signal to wait for. So the rule is:
+
+- A value from a browser is *pending* until that browser has sent no newer
+  value for the same input for :data:`QUIET_S` seconds; then its latest value
+  is applied, once (one undo step for an edit).
+- Another request that needs the state (a click, a selection, a drag) first
+  commits what is pending (:meth:`Commits.flush`), as a field losing focus
+  does in a desktop toolkit, so a button acts on what was typed.
+- A value the server sets itself (no client) is applied at once.
+- :meth:`Commits.submit` also tells whether values arrive as a *stream*
+  (less than :data:`STREAM_GAP_S` apart: a slider being dragged, sent at the
+  throttle's pace, which no one types at); the caller may show such values
+  at once as a preview when that commits nothing (the head in edit mode),
+  and must not when it would (a Live target for the robot).
+
+While a value is pending the server must not write that input (a redraw
+would overwrite what the person is typing): see :meth:`Commits.pending`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+QUIET_S = 0.6
+"""Seconds without a newer value after which a typed value is committed.
+
+Longer than the pause between keystrokes of someone typing a number, short
+enough to feel like Enter."""
+STREAM_GAP_S = 0.1
+"""Values closer than this come from a drag (viser sends one per 50 ms while dragging)."""
+
+
+@dataclasses.dataclass
+class _Pending:
+    value: Any
+    apply: Callable[[Any], None]
+    due: float
+
+
+class Commits:
+    """Pending browser values of the app's inputs, each applied once when committed.
+
+    Args:
+        quiet: seconds of quiet that commit a value.
+        on_error: called with the exception when applying a value raises
+            (applying runs on this object's thread, where nothing may raise).
+    """
+
+    def __init__(
+        self,
+        *,
+        quiet: float = QUIET_S,
+        on_error: Callable[[Exception], None] | None = None,
+    ) -> None:
+        self.quiet = quiet
+        self._on_error = on_error
+        self._cond = threading.Condition()
+        self._applying = threading.RLock()  # a flush waits for a commit being applied
+        self._pending: dict[tuple[str, object], _Pending] = {}
+        self._last: dict[tuple[str, object], float] = {}
+        self._thread: threading.Thread | None = None
+        self._closed = False
+
+    def submit(self, name: str, client: object, value: Any, apply: Callable[[Any], None]) -> bool:
+        """Record ``client``'s latest ``value`` of input ``name``; ``apply(value)`` once it commits.
+
+        Returns:
+            True when this value follows the previous one of the same input
+            and client by less than :data:`STREAM_GAP_S` (a drag).
+        """
+        key = (name, client)
+        now = time.monotonic()
+        with self._cond:
+            if self._closed:
+                return False
+            last = self._last.get(key)
+            self._last[key] = now
+            self._pending[key] = _Pending(value, apply, now + self.quiet)
+            if self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._run, name="scdm-app-commits", daemon=True
+                )
+                self._thread.start()
+            self._cond.notify_all()
+        return last is not None and now - last < STREAM_GAP_S
+
+    def pending(self, name: str) -> bool:
+        """True while some browser's value of input ``name`` waits to be committed."""
+        with self._cond:
+            return any(key[0] == name for key in self._pending)
+
+    def flush(self, *names: str) -> None:
+        """Commit now every pending value (of the inputs ``names``; all when none are given)."""
+        with self._applying:
+            with self._cond:
+                keys = [k for k in self._pending if not names or k[0] in names]
+                items = sorted((self._pending.pop(k) for k in keys), key=lambda p: p.due)
+            self._apply(items)
+
+    def close(self) -> None:
+        """Forget what is pending and stop the thread."""
+        with self._cond:
+            self._closed = True
+            self._pending.clear()
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._closed:
+                    now = time.monotonic()
+                    due = min((p.due for p in self._pending.values()), default=None)
+                    if due is not None and due <= now:
+                        break
+                    self._cond.wait(None if due is None else due - now)
+                if self._closed:
+                    return
+            with self._applying:
+                with self._cond:
+                    now = time.monotonic()
+                    keys = [k for k, p in self._pending.items() if p.due <= now]
+                    items = sorted((self._pending.pop(k) for k in keys), key=lambda p: p.due)
+                self._apply(items)
+
+    def _apply(self, items: list[_Pending]) -> None:
+        for item in items:
+            try:
+                item.apply(item.value)
+            except Exception as exc:  # reported, never raised into the thread's death
+                if self._on_error is not None:
+                    self._on_error(exc)
+
+
+__all__ = ["QUIET_S", "STREAM_GAP_S", "Commits"]
