@@ -200,19 +200,18 @@ def file_degrees(radians: float) -> float:
     """An angle in degrees as a scene file gives it: the shortest decimal that reads back exactly.
 
     ``math.degrees(math.radians(30.0))`` is 29.999999999999996; a file that
-    said 30 must be written back as 30. The shortest decimal (fewest digits
-    after the point) whose :func:`math.radians` is ``radians`` again is the
-    value read for every angle given with up to 15 significant digits, and
-    loading what is written always gives the same radians.
+    said 30 must be written back as 30. The shortest decimal (fewest
+    significant digits) whose :func:`math.radians` is ``radians`` again is
+    the value read for every angle given with up to 15 significant digits,
+    and loading what is written gives the same radians. (An angle computed in
+    radians may have no such degree value; then the nearest is written.)
     """
     deg = math.degrees(radians)
     if not math.isfinite(deg):
         return deg
-    for digits in range(17):
-        short = round(deg, digits)
-        if math.radians(short) == radians:
-            return short
-    return deg
+    candidates = [float(f"{deg:.{digits}g}") for digits in range(1, 18)]
+    candidates += [math.nextafter(deg, math.inf), math.nextafter(deg, -math.inf)]
+    return next((d for d in candidates if math.radians(d) == radians), deg)
 
 
 def _obstacle_json(ob: Obstacle | dict[str, Any]) -> dict[str, Any]:

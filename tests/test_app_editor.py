@@ -1,0 +1,483 @@
+"""The path editor's own rules on a real viser server, driven through its handles (no browser).
+
+Typed numbers commit once (:mod:`scdm_app._commit`), a point that cannot
+move is not selected and the browser that clicked it is told, undo and redo
+go back to what was computed for a path before, the head reaches the path's
+end exactly, "Look at the head" never zooms out, a scene file's angles are
+written as they were read, and notifications go to the browser that acted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm.scene import app_scene_path
+from scdm.scene.scene_file import file_degrees
+from scdm_app import App
+from scdm_app._commit import Commits
+from scdm_app._compute import Planner
+from scdm_app._panels import head_view
+from scdm_app._scene_view import MM
+from scdm_app._selection import NODE
+
+TOL = 2e-5  # m; the scene is sent as float32
+BROWSER = 7
+SLOW_QUIET = 3.0
+"""The commit quiet time in tests that type: a loaded machine never pauses this long between
+two values of a burst, so a burst commits once however slow the test runs."""
+
+
+class FakeClient:
+    """A browser as far as notifications and the camera go."""
+
+    def __init__(self, client_id: int = BROWSER) -> None:
+        self.client_id = client_id
+        self.notes: list[tuple[str, str]] = []
+        self.camera = type("Camera", (), {})()
+        self.camera.position = (3.0, -3.0, 2.0)
+        self.camera.look_at = (0.0, 0.0, 0.0)
+
+    def add_notification(self, title: str, body: str, **_: Any) -> None:
+        self.notes.append((title, body))
+
+
+class InputEvent:
+    """What viser passes to a GUI input's callback when a browser changed it."""
+
+    def __init__(self, target: object, client_id: int | None, client: object = None) -> None:
+        self.target = target
+        self.client_id = client_id
+        self.client = client
+
+
+def browser_sets(handle: Any, value: Any, client_id: int | None = BROWSER) -> None:
+    """One GUI update message from a browser: viser stores the value, then calls back."""
+    handle._impl.value = value
+    for cb in list(handle._impl.update_cb):
+        cb(InputEvent(handle, client_id))
+
+
+def click(button: Any, client: object = None) -> None:
+    for cb in list(button._impl.update_cb):
+        cb(InputEvent(button, None if client is None else BROWSER, client))
+
+
+def drag(app: App, points_mm: list[np.ndarray]) -> None:
+    """Drag the handle through ``points_mm`` like a browser: start, updates, end."""
+    handle = app.gizmo
+    for phase, point in [("start", None)] + [("update", p) for p in points_mm] + [("end", None)]:
+        if point is not None:
+            handle.position = tuple(np.asarray(point) * MM)
+        app.handle_gizmo(type("Gizmo", (), {"phase": phase, "target": handle})())
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+@pytest.fixture()
+def server() -> Iterator[viser.ViserServer]:
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture()
+def demo() -> Scene:
+    return Scene.load(demo_scene_path())
+
+
+@pytest.fixture()
+def app(server: viser.ViserServer, demo: Scene) -> Iterator[App]:
+    a = App(server, demo)
+    assert a.wait_idle(60)
+    yield a
+    a.close()
+
+
+def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
+    """Every move_point request from now on (the panels call the app's, so wrap it)."""
+    calls: list[tuple[int, np.ndarray]] = []
+    real = app.move_point
+
+    def move_point(index: int, point_mm: np.ndarray) -> None:
+        calls.append((index, np.array(point_mm, dtype=float)))
+        real(index, point_mm)
+
+    app.move_point = move_point  # type: ignore[method-assign]
+    return calls
+
+
+# -- the commit rule ------------------------------------------------------------------------
+
+
+@settings(max_examples=8)
+@given(values=st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_size=8))
+def test_a_burst_of_values_commits_once_with_the_last(values: list[float]) -> None:
+    applied: list[float] = []
+    commits = Commits(quiet=0.5)
+    try:
+        t0 = time.monotonic()
+        for v in values:
+            commits.submit("x", 1, v, applied.append)
+        assert not applied and commits.pending("x")
+        assert wait_for(lambda: bool(applied), 10.0)
+        assert time.monotonic() - t0 >= 0.5 - 1e-3  # not before the field went quiet
+        time.sleep(0.1)
+        assert applied == [values[-1]] and not commits.pending("x")
+    finally:
+        commits.close()
+
+
+def test_a_flush_commits_at_once_and_only_once() -> None:
+    applied: list[tuple[str, float]] = []
+    commits = Commits(quiet=1.0)
+    try:
+        commits.submit("x", 1, 1.0, lambda v: applied.append(("x1", v)))
+        commits.submit("x", 2, 2.0, lambda v: applied.append(("x2", v)))  # another browser
+        commits.submit("y", 1, 3.0, lambda v: applied.append(("y1", v)))
+        commits.flush("x")
+        assert sorted(applied) == [("x1", 1.0), ("x2", 2.0)]
+        assert commits.pending("y") and not commits.pending("x")
+        assert wait_for(lambda: len(applied) == 3)
+        time.sleep(1.2)
+        assert sorted(applied) == [("x1", 1.0), ("x2", 2.0), ("y1", 3.0)]
+    finally:
+        commits.close()
+
+
+def test_values_a_drag_streams_are_told_apart_from_typed_ones() -> None:
+    commits = Commits(quiet=5.0)
+    try:
+        assert not commits.submit("h", 1, 1.0, lambda v: None)  # a first value: no stream
+        assert commits.submit("h", 1, 2.0, lambda v: None)  # 50 ms later in a drag
+        assert not commits.submit("h", 2, 2.0, lambda v: None)  # another browser's first
+        time.sleep(0.2)
+        assert not commits.submit("h", 1, 3.0, lambda v: None)  # a typing pace
+    finally:
+        commits.close()
+
+
+def test_a_failing_commit_is_reported_and_the_next_still_applies() -> None:
+    errors: list[Exception] = []
+    applied: list[float] = []
+    commits = Commits(quiet=0.05, on_error=errors.append)
+    try:
+
+        def fail(_: float) -> None:
+            raise RuntimeError("boom")
+
+        commits.submit("x", 1, 1.0, fail)
+        assert wait_for(lambda: bool(errors))
+        commits.submit("x", 1, 2.0, applied.append)
+        assert wait_for(lambda: applied == [2.0])
+        assert str(errors[0]) == "boom"
+    finally:
+        commits.close()
+
+
+# -- Position (mm) --------------------------------------------------------------------------
+
+
+def test_typing_a_position_moves_the_point_once_as_one_undo_step(app: App) -> None:
+    app.panels.commits.quiet = SLOW_QUIET
+    app.select(4)
+    assert app.wait_idle()
+    before = app.editor.path.copy()
+    undo_steps = len(app.editor._undo)
+    moves = recorded_moves(app)
+    y, z = (float(v) for v in before[4, 1:])
+    for typed in ("1", "10", "105", "1050"):
+        browser_sets(app.panels.position, (float(typed), y, z))
+        app.redraw()  # a redraw meanwhile must not overwrite what is being typed
+        assert app.wait_frame()
+        assert app.panels.position.value == (float(typed), y, z)
+    np.testing.assert_array_equal(app.editor.path, before)  # nothing applied yet
+    assert wait_for(lambda: bool(moves), 10.0)
+    assert app.wait_idle()
+    assert len(moves) == 1 and moves[0][0] == 4
+    np.testing.assert_array_equal(app.editor.path[4], [1050.0, y, z])
+    assert len(app.editor._undo) == undo_steps + 1
+    shown = np.asarray(app.view.nodes["points"].batched_positions, dtype=float)[4] / MM
+    np.testing.assert_allclose(shown, [1050.0, y, z], atol=TOL / MM)
+    app.undo()
+    assert app.wait_idle()
+    np.testing.assert_array_equal(app.editor.path, before)  # one undo takes it all back
+
+
+def test_another_request_commits_the_typed_position_first(app: App, demo: Scene) -> None:
+    app.panels.commits.quiet = SLOW_QUIET
+    app.select(3)
+    assert app.wait_idle()
+    target = demo.path[3] + np.array([0.0, 0.0, 40.0])
+    browser_sets(app.panels.position, tuple(float(v) for v in target))
+    app.select(6)  # a click elsewhere, before the field went quiet: as a blur, it commits
+    np.testing.assert_array_equal(app.editor.path[3], target)
+    assert app.editor.selected == 6
+    assert app.wait_idle()
+    np.testing.assert_array_equal(app.editor.path[3], target)  # and nothing applies it again
+    app.panels.commits.flush()
+    assert len(app.editor._undo) == 1 and not app.panels.commits.pending("position")
+
+
+def test_a_value_the_server_sets_applies_at_once(app: App, demo: Scene) -> None:
+    app.select(2)
+    assert app.wait_idle()
+    app.panels.position.value = (1.0, 2.0, 3.0)
+    np.testing.assert_array_equal(app.editor.path[2], [1.0, 2.0, 3.0])
+
+
+# -- the head slider and its box ------------------------------------------------------------
+
+
+def test_a_typed_head_is_drawn_once_it_commits_and_a_drag_at_once(app: App) -> None:
+    app.panels.commits.quiet = SLOW_QUIET
+    heads: list[float] = []
+    real = app.set_head
+    app.set_head = lambda head: (heads.append(head), real(head))[-1]  # type: ignore[method-assign]
+    for typed in (2.0, 23.0, 239.0, 2399.0):
+        browser_sets(app.panels.head, typed)
+        time.sleep(0.15)  # typing pace: slower than a drag's stream
+    assert heads == []
+    assert wait_for(lambda: heads == [2399.0], 10.0)
+    heads.clear()
+    streamed = [100.0 * step for step in range(1, 6)]
+    for head in streamed:  # a slider drag: a value every 20 ms
+        browser_sets(app.panels.head, head)
+        time.sleep(0.02)
+    assert app.panels.commits.pending("head")
+    assert heads and set(heads) <= set(streamed[1:])  # shown while dragging (edit mode)
+    assert wait_for(lambda: not app.panels.commits.pending("head"), 10.0)
+    assert app.editor.head == 500.0
+
+
+def test_the_path_end_is_reachable_exactly(app: App) -> None:
+    length = app.path_length()
+    assert app.panels.head.precision >= 1  # the box takes a decimal
+    assert app.panels.head.max >= length
+    app.panels.head.value = math.ceil(length * 10.0) / 10.0  # the end mark, as typed
+    assert app.wait_frame()
+    assert app.frame is not None and app.frame.head == length
+    end = SlidingControlPoints.from_scene(app.edited_scene()).follow(length)
+    shown = np.asarray(app.view.nodes["joints"].batched_positions, dtype=float) / MM
+    np.testing.assert_allclose(shown, end, atol=TOL / MM)
+
+
+@pytest.fixture()
+def live_app() -> Iterator[App]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, Scene.load(app_scene_path()))
+    try:
+        assert app.wait_idle(60)
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        assert app.device.start_live(BROWSER) is None
+        app.panels.commits.quiet = SLOW_QUIET
+        yield app
+    finally:
+        app.close()
+        server.stop()
+
+
+def test_live_targets_are_only_committed_values(live_app: App) -> None:
+    targets: list[float] = []
+    real = live_app.device.live_target
+
+    def live_target(head: float, client: int) -> str | None:
+        targets.append(head)
+        return real(head, client)
+
+    live_app.device.live_target = live_target  # type: ignore[method-assign]
+    for step in range(1, 8):  # a slider drag streaming values
+        browser_sets(live_app.panels.head, 5.0 * step)
+        time.sleep(0.02)
+    for typed in (6.0, 60.0):  # then a typed number
+        browser_sets(live_app.panels.head, typed)
+        time.sleep(0.15)
+    assert wait_for(lambda: bool(targets), 10.0)
+    assert not live_app.panels.commits.pending("head")
+    assert targets == [60.0]  # never an intermediate value
+    length = live_app.path_length()
+    browser_sets(live_app.panels.head, math.ceil(length * 10.0) / 10.0 + 0.1)
+    assert wait_for(lambda: len(targets) == 2, 10.0)
+    assert targets[1] == length  # past the end is the end, exactly
+
+
+# -- selection --------------------------------------------------------------------------------
+
+
+def test_clicking_path0_selects_nothing_and_tells_that_browser(app: App, demo: Scene) -> None:
+    app.select(5)
+    assert app.wait_idle()
+    clicker, other = FakeClient(7), FakeClient(8)
+    app.view._clicked(type("Click", (), {"instance_index": 0, "client": clicker})())
+    assert app.wait_idle()
+    assert app.editor.selected == 5
+    assert [t for t, _ in clicker.notes] == ["path[0] is fixed"] and other.notes == []
+    np.testing.assert_allclose(np.asarray(app.marker.handle.position) / MM, demo.path[5])
+    app.select(len(demo.path) + 3, client=clicker)  # a hostile index: nothing either
+    assert app.editor.selected == 5 and clicker.notes[-1][0] == "No such point"
+
+
+def test_the_selected_point_is_highlighted_whatever_its_status(app: App, demo: Scene) -> None:
+    from scdm_app._compute import FINE
+
+    assert app.frame is not None
+    status = app.frame.point_status
+    worst = int(np.argmax(status[1:])) + 1
+    for index in (1, worst, len(demo.path) - 1):
+        app.select(index)
+        assert app.wait_idle()
+        marker = app.marker.handle
+        assert marker is not None and marker.visible and marker.name == NODE
+        np.testing.assert_allclose(np.asarray(marker.position) / MM, demo.path[index], atol=0.1)
+    assert int(status[worst]) > FINE, "the demo has a point that is not fine"
+
+
+# -- undo and redo ----------------------------------------------------------------------------
+
+
+def test_undo_and_redo_restore_exactly_what_was_computed(app: App, demo: Scene) -> None:
+    app.panels.head.value = 1500.0
+    app.select(7)
+    assert app.wait_idle()
+    solver_before = app.planner._scp
+    assert app.frame is not None and app.frame.region_current
+    chunks_before = [id(c) for c in app.frame.region]
+    drag(app, [demo.path[7] + np.array([0.0, 25.0, 10.0])])
+    assert app.wait_idle(60)
+    after = app.editor.path.copy()
+    solver_after = app.planner._scp
+    app.undo()
+    assert app.wait_frame()
+    assert app.planner._scp is solver_before  # reused, not recomputed
+    assert app.frame is not None and app.frame.region_current
+    assert [id(c) for c in app.frame.region] == chunks_before
+    # ... and what it shows is what a fresh planner computes for the undone path
+    fresh = Planner(demo)
+    frame = fresh.with_region(fresh.frame(demo.path, 1500.0, version=0))
+    np.testing.assert_allclose(app.frame.joints, frame.joints)
+    assert [c.key for c in app.frame.region] == [c.key for c in frame.region]
+    for mine, theirs in zip(app.frame.region, frame.region, strict=True):
+        np.testing.assert_allclose(mine.vertices, theirs.vertices)
+    assert app.frame.region_points == frame.region_points
+    np.testing.assert_array_equal(app.frame.region_hit, frame.region_hit)
+    assert app.wait_idle(60)
+    assert app.analysis is not None and app.analysis.version == app.editor.version
+    app.redo()
+    assert app.wait_frame()
+    np.testing.assert_array_equal(app.editor.path, after)
+    assert app.planner._scp is solver_after and app.frame.region_current
+
+
+# -- Look at the head -------------------------------------------------------------------------
+
+coordinate = st.floats(-5.0, 5.0, allow_nan=False)
+point = st.tuples(coordinate, coordinate, coordinate).map(np.array)
+
+
+@given(position=point, look_at=point)
+def test_look_at_the_head_never_zooms_out(position: np.ndarray, look_at: np.ndarray) -> None:
+    joints = SlidingControlPoints.from_scene(Scene.load(demo_scene_path())).follow(1200.0) * MM
+    diameter = 0.04
+    target, camera = head_view(joints, position, look_at, diameter=diameter)
+    np.testing.assert_array_equal(target, joints[-1])
+    before = float(np.linalg.norm(position - look_at))
+    after = float(np.linalg.norm(camera - target))
+    span = 2.5 * float(np.linalg.norm(joints[-1] - joints[-6]))
+    if before >= 4 * diameter:
+        assert after <= before + 1e-9  # closer or as far, never farther
+    assert 4 * diameter - 1e-9 <= after <= max(span, 4 * diameter) + 1e-9
+    if before > 1e-6:  # it looks along the same direction as before
+        d0 = (position - look_at) / before
+        d1 = (camera - target) / after
+        np.testing.assert_allclose(d0, d1, atol=1e-9)
+
+
+def test_look_at_the_head_turns_only_the_clicking_browser(app: App) -> None:
+    app.panels.head.value = 1000.0
+    assert app.wait_frame()
+    client = FakeClient()
+    client.camera.position = (0.5, -0.2, 0.4)  # close to the scene already
+    before = np.linalg.norm(np.subtract(client.camera.position, client.camera.look_at))
+    click(app.panels.focus, client)
+    assert app.frame is not None and app.frame.joints is not None
+    np.testing.assert_allclose(client.camera.look_at, app.frame.joints[-1] * MM)
+    after = np.linalg.norm(np.subtract(client.camera.position, client.camera.look_at))
+    assert after <= before + 1e-9
+
+
+# -- scene files --------------------------------------------------------------------------------
+
+
+@given(st.decimals(min_value=-89, max_value=89, places=6, allow_nan=False, allow_infinity=False))
+def test_an_angle_is_written_as_it_was_read(deg: Any) -> None:
+    value = float(deg)
+    assert file_degrees(math.radians(value)) == value
+
+
+@given(st.floats(-1.5, 1.5, allow_nan=False))
+def test_a_written_angle_reads_back_as_the_same_angle(radians: float) -> None:
+    back = math.radians(file_degrees(radians))
+    assert abs(back - radians) <= 2 * math.ulp(radians)  # exact whenever a degree value is
+    read = math.radians(math.degrees(radians))  # an angle as a file gives it: exact
+    assert math.radians(file_degrees(read)) == read
+
+
+def test_a_saved_scene_says_the_limits_the_file_said(app: App) -> None:
+    robot = json.loads(app.scene_json())["robot"]
+    assert robot["joint_limit_deg"] == 30.0 and robot["planning_limit_deg"] == 30.0
+    assert '"joint_limit_deg": 30.0' in app.scene_json()
+
+
+# -- notifications ------------------------------------------------------------------------------
+
+
+def test_notifications_go_to_the_browser_that_acted(server: viser.ViserServer) -> None:
+    scene = Scene.load(demo_scene_path())
+    short = Scene.from_dict({**scene.to_dict(), "path": scene.path[:2].tolist()})
+    app = App(server, short)
+    try:
+        assert app.wait_idle(60)
+        acting = FakeClient(7)
+        app.delete_selected(client=acting)
+        app.step_move(step=-1.0, alpha_deg=0.0, beta_deg=0.0, client=acting)
+        assert not app.open_bundled("../nope", client=acting)
+        assert not app.load_scene_text("{", name="broken", client=acting)
+        titles = [t for t, _ in acting.notes]
+        assert titles == ["Cannot delete", "Step move", "Cannot open", "Cannot open broken"]
+        click(app.panels.delete, acting)  # through the button, too
+        assert acting.notes[-1][0] == "Cannot delete"
+    finally:
+        app.close()
+
+
+def test_two_browsers_typing_at_once_commit_once_each(app: App, demo: Scene) -> None:
+    app.panels.commits.quiet = SLOW_QUIET
+    app.select(2)
+    assert app.wait_idle()
+    moves = recorded_moves(app)
+    y, z = (float(v) for v in demo.path[2, 1:])
+    for one, two in (("3", "4"), ("32", "45"), ("321", None)):
+        browser_sets(app.panels.position, (float(one), y, z), 1)
+        if two is not None:
+            browser_sets(app.panels.position, (float(two), y, z), 2)
+    assert wait_for(lambda: len(moves) == 2, 10.0)
+    assert not app.panels.commits.pending("position")
+    assert sorted(float(m[1][0]) for m in moves) == [45.0, 321.0]
