@@ -20,6 +20,9 @@ is pressed: there is no commit signal to wait for. So the rule is:
   at once as a preview when that commits nothing (the head in edit mode),
   and must not when it would (a Live target for the robot).
 
+The step-move inputs (step length, alpha, beta) apply nothing when they
+change: "Append step" reads them, so they need no commit.
+
 While a value is pending the server must not write that input (a redraw
 would overwrite what the person is typing): see :meth:`Commits.pending`.
 """

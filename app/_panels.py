@@ -106,6 +106,7 @@ class Panels:
         gui = self.gui
         self.selected = gui.add_slider("Selected point", min=1, max=2, step=1, initial_value=1)
         self.position = gui.add_vector3("Position (mm)", (0.0, 0.0, 0.0), step=1.0)
+        self.position.precision = 3  # shown and typed to the micrometre, as scene files give it
         self.insert = gui.add_button("Insert after", icon=viser.Icon.PLUS)
         self.delete = gui.add_button("Delete point", icon=viser.Icon.TRASH)
         self.undo = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True)

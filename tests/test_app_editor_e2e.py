@@ -1,0 +1,150 @@
+"""The path editor in a real headless browser: typed numbers and clicks on a fixed point.
+
+Typing a number into "Position (mm)" moves the point once, when the typed
+value commits, as one undo step; clicking path[0] selects nothing and tells
+the browser that clicked (and no other) why. Every wait polls with a
+deadline, so a loaded machine makes the tests slower, not wrong.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from test_app_e2e import TIMEOUT_MS, browser, client_array, point_on_screen
+
+from scdm import Scene, demo_scene_path
+from scdm_app import App
+from scdm_app._origin import make_server
+from scdm_app._scene_view import MM
+from scdm_app._selection import NODE
+
+__all__ = ["browser"]  # the shared fixture, imported to be used here
+
+QUIET = 2.0
+"""The commit quiet time here: longer than any pause a loaded machine puts between keys."""
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 15.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[App]:
+    server = make_server(host="127.0.0.1", port=0)
+    app = App(server, Scene.load(demo_scene_path()))
+    app.panels.commits.quiet = QUIET
+    assert app.wait_idle(60)
+    yield app
+    app.close()
+    server.stop()
+
+
+def open_page(browser: Any, app: App) -> Any:
+    pg = browser.new_page(viewport={"width": 1000, "height": 700})
+    pg.goto(f"http://127.0.0.1:{app.server.get_port()}/?fixedDpr=0.5")
+    pg.wait_for_function(
+        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']"
+        f" && window.__viserSceneTree.getState()['{NODE}']",
+        timeout=TIMEOUT_MS,
+    )
+    return pg
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, served: App) -> Iterator[Any]:
+    pg = open_page(browser, served)
+    yield pg
+    pg.close()
+
+
+def position_x(page: Any) -> Any:
+    """The x box of "Position (mm)" (the label points at the first of the three)."""
+    label = page.locator("label", has_text="Position (mm)")
+    return page.locator(f"[id='{label.get_attribute('for')}']")
+
+
+def marker_position(page: Any) -> list[float]:
+    """Where the browser draws the selection highlight (NaN until it is drawn)."""
+    return page.evaluate(
+        "(name) => { const o = window.__viserMutable.nodeRefFromName[name];"
+        " return o ? o.position.toArray() : [NaN, NaN, NaN]; }",
+        NODE,
+    )
+
+
+def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App) -> None:
+    page.get_by_role("tab", name="Path").click()
+    served.select(4)
+    assert served.wait_idle(60)
+    before = served.editor.path.copy()
+    x, y, z = (float(v) for v in before[4])
+    box = position_x(page)
+    assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
+    undo_steps = len(served.editor._undo)
+    moves: list[tuple[int, np.ndarray]] = []
+    real = served.move_point
+
+    def move_point(index: int, point_mm: np.ndarray) -> None:
+        moves.append((index, np.array(point_mm, dtype=float)))
+        real(index, point_mm)
+
+    served.move_point = move_point  # type: ignore[method-assign]
+    try:
+        box.click()
+        page.keyboard.press("Control+A")
+        page.keyboard.type("1050", delay=120)  # four values reach the server, one a key
+        assert wait_for(lambda: bool(moves), 20.0), "the typed value commits"
+        assert served.wait_idle(60)
+        time.sleep(0.5)
+        assert len(moves) == 1, [m[1][0] for m in moves]  # 1, 10, 105 never applied
+        assert moves[0][0] == 4
+        np.testing.assert_array_equal(moves[0][1], [1050.0, y, z])
+        np.testing.assert_array_equal(served.editor.path[4], [1050.0, y, z])
+        assert len(served.editor._undo) == undo_steps + 1  # one undo step
+        assert wait_for(
+            lambda: (
+                abs(client_array(page, "/path/points", "batched_positions")[4, 0] / MM - 1050)
+                < 0.05
+            )
+        )
+        page.get_by_role("button", name="Undo").click()  # one undo takes it back
+        assert wait_for(lambda: np.array_equal(served.editor.path, before))
+        assert served.wait_idle(60)
+        assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
+    finally:
+        del served.move_point
+
+
+def test_clicking_path0_selects_nothing_and_tells_that_browser(
+    browser: Any, page: Any, served: App
+) -> None:
+    served.set_head(1200.0)
+    served.select(5)
+    assert served.wait_idle(60)
+    other = open_page(browser, served)  # a second browser, which must not be told
+    try:
+        marker = served.editor.path[5] * MM
+        assert wait_for(lambda: np.allclose(marker_position(page), marker, atol=1e-4)), (
+            "the selected point is highlighted"
+        )
+        time.sleep(0.5)  # the camera and points settle before the click is aimed
+        page.mouse.click(*point_on_screen(page, 0))
+        page.get_by_text("path[0] is fixed").first.wait_for(timeout=TIMEOUT_MS)
+        assert served.editor.selected == 5  # nothing was selected
+        served.panels.notify("after the click", "to everyone")  # sent after the refusal
+        other.get_by_text("after the click").first.wait_for(timeout=TIMEOUT_MS)
+        assert other.get_by_text("path[0] is fixed").count() == 0
+        assert served.editor.selected == 5
+        assert served.wait_idle(60)
+        np.testing.assert_allclose(marker_position(page), marker, atol=1e-4)  # still on 5
+    finally:
+        other.close()
