@@ -539,8 +539,8 @@ class Planner:
         """
         old, held = self._region, self._region_held
         points = scp.control_points
-        if old is not None and np.array_equal(old.control_points, points):
-            return old, held
+        if old is not None and np.array_equal(old.control_points, points) and (held or quick):
+            return old, held  # a drag's region is not kept once it ends: the holding one is built
         if quick and old is not None and old.control_points.shape == points.shape:
             moved = np.flatnonzero(np.any(old.control_points != points, axis=1))
             if moved.size == 1:

@@ -353,6 +353,29 @@ def test_the_selected_point_is_highlighted_whatever_its_status(app: App, demo: S
 # -- undo and redo ----------------------------------------------------------------------------
 
 
+def fresh_frame(scene: Scene, path: np.ndarray, head: float) -> Any:
+    """The frame, region included, that a planner new to ``path`` computes."""
+    planner = Planner(scene)
+    return planner.with_region(planner.frame(path, head, version=0))
+
+
+def surface_area(chunk: Any) -> float:
+    tri = chunk.vertices[chunk.faces]
+    return 0.5 * float(
+        np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    )
+
+
+def assert_same_region(mine: Any, theirs: Any) -> None:
+    """The same shells: the same corners and surfaces (a shell's triangulation may differ)."""
+    assert len(mine.region) == len(theirs.region)
+    for a, b in zip(mine.region, theirs.region, strict=True):
+        np.testing.assert_allclose(a.vertices, b.vertices, atol=1e-6)
+        assert surface_area(a) == pytest.approx(surface_area(b), rel=1e-6)
+    assert mine.region_points == theirs.region_points
+    np.testing.assert_array_equal(mine.region_hit, theirs.region_hit)
+
+
 def test_undo_and_redo_restore_exactly_what_was_computed(app: App, demo: Scene) -> None:
     app.panels.head.value = 1500.0
     app.select(7)
@@ -364,20 +387,19 @@ def test_undo_and_redo_restore_exactly_what_was_computed(app: App, demo: Scene) 
     assert app.wait_idle(60)
     after = app.editor.path.copy()
     solver_after = app.planner._scp
+    # Once the drag ends its region is the one that holds the new body, as if built afresh.
+    assert app.frame is not None and app.frame.region_current and app.planner._region_held
+    assert_same_region(app.frame, fresh_frame(demo, after, 1500.0))
     app.undo()
     assert app.wait_frame()
     assert app.planner._scp is solver_before  # reused, not recomputed
     assert app.frame is not None and app.frame.region_current
     assert [id(c) for c in app.frame.region] == chunks_before
     # ... and what it shows is what a fresh planner computes for the undone path
-    fresh = Planner(demo)
-    frame = fresh.with_region(fresh.frame(demo.path, 1500.0, version=0))
+    frame = fresh_frame(demo, demo.path, 1500.0)
     np.testing.assert_allclose(app.frame.joints, frame.joints)
     assert [c.key for c in app.frame.region] == [c.key for c in frame.region]
-    for mine, theirs in zip(app.frame.region, frame.region, strict=True):
-        np.testing.assert_allclose(mine.vertices, theirs.vertices)
-    assert app.frame.region_points == frame.region_points
-    np.testing.assert_array_equal(app.frame.region_hit, frame.region_hit)
+    assert_same_region(app.frame, frame)
     assert app.wait_idle(60)
     assert app.analysis is not None and app.analysis.version == app.editor.version
     app.redo()
