@@ -1,7 +1,8 @@
 """The path editor in a real headless browser: typed numbers and clicks on a fixed point.
 
 Typing a number into "Position (mm)" moves the point once, when the typed
-value commits, as one undo step; clicking path[0] selects nothing and tells
+value commits, as one undo step; the head box takes the path's end mark and
+puts the head exactly at the end; clicking path[0] selects nothing and tells
 the browser that clicked (and no other) why. Every wait polls with a
 deadline, so a loaded machine makes the tests slower, not wrong.
 """
@@ -82,7 +83,7 @@ def marker_position(page: Any) -> list[float]:
 
 
 def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App) -> None:
-    page.get_by_role("tab", name="Path").click()
+    page.get_by_role("tab", name="Path").click(no_wait_after=True)
     served.select(4)
     assert served.wait_idle(60)
     before = served.editor.path.copy()
@@ -116,7 +117,7 @@ def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App)
                 < 0.05
             )
         )
-        page.get_by_role("button", name="Undo").click()  # one undo takes it back
+        page.get_by_role("button", name="Undo").click(no_wait_after=True)  # takes it all back
         assert wait_for(lambda: np.array_equal(served.editor.path, before))
         assert served.wait_idle(60)
         assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
@@ -148,3 +149,20 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(
         np.testing.assert_allclose(marker_position(page), marker, atol=1e-4)  # still on 5
     finally:
         other.close()
+
+
+def test_the_head_box_reaches_the_path_end_exactly(page: Any, served: App) -> None:
+    served.set_head(100.0)
+    assert served.wait_idle(60)
+    page.get_by_role("tab", name="Motion").click(no_wait_after=True)
+    label = page.locator("label", has_text="Head slide (mm)")
+    box = page.locator(f"[id='{label.get_attribute('for')}'] ~ div input").first
+    length = served.path_length()
+    end_mark = float(served.panels.head.max)  # the slider's end, rounded up to 0.1 mm
+    assert length <= end_mark < length + 0.1
+    box.click()
+    page.keyboard.press("Control+A")
+    page.keyboard.type(f"{end_mark:.1f}", delay=120)  # e.g. 2399.6 on a 2399.506 mm path
+    assert wait_for(lambda: served.frame is not None and served.frame.head == length, 20.0)
+    assert served.editor.head == pytest.approx(end_mark)
+    assert wait_for(lambda: abs(float(box.input_value() or "nan") - length) <= 0.05 + 1e-9)
