@@ -382,6 +382,7 @@ class App:
 
     def open_scene(self, scene: Scene) -> None:
         """Replace the scene (the compute thread rebuilds the view)."""
+        self._commit_typed()  # into the path it was typed for, not the next scene's
         self.player.pause()
         with self.lock:
             self._pending_scene = scene
