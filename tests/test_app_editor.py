@@ -23,7 +23,6 @@ from hypothesis import strategies as st
 
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import app_scene_path
-from scdm.scene.scene_file import file_degrees
 from scdm_app import App
 from scdm_app._commit import Commits
 from scdm_app._compute import Planner
@@ -446,20 +445,6 @@ def test_look_at_the_head_turns_only_the_clicking_browser(app: App) -> None:
 
 
 # -- scene files --------------------------------------------------------------------------------
-
-
-@given(st.decimals(min_value=-89, max_value=89, places=6, allow_nan=False, allow_infinity=False))
-def test_an_angle_is_written_as_it_was_read(deg: Any) -> None:
-    value = float(deg)
-    assert file_degrees(math.radians(value)) == value
-
-
-@given(st.floats(-1.5, 1.5, allow_nan=False))
-def test_a_written_angle_reads_back_as_the_same_angle(radians: float) -> None:
-    back = math.radians(file_degrees(radians))
-    assert abs(back - radians) <= 2 * math.ulp(radians)  # exact whenever a degree value is
-    read = math.radians(math.degrees(radians))  # an angle as a file gives it: exact
-    assert math.radians(file_degrees(read)) == read
 
 
 def test_a_saved_scene_says_the_limits_the_file_said(app: App) -> None:

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+import math
+from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from scdm import DrumBase, PointsBase, Scene, SceneError, SlidingControlPoints
+from scdm.scene.scene_file import file_degrees
 
 
 def _demo_dict(demo_path) -> dict:
@@ -163,3 +168,28 @@ def test_the_app_scene_is_clear_and_inside_every_limit(capsys) -> None:
         scene=path, controller="sim", port=None, baud=115200, start=0.0, fast=True
     )
     assert cmd_teleop(args, stdin=script) == 0
+
+
+@given(st.decimals(min_value=-89, max_value=89, places=6, allow_nan=False, allow_infinity=False))
+def test_an_angle_is_written_as_it_was_read(deg: Any) -> None:
+    value = float(deg)
+    assert file_degrees(math.radians(value)) == value
+
+
+@given(st.floats(-1.5, 1.5, allow_nan=False))
+def test_a_written_angle_reads_back_as_the_same_angle(radians: float) -> None:
+    back = math.radians(file_degrees(radians))
+    assert abs(back - radians) <= 2 * math.ulp(radians)  # exact whenever a degree value is
+    read = math.radians(math.degrees(radians))  # an angle as a file gives it: exact
+    assert math.radians(file_degrees(read)) == read
+
+
+def test_a_saved_scene_says_the_angles_its_file_said() -> None:
+    from scdm import demo_scene_path
+
+    data = json.loads(Scene.load(demo_scene_path()).to_json())
+    assert data["robot"]["joint_limit_deg"] == 30.0  # not 29.999999999999996
+    for deg in (12.5, 29.9, 45.0, 17.123456):
+        data["robot"]["joint_limit_deg"] = data["robot"]["planning_limit_deg"] = deg
+        again = json.loads(Scene.from_dict(data).to_json())["robot"]
+        assert again["joint_limit_deg"] == deg and again["planning_limit_deg"] == deg
