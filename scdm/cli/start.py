@@ -23,19 +23,20 @@ def add_start_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def parse_start(text: str) -> float | None:
+def parse_start(value: str | float) -> float | None:
     """``--from``: a finite head length in mm, or ``current`` (None)."""
+    text = str(value)
     if text.strip().lower() == "current":
         return None
     try:
-        value = float(text)
+        length = float(text)
     except ValueError:
         raise InputError(
             Problem("--from", f"must be a head length in mm or 'current', got {text[:40]!r}")
         ) from None
-    if not math.isfinite(value):
+    if not math.isfinite(length):
         raise InputError(Problem("--from", f"must be a finite head length, got {text[:40]!r}"))
-    return value
+    return length
 
 
 def start_head_length(
