@@ -34,6 +34,7 @@ from ._panels import Panels
 from ._player import Direction, LoopMode, Player
 from ._scene_view import MM, SceneView
 from ._state import PathEditor, Snapshot
+from ._view_tools import ViewTools
 from ._worker import LatestWorker
 
 LATENCY_WINDOW = 200
@@ -88,6 +89,9 @@ class App:
             notify=self.panels.notify,
             guarded=self.panels.guarded,
             allowed_ports=allowed_ports,
+        )
+        self.tools = ViewTools(
+            server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius
         )
         self.player = Player(
             get_motion=self.motion,
@@ -152,6 +156,10 @@ class App:
         """The axis a step move keeps its frame's Y near: the drum axis or the feeder's up."""
         base = self.scene.robot.base
         return base.axis if isinstance(base, DrumBase) else base.up
+
+    def step_length(self) -> float:
+        """The step-move length set in the Path tab (mm)."""
+        return float(self.panels.step.value)
 
     def _limits(self) -> tuple[float, float]:
         """``(path length, v_max)`` for the player."""
@@ -245,6 +253,9 @@ class App:
         with self.lock:
             self.editor.begin_gesture(drag)
             dragging = self.editor.in_gesture
+            index = self.editor.dragged(drag)
+            if index is not None:
+                self.tools.begin_point_drag(drag, self.editor.path, index)
         self.view.set_dragging(dragging)
 
     def end_drag(self, drag: object = None) -> None:
@@ -252,6 +263,7 @@ class App:
         with self.lock:
             self.editor.end_gesture(drag)
             dragging = self.editor.in_gesture
+            self.tools.end_point_drag(drag)
         self.view.set_dragging(dragging)
         self.redraw()
 
@@ -292,6 +304,29 @@ class App:
             self.panels.notify("Step move", str(exc), error=True)
             return
         self.device.live_path_changed()  # in Live mode the robot steers onto the new point
+        self.redraw()
+        self.tools.path_appended()
+
+    def path_grown(self) -> None:
+        """The head target grew the path: the head slides to its end, as step moves do live."""
+        if self.device.live_loop is None:
+            with self.lock:
+                path = self.editor.path
+                self.editor.set_head(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()))
+        self.device.live_path_changed()  # in Live mode the robot steers onto the new points
+        self.redraw()
+
+    def report(self, title: str, body: str, *, client: Any | None = None) -> None:
+        """A notification (to ``client`` only when given)."""
+        self.panels.notify(title, body, error=True, client=client)
+
+    def internal_error(self, text: str) -> None:
+        """A callback raised: shown like a worker error."""
+        self._worker_error(text)
+
+    def _point_radius(self, radius: float) -> None:
+        """The camera that moved last asks for another minimum control point size (m)."""
+        self.view.min_point_radius = radius
         self.redraw()
 
     def load_scene_text(self, text: str, *, name: str = "scene") -> bool:
@@ -347,6 +382,9 @@ class App:
             else:
                 point = np.asarray(event.target.position, dtype=float) / MM
                 with self.lock:
+                    index = self.editor.dragged(drag)
+                    if index is not None:
+                        point = self.tools.snapped(drag, point, self.editor.path, index)
                     ok = self.editor.move_dragged(drag, point)
                 if ok:
                     self.redraw()
@@ -392,6 +430,9 @@ class App:
             self.view.show(frame, selected=snap.selected, handle=snap.handle)
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)
+            self.tools.drawn(frame.joints, frame.path)
+        if scene is not None:
+            self.tools.frame_everyone()
         self.frame = frame
         if poked is not None:
             self.frame_ms.append((time.perf_counter() - poked) * 1e3)

@@ -81,7 +81,8 @@ class Panels:
         self.gui.configure_theme(control_width="large", show_share_button=False)
         self.status = self.gui.add_markdown("Loading the scene ...")
         tabs = self.gui.add_tab_group()
-        with tabs.add_tab("Path"):
+        self.path_tab = tabs.add_tab("Path")
+        with self.path_tab:
             self._build_path_tab()
         with tabs.add_tab("Motion"):
             self._build_motion_tab()

@@ -23,6 +23,7 @@ import viser.transforms
 from scdm import DrumBase, Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
+from ._camera import DEFAULT_BACK, frame_points, uncovered_viewport
 from ._compute import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
 
 MM = 1e-3
@@ -109,6 +110,9 @@ class SceneView:
         self.labels_visible = False
         self.region_visible = True
         self.scene: Scene | None = None
+        self.min_point_radius = 0.0
+        self._initial_framed = False
+        """Smallest control point radius (m): a few pixels on the camera that moved last."""
 
     # -- static nodes -------------------------------------------------------------------------
 
@@ -122,7 +126,8 @@ class SceneView:
         self.nodes, self._chunks, self._labels = {}, [], []
         self._path_shape, self._gizmo_index = (), -1
         self.scene = scene
-        self.api.set_up_direction("+z")
+        if not self._initial_framed:  # again would reset every browser's camera to the initial
+            self.api.set_up_direction("+z")
         self._add_ground(scene)
         self._add_base(scene)
         self._add_obstacles(scene)
@@ -277,6 +282,13 @@ class SceneView:
             batched_colors=JOINT_FINE,
             lod="off",
         )
+        self.nodes["spine"] = self.api.add_line_segments(
+            "/snake/spine",  # the body's axis at a fixed screen width: seen at any zoom
+            points=np.zeros((n, 2, 3)),
+            colors=STATUS_COLORS[FINE],
+            thickness=3.0,
+            thickness_units="screen",
+        )
         self.nodes["head"] = self.api.add_icosphere(
             "/snake/head", radius=d * 0.85, color=HEAD_COLOR, subdivisions=2
         )
@@ -288,17 +300,30 @@ class SceneView:
         )
 
     def _frame_camera(self, scene: Scene) -> None:
+        """The camera a browser starts from, until it is framed on connecting (once per server).
+
+        Setting the initial camera (or the up direction) again would reset
+        every browser's camera after it was framed for the new scene, so
+        later scenes leave both be.
+        """
+        if self._initial_framed:
+            return
+        self._initial_framed = True
         lo, hi = _bounds(scene, obstacles=False)
-        center = (lo + hi) / 2 * MM
         extent = float(np.linalg.norm(hi - lo) * MM)
-        direction = np.array([0.25, -1.0, 0.45])
-        direction /= np.linalg.norm(direction)
-        right = np.cross(direction, [0.0, 0.0, 1.0])
-        right /= np.linalg.norm(right)
-        target = center - right * extent * 0.12  # the panel covers the right of the view
+        corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T * MM
+        fov = math.radians(50.0)
+        position, look_at = frame_points(
+            corners,
+            back=DEFAULT_BACK,
+            fov=fov,
+            aspect=1.6,
+            viewport=uncovered_viewport(1280, 800).shrunk(0.04),
+        )
         cam = self.server.initial_camera
-        cam.look_at = tuple(target)
-        cam.position = tuple(target + direction * max(extent * 0.85, 0.5))
+        cam.fov = fov
+        cam.look_at = tuple(look_at)
+        cam.position = tuple(position)
         cam.up = (0.0, 0.0, 1.0)
         cam.near = 0.01
         cam.far = max(100.0, extent * 20)
@@ -337,7 +362,15 @@ class SceneView:
         links.batched_colors = _colors(frame.link_status, STATUS_COLORS[FINE])
         joint_nodes.batched_positions = joints
         joint_nodes.batched_colors = _colors(frame.joint_status, JOINT_FINE)
-        self.nodes["head"].position = tuple(joints[-1])
+        self.nodes["spine"].points = np.stack([joints[:-1], joints[1:]], axis=1)
+        head = self.nodes["head"]
+        head_radius = max(
+            (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.85,
+            self.min_point_radius * 1.4,
+        )
+        if head.radius != head_radius:
+            head.radius = head_radius
+        head.position = tuple(joints[-1])
         self.nodes["head_label"].position = tuple(joints[-1])
         drum = self.nodes.get("drum")
         if drum is not None and self.scene is not None:
@@ -350,6 +383,7 @@ class SceneView:
         path = frame.path * MM
         k = len(path)
         size = (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.55
+        size = max(size, self.min_point_radius)
         scales = np.full(k, size)
         if 0 <= selected < k:
             scales[selected] = size * 1.5

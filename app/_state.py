@@ -242,6 +242,34 @@ class PathEditor:
         self.selected = len(self._path) - 1
         return new
 
+    def grow(self, keep: int, points: np.ndarray, *, record: bool) -> bool:
+        """Set the path to its first ``keep`` points and then ``points`` (a head-target drag).
+
+        A head-target drag regrows the path from the same ``keep`` points on
+        every update; ``record`` (its first change) records one undo step, so
+        one undo takes the whole drag back. The selection moves to the last
+        point; a drag on a point past ``keep`` loses it.
+
+        Returns:
+            False (and changes nothing) when the path stays the same, or
+            ``points`` is not finite (n, 3).
+        """
+        new = np.asarray(points, dtype=float).reshape(-1, 3)
+        if not np.isfinite(new).all():
+            return False
+        keep = int(min(max(keep, 2), len(self._path)))
+        path = np.vstack([self._path[:keep], new])
+        if path.shape == self._path.shape and np.array_equal(path, self._path):
+            return False
+        if record:
+            self._record()
+        self._set(path)
+        for drag, index in self._drags.items():
+            if index is not None and index >= keep:
+                self._drags[drag] = None
+        self.selected = len(self._path) - 1
+        return True
+
     def replace(self, path: np.ndarray, *, record: bool = True) -> None:
         """Replace the whole path (a loaded scene); ``record=False`` also clears the history."""
         if record:

@@ -1,0 +1,340 @@
+"""The view and drag tools: framing, following the head, snapping and the head target.
+
+A "View and drag" folder at the end of the Path tab holds them. Camera moves
+are per browser: "Frame all" and "Frame selection" turn the clicking
+browser's camera, "Follow the head" is a checkbox each browser has for itself
+(a client-scoped element inside the shared folder), and every browser is
+framed when it connects and when a scene opens. Snapping and the head target
+change the shared path, so their settings are shared like every other edit.
+
+The head target is a second translation gizmo a step ahead of the path's
+end: dragging it grows the path toward it by step moves
+(:func:`scdm_app._drag.extend_toward`), the snake following live; with Live
+teleoperation on, the robot is handed the grown path as after "Append step".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import traceback
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+import viser
+
+from scdm import Scene
+from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
+
+from ._camera import DEFAULT_BACK, Cameras, with_radius
+from ._drag import SNAP_MODES, SNAP_WORDS, SnapMode, extend_toward, snap_point, tangent_at
+from ._scene_view import MM
+from ._state import PathEditor
+
+SELECTION_LINKS = 1.5
+"""Frame selection shows this many link lengths around the point (about 1 mm a pixel)."""
+FOLLOW_LINKS = 3.0
+"""Following the head starts from a view this many link lengths around it."""
+CONTEXT = 0.25
+"""Obstacles are framed only within this share of the path's extent around it."""
+
+
+class ViewHost(Protocol):
+    """What the view tools need of the app."""
+
+    lock: threading.RLock
+    editor: PathEditor
+    scene: Scene
+
+    def up_hint(self) -> np.ndarray: ...
+
+    def redraw(self) -> None: ...
+
+    def step_length(self) -> float: ...
+
+    def path_grown(self) -> None: ...
+
+    def report(self, title: str, body: str, *, client: Any | None = None) -> None: ...
+
+    def internal_error(self, text: str) -> None: ...
+
+
+def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:
+    """Points (mm) that "Frame all" fits in the view: path, base, and obstacles near them.
+
+    Obstacles are clipped to the bounding box of the path and the base grown
+    by :data:`CONTEXT` of its diagonal, so a floor or wall much larger than
+    the workspace does not shrink the robot to a few pixels.
+    """
+    robot = scene.robot
+    core = np.vstack([np.asarray(path, dtype=float), robot.base_points(path[0])])
+    lo, hi = core.min(axis=0), core.max(axis=0)
+    pad = float(np.linalg.norm(hi - lo)) * CONTEXT
+    lo_c, hi_c = lo - pad, hi + pad
+    extra = []
+    for ob in scene.obstacles:
+        if isinstance(ob, Sphere):
+            corners = ob.center + np.array([[-1, -1, -1], [1, 1, 1]]) * ob.radius
+        elif isinstance(ob, Box):
+            corners = ob.vertices()
+        elif isinstance(ob, Capsule):
+            r = ob.radius
+            corners = np.array([ob.a - r, ob.a + r, ob.b - r, ob.b + r])
+        elif isinstance(ob, MeshObstacle):
+            corners = np.asarray(ob.mesh.bounds, dtype=float)
+        else:
+            continue
+        extra.append(np.clip(corners, lo_c, hi_c))
+    return np.vstack([core, *extra])
+
+
+@dataclasses.dataclass
+class _PointDrag:
+    start: np.ndarray
+    tangent: np.ndarray
+
+
+@dataclasses.dataclass
+class _TargetDrag:
+    keep: int
+    base: np.ndarray
+    recorded: bool = False
+
+
+class ViewTools:
+    """The "View and drag" folder, the head target gizmo and the per-browser cameras.
+
+    Args:
+        server: the viser server.
+        host: the app.
+        container: the GUI container the folder is added to (the Path tab).
+        on_point_radius: called with the control points' new minimum radius (m).
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        host: ViewHost,
+        container: Any,
+        on_point_radius: Callable[[float], None],
+    ) -> None:
+        self.server = server
+        self.host = host
+        self.cameras = Cameras(server, on_point_radius=on_point_radius)
+        self._point_drags: dict[object, _PointDrag] = {}
+        self._target_drags: dict[object, _TargetDrag] = {}
+        self._target_at: tuple[float, float, float] | None = None
+        self._head: np.ndarray | None = None
+        gui = server.gui
+        with container:
+            self.folder = gui.add_folder("View and drag")
+        with self.folder:
+            self.frame_all_button = gui.add_button("Frame all", icon=viser.Icon.ZOOM_RESET)
+            self.frame_selection_button = gui.add_button("Frame selection", icon=viser.Icon.ZOOM_IN)
+            self.snap = gui.add_dropdown(
+                "Snap drags", tuple(SNAP_WORDS[m] for m in SNAP_MODES), initial_value="off"
+            )
+            self.snap_step = gui.add_number("Snap step (mm)", 10.0, min=0.0, max=1e4, step=1.0)
+            self.head_target_box = gui.add_checkbox(
+                "Head target",
+                initial_value=True,
+                hint="Drag the gizmo ahead of the path's end: the path grows toward it",
+            )
+        self.frame_all_button.on_click(self._guard(lambda e: self.frame_all(e.client)))
+        self.frame_selection_button.on_click(self._guard(lambda e: self.frame_selection(e.client)))
+        self.head_target_box.on_update(self._guard(lambda _: self.host.redraw()))
+        self.target = server.scene.add_transform_controls(
+            "/path/head_target",
+            scale=80.0,
+            fixed=True,
+            disable_rotations=True,
+            depth_test=False,
+            line_width=2.0,
+            opacity=0.8,
+            translation_limits=((-1e4, 1e4), (-1e4, 1e4), (-1e4, 1e4)),
+            visible=False,
+        )
+        self.target.on_update(self.handle_target)
+        server.on_client_connect(self._connected)
+
+    # -- cameras -------------------------------------------------------------------------
+
+    def _connected(self, client: Any) -> None:
+        try:
+            with self.folder:
+                follow = client.gui.add_checkbox(
+                    "Follow the head",
+                    initial_value=False,
+                    hint="This browser's camera moves with the head (playing, teleoperating)",
+                )
+            follow.on_update(self._guard(lambda e: self.follow(e.client, bool(e.target.value))))
+        except Exception:
+            self.host.internal_error(traceback.format_exc())
+        self.cameras.connect(client, self.frame_all)
+
+    def frame_all(self, client: Any, back: np.ndarray | None = None) -> None:
+        """Fit the path, the base and the obstacles near them into ``client``'s free view.
+
+        ``back`` is the direction to view from (default: the client's current one).
+        """
+        if client is None:
+            return
+        with self.host.lock:
+            scene, path = self.host.scene, self.host.editor.path
+        points = frame_points_mm(scene, path)
+        ahead = self._ahead(path)
+        if ahead is not None and bool(self.head_target_box.value):
+            points = np.vstack([points, ahead])  # the head target too
+        self.cameras.frame(client, points * MM, back=back)
+
+    def frame_everyone(self) -> None:
+        """Frame every browser (a new scene), from the default direction."""
+        for client in list(self.server.get_clients().values()):
+            self.frame_all(client, DEFAULT_BACK)
+
+    def frame_selection(self, client: Any) -> None:
+        """Zoom ``client``'s view onto the selected point and its neighbours."""
+        if client is None:
+            return
+        with self.host.lock:
+            path, i = self.host.editor.path, self.host.editor.selected
+            link = self.host.scene.robot.link_length
+        near = path[max(i - 1, 0) : i + 2]
+        points = with_radius(near, path[i], SELECTION_LINKS * link) * MM
+        self.cameras.frame(client, points)
+
+    def follow(self, client: Any, on: bool) -> None:
+        """Start (framing the head first) or stop following the head in ``client``'s view."""
+        if client is None:
+            return
+        self.cameras.set_following(int(client.client_id), on)
+        head = self._head
+        if on and head is not None:
+            link = self.host.scene.robot.link_length * MM
+            self.cameras.frame(client, with_radius(head, head, FOLLOW_LINKS * link))
+
+    def drawn(self, joints: np.ndarray | None, path: np.ndarray) -> None:
+        """The worker drew a frame: move following cameras, place the head target (mm)."""
+        if joints is not None and np.isfinite(joints).all():
+            self._head = np.asarray(joints[-1], dtype=float) * MM
+            self.cameras.head_moved(self._head)
+        self._place_target(path)
+
+    def path_appended(self) -> None:
+        """Points were appended: reframe the browsers that no longer see the path's end."""
+        with self.host.lock:
+            end = self.host.editor.path[-1] * MM
+        self.cameras.keep_in_view(end, self.frame_all)
+
+    # -- snapping point drags ----------------------------------------------------------------
+
+    @property
+    def snap_mode(self) -> SnapMode:
+        words = str(self.snap.value)
+        for mode in SNAP_MODES:
+            if SNAP_WORDS[mode] == words:
+                return mode
+        return "off"
+
+    def begin_point_drag(self, drag: object, path: np.ndarray, index: int) -> None:
+        """A point drag starts: keep where it began and the tangent there (under the lock)."""
+        if 1 <= index < len(path):
+            self._point_drags[drag] = _PointDrag(path[index].copy(), tangent_at(path, index))
+
+    def end_point_drag(self, drag: object) -> None:
+        self._point_drags.pop(drag, None)
+
+    def snapped(self, drag: object, point: np.ndarray, path: np.ndarray, index: int) -> np.ndarray:
+        """Where a point drag's update puts the point under the snapping setting (mm)."""
+        mode = self.snap_mode
+        if mode == "off":
+            return point
+        state = self._point_drags.get(drag)
+        if state is None:
+            if not 1 <= index < len(path):
+                return point
+            state = _PointDrag(path[index].copy(), tangent_at(path, index))
+            self._point_drags[drag] = state
+        step = float(self.snap_step.value)
+        return snap_point(point, mode=mode, step=step, start=state.start, tangent=state.tangent)
+
+    # -- the head target ---------------------------------------------------------------------
+
+    def _place_target(self, path: np.ndarray) -> None:
+        visible = bool(self.head_target_box.value) and len(path) >= 2
+        if self.target.visible != visible:
+            self.target.visible = visible
+        if not visible or self._target_drags:
+            return  # during a drag the target stays where the user holds it
+        ahead = self._ahead(path)
+        if ahead is None:
+            return
+        x, y, z = (float(v) for v in ahead * MM)
+        at = (x, y, z)
+        if at != self._target_at:
+            self._target_at = at
+            self.target.position = at
+
+    def _ahead(self, path: np.ndarray) -> np.ndarray | None:
+        """Where the head target rests: a step length past the path's end (mm)."""
+        last = path[-1] - path[-2]
+        norm = float(np.linalg.norm(last))
+        step = self.host.step_length()
+        if norm < 1e-9 or not (math.isfinite(step) and step > 0):
+            return None
+        return path[-1] + last / norm * step
+
+    def handle_target(self, event: Any) -> None:
+        """The head target's callback: grow the path toward it, one step move per step length."""
+        try:
+            drag = getattr(event, "client_id", None)
+            if event.phase == "start":
+                self._start_target(drag)
+            elif event.phase == "end":
+                self._target_drags.pop(drag, None)
+                self._target_at = None
+                self.host.redraw()
+                self.path_appended()
+            else:
+                self._grow(drag, np.asarray(event.target.position, dtype=float) / MM)
+        except Exception:
+            self.host.internal_error(traceback.format_exc())
+
+    def _start_target(self, drag: object) -> None:
+        with self.host.lock:
+            path = self.host.editor.path
+        self._target_drags[drag] = _TargetDrag(keep=len(path), base=path)
+
+    def _grow(self, drag: object, target: np.ndarray) -> None:
+        state = self._target_drags.get(drag)
+        if state is None:
+            self._start_target(drag)
+            state = self._target_drags[drag]
+        step = self.host.step_length()
+        if not (math.isfinite(step) and step > 0):
+            self.host.report("Head target", f"step length must be positive, got {step}")
+            return
+        up = self.host.up_hint()
+        grown = extend_toward(state.base, target, step=step, up=up)
+        with self.host.lock:
+            changed = self.host.editor.grow(state.keep, grown, record=not state.recorded)
+        if changed:
+            state.recorded = True
+            self.host.path_grown()
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _guard(self, func: Callable[[Any], None]) -> Callable[[Any], None]:
+        def callback(event: Any) -> None:
+            try:
+                func(event)
+            except Exception:
+                self.host.internal_error(traceback.format_exc())
+
+        return callback
+
+
+__all__ = ["ViewHost", "ViewTools", "frame_points_mm"]

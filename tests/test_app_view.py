@@ -1,0 +1,355 @@
+"""Framing, snapping and the head target: the pure parts and the app on a real server.
+
+Framing is checked as its defining property: after :func:`frame_points`,
+every point projects (by the same pinhole model three.js uses) inside the
+rectangle the control panel leaves free, and no closer camera on the same
+view axis would do. The head target's growth is checked against
+``PathEditor.step_move`` itself: every appended point is one step move of
+the step length with alpha and beta within the sliders' range.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+from hypothesis import given
+from hypothesis import strategies as st
+
+from scdm import Scene, demo_scene_path
+from scdm.scene import bundled_scene_path
+from scdm_app import App
+from scdm_app._camera import (
+    MIN_COVERED,
+    PANEL_CSS_PX,
+    Viewport,
+    frame_points,
+    project,
+    uncovered_viewport,
+    with_radius,
+)
+from scdm_app._drag import MAX_TURN_DEG, extend_toward, snap_point, tangent_at, turn_toward
+from scdm_app._scene_view import MM
+from scdm_app._state import PathEditor
+from scdm_app._view_tools import frame_points_mm
+
+finite = st.floats(-50.0, 50.0, allow_nan=False)
+vectors = st.tuples(finite, finite, finite).map(np.array)
+directions = vectors.filter(
+    lambda v: np.linalg.norm(v) > 0.1 and abs(v[2]) < 0.95 * np.linalg.norm(v)
+)
+
+
+# -- framing ---------------------------------------------------------------------------------
+
+
+@given(
+    points=st.lists(vectors, min_size=1, max_size=40).map(np.array),
+    back=directions,
+    fov=st.floats(math.radians(20), math.radians(100)),
+    aspect=st.floats(0.4, 3.0),
+    x1=st.floats(0.3, 1.0),
+    y0=st.floats(0.0, 0.3),
+)
+def test_framed_points_project_inside_the_viewport_and_the_camera_is_closest(
+    points: np.ndarray, back: np.ndarray, fov: float, aspect: float, x1: float, y0: float
+) -> None:
+    vp = Viewport(0.05, x1, y0, 1.0)
+    position, look_at = frame_points(points, back=back, fov=fov, aspect=aspect, viewport=vp)
+    xy, depth = project(points, position=position, look_at=look_at, fov=fov, aspect=aspect)
+    assert (depth >= 0.05 - 1e-9).all()
+    eps = 1e-7
+    assert (xy[:, 0] >= vp.x0 - eps).all() and (xy[:, 0] <= vp.x1 + eps).all()
+    assert (xy[:, 1] >= vp.y0 - eps).all() and (xy[:, 1] <= vp.y1 + eps).all()
+    forward = -back / np.linalg.norm(back)
+    np.testing.assert_allclose(
+        (look_at - position) / np.linalg.norm(look_at - position), forward, atol=1e-9
+    )
+    # A camera moved closer along the view axis loses a point (or comes too near one).
+    span = float(np.ptp(points, axis=0).max())
+    if span > 1e-3:
+        closer = position + forward * span * 0.02
+        xy2, depth2 = project(points, position=closer, look_at=look_at, fov=fov, aspect=aspect)
+        inside = (
+            (depth2 >= 0.05)
+            & (xy2[:, 0] >= vp.x0 - eps)
+            & (xy2[:, 0] <= vp.x1 + eps)
+            & (xy2[:, 1] >= vp.y0 - eps)
+            & (xy2[:, 1] <= vp.y1 + eps)
+        )
+        assert not inside.all()
+
+
+def test_the_uncovered_part_leaves_the_panel_out() -> None:
+    vp = uncovered_viewport(1000, 700)
+    assert vp.x0 == 0.0 and vp.x1 == pytest.approx(1 - PANEL_CSS_PX / 1000)
+    assert uncovered_viewport(3000, 1600).x1 <= 1 - MIN_COVERED  # a HiDPI canvas
+    assert uncovered_viewport(400, 300).x1 >= 0.25  # a narrow one keeps some view
+    with pytest.raises(ValueError, match="rectangle"):
+        Viewport(0.5, 0.4, 0.0, 1.0)
+
+
+def test_a_minimum_frame_around_a_point() -> None:
+    pts = with_radius(np.zeros((1, 3)), np.zeros(3), 2.0)
+    assert np.ptp(pts, axis=0).tolist() == [4.0, 4.0, 4.0]
+
+
+def test_frame_all_includes_nearby_obstacles_but_clips_huge_ones() -> None:
+    scene = Scene.load(bundled_scene_path("feeder_cavity"))
+    pts = frame_points_mm(scene, scene.path)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert lo[2] <= 80.0 + 1e-9 and hi[2] >= 550.0 - 1e-9  # the cavity's floor and roof
+    huge = Scene.from_dict(
+        {
+            **scene.to_dict(),
+            "obstacles": [{"type": "box", "center": [0, 0, -5e4], "size": [1e6, 1e6, 10]}],
+        }
+    )
+    core = np.vstack([huge.path, huge.robot.base_points(huge.path[0])])
+    span = float(np.linalg.norm(np.ptp(core, axis=0)))
+    assert float(np.ptp(frame_points_mm(huge, huge.path), axis=0).max()) < 2 * span
+
+
+# -- snapping ---------------------------------------------------------------------------------
+
+
+@given(point=vectors, start=vectors, tangent=directions, step=st.floats(0.5, 20.0))
+def test_snapping(point: np.ndarray, start: np.ndarray, tangent: np.ndarray, step: float) -> None:
+    t = tangent / np.linalg.norm(tangent)
+    grid = snap_point(point, mode="grid", step=step, start=start, tangent=t)
+    assert np.abs(grid / step - np.round(grid / step)).max() < 1e-6
+    assert np.abs(grid - point).max() <= step / 2 + 1e-9
+    along = snap_point(point, mode="tangent", step=step, start=start, tangent=tangent)
+    d = along - start
+    assert np.linalg.norm(d - (d @ t) * t) < 1e-6  # on the tangent line
+    assert abs(d @ t / step - round(d @ t / step)) < 1e-6
+    assert abs(d @ t - (point - start) @ t) <= step / 2 + 1e-9
+    normal = snap_point(point, mode="normal", step=step, start=start, tangent=tangent)
+    assert abs((normal - start) @ t) < 1e-6  # in the normal plane
+    length = float(np.linalg.norm(normal - start))
+    assert abs(length / step - round(length / step)) < 1e-6
+    assert np.array_equal(snap_point(point, mode="off", step=step, start=start, tangent=t), point)
+    free = snap_point(point, mode="tangent", step=0.0, start=start, tangent=t)
+    assert abs((free - start) @ t - (point - start) @ t) < 1e-9
+
+
+def test_tangent_at_is_the_neighbours_chord() -> None:
+    path = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    np.testing.assert_allclose(tangent_at(path, 1), np.array([1, 1, 0]) / math.sqrt(2))
+    np.testing.assert_allclose(tangent_at(path, 2), [0, 1, 0])
+
+
+# -- the head target ----------------------------------------------------------------------
+
+
+def _replay(path: np.ndarray, grown: np.ndarray, step: float, up: np.ndarray) -> None:
+    """Every grown point is a step move of ``step`` within the turn limits."""
+    editor = PathEditor(path)
+    for point in grown:
+        last = editor.path[-1]
+        alpha, beta = turn_toward(last - editor.path[-2], up, point - last, max_turn_deg=180)
+        assert abs(alpha) <= MAX_TURN_DEG + 1e-6 and abs(beta) <= MAX_TURN_DEG + 1e-6
+        new = editor.step_move(step=step, alpha_deg=alpha, beta_deg=beta, up=up)
+        np.testing.assert_allclose(new, point, atol=1e-6)
+        assert np.linalg.norm(point - last) == pytest.approx(step)
+
+
+@given(
+    target=st.tuples(finite, finite, finite).map(lambda v: np.array(v) * 40),
+    step=st.floats(50, 400),
+)
+def test_growth_toward_a_target_is_step_moves_within_the_turn_limits(
+    target: np.ndarray, step: float
+) -> None:
+    path = np.array([[0.0, 0, 0], [200.0, 0, 0], [400.0, 50.0, 0]])
+    up = np.array([0.0, 0.0, 1.0])
+    grown = extend_toward(path, target, step=step, up=up)
+    _replay(path, grown, step, up)
+    before = float(np.linalg.norm(target - path[-1]))
+    after = float(np.linalg.norm(target - (grown[-1] if len(grown) else path[-1])))
+    assert after <= before + 1e-9  # it never ends farther than it began
+    if len(grown):
+        assert after < before
+
+
+def test_a_target_straight_ahead_gets_one_line_per_step() -> None:
+    path = np.array([[0.0, 0, 0], [100.0, 0, 0]])
+    grown = extend_toward(path, np.array([1050.0, 0, 0]), step=200.0, up=np.array([0, 0, 1.0]))
+    np.testing.assert_allclose(grown, [[300, 0, 0], [500, 0, 0], [700, 0, 0], [900, 0, 0]])
+    with pytest.raises(ValueError, match="step length"):
+        extend_toward(path, np.array([1.0, 0, 0]), step=0.0, up=np.array([0, 0, 1.0]))
+    with pytest.raises(ValueError, match="finite"):
+        extend_toward(path, np.array([np.nan, 0, 0]), step=10.0, up=np.array([0, 0, 1.0]))
+
+
+def test_a_target_behind_turns_around_by_at_most_sixty_degrees_a_step() -> None:
+    path = np.array([[0.0, 0, 0], [200.0, 0, 0]])
+    up = np.array([0.0, 0.0, 1.0])
+    grown = extend_toward(path, np.array([-2000.0, 10.0, 0]), step=200.0, up=up)
+    _replay(path, grown, 200.0, up)
+    assert len(grown) >= 4 and grown[-1][0] < 0
+
+
+def test_grow_is_one_undo_step_and_frees_drags_past_the_kept_points() -> None:
+    editor = PathEditor(np.array([[0.0, 0, 0], [100.0, 0, 0], [200.0, 0, 0]]))
+    editor.select(2)
+    editor.begin_gesture("other")
+    assert editor.grow(3, np.array([[300.0, 0, 0]]), record=True)
+    assert editor.grow(3, np.array([[300.0, 0, 0], [400.0, 0, 0]]), record=False)
+    assert editor.selected == 4 and len(editor.path) == 5
+    assert editor.dragged("other") == 2  # before the kept end: still its point
+    assert not editor.grow(3, np.array([[300.0, 0, 0], [400.0, 0, 0]]), record=False)
+    assert not editor.grow(3, np.array([[np.inf, 0, 0]]), record=False)
+    assert editor.grow(2, np.zeros((0, 3)), record=False)
+    assert editor.dragged("other") is None
+    editor.end_gesture("other")
+    editor.undo()  # the whole growth at once
+    assert len(editor.path) == 3
+    editor.undo()  # the other drag's own step
+    assert not editor.can_undo
+
+
+# -- the app on a real server -----------------------------------------------------------------
+
+
+class Event:
+    """What viser passes to gizmo and GUI callbacks."""
+
+    def __init__(self, target: object, phase: str = "update", client: object = None) -> None:
+        self.target = target
+        self.phase = phase
+        self.client = client
+        self.client_id = None
+
+
+def fire(handle: Any, phase: str) -> None:
+    for cb in list(handle._impl_aux.update_cb):
+        cb(Event(handle, phase))
+
+
+@pytest.fixture
+def app() -> Iterator[App]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    a = App(server, Scene.load(demo_scene_path()))
+    assert a.wait_idle(60)
+    yield a
+    a.close()
+    server.stop()
+
+
+def test_dragging_the_head_target_grows_the_path_and_the_snake_follows(app: App) -> None:
+    tools = app.tools
+    path0 = app.editor.path.copy()
+    assert tools.target.visible
+    end, last = path0[-1], path0[-1] - path0[-2]
+    ahead = end + last / np.linalg.norm(last) * app.step_length()
+    np.testing.assert_allclose(np.asarray(tools.target.position) / MM, ahead, atol=0.05)
+    target = tools.target
+    fire(target, "start")
+    goal = end + np.array([700.0, 300.0, 150.0])
+    for f in np.linspace(0.3, 1.0, 5):
+        target.position = tuple((end + f * (goal - end)) * MM)
+        fire(target, "update")
+    assert app.wait_idle(60)
+    fire(target, "end")
+    assert app.wait_idle(60)
+    path = app.editor.path
+    np.testing.assert_array_equal(path[: len(path0)], path0)
+    grown = path[len(path0) :]
+    assert len(grown) >= 2
+    _replay(path0, grown, app.step_length(), app.up_hint())
+    assert np.linalg.norm(goal - path[-1]) < app.step_length()
+    frame = app.frame
+    assert frame is not None and frame.joints is not None
+    assert np.linalg.norm(frame.joints[-1] - path[-1]) < 1.0  # the head slid to the new end
+    app.undo()  # one drag, one undo step
+    np.testing.assert_array_equal(app.editor.path, path0)
+
+
+def test_head_target_growth_hands_the_path_to_live_teleoperation(app: App) -> None:
+    calls = []
+    app.device.live_path_changed = lambda: calls.append(len(app.editor.path))  # type: ignore[method-assign]
+    target = app.tools.target
+    fire(target, "start")
+    target.position = tuple((app.editor.path[-1] + np.array([500.0, 0, 0])) * MM)
+    fire(target, "update")
+    fire(target, "end")
+    assert calls and calls[-1] == len(app.editor.path) > 13
+
+
+def test_snapped_point_drags(app: App) -> None:
+    app.select(5)
+    assert app.wait_idle(60)
+    tools = app.tools
+    tools.snap.value = "to a grid"
+    tools.snap_step.value = 25.0
+    start = app.editor.path[5].copy()
+    gizmo = app.gizmo
+    fire(gizmo, "start")
+    gizmo.position = tuple((start + np.array([13.0, -31.0, 7.0])) * MM)
+    fire(gizmo, "update")
+    fire(gizmo, "end")
+    p = app.editor.path[5]
+    np.testing.assert_allclose(p / 25.0, np.round(p / 25.0), atol=1e-9)
+    tools.snap.value = "along the path tangent"
+    tools.snap_step.value = 0.0
+    start = app.editor.path[5].copy()
+    t = tangent_at(app.editor.path, 5)
+    fire(gizmo, "start")
+    gizmo.position = tuple((start + np.array([40.0, 60.0, -20.0])) * MM)
+    fire(gizmo, "update")
+    fire(gizmo, "end")
+    d = app.editor.path[5] - start
+    assert np.linalg.norm(d) > 1.0
+    assert np.linalg.norm(d - (d @ t) * t) < 1e-6
+
+
+def test_frame_buttons_move_only_the_clicking_browsers_camera(app: App) -> None:
+    moved: list[str] = []
+
+    class Camera:
+        def __init__(self, name: str) -> None:
+            self.name = name
+            self.image_width, self.image_height = 1000, 700
+            self.fov = math.radians(50)
+            self.position = np.array([5.0, -5.0, 3.0])
+            self.look_at = np.zeros(3)
+            self.up_direction = np.array([0.0, 0, 1])
+            self.far = 100.0
+
+        def __setattr__(self, key: str, value: Any) -> None:
+            if key == "look_at" and hasattr(self, "look_at"):
+                moved.append(self.name)
+            object.__setattr__(self, key, np.asarray(value) if key != "name" else value)
+
+    import contextlib
+
+    client = types.SimpleNamespace(camera=Camera("a"), atomic=contextlib.nullcontext)
+    app.tools.frame_all(client)
+    assert moved == ["a"]
+    cam = client.camera
+    xy, depth = project(
+        app.editor.path * MM,
+        position=cam.position,
+        look_at=cam.look_at,
+        fov=cam.fov,
+        aspect=1000 / 700,
+    )
+    vp = uncovered_viewport(1000, 700)
+    assert (depth > 0).all() and (xy[:, 0] <= vp.x1).all() and (xy[:, 0] >= 0).all()
+    app.select(4)
+    app.tools.frame_selection(client)
+    xy, _ = project(
+        app.editor.path[4] * MM,
+        position=cam.position,
+        look_at=cam.look_at,
+        fov=cam.fov,
+        aspect=1000 / 700,
+    )
+    assert 0 < xy[0, 0] < vp.x1 and 0 < xy[0, 1] < 1
+    assert np.linalg.norm(cam.position - cam.look_at) < 2.0  # zoomed in: ~1 mm a pixel

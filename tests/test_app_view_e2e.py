@@ -1,0 +1,141 @@
+"""Framing in a real browser: the scene lands in the part of the canvas the panel leaves free.
+
+The control panel's rectangle is measured from the DOM (the floating pane
+holding the "Frame all" button), each control point's screen position is
+projected with the browser's own three.js camera, and both are polled
+until they agree or a deadline passes (software rendering under load is slow).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from scdm import Scene, demo_scene_path
+from scdm_app import App
+from scdm_app._origin import make_server
+from tests.test_app_e2e import TIMEOUT_MS, browser  # noqa: F401  (the shared browser fixture)
+
+VIEWPORT = {"width": 1000, "height": 700}
+
+POINTS_ON_SCREEN = """() => {
+  const m = window.__viserMutable;
+  const node = window.__viserSceneTree.getState()['/path/points'];
+  if (!node || !m.camera || !m.canvas) return null;
+  const p = node.message.props.batched_positions;
+  const root = m.nodeRefFromName['/path/points'];
+  if (!root) return null;
+  root.updateWorldMatrix(true, false);
+  const rect = m.canvas.getBoundingClientRect();
+  const out = [];
+  for (let i = 0; i < p.length / 3; i++) {
+    const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    root.localToWorld(v);
+    const q = v.project(m.camera);
+    out.push([rect.left + (q.x + 1) / 2 * rect.width, rect.top + (1 - q.y) / 2 * rect.height,
+              q.z]);
+  }
+  return {points: out, canvas: [rect.left, rect.top, rect.right, rect.bottom]};
+}"""
+
+PANEL_RECT = """() => {
+  const button = [...document.querySelectorAll('button')].find(
+    (b) => b.textContent.trim() === 'Frame all');
+  if (!button) return null;
+  let el = button.parentElement;
+  while (el && el !== document.body) {
+    const style = getComputedStyle(el);
+    const r = el.getBoundingClientRect();
+    if ((style.position === 'absolute' || style.position === 'fixed') && r.width >= 250) {
+      return [r.left, r.top, r.right, r.bottom];
+    }
+    el = el.parentElement;
+  }
+  return null;
+}"""
+
+
+def uncovered_problems(page: Any) -> list[str]:
+    """What is wrong with the view now: points off the canvas or under the panel (empty: fine)."""
+    shown = page.evaluate(POINTS_ON_SCREEN)
+    panel = page.evaluate(PANEL_RECT)
+    if shown is None or panel is None:
+        return ["the scene or the panel is not there yet"]
+    left, top, right, bottom = shown["canvas"]
+    problems = []
+    for i, (x, y, z) in enumerate(shown["points"]):
+        if not (-1 < z < 1):
+            problems.append(f"point {i} is behind the camera or clipped (z={z:.3f})")
+        elif not (left <= x <= right and top <= y <= bottom):
+            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is off the canvas")
+        elif x >= panel[0] and panel[1] <= y <= panel[3]:
+            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is under the panel {panel}")
+    return problems
+
+
+def wait_uncovered(page: Any, timeout: float = 20.0) -> list[str]:
+    deadline = time.monotonic() + timeout
+    while True:
+        problems = uncovered_problems(page)
+        if not problems or time.monotonic() > deadline:
+            return problems
+        time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[App]:
+    server = make_server(host="127.0.0.1", port=0)
+    app = App(server, Scene.load(demo_scene_path()))
+    assert app.wait_idle(60)
+    yield app
+    app.close()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, served: App) -> Iterator[Any]:  # noqa: F811
+    pg = browser.new_page(viewport=VIEWPORT)
+    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=1")
+    pg.wait_for_function(
+        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']",
+        timeout=TIMEOUT_MS,
+    )
+    pg.get_by_role("button", name="Frame all").wait_for(timeout=TIMEOUT_MS)
+    yield pg
+    pg.close()
+
+
+def test_a_new_browser_sees_the_whole_path_left_of_the_panel(page: Any) -> None:
+    assert wait_uncovered(page) == []
+    panel = page.evaluate(PANEL_RECT)
+    assert panel[2] - panel[0] >= 300, "the measured panel is the control panel"
+
+
+def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
+    (client,) = served.server.get_clients().values()
+    client.camera.position = (30.0, 30.0, 10.0)  # far off: the path is a few pixels ...
+    client.camera.look_at = (40.0, 40.0, 0.0)  # ... and looked away from
+    deadline = time.monotonic() + 20.0
+    while not uncovered_problems(page) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert uncovered_problems(page), "the view moved away"
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+
+
+def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
+    assert served.open_bundled("feeder_cavity")
+    deadline = time.monotonic() + 30.0
+    while served.scene.name != "feeder_cavity" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.wait_idle(60)
+    assert wait_uncovered(page) == []  # a new scene is framed in every browser
+    (client,) = served.server.get_clients().values()
+    client.camera.look_at = (-3.0, 2.0, 0.0)
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    n = page.evaluate(POINTS_ON_SCREEN)["points"]
+    assert len(n) == len(served.editor.path)
