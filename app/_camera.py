@@ -45,6 +45,8 @@ MIN_POINT_PX = 4.0
 DEFAULT_BACK = np.array([0.25, -1.0, 0.45]) / np.linalg.norm([0.25, -1.0, 0.45])
 """Direction from the scene to a fresh camera: in front, a little right and above."""
 UP = np.array([0.0, 0.0, 1.0])
+HYSTERESIS = 0.4
+"""The point size follows a camera once it asks for 2**0.4 (32 %) more or less."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -298,6 +300,8 @@ class Cameras:
             return
         if size <= 0:
             return
+        if self.point_radius > 0 and abs(math.log2(size / self.point_radius)) < HYSTERESIS:
+            return  # a small zoom (or two browsers' cameras near the same scale): no redraw
         radius = 2.0 ** (round(math.log2(size) * 4) / 4)  # steps of 19 %: few redraws on a zoom
         if radius != self.point_radius:
             self.point_radius = radius

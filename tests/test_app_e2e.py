@@ -398,7 +398,7 @@ def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path)
         pg.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         time.sleep(7.0)  # software rendering fades the scene in slowly
         target.parent.mkdir(exist_ok=True)
-        pg.screenshot(path=str(target))
+        pg.screenshot(path=str(target), timeout=120_000)  # software rendering under load
         pg.close()
         assert target.stat().st_size > 50_000
     finally:
