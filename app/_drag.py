@@ -78,6 +78,20 @@ def snap_point(
     return s + across
 
 
+def drag_gain(mm_per_px: float, max_mm_per_px: float) -> float:
+    """How much of a drag's mouse motion a point follows: 1, or less where a pixel is too far.
+
+    ``mm_per_px`` is what one screen pixel spans at the dragged point; a
+    drag moves the point at most ``max_mm_per_px`` per pixel (0 or less, or
+    an unknown scale: it follows the mouse).
+    """
+    if not (math.isfinite(mm_per_px) and mm_per_px > 0):
+        return 1.0
+    if not (math.isfinite(max_mm_per_px) and max_mm_per_px > 0):
+        return 1.0
+    return min(1.0, max_mm_per_px / mm_per_px)
+
+
 def turn_toward(
     direction: np.ndarray, up: np.ndarray, target: np.ndarray, *, max_turn_deg: float
 ) -> tuple[float, float]:
@@ -147,6 +161,7 @@ def extend_toward(
 
 __all__ = [
     "MAX_TURN_DEG",
+    "drag_gain",
     "SNAP_MODES",
     "SnapMode",
     "extend_toward",

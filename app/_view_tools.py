@@ -15,6 +15,7 @@ teleoperation on, the robot is handed the grown path as after "Append step".
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import threading
@@ -28,11 +29,21 @@ import viser
 from scdm import Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
-from ._camera import DEFAULT_BACK, Cameras, with_radius
-from ._drag import SNAP_MODES, SNAP_WORDS, SnapMode, extend_toward, snap_point, tangent_at
+from ._camera import DEFAULT_BACK, Cameras, px_size, with_radius
+from ._drag import (
+    SNAP_MODES,
+    SNAP_WORDS,
+    SnapMode,
+    drag_gain,
+    extend_toward,
+    snap_point,
+    tangent_at,
+)
 from ._scene_view import MM
 from ._state import PathEditor
 
+DRAG_MM_PER_PX = 3.0
+"""A drag moves a point at most this far per pixel by default (zoom in for finer moves)."""
 SELECTION_LINKS = 1.5
 """Frame selection shows this many link lengths around the point (about 1 mm a pixel)."""
 FOLLOW_LINKS = 3.0
@@ -94,6 +105,7 @@ def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:
 class _PointDrag:
     start: np.ndarray
     tangent: np.ndarray
+    gain: float = 1.0
 
 
 @dataclasses.dataclass
@@ -138,6 +150,14 @@ class ViewTools:
                 "Snap drags", tuple(SNAP_WORDS[m] for m in SNAP_MODES), initial_value="off"
             )
             self.snap_step = gui.add_number("Snap step (mm)", 10.0, min=0.0, max=1e4, step=1.0)
+            self.drag_scale = gui.add_number(
+                "Drag mm per pixel",
+                DRAG_MM_PER_PX,
+                min=0.0,
+                max=1e3,
+                step=0.5,
+                hint="A drag moves a point at most this far per screen pixel (0: as the mouse)",
+            )
             self.head_target_box = gui.add_checkbox(
                 "Head target",
                 initial_value=True,
@@ -240,26 +260,47 @@ class ViewTools:
         return "off"
 
     def begin_point_drag(self, drag: object, path: np.ndarray, index: int) -> None:
-        """A point drag starts: keep where it began and the tangent there (under the lock)."""
-        if 1 <= index < len(path):
-            self._point_drags[drag] = _PointDrag(path[index].copy(), tangent_at(path, index))
+        """A point drag starts: keep where it began, the tangent there and the drag's gain.
+
+        The gain comes from the dragging browser's camera: how far one of its
+        pixels reaches at the point, against "Drag mm per pixel".
+        """
+        if not 1 <= index < len(path):
+            return
+        start = path[index].copy()
+        gain = 1.0
+        client = self.server.get_clients().get(drag) if isinstance(drag, int) else None
+        if client is not None:
+            with contextlib.suppress(Exception):  # a camera not reported yet: follow the mouse
+                camera = client.camera
+                forward = np.asarray(camera.look_at) - np.asarray(camera.position)
+                forward = forward / np.linalg.norm(forward)
+                depth = float((start * MM - np.asarray(camera.position)) @ forward)
+                mm_per_px = px_size(camera, depth) / MM
+                gain = drag_gain(mm_per_px, float(self.drag_scale.value))
+        self._point_drags[drag] = _PointDrag(start, tangent_at(path, index), gain)
 
     def end_point_drag(self, drag: object) -> None:
         self._point_drags.pop(drag, None)
 
     def snapped(self, drag: object, point: np.ndarray, path: np.ndarray, index: int) -> np.ndarray:
-        """Where a point drag's update puts the point under the snapping setting (mm)."""
-        mode = self.snap_mode
-        if mode == "off":
-            return point
+        """Where a point drag's update puts the point: scaled by the drag's gain, then snapped.
+
+        ``point`` is where the gizmo is (mm); the point follows a share
+        ``gain`` of the gizmo's move from where the drag began.
+        """
         state = self._point_drags.get(drag)
         if state is None:
             if not 1 <= index < len(path):
                 return point
             state = _PointDrag(path[index].copy(), tangent_at(path, index))
             self._point_drags[drag] = state
+        moved = state.start + state.gain * (np.asarray(point, dtype=float) - state.start)
+        mode = self.snap_mode
+        if mode == "off":
+            return moved
         step = float(self.snap_step.value)
-        return snap_point(point, mode=mode, step=step, start=state.start, tangent=state.tangent)
+        return snap_point(moved, mode=mode, step=step, start=state.start, tangent=state.tangent)
 
     # -- the head target ---------------------------------------------------------------------
 

@@ -27,13 +27,21 @@ from scdm_app import App
 from scdm_app._camera import (
     MIN_COVERED,
     PANEL_CSS_PX,
+    Cameras,
     Viewport,
     frame_points,
     project,
     uncovered_viewport,
     with_radius,
 )
-from scdm_app._drag import MAX_TURN_DEG, extend_toward, snap_point, tangent_at, turn_toward
+from scdm_app._drag import (
+    MAX_TURN_DEG,
+    drag_gain,
+    extend_toward,
+    snap_point,
+    tangent_at,
+    turn_toward,
+)
 from scdm_app._scene_view import MM
 from scdm_app._state import PathEditor
 from scdm_app._view_tools import frame_points_mm
@@ -353,3 +361,85 @@ def test_frame_buttons_move_only_the_clicking_browsers_camera(app: App) -> None:
     )
     assert 0 < xy[0, 0] < vp.x1 and 0 < xy[0, 1] < 1
     assert np.linalg.norm(cam.position - cam.look_at) < 2.0  # zoomed in: ~1 mm a pixel
+
+
+class FakeCamera:
+    """A client camera as viser's server holds it (set attributes are what it sends)."""
+
+    def __init__(self, position: Any = (5.0, -5.0, 3.0), look_at: Any = (0.0, 0.0, 0.0)) -> None:
+        self.image_width, self.image_height = 1000, 700
+        self.fov = math.radians(50)
+        self.position = np.asarray(position, dtype=float)
+        self.look_at = np.asarray(look_at, dtype=float)
+        self.up_direction = np.array([0.0, 0, 1])
+        self.far = 100.0
+        self.callbacks: list[Any] = []
+
+    def on_update(self, callback: Any) -> None:
+        self.callbacks.append(callback)
+
+
+def fake_client(client_id: int, camera: FakeCamera) -> Any:
+    import contextlib
+
+    return types.SimpleNamespace(client_id=client_id, camera=camera, atomic=contextlib.nullcontext)
+
+
+def test_drag_gain() -> None:
+    assert drag_gain(0.5, 3.0) == 1.0  # zoomed in: the point follows the mouse
+    assert drag_gain(30.0, 3.0) == pytest.approx(0.1)
+    assert drag_gain(30.0, 0.0) == 1.0 and drag_gain(float("nan"), 3.0) == 1.0
+
+
+def test_a_zoomed_out_drag_moves_the_point_at_most_the_set_distance_per_pixel(
+    app: App, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    app.select(5)
+    assert app.wait_idle(60)
+    start = app.editor.path[5].copy()
+    far = FakeCamera(position=start * MM + np.array([0.0, -40.0, 0.0]), look_at=start * MM)
+    client = fake_client(7, far)
+    monkeypatch.setattr(app.server, "get_clients", lambda: {7: client})
+    px_mm = 2 * 40.0 * math.tan(far.fov / 2) / 700 / MM  # one pixel at the point: ~82 mm
+    gizmo = app.gizmo
+    offset = np.array([0.0, 0.0, 30 * px_mm])  # a 30 px drag up
+    for phase in ("start", "update", "end"):
+        if phase == "update":
+            gizmo.position = tuple((start + offset) * MM)
+        for cb in list(gizmo._impl_aux.update_cb):
+            event = Event(gizmo, phase)
+            event.client_id = 7  # type: ignore[assignment]
+            cb(event)
+    moved = app.editor.path[5] - start
+    limit = float(app.tools.drag_scale.value)
+    np.testing.assert_allclose(moved, [0.0, 0.0, 30 * limit], rtol=1e-6, atol=1e-6)
+
+
+def test_following_cameras_move_with_the_head_and_others_stay() -> None:
+    cams = {1: FakeCamera(), 2: FakeCamera()}
+    clients = {i: fake_client(i, c) for i, c in cams.items()}
+    server = types.SimpleNamespace(get_clients=lambda: clients)
+    radii: list[float] = []
+    cameras = Cameras(server, on_point_radius=radii.append)
+    cameras.set_following(1, True)
+    cameras.head_moved(np.array([1.0, 0.0, 0.0]))
+    before = {i: (c.position.copy(), c.look_at.copy()) for i, c in cams.items()}
+    cameras.head_moved(np.array([1.5, 0.25, 0.0]))
+    np.testing.assert_allclose(cams[1].position - before[1][0], [0.5, 0.25, 0.0])
+    np.testing.assert_array_equal(cams[2].position, before[2][0])
+    cameras.set_following(1, False)
+    cameras.head_moved(np.array([9.0, 0.0, 0.0]))
+    np.testing.assert_allclose(cams[1].position - before[1][0], [0.5, 0.25, 0.0])
+    cameras.camera_moved(cams[1])
+    assert radii and radii[-1] > 0
+    cameras.camera_moved(cams[1])  # the same camera again: no new size
+    assert len(radii) == 1
+
+
+def test_keep_in_view_reframes_only_browsers_that_lost_the_point() -> None:
+    cams = {1: FakeCamera(), 2: FakeCamera(position=(50.0, 50.0, 5.0), look_at=(60.0, 60.0, 0))}
+    clients = {i: fake_client(i, c) for i, c in cams.items()}
+    cameras = Cameras(types.SimpleNamespace(get_clients=lambda: clients), on_point_radius=print)
+    reframed: list[int] = []
+    cameras.keep_in_view(np.zeros(3), lambda c: reframed.append(c.client_id))
+    assert reframed == [2]
