@@ -23,7 +23,6 @@ import viser.transforms
 from scdm import DrumBase, Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
-from ._camera import DEFAULT_BACK, frame_points, uncovered_viewport
 from ._compute import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
 
 MM = 1e-3
@@ -111,7 +110,6 @@ class SceneView:
         self.region_visible = True
         self.scene: Scene | None = None
         self.min_point_radius = 0.0
-        self._initial_framed = False
         """Smallest control point radius (m): a few pixels on the camera that moved last."""
 
     # -- static nodes -------------------------------------------------------------------------
@@ -126,13 +124,11 @@ class SceneView:
         self.nodes, self._chunks, self._labels = {}, [], []
         self._path_shape, self._gizmo_index = (), -1
         self.scene = scene
-        if not self._initial_framed:  # again would reset every browser's camera to the initial
-            self.api.set_up_direction("+z")
+        self.api.set_up_direction("+z")
         self._add_ground(scene)
         self._add_base(scene)
         self._add_obstacles(scene)
         self._add_snake(scene)
-        self._frame_camera(scene)
 
     def _add_ground(self, scene: Scene) -> None:
         lo, hi = _bounds(scene)
@@ -298,35 +294,6 @@ class SceneView:
         self.nodes["problem"] = self.api.add_label(
             "/path/problem", "", anchor="bottom-left", visible=False
         )
-
-    def _frame_camera(self, scene: Scene) -> None:
-        """The camera a browser starts from, until it is framed on connecting (once per server).
-
-        Setting the initial camera (or the up direction) again would reset
-        every browser's camera after it was framed for the new scene, so
-        later scenes leave both be.
-        """
-        if self._initial_framed:
-            return
-        self._initial_framed = True
-        lo, hi = _bounds(scene, obstacles=False)
-        extent = float(np.linalg.norm(hi - lo) * MM)
-        corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T * MM
-        fov = math.radians(50.0)
-        position, look_at = frame_points(
-            corners,
-            back=DEFAULT_BACK,
-            fov=fov,
-            aspect=1.6,
-            viewport=uncovered_viewport(1280, 800).shrunk(0.04),
-        )
-        cam = self.server.initial_camera
-        cam.fov = fov
-        cam.look_at = tuple(look_at)
-        cam.position = tuple(position)
-        cam.up = (0.0, 0.0, 1.0)
-        cam.near = 0.01
-        cam.far = max(100.0, extent * 20)
 
     # -- per-frame nodes ---------------------------------------------------------------------
 

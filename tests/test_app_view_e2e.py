@@ -12,12 +12,18 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
 from scdm_app._origin import make_server
-from tests.test_app_e2e import TIMEOUT_MS, browser  # noqa: F401  (the shared browser fixture)
+from scdm_app._scene_view import MM
+from tests.test_app_e2e import (  # noqa: F401  (browser: the shared browser fixture)
+    TIMEOUT_MS,
+    browser,
+    client_array,
+)
 
 VIEWPORT = {"width": 1000, "height": 700}
 
@@ -124,6 +130,66 @@ def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
     assert uncovered_problems(page), "the view moved away"
     page.get_by_role("button", name="Frame all").click()
     assert wait_uncovered(page) == []
+
+
+GIZMO_ARROW = """([name, axis]) => {
+  const m = window.__viserMutable;
+  const root = m.nodeRefFromName[name];
+  if (!root) return null;
+  const rect = m.canvas.getBoundingClientRect();
+  const V = root.position.constructor;
+  const screen = (v) => { const p = v.clone().project(m.camera);
+    return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height]; };
+  const hits = [];
+  root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
+  const o = hits[axis];
+  o.geometry.computeBoundingBox();
+  const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
+  const origin = new V(); root.getWorldPosition(origin);
+  return [screen(origin), screen(c)];
+}"""
+
+
+def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, served: App) -> None:
+    """The head target's arrow dragged away from the path's end: the path grows by steps."""
+    path0 = served.editor.path.copy()
+    step = served.step_length()
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    deadline = time.monotonic() + 20.0
+    arrows = None
+    while time.monotonic() < deadline:  # the target sits a step past the end, drawn
+        arrows = page.evaluate(GIZMO_ARROW, ["/path/head_target", 0])
+        if arrows is not None:
+            break
+        time.sleep(0.2)
+    assert arrows is not None
+    origin, arrow = arrows
+    dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
+    norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+    page.mouse.move(*arrow)
+    page.mouse.down()
+    for k in range(1, 21):  # 100 px outward along the arrow
+        page.mouse.move(arrow[0] + dx / norm * 5 * k, arrow[1] + dy / norm * 5 * k)
+        time.sleep(0.03)
+    page.mouse.up()
+    deadline = time.monotonic() + 20.0
+    while len(served.editor.path) == len(path0) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.wait_idle(60)
+    path = served.editor.path
+    assert len(path) > len(path0), "the path grew"
+    np.testing.assert_array_equal(path[: len(path0)], path0)
+    lines = np.linalg.norm(np.diff(path[len(path0) - 1 :], axis=0), axis=1)
+    np.testing.assert_allclose(lines, step, rtol=1e-9)  # one control line per step length
+    shown = client_array(page, "/path/points", "batched_positions") / MM
+    deadline = time.monotonic() + 20.0
+    while len(shown) != len(path) and time.monotonic() < deadline:
+        time.sleep(0.2)
+        shown = client_array(page, "/path/points", "batched_positions") / MM
+    np.testing.assert_allclose(shown, path, atol=0.05)
+    served.undo()
+    assert served.wait_idle(60)
 
 
 def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
