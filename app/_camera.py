@@ -261,11 +261,11 @@ class Cameras:
 
     # -- following the head ----------------------------------------------------------------
 
-    def set_following(self, client_id: int, on: bool) -> None:
-        """Start or stop moving ``client_id``'s camera along with the head."""
+    def set_following(self, client_id: int, on: bool, *, head: np.ndarray | None = None) -> None:
+        """Start or stop moving ``client_id``'s camera along with the head (now at ``head``)."""
         with self._lock:
             if on:
-                self._following[client_id] = None
+                self._following[client_id] = None if head is None else np.array(head, float)
             else:
                 self._following.pop(client_id, None)
 

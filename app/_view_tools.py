@@ -230,8 +230,8 @@ class ViewTools:
         """Start (framing the head first) or stop following the head in ``client``'s view."""
         if client is None:
             return
-        self.cameras.set_following(int(client.client_id), on)
         head = self._head
+        self.cameras.set_following(int(client.client_id), on, head=head)
         if on and head is not None:
             link = self.host.scene.robot.link_length * MM
             self.cameras.frame(client, with_radius(head, head, FOLLOW_LINKS * link))

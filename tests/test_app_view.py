@@ -375,6 +375,11 @@ class FakeCamera:
         self.far = 100.0
         self.callbacks: list[Any] = []
 
+    def __setattr__(self, key: str, value: Any) -> None:
+        if key in ("position", "look_at", "up_direction"):
+            value = np.asarray(value, dtype=float)  # as viser's camera handle holds them
+        object.__setattr__(self, key, value)
+
     def on_update(self, callback: Any) -> None:
         self.callbacks.append(callback)
 
@@ -443,3 +448,32 @@ def test_keep_in_view_reframes_only_browsers_that_lost_the_point() -> None:
     reframed: list[int] = []
     cameras.keep_in_view(np.zeros(3), lambda c: reframed.append(c.client_id))
     assert reframed == [2]
+
+
+def test_follow_the_head_frames_it_then_moves_with_it(
+    app: App, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    camera = FakeCamera()
+    client = fake_client(3, camera)
+    monkeypatch.setattr(app.server, "get_clients", lambda: {3: client})
+    app.set_head(600.0)
+    assert app.wait_idle(60)
+    app.tools.follow(client, True)
+    frame = app.frame
+    assert frame is not None and frame.joints is not None
+    head = frame.joints[-1] * MM
+    xy, depth = project(
+        head, position=camera.position, look_at=camera.look_at, fov=camera.fov, aspect=1000 / 700
+    )
+    assert depth[0] > 0 and 0 < xy[0, 0] < uncovered_viewport(1000, 700).x1
+    before = camera.position.copy()
+    app.set_head(1400.0)
+    assert app.wait_idle(60)
+    frame = app.frame
+    assert frame is not None and frame.joints is not None
+    np.testing.assert_allclose(camera.position - before, frame.joints[-1] * MM - head, atol=1e-9)
+    app.tools.follow(client, False)
+    before = camera.position.copy()
+    app.set_head(200.0)
+    assert app.wait_idle(60)
+    np.testing.assert_array_equal(camera.position, before)
