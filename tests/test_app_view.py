@@ -477,3 +477,26 @@ def test_follow_the_head_frames_it_then_moves_with_it(
     app.set_head(200.0)
     assert app.wait_idle(60)
     np.testing.assert_array_equal(camera.position, before)
+
+
+def test_a_step_move_out_of_view_reframes_that_browser(
+    app: App, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    camera = FakeCamera()
+    client = fake_client(4, camera)
+    monkeypatch.setattr(app.server, "get_clients", lambda: {4: client})
+    app.tools.frame_all(client)
+    framed = camera.position.copy()
+    app.step_move(step=10.0, alpha_deg=0.0, beta_deg=0.0)  # still in view: nothing moves
+    np.testing.assert_array_equal(camera.position, framed)
+    app.step_move(step=4000.0, alpha_deg=0.0, beta_deg=-60.0)  # far up, out of the view
+    assert not np.array_equal(camera.position, framed)
+    xy, depth = project(
+        app.editor.path[-1] * MM,
+        position=camera.position,
+        look_at=camera.look_at,
+        fov=camera.fov,
+        aspect=1000 / 700,
+    )
+    vp = uncovered_viewport(1000, 700)
+    assert depth[0] > 0 and 0 <= xy[0, 0] <= vp.x1 and 0 <= xy[0, 1] <= 1

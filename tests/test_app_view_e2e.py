@@ -192,6 +192,42 @@ def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, serve
     assert served.wait_idle(60)
 
 
+def test_follow_the_head_moves_this_browsers_camera_with_the_head(page: Any, served: App) -> None:
+    served.set_head(400.0)
+    assert served.wait_idle(60)
+    (client,) = served.server.get_clients().values()
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    page.get_by_role("checkbox", name="Follow the head").check()
+    deadline = time.monotonic() + 20.0
+    while not served.tools.cameras.following(client.client_id) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.tools.cameras.following(client.client_id)
+    time.sleep(1.0)  # the framing onto the head reaches the browser and comes back
+    frame = served.frame
+    assert frame is not None and frame.joints is not None
+    head0, camera0 = frame.joints[-1] * MM, np.asarray(client.camera.position).copy()
+    served.set_head(1600.0)
+    assert served.wait_idle(60)
+    frame = served.frame
+    assert frame is not None and frame.joints is not None
+    moved = frame.joints[-1] * MM - head0
+    assert np.linalg.norm(moved) > 0.5
+    deadline = time.monotonic() + 20.0
+    shift = np.zeros(3)
+    while time.monotonic() < deadline:  # what the browser reports back of its camera
+        shift = np.asarray(client.camera.position) - camera0
+        if np.allclose(shift, moved, atol=1e-3):
+            break
+        time.sleep(0.2)
+    np.testing.assert_allclose(shift, moved, atol=1e-3)
+    page.get_by_role("checkbox", name="Follow the head").uncheck()
+    deadline = time.monotonic() + 20.0
+    while served.tools.cameras.following(client.client_id) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not served.tools.cameras.following(client.client_id)
+
+
 def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
     assert served.open_bundled("feeder_cavity")
     deadline = time.monotonic() + 30.0
