@@ -241,3 +241,97 @@ def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
     assert wait_uncovered(page) == []
     n = page.evaluate(POINTS_ON_SCREEN)["points"]
     assert len(n) == len(served.editor.path)
+
+
+def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> None:  # noqa: F811
+    """100 links of 30 mm on a 301-point path: seen left of the panel, points a few pixels
+    wide, and a 30 px drag of the handle moves the point at most "Drag mm per pixel" a pixel."""
+    from benchmarks.bench_app import long_scene
+
+    page.close()  # one page renders at a time: software rendering is slow
+    server = make_server(host="127.0.0.1", port=0)
+    app = App(server, long_scene(n_points=301))
+    pg = None
+    try:
+        assert app.wait_frame(120)
+        pg = browser.new_page(viewport=VIEWPORT)
+        pg.goto(f"http://127.0.0.1:{server.get_port()}/?fixedDpr=1")
+        pg.wait_for_function(
+            "() => { const n = window.__viserSceneTree &&"
+            " window.__viserSceneTree.getState()['/path/points'];"
+            " return n && n.message.props.batched_positions.length === 903"
+            " && window.__viserMutable.nodeRefFromName['/path/handle']; }",
+            timeout=120_000,
+        )
+        assert wait_uncovered(pg, timeout=60.0) == []
+        (client,) = server.get_clients().values()
+        radius_px = RADIUS_ON_SCREEN
+        deadline = time.monotonic() + 30.0
+        smallest = 0.0
+        while time.monotonic() < deadline:  # the size follows the framed camera
+            smallest = float(min(pg.evaluate(radius_px)))
+            if smallest >= 3.0:
+                break
+            time.sleep(0.3)
+        assert smallest >= 3.0, f"the smallest point is {smallest:.2f} px wide"
+        index = 150
+        app.select(index)
+        assert app.wait_frame(60)
+        before = app.editor.path.copy()
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:  # the handle reached the point in the browser
+            at = pg.evaluate(HANDLE_AT)
+            if np.allclose(np.asarray(at) / MM, before[index], atol=1.0):
+                break
+            time.sleep(0.2)
+        np.testing.assert_allclose(np.asarray(at) / MM, before[index], atol=1.0)
+        origin, arrow = pg.evaluate(GIZMO_ARROW, ["/path/handle", 2])
+        dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
+        norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+        pg.mouse.move(*arrow)
+        pg.mouse.down()
+        for k in range(1, 11):  # 30 px along the z arrow
+            pg.mouse.move(arrow[0] + dx / norm * 3 * k, arrow[1] + dy / norm * 3 * k)
+            time.sleep(0.03)
+        pg.mouse.up()
+        deadline = time.monotonic() + 30.0
+        while np.array_equal(app.editor.path, before) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        moved = float(np.linalg.norm(app.editor.path[index] - before[index]))
+        limit = float(app.tools.drag_scale.value)
+        assert 0.0 < moved <= 30 * limit * 1.2, f"a 30 px drag moved the point {moved:.0f} mm"
+        np.testing.assert_array_equal(
+            np.delete(app.editor.path, index, 0), np.delete(before, index, 0)
+        )
+        assert client.camera.image_width > 0
+    finally:
+        if pg is not None:
+            pg.close()
+        app.close()
+        server.stop()
+
+
+HANDLE_AT = """() => {
+  const m = window.__viserMutable;
+  const p = m.nodeRefFromName['/path/handle'].position;  // in its parent /path: the world
+  return [p.x, p.y, p.z];
+}"""
+
+RADIUS_ON_SCREEN = """() => {
+  const m = window.__viserMutable;
+  const props = window.__viserSceneTree.getState()['/path/points'].message.props;
+  const p = props.batched_positions, s = props.batched_scales;
+  const root = m.nodeRefFromName['/path/points'];
+  const rect = m.canvas.getBoundingClientRect();
+  const V = m.camera.position.constructor;
+  const right = new V().setFromMatrixColumn(m.camera.matrixWorld, 0).normalize();
+  const out = [];
+  for (let i = 0; i < p.length / 3; i++) {
+    const c = new V(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    root.localToWorld(c);
+    const e = c.clone().addScaledVector(right, s[i]);
+    const a = c.project(m.camera), b = e.project(m.camera);
+    out.push(Math.hypot((b.x - a.x) / 2 * rect.width, (b.y - a.y) / 2 * rect.height));
+  }
+  return out;
+}"""
