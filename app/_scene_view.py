@@ -112,6 +112,8 @@ class SceneView:
         self.labels_visible = False
         self.region_visible = True
         self.scene: Scene | None = None
+        self.min_point_radius = 0.0
+        """Smallest control point radius (m): a few pixels on the camera that moved last."""
 
     # -- static nodes -------------------------------------------------------------------------
 
@@ -130,7 +132,6 @@ class SceneView:
         self._add_base(scene)
         self._add_obstacles(scene)
         self._add_snake(scene)
-        self._frame_camera(scene)
 
     def _add_ground(self, scene: Scene) -> None:
         lo, hi = _bounds(scene)
@@ -280,6 +281,13 @@ class SceneView:
             batched_colors=JOINT_FINE,
             lod="off",
         )
+        self.nodes["spine"] = self.api.add_line_segments(
+            "/snake/spine",  # the body's axis at a fixed screen width: seen at any zoom
+            points=np.zeros((n, 2, 3)),
+            colors=STATUS_COLORS[FINE],
+            thickness=3.0,
+            thickness_units="screen",
+        )
         self.nodes["head"] = self.api.add_icosphere(
             "/snake/head", radius=d * 0.85, color=HEAD_COLOR, subdivisions=2
         )
@@ -289,22 +297,6 @@ class SceneView:
         self.nodes["problem"] = self.api.add_label(
             "/path/problem", "", anchor="bottom-left", visible=False
         )
-
-    def _frame_camera(self, scene: Scene) -> None:
-        lo, hi = _bounds(scene, obstacles=False)
-        center = (lo + hi) / 2 * MM
-        extent = float(np.linalg.norm(hi - lo) * MM)
-        direction = np.array([0.25, -1.0, 0.45])
-        direction /= np.linalg.norm(direction)
-        right = np.cross(direction, [0.0, 0.0, 1.0])
-        right /= np.linalg.norm(right)
-        target = center - right * extent * 0.12  # the panel covers the right of the view
-        cam = self.server.initial_camera
-        cam.look_at = tuple(target)
-        cam.position = tuple(target + direction * max(extent * 0.85, 0.5))
-        cam.up = (0.0, 0.0, 1.0)
-        cam.near = 0.01
-        cam.far = max(100.0, extent * 20)
 
     # -- per-frame nodes ---------------------------------------------------------------------
 
@@ -340,7 +332,15 @@ class SceneView:
         links.batched_colors = _colors(frame.link_status, STATUS_COLORS[FINE])
         joint_nodes.batched_positions = joints
         joint_nodes.batched_colors = _colors(frame.joint_status, JOINT_FINE)
-        self.nodes["head"].position = tuple(joints[-1])
+        self.nodes["spine"].points = np.stack([joints[:-1], joints[1:]], axis=1)
+        head = self.nodes["head"]
+        head_radius = max(
+            (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.85,
+            self.min_point_radius * 1.4,
+        )
+        if head.radius != head_radius:
+            head.radius = head_radius
+        head.position = tuple(joints[-1])
         self.nodes["head_label"].position = tuple(joints[-1])
         drum = self.nodes.get("drum")
         if drum is not None and self.scene is not None:
@@ -353,6 +353,7 @@ class SceneView:
         path = frame.path * MM
         k = len(path)
         size = (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.55
+        size = max(size, self.min_point_radius)
         scales = np.full(k, size)
         if 0 <= selected < k:
             scales[selected] = size * 1.5

@@ -1,0 +1,337 @@
+"""Framing in a real browser: the scene lands in the part of the canvas the panel leaves free.
+
+The control panel's rectangle is measured from the DOM (the floating pane
+holding the "Frame all" button), each control point's screen position is
+projected with the browser's own three.js camera, and both are polled
+until they agree or a deadline passes (software rendering under load is slow).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from scdm import Scene, demo_scene_path
+from scdm_app import App
+from scdm_app._origin import make_server
+from scdm_app._scene_view import MM
+from tests.test_app_e2e import (  # noqa: F401  (browser: the shared browser fixture)
+    TIMEOUT_MS,
+    browser,
+    client_array,
+)
+
+VIEWPORT = {"width": 1000, "height": 700}
+
+POINTS_ON_SCREEN = """() => {
+  const m = window.__viserMutable;
+  const node = window.__viserSceneTree.getState()['/path/points'];
+  if (!node || !m.camera || !m.canvas) return null;
+  const p = node.message.props.batched_positions;
+  const root = m.nodeRefFromName['/path/points'];
+  if (!root) return null;
+  root.updateWorldMatrix(true, false);
+  const rect = m.canvas.getBoundingClientRect();
+  const out = [];
+  for (let i = 0; i < p.length / 3; i++) {
+    const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    root.localToWorld(v);
+    const q = v.project(m.camera);
+    out.push([rect.left + (q.x + 1) / 2 * rect.width, rect.top + (1 - q.y) / 2 * rect.height,
+              q.z]);
+  }
+  return {points: out, canvas: [rect.left, rect.top, rect.right, rect.bottom]};
+}"""
+
+PANEL_RECT = """() => {
+  const button = [...document.querySelectorAll('button')].find(
+    (b) => b.textContent.trim() === 'Frame all');
+  if (!button) return null;
+  let el = button.parentElement;
+  while (el && el !== document.body) {
+    const style = getComputedStyle(el);
+    const r = el.getBoundingClientRect();
+    if ((style.position === 'absolute' || style.position === 'fixed') && r.width >= 250) {
+      return [r.left, r.top, r.right, r.bottom];
+    }
+    el = el.parentElement;
+  }
+  return null;
+}"""
+
+
+def uncovered_problems(page: Any) -> list[str]:
+    """What is wrong with the view now: points off the canvas or under the panel (empty: fine)."""
+    shown = page.evaluate(POINTS_ON_SCREEN)
+    panel = page.evaluate(PANEL_RECT)
+    if shown is None or panel is None:
+        return ["the scene or the panel is not there yet"]
+    left, top, right, bottom = shown["canvas"]
+    problems = []
+    for i, (x, y, z) in enumerate(shown["points"]):
+        if not (-1 < z < 1):
+            problems.append(f"point {i} is behind the camera or clipped (z={z:.3f})")
+        elif not (left <= x <= right and top <= y <= bottom):
+            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is off the canvas")
+        elif x >= panel[0] and panel[1] <= y <= panel[3]:
+            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is under the panel {panel}")
+    return problems
+
+
+def wait_uncovered(page: Any, timeout: float = 20.0) -> list[str]:
+    deadline = time.monotonic() + timeout
+    while True:
+        problems = uncovered_problems(page)
+        if not problems or time.monotonic() > deadline:
+            return problems
+        time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[App]:
+    server = make_server(host="127.0.0.1", port=0)
+    app = App(server, Scene.load(demo_scene_path()))
+    assert app.wait_idle(60)
+    yield app
+    app.close()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, served: App) -> Iterator[Any]:  # noqa: F811
+    pg = browser.new_page(viewport=VIEWPORT)
+    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=1")
+    pg.wait_for_function(
+        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']",
+        timeout=TIMEOUT_MS,
+    )
+    pg.get_by_role("button", name="Frame all").wait_for(timeout=TIMEOUT_MS)
+    yield pg
+    pg.close()
+
+
+def test_a_new_browser_sees_the_whole_path_left_of_the_panel(page: Any) -> None:
+    assert wait_uncovered(page) == []
+    panel = page.evaluate(PANEL_RECT)
+    assert panel[2] - panel[0] >= 300, "the measured panel is the control panel"
+
+
+def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
+    (client,) = served.server.get_clients().values()
+    client.camera.position = (30.0, 30.0, 10.0)  # far off: the path is a few pixels ...
+    client.camera.look_at = (40.0, 40.0, 0.0)  # ... and looked away from
+    deadline = time.monotonic() + 20.0
+    while not uncovered_problems(page) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert uncovered_problems(page), "the view moved away"
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+
+
+GIZMO_ARROW = """([name, axis]) => {
+  const m = window.__viserMutable;
+  const root = m.nodeRefFromName[name];
+  if (!root) return null;
+  const rect = m.canvas.getBoundingClientRect();
+  const V = root.position.constructor;
+  const screen = (v) => { const p = v.clone().project(m.camera);
+    return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height]; };
+  const hits = [];
+  root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
+  const o = hits[axis];
+  o.geometry.computeBoundingBox();
+  const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
+  const origin = new V(); root.getWorldPosition(origin);
+  return [screen(origin), screen(c)];
+}"""
+
+
+def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, served: App) -> None:
+    """The head target's arrow dragged away from the path's end: the path grows by steps."""
+    path0 = served.editor.path.copy()
+    step = served.step_length()
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    deadline = time.monotonic() + 20.0
+    arrows = None
+    while time.monotonic() < deadline:  # the target sits a step past the end, drawn
+        arrows = page.evaluate(GIZMO_ARROW, ["/path/head_target", 0])
+        if arrows is not None:
+            break
+        time.sleep(0.2)
+    assert arrows is not None
+    origin, arrow = arrows
+    dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
+    norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+    page.mouse.move(*arrow)
+    page.mouse.down()
+    for k in range(1, 21):  # 100 px outward along the arrow
+        page.mouse.move(arrow[0] + dx / norm * 5 * k, arrow[1] + dy / norm * 5 * k)
+        time.sleep(0.03)
+    page.mouse.up()
+    deadline = time.monotonic() + 20.0
+    while len(served.editor.path) == len(path0) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.wait_idle(60)
+    path = served.editor.path
+    assert len(path) > len(path0), "the path grew"
+    np.testing.assert_array_equal(path[: len(path0)], path0)
+    lines = np.linalg.norm(np.diff(path[len(path0) - 1 :], axis=0), axis=1)
+    np.testing.assert_allclose(lines, step, rtol=1e-9)  # one control line per step length
+    shown = client_array(page, "/path/points", "batched_positions") / MM
+    deadline = time.monotonic() + 20.0
+    while len(shown) != len(path) and time.monotonic() < deadline:
+        time.sleep(0.2)
+        shown = client_array(page, "/path/points", "batched_positions") / MM
+    np.testing.assert_allclose(shown, path, atol=0.05)
+    served.undo()
+    assert served.wait_idle(60)
+
+
+def test_follow_the_head_moves_this_browsers_camera_with_the_head(page: Any, served: App) -> None:
+    served.set_head(400.0)
+    assert served.wait_idle(60)
+    (client,) = served.server.get_clients().values()
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    page.get_by_role("checkbox", name="Follow the head").check()
+    deadline = time.monotonic() + 20.0
+    while not served.tools.cameras.following(client.client_id) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.tools.cameras.following(client.client_id)
+    time.sleep(1.0)  # the framing onto the head reaches the browser and comes back
+    frame = served.frame
+    assert frame is not None and frame.joints is not None
+    head0, camera0 = frame.joints[-1] * MM, np.asarray(client.camera.position).copy()
+    served.set_head(1600.0)
+    assert served.wait_idle(60)
+    frame = served.frame
+    assert frame is not None and frame.joints is not None
+    moved = frame.joints[-1] * MM - head0
+    assert np.linalg.norm(moved) > 0.5
+    deadline = time.monotonic() + 20.0
+    shift = np.zeros(3)
+    while time.monotonic() < deadline:  # what the browser reports back of its camera
+        shift = np.asarray(client.camera.position) - camera0
+        if np.allclose(shift, moved, atol=1e-3):
+            break
+        time.sleep(0.2)
+    np.testing.assert_allclose(shift, moved, atol=1e-3)
+    page.get_by_role("checkbox", name="Follow the head").uncheck()
+    deadline = time.monotonic() + 20.0
+    while served.tools.cameras.following(client.client_id) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not served.tools.cameras.following(client.client_id)
+
+
+def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
+    assert served.open_bundled("feeder_cavity")
+    deadline = time.monotonic() + 30.0
+    while served.scene.name != "feeder_cavity" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert served.wait_idle(60)
+    assert wait_uncovered(page) == []  # a new scene is framed in every browser
+    (client,) = served.server.get_clients().values()
+    client.camera.look_at = (-3.0, 2.0, 0.0)
+    page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+    n = page.evaluate(POINTS_ON_SCREEN)["points"]
+    assert len(n) == len(served.editor.path)
+
+
+def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> None:  # noqa: F811
+    """100 links of 30 mm on a 301-point path: seen left of the panel, points a few pixels
+    wide, and a 30 px drag of the handle moves the point at most "Drag mm per pixel" a pixel."""
+    from benchmarks.bench_app import long_scene
+
+    page.close()  # one page renders at a time: software rendering is slow
+    server = make_server(host="127.0.0.1", port=0)
+    app = App(server, long_scene(n_points=301))
+    pg = None
+    try:
+        assert app.wait_frame(120)
+        pg = browser.new_page(viewport=VIEWPORT)
+        pg.goto(f"http://127.0.0.1:{server.get_port()}/?fixedDpr=1")
+        pg.wait_for_function(
+            "() => { const n = window.__viserSceneTree &&"
+            " window.__viserSceneTree.getState()['/path/points'];"
+            " return n && n.message.props.batched_positions.length === 903"
+            " && window.__viserMutable.nodeRefFromName['/path/handle']; }",
+            timeout=120_000,
+        )
+        assert wait_uncovered(pg, timeout=60.0) == []
+        (client,) = server.get_clients().values()
+        radius_px = RADIUS_ON_SCREEN
+        deadline = time.monotonic() + 30.0
+        smallest = 0.0
+        while time.monotonic() < deadline:  # the size follows the framed camera
+            smallest = float(min(pg.evaluate(radius_px)))
+            if smallest >= 3.0:
+                break
+            time.sleep(0.3)
+        assert smallest >= 3.0, f"the smallest point is {smallest:.2f} px wide"
+        index = 150
+        app.select(index)
+        assert app.wait_frame(60)
+        before = app.editor.path.copy()
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:  # the handle reached the point in the browser
+            at = pg.evaluate(HANDLE_AT)
+            if np.allclose(np.asarray(at) / MM, before[index], atol=1.0):
+                break
+            time.sleep(0.2)
+        np.testing.assert_allclose(np.asarray(at) / MM, before[index], atol=1.0)
+        origin, arrow = pg.evaluate(GIZMO_ARROW, ["/path/handle", 2])
+        dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
+        norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+        pg.mouse.move(*arrow)
+        pg.mouse.down()
+        for k in range(1, 11):  # 30 px along the z arrow
+            pg.mouse.move(arrow[0] + dx / norm * 3 * k, arrow[1] + dy / norm * 3 * k)
+            time.sleep(0.03)
+        pg.mouse.up()
+        deadline = time.monotonic() + 30.0
+        while np.array_equal(app.editor.path, before) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        moved = float(np.linalg.norm(app.editor.path[index] - before[index]))
+        limit = float(app.tools.drag_scale.value)
+        assert 0.0 < moved <= 30 * limit * 1.2, f"a 30 px drag moved the point {moved:.0f} mm"
+        np.testing.assert_array_equal(
+            np.delete(app.editor.path, index, 0), np.delete(before, index, 0)
+        )
+        assert client.camera.image_width > 0
+    finally:
+        if pg is not None:
+            pg.close()
+        app.close()
+        server.stop()
+
+
+HANDLE_AT = """() => {
+  const m = window.__viserMutable;
+  const p = m.nodeRefFromName['/path/handle'].position;  // in its parent /path: the world
+  return [p.x, p.y, p.z];
+}"""
+
+RADIUS_ON_SCREEN = """() => {
+  const m = window.__viserMutable;
+  const props = window.__viserSceneTree.getState()['/path/points'].message.props;
+  const p = props.batched_positions, s = props.batched_scales;
+  const root = m.nodeRefFromName['/path/points'];
+  const rect = m.canvas.getBoundingClientRect();
+  const V = m.camera.position.constructor;
+  const right = new V().setFromMatrixColumn(m.camera.matrixWorld, 0).normalize();
+  const out = [];
+  for (let i = 0; i < p.length / 3; i++) {
+    const c = new V(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    root.localToWorld(c);
+    const e = c.clone().addScaledVector(right, s[i]);
+    const a = c.project(m.camera), b = e.project(m.camera);
+    out.push(Math.hypot((b.x - a.x) / 2 * rect.width, (b.y - a.y) / 2 * rect.height));
+  }
+  return out;
+}"""
