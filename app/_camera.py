@@ -9,11 +9,17 @@ point projects inside the rectangle" is a set of linear inequalities in the
 camera position, and the closest camera satisfying them has a closed form
 (:func:`frame_points`).
 
-A browser reports its canvas size in device pixels, not CSS pixels, and viser
-does not send the device pixel ratio, so the panel's share of the width is
-estimated (one device pixel per CSS pixel below 2600 px, two above) and
-never taken below :data:`MIN_COVERED`: on a HiDPI screen whose ratio is
-guessed low, the scene is still left of the panel.
+viser tells the server a browser's canvas size in device pixels only, not
+where the panel is nor the pixel ratio. Each browser therefore runs a small
+script (:data:`VIEW_GEOMETRY_JS`, sent with viser's ``RunJavascriptMessage``
+to that browser alone) that reports its canvas size and the control panel's
+rectangle in CSS pixels (the panel is the element viser tags
+``data-testid="floating-panel"``) into a hidden per-browser text field,
+whenever they change; :func:`parse_view_geometry` treats that text as
+hostile input. Framing uses the reported rectangle. Until a browser has
+reported (or with another viser, whose DOM the script does not find), the
+panel's share of the width is estimated (one device pixel per CSS pixel
+below 2600 px, two above) and never taken below :data:`MIN_COVERED`.
 
 Camera moves are per client (``client.camera``); the scene nodes are shared,
 so the one thing that follows a camera for everyone is the control points'
@@ -25,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
 import threading
 from collections.abc import Callable
@@ -62,11 +69,103 @@ class Viewport:
         if not (0.0 <= self.x0 < self.x1 <= 1.0 and 0.0 <= self.y0 < self.y1 <= 1.0):
             raise ValueError(f"viewport {self} is not a rectangle inside the canvas")
 
+    @property
+    def area(self) -> float:
+        """The share of the canvas it covers."""
+        return (self.x1 - self.x0) * (self.y1 - self.y0)
+
     def shrunk(self, margin: float) -> Viewport:
         """The rectangle with ``margin`` (fraction of the canvas) taken off every side."""
         mx = min(margin, (self.x1 - self.x0) / 4)
         my = min(margin, (self.y1 - self.y0) / 4)
         return Viewport(self.x0 + mx, self.x1 - mx, self.y0 + my, self.y1 - my)
+
+
+VIEW_GEOMETRY_JS = """
+(() => {
+  const field = %(field)s;
+  let last = "";
+  const report = () => {
+    const viewer = window.__viserMutable;
+    if (!viewer || typeof viewer.sendMessage !== "function" || !viewer.canvas) return;
+    const c = viewer.canvas.getBoundingClientRect();
+    const panel = document.querySelector('[data-testid="floating-panel"]');
+    const v = [c.width, c.height];
+    if (panel) {
+      const r = panel.getBoundingClientRect();
+      v.push(r.left - c.left, r.top - c.top, r.right - c.left, r.bottom - c.top);
+    }
+    const text = JSON.stringify(v.map((x) => Math.round(x)));
+    if (text === last) return;
+    last = text;
+    viewer.sendMessage({ type: "GuiUpdateMessage", uuid: field, updates: { value: text } });
+  };
+  report();
+  setInterval(report, 500);
+})();
+"""
+"""Reports ``[canvas w, canvas h, panel left, top, right, bottom]`` (CSS px, canvas-relative)."""
+MAX_GEOMETRY_CHARS = 200
+"""A geometry report is a short JSON list; anything longer is refused unread."""
+MAX_CSS_PX = 100_000.0
+"""Largest canvas or panel coordinate accepted from a browser (CSS px)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewGeometry:
+    """What a browser reported of its view: the canvas and the control panel (CSS px).
+
+    Attributes:
+        width: canvas width.
+        height: canvas height.
+        panel: ``(left, top, right, bottom)`` of the control panel relative to the
+            canvas' top-left corner, or None when it has none.
+    """
+
+    width: float
+    height: float
+    panel: tuple[float, float, float, float] | None
+
+    def uncovered(self) -> Viewport:
+        """The larger free rectangle: left of the panel, or below it (a minimised panel)."""
+        if self.panel is None:
+            return Viewport(0.0, 1.0, 0.0, 1.0)
+        left, top, right, bottom = self.panel
+        x0, x1 = np.clip([left / self.width, right / self.width], 0.0, 1.0)
+        y0, y1 = np.clip([top / self.height, bottom / self.height], 0.0, 1.0)
+        if x1 <= x0 or y1 <= y0:  # the panel is off the canvas
+            return Viewport(0.0, 1.0, 0.0, 1.0)
+        keep = 1.0 - MAX_COVERED
+        beside = Viewport(0.0, float(max(x0, keep)), 0.0, 1.0)
+        below = Viewport(0.0, 1.0, float(min(y1, 1.0 - keep)), 1.0)
+        return beside if beside.area >= below.area else below
+
+
+def parse_view_geometry(text: object) -> ViewGeometry | None:
+    """A browser's geometry report, or None when it is not a well-formed one (hostile input)."""
+    if not isinstance(text, str) or not 0 < len(text) <= MAX_GEOMETRY_CHARS:
+        return None
+    try:
+        values = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(values, list) or len(values) not in (2, 6):
+        return None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return None
+    numbers = [float(v) for v in values]
+    if not all(math.isfinite(v) and abs(v) <= MAX_CSS_PX for v in numbers):
+        return None
+    width, height = numbers[0], numbers[1]
+    if width < 1.0 or height < 1.0:
+        return None
+    panel = None
+    if len(numbers) == 6:
+        left, top, right, bottom = numbers[2:]
+        if right <= left or bottom <= top:
+            return None
+        panel = (left, top, right, bottom)
+    return ViewGeometry(width, height, panel)
 
 
 def css_width(image_width: int) -> float:
@@ -183,13 +282,19 @@ def view_back(camera: Any) -> np.ndarray:
     return back / norm
 
 
-def px_size(camera: Any, depth: float) -> float:
-    """World size of one CSS pixel at ``depth`` in front of a client camera (0 if unknown)."""
-    height = (
-        float(camera.image_height)
-        * css_width(camera.image_width)
-        / max(float(camera.image_width), 1.0)
-    )
+def px_size(camera: Any, depth: float, *, css_height: float | None = None) -> float:
+    """World size of one CSS pixel at ``depth`` in front of a client camera (0 if unknown).
+
+    ``css_height`` is the canvas height the browser reported; without it the
+    height is estimated from the device pixels (see the module doc).
+    """
+    height = css_height
+    if height is None:
+        height = (
+            float(camera.image_height)
+            * css_width(camera.image_width)
+            / max(float(camera.image_width), 1.0)
+        )
     if height <= 0 or not math.isfinite(depth) or depth <= 0:
         return 0.0
     return 2 * depth * math.tan(float(camera.fov) / 2) / height
@@ -209,7 +314,45 @@ class Cameras:
         self._on_point_radius = on_point_radius
         self._lock = threading.Lock()
         self._following: dict[int, np.ndarray | None] = {}
+        self._geometry: dict[int, ViewGeometry] = {}
         self.point_radius = 0.0
+
+    # -- what each browser reported of its view -----------------------------------------
+
+    def report_geometry(self, client_id: int, text: object) -> bool:
+        """A browser's geometry report; True when it is its first well-formed one."""
+        geometry = parse_view_geometry(text)
+        if geometry is None:
+            return False
+        with self._lock:
+            first = client_id not in self._geometry
+            self._geometry[client_id] = geometry
+        return first
+
+    def geometry(self, client_id: int | None) -> ViewGeometry | None:
+        """What ``client_id`` last reported (None: nothing yet)."""
+        with self._lock:
+            return None if client_id is None else self._geometry.get(client_id)
+
+    def viewport(self, client: Any) -> Viewport:
+        """The part of ``client``'s canvas the panel leaves free: reported, else estimated."""
+        geometry = self.geometry(_client_id(client))
+        if geometry is not None:
+            return geometry.uncovered()
+        camera = client.camera
+        return uncovered_viewport(int(camera.image_width), int(camera.image_height))
+
+    def px_size(self, client: Any, depth: float) -> float:
+        """World size of one of ``client``'s CSS pixels at ``depth`` (0 if unknown)."""
+        geometry = self.geometry(_client_id(client))
+        css_height = None if geometry is None else geometry.height
+        return px_size(client.camera, depth, css_height=css_height)
+
+    def forget(self, client_id: int) -> None:
+        """A browser left."""
+        with self._lock:
+            self._geometry.pop(client_id, None)
+            self._following.pop(client_id, None)
 
     # -- framing -------------------------------------------------------------------------
 
@@ -219,7 +362,7 @@ class Cameras:
         width, height = int(camera.image_width), int(camera.image_height)
         aspect = width / height if width > 0 and height > 0 else 1.6
         fov = float(camera.fov) if float(camera.fov) > 0 else math.radians(50)
-        viewport = uncovered_viewport(width, height).shrunk(MARGIN)
+        viewport = self.viewport(client).shrunk(MARGIN)
         direction = view_back(camera) if back is None else back
         position, look_at = frame_points(
             points, back=direction, fov=fov, aspect=aspect, viewport=viewport
@@ -254,7 +397,7 @@ class Cameras:
                 )
             except Exception:
                 continue
-            vp = uncovered_viewport(width, height)
+            vp = self.viewport(client)
             inside = depth > 0 and vp.x0 <= xy[0] <= vp.x1 and vp.y0 <= xy[1] <= vp.y1
             if not inside:
                 self._try(lambda c=client: frame_all(c))
@@ -295,7 +438,10 @@ class Cameras:
         """A camera moved: the control points keep :data:`MIN_POINT_PX` on its screen."""
         try:
             depth = float(np.linalg.norm(np.asarray(camera.look_at) - np.asarray(camera.position)))
-            size = px_size(camera, depth) * MIN_POINT_PX
+            client = getattr(camera, "client", None)
+            geometry = self.geometry(_client_id(client))
+            css_height = None if geometry is None else geometry.height
+            size = px_size(camera, depth, css_height=css_height) * MIN_POINT_PX
         except Exception:
             return
         if size <= 0:
@@ -319,11 +465,20 @@ class Cameras:
             action()
 
 
+def _client_id(client: Any) -> int | None:
+    """A client's id (None for a stand-in without one)."""
+    cid = getattr(client, "client_id", None)
+    return cid if isinstance(cid, int) else None
+
+
 __all__ = [
     "Cameras",
+    "VIEW_GEOMETRY_JS",
+    "ViewGeometry",
     "Viewport",
     "basis",
     "frame_points",
+    "parse_view_geometry",
     "project",
     "uncovered_viewport",
     "with_radius",

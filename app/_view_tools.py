@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
 import threading
 import traceback
@@ -25,11 +26,12 @@ from typing import Any, Protocol
 
 import numpy as np
 import viser
+from viser import _messages as viser_messages
 
 from scdm import Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
-from ._camera import DEFAULT_BACK, Cameras, px_size, with_radius
+from ._camera import DEFAULT_BACK, VIEW_GEOMETRY_JS, Cameras, with_radius
 from ._drag import (
     SNAP_MODES,
     SNAP_WORDS,
@@ -179,6 +181,7 @@ class ViewTools:
         )
         self.target.on_update(self.handle_target)
         server.on_client_connect(self._connected)
+        server.on_client_disconnect(lambda client: self.cameras.forget(int(client.client_id)))
 
     # -- cameras -------------------------------------------------------------------------
 
@@ -191,9 +194,25 @@ class ViewTools:
                     hint="This browser's camera moves with the head (playing, teleoperating)",
                 )
             follow.on_update(self._guard(lambda e: self.follow(e.client, bool(e.target.value))))
+            self._ask_geometry(client)
         except Exception:
             self.host.internal_error(traceback.format_exc())
         self.cameras.connect(client, self.frame_all)
+
+    def _ask_geometry(self, client: Any) -> None:
+        """Have ``client`` report its canvas and panel (see :mod:`scdm_app._camera`)."""
+        field = client.gui.add_text("view geometry", "", visible=False)
+        client_id = int(client.client_id)
+
+        def reported(event: Any) -> None:
+            if self.cameras.report_geometry(client_id, event.target.value):
+                self.frame_all(client)  # framed at connect by an estimate: now exactly
+
+        field.on_update(self._guard(reported))
+        source = VIEW_GEOMETRY_JS % {"field": json.dumps(field._impl.uuid)}
+        client.gui._websock_interface.queue_message(
+            viser_messages.RunJavascriptMessage(source=source)
+        )
 
     def frame_all(self, client: Any, back: np.ndarray | None = None) -> None:
         """Fit the path, the base and the obstacles near them into ``client``'s free view.
@@ -276,7 +295,7 @@ class ViewTools:
                 forward = np.asarray(camera.look_at) - np.asarray(camera.position)
                 forward = forward / np.linalg.norm(forward)
                 depth = float((start * MM - np.asarray(camera.position)) @ forward)
-                mm_per_px = px_size(camera, depth) / MM
+                mm_per_px = self.cameras.px_size(client, depth) / MM
                 gain = drag_gain(mm_per_px, float(self.drag_scale.value))
         self._point_drags[drag] = _PointDrag(start, tangent_at(path, index), gain)
 

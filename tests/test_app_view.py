@@ -25,11 +25,15 @@ from scdm import Scene, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._camera import (
+    MAX_COVERED,
+    MAX_GEOMETRY_CHARS,
     MIN_COVERED,
     PANEL_CSS_PX,
     Cameras,
+    ViewGeometry,
     Viewport,
     frame_points,
+    parse_view_geometry,
     project,
     uncovered_viewport,
     with_radius,
@@ -91,6 +95,44 @@ def test_framed_points_project_inside_the_viewport_and_the_camera_is_closest(
             & (xy2[:, 1] <= vp.y1 + eps)
         )
         assert not inside.all()
+
+
+def test_a_reported_panel_gives_the_uncovered_part_exactly() -> None:
+    geometry = parse_view_geometry("[1000, 700, 601, 15, 985, 675]")
+    assert geometry == ViewGeometry(1000.0, 700.0, (601.0, 15.0, 985.0, 675.0))
+    assert geometry.uncovered() == Viewport(0.0, 0.601, 0.0, 1.0)
+    minimised = ViewGeometry(1000.0, 700.0, (601.0, 15.0, 985.0, 60.0))  # a strip on top
+    assert minimised.uncovered() == Viewport(0.0, 1.0, 60.0 / 700.0, 1.0)
+    assert ViewGeometry(800.0, 600.0, None).uncovered() == Viewport(0.0, 1.0, 0.0, 1.0)
+    off = ViewGeometry(800.0, 600.0, (900.0, 0.0, 1200.0, 600.0))  # beside the canvas
+    assert off.uncovered() == Viewport(0.0, 1.0, 0.0, 1.0)
+    narrow = ViewGeometry(420.0, 700.0, (20.0, 15.0, 405.0, 675.0)).uncovered()
+    assert narrow.x1 == pytest.approx(1 - MAX_COVERED)  # some view is always kept
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        None,
+        17,
+        "",
+        "[1000, 700",
+        "{}",
+        "[1000]",
+        "[1000, 700, 1, 2, 3]",
+        '[1000, "700"]',
+        "[1000, true]",
+        "[NaN, 700]",
+        "[1e309, 700]",
+        "[1e6, 700]",
+        "[0, 700]",
+        "[1000, 700, 600, 15, 500, 675]",
+        "[1000, 700, 600, 15, 985, 15]",
+        "[" + "1," * MAX_GEOMETRY_CHARS + "1]",
+    ],
+)
+def test_a_malformed_geometry_report_is_ignored(text: object) -> None:
+    assert parse_view_geometry(text) is None
 
 
 def test_the_uncovered_part_leaves_the_panel_out() -> None:

@@ -120,6 +120,45 @@ def test_a_new_browser_sees_the_whole_path_left_of_the_panel(page: Any) -> None:
     assert panel[2] - panel[0] >= 300, "the measured panel is the control panel"
 
 
+def test_the_browser_reports_its_canvas_and_panel_and_framing_uses_them(
+    browser: Any,  # noqa: F811
+    served: App,
+) -> None:
+    """At half a device pixel per CSS pixel (as the other browser tests render), the
+    framing still fills exactly the part left of the panel the browser measured."""
+    pg = browser.new_page(viewport=VIEWPORT)
+    try:
+        before = set(served.server.get_clients())
+        pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
+        pg.wait_for_function(
+            "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']",
+            timeout=TIMEOUT_MS,
+        )
+        deadline = time.monotonic() + 20.0
+        while len(served.server.get_clients()) == len(before) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        (cid,) = set(served.server.get_clients()) - before
+        deadline = time.monotonic() + 20.0
+        while served.tools.cameras.geometry(cid) is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        geometry = served.tools.cameras.geometry(cid)
+        assert geometry is not None, "the browser reported its view"
+        panel = pg.evaluate(PANEL_RECT)
+        canvas = pg.evaluate("() => window.__viserMutable.canvas.getBoundingClientRect().width")
+        assert geometry.width == pytest.approx(canvas, abs=1.0)
+        assert geometry.panel is not None
+        assert geometry.panel[0] == pytest.approx(panel[0], abs=1.0)
+        assert wait_uncovered(pg) == []
+        shown = pg.evaluate(POINTS_ON_SCREEN)
+        xs = [p[0] for p in shown["points"]]
+        assert max(xs) >= 0.5 * panel[0], "the scene fills the free part, not a corner of it"
+    finally:
+        pg.close()
+        deadline = time.monotonic() + 20.0  # the other tests expect one browser
+        while len(served.server.get_clients()) > len(before) and time.monotonic() < deadline:
+            time.sleep(0.1)
+
+
 def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
     (client,) = served.server.get_clients().values()
     client.camera.position = (30.0, 30.0, 10.0)  # far off: the path is a few pixels ...
