@@ -43,6 +43,10 @@ from scdm.scene.cable_geometry import (
 )
 from scdm.tolerances import ROUNDING_RTOL
 
+CHUNK_CROSSINGS = 2_000_000
+"""Joint crossings computed at once (16 MB per intermediate array): bounds the memory of the
+cable model, which is quadratic in the number of links per pose."""
+
 
 def _crossing(
     alpha: np.ndarray, beta: np.ndarray, phi: np.ndarray, geometry: CableGeometry
@@ -88,13 +92,21 @@ def joint_angles_to_cable_lengths(
     angles = _check_angles(joint_angles)
     n = angles.shape[-2]
     phi = geometry.hole_angles(n)  # (N_seg, 3)
-    # Crossing of joint j by the cables of segment s: (..., N_joint, N_seg, 3).
-    alpha = angles[..., :, None, None, 0]
-    beta = angles[..., :, None, None, 1]
-    crossing, _, _ = _crossing(alpha, beta, phi[None, :, :], geometry)
     passes = np.tril(np.ones((n, n), dtype=bool)).T  # passes[j, s]: joint j <= s
-    total = np.where(passes[:, :, None], crossing, 0.0).sum(axis=-3)
-    return total.reshape(angles.shape[:-2] + (CABLES_PER_SEGMENT * n,))
+    flat = angles.reshape(-1, n, 2)
+    out = np.empty((flat.shape[0], CABLES_PER_SEGMENT * n))
+    # Every joint's crossing by every segment's cables is N^2 values per pose; poses go in
+    # chunks of about CHUNK_CROSSINGS values so that a long plan of a long robot fits in memory.
+    step = max(1, CHUNK_CROSSINGS // (n * n * CABLES_PER_SEGMENT))
+    for start in range(0, flat.shape[0], step):
+        chunk = flat[start : start + step]
+        # Crossing of joint j by the cables of segment s: (K, N_joint, N_seg, 3).
+        alpha = chunk[:, :, None, None, 0]
+        beta = chunk[:, :, None, None, 1]
+        crossing, _, _ = _crossing(alpha, beta, phi[None, :, :], geometry)
+        total = np.where(passes[:, :, None], crossing, 0.0).sum(axis=-3)
+        out[start : start + step] = total.reshape(len(chunk), -1)
+    return out.reshape(angles.shape[:-2] + (CABLES_PER_SEGMENT * n,))
 
 
 def cable_lengths_to_joint_angles(
