@@ -24,6 +24,7 @@ from scdm.hardware import joint_angles_to_cable_lengths
 from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.cable_geometry import CableGeometry
+from tests.test_teleop import _device_sim
 
 DRUM_SCENES = ("ccdhrm_demo", "first_reach", "external_maintenance")
 SOLVERS = {
@@ -90,19 +91,6 @@ def test_positions_of_another_robot_are_refused() -> None:
     solver = SOLVERS["first_reach"]
     with pytest.raises(InputError, match=f"needs {3 * solver.n_links + 1} finite"):
         locate_head(solver, np.zeros(7))
-
-
-def _device_sim(links: int) -> tuple[subprocess.Popen, str]:
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm", "device-sim", "--links", str(links)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    assert device.stdout is not None
-    port = device.stdout.readline().strip()
-    assert port.startswith("/dev/pts/"), port
-    return device, port
 
 
 def _send(scene: str, port: str, *extra: str) -> tuple[int, dict]:

@@ -114,9 +114,9 @@ def test_unusable_options_are_exit_2() -> None:
     assert done.returncode == 2 and "head_length" in done.stderr
 
 
-def _device_sim() -> tuple[subprocess.Popen, str]:
+def _device_sim(links: int = 12) -> tuple[subprocess.Popen, str]:
     device = subprocess.Popen(
-        [sys.executable, "-m", "scdm", "device-sim", "--links", "12"],
+        [sys.executable, "-m", "scdm", "device-sim", "--links", str(links)],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
