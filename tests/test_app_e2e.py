@@ -119,6 +119,29 @@ def wait_client_joints(page: Any, expected_mm: np.ndarray, timeout: float = 15.0
         time.sleep(0.1)
 
 
+def wait_framed(page: Any, app: App, timeout: float = 30.0) -> None:
+    """Wait until every browser is framed from its own report and ``page``'s camera is still.
+
+    A browser reports its canvas and panel a moment after it loads, and the
+    app then reframes it; a click aimed before that lands where the point was.
+    """
+    deadline = time.monotonic() + timeout
+    last, still = None, 0
+    while time.monotonic() < deadline:
+        clients = app.server.get_clients()
+        reported = all(app.tools.cameras.geometry(int(c)) is not None for c in clients)
+        pose = page.evaluate(
+            "() => { const c = window.__viserMutable.camera;"
+            " return [...c.position.toArray(), ...c.quaternion.toArray(), c.fov, c.zoom]; }"
+        )
+        still = still + 1 if reported and pose == last else 0
+        if still >= 3:  # unchanged over 0.6 s
+            return
+        last = pose
+        time.sleep(0.2)
+    raise AssertionError("the browser's camera never settled after framing")
+
+
 def point_on_screen(page: Any, index: int) -> tuple[float, float]:
     """Screen point (px) of control point ``index``'s sphere."""
     return tuple(
@@ -210,7 +233,7 @@ def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
 ) -> None:
     served.set_head(1900.0)  # the head is past point 6: moving it moves the body
     assert served.wait_idle()
-    time.sleep(0.5)
+    wait_framed(page, served)
     page.mouse.click(*point_on_screen(page, 6))  # clicking a point selects it
     deadline = time.monotonic() + 10.0
     while served.editor.selected != 6 and time.monotonic() < deadline:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_app_e2e import TIMEOUT_MS, browser, client_array, point_on_screen
+from test_app_e2e import TIMEOUT_MS, browser, client_array, point_on_screen, wait_framed
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
@@ -137,7 +137,7 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(
         assert wait_for(lambda: np.allclose(marker_position(page), marker, atol=1e-4)), (
             "the selected point is highlighted"
         )
-        time.sleep(0.5)  # the camera and points settle before the click is aimed
+        wait_framed(page, served)  # both browsers framed: the click is aimed where 0 is
         page.mouse.click(*point_on_screen(page, 0))
         page.get_by_text("path[0] is fixed").first.wait_for(timeout=TIMEOUT_MS)
         assert served.editor.selected == 5  # nothing was selected

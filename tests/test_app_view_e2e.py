@@ -23,6 +23,7 @@ from tests.test_app_e2e import (  # noqa: F401  (browser: the shared browser fix
     TIMEOUT_MS,
     browser,
     client_array,
+    wait_framed,
 )
 
 VIEWPORT = {"width": 1000, "height": 700}
@@ -195,6 +196,7 @@ def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, serve
     step = served.step_length()
     page.get_by_role("button", name="Frame all").click()
     assert wait_uncovered(page) == []
+    wait_framed(page, served)
     deadline = time.monotonic() + 20.0
     arrows = None
     while time.monotonic() < deadline:  # the target sits a step past the end, drawn
@@ -324,6 +326,7 @@ def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> N
                 break
             time.sleep(0.2)
         np.testing.assert_allclose(np.asarray(at) / MM, before[index], atol=1.0)
+        wait_framed(pg, app, timeout=60.0)
         origin, arrow = pg.evaluate(GIZMO_ARROW, ["/path/handle", 2])
         dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
         norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
