@@ -10,7 +10,8 @@ refuse it before anything moves.
 :class:`Controller` is the interface every controller offers (connect, load,
 start, pause, resume, stop, emergency stop, reset, status, telemetry).
 :class:`StreamingController` implements the playback for both the simulated
-and the serial controller: an approach move to the first sample, then one
+and the serial controller: an approach move to the first sample (from rest to rest,
+within half the speed and acceleration limits), then one
 target per control period, each acknowledged or recorded as not delivered,
 with the measured actuator positions checked against their targets. Faults
 are states with a reason, never silent.
@@ -28,6 +29,7 @@ from typing import Literal
 import numpy as np
 
 from scdm.errors import Problem, ScdmError
+from scdm.hardware.approach import approach_targets
 from scdm.hardware.cables import (
     CableGeometry,
     LimitViolation,
@@ -833,7 +835,7 @@ class StreamingController(Controller):
         ``sample`` is a one-sample trajectory: the next commanded pose. The
         first call from ``idle``, ``finished`` or ``stopped`` starts a streamed
         run (state ``running``) whose first target is approached from the
-        measured pose at half the speed limits; each later call sends one
+        measured pose (:func:`~scdm.hardware.approach.approach_targets`); each later call sends one
         target to be reached in one period, guarded like a played target
         (joint limit; actuator speed against the last target). Every
         ``telemetry_every`` targets the actuators are measured against the
@@ -878,8 +880,12 @@ class StreamingController(Controller):
     ) -> Telemetry | None:
         duration = sample.period
         if fresh:
-            duration = self._approach_duration(self._measure(), positions, sample)
             self._stream_deadline = self._now()
+            for target in self._approach_targets(positions, sample):
+                if not self._send_approach(target, duration):
+                    break  # stopped meanwhile: the state check below says so
+                self._stream_deadline = max(self._stream_deadline + duration, self._now())
+                self._wait_until(self._stream_deadline)
         with self._cond:
             if self._state != "running":
                 self._require(frozenset(), "stream a target")
@@ -1010,10 +1016,10 @@ class StreamingController(Controller):
     def _play(self) -> None:
         trajectory, targets = self._trajectory, self._targets
         assert trajectory is not None and targets is not None
-        start = self._measure()
-        approach = self._approach_duration(start, targets.positions[0], trajectory)
-        self._deliver(0, approach)
-        deadline = self._now() + approach
+        if not self._approach(targets.positions[0], trajectory):
+            return
+        self._deliver(0, trajectory.period)
+        deadline = self._now() + trajectory.period
         self._wait_until(deadline)
         for k in range(1, targets.positions.shape[0]):
             resumed = self._await_running()
@@ -1047,13 +1053,57 @@ class StreamingController(Controller):
                 self._cond.wait(self._keepalive_interval)
             self._keepalive()
 
-    def _approach_duration(
-        self, start: np.ndarray, first: np.ndarray, trajectory: ControllerTrajectory
-    ) -> float:
-        """Time to move from the measured pose to the first sample at half the speed limits."""
-        limits = trajectory.cables.actuator_speed_limits(trajectory.n_links)
-        slowest = float(np.max(np.abs(first - start) / (0.5 * limits)))
-        return max(trajectory.period, slowest)
+    def _approach_targets(self, first: np.ndarray, trajectory: ControllerTrajectory) -> np.ndarray:
+        """Approach targets from the measured pose up to, not including, ``first``."""
+        n = trajectory.n_links
+        targets = approach_targets(
+            np.asarray(self._measure(), dtype=float),
+            first,
+            speed_limits=trajectory.cables.actuator_speed_limits(n),
+            acceleration_limits=trajectory.cables.actuator_acceleration_limits(n),
+            period=trajectory.period,
+        )
+        return targets[:-1]
+
+    def _approach(self, first: np.ndarray, trajectory: ControllerTrajectory) -> bool:
+        """Bring the actuators to ``first`` at rest, one approach target per period.
+
+        A pause holds the drives wherever they are; on resuming, the approach
+        is planned again from there, so it starts from rest once more.
+
+        Returns:
+            False when the run ended meanwhile (stop, e-stop, close).
+        """
+        targets = self._approach_targets(first, trajectory)
+        deadline, k = self._now(), 0
+        while k < len(targets):
+            resumed = self._await_running()
+            if resumed is None:
+                return False
+            if resumed:
+                targets, deadline, k = self._approach_targets(first, trajectory), self._now(), 0
+                continue
+            self._send_approach(targets[k], trajectory.period)
+            deadline = max(deadline + trajectory.period, self._now())
+            self._wait_until(deadline)
+            k += 1
+        return self._await_running() is not None
+
+    def _send_approach(self, positions: np.ndarray, period: float) -> bool:
+        """Send one approach target (sample 0's id: the run is heading there).
+
+        Returns:
+            False when the run is no longer running (nothing was sent).
+        """
+        with self._cond:
+            if self._state != "running":
+                return False
+        refusal = self._send(0, positions, period)
+        if refusal is not None:
+            raise ControllerFault(f"approach target not delivered: {refusal}")
+        with self._cond:
+            self._last_delivered = positions
+        return True
 
     def _deliver(self, index: int, duration: float) -> None:
         targets, trajectory = self._targets, self._trajectory
