@@ -11,7 +11,6 @@ Live as a fault within a second.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Iterator
@@ -21,12 +20,12 @@ import pytest
 import viser
 
 from scdm import Scene, SlidingControlPoints
-from scdm.hardware import DeviceEmulator, SerialController, joint_angles_to_cable_lengths
+from scdm.hardware import DeviceEmulator, SerialController
 from scdm.motion import Speed, Stop
 from scdm.scene import app_scene_path
-from scdm.scene.cable_geometry import CableGeometry
 from scdm_app import App
 from scdm_app._live import DEAD_MAN, LiveLoop
+from tests.test_locate import measured
 
 OWNER = 11
 BAUD = 1_000_000
@@ -153,12 +152,7 @@ def test_a_robot_found_mid_path_is_located_on_connecting_and_live_starts_there(
 ) -> None:
     """A device left at 300 mm by another program: Live goes on from 300, not from 0."""
     solver = SlidingControlPoints.from_scene(scene)
-    sol = solver.solve(np.array([300.0]))
-    geometry = CableGeometry(joint_limit_deg=math.degrees(scene.robot.joint_limit))
-    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=geometry)[0]
-    emulator = DeviceEmulator(
-        n_links=scene.robot.n_links, initial=np.append(lengths, sol.drum_rotation[0])
-    ).start()
+    emulator = DeviceEmulator(n_links=scene.robot.n_links, initial=measured(solver, 300.0)).start()
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
     try:

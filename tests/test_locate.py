@@ -8,8 +8,8 @@ real pty continues from where the last run left the emulated device.
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import math
 import subprocess
 import sys
 
@@ -21,7 +21,10 @@ from hypothesis import strategies as st
 from scdm import Scene, SlidingControlPoints
 from scdm.errors import InputError
 from scdm.hardware import joint_angles_to_cable_lengths
+from scdm.hardware.controller import trajectory_targets
 from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head
+from scdm.hardware.plans import plan_for_controller, sample_for_controller
+from scdm.motion.online import FollowerModel, OnlineFollower, Stop
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.cable_geometry import CableGeometry
 from tests.test_teleop import _device_sim
@@ -37,10 +40,8 @@ def measured(solver: SlidingControlPoints, head: float, *, noise: np.ndarray | N
     """Actuator positions (3N cables, drum) of the planned body at ``head``, as a device reads."""
     sol = solver.solve(np.array([head]))
     assert sol.ok[0]
-    limit = solver.robot.joint_limit if solver.robot else math.radians(30.0)
-    lengths = joint_angles_to_cable_lengths(
-        sol.joint_angles, geometry=CableGeometry(joint_limit_deg=math.degrees(limit))
-    )[0]
+    geometry = solver.robot.cable_geometry() if solver.robot else CableGeometry()
+    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=geometry)[0]
     if noise is not None:
         lengths = lengths + noise
     return np.append(lengths, np.nan_to_num(sol.drum_rotation[0]))
@@ -146,3 +147,33 @@ def test_from_must_be_a_length_or_current(capsys: pytest.CaptureFixture[str]) ->
 
     code = main(["send", str(bundled_scene_path("first_reach")), "--from", "somewhere"])
     assert code == 2 and "--from" in capsys.readouterr().err
+
+
+def test_the_scenes_cable_section_is_what_plans_streams_and_locating_use() -> None:
+    """A robot whose ``robot.cables`` differ from the defaults is driven, and found, by them."""
+    base = Scene.load(bundled_scene_path("first_reach"))
+    cables = dataclasses.replace(
+        base.robot.cables, radius=12.0, stagger_deg=20.0, max_cable_speed=80.0
+    )
+    scene = dataclasses.replace(base, robot=dataclasses.replace(base.robot, cables=cables))
+    planned = plan_for_controller(scene, start=0.0, stop=300.0)
+    model = FollowerModel.from_scene(scene)
+    streamed = sample_for_controller(
+        OnlineFollower(model, head_length=300.0).step(Stop()), scene, model
+    )
+    for traj in (planned, streamed):
+        assert dataclasses.replace(traj.cables, joint_limit_deg=0.0) == dataclasses.replace(
+            cables, joint_limit_deg=0.0
+        )
+        assert traj.cables.joint_limit == pytest.approx(scene.robot.joint_limit, abs=1e-15)
+        lengths = trajectory_targets(traj).positions[:, :-1]
+        np.testing.assert_allclose(
+            lengths, joint_angles_to_cable_lengths(traj.joint_angles, geometry=cables), atol=1e-9
+        )
+        default = joint_angles_to_cable_lengths(traj.joint_angles, geometry=CableGeometry())
+        assert np.abs(lengths - default).max() > 0.1, "the section changes what is sent"
+    solver = SlidingControlPoints.from_scene(scene)
+    sol = solver.solve(np.array([300.0]))
+    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=cables)[0]
+    estimate = locate_head(scene, np.append(lengths, np.nan_to_num(sol.drum_rotation[0])))
+    assert abs(estimate.head_length - 300.0) <= 1e-3

@@ -63,8 +63,7 @@ class _Fit:
     def __init__(self, solver: SlidingControlPoints, positions: np.ndarray) -> None:
         self.solver = solver
         n = solver.n_links
-        limit = solver.robot.joint_limit if solver.robot else math.radians(30.0)
-        geometry = CableGeometry(joint_limit_deg=math.degrees(limit))
+        geometry = solver.robot.cable_geometry() if solver.robot else CableGeometry()
         self.angles = cable_lengths_to_joint_angles(positions[None, : 3 * n], geometry=geometry)[0]
         self.drum_angle = float(positions[3 * n])
 

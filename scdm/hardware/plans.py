@@ -10,7 +10,6 @@ from scdm.hardware.controller import ControllerTrajectory
 from scdm.motion.online import FollowerModel, Sample, plan_from_state
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import Trajectory
-from scdm.scene.cable_geometry import CableGeometry
 from scdm.scene.robot import DrumBase
 from scdm.scene.scene_file import Scene
 
@@ -50,7 +49,7 @@ def _to_controller(traj: Trajectory, scene: Scene) -> ControllerTrajectory:
         link_length=robot.link_length,
         base_position=traj.joints[:, 0],
         base_rotation=traj.tail_frames,
-        cables=CableGeometry(joint_limit_deg=math.degrees(robot.joint_limit)),
+        cables=robot.cable_geometry(),
         drum_center=None if drum is None else drum.center,
         drum_axis=None if drum is None else drum.axis,
     )
@@ -71,7 +70,7 @@ def sample_for_controller(
         link_length=robot.link_length,
         base_position=sample.joints[0],
         base_rotation=model.tail_frame(sample.drum_angle),
-        cables=CableGeometry(joint_limit_deg=math.degrees(robot.joint_limit)),
+        cables=robot.cable_geometry(),
         drum_center=None if drum is None else drum.center,
         drum_axis=None if drum is None else drum.axis,
     )

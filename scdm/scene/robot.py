@@ -194,6 +194,16 @@ class Robot:
     planning_limit: float = math.radians(30.0)
     cables: CableGeometry = CableGeometry()
 
+    def cable_geometry(self) -> CableGeometry:
+        """The cables with this robot's own joint limit: what the actuators are driven by.
+
+        ``cables`` comes from the scene's ``robot.cables`` section (hole
+        radius, disc offsets, actuator limits); its joint limit is the robot's.
+        """
+        if math.radians(self.cables.joint_limit_deg) == self.joint_limit:
+            return self.cables
+        return dataclasses.replace(self.cables, joint_limit_deg=math.degrees(self.joint_limit))
+
     def base_points(self, head_start: np.ndarray) -> np.ndarray:
         """The N + 1 base control points (tail first) for a path starting at ``head_start``."""
         if isinstance(self.base, DrumBase):
