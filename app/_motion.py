@@ -24,6 +24,8 @@ import numpy as np
 
 from scdm import MotionLimits, ScdmError, Scene, SlidingControlPoints, Trajectory, plan
 
+from ._kept import KeptPaths
+
 MotionSource = Literal["R-SCP", "constant head speed"]
 
 MAX_UNIFORM_SAMPLES = 20_000
@@ -162,14 +164,42 @@ def _num(x: float) -> float | None:
 PlanDone = Callable[[int, "Motion | None", "str | None"], None]
 
 
+@dataclasses.dataclass(frozen=True)
+class _Planned:
+    """One finished plan: the scene it was planned for and what came of it."""
+
+    scene: Scene
+    motion: Motion | None
+    error: str | None
+
+    def answers(self, scene: Scene) -> bool:
+        """True when ``scene`` is the planned one: the same path, robot, obstacles and limits.
+
+        The path is the key it was kept under. Obstacles are compared by
+        identity: every edit of the path passes the scene's own on, and a
+        scene opened anew has new ones.
+        """
+        kept = self.scene
+        return (
+            kept.robot == scene.robot
+            and kept.obstacles is scene.obstacles
+            and kept.limits == scene.limits
+        )
+
+
 class MotionPlanner:
     """A thread planning R-SCP motions for the newest path version asked for.
 
     A plan cannot be interrupted; a request made while one runs replaces
     any request still waiting, and is planned when the running one ends.
+    The plans of the last :data:`~scdm_app._kept.KEPT_PATHS` paths are kept:
+    asking again for one of them (an undo, a redo) answers at once, from the
+    caller's thread. A plan that finishes after a newer version was
+    answered is kept but not reported.
 
     Args:
-        on_done: called from the thread with ``(version, motion, error)``.
+        on_done: called with ``(version, motion, error)``, from the thread
+            (or from :meth:`request`'s caller for a kept plan).
     """
 
     def __init__(self, on_done: PlanDone) -> None:
@@ -178,14 +208,22 @@ class MotionPlanner:
         self._request: tuple[int, Scene] | None = None
         self._busy = False
         self._stopped = False
+        self._answered = -1
+        self._kept: KeptPaths[_Planned] = KeptPaths()
         self._thread = threading.Thread(target=self._run, name="scdm-app-rscp", daemon=True)
         self._thread.start()
 
     def request(self, version: int, scene: Scene) -> None:
-        """Plan ``scene`` (the edited scene of path ``version``)."""
+        """Plan ``scene`` (the edited scene of path ``version``), or answer from a kept plan."""
         with self._cond:
-            self._request = (version, scene)
-            self._cond.notify_all()
+            kept = self._kept.get(scene.path)
+            if kept is None or not kept.answers(scene):
+                self._request = (version, scene)
+                self._cond.notify_all()
+                return
+            self._request = None  # a plan still waiting is older than this answer
+            self._answered = max(self._answered, version)
+        self._on_done(version, kept.motion, kept.error)
 
     def busy(self) -> bool:
         """True while a plan runs or waits."""
@@ -215,8 +253,13 @@ class MotionPlanner:
             except Exception as exc:  # reported, never raised into the thread's death
                 traceback.print_exc()
                 motion, error = None, f"{type(exc).__name__}: {exc}"
+            with self._cond:
+                self._kept.put(scene.path, _Planned(scene, motion, error))
+                stale = version < self._answered
+                self._answered = max(self._answered, version)
             try:
-                self._on_done(version, motion, error)
+                if not stale:
+                    self._on_done(version, motion, error)
             finally:
                 with self._cond:
                     self._busy = False

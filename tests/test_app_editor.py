@@ -21,6 +21,7 @@ import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import scdm_app._motion
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import app_scene_path
 from scdm_app import App
@@ -405,6 +406,37 @@ def test_undo_and_redo_restore_exactly_what_was_computed(app: App, demo: Scene) 
     assert app.wait_frame()
     np.testing.assert_array_equal(app.editor.path, after)
     assert app.planner._scp is solver_after and app.frame.region_current
+
+
+def test_undo_and_redo_show_the_kept_rscp_plan_without_planning_again(
+    app: App, demo: Scene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    app.select(7)
+    assert app.wait_idle(60)
+    motion_before = app.motion()
+    assert motion_before is not None and motion_before.source == "R-SCP"
+    drag(app, [demo.path[7] + np.array([0.0, 25.0, 10.0])])
+    assert app.wait_idle(60)
+    motion_after = app.motion()
+    assert motion_after is not None and motion_after.source == "R-SCP"
+    assert motion_after is not motion_before
+    planned: list[Scene] = []
+    real = scdm_app._motion.plan_motion
+
+    def counting(scene: Scene) -> object:
+        planned.append(scene)
+        return real(scene)
+
+    monkeypatch.setattr(scdm_app._motion, "plan_motion", counting)
+    for step, expected in ((app.undo, motion_before), (app.redo, motion_after)):
+        step()
+        assert app.wait_idle(60)
+        assert app.motion() is expected  # the plots and playback use R-SCP's timing at once
+        assert app.rscp_state() == "R-SCP planned"
+    assert planned == [], "nothing was planned again"
+    drag(app, [demo.path[7] + np.array([0.0, -25.0, 5.0])])  # a new path is planned
+    assert app.wait_idle(60)
+    assert len(planned) == 1
 
 
 # -- Look at the head -------------------------------------------------------------------------
