@@ -31,7 +31,15 @@ from scdm.motion import Command, Speed, Stop, Target
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
 from ._markup import md_text
-from ._verdict import SAME_HEAD_MM, STARTABLE, SendRequest, Verdict, VerdictRunner, plan_send
+from ._verdict import (
+    SAME_HEAD_MM,
+    STARTABLE,
+    SendRequest,
+    Verdict,
+    VerdictRunner,
+    plan_send,
+    send_refusal,
+)
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -277,6 +285,9 @@ class DevicePanel:
             if abs(sent.stop - sent.start) <= SAME_HEAD_MM:
                 self.notify("Send", f"The robot is at {sent.stop:.1f} mm already.", error=True)
                 return
+            refusal = send_refusal(sent, scene)
+            if refusal is not None:
+                raise refusal
             controller.load(sent.controller)
             self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
             controller.start()
@@ -335,7 +346,9 @@ class DevicePanel:
     def _go_to_problem(self, _: Any) -> None:
         verdict = self._verdict
         if verdict is not None:
-            self.host.go_to_problem(head=verdict.head, point=verdict.point, obstacle=None)
+            self.host.go_to_problem(
+                head=verdict.head, point=verdict.point, obstacle=verdict.obstacle
+            )
 
     @property
     def verdict_now(self) -> Verdict | None:

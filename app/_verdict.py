@@ -5,9 +5,10 @@
 or the head slider), uncoiling or coiling back, planned by
 :func:`scdm.hardware.plan_from_current`. The controller adds the approach to
 its first sample within its limits. :func:`judge` checks that motion as the
-controller will (:func:`scdm.hardware.controller.check_trajectory`) and
-returns a :class:`Verdict`: executable, or the first blocking problem with
-where it is (control point, joint, head length).
+controller will (:func:`scdm.hardware.controller.check_trajectory`), and the
+body along it against the obstacles (:func:`scdm.safety.first_contact`), and
+returns a :class:`Verdict`: executable, or the first blocking problem in time
+with where it is (control point, joint or obstacle, head length).
 
 :class:`VerdictRunner` computes verdicts on its own thread, latest request
 wins (:class:`~scdm_app._worker.LatestWorker`), so the GUI never waits for a
@@ -25,11 +26,13 @@ from collections.abc import Callable
 import numpy as np
 
 from scdm import ScdmError, Scene
+from scdm.errors import InputError, Problem
 from scdm.hardware import ControllerTrajectory, plan_from_current
 from scdm.hardware.cables import CABLES_PER_SEGMENT, LimitViolation
 from scdm.hardware.controller import check_trajectory
 from scdm.motion import plan_from_state
 from scdm.motion.trajectory import Trajectory
+from scdm.safety import MotionContact, first_contact
 
 from ._compute import point_near
 from ._worker import LatestWorker
@@ -99,6 +102,7 @@ class Verdict:
         head: the head length of the blocking problem (mm), if located.
         point: the path control point it is near (never 0: path[0] is fixed).
         joint: the joint concerned, if any.
+        obstacle: the obstacle the body meets (its index in the scene), if that is it.
     """
 
     executable: bool
@@ -107,6 +111,7 @@ class Verdict:
     head: float | None = None
     point: int | None = None
     joint: int | None = None
+    obstacle: int | None = None
 
 
 def path_length(scene: Scene) -> float:
@@ -153,9 +158,9 @@ def judge(request: SendRequest) -> Verdict:
         point = None if problem is None else problem.control_point
         text = "; ".join(str(p) for p in exc.problems[:2]) or "the path cannot be planned"
         return Verdict(False, False, f"Cannot plan: {text}", point=point)
-    violations = check_trajectory(sent.controller)
-    if violations:
-        return _blocked(sent, violations, scene)
+    blocked = blocking(sent, scene)
+    if blocked is not None:
+        return blocked
     way = "uncoil" if sent.stop > sent.start else "coil back"
     motion = (
         f"{sent.start:.1f} -> {sent.stop:.1f} mm ({way}), "
@@ -191,6 +196,42 @@ def _blocked(sent: SendPlan, violations: list[LimitViolation], scene: Scene) -> 
         f"{point}{more}; sending {sent.start:.1f} -> {sent.stop:.1f} mm"
     )
     return Verdict(False, False, text, head=head, point=point, joint=joint)
+
+
+def blocking(sent: SendPlan, scene: Scene) -> Verdict | None:
+    """The first problem in time that blocks ``sent``: a limit or an obstacle, or None."""
+    violations = check_trajectory(sent.controller)
+    contact = first_contact(
+        sent.trajectory.joints, scene.obstacles, diameter=scene.robot.link_diameter
+    )
+    if contact is not None and (
+        not violations or sent.trajectory.t[contact.row] <= min(v.first_time for v in violations)
+    ):
+        return _meets(sent, contact, scene, limits=len(violations))
+    return _blocked(sent, violations, scene) if violations else None
+
+
+def send_refusal(sent: SendPlan, scene: Scene) -> InputError | None:
+    """Why Send must not send ``sent`` (what the verdict says), or None."""
+    blocked = blocking(sent, scene)
+    if blocked is None:
+        return None
+    return InputError(
+        Problem("", blocked.text.removeprefix("Blocked: "), control_point=blocked.point)
+    )
+
+
+def _meets(sent: SendPlan, contact: MotionContact, scene: Scene, *, limits: int) -> Verdict:
+    """The body meets an obstacle before any limit is broken: where, and which obstacle."""
+    traj = sent.trajectory
+    head = float(traj.head_lengths[contact.row])
+    point = point_near(scene.path, traj.joints[contact.row, contact.link + 1])
+    also = f" (+{limits} limits broken)" if limits else ""
+    text = (
+        f"Blocked: {contact.describe(f'at head {head:.0f} mm')}, near control point {point}"
+        f"{also}; sending {sent.start:.1f} -> {sent.stop:.1f} mm"
+    )
+    return Verdict(False, False, text, head=head, point=point, obstacle=contact.obstacle_index)
 
 
 def _joint_of(v: LimitViolation, n_links: int) -> int | None:
@@ -261,6 +302,8 @@ class VerdictRunner:
 
 
 __all__ = [
+    "blocking",
+    "send_refusal",
     "SendPlan",
     "SendRequest",
     "Verdict",

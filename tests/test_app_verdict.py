@@ -7,6 +7,8 @@ emulator on a real pty.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -21,7 +23,9 @@ from scdm import Scene, SlidingControlPoints, check_body, demo_scene_path
 from scdm.hardware import plan_from_current
 from scdm.hardware.controller import check_trajectory
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.safety import first_contact
 from scdm.scene import bundled_scene_path
+from scdm.scene.obstacles import Sphere
 from scdm_app import App, _verdict
 from scdm_app._compute import point_near
 from scdm_app._log import LOG_ENTRIES
@@ -173,7 +177,11 @@ def test_judging_runs_on_its_own_thread_and_the_latest_request_wins(monkeypatch)
     stop=st.one_of(st.none(), st.floats(min_value=-50.0, max_value=2100.0)),
 )
 def test_a_verdict_agrees_with_the_controllers_own_check(start: float, stop: float | None) -> None:
-    """Executable exactly when the controller accepts what Send sends, for any start and end."""
+    """Executable exactly when the controller accepts what Send sends and the body meets nothing.
+
+    Blocked, the verdict names whichever comes first in time: the controller's
+    first refusal or the body's first contact with an obstacle.
+    """
     scene = Scene.load(demo_scene_path())
     verdict = judge(SendRequest(scene, start, stop, "idle", False))
     length = path_length(scene)
@@ -183,12 +191,24 @@ def test_a_verdict_agrees_with_the_controllers_own_check(start: float, stop: flo
         assert not verdict.executable and "Nothing to send" in verdict.text
         return
     refusal = first_violation(scene, first, last)
-    assert verdict.executable == (refusal is None)
-    if refusal is not None:
-        assert refusal.name in verdict.text and verdict.head is not None
-        lo, hi = sorted((first, last))
-        assert lo - 1e-6 <= verdict.head <= hi + 1e-6
-        assert verdict.point is not None and verdict.point >= 1
+    sent = _verdict.plan_send(scene, start=start, stop=stop)
+    contact = first_contact(
+        sent.trajectory.joints, scene.obstacles, diameter=scene.robot.link_diameter
+    )
+    assert verdict.executable == (refusal is None and contact is None)
+    if verdict.executable:
+        return
+    contact_time = math.inf if contact is None else float(sent.trajectory.t[contact.row])
+    refusal_time = math.inf if refusal is None else refusal.first_time
+    if contact is not None and contact_time <= refusal_time:
+        assert f"meets obstacle {contact.obstacle_index} " in verdict.text
+        assert verdict.obstacle == contact.obstacle_index
+    else:
+        assert refusal is not None and refusal.name in verdict.text
+    assert verdict.head is not None
+    lo, hi = sorted((first, last))
+    assert lo - 1e-6 <= verdict.head <= hi + 1e-6
+    assert verdict.point is not None and verdict.point >= 1
 
 
 # -- send from anywhere -------------------------------------------------------------------------
@@ -251,6 +271,46 @@ def test_a_refused_send_stays_beside_send_and_in_the_log(demo_app: App) -> None:
         assert "<b>" not in demo_app.panels.log.view.content  # shown as text, not markup
     finally:
         device.disconnect()
+
+
+def scene_with_a_ball_on_the_path() -> tuple[Scene, int]:
+    """first_reach with a 50 mm ball between path points 1 and 2, and the ball's index."""
+    scene = Scene.load(bundled_scene_path("first_reach"))
+    centre = (scene.path[1] + scene.path[2]) / 2
+    ball = Sphere(centre, 50.0, name="on_the_path")
+    return dataclasses.replace(scene, obstacles=(*scene.obstacles, ball)), len(scene.obstacles)
+
+
+def test_a_send_into_an_obstacle_is_blocked_named_and_refused(server: viser.ViserServer) -> None:
+    scene, index = scene_with_a_ball_on_the_path()
+    app = open_app(server, scene)
+    try:
+        device = app.device
+        assert device.wait_verdict()
+        verdict = device.verdict_now
+        assert verdict is not None and not verdict.executable
+        assert f"meets obstacle {index} (on_the_path) at head" in verdict.text
+        assert verdict.obstacle == index and verdict.point is not None and verdict.point >= 1
+        joints = SlidingControlPoints.from_scene(scene).follow(verdict.head)
+        report = check_body(joints, scene.obstacles, diameter=scene.robot.link_diameter)
+        assert report.collision.any(), "the body meets it where the verdict says"
+        click(device.goto)  # the obstacle is caged
+        assert app.wait_frame()
+        cage = app.highlight.nodes["obstacle"]
+        np.testing.assert_allclose(np.asarray(cage.position) / MM, scene.obstacles[index].center)
+        device.mode.value = "simulated"
+        click(device.connect)
+        try:
+            click(device.send)  # pressed anyway: refused, nothing loaded or moved
+            controller = device._controller
+            assert controller is not None and controller.status().state == "idle"
+            assert controller.status().n_targets == 0
+            assert f"Refused: link 11 meets obstacle {index} " in device.verdict.content
+            assert any("on_the_path" in t for t in app.panels.log.texts())
+        finally:
+            device.disconnect()
+    finally:
+        app.close()
 
 
 # -- the device status after a reconnect --------------------------------------------------------

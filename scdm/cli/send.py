@@ -2,7 +2,7 @@
 
 Exit status: 0 when every target was delivered and the run finished, 1 on a
 fault (the reason is printed), 2 for unusable input (scene problems, a plan
-that breaks a limit, missing options).
+that breaks a limit or drives the body into an obstacle, missing options).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from scdm.hardware.controller import (
     Controller,
     ControllerError,
     ControllerStatus,
+    ControllerTrajectory,
     StreamingController,
     TrackingSummary,
 )
@@ -26,6 +27,7 @@ from scdm.hardware.plans import plan_from_current
 from scdm.hardware.ports import port_problems
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
+from scdm.safety import MotionContact, first_contact
 from scdm.scene.scene_file import Scene
 
 
@@ -81,6 +83,11 @@ def cmd_send(args: argparse.Namespace) -> int:
             trajectory = plan_from_current(scene, head_length=head, stop=args.stop)
         except ScdmError as exc:
             return _fail(args, 2, [str(p) for p in exc.problems])
+        contact = first_contact(
+            trajectory.joints, scene.obstacles, diameter=scene.robot.link_diameter
+        )
+        if contact is not None:
+            return _fail(args, 2, [_contact_refusal(contact, trajectory)])
         try:
             controller.load(trajectory)
         except ControllerError as exc:
@@ -92,6 +99,15 @@ def cmd_send(args: argparse.Namespace) -> int:
         report["from"] = {"head_length": head, "located_error_mm": located}
     _print(args, report)
     return 0 if status.state == "finished" and not status.not_delivered else 1
+
+
+def _contact_refusal(contact: MotionContact, trajectory: ControllerTrajectory) -> str:
+    """Why a plan whose body meets an obstacle is not sent."""
+    where = f"at t={trajectory.t[contact.row]:.2f} s of the plan"
+    return (
+        f"refused: {contact.describe(where)} ({contact.rows} of {trajectory.n_samples} "
+        "samples in contact; `scdm check` lists the contacts)"
+    )
 
 
 def _check(args: argparse.Namespace) -> float | None:

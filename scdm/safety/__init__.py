@@ -21,12 +21,14 @@ from scdm.safety.checks import (
     grown_contacts,
     safety_report,
 )
+from scdm.safety.contact import MotionContact, first_contact, obstacle_free_span
 from scdm.safety.region import ControlRegion
 
 __all__ = [
     "BodyContact",
     "BodyReport",
     "ControlRegion",
+    "MotionContact",
     "RegionContact",
     "RegionExit",
     "RegionExitReport",
@@ -34,6 +36,8 @@ __all__ = [
     "check_body",
     "check_body_in_region",
     "check_region",
+    "first_contact",
     "grown_contacts",
+    "obstacle_free_span",
     "safety_report",
 ]
