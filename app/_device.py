@@ -532,6 +532,9 @@ class DevicePanel:
                 f"tracking error {telemetry.tracking_error:.2f} mm, "
                 f"head error {telemetry.tip_error:.2f} mm"
             )
+        if view.span is not None:
+            low, high = view.span
+            lines.append(f"keeps to {low:.1f} - {high:.1f} mm (the body clear of the obstacles)")
         text = "  \n".join(lines)
         if text != self.live_info.content:
             self.live_info.content = text

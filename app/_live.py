@@ -18,6 +18,10 @@ commands, so the loop only decides *which* command counts:
 - The path may grow while moving (step-move): the new path's model is built
   on a helper thread and taken with ``follower.with_path`` without a stop;
   an edit that would move the body where it is now is refused.
+- Obstacles: the follower keeps the head within the obstacle-free span
+  around the robot (:func:`scdm.safety.obstacle_free_span`), computed with
+  each path off the loop's thread, so a target or a speed into an obstacle
+  brakes to rest before the body meets it.
 
 The loop starts from the head length the robot was last commanded to, never
 from L_H = 0 unless that is where it is.
@@ -35,18 +39,19 @@ from collections.abc import Callable
 from typing import Literal
 
 from scdm import ScdmError, Scene
+from scdm.errors import InputError
 from scdm.hardware import ControllerError, Telemetry, sample_for_controller
 from scdm.hardware.controller import StreamingController
 from scdm.motion import (
     Command,
     FollowerModel,
     OnlineFollower,
-    PathEditError,
     Sample,
     Speed,
     Stop,
     Target,
 )
+from scdm.safety import obstacle_free_span
 
 DEAD_MAN = 0.5
 """Seconds without a repeated speed command after which the robot is braked to rest."""
@@ -68,6 +73,8 @@ class LiveView:
         owner: the client holding control (None: nobody; the robot is braked).
         running: the streaming thread is on.
         error: why the loop ended, when it ended on its own (fault, e-stop).
+        span: the head lengths the robot keeps to (mm): the body is clear of
+            the obstacles there (None before the follower is built).
     """
 
     sample: Sample | None
@@ -76,6 +83,7 @@ class LiveView:
     owner: ClientId | None
     running: bool
     error: str | None
+    span: tuple[float, float] | None = None
 
 
 class LiveLoop:
@@ -112,7 +120,7 @@ class LiveLoop:
         self._commanded_at = time.monotonic()
         self._owner = owner
         self._want = True
-        self._pending_model: tuple[Scene, FollowerModel] | None = None
+        self._pending_model: tuple[Scene, FollowerModel, tuple[float, float]] | None = None
         self._building = False
         self._build_request: Scene | None = None
         self._sample: Sample | None = None
@@ -207,8 +215,15 @@ class LiveLoop:
     def view(self) -> LiveView:
         """The loop's latest output as one value."""
         with self.lock:
+            follower = self._follower
             return LiveView(
-                self._sample, self._telemetry, self._text, self._owner, self._running, self._error
+                self._sample,
+                self._telemetry,
+                self._text,
+                self._owner,
+                self._running,
+                self._error,
+                None if follower is None else follower.bounds,
             )
 
     # -- the loop ------------------------------------------------------------------------------
@@ -241,6 +256,7 @@ class LiveLoop:
         try:
             model = FollowerModel.from_scene(self._scene)
             follower = OnlineFollower(model, head_length=self._start)
+            follower.keep_within(*_clear_span(self._scene, model, self._start))
             with self.lock:
                 self._follower = follower
             while True:
@@ -285,10 +301,11 @@ class LiveLoop:
             pending, self._pending_model = self._pending_model, None
         if pending is None:
             return follower
-        scene, model = pending
+        scene, model, span = pending
         try:
             new = follower.with_path(model)
-        except PathEditError as exc:
+            new.keep_within(*span)
+        except InputError as exc:  # PathEditError, or a span the head has left or cannot keep
             self.messages.append("; ".join(str(p) for p in exc.problems))
             return follower
         with self.lock:
@@ -304,11 +321,19 @@ class LiveLoop:
                     return
             try:
                 model = FollowerModel.from_scene(scene)
+                span = _clear_span(scene, model, self.head_length())
             except ScdmError as exc:
                 self.messages.append("; ".join(str(p) for p in exc.problems))
                 continue
             with self.lock:
-                self._pending_model = (scene, model)
+                self._pending_model = (scene, model, span)
+
+
+def _clear_span(scene: Scene, model: FollowerModel, head_length: float) -> tuple[float, float]:
+    """The obstacle-free head lengths around ``head_length`` on ``model``'s path (raises)."""
+    return obstacle_free_span(
+        model.solver, scene.obstacles, diameter=scene.robot.link_diameter, head_length=head_length
+    )
 
 
 def _command_problem(command: Command) -> str | None:

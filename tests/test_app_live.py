@@ -7,6 +7,7 @@ by finite differences against v_max and a_max.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator
 
@@ -16,9 +17,10 @@ import viser
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from scdm import Scene, SlidingControlPoints
+from scdm import Scene, SlidingControlPoints, check_body
 from scdm.motion import Speed, Stop, Target
 from scdm.scene import app_scene_path
+from scdm.scene.obstacles import Sphere
 from scdm_app import App
 from scdm_app._live import DEAD_MAN, LiveLoop
 
@@ -117,6 +119,33 @@ def test_a_held_target_is_reached_from_where_the_robot_is(live_app: App, scene: 
     assert wait_for(lambda: again.view().sample is not None)
     assert again.view().sample.head_length == pytest.approx(40.0)
     assert min(s.head_length for s in again.samples) == pytest.approx(40.0)
+
+
+def test_a_target_beyond_an_obstacle_stops_before_it_with_the_body_clear() -> None:
+    """Live keeps the head in the obstacle-free span: a target past a ball rests short of it."""
+    base = Scene.load(app_scene_path())
+    ball = Sphere(base.path[2], 40.0, name="ahead")
+    scene = dataclasses.replace(base, obstacles=(*base.obstacles, ball))
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        assert app.wait_idle(60)
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        assert app.device.start_live(OWNER) is None
+        loop = loop_of(app)
+        assert wait_for(lambda: loop.view().span is not None, 30.0)
+        low, high = loop.view().span  # type: ignore[misc]
+        assert low == 0.0 and high < SlidingControlPoints.from_scene(scene).path_length
+        assert app.device.live_target(2400.0, OWNER) is None
+        assert wait_for(lambda: loop.view().sample is not None and loop.head_length() == high, 60)
+        joints = np.stack([s.joints for s in loop.samples])
+        clearance = check_body(joints, scene.obstacles, diameter=scene.robot.link_diameter)
+        assert clearance.min_clearance > 0.0, "the body never met the ball"
+        assert wait_for(lambda: "keeps to 0.0 - " in app.device.live_info.content)
+    finally:
+        app.close()
+        server.stop()
 
 
 def test_a_disconnect_while_moving_brakes_within_a_max(live_app: App, scene: Scene) -> None:

@@ -9,6 +9,8 @@ obstacle, not short of it.
 
 from __future__ import annotations
 
+import argparse
+import io
 import json
 import pathlib
 
@@ -19,6 +21,7 @@ from hypothesis import strategies as st
 
 from scdm import Scene, SlidingControlPoints
 from scdm.cli.main import main
+from scdm.cli.teleop import cmd_teleop
 from scdm.errors import InputError
 from scdm.safety import check_body, first_contact, obstacle_free_span
 from scdm.scene.bundled import bundled_scene_path
@@ -156,3 +159,34 @@ def test_scdm_send_refuses_a_plan_that_drives_the_body_into_an_obstacle(
     data["obstacles"].pop()
     clean.write_text(json.dumps(data))
     assert main(["send", str(clean), "--to", "300"]) == 0
+
+
+def test_teleop_brakes_before_an_obstacle_and_never_touches_it(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Full speed and a target past the ball: the head rests at the span's end, body clear."""
+    data = json.loads(bundled_scene_path("first_reach").read_text())
+    path = np.array(data["path"])
+    data["obstacles"].append(
+        {"type": "sphere", "center": path[2].tolist(), "radius": 40.0, "name": "ahead"}
+    )
+    file = tmp_path / "ahead.json"
+    file.write_text(json.dumps(data))
+    scene = Scene.load(file)
+    args = argparse.Namespace(
+        scene=str(file), controller="sim", port=None, baud=115200, start=0.0, fast=True
+    )
+    script = io.StringIO("speed 1\nwait 1\n" * 40 + "target 2400\n")
+    assert cmd_teleop(args, stdin=script) == 0
+    out, err = capsys.readouterr()
+    solver = SlidingControlPoints.from_scene(scene)
+    low, high = obstacle_free_span(
+        solver, scene.obstacles, diameter=scene.robot.link_diameter, head_length=0.0
+    )
+    assert f"within {low:.1f} .. {high:.1f} mm" in err and high < solver.path_length
+    rows = [json.loads(line) for line in out.splitlines()]
+    heads = np.array([r["head_length"] for r in rows])
+    assert heads.max() <= high and heads[-1] == pytest.approx(high)
+    joints = np.array([r["joints"] for r in rows])
+    report = check_body(joints, scene.obstacles, diameter=scene.robot.link_diameter)
+    assert report.min_clearance > 0.0, "the body never met the ball"

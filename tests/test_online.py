@@ -145,6 +145,46 @@ def test_bundled_scenes_hold_the_limits(bundled_models, data) -> None:
     _check(model, first, samples)
 
 
+@settings(max_examples=15)
+@given(st.data())
+def test_kept_within_bounds_the_head_never_leaves_them_and_rests_on_them(
+    bundled_models, data
+) -> None:
+    """Any commands, targets beyond the bounds included: the head stays in, limits hold."""
+    name = data.draw(st.sampled_from(sorted(bundled_models)))
+    model = bundled_models[name]
+    length = model.path_length
+    start = data.draw(st.floats(0.0, 1.0)) * length
+    low = data.draw(st.floats(0.0, 1.0)) * start
+    high = start + data.draw(st.floats(0.0, 1.0)) * (length - start)
+    follower = OnlineFollower(model, head_length=start)
+    follower.keep_within(low, high)
+    assert follower.bounds == (low, high)
+    first = follower.status.joints
+    big_l = model.solver.link_length
+    samples = _run(follower, _commands(data.draw, length, start, big_l))
+    end = data.draw(st.sampled_from([-1.0, 1.0]))
+    samples += _run(follower, [(Speed(end), 20_000)])  # drive into a bound: it rests there
+    heads = np.array([s.head_length for s in samples])
+    assert heads.min() >= low and heads.max() <= high
+    assert samples[-1].head_speed == 0.0
+    assert samples[-1].head_length == (high if end > 0 else low)
+    _check(model, first, samples)
+
+
+def test_bounds_that_do_not_hold_the_head_or_cannot_be_kept_are_refused(bundled_models) -> None:
+    model = bundled_models["first_reach"]
+    follower = OnlineFollower(model, head_length=500.0)
+    with pytest.raises(InputError, match="bounds"):
+        follower.keep_within(600.0, 900.0)  # the head is not inside
+    for _ in range(200):  # at full speed towards the end
+        follower.step(Speed(1.0))
+    h = follower.status.head_length
+    with pytest.raises(InputError, match="cannot stop"):
+        follower.keep_within(0.0, h + 0.5)
+    follower.keep_within(0.0, model.path_length)  # the whole path: always possible
+
+
 def test_a_held_target_is_reached_within_1_1_times_the_offline_optimum() -> None:
     scene = Scene.load(bundled_scene_path())
     model = FollowerModel.from_scene(scene)

@@ -16,6 +16,11 @@ brakes to rest within a_max. At end of input the last command is kept until
 the robot is at rest (a held target reached, a path end, a stop), then the
 run ends. Exit status: 0 at rest, 1 on a fault or an e-stop, 2 for unusable
 input (a bad line names its number; the robot is first braked to rest).
+
+Obstacles: the head is kept within the obstacle-free span around where it
+starts (:func:`scdm.safety.obstacle_free_span`, said on stderr); a target or
+a speed beyond it brakes to rest at its edge. A start where the body is not
+clear of the obstacles is refused (exit 2).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
+from scdm.safety import obstacle_free_span
 from scdm.scene.scene_file import Scene
 
 DEAD_MAN = 0.5
@@ -140,8 +146,17 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
         try:
             head, _ = start_head_length(controller, scene, start)
             follower = OnlineFollower(model, head_length=head)
+            low, high = obstacle_free_span(
+                model.solver, scene.obstacles, diameter=scene.robot.link_diameter, head_length=head
+            )
+            follower.keep_within(low, high)
         except ScdmError as exc:
             return _fail(2, [str(p) for p in exc.problems])
+        print(
+            f"keeping the head within {low:.1f} .. {high:.1f} mm: the body is clear of the "
+            "obstacles there",
+            file=sys.stderr,
+        )
         lines = _Reader(sys.stdin if stdin is None else stdin)
         return Teleop(scene, follower, controller, lines).run()
 

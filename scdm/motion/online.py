@@ -476,6 +476,7 @@ class OnlineFollower:
         previous = joints if v == 0.0 else model.joints(back)
         state: FollowerState = "moving" if v else "stopped"
         self._status = FollowerStatus(t, h, v, joints, previous, state, back)
+        self._bounds = (0.0, length)
 
     @classmethod
     def from_scene(
@@ -503,6 +504,46 @@ class OnlineFollower:
     def at_rest(self) -> bool:
         return self._status.state != "moving"
 
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """The head lengths the follower keeps to (mm): the whole path, or :meth:`keep_within`."""
+        return self._bounds
+
+    def keep_within(self, low: float, high: float) -> None:
+        """Keep the head within [``low``, ``high``]: a target beyond is held at the bound.
+
+        A keep-out for teleoperation, e.g. the obstacle-free span around the
+        robot (:func:`scdm.safety.obstacle_free_span`): a target or a speed
+        command towards a bound brakes to rest on it within the limits, as at
+        a path end.
+
+        Raises:
+            InputError: the bounds are not an interval of the path holding
+                the head, or the head, at its speed, cannot stop before them.
+        """
+        lo, hi = float(low), float(high)
+        st, length = self._status, self.model.path_length
+        h, v = st.head_length, st.head_speed
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= h <= hi <= length):
+            raise InputError(
+                Problem("bounds", f"[{lo!r}, {hi!r}] must lie in [0, {length:.3f}] and hold {h:g}")
+            )
+        if v != 0.0:
+            room = (hi if v > 0 else lo) - h
+            brake = v * v / (2.0 * self._brake_rate(h, 1 if v > 0 else -1))
+            if brake > abs(room) * (1.0 + 1e-9) + 1e-9:
+                raise InputError(
+                    Problem("bounds", f"at {abs(v):.3g} mm/s the head cannot stop within {room:g}")
+                )
+        self._bounds = (lo, hi)
+
+    def _brake_rate(self, h: float, direction: int) -> float:
+        """The smallest deceleration bound (mm/s^2) of the grid ahead of ``h``."""
+        model = self.model
+        i = model.segment(h)
+        alpha = model.alpha[i:] if direction > 0 else model.alpha[: i + 1]
+        return float(np.min(alpha)) if len(alpha) else math.inf
+
     def restore(self, status: FollowerStatus) -> None:
         """Carry on from a state this follower (or one on the same path) produced."""
         self._status = status
@@ -513,7 +554,9 @@ class OnlineFollower:
         """The next sample under ``command`` (the operator's latest)."""
         model, st = self.model, self._status
         period = model.limits.period
-        h1, v1, state = _advance(model, st.head_length, st.head_speed, command, period)
+        h1, v1, state = _advance(
+            model, st.head_length, st.head_speed, command, period, bounds=self._bounds
+        )
         joints = model.joints(h1)
         ratio_v, ratio_a = self._ratios(joints)
         if ratio_v > 1.0 or ratio_a > 1.0:
@@ -622,6 +665,7 @@ class OnlineFollower:
         out = OnlineFollower.__new__(OnlineFollower)
         out.model = model
         out._status = st
+        out._bounds = (0.0, model.path_length)  # the caller keeps it within the new path's span
         return out
 
 
@@ -629,20 +673,30 @@ class OnlineFollower:
 
 
 def _advance(
-    model: FollowerModel, h: float, v: float, command: Command, period: float
+    model: FollowerModel,
+    h: float,
+    v: float,
+    command: Command,
+    period: float,
+    *,
+    bounds: tuple[float, float] | None = None,
 ) -> tuple[float, float, FollowerState]:
-    """Integrate the time-optimal rule over one period: (head length, speed, state) at its end."""
+    """Integrate the time-optimal rule over one period: (head length, speed, state) at its end.
+
+    ``bounds``: the head lengths to keep to (default the whole path); a goal
+    beyond them is held at the bound.
+    """
     left = period
-    length = model.path_length
+    low, length = (0.0, model.path_length) if bounds is None else bounds
     state: FollowerState = "moving"
     for _ in range(16):
         if isinstance(command, Speed) and command.fraction != 0.0:
             frac = max(-1.0, min(1.0, float(command.fraction)))
-            goal = length if frac > 0 else 0.0
+            goal = length if frac > 0 else low
             cap = (abs(frac) * model.head_speed) ** 2
             rest: FollowerState = "at_end"
         elif isinstance(command, Target):
-            goal = min(max(float(command.head_length), 0.0), length)
+            goal = min(max(float(command.head_length), low), length)
             cap = math.inf
             rest = "at_target"
         else:
