@@ -581,7 +581,7 @@ def _obstacle_mesh(ob: object) -> trimesh.Trimesh | None:
         rot = np.eye(4)
         if height > 1e-9:
             rot[:3, :3] = viser.transforms.SO3(quat_z_to((axis / height)[None])[0]).as_matrix()
-        rot[:3, 3] = ob.a
+        rot[:3, 3] = (ob.a + ob.b) / 2.0  # trimesh's capsule is centred on the origin
         mesh.apply_transform(rot)
         return mesh
     if isinstance(ob, MeshObstacle):
@@ -601,7 +601,8 @@ def _bounds(scene: Scene, *, obstacles: bool = True) -> tuple[np.ndarray, np.nda
         elif isinstance(ob, Box):
             pts.append(ob.vertices())
         elif isinstance(ob, Capsule):
-            pts.append(np.array([ob.a - ob.radius, ob.b + ob.radius, ob.a + ob.radius]))
+            ends = np.array([ob.a, ob.b])
+            pts += [ends - ob.radius, ends + ob.radius]
         elif isinstance(ob, MeshObstacle):
             pts.append(np.asarray(ob.mesh.bounds))
     allp = np.vstack(pts)
