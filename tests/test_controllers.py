@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from scdm.hardware.cables import CableGeometry, joint_angles_to_cable_lengths
 from scdm.hardware.controller import (
@@ -252,3 +254,69 @@ def test_forward_kinematics_helper_agrees() -> None:
         traj.joint_angles, base_position=np.zeros(3), base_rotation=np.eye(3), link_length=200.0
     )
     np.testing.assert_allclose(traj.joints, direct)
+
+
+def _with_cables(traj: ControllerTrajectory, cables: CableGeometry) -> ControllerTrajectory:
+    return ControllerTrajectory(**{**traj.__dict__, "cables": cables})
+
+
+def test_a_later_trajectory_drives_with_its_own_cable_limits() -> None:
+    """A scene with faster drives, loaded after a first run, is driven as a fresh controller
+    would drive it, not held to the first scene's limits (and the reverse for slower ones)."""
+    fast = CableGeometry(max_cable_speed=200.0, max_cable_acceleration=3000.0, max_drum_speed=2.0)
+    quick = _with_cables(wave(samples=30, amp_deg=28.0), fast)  # 75 mm/s: over the default 50
+    with SimController(realtime=False) as fresh:
+        fresh.connect()
+        alone = fresh.run(quick, timeout=20.0)
+        alone_error = fresh.tracking()
+    with SimController(realtime=False) as controller:
+        controller.connect()
+        assert controller.run(wave(samples=60, amp_deg=20.0), timeout=20.0).state == "finished"
+        drives = controller.actuators
+        assert drives is not None
+        before = drives.positions
+        controller.load(quick)
+        assert controller.actuators is drives  # the same drives, not moved by the load
+        np.testing.assert_array_equal(drives.positions, before)
+        np.testing.assert_array_equal(drives.speed_limits, fast.actuator_speed_limits(4))
+        np.testing.assert_array_equal(
+            drives.acceleration_limits, fast.actuator_acceleration_limits(4)
+        )
+        controller.start()
+        status = controller.wait(20.0)
+        assert status.state == alone.state == "finished", status.reason
+        tracking, reference = controller.tracking(), alone_error
+        assert tracking is not None and reference is not None
+        assert tracking.max_error == pytest.approx(reference.max_error, abs=0.05)
+        slow = CableGeometry(max_cable_speed=30.0, max_cable_acceleration=200.0)
+        controller.load(_with_cables(wave(samples=60, amp_deg=20.0), slow))
+        np.testing.assert_array_equal(drives.speed_limits, slow.actuator_speed_limits(4))
+
+
+LIMIT = st.floats(5.0, 1000.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(LIMIT, LIMIT, LIMIT, LIMIT), min_size=1, max_size=4))
+def test_the_simulated_drives_take_each_loaded_trajectorys_limits(
+    limits: list[tuple[float, float, float, float]],
+) -> None:
+    """Whatever scenes follow one another, the drives move within the loaded one's limits."""
+    small = wave(samples=50, amp_deg=1.0)  # slow enough for every drawn limit
+    with SimController(realtime=False) as controller:
+        controller.connect()
+        controller.run(small, timeout=20.0)
+        for speed, accel, drum_speed, drum_accel in limits:
+            cables = CableGeometry(
+                max_cable_speed=speed,
+                max_cable_acceleration=accel * 10.0,
+                max_drum_speed=drum_speed / 100.0,
+                max_drum_acceleration=drum_accel / 100.0,
+            )
+            controller.load(_with_cables(small, cables))
+            drives = controller.actuators
+            assert drives is not None
+            np.testing.assert_array_equal(drives.speed_limits, cables.actuator_speed_limits(4))
+            np.testing.assert_array_equal(
+                drives.acceleration_limits, cables.actuator_acceleration_limits(4)
+            )

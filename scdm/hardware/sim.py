@@ -115,6 +115,30 @@ class SimulatedActuators:
             self._ref_speed = np.minimum(speed, self._max_speed)
             return True
 
+    def set_limits(self, geometry: CableGeometry) -> None:
+        """Take the speed and acceleration limits of ``geometry`` from now on.
+
+        A new trajectory may come from a scene whose ``robot.cables`` give other
+        actuator limits; the drives keep where they are, how they move and
+        whether they are enabled, so the new limits apply from the pose reached.
+        """
+        with self._lock:
+            self._max_speed = geometry.actuator_speed_limits(self.n_segments)
+            self._max_accel = geometry.actuator_acceleration_limits(self.n_segments)
+            self._ref_speed = np.minimum(self._ref_speed, self._max_speed)
+
+    @property
+    def speed_limits(self) -> np.ndarray:
+        """Speed limits now (3N + 1,): mm/s for cables, rad/s for the drum."""
+        with self._lock:
+            return self._max_speed.copy()
+
+    @property
+    def acceleration_limits(self) -> np.ndarray:
+        """Acceleration limits now (3N + 1,): mm/s^2 for cables, rad/s^2 for the drum."""
+        with self._lock:
+            return self._max_accel.copy()
+
     def hold(self) -> None:
         """Hold where the drives are now (they decelerate within their limits)."""
         with self._lock:
@@ -231,7 +255,9 @@ class SimController(StreamingController):
     """A controller driving :class:`SimulatedActuators`.
 
     The actuators start at the trajectory's first sample (unless ``initial``
-    is given), so the approach move is one control period.
+    is given), so the approach move is one control period. A later trajectory
+    of as many links continues from where the drives are, with its own
+    actuator limits (its scene's ``robot.cables``).
 
     Args:
         realtime: follow the wall clock (True) or step a virtual clock as fast
@@ -316,6 +342,9 @@ class SimController(StreamingController):
         n = trajectory.n_links
         current = self._actuators
         if current is not None and current.n_segments == n:
+            # The same drives, still where the last run left them; but this trajectory's
+            # scene may give them other limits (robot.cables), which they must follow.
+            current.set_limits(trajectory.cables)
             return
         initial = targets.positions[0] if self._initial is None else self._initial
         self._actuators = SimulatedActuators(
