@@ -60,6 +60,7 @@ def long_scene(
                 "n_links": n_links,
                 "link_length": link,
                 "link_diameter": 30.0,
+                "cables": {"radius": 12.0},  # the default 15 mm holes would be on the skin
                 "joint_limit_deg": 30.0,
                 "base": {"type": "points", "points": base.tolist(), "up": [0, 0, 1]},
             },

@@ -20,6 +20,7 @@ from scdm.hardware.cables import (
     parse_cable_geometry,
 )
 from scdm.model.kinematics import rot_y, rot_z
+from scdm.scene import parse_robot_cables
 
 GEOMETRY = CableGeometry()
 
@@ -227,3 +228,25 @@ def test_inverse_refuses_degenerate_geometry() -> None:
     g = CableGeometry(radius=13.0, h_before=3.0, h_after=3.0)
     with pytest.raises(ScdmError, match="must exceed radius"):
         cable_lengths_to_joint_angles(np.full(3, 6.0), geometry=g)
+
+
+def test_robot_cables_take_the_robots_joint_limit_and_size() -> None:
+    robot = {"link_length": 200.0, "link_diameter": 40.0}
+    geometry, problems = parse_robot_cables({"radius": 12.0}, joint_limit_deg=45.0, **robot)
+    assert problems == [] and geometry == CableGeometry(radius=12.0, joint_limit_deg=45.0)
+    _, problems = parse_robot_cables(
+        {"radius": 25.0, "h_before": 120.0, "h_after": 90.0, "joint_limit_deg": 45.0},
+        joint_limit_deg=45.0,
+        **robot,
+    )
+    assert [p.location for p in problems] == ["robot.cables.joint_limit_deg"]
+    _, problems = parse_robot_cables(
+        {"radius": 25.0, "h_before": 120.0, "h_after": 90.0}, joint_limit_deg=45.0, **robot
+    )
+    assert [p.location for p in problems] == ["robot.cables.radius", "robot.cables.h_before"]
+    # The robot's own limit unusable (reported there): nothing is checked against it.
+    geometry, problems = parse_robot_cables({"radius": 19.0}, joint_limit_deg=None, **robot)
+    assert problems == [] and geometry.radius == 19.0
+    _, problems = parse_robot_cables({"radius": 19.0}, joint_limit_deg=60.0, **robot)
+    assert [p.location for p in problems] == ["robot.cables"]
+    assert "robot.joint_limit_deg" in problems[0].message

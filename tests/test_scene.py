@@ -12,6 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from scdm import DrumBase, PointsBase, Scene, SceneError, SlidingControlPoints
+from scdm.scene import bundled_scene_path, geometry_problems
 from scdm.scene.scene_file import file_degrees
 
 
@@ -193,3 +194,84 @@ def test_a_saved_scene_says_the_angles_its_file_said() -> None:
         data["robot"]["joint_limit_deg"] = data["robot"]["planning_limit_deg"] = deg
         again = json.loads(Scene.from_dict(data).to_json())["robot"]
         assert again["joint_limit_deg"] == deg and again["planning_limit_deg"] == deg
+
+
+def _first_reach() -> dict:
+    return json.loads(bundled_scene_path("first_reach").read_text())
+
+
+def test_the_cables_are_checked_against_the_robots_joint_limit() -> None:
+    data = _first_reach()
+    data["robot"]["joint_limit_deg"], data["robot"]["planning_limit_deg"] = 60.0, 30.0
+    (problem,) = _problems(data)  # default cables: 15 * tan(60 deg) = 26 mm >= 10 + 10 mm
+    assert problem.startswith("robot.cables: holes at radius 15 mm meet across a joint bent")
+    assert "60 deg" in problem and "robot.joint_limit_deg" in problem
+    data["robot"]["cables"] = {"h_before": 14.0, "h_after": 14.0}  # 28 mm > 26 mm
+    scene = Scene.from_dict(data)
+    assert scene.robot.cables.joint_limit_deg == 60.0
+    assert geometry_problems(scene.robot.cable_geometry()) == []
+
+
+def test_a_joint_limit_in_the_cables_section_is_refused() -> None:
+    data = _first_reach()
+    for value in (10.0, 30.0):  # another limit, or the robot's own: either would be dropped
+        data["robot"]["cables"] = {"joint_limit_deg": value}
+        (problem,) = _problems(data)
+        assert problem.startswith("robot.cables.joint_limit_deg: the joint limit is ")
+        assert "robot.joint_limit_deg" in problem.split(":", 1)[1]
+
+
+def test_cables_outside_the_body_or_longer_than_a_link_are_refused() -> None:
+    data = _first_reach()
+    data["robot"]["link_diameter"] = 10.0  # the default holes at 15 mm are outside it
+    (problem,) = _problems(data)
+    assert problem.startswith("robot.cables.radius: the cable holes at radius 15 mm (the default)")
+    assert "link_diameter / 2 = 5 mm" in problem
+    data["robot"]["cables"] = {"radius": 5.0}  # on the surface: still not inside
+    assert [p.split(":")[0] for p in _problems(data)] == ["robot.cables.radius"]
+    data["robot"]["cables"] = {"radius": 4.0}
+    assert Scene.from_dict(data).robot.cables.radius == 4.0
+    data["robot"]["link_diameter"] = 40.0
+    data["robot"]["cables"] = {"h_before": 150.0, "h_after": 150.0}
+    (problem,) = _problems(data)
+    assert problem.startswith("robot.cables.h_before: h_before + h_after (150 mm + 150 mm)")
+    assert "link_length 200 mm" in problem
+    data["robot"]["cables"] = {"h_before": 190.0}
+    assert "(190 mm + 10 mm (the default))" in _problems(data)[0]
+
+
+POSITIVE = st.floats(0.5, 400.0)
+
+
+@given(
+    joint_limit=st.floats(1.0, 89.0),
+    radius=POSITIVE,
+    h_before=POSITIVE,
+    h_after=POSITIVE,
+    diameter=st.floats(5.0, 100.0),
+)
+def test_a_scene_loads_exactly_when_its_cables_fit_its_robot(
+    joint_limit: float, radius: float, h_before: float, h_after: float, diameter: float
+) -> None:
+    """Loaded cables are usable by the controller with the robot's own joint limit; refused
+    ones are refused for a reason that holds, each at the field to change."""
+    data = _first_reach()
+    robot = data["robot"]
+    robot.update(joint_limit_deg=joint_limit, planning_limit_deg=min(joint_limit, 30.0))
+    robot.update(link_diameter=diameter)
+    robot["cables"] = {"radius": radius, "h_before": h_before, "h_after": h_after}
+    inside = radius < diameter / 2.0
+    short = h_before + h_after < robot["link_length"]
+    apart = radius * math.tan(math.radians(joint_limit)) < h_before + h_after
+    if inside and short and apart:
+        scene = Scene.from_dict(data)
+        geometry = scene.robot.cable_geometry()
+        assert geometry == scene.robot.cables  # the limit checked is the one driven
+        assert geometry.joint_limit == pytest.approx(math.radians(joint_limit), abs=1e-15)
+        assert geometry_problems(geometry) == []
+        assert Scene.from_json(scene.to_json()).robot == scene.robot
+        return
+    where = sorted(p.split(":")[0] for p in _problems(data))
+    expected = [("robot.cables", not apart), ("robot.cables.h_before", not short)]
+    expected.append(("robot.cables.radius", not inside))
+    assert where == sorted(name for name, broken in expected if broken)

@@ -17,7 +17,12 @@ from scdm.scene.bundled import (
     bundled_scene_path,
     demo_scene_path,
 )
-from scdm.scene.cable_geometry import CableGeometry, geometry_problems, parse_cable_geometry
+from scdm.scene.cable_geometry import (
+    CableGeometry,
+    geometry_problems,
+    parse_cable_geometry,
+    parse_robot_cables,
+)
 from scdm.scene.headspec import parse_head_spec
 from scdm.scene.obstacles import (
     Box,
@@ -55,6 +60,7 @@ __all__ = [
     "load_sphere_list",
     "obstacle_to_json",
     "parse_cable_geometry",
+    "parse_robot_cables",
     "parse_head_spec",
     "parse_obstacles",
 ]

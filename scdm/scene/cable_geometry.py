@@ -96,11 +96,14 @@ _ANY_FIELDS = ("offset_deg", "stagger_deg")
 def parse_cable_geometry(
     value: object, *, location: str = "robot.cables"
 ) -> tuple[CableGeometry, list[Problem]]:
-    """Read the optional ``cables`` section of a scene.
+    """Read a ``cables`` section on its own (its ``joint_limit_deg`` included).
+
+    A scene's ``robot.cables`` section is read by :func:`parse_robot_cables`,
+    which also checks it against the robot.
 
     Args:
         value: the section as loaded (a mapping of field name to number), or
-            None when the scene has no such section (defaults apply).
+            None when there is no such section (defaults apply).
         location: where the section is, for problem messages.
 
     Returns:
@@ -108,17 +111,84 @@ def parse_cable_geometry(
         problems found: unknown fields, non-numbers, non-positive sizes or
         limits, holes outside the joint's reach.
     """
+    fields, problems = _parse_fields(value, location=location, known=_POSITIVE_FIELDS)
+    geometry = CableGeometry(**fields)
+    if not problems:
+        problems = geometry_problems(geometry, location=location)
+    return geometry, problems
+
+
+def parse_robot_cables(
+    value: object,
+    *,
+    joint_limit_deg: float | None,
+    link_length: float,
+    link_diameter: float,
+    location: str = "robot.cables",
+) -> tuple[CableGeometry, list[Problem]]:
+    """Read a scene's ``robot.cables`` section and check it against the robot it is part of.
+
+    The joint limit is the robot's (``robot.joint_limit_deg``), so the section
+    may not give one of its own; the holes must lie inside the body
+    (``radius`` below ``link_diameter / 2``), the discs of one link must not
+    cross (``h_before + h_after`` below ``link_length``), and the holes must
+    not meet across a joint bent to the robot's limit (:func:`geometry_problems`).
+    These apply to the defaults too when the section leaves a field out.
+
+    Args:
+        value: the section as loaded, or None when the scene has none.
+        joint_limit_deg: the robot's joint limit (degrees), or None if it is
+            itself unusable (then nothing is checked against it).
+        link_length: the robot's link length L (mm).
+        link_diameter: the robot's body diameter (mm).
+        location: where the section is, for problem messages.
+
+    Returns:
+        The geometry with the robot's joint limit (defaults stand in for fields
+        with problems) and every problem found.
+    """
+    known = tuple(k for k in _POSITIVE_FIELDS if k != "joint_limit_deg")
+    fields, problems = _parse_fields(value, location=location, known=known)
+    given = value if isinstance(value, Mapping) else {}
+    if "joint_limit_deg" in given:
+        problems.append(
+            Problem(
+                f"{location}.joint_limit_deg",
+                "the joint limit is robot.joint_limit_deg (one limit for the robot and its "
+                "cables): give it there and remove this field",
+            )
+        )
+    if joint_limit_deg is not None:
+        fields["joint_limit_deg"] = joint_limit_deg
+    geometry = CableGeometry(**fields)
+    if problems:
+        return geometry, problems
+    problems += _size_problems(
+        geometry, given, link_length=link_length, link_diameter=link_diameter, location=location
+    )
+    if joint_limit_deg is not None:
+        problems += geometry_problems(
+            geometry, location=location, limit_location="robot.joint_limit_deg"
+        )
+    return geometry, problems
+
+
+def _parse_fields(
+    value: object, *, location: str, known: tuple[str, ...]
+) -> tuple[dict[str, float], list[Problem]]:
     if value is None:
-        return CableGeometry(), []
+        return {}, []
     if not isinstance(value, Mapping):
-        return CableGeometry(), [Problem(location, f"expected a mapping, got {_kind(value)}")]
+        return {}, [Problem(location, f"expected a mapping, got {_kind(value)}")]
     problems: list[Problem] = []
     fields: dict[str, float] = {}
     for key, item in value.items():
         where = f"{location}.{key}"
-        if key not in _POSITIVE_FIELDS and key not in _ANY_FIELDS:
-            known = ", ".join(_POSITIVE_FIELDS + _ANY_FIELDS)
-            problems.append(Problem(where, f"unknown field (known: {known})"))
+        if key == "joint_limit_deg" and key not in known:
+            continue  # the caller says where the joint limit belongs
+        if key not in known and key not in _ANY_FIELDS:
+            names = ", ".join(known + _ANY_FIELDS)
+            problems.append(Problem(where, f"unknown field (known: {names})"))
         elif (number := finite_float(item)) is None or abs(number) > MAX_COORDINATE:
             problems.append(
                 Problem(
@@ -126,22 +196,64 @@ def parse_cable_geometry(
                     f"expected a finite number within +-{MAX_COORDINATE:g}, got {excerpt(item)}",
                 )
             )
-        elif key in _POSITIVE_FIELDS and number <= 0:
+        elif key in known and number <= 0:
             problems.append(Problem(where, f"must be positive, got {excerpt(item)}"))
         else:
             fields[key] = number
-    geometry = CableGeometry(**fields)
-    if not problems:
-        problems = geometry_problems(geometry, location=location)
-    return geometry, problems
+    return fields, problems
 
 
-def geometry_problems(geometry: CableGeometry, *, location: str = "robot.cables") -> list[Problem]:
+def _size_problems(
+    geometry: CableGeometry,
+    given: Mapping,
+    *,
+    link_length: float,
+    link_diameter: float,
+    location: str,
+) -> list[Problem]:
+    """Holes outside the body, or discs of one link that cross."""
+
+    def said(name: str, value: float) -> str:
+        return f"{value:g} mm" if name in given else f"{value:g} mm (the default)"
+
+    problems = []
+    if geometry.radius >= link_diameter / 2.0:
+        problems.append(
+            Problem(
+                f"{location}.radius",
+                f"the cable holes at radius {said('radius', geometry.radius)} are not inside "
+                f"the body: must be below link_diameter / 2 = {link_diameter / 2.0:g} mm",
+            )
+        )
+    gap = geometry.h_before + geometry.h_after
+    if gap >= link_length:
+        problems.append(
+            Problem(
+                f"{location}.h_before",
+                f"h_before + h_after ({said('h_before', geometry.h_before)} + "
+                f"{said('h_after', geometry.h_after)}) must be below link_length "
+                f"{link_length:g} mm: the discs of one link would cross",
+            )
+        )
+    return problems
+
+
+def geometry_problems(
+    geometry: CableGeometry,
+    *,
+    location: str = "robot.cables",
+    limit_location: str | None = None,
+) -> list[Problem]:
     """What makes ``geometry`` unusable: a joint limit of 90 degrees or more, or holes so
     far out that the discs would meet at the joint limit (``radius * tan(limit)`` reaching
-    ``h_before + h_after``), where three lengths no longer fix the bend reliably."""
+    ``h_before + h_after``), where three lengths no longer fix the bend reliably.
+
+    ``limit_location`` names where the joint limit was given, for the messages
+    (``location.joint_limit_deg`` if None).
+    """
+    limit_at = f"{location}.joint_limit_deg" if limit_location is None else limit_location
     if geometry.joint_limit_deg >= 90.0:
-        return [Problem(f"{location}.joint_limit_deg", "must be below 90 degrees")]
+        return [Problem(limit_at, "must be below 90 degrees")]
     reach = geometry.radius * math.tan(geometry.joint_limit)
     gap = geometry.h_before + geometry.h_after
     if reach >= gap:
@@ -149,8 +261,9 @@ def geometry_problems(geometry: CableGeometry, *, location: str = "robot.cables"
             Problem(
                 location,
                 f"holes at radius {geometry.radius:g} mm meet across a joint bent to "
-                f"{geometry.joint_limit_deg:g} deg: h_before + h_after ({gap:g} mm) must "
-                f"exceed radius * tan(limit) ({reach:.3g} mm)",
+                f"{geometry.joint_limit_deg:g} deg (the joint limit, {limit_at}): "
+                f"h_before + h_after ({gap:g} mm) must exceed radius * tan(limit) "
+                f"({reach:.3g} mm)",
             )
         ]
     return []
@@ -160,4 +273,10 @@ def _kind(value: object) -> str:
     return type(value).__name__
 
 
-__all__ = ["CABLES_PER_SEGMENT", "CableGeometry", "geometry_problems", "parse_cable_geometry"]
+__all__ = [
+    "CABLES_PER_SEGMENT",
+    "CableGeometry",
+    "geometry_problems",
+    "parse_cable_geometry",
+    "parse_robot_cables",
+]

@@ -36,7 +36,7 @@ from scdm.scene.bounds import (
     read_text_file,
     tree_problems,
 )
-from scdm.scene.cable_geometry import parse_cable_geometry
+from scdm.scene.cable_geometry import parse_robot_cables
 from scdm.scene.obstacles import Obstacle, obstacle_to_json, parse_obstacles
 from scdm.scene.robot import DrumBase, PointsBase, Robot
 from scdm.tolerances import (
@@ -332,11 +332,16 @@ class _Parser:
         if n is None or length is None or fields.get("link_diameter") is None:
             return None
         base = self.base(data["base"], n, length, path)
-        cables, problems = parse_cable_geometry(data.get("cables"), location="robot.cables")
+        cables, problems = parse_robot_cables(
+            data.get("cables"),
+            joint_limit_deg=None if limit is None else file_degrees(limit),
+            link_length=length,
+            link_diameter=fields["link_diameter"],
+            location="robot.cables",
+        )
         self.problems += problems
         if base is None or limit is None or plan is None:
             return None
-        cables = dataclasses.replace(cables, joint_limit_deg=file_degrees(limit))
         return Robot(n, length, fields["link_diameter"], base, limit, plan, cables)
 
     def angle(self, value: object, where: FieldPath) -> float | None:
