@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -250,3 +252,20 @@ def test_robot_cables_take_the_robots_joint_limit_and_size() -> None:
     _, problems = parse_robot_cables({"radius": 19.0}, joint_limit_deg=60.0, **robot)
     assert [p.location for p in problems] == ["robot.cables"]
     assert "robot.joint_limit_deg" in problems[0].message
+
+
+def test_the_readme_documents_every_cables_field_with_its_default() -> None:
+    text = (pathlib.Path(__file__).parent.parent / "README.md").read_text()
+    section = text.split("`robot.cables` (every field optional", 1)[1].split("\n\n", 2)[1]
+    rows = {
+        cells[0].strip("` "): cells
+        for line in section.splitlines()
+        if (cells := [c.strip() for c in line.strip("|").split("|")])[0].startswith("`")
+    }
+    fields = {f.name: f.default for f in dataclasses.fields(CableGeometry)}
+    del fields["joint_limit_deg"]  # the robot's: robot.joint_limit_deg
+    assert set(rows) == set(fields)
+    for name, default in fields.items():
+        assert float(rows[name][2]) == default, name
+    assert rows["max_drum_speed"][1] == "**rad/s**"
+    assert rows["max_drum_acceleration"][1] == "**rad/s^2**"

@@ -39,6 +39,8 @@ class CableGeometry:
         max_drum_speed: limit on the drum's angular speed (rad/s).
         max_drum_acceleration: limit on the drum's angular acceleration (rad/s^2).
         joint_limit_deg: limit of |alpha| and |beta| (degrees), 30 in the paper.
+            In a scene it is the robot's ``robot.joint_limit_deg``, never a
+            field of ``robot.cables``.
     """
 
     radius: float = 15.0
