@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from scdm.hardware.cables import (
     parse_cable_geometry,
 )
 from scdm.model.kinematics import rot_y, rot_z
+from scdm.scene import parse_robot_cables
 
 GEOMETRY = CableGeometry()
 
@@ -227,3 +230,42 @@ def test_inverse_refuses_degenerate_geometry() -> None:
     g = CableGeometry(radius=13.0, h_before=3.0, h_after=3.0)
     with pytest.raises(ScdmError, match="must exceed radius"):
         cable_lengths_to_joint_angles(np.full(3, 6.0), geometry=g)
+
+
+def test_robot_cables_take_the_robots_joint_limit_and_size() -> None:
+    robot = {"link_length": 200.0, "link_diameter": 40.0}
+    geometry, problems = parse_robot_cables({"radius": 12.0}, joint_limit_deg=45.0, **robot)
+    assert problems == [] and geometry == CableGeometry(radius=12.0, joint_limit_deg=45.0)
+    _, problems = parse_robot_cables(
+        {"radius": 25.0, "h_before": 120.0, "h_after": 90.0, "joint_limit_deg": 45.0},
+        joint_limit_deg=45.0,
+        **robot,
+    )
+    assert [p.location for p in problems] == ["robot.cables.joint_limit_deg"]
+    _, problems = parse_robot_cables(
+        {"radius": 25.0, "h_before": 120.0, "h_after": 90.0}, joint_limit_deg=45.0, **robot
+    )
+    assert [p.location for p in problems] == ["robot.cables.radius", "robot.cables.h_before"]
+    # The robot's own limit unusable (reported there): nothing is checked against it.
+    geometry, problems = parse_robot_cables({"radius": 19.0}, joint_limit_deg=None, **robot)
+    assert problems == [] and geometry.radius == 19.0
+    _, problems = parse_robot_cables({"radius": 19.0}, joint_limit_deg=60.0, **robot)
+    assert [p.location for p in problems] == ["robot.cables"]
+    assert "robot.joint_limit_deg" in problems[0].message
+
+
+def test_the_readme_documents_every_cables_field_with_its_default() -> None:
+    text = (pathlib.Path(__file__).parent.parent / "README.md").read_text()
+    section = text.split("`robot.cables` (every field optional", 1)[1].split("\n\n", 2)[1]
+    rows = {
+        cells[0].strip("` "): cells
+        for line in section.splitlines()
+        if (cells := [c.strip() for c in line.strip("|").split("|")])[0].startswith("`")
+    }
+    fields = {f.name: f.default for f in dataclasses.fields(CableGeometry)}
+    del fields["joint_limit_deg"]  # the robot's: robot.joint_limit_deg
+    assert set(rows) == set(fields)
+    for name, default in fields.items():
+        assert float(rows[name][2]) == default, name
+    assert rows["max_drum_speed"][1] == "**rad/s**"
+    assert rows["max_drum_acceleration"][1] == "**rad/s^2**"
