@@ -62,11 +62,38 @@ def test_a_pose_on_a_drum_path_is_located_at_its_head_length(name: str, share: f
     seed=st.integers(0, 2**31),
 )
 def test_cable_noise_moves_the_estimate_by_little(name: str, share: float, seed: int) -> None:
-    """Cables read 0.05 mm off (an encoder count or two): the length stays within 0.1 L."""
+    """Cables read up to 0.01 mm off (ten counts of the protocol's 1 um): within 0.1 L.
+
+    The joint angles come from the cables and the body from forward
+    kinematics from the tail, so cable noise grows along the body: 0.01 mm
+    puts the 12-link bodies' joints up to about 1.2 mm off (measured over
+    1500 poses), well inside the 5 mm a fit may be.
+    """
+    solver = SOLVERS[name]
+    head = share * solver.path_length
+    noise = np.random.default_rng(seed).uniform(-0.01, 0.01, 3 * solver.n_links)
+    estimate = locate_head(solver, measured(solver, head, noise=noise))
+    assert abs(estimate.head_length - head) <= 0.1 * solver.link_length
+    assert estimate.error <= LOCATE_MAX_ERROR
+
+
+@given(
+    name=st.sampled_from(DRUM_SCENES),
+    share=st.floats(0.05, 0.95),
+    seed=st.integers(0, 2**31),
+)
+def test_under_coarse_noise_a_pose_is_located_or_refused_never_misplaced(
+    name: str, share: float, seed: int
+) -> None:
+    """0.05 mm of cable noise can put the far joints over 5 mm off: then it is refused."""
     solver = SOLVERS[name]
     head = share * solver.path_length
     noise = np.random.default_rng(seed).uniform(-0.05, 0.05, 3 * solver.n_links)
-    estimate = locate_head(solver, measured(solver, head, noise=noise))
+    try:
+        estimate = locate_head(solver, measured(solver, head, noise=noise))
+    except InputError as exc:
+        assert "fits no head length" in str(exc)
+        return
     assert abs(estimate.head_length - head) <= 0.1 * solver.link_length
     assert estimate.error <= LOCATE_MAX_ERROR
 
