@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from test_controllers import wave
 
 from scdm.errors import InputError
 from scdm.hardware.approach import APPROACH_SHARE, approach_targets
 from scdm.hardware.controller import trajectory_targets
 from scdm.hardware.sim import SimController
+from tests.test_controllers import wave
 
 RELATIVE = 1e-9
 """Slack for rounding in the limit checks: the profile itself meets the limits exactly."""

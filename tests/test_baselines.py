@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _strategies import scp_problems
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -12,6 +11,7 @@ from benchmarks.reproduction.baselines import GeometricSegmentation, GradientSea
 from benchmarks.reproduction.metrics import following_metrics, path_errors
 from scdm import Scene, SlidingControlPoints
 from scdm.model.kinematics import forward_kinematics
+from tests._strategies import scp_problems
 
 
 def _dist_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:

@@ -141,7 +141,7 @@ def test_estop_on_a_dead_port_is_not_reported_as_estopped() -> None:
 
 
 def test_a_streamed_run_stops_on_a_lossy_link_and_sends_no_motion_after() -> None:
-    from test_serial_link import accounted, wave
+    from tests.test_serial_link import accounted, wave
 
     with DeviceEmulator(n_links=LINKS, loss_fraction=0.2, seed=4) as device:
         controller = SerialController(port=device.port, reply_timeout=0.02, max_retries=40)

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from _strategies import scp_problems
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import DrumBase, SlidingControlPoints
 from scdm.safety import ControlRegion, check_body_in_region
+from tests._strategies import scp_problems
 
 
 def _sweep(scp: SlidingControlPoints, step_links: float = 0.0025) -> np.ndarray:

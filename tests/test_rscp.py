@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from _strategies import scp_problems
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,6 +17,7 @@ from scdm.motion import motion_restriction, plan, planning_angle_slopes, rscp
 from scdm.motion.optimal import _forward_backward
 from scdm.motion.sequences import head_sequence
 from scdm.motion.trajectory import STATUS_BITS, MotionLimits, finite_differences
+from tests._strategies import scp_problems
 
 RTOL = 1e-6
 

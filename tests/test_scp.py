@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _strategies import scp_problems
 from hypothesis import given
 from hypothesis import strategies as st
 
 from scdm import DrumBase, Scene, SlidingControlPoints, SolverError
+from tests._strategies import scp_problems
 
 
 def _arc_point(path: np.ndarray, s: np.ndarray) -> np.ndarray:
