@@ -4,6 +4,8 @@ import json
 import os
 import pathlib
 import random
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -61,3 +63,15 @@ def scenes_dir() -> pathlib.Path:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    """Headless Chromium, one per test module (skips without it unless SCDM_REQUIRE_BROWSER=1).
+
+    Imported here, not at the top, so that tests without a browser do not load the app.
+    """
+    from tests._helpers import launched_browser
+
+    with launched_browser() as b:
+        yield b

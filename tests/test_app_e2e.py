@@ -31,165 +31,34 @@ import viser
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
-from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
+from tests._helpers import (
+    TIMEOUT_MS,
+    client_array,
+    drag_mouse,
+    gizmo_arrow,
+    open_page,
+    point_on_screen,
+    serve,
+    wait_client_joints,
+    wait_framed,
+)
 
-CHROMIUM = pathlib.Path("/usr/bin/chromium")
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 SCREENSHOT = pathlib.Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
-TIMEOUT_MS = 30_000
-
-
-def _require_browser() -> Any:
-    """The Playwright sync API, or skip (fail under SCDM_REQUIRE_BROWSER=1)."""
-    required = os.environ.get("SCDM_REQUIRE_BROWSER") == "1"
-    problem = None
-    if not CHROMIUM.exists():
-        problem = f"{CHROMIUM} is missing"
-    try:
-        from playwright import sync_api
-    except ImportError:
-        problem = problem or "playwright is not installed"
-        sync_api = None
-    if problem is not None:
-        if required:
-            pytest.fail(f"browser tests are required (SCDM_REQUIRE_BROWSER=1) but {problem}")
-        pytest.skip(problem)
-    return sync_api
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    sync_api = _require_browser()
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)  # as scdm-app serves: Origin checked
-    app = App(server, Scene.load(demo_scene_path()))
-    assert app.wait_idle(60)
-    yield app
-    app.close()
-    server.stop()
+    """The demo, served as scdm-app serves it (Origin checked)."""
+    with serve(Scene.load(demo_scene_path())) as app:
+        yield app
 
 
 @pytest.fixture(scope="module")
 def page(browser: Any, served: App) -> Iterator[Any]:
-    pg = browser.new_page(viewport={"width": 1000, "height": 700})
-    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")  # software rendering
-    pg.wait_for_function(
-        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']"
-        " && window.__viserMutable.nodeRefFromName['/path/handle']",
-        timeout=TIMEOUT_MS,
-    )
+    pg = open_page(browser, served, nodes=("/snake/joints",), refs=("/path/handle",))
     yield pg
     pg.close()
-
-
-def client_array(page: Any, node: str, prop: str) -> np.ndarray:
-    """A batched float prop of a scene node as the browser holds it, (n, 3)."""
-    values = page.evaluate(
-        "([node, prop]) => Array.from(window.__viserSceneTree.getState()[node]"
-        ".message.props[prop])",
-        [node, prop],
-    )
-    return np.asarray(values, dtype=float).reshape(-1, 3)
-
-
-def wait_client_joints(page: Any, expected_mm: np.ndarray, timeout: float = 15.0) -> np.ndarray:
-    """Wait until the browser's joint spheres sit at ``expected_mm``; returns what it shows."""
-    deadline = time.monotonic() + timeout
-    while True:
-        shown = client_array(page, "/snake/joints", "batched_positions") / MM
-        if np.allclose(shown, expected_mm, atol=0.05) or time.monotonic() > deadline:
-            return shown
-        time.sleep(0.1)
-
-
-def wait_framed(page: Any, app: App, timeout: float = 30.0) -> None:
-    """Wait until every browser is framed from its own report and ``page``'s camera is still.
-
-    A browser reports its canvas and panel a moment after it loads, and the
-    app then reframes it; a click aimed before that lands where the point was.
-    """
-    deadline = time.monotonic() + timeout
-    last, still = None, 0
-    while time.monotonic() < deadline:
-        clients = app.server.get_clients()
-        reported = all(app.tools.cameras.geometry(int(c)) is not None for c in clients)
-        pose = page.evaluate(
-            "() => { const c = window.__viserMutable.camera;"
-            " return [...c.position.toArray(), ...c.quaternion.toArray(), c.fov, c.zoom]; }"
-        )
-        still = still + 1 if reported and pose == last else 0
-        if still >= 3:  # unchanged over 0.6 s
-            return
-        last = pose
-        time.sleep(0.2)
-    raise AssertionError("the browser's camera never settled after framing")
-
-
-def point_on_screen(page: Any, index: int) -> tuple[float, float]:
-    """Screen point (px) of control point ``index``'s sphere."""
-    return tuple(
-        page.evaluate(
-            """(i) => {
-              const m = window.__viserMutable;
-              const p = window.__viserSceneTree.getState()['/path/points']
-                .message.props.batched_positions;
-              const root = m.nodeRefFromName['/path/points'];
-              const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
-              root.localToWorld(v);
-              const q = v.project(m.camera);
-              const rect = m.canvas.getBoundingClientRect();
-              return [rect.left + (q.x + 1) / 2 * rect.width,
-                      rect.top + (1 - q.y) / 2 * rect.height];
-            }""",
-            index,
-        )
-    )  # type: ignore[return-value]
-
-
-def gizmo_arrow(page: Any, axis: int) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Screen points (px) of the handle's centre and of the middle of one axis arrow.
-
-    Each arrow of drei's PivotControls has an invisible picking cylinder;
-    they come in x, y, z order.
-    """
-    return tuple(
-        page.evaluate(
-            """(axis) => {
-              const m = window.__viserMutable;
-              const root = m.nodeRefFromName['/path/handle'];
-              const rect = m.canvas.getBoundingClientRect();
-              const V = root.position.constructor;
-              const screen = (v) => { const p = v.clone().project(m.camera);
-                return [rect.left + (p.x + 1) / 2 * rect.width,
-                        rect.top + (1 - p.y) / 2 * rect.height]; };
-              const hits = [];
-              root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
-              const o = hits[axis];
-              o.geometry.computeBoundingBox();
-              const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
-              const origin = new V(); root.getWorldPosition(origin);
-              return [screen(origin), screen(c)];
-            }""",
-            axis,
-        )
-    )  # type: ignore[return-value]
 
 
 def test_page_loads_connects_and_draws_the_snake(page: Any, served: App) -> None:
@@ -245,13 +114,9 @@ def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
     joints_before = wait_client_joints(
         page, SlidingControlPoints.from_scene(served.scene.with_path(path_before)).follow(1900.0)
     )
-    origin, arrow = gizmo_arrow(page, axis=2)  # z: up on the screen
-    page.mouse.move(*arrow)
-    page.mouse.down()
-    for step in range(1, 9):  # 12 px up: about 45 mm, within the working range
-        page.mouse.move(arrow[0], arrow[1] - 1.5 * step)
-        time.sleep(0.03)
-    page.mouse.up()
+    arrows = gizmo_arrow(page, axis=2)  # z: up on the screen
+    assert arrows is not None, "the handle is drawn"
+    drag_mouse(page, arrows[1], (0.0, -1.5), 8)  # 12 px up: about 45 mm, within the working range
     deadline = time.monotonic() + 10.0
     while np.array_equal(served.editor.path, path_before) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -273,12 +138,7 @@ def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
 
 
 def test_a_second_browser_shares_the_editing_state(browser: Any, page: Any, served: App) -> None:
-    other = browser.new_page(viewport={"width": 640, "height": 480})
-    other.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
-    other.wait_for_function(
-        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
-        timeout=TIMEOUT_MS,
-    )
+    other = open_page(browser, served, viewport={"width": 640, "height": 480})
     served.set_head(300.0)
     assert served.wait_frame()
     expected = SlidingControlPoints.from_scene(served.scene.with_path(served.editor.path)).follow(
@@ -412,12 +272,7 @@ def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path)
         app.select(7)
         app.panels.labels.value = True
         assert app.wait_idle(60)
-        pg = browser.new_page(viewport={"width": 1400, "height": 850})
-        pg.goto(f"http://127.0.0.1:{server.get_port()}/")
-        pg.wait_for_function(
-            "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
-            timeout=TIMEOUT_MS,
-        )
+        pg = open_page(browser, app, viewport={"width": 1400, "height": 850}, dpr=None)
         pg.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         time.sleep(7.0)  # software rendering fades the scene in slowly
         target.parent.mkdir(exist_ok=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -29,6 +29,8 @@ from scdm_app._compute import Planner
 from scdm_app._panels import head_view
 from scdm_app._scene_view import MM
 from scdm_app._selection import NODE
+from tests import test_app_server as on_server
+from tests._helpers import recorded_moves, simulated_live, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 BROWSER = 7
@@ -81,46 +83,10 @@ def drag(app: App, points_mm: list[np.ndarray]) -> None:
         app.handle_gizmo(type("Gizmo", (), {"phase": phase, "target": handle})())
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
-
-
-@pytest.fixture()
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield srv
-    srv.stop()
-
-
-@pytest.fixture()
-def demo() -> Scene:
-    return Scene.load(demo_scene_path())
-
-
-@pytest.fixture()
-def app(server: viser.ViserServer, demo: Scene) -> Iterator[App]:
-    a = App(server, demo)
-    assert a.wait_idle(60)
-    yield a
-    a.close()
-
-
-def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
-    """Every move_point request from now on (the panels call the app's, so wrap it)."""
-    calls: list[tuple[int, np.ndarray]] = []
-    real = app.move_point
-
-    def move_point(index: int, point_mm: np.ndarray) -> None:
-        calls.append((index, np.array(point_mm, dtype=float)))
-        real(index, point_mm)
-
-    app.move_point = move_point  # type: ignore[method-assign]
-    return calls
+# The viser server, the demo scene and the app on them are test_app_server's fixtures.
+server = on_server.server
+demo = on_server.demo
+app = on_server.app
 
 
 # -- the commit rule ------------------------------------------------------------------------
@@ -280,18 +246,9 @@ def test_the_path_end_is_reachable_exactly(app: App) -> None:
 
 @pytest.fixture()
 def live_app() -> Iterator[App]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = App(server, Scene.load(app_scene_path()))
-    try:
-        assert app.wait_idle(60)
-        app.device.mode.value = "simulated"
-        app.device._toggle_connect(None)
-        assert app.device.start_live(BROWSER) is None
+    with simulated_live(Scene.load(app_scene_path()), BROWSER) as app:
         app.panels.commits.quiet = SLOW_QUIET
         yield app
-    finally:
-        app.close()
-        server.stop()
 
 
 def test_live_targets_are_only_committed_values(live_app: App) -> None:

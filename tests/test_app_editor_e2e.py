@@ -10,59 +10,46 @@ deadline, so a loaded machine makes the tests slower, not wrong.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-from test_app_e2e import TIMEOUT_MS, browser, client_array, point_on_screen, wait_framed
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
-from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
 from scdm_app._selection import NODE
-
-__all__ = ["browser"]  # the shared fixture, imported to be used here
+from tests._helpers import (
+    TIMEOUT_MS,
+    client_array,
+    open_page,
+    point_on_screen,
+    recorded_moves,
+    serve,
+    wait_for,
+    wait_framed,
+)
 
 QUIET = 2.0
 """The commit quiet time here: longer than any pause a loaded machine puts between keys."""
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = 15.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
-
-
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)
-    app = App(server, Scene.load(demo_scene_path()))
-    app.panels.commits.quiet = QUIET
-    assert app.wait_idle(60)
-    yield app
-    app.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path())) as app:
+        app.panels.commits.quiet = QUIET
+        yield app
 
 
-def open_page(browser: Any, app: App) -> Any:
-    pg = browser.new_page(viewport={"width": 1000, "height": 700})
-    pg.goto(f"http://127.0.0.1:{app.server.get_port()}/?fixedDpr=0.5")
-    pg.wait_for_function(
-        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']"
-        f" && window.__viserSceneTree.getState()['{NODE}']",
-        timeout=TIMEOUT_MS,
-    )
-    return pg
+def open_editor(browser: Any, app: App) -> Any:
+    """A page once the browser holds the path's points and the selection highlight."""
+    return open_page(browser, app, nodes=("/path/points", NODE))
 
 
 @pytest.fixture(scope="module")
 def page(browser: Any, served: App) -> Iterator[Any]:
-    pg = open_page(browser, served)
+    pg = open_editor(browser, served)
     yield pg
     pg.close()
 
@@ -91,14 +78,7 @@ def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App)
     box = position_x(page)
     assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
     undo_steps = len(served.editor._undo)
-    moves: list[tuple[int, np.ndarray]] = []
-    real = served.move_point
-
-    def move_point(index: int, point_mm: np.ndarray) -> None:
-        moves.append((index, np.array(point_mm, dtype=float)))
-        real(index, point_mm)
-
-    served.move_point = move_point  # type: ignore[method-assign]
+    moves = recorded_moves(served)
     try:
         box.click()
         page.keyboard.press("Control+A")
@@ -131,7 +111,7 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(
     served.set_head(1200.0)
     served.select(5)
     assert served.wait_idle(60)
-    other = open_page(browser, served)  # a second browser, which must not be told
+    other = open_editor(browser, served)  # a second browser, which must not be told
     try:
         marker = served.editor.path[5] * MM
         assert wait_for(lambda: np.allclose(marker_position(page), marker, atol=1e-4)), (

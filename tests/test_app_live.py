@@ -12,7 +12,6 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import viser
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -21,6 +20,7 @@ from scdm.motion import Speed, Stop, Target
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._live import DEAD_MAN, LiveLoop
+from tests._helpers import loop_of, simulated_live, wait_for
 
 OWNER, WATCHER = 11, 22
 SCENE = Scene.load(app_scene_path())
@@ -34,33 +34,8 @@ def scene() -> Scene:
 
 @pytest.fixture()
 def live_app(scene: Scene) -> Iterator[App]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = App(server, scene)
-    try:
-        assert app.wait_idle(60)
-        app.device.mode.value = "simulated"
-        app.device._toggle_connect(None)
-        assert app.device._controller is not None
-        assert app.device.start_live(OWNER) is None
+    with simulated_live(scene, OWNER) as app:
         yield app
-    finally:
-        app.close()
-        server.stop()
-
-
-def loop_of(app: App) -> LiveLoop:
-    loop = app.device.live_loop
-    assert loop is not None
-    return loop
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def samples_since(loop: LiveLoop, t0: float) -> list:

@@ -17,39 +17,25 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_app_e2e import ARGS, CHROMIUM, TIMEOUT_MS, _require_browser
 
 from scdm import Scene
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
+from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
 
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)
-    app = App(server, Scene.load(app_scene_path()))
-    assert app.wait_idle(60)
-    yield app
-    app.close()
-    server.stop()
+    with serve(Scene.load(app_scene_path())) as app:
+        yield app
 
 
 @pytest.fixture(scope="module")
-def page(served: App) -> Iterator[Any]:
-    sync_api = _require_browser()
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
-        pg = browser.new_page(viewport={"width": 1000, "height": 760})
-        pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
-        pg.wait_for_function(
-            "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
-            timeout=TIMEOUT_MS,
-        )
-        yield pg
-        pg.close()
-        browser.close()
+def page(browser: Any, served: App) -> Iterator[Any]:
+    pg = open_page(browser, served, viewport={"width": 1000, "height": 760})
+    yield pg
+    pg.close()
 
 
 def actual_head(page: Any) -> np.ndarray | None:
@@ -61,15 +47,6 @@ def actual_head(page: Any) -> np.ndarray | None:
     if not values:
         return None
     return np.asarray(values, dtype=float).reshape(-1, 3)[-1] / MM
-
-
-def wait_until(predicate, timeout: float = 15.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, served: App) -> None:
@@ -85,10 +62,10 @@ def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, s
     )
     label = page.locator("label").filter(has_text=re.compile(r"^\s*Live\s*$")).first
     page.locator(f"[id='{label.get_attribute('for')}']").click()
-    assert wait_until(lambda: device.live_loop is not None), "Live turned on from the browser"
+    assert wait_for(lambda: device.live_loop is not None), "Live turned on from the browser"
     loop = device.live_loop
     assert loop is not None and loop.owner is not None and loop.owner >= 0  # the browser holds it
-    assert wait_until(lambda: actual_head(page) is not None), "the measured snake is drawn"
+    assert wait_for(lambda: actual_head(page) is not None), "the measured snake is drawn"
     before = actual_head(page)
     assert before is not None
     forward = page.get_by_role("button", name="Forward")
@@ -101,14 +78,14 @@ def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, s
         now = actual_head(page)
         return now is not None and float(np.linalg.norm(now - before)) > 10.0
 
-    assert wait_until(moved), "the measured snake moved in the browser"
+    assert wait_for(moved), "the measured snake moved in the browser"
     page.get_by_role("button", name="Stop motion").click()
-    assert wait_until(lambda: (s := loop.view().sample) is not None and s.state != "moving")
-    assert wait_until(lambda: "Live" in page.evaluate("() => document.body.innerText"))
+    assert wait_for(lambda: (s := loop.view().sample) is not None and s.state != "moving")
+    assert wait_for(lambda: "Live" in page.evaluate("() => document.body.innerText"))
     page.get_by_role("button", name="EMERGENCY STOP").click(timeout=10_000)
     controller = device._controller
     assert controller is not None
-    assert wait_until(lambda: controller.status().state in ("estopped", "estop_pending"))
-    assert wait_until(lambda: device.live_loop is None), "the e-stop ends Live"
+    assert wait_for(lambda: controller.status().state in ("estopped", "estop_pending"))
+    assert wait_for(lambda: device.live_loop is None), "the e-stop ends Live"
     device.disconnect()
     device.mode.value = "off"

@@ -24,7 +24,8 @@ from scdm.hardware import DeviceEmulator, SerialController
 from scdm.motion import Speed, Stop
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._live import DEAD_MAN, LiveLoop
+from scdm_app._live import DEAD_MAN
+from tests._helpers import loop_of, wait_for
 from tests.test_locate import measured
 
 OWNER = 11
@@ -80,21 +81,6 @@ class DriveRecorder:
         self._stop.set()
         self._thread.join(1.0)
         return np.array(self.t), np.array(self.x)
-
-
-def loop_of(app: App) -> LiveLoop:
-    loop = app.device.live_loop
-    assert loop is not None
-    return loop
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def drive(app: App, seconds: float) -> None:

@@ -21,6 +21,7 @@ from scdm import Scene, demo_scene_path
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._compute import plot_series
+from tests._helpers import serve
 from tests.test_app_server import click
 
 NUMBER = re.compile(r"(-?\d+(?:\.\d+)?)$")
@@ -45,14 +46,10 @@ def move(slider: Any, value: float) -> None:
 
 @pytest.fixture(scope="module")
 def app() -> Iterator[App]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    a = App(server, Scene.load(demo_scene_path()))
-    assert a.wait_idle(90)
-    motion = a.motion()
-    assert motion is not None and motion.source == "R-SCP"
-    yield a
-    a.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path()), origin_checked=False, idle=90) as a:
+        motion = a.motion()
+        assert motion is not None and motion.source == "R-SCP"
+        yield a
 
 
 def cursor_of(handle: viser.GuiUplotHandle) -> float | None:

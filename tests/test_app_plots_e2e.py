@@ -19,12 +19,11 @@ import pytest
 
 from scdm_app import App
 from tests import test_app_e2e as e2e
+from tests._helpers import TIMEOUT_MS
 
-# The browser, the served demo app and its page are test_app_e2e's fixtures.
-browser = e2e.browser
+# The served demo app and its page are test_app_e2e's fixtures (the browser is conftest's).
 served = e2e.served
 page = e2e.page
-TIMEOUT_MS = e2e.TIMEOUT_MS
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?$")
 
 CHART = """(uuid) => {

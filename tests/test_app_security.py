@@ -19,8 +19,8 @@ from scdm import Scene, demo_scene_path
 from scdm.scene.bounds import MAX_SCENE_BYTES
 from scdm_app import App
 from scdm_app._markup import md_text
-from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
+from tests._helpers import serve
 
 
 class Event:
@@ -47,12 +47,8 @@ def upload(app: App, name: str, content: bytes) -> None:
 
 @pytest.fixture(scope="module")
 def app() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)
-    a = App(server, Scene.load(demo_scene_path()))
-    assert a.wait_idle(60)
-    yield a
-    a.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path())) as a:  # as scdm-app serves: Origin checked
+        yield a
 
 
 def reopen(app: App) -> None:

@@ -20,6 +20,7 @@ from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm_app import App
 from scdm_app._main import main
 from scdm_app._scene_view import MM
+from tests._helpers import local_server, open_app
 
 TOL = 2e-5  # m; the scene is sent as float32
 
@@ -65,9 +66,8 @@ def click(button: object) -> None:
 
 @pytest.fixture()
 def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield srv
-    srv.stop()
+    with local_server() as srv:
+        yield srv
 
 
 @pytest.fixture()
@@ -77,8 +77,7 @@ def demo() -> Scene:
 
 @pytest.fixture()
 def app(server: viser.ViserServer, demo: Scene) -> Iterator[App]:
-    a = App(server, demo)
-    assert a.wait_idle(60)
+    a = open_app(server, demo)
     yield a
     a.close()
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -29,6 +29,8 @@ from scdm_app._markup import md_text
 from scdm_app._problems import NO_ROW, problem_rows
 from scdm_app._scene_view import MM
 from scdm_app._verdict import SendRequest, VerdictRunner, judge, path_length
+from tests import test_app_server as on_server
+from tests._helpers import open_app, wait_for
 
 
 def click(button: object) -> None:
@@ -38,26 +40,7 @@ def click(button: object) -> None:
         cb(event)
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
-
-
-@pytest.fixture()
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield srv
-    srv.stop()
-
-
-def open_app(server: viser.ViserServer, scene: Scene) -> App:
-    app = App(server, scene)
-    assert app.wait_idle(60)
-    return app
+server = on_server.server  # test_app_server's: a viser server on a free port
 
 
 @pytest.fixture()

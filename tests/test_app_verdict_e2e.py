@@ -11,52 +11,28 @@ tab moves the head slider there and highlights the obstacle. Skips without
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from test_app_e2e import ARGS, CHROMIUM, TIMEOUT_MS, _require_browser
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
-from scdm_app._origin import make_server
+from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
 
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)
-    app = App(server, Scene.load(demo_scene_path()))
-    assert app.wait_idle(60)
-    assert app.device.wait_verdict()
-    yield app
-    app.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path())) as app:
+        assert app.device.wait_verdict()
+        yield app
 
 
 @pytest.fixture(scope="module")
-def page(served: App) -> Iterator[Any]:
-    sync_api = _require_browser()
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
-        pg = browser.new_page(viewport={"width": 1000, "height": 900})
-        pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
-        pg.wait_for_function(
-            "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/snake/joints']",
-            timeout=TIMEOUT_MS,
-        )
-        yield pg
-        pg.close()
-        browser.close()
-
-
-def wait_until(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
+def page(browser: Any, served: App) -> Iterator[Any]:
+    pg = open_page(browser, served, viewport={"width": 1000, "height": 900})
+    yield pg
+    pg.close()
 
 
 def head_slider_value(page: Any) -> float:
@@ -81,9 +57,9 @@ def test_the_verdict_beside_send_names_the_blocking_problem(page: Any, served: A
     expected = served.device.verdict_now
     assert expected is not None and expected.head is not None
     page.get_by_role("button", name="Go to the problem").click()
-    assert wait_until(lambda: abs(served.editor.head - expected.head) < 1e-6)
+    assert wait_for(lambda: abs(served.editor.head - expected.head) < 1e-6)
     assert served.editor.selected == expected.point
-    assert wait_until(lambda: abs(head_slider_value(page) - expected.head) < 1.0)
+    assert wait_for(lambda: abs(head_slider_value(page) - expected.head) < 1.0)
     page.wait_for_function(
         "() => !!window.__viserSceneTree.getState()['/highlight/point']", timeout=TIMEOUT_MS
     )
@@ -115,9 +91,9 @@ def test_choosing_a_problems_row_moves_the_head_slider_there(page: Any, served: 
     label = page.locator("label", has_text="Go to problem")
     page.locator(f"[id='{label.get_attribute('for')}']").click()  # a Mantine select
     page.get_by_role("option", name=row.label, exact=True).click()
-    assert wait_until(lambda: abs(served.editor.head - row.head) < 1e-6)
+    assert wait_for(lambda: abs(served.editor.head - row.head) < 1e-6)
     assert served.editor.selected == row.point
-    assert wait_until(lambda: abs(head_slider_value(page) - row.head) < 1.0)
+    assert wait_for(lambda: abs(head_slider_value(page) - row.head) < 1.0)
     page.wait_for_function(
         "() => !!window.__viserSceneTree.getState()['/highlight/obstacle']", timeout=TIMEOUT_MS
     )

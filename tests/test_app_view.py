@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import viser
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -49,6 +48,7 @@ from scdm_app._drag import (
 from scdm_app._scene_view import MM
 from scdm_app._state import PathEditor
 from scdm_app._view_tools import frame_points_mm
+from tests._helpers import serve
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
@@ -284,12 +284,8 @@ def fire(handle: Any, phase: str) -> None:
 
 @pytest.fixture
 def app() -> Iterator[App]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    a = App(server, Scene.load(demo_scene_path()))
-    assert a.wait_idle(60)
-    yield a
-    a.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path()), origin_checked=False) as a:
+        yield a
 
 
 def test_dragging_the_head_target_grows_the_path_and_the_snake_follows(app: App) -> None:

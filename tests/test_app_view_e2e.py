@@ -19,14 +19,16 @@ from scdm import Scene, demo_scene_path
 from scdm_app import App
 from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
-from tests.test_app_e2e import (  # noqa: F401  (browser: the shared browser fixture)
+from tests._helpers import (
     TIMEOUT_MS,
-    browser,
+    VIEWPORT,
     client_array,
+    drag_mouse,
+    gizmo_arrow,
+    open_page,
+    serve,
     wait_framed,
 )
-
-VIEWPORT = {"width": 1000, "height": 700}
 
 POINTS_ON_SCREEN = """() => {
   const m = window.__viserMutable;
@@ -94,22 +96,13 @@ def wait_uncovered(page: Any, timeout: float = 20.0) -> list[str]:
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[App]:
-    server = make_server(host="127.0.0.1", port=0)
-    app = App(server, Scene.load(demo_scene_path()))
-    assert app.wait_idle(60)
-    yield app
-    app.close()
-    server.stop()
+    with serve(Scene.load(demo_scene_path())) as app:
+        yield app
 
 
 @pytest.fixture(scope="module")
-def page(browser: Any, served: App) -> Iterator[Any]:  # noqa: F811
-    pg = browser.new_page(viewport=VIEWPORT)
-    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=1")
-    pg.wait_for_function(
-        "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']",
-        timeout=TIMEOUT_MS,
-    )
+def page(browser: Any, served: App) -> Iterator[Any]:
+    pg = open_page(browser, served, nodes=("/path/points",), dpr=1)
     pg.get_by_role("button", name="Frame all").wait_for(timeout=TIMEOUT_MS)
     yield pg
     pg.close()
@@ -122,7 +115,7 @@ def test_a_new_browser_sees_the_whole_path_left_of_the_panel(page: Any) -> None:
 
 
 def test_the_browser_reports_its_canvas_and_panel_and_framing_uses_them(
-    browser: Any,  # noqa: F811
+    browser: Any,
     served: App,
 ) -> None:
     """At half a device pixel per CSS pixel (as the other browser tests render), the
@@ -172,22 +165,13 @@ def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
     assert wait_uncovered(page) == []
 
 
-GIZMO_ARROW = """([name, axis]) => {
-  const m = window.__viserMutable;
-  const root = m.nodeRefFromName[name];
-  if (!root) return null;
-  const rect = m.canvas.getBoundingClientRect();
-  const V = root.position.constructor;
-  const screen = (v) => { const p = v.clone().project(m.camera);
-    return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height]; };
-  const hits = [];
-  root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
-  const o = hits[axis];
-  o.geometry.computeBoundingBox();
-  const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
-  const origin = new V(); root.getWorldPosition(origin);
-  return [screen(origin), screen(c)];
-}"""
+def along(
+    origin: tuple[float, float], arrow: tuple[float, float], px: float
+) -> tuple[float, float]:
+    """A step of ``px`` pixels on the screen from a gizmo's centre toward its arrow."""
+    dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
+    norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+    return dx / norm * px, dy / norm * px
 
 
 def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, served: App) -> None:
@@ -200,20 +184,12 @@ def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, serve
     deadline = time.monotonic() + 20.0
     arrows = None
     while time.monotonic() < deadline:  # the target sits a step past the end, drawn
-        arrows = page.evaluate(GIZMO_ARROW, ["/path/head_target", 0])
+        arrows = gizmo_arrow(page, 0, "/path/head_target")
         if arrows is not None:
             break
         time.sleep(0.2)
     assert arrows is not None
-    origin, arrow = arrows
-    dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
-    norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
-    page.mouse.move(*arrow)
-    page.mouse.down()
-    for k in range(1, 21):  # 100 px outward along the arrow
-        page.mouse.move(arrow[0] + dx / norm * 5 * k, arrow[1] + dy / norm * 5 * k)
-        time.sleep(0.03)
-    page.mouse.up()
+    drag_mouse(page, arrows[1], along(*arrows, 5.0), 20)  # 100 px outward along the arrow
     deadline = time.monotonic() + 20.0
     while len(served.editor.path) == len(path0) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -284,7 +260,7 @@ def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
     assert len(n) == len(served.editor.path)
 
 
-def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> None:  # noqa: F811
+def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> None:
     """100 links of 30 mm on a 301-point path: seen left of the panel, points a few pixels
     wide, and a 30 px drag of the handle moves the point at most "Drag mm per pixel" a pixel."""
     from benchmarks.bench_app import long_scene
@@ -327,15 +303,9 @@ def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> N
             time.sleep(0.2)
         np.testing.assert_allclose(np.asarray(at) / MM, before[index], atol=1.0)
         wait_framed(pg, app, timeout=60.0)
-        origin, arrow = pg.evaluate(GIZMO_ARROW, ["/path/handle", 2])
-        dx, dy = arrow[0] - origin[0], arrow[1] - origin[1]
-        norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
-        pg.mouse.move(*arrow)
-        pg.mouse.down()
-        for k in range(1, 11):  # 30 px along the z arrow
-            pg.mouse.move(arrow[0] + dx / norm * 3 * k, arrow[1] + dy / norm * 3 * k)
-            time.sleep(0.03)
-        pg.mouse.up()
+        arrows = gizmo_arrow(pg, 2)
+        assert arrows is not None, "the handle is drawn"
+        drag_mouse(pg, arrows[1], along(*arrows, 3.0), 10)  # 30 px along the z arrow
         deadline = time.monotonic() + 30.0
         while np.array_equal(app.editor.path, before) and time.monotonic() < deadline:
             time.sleep(0.1)

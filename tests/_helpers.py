@@ -1,0 +1,347 @@
+"""What the app's tests share: polling, the served app, the browser and what it shows.
+
+One copy of each helper the ``test_app_*`` files use, so that a wait's deadline or the way a
+page is opened is the same in every file. The browser helpers drive Debian's Chromium through
+Playwright's sync API; the scene is read from the client's scene tree
+(``window.__viserSceneTree.getState()``: node name -> ``{message: {props}}``, where batched
+positions are Float32Arrays) and three.js objects from ``window.__viserMutable``.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+
+from scdm import Scene
+from scdm_app import App
+from scdm_app._live import LiveLoop
+from scdm_app._origin import make_server
+from scdm_app._scene_view import MM
+
+CHROMIUM = pathlib.Path("/usr/bin/chromium")
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+TIMEOUT_MS = 30_000
+"""How long a browser wait may take (ms): software rendering on a loaded machine is slow."""
+VIEWPORT = {"width": 1000, "height": 700}
+
+
+def wait_for(
+    predicate: Callable[[], bool], timeout: float = 20.0, *, interval: float = 0.05
+) -> bool:
+    """Poll ``predicate`` until it holds or ``timeout`` seconds pass.
+
+    Args:
+        predicate: The condition; called every ``interval`` seconds.
+        timeout: The deadline (s). A loaded machine makes a test slower, not wrong.
+        interval: Seconds between two calls.
+
+    Returns:
+        Whether the predicate held, asked once more at the deadline (a condition that came
+        true during the last sleep counts).
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
+
+
+def loop_of(app: App) -> LiveLoop:
+    """The app's running Live loop (the test fails if Live is off)."""
+    loop = app.device.live_loop
+    assert loop is not None
+    return loop
+
+
+def open_app(server: viser.ViserServer, scene: Scene, idle: float = 60.0) -> App:
+    """An app on ``server`` showing ``scene``, once its first computation is done.
+
+    Args:
+        server: The viser server the app draws on.
+        scene: The scene it opens.
+        idle: Seconds the first computation may take.
+
+    Returns:
+        The app; the caller closes it.
+    """
+    app = App(server, scene)
+    assert app.wait_idle(idle)
+    return app
+
+
+@contextmanager
+def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]:
+    """A viser server on a free loopback port, stopped on exit.
+
+    Args:
+        origin_checked: Serve as ``scdm-app`` does, admitting websockets from its own
+            origin only (:func:`scdm_app._origin.make_server`); else a plain viser server.
+
+    Yields:
+        The running server.
+    """
+    if origin_checked:
+        server = make_server(host="127.0.0.1", port=0)
+    else:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@contextmanager
+def serve(scene: Scene, *, origin_checked: bool = True, idle: float = 60.0) -> Iterator[App]:
+    """An app showing ``scene`` on its own loopback server; closed and stopped on exit.
+
+    Args:
+        scene: The scene the app opens.
+        origin_checked: As :func:`local_server`; by default as ``scdm-app`` serves.
+        idle: Seconds the first computation may take.
+
+    Yields:
+        The app, idle.
+    """
+    with local_server(origin_checked=origin_checked) as server:
+        app = App(server, scene)
+        try:
+            assert app.wait_idle(idle)
+            yield app
+        finally:
+            app.close()
+
+
+def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
+    """Every move_point request from now on (the panels call the app's, so wrap it).
+
+    The wrapper is an attribute of the instance: ``del app.move_point`` takes it away.
+    """
+    calls: list[tuple[int, np.ndarray]] = []
+    real = app.move_point
+
+    def move_point(index: int, point_mm: np.ndarray) -> None:
+        calls.append((index, np.array(point_mm, dtype=float)))
+        real(index, point_mm)
+
+    app.move_point = move_point  # type: ignore[method-assign]
+    return calls
+
+
+@contextmanager
+def simulated_live(scene: Scene, owner: int) -> Iterator[App]:
+    """An app on a plain server, connected to the simulated controller, Live held by ``owner``.
+
+    Args:
+        scene: The scene the app opens.
+        owner: The client id that holds Live control.
+
+    Yields:
+        The app with Live on.
+    """
+    with serve(scene, origin_checked=False) as app:
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        assert app.device._controller is not None
+        assert app.device.start_live(owner) is None
+        yield app
+
+
+# -- the browser ------------------------------------------------------------------------------
+
+
+def require_browser() -> Any:
+    """The Playwright sync API, or skip (fail under ``SCDM_REQUIRE_BROWSER=1``)."""
+    required = os.environ.get("SCDM_REQUIRE_BROWSER") == "1"
+    problem = None
+    if not CHROMIUM.exists():
+        problem = f"{CHROMIUM} is missing"
+    try:
+        from playwright import sync_api
+    except ImportError:
+        problem = problem or "playwright is not installed"
+        sync_api = None
+    if problem is not None:
+        if required:
+            pytest.fail(f"browser tests are required (SCDM_REQUIRE_BROWSER=1) but {problem}")
+        pytest.skip(problem)
+    return sync_api
+
+
+@contextmanager
+def launched_browser() -> Iterator[Any]:
+    """Headless Chromium under Playwright, closed on exit (skips as :func:`require_browser`)."""
+    sync_api = require_browser()
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+def open_page(
+    browser: Any,
+    app: App,
+    *,
+    nodes: Sequence[str] = ("/snake/joints",),
+    refs: Sequence[str] = (),
+    viewport: dict[str, int] | None = None,
+    dpr: float | None = 0.5,
+) -> Any:
+    """A new page on ``app``, once the browser holds ``nodes`` and three.js objects ``refs``.
+
+    Args:
+        browser: A Playwright browser.
+        app: The served app.
+        nodes: Scene tree nodes that must have arrived.
+        refs: Names whose three.js objects must exist (``nodeRefFromName``).
+        viewport: The page's size in CSS pixels (default :data:`VIEWPORT`).
+        dpr: Device pixels per CSS pixel (``?fixedDpr=``; 0.5 keeps software rendering
+            fast); None: the browser's own.
+
+    Returns:
+        The page; the caller closes it.
+    """
+    page = browser.new_page(viewport=dict(viewport or VIEWPORT))
+    query = "" if dpr is None else f"?fixedDpr={dpr:g}"
+    page.goto(f"http://127.0.0.1:{app.server.get_port()}/{query}")
+    ready = ["window.__viserSceneTree"]
+    ready += [f"window.__viserSceneTree.getState()['{node}']" for node in nodes]
+    ready += [f"window.__viserMutable.nodeRefFromName['{ref}']" for ref in refs]
+    page.wait_for_function(f"() => {' && '.join(ready)}", timeout=TIMEOUT_MS)
+    return page
+
+
+def client_array(page: Any, node: str, prop: str) -> np.ndarray:
+    """A batched float prop of a scene node as the browser holds it, (n, 3)."""
+    values = page.evaluate(
+        "([node, prop]) => Array.from(window.__viserSceneTree.getState()[node]"
+        ".message.props[prop])",
+        [node, prop],
+    )
+    return np.asarray(values, dtype=float).reshape(-1, 3)
+
+
+def wait_client_joints(page: Any, expected_mm: np.ndarray, timeout: float = 15.0) -> np.ndarray:
+    """Wait until the browser's joint spheres sit at ``expected_mm``; returns what it shows."""
+    deadline = time.monotonic() + timeout
+    while True:
+        shown = client_array(page, "/snake/joints", "batched_positions") / MM
+        if np.allclose(shown, expected_mm, atol=0.05) or time.monotonic() > deadline:
+            return shown
+        time.sleep(0.1)
+
+
+def wait_framed(page: Any, app: App, timeout: float = 30.0) -> None:
+    """Wait until every browser is framed from its own report and ``page``'s camera is still.
+
+    A browser reports its canvas and panel a moment after it loads, and the
+    app then reframes it; a click aimed before that lands where the point was.
+    """
+    deadline = time.monotonic() + timeout
+    last, still = None, 0
+    while time.monotonic() < deadline:
+        clients = app.server.get_clients()
+        reported = all(app.tools.cameras.geometry(int(c)) is not None for c in clients)
+        pose = page.evaluate(
+            "() => { const c = window.__viserMutable.camera;"
+            " return [...c.position.toArray(), ...c.quaternion.toArray(), c.fov, c.zoom]; }"
+        )
+        still = still + 1 if reported and pose == last else 0
+        if still >= 3:  # unchanged over 0.6 s
+            return
+        last = pose
+        time.sleep(0.2)
+    raise AssertionError("the browser's camera never settled after framing")
+
+
+def point_on_screen(page: Any, index: int) -> tuple[float, float]:
+    """Screen point (px) of control point ``index``'s sphere."""
+    return tuple(
+        page.evaluate(
+            """(i) => {
+              const m = window.__viserMutable;
+              const p = window.__viserSceneTree.getState()['/path/points']
+                .message.props.batched_positions;
+              const root = m.nodeRefFromName['/path/points'];
+              const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+              root.localToWorld(v);
+              const q = v.project(m.camera);
+              const rect = m.canvas.getBoundingClientRect();
+              return [rect.left + (q.x + 1) / 2 * rect.width,
+                      rect.top + (1 - q.y) / 2 * rect.height];
+            }""",
+            index,
+        )
+    )  # type: ignore[return-value]
+
+
+GIZMO_ARROW = """([name, axis]) => {
+  const m = window.__viserMutable;
+  const root = m.nodeRefFromName[name];
+  if (!root) return null;
+  const rect = m.canvas.getBoundingClientRect();
+  const V = root.position.constructor;
+  const screen = (v) => { const p = v.clone().project(m.camera);
+    return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height]; };
+  const hits = [];
+  root.traverse((o) => { if (o.isMesh && !o.visible) hits.push(o); });
+  const o = hits[axis];
+  o.geometry.computeBoundingBox();
+  const c = new V(); o.geometry.boundingBox.getCenter(c); o.localToWorld(c);
+  const origin = new V(); root.getWorldPosition(origin);
+  return [screen(origin), screen(c)];
+}"""
+
+
+def gizmo_arrow(
+    page: Any, axis: int, node: str = "/path/handle"
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """Screen points (px) of a gizmo's centre and of the middle of one axis arrow.
+
+    Each arrow of drei's PivotControls has an invisible picking cylinder;
+    they come in x, y, z order.
+
+    Args:
+        page: The browser page.
+        axis: 0, 1 or 2 for the x, y or z arrow.
+        node: The gizmo's scene node.
+
+    Returns:
+        ``(centre, arrow)``, or None while the browser has not drawn the gizmo.
+    """
+    found = page.evaluate(GIZMO_ARROW, [node, axis])
+    if found is None:
+        return None
+    origin, arrow = found
+    return (float(origin[0]), float(origin[1])), (float(arrow[0]), float(arrow[1]))
+
+
+def drag_mouse(
+    page: Any, start: tuple[float, float], step: tuple[float, float], steps: int
+) -> None:
+    """Press the mouse at ``start``, move it ``steps`` times by ``step`` (px), release it."""
+    page.mouse.move(*start)
+    page.mouse.down()
+    for k in range(1, steps + 1):
+        page.mouse.move(start[0] + step[0] * k, start[1] + step[1] * k)
+        time.sleep(0.03)
+    page.mouse.up()
