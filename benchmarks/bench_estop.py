@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import signal
 import statistics
-import subprocess
-import sys
 import time
 
 import numpy as np
 
+from benchmarks.processes import start_device_process, start_streaming_host
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.protocol import ESTOP_CONFIRM_TIMEOUT, WATCHDOG_TIMEOUT, DeviceState, SetTargets
 from scdm.hardware.serial import SerialController
@@ -31,26 +30,6 @@ LINKS = 12
 LOSSES = (0.0, 0.05, 0.2, 0.5)
 TRIALS = 60
 KILLS = 3
-
-HOST = """
-import sys, time
-import numpy as np
-from scdm.hardware.controller import trajectory_from_angles
-from scdm.hardware.serial import SerialController
-
-t = np.arange(1500) * 0.02
-angles = np.zeros((1500, 12, 2))
-angles[:, :, 0] = np.radians(12.0) * (np.sin(np.pi * t / t[-1]) ** 2)[:, None]
-traj = trajectory_from_angles(
-    angles, period=0.02, link_length=200.0, base_position=np.zeros(3), base_rotation=np.eye(3)
-)
-controller = SerialController(port=sys.argv[1])
-controller.connect()
-controller.load(traj)
-controller.start()
-print("started", flush=True)
-time.sleep(60)
-"""
 
 
 def _wait(condition, timeout: float) -> bool:
@@ -121,11 +100,8 @@ def host_kill_to_device_stop(runs: int) -> list[float]:
     out = []
     for _ in range(runs):
         with DeviceEmulator(n_links=LINKS) as device:
-            host = subprocess.Popen(
-                [sys.executable, "-c", HOST, device.port], stdout=subprocess.PIPE, text=True
-            )
+            host = start_streaming_host(device.port, n_links=LINKS)
             try:
-                assert host.stdout is not None and host.stdout.readline().strip() == "started"
                 _wait(lambda: device.actuators.moving, 3.0)
                 time.sleep(0.3)
                 host.send_signal(signal.SIGKILL)
@@ -143,14 +119,8 @@ def host_kill_to_device_stop(runs: int) -> list[float]:
 
 def device_failure_to_host_fault(how: signal.Signals) -> float:
     """Seconds from SIGSTOP (hung) or SIGKILL (killed) of the device to the host's fault."""
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm.hardware.emulator", "--links", str(LINKS)],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    device, port = start_device_process(n_links=LINKS)
     try:
-        assert device.stdout is not None
-        port = device.stdout.readline().strip()
         with SerialController(port=port) as controller:
             controller.connect()
             time.sleep(0.2)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -14,6 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from benchmarks.processes import start_device_process
 from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.protocol import (
@@ -223,13 +222,8 @@ def test_corrupted_and_dropped_replies_are_retried() -> None:
 
 
 def test_killed_device_gives_a_fault_within_a_second_and_no_more_sends() -> None:
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm.hardware.emulator", "--links", "4"],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    device, port = start_device_process(n_links=4)
     try:
-        port = device.stdout.readline().strip()
         assert port.startswith("/dev/pts/")
         traj = wave(samples=500, links=4)
         controller = SerialController(port=port)

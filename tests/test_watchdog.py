@@ -7,8 +7,6 @@ included) to the device emulator, which is the reference for the firmware.
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -17,6 +15,7 @@ import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
+from benchmarks.processes import start_device_process, start_streaming_host
 from scdm.hardware.cables import CableGeometry
 from scdm.hardware.emulator import DeviceEmulator, cable_travel
 from scdm.hardware.protocol import (
@@ -358,34 +357,11 @@ def _frame(data: bytes) -> Frame:
 
 # -- processes killed or hung --------------------------------------------------------------
 
-HOST = """
-import math, sys, time
-import numpy as np
-from scdm.hardware.controller import trajectory_from_angles
-from scdm.hardware.serial import SerialController
-
-t = np.arange(1500) * 0.02
-angles = np.zeros((1500, 4, 2))
-angles[:, :, 0] = math.radians(12.0) * (np.sin(np.pi * t / t[-1]) ** 2)[:, None]
-traj = trajectory_from_angles(
-    angles, period=0.02, link_length=200.0, base_position=np.zeros(3), base_rotation=np.eye(3)
-)
-controller = SerialController(port=sys.argv[1])
-controller.connect()
-controller.load(traj)
-controller.start()
-print("started", flush=True)
-time.sleep(60)
-"""
-
 
 def test_device_stops_within_its_watchdog_time_when_the_host_is_killed() -> None:
     with DeviceEmulator(n_links=4) as device:  # the protocol's 0.5 s watchdog
-        host = subprocess.Popen(
-            [sys.executable, "-c", HOST, device.port], stdout=subprocess.PIPE, text=True
-        )
+        host = start_streaming_host(device.port, n_links=4)
         try:
-            assert host.stdout is not None and host.stdout.readline().strip() == "started"
             assert wait_for(lambda: device.actuators.moving, 3.0)
             time.sleep(0.5)
             assert device.state == DeviceState.MOVING and device.actuators.moving
@@ -407,14 +383,8 @@ def test_device_stops_within_its_watchdog_time_when_the_host_is_killed() -> None
 
 
 def test_a_hung_device_is_a_fault_within_a_second() -> None:
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm.hardware.emulator", "--links", "4"],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    device, port = start_device_process(n_links=4)
     try:
-        assert device.stdout is not None
-        port = device.stdout.readline().strip()
         with SerialController(port=port) as controller:
             controller.connect()
             device.send_signal(signal.SIGSTOP)  # alive, port open, silent
