@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from scdm import Scene, demo_scene_path
 from scdm_app import App
 from scdm_app._origin import make_server
 from scdm_app._scene_view import MM
+from tests import test_app_e2e as e2e
 from tests._helpers import (
     TIMEOUT_MS,
     VIEWPORT,
@@ -26,7 +26,6 @@ from tests._helpers import (
     drag_mouse,
     gizmo_arrow,
     open_page,
-    serve,
     wait_framed,
 )
 
@@ -94,10 +93,7 @@ def wait_uncovered(page: Any, timeout: float = 20.0) -> list[str]:
         time.sleep(0.2)
 
 
-@pytest.fixture(scope="module")
-def served() -> Iterator[App]:
-    with serve(Scene.load(demo_scene_path())) as app:
-        yield app
+served = e2e.served  # the demo as scdm-app serves it, one app per test module
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -162,15 +164,26 @@ def test_a_robot_off_the_first_sample_is_brought_there_within_the_limits(offset:
     assert len(approach) > 1, "a gap this wide takes more than one period"
 
 
-def test_an_estop_during_the_approach_sends_nothing_more() -> None:
-    traj = wave(samples=75, links=3)
+@contextmanager
+def approaching(traj, sent: int) -> Iterator[Recording]:  # type: ignore[no-untyped-def]
+    """A real-time controller 40 mm off ``traj``'s first sample, started, approaching it.
+
+    Yields once the approach has sent ``sent`` targets (or 10 s passed: the test's own
+    checks then say what went wrong).
+    """
     with Recording(initial=off_the_first_sample(traj, 40.0), realtime=True) as controller:
         controller.connect()
         controller.load(traj)
         controller.start()
         deadline = time.monotonic() + 10.0
-        while len(controller.sent) < 3 and time.monotonic() < deadline:
+        while len(controller.sent) < sent and time.monotonic() < deadline:
             time.sleep(0.005)
+        yield controller
+
+
+def test_an_estop_during_the_approach_sends_nothing_more() -> None:
+    traj = wave(samples=75, links=3)
+    with approaching(traj, sent=3) as controller:
         controller.emergency_stop("test")
         count = len(controller.sent)
         time.sleep(0.3)
@@ -181,13 +194,7 @@ def test_an_estop_during_the_approach_sends_nothing_more() -> None:
 
 def test_a_pause_during_the_approach_plans_it_again_from_rest() -> None:
     traj = wave(samples=75, links=3)
-    with Recording(initial=off_the_first_sample(traj, 40.0), realtime=True) as controller:
-        controller.connect()
-        controller.load(traj)
-        controller.start()
-        deadline = time.monotonic() + 10.0
-        while len(controller.sent) < 5 and time.monotonic() < deadline:
-            time.sleep(0.005)
+    with approaching(traj, sent=5) as controller:
         controller.pause()
         time.sleep(0.3)  # the drives come to rest where they are held
         assert controller.actuators is not None
