@@ -6,6 +6,7 @@ frame is one the device never sees or a reply the host never gets.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -14,18 +15,14 @@ import pytest
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.protocol import ESTOP_CONFIRM_TIMEOUT, Ack, DeviceState, SetTargets
 from scdm.hardware.serial import SerialController
+from tests import _helpers as helpers
 
 LINKS = 4
 TRIALS = 25
 
 
-def wait_for(condition, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return True
-        time.sleep(0.001)
-    return condition()
+wait_for = functools.partial(helpers.wait_for, interval=0.001)
+"""Polls every millisecond: e-stop latencies are measured to the millisecond."""
 
 
 def start_moving(device: DeviceEmulator, controller: SerialController, trial: int) -> None:

@@ -6,6 +6,7 @@ included) to the device emulator, which is the reference for the firmware.
 
 from __future__ import annotations
 
+import functools
 import signal
 import time
 
@@ -42,6 +43,7 @@ from scdm.hardware.protocol import (
     set_targets_frame_size,
 )
 from scdm.hardware.serial import SerialController
+from tests import _helpers as helpers
 
 LINKS = 4
 
@@ -101,13 +103,8 @@ def move(device: DeviceEmulator, target_id: int, *, by: float, seconds: float) -
     return SetTargets(target_id, round(seconds * 1e6), lengths, int(np.rint(goal[-1] * 1e6)))
 
 
-def wait_for(condition, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return True
-        time.sleep(0.002)
-    return condition()
+wait_for = functools.partial(helpers.wait_for, interval=0.002)
+"""Polls every 2 ms: the device's stop times are checked to 50 ms."""
 
 
 # -- watchdog ------------------------------------------------------------------------------
