@@ -101,13 +101,7 @@ def test_a_target_beyond_an_obstacle_stops_before_it_with_the_body_clear() -> No
     base = Scene.load(app_scene_path())
     ball = Sphere(base.path[2], 40.0, name="ahead")
     scene = dataclasses.replace(base, obstacles=(*base.obstacles, ball))
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = App(server, scene)
-    try:
-        assert app.wait_idle(60)
-        app.device.mode.value = "simulated"
-        app.device._toggle_connect(None)
-        assert app.device.start_live(OWNER) is None
+    with simulated_live(scene, OWNER) as app:
         loop = loop_of(app)
         assert wait_for(lambda: loop.view().span is not None, 30.0)
         low, high = loop.view().span  # type: ignore[misc]
@@ -118,9 +112,6 @@ def test_a_target_beyond_an_obstacle_stops_before_it_with_the_body_clear() -> No
         clearance = check_body(joints, scene.obstacles, diameter=scene.robot.link_diameter)
         assert clearance.min_clearance > 0.0, "the body never met the ball"
         assert wait_for(lambda: "keeps to 0.0 - " in app.device.live_info.content)
-    finally:
-        app.close()
-        server.stop()
 
 
 def test_a_disconnect_while_moving_brakes_within_a_max(live_app: App, scene: Scene) -> None:
