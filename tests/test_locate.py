@@ -22,7 +22,7 @@ from scdm import Scene, SlidingControlPoints
 from scdm.errors import InputError
 from scdm.hardware import joint_angles_to_cable_lengths
 from scdm.hardware.controller import trajectory_targets
-from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head
+from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head, planned_positions
 from scdm.hardware.plans import plan_for_controller, sample_for_controller
 from scdm.motion.online import FollowerModel, OnlineFollower, Stop
 from scdm.scene.bundled import bundled_scene_path
@@ -38,13 +38,10 @@ SOLVERS = {
 
 def measured(solver: SlidingControlPoints, head: float, *, noise: np.ndarray | None = None):
     """Actuator positions (3N cables, drum) of the planned body at ``head``, as a device reads."""
-    sol = solver.solve(np.array([head]))
-    assert sol.ok[0]
-    geometry = solver.robot.cable_geometry() if solver.robot else CableGeometry()
-    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=geometry)[0]
+    positions = planned_positions(solver, head)
     if noise is not None:
-        lengths = lengths + noise
-    return np.append(lengths, np.nan_to_num(sol.drum_rotation[0]))
+        positions[:-1] += noise
+    return positions
 
 
 @given(name=st.sampled_from(DRUM_SCENES), share=st.floats(0.0, 1.0))
@@ -204,3 +201,24 @@ def test_the_scenes_cable_section_is_what_plans_streams_and_locating_use() -> No
     lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=cables)[0]
     estimate = locate_head(scene, np.append(lengths, np.nan_to_num(sol.drum_rotation[0])))
     assert abs(estimate.head_length - 300.0) <= 1e-3
+
+
+def test_the_emulator_emulates_a_scenes_robot_from_where_it_starts(tmp_path) -> None:
+    """`device-sim --scene F --head 300`: its cables and pose; a send from 'current' goes on."""
+    data = json.loads(bundled_scene_path("first_reach").read_text())
+    data["robot"]["cables"] = {"h_before": 16.0, "h_after": 16.0, "stagger_deg": 15.0}
+    file = tmp_path / "own_cables.json"
+    file.write_text(json.dumps(data))
+    device, port = _device_sim(0, "--scene", str(file), "--head", "300")
+    try:
+        code, report = _send(str(file), port, "--from", "current", "--to", "350")
+        assert code == 0, report
+        assert report["from"]["head_length"] == pytest.approx(300.0, abs=0.05)  # um encoders
+        assert report["from"]["located_error_mm"] < 0.5
+    finally:
+        device.kill()
+        device.wait()
+    from scdm.cli.main import main
+
+    assert main(["device-sim", "--scene", str(file), "--links", "4"]) == 2
+    assert main(["device-sim", "--scene", str(file), "--head", "99999"]) == 2

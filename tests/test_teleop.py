@@ -114,9 +114,10 @@ def test_unusable_options_are_exit_2() -> None:
     assert done.returncode == 2 and "head_length" in done.stderr
 
 
-def _device_sim(links: int = 12) -> tuple[subprocess.Popen, str]:
+def _device_sim(links: int = 12, *options: str) -> tuple[subprocess.Popen, str]:
+    """``scdm device-sim`` in a process: ``--links links``, or ``options`` (e.g. ``--scene``)."""
     device = subprocess.Popen(
-        [sys.executable, "-m", "scdm", "device-sim", "--links", str(links)],
+        [sys.executable, "-m", "scdm", "device-sim", *(options or ("--links", str(links)))],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,

@@ -34,6 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.cables import CableGeometry
 from scdm.hardware.protocol import (
     LAG_ALLOWANCE,
@@ -491,7 +492,9 @@ def add_device_sim_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def add_device_sim_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the emulator's options to ``parser`` (for the ``scdm device-sim`` sub-command)."""
-    parser.add_argument("--links", type=int, default=12, help="number of links N (3N cables)")
+    parser.add_argument(
+        "--links", type=int, default=None, help="number of links N (3N cables; default 12)"
+    )
     parser.add_argument(
         "--watchdog",
         type=float,
@@ -512,10 +515,26 @@ def add_device_sim_arguments(parser: argparse.ArgumentParser) -> None:
         "--stuck", type=int, action="append", default=[], help="actuator that does not move"
     )
     parser.add_argument("--seed", type=int, default=None, help="random seed for fault injection")
+    parser.add_argument(
+        "--scene",
+        default=None,
+        help="emulate this scene's robot: its link count and cable geometry, starting at the "
+        "planned pose at --head (default: --links links of the default geometry, lying straight)",
+    )
+    parser.add_argument(
+        "--head",
+        type=float,
+        default=0.0,
+        help="with --scene: the head length (mm) whose pose the device starts in (default 0)",
+    )
 
 
 def _check_options(args: argparse.Namespace) -> str | None:
-    if args.links < 1 or 3 * args.links > 255:
+    if args.scene is not None and args.links is not None:
+        return "--links and --scene: the scene gives the link count; give one of them"
+    if args.links is None:
+        args.links = 12
+    if args.scene is None and (args.links < 1 or 3 * args.links > 255):
         return f"--links must be 1..85, got {args.links}"
     if not args.watchdog > 0:
         return f"--watchdog must be positive, got {args.watchdog}"
@@ -523,10 +542,30 @@ def _check_options(args: argparse.Namespace) -> str | None:
         value = getattr(args, name)
         if not 0 <= value < 1:
             return f"--{name} must be in [0, 1), got {value}"
-    bad = [i for i in args.stuck if not 0 <= i <= 3 * args.links]
+    bad = [i for i in args.stuck if not 0 <= i <= 3 * args.links] if args.scene is None else []
     if bad:
         return f"--stuck {bad}: actuators are 0 .. {3 * args.links}"
     return None
+
+
+def _scene_robot(
+    args: argparse.Namespace,
+) -> tuple[int, CableGeometry, np.ndarray] | None:
+    """``--scene``'s link count, cable geometry and the planned pose at ``--head`` (or None)."""
+    if args.scene is None:
+        return None
+    from scdm.hardware.locate import planned_positions  # the solver: only when a scene is given
+    from scdm.scene.scene_file import Scene
+
+    scene = Scene.load(args.scene)
+    robot = scene.robot
+    if 3 * robot.n_links > 255:
+        raise InputError(Problem("--scene", f"{robot.n_links} links: the protocol carries 85"))
+    try:
+        pose = planned_positions(scene, args.head)
+    except InputError as exc:
+        raise InputError([Problem("--head", str(p)) for p in exc.problems]) from None
+    return robot.n_links, robot.cable_geometry(), pose
 
 
 def run_device_sim(args: argparse.Namespace) -> int:
@@ -535,15 +574,24 @@ def run_device_sim(args: argparse.Namespace) -> int:
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    emulator = DeviceEmulator(
-        n_links=args.links,
-        watchdog_timeout=args.watchdog,
-        corrupt_fraction=args.corrupt,
-        drop_fraction=args.drop,
-        loss_fraction=args.loss,
-        stuck=args.stuck,
-        seed=args.seed,
-    )
+    try:
+        robot = _scene_robot(args)
+        n_links, geometry, initial = robot if robot is not None else (args.links, None, None)
+        emulator = DeviceEmulator(
+            n_links=n_links,
+            geometry=geometry,
+            initial=initial,
+            watchdog_timeout=args.watchdog,
+            corrupt_fraction=args.corrupt,
+            drop_fraction=args.drop,
+            loss_fraction=args.loss,
+            stuck=args.stuck,
+            seed=args.seed,
+        )
+    except ScdmError as exc:
+        for p in exc.problems:
+            print(f"error: {p}", file=sys.stderr)
+        return 2
     previous = {
         sig: signal.signal(sig, lambda *_: emulator.request_stop())
         for sig in (signal.SIGINT, signal.SIGTERM)

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.hardware.cables import cable_lengths_to_joint_angles
+from scdm.hardware.cables import cable_lengths_to_joint_angles, joint_angles_to_cable_lengths
 from scdm.model.kinematics import forward_kinematics
 from scdm.rotations import axis_angle_matrix
 from scdm.scene.cable_geometry import CableGeometry
@@ -55,6 +55,27 @@ class HeadEstimate:
 
     head_length: float
     error: float
+
+
+def planned_positions(scene: Scene | SlidingControlPoints, head_length: float) -> np.ndarray:
+    """The actuator positions of the planned body at ``head_length``: what a device reads there.
+
+    The inverse of :func:`locate_head`: 3N cable lengths from the body's
+    joint angles (the robot's own cable geometry) and the drum angle.
+
+    Raises:
+        InputError: the head length is off the path or has no configuration.
+    """
+    solver = (
+        scene if isinstance(scene, SlidingControlPoints) else SlidingControlPoints.from_scene(scene)
+    )
+    sol = solver.solve(np.array([float(head_length)]))
+    if not sol.ok[0]:
+        problems = [Problem("head_length", str(v)) for v in sol.violations if v.fatal][:3]
+        raise InputError(problems or Problem("head_length", f"{head_length!r} has no body"))
+    geometry = solver.robot.cable_geometry() if solver.robot else CableGeometry()
+    lengths = joint_angles_to_cable_lengths(sol.joint_angles, geometry=geometry)[0]
+    return np.append(lengths, np.nan_to_num(sol.drum_rotation[0]))
 
 
 class _Fit:
@@ -186,4 +207,4 @@ def _other_fits(
     return spans
 
 
-__all__ = ["LOCATE_MAX_ERROR", "HeadEstimate", "locate_head"]
+__all__ = ["planned_positions", "LOCATE_MAX_ERROR", "HeadEstimate", "locate_head"]
