@@ -7,6 +7,9 @@ import json
 import sys
 
 from scdm.errors import InputError, Problem
+from scdm.hardware.cables import LimitViolation
+from scdm.hardware.controller import check_trajectory
+from scdm.hardware.plans import controller_trajectory
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.bounds import MAX_COORDINATE, finite_float, limit_problems
@@ -62,11 +65,34 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _print_summary(traj, file=sys.stdout)
     else:
         _print_summary(traj, file=sys.stdout)
+    actuators = _actuator_violations(traj, scene)
+    if not args.json:
+        print(
+            "actuators: "
+            + (
+                "all within their limits"
+                if not actuators
+                else f"{len(actuators)} limits broken (a controller refuses this plan)"
+            ),
+            file=sys.stdout,
+        )
     for issue in traj.issues[:50]:
         print(f"limit: {issue}", file=sys.stderr)
     if len(traj.issues) > 50:
         print(f"... and {len(traj.issues) - 50} more", file=sys.stderr)
-    return 0 if traj.ok else 1
+    for violation in actuators[:50]:
+        print(f"actuator: {violation}", file=sys.stderr)
+    return 0 if traj.ok and not actuators else 1
+
+
+def _actuator_violations(traj: Trajectory, scene: Scene) -> list[LimitViolation]:
+    """Cable and drum speed and acceleration limits (``robot.cables``) the plan breaks.
+
+    R-SCP holds v_max and a_max on the joint points; the actuators have
+    limits of their own, checked as the controller checks them.
+    """
+    found = check_trajectory(controller_trajectory(traj, scene))
+    return [v for v in found if v.quantity != "joint angle"]  # the plan reports those
 
 
 def _json(traj: Trajectory) -> dict:

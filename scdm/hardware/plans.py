@@ -34,10 +34,11 @@ def plan_for_controller(
     Raises:
         InputError: unusable input (lengths off the path, bad limits).
     """
-    return _to_controller(plan(scene, start=start, stop=stop), scene)
+    return controller_trajectory(plan(scene, start=start, stop=stop), scene)
 
 
-def _to_controller(traj: Trajectory, scene: Scene) -> ControllerTrajectory:
+def controller_trajectory(traj: Trajectory, scene: Scene) -> ControllerTrajectory:
+    """An R-SCP trajectory of ``scene`` as a controller plays it (and checks it)."""
     robot = scene.robot
     drum = robot.base if isinstance(robot.base, DrumBase) else None
     return ControllerTrajectory(
@@ -86,7 +87,12 @@ def plan_from_current(
     follower's way there within the limits.
     """
     traj = plan_from_state(scene, head_length=head_length, stop=stop, head_speed=head_speed)
-    return _to_controller(traj, scene)
+    return controller_trajectory(traj, scene)
 
 
-__all__ = ["plan_for_controller", "plan_from_current", "sample_for_controller"]
+__all__ = [
+    "controller_trajectory",
+    "plan_for_controller",
+    "plan_from_current",
+    "sample_for_controller",
+]
