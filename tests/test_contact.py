@@ -13,6 +13,8 @@ import argparse
 import io
 import json
 import pathlib
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -135,19 +137,20 @@ def test_a_start_in_contact_is_refused_with_where() -> None:
     )
 
 
+def with_a_ball(
+    centre: Callable[[np.ndarray], np.ndarray], radius: float, name: str
+) -> dict[str, Any]:
+    """first_reach's scene data with one more obstacle: a ball at ``centre(path)``."""
+    data = json.loads(bundled_scene_path("first_reach").read_text())
+    ball = {"type": "sphere", "center": centre(np.array(data["path"])).tolist()}
+    data["obstacles"].append({**ball, "radius": radius, "name": name})
+    return data
+
+
 def test_scdm_send_refuses_a_plan_that_drives_the_body_into_an_obstacle(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    data = json.loads(bundled_scene_path("first_reach").read_text())
-    path = np.array(data["path"])
-    data["obstacles"].append(
-        {
-            "type": "sphere",
-            "center": ((path[1] + path[2]) / 2).tolist(),
-            "radius": 50.0,
-            "name": "on_the_path",
-        }
-    )
+    data = with_a_ball(lambda path: (path[1] + path[2]) / 2, 50.0, "on_the_path")
     scene = tmp_path / "hit.json"
     scene.write_text(json.dumps(data))
     assert main(["send", str(scene), "--to", "2400"]) == 2
@@ -165,11 +168,7 @@ def test_teleop_brakes_before_an_obstacle_and_never_touches_it(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Full speed and a target past the ball: the head rests at the span's end, body clear."""
-    data = json.loads(bundled_scene_path("first_reach").read_text())
-    path = np.array(data["path"])
-    data["obstacles"].append(
-        {"type": "sphere", "center": path[2].tolist(), "radius": 40.0, "name": "ahead"}
-    )
+    data = with_a_ball(lambda path: path[2], 40.0, "ahead")
     file = tmp_path / "ahead.json"
     file.write_text(json.dumps(data))
     scene = Scene.load(file)
