@@ -44,7 +44,7 @@ from tests._helpers import (
     wait_framed,
 )
 
-SCREENSHOT = pathlib.Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
+SCREENSHOT = pathlib.Path(__file__).resolve().parents[1] / "assets" / "screenshot.png"
 
 
 @pytest.fixture(scope="module")
