@@ -43,7 +43,7 @@ def minimum_time(distance: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> 
     moving = distance > 0
     v = APPROACH_SHARE * np.min(speed[moving] / distance[moving])
     a = APPROACH_SHARE * np.min(accel[moving] / distance[moving])
-    return 2.0 * math.sqrt(1.0 / a) if v * v / a >= 1.0 else 1.0 / v + v / a
+    return 2.0 * math.sqrt(1.0 / a) if v >= math.sqrt(a) else 1.0 / v + v / a  # v^2 / a >= 1
 
 
 gaps = st.integers(1, 13).flatmap(
