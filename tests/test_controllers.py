@@ -129,6 +129,17 @@ def test_telemetry_reconstructs_the_planned_shape() -> None:
     np.testing.assert_allclose(items[30].joint_angles, traj.joint_angles[30], atol=1e-9)
 
 
+def test_telemetry_of_inconsistent_cables_is_the_best_fit_not_an_error() -> None:
+    """A cable read 3 mm long (slack, lag, a stuck drive): the best-fit bend, its misfit shown."""
+    traj = wave(samples=50, links=5)
+    positions = trajectory_targets(traj).positions[[30]].copy()
+    positions[0, 4] += 3.0  # one cable of segment 1: no bend gives these three lengths
+    (item,) = telemetry_from_measurements(traj, index=np.array([30]), positions=positions)
+    assert np.isfinite(item.joints).all()
+    assert 0.1 < item.tracking_error < 200.0  # the misfit shows as a tracking error
+    np.testing.assert_allclose(item.joint_angles[0], traj.joint_angles[30, 0], atol=1e-9)
+
+
 def test_emergency_stop_is_immediate_and_latched() -> None:
     traj = wave(samples=150, links=3)
     with SimController(realtime=True) as controller:

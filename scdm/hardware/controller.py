@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -349,10 +350,18 @@ class Telemetry:
 def telemetry_from_measurements(
     trajectory: ControllerTrajectory, *, index: np.ndarray, positions: np.ndarray
 ) -> list[Telemetry]:
-    """Telemetry for measured actuator positions (K, 3N + 1) at samples ``index`` (K,), batched."""
+    """Telemetry for measured actuator positions (K, 3N + 1) at samples ``index`` (K,), batched.
+
+    Measured cables need not be consistent (slack, drives lagging unevenly, a
+    stuck drive): each joint gets the least-squares bend, and its misfit shows
+    in the tracking error rather than ending the run (the following-error
+    check against the targets is what faults a run).
+    """
     index = np.asarray(index, dtype=int)
     positions = np.asarray(positions, dtype=float)
-    angles = cable_lengths_to_joint_angles(positions[:, :-1], geometry=trajectory.cables)
+    angles = cable_lengths_to_joint_angles(
+        positions[:, :-1], geometry=trajectory.cables, max_residual=math.inf
+    )
     joints = actual_joints(
         trajectory, index=index, joint_angles=angles, drum_angle=positions[:, -1]
     )
