@@ -119,6 +119,7 @@ def test_a_browser_disconnect_over_a_pty_brings_the_drives_to_rest_within_a_max(
     recorder = DriveRecorder(emulator)
     time.sleep(0.1)
     gone = time.monotonic()
+    at_gone = loop.view().sample
     loop.client_gone(OWNER)  # what the server's disconnect hook calls
     brake = abs(sample.head_speed) / scene.limits.a_max  # the follower brakes within a_max
     assert wait_for(lambda: loop.view().sample.state != "moving", 5.0)
@@ -127,10 +128,12 @@ def test_a_browser_disconnect_over_a_pty_brings_the_drives_to_rest_within_a_max(
     speed = np.abs(np.diff(x, axis=0)).max(axis=1) / np.diff(t)
     moving = t[1:][speed > 1e-3]
     assert moving.size and moving.max() <= gone + brake + LAG, (moving.max() - gone, brake)
-    # it only slows down: no drive runs faster after the disconnect than before it
-    before = speed[t[1:] <= gone]
-    after = speed[t[1:] > gone + 0.05]
-    assert after.max() <= before.max() * 1.2 + 1e-6
+    # It only slows down: the commanded head speed never rises after the disconnect. (The
+    # drives' sampled speeds are not compared: a 5 ms sampler on a loaded machine sees the
+    # emulator's updates in bursts, and a cable's speed also follows the path's shape.)
+    settled = at_gone.t + 2 * scene.limits.period  # a step already under way may use Forward
+    speeds = np.array([abs(s.head_speed) for s in list(loop.samples) if s.t >= settled])
+    assert speeds.size > 1 and np.all(np.diff(speeds) <= 1e-9), speeds
 
 
 def test_a_robot_found_mid_path_is_located_on_connecting_and_live_starts_there(
