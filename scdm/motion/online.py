@@ -530,7 +530,8 @@ class OnlineFollower:
             )
         if v != 0.0:
             room = (hi if v > 0 else lo) - h
-            brake = v * v / (2.0 * self._brake_rate(h, 1 if v > 0 else -1))
+            rate = self._brake_rate(h, 1 if v > 0 else -1)
+            brake = v * v / (2.0 * rate) if rate > 0.0 else math.inf
             if brake > abs(room) * (1.0 + 1e-9) + 1e-9:
                 raise InputError(
                     Problem("bounds", f"at {abs(v):.3g} mm/s the head cannot stop within {room:g}")
@@ -557,6 +558,8 @@ class OnlineFollower:
         h1, v1, state = _advance(
             model, st.head_length, st.head_speed, command, period, bounds=self._bounds
         )
+        low, high = self._bounds
+        h1 = min(max(h1, low), high)  # the closed-form integration's rounding at a bound
         joints = model.joints(h1)
         ratio_v, ratio_a = self._ratios(joints)
         if ratio_v > 1.0 or ratio_a > 1.0:
