@@ -1,4 +1,4 @@
-"""The robot model: kinematics, control points and the planning angle (Eqs. 1-21).
+"""The robot model: kinematics, control points, the planning angle (Eqs. 1-21) and the cables.
 
 Pure functions on numpy arrays. May import :mod:`scdm.errors`,
 :mod:`scdm.tolerances` and :mod:`scdm.scene`.
@@ -6,6 +6,7 @@ Pure functions on numpy arrays. May import :mod:`scdm.errors`,
 
 from __future__ import annotations
 
+from scdm.model.cables import cable_lengths_to_joint_angles, joint_angles_to_cable_lengths
 from scdm.model.control_points import (
     WORKING_RANGE_HALF_WIDTH,
     control_angles,
@@ -34,6 +35,8 @@ from scdm.model.planning_angle import (
 )
 
 __all__ = [
+    "cable_lengths_to_joint_angles",
+    "joint_angles_to_cable_lengths",
     "Jet",
     "WORKING_RANGE_HALF_WIDTH",
     "auxiliary_angle",
