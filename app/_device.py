@@ -535,6 +535,8 @@ class DevicePanel:
         if view.span is not None:
             low, high = view.span
             lines.append(f"keeps to {low:.1f} - {high:.1f} mm (the body clear of the obstacles)")
+        if view.periods is not None:
+            lines.append(md_text(f"periods: {view.periods}"))
         text = "  \n".join(lines)
         if text != self.live_info.content:
             self.live_info.content = text

@@ -42,6 +42,7 @@ from scdm import ScdmError, Scene
 from scdm.errors import InputError
 from scdm.hardware import ControllerError, Telemetry, sample_for_controller
 from scdm.hardware.controller import StreamingController
+from scdm.hardware.timing import PeriodStats
 from scdm.motion import (
     Command,
     FollowerModel,
@@ -68,13 +69,16 @@ class LiveView:
 
     Attributes:
         sample: the last commanded sample (None before the first).
-        telemetry: the latest measurement against the previous target.
+        telemetry: the latest measurement against the previous target (turned into
+            the robot's shape here, on the reader's thread, never in the loop).
         command: the command in force, in words (with the dead man's reason).
         owner: the client holding control (None: nobody; the robot is braked).
         running: the streaming thread is on.
         error: why the loop ended, when it ended on its own (fault, e-stop).
         span: the head lengths the robot keeps to (mm): the body is clear of
             the obstacles there (None before the follower is built).
+        periods: what the control periods cost and how many overran (None
+            before the first period).
     """
 
     sample: Sample | None
@@ -84,6 +88,7 @@ class LiveView:
     running: bool
     error: str | None
     span: tuple[float, float] | None = None
+    periods: PeriodStats | None = None
 
 
 class LiveLoop:
@@ -124,7 +129,6 @@ class LiveLoop:
         self._building = False
         self._build_request: Scene | None = None
         self._sample: Sample | None = None
-        self._telemetry: Telemetry | None = None
         self._error: str | None = None
         self._running = True
         self._on_end = on_end
@@ -214,16 +218,19 @@ class LiveLoop:
 
     def view(self) -> LiveView:
         """The loop's latest output as one value."""
+        telemetry = self.controller.telemetry()
+        periods = self.controller.period_stats()
         with self.lock:
             follower = self._follower
             return LiveView(
                 self._sample,
-                self._telemetry,
+                telemetry,
                 self._text,
                 self._owner,
                 self._running,
                 self._error,
                 None if follower is None else follower.bounds,
+                periods,
             )
 
     # -- the loop ------------------------------------------------------------------------------
@@ -265,7 +272,7 @@ class LiveLoop:
                 sample = follower.step(command)
                 target = sample_for_controller(sample, self._scene, follower.model)
                 try:
-                    telemetry = self.controller.stream(target)
+                    self.controller.stream(target)
                 except ControllerError as exc:
                     state = self.controller.status().state
                     end = "estop" if state.startswith("estop") else "fault"
@@ -273,8 +280,6 @@ class LiveLoop:
                     break
                 with self.lock:
                     self._sample = sample
-                    if telemetry is not None:
-                        self._telemetry = telemetry
                     self.samples.append(sample)
                 if not want and sample.state != "moving":
                     self.controller.stop()

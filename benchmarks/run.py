@@ -15,6 +15,7 @@ MODULES = [
     "benchmarks.bench_estop",
     "benchmarks.bench_online",
     "benchmarks.bench_live",
+    "benchmarks.bench_period",
 ]
 
 

@@ -95,6 +95,8 @@ def cmd_send(args: argparse.Namespace) -> int:
         wall = time.monotonic()
         status = _play(controller, args.timeout)
         report = _report(args, status, controller.tracking(), time.monotonic() - wall)
+        stats = controller.period_stats()
+        report["periods"] = None if stats is None else {**stats.to_dict(), "summary": str(stats)}
         report["trajectory_seconds"] = float(trajectory.t[-1] - trajectory.t[0])
         report["from"] = {"head_length": head, "located_error_mm": located}
     _print(args, report)
@@ -212,6 +214,8 @@ def _print(args: argparse.Namespace, report: dict[str, Any]) -> None:
             f"final tip {tracking['final_tip']:.2f} mm"
         )
     print(f"time: {report['trajectory_seconds']:.2f} s of motion in {report['wall_seconds']:.2f} s")
+    if report["periods"] is not None:
+        print(f"periods: {report['periods']['summary']}")
     if not report["ok"]:
         print(
             f"error: run did not complete: {report['reason'] or report['state']}", file=sys.stderr

@@ -8,7 +8,13 @@ online follower (:class:`scdm.motion.OnlineFollower`) and its sample is
 streamed to the controller; one JSON line per period goes to stdout with
 ``t``, ``head_length``, ``head_speed``, ``joints`` (commanded, tail first),
 ``state``, ``command`` and ``tracking_error_mm`` (the latest measurement's
-largest joint error, null before the first).
+largest joint error, updated every :data:`TRACKING_EVERY` periods, null before
+the first).
+
+Period: the loop keeps the controller's period. At the end, stderr says what
+the periods cost the host (median, p99, max) and how many overran (their
+work ended after the next target was due, so it went out late); overruns
+are counted, never absorbed silently.
 
 Dead man: in ``speed`` mode the command must be repeated at least every
 0.5 s (time inside a ``wait`` counts as commanded); otherwise the follower
@@ -47,6 +53,9 @@ from scdm.scene.scene_file import Scene
 
 DEAD_MAN = 0.5
 """Seconds without a command after which a ``speed`` motion is braked to rest."""
+TRACKING_EVERY = 5
+"""Periods between updates of the printed tracking error (0.1 s at 50 Hz): turning a
+measurement into joint points (the inverse cable model) costs more than the rest of a period."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,7 +167,11 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
             file=sys.stderr,
         )
         lines = _Reader(sys.stdin if stdin is None else stdin)
-        return Teleop(scene, follower, controller, lines).run()
+        code = Teleop(scene, follower, controller, lines).run()
+        stats = controller.period_stats()
+        if stats is not None:
+            print(f"periods: {stats}", file=sys.stderr)
+        return code
 
 
 class _Reader:
@@ -208,6 +221,7 @@ class Teleop:
         sample = self.follower.current()
         gc.collect()
         gc.freeze()  # the model's arrays leave the collector's generations: no long pauses
+        periods = 0
         while True:
             code = self._read(sample.t)
             if code is not None:
@@ -222,13 +236,15 @@ class Teleop:
             sample = self.follower.step(self.command)
             try:
                 target = sample_for_controller(sample, self.scene, self.follower.model)
-                telemetry = self.controller.stream(target)
+                self.controller.stream(target)
             except ControllerError as exc:
                 status = self.controller.status()
                 self._print(sample, state=status.state)
                 return _fail(1, [str(p) for p in exc.problems])
-            if telemetry is not None:
-                self.tracking = telemetry.tracking_error
+            periods += 1
+            if periods % TRACKING_EVERY == 0:
+                telemetry = self.controller.telemetry()
+                self.tracking = None if telemetry is None else telemetry.tracking_error
             self._print(sample)
             idle = self.wait_until is None and self.lines.eof
             if sample.state != "moving" and (idle or self.error is not None):

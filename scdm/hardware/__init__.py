@@ -33,6 +33,7 @@ from scdm.hardware.ports import port_problems
 from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
+from scdm.hardware.timing import PeriodStats
 
 __all__ = [
     "port_problems",
@@ -46,6 +47,7 @@ __all__ = [
     "LimitViolation",
     "LinkStats",
     "PROTOCOL_VERSION",
+    "PeriodStats",
     "ProtocolError",
     "SerialController",
     "SimController",

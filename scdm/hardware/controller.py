@@ -40,6 +40,7 @@ from scdm.hardware.cables import (
     check_joint_limits,
     joint_angles_to_cable_lengths,
 )
+from scdm.hardware.timing import PeriodMeter, PeriodStats
 from scdm.model.kinematics import axis_angle_matrix, forward_kinematics
 
 ControllerState = Literal[
@@ -443,6 +444,10 @@ class ControllerStatus:
         estop_confirmed_in: seconds from the last e-stop request to the
             device's acknowledgement; None if there was none or it is not
             (yet) confirmed.
+        overruns: control periods of this run whose work ended after the next
+            target was due (that target went out late; see
+            :mod:`scdm.hardware.timing`).
+        worst_late: the most a target of this run went out late (s).
     """
 
     state: ControllerState
@@ -456,6 +461,8 @@ class ControllerStatus:
     frames_acked: int
     retries: int
     estop_confirmed_in: float | None = None
+    overruns: int = 0
+    worst_late: float = 0.0
 
 
 class Controller(abc.ABC):
@@ -584,6 +591,7 @@ class StreamingController(Controller):
         self._streaming = False
         self._stream_last: tuple[ControllerTrajectory, np.ndarray] | None = None
         self._stream_deadline = 0.0
+        self._meter = PeriodMeter()
         self._reset_run()
 
     # -- hooks -----------------------------------------------------------------------------
@@ -791,28 +799,54 @@ class StreamingController(Controller):
                 frames_acked=frames_acked,
                 retries=retries,
                 estop_confirmed_in=self._estop_confirmed_in,
+                overruns=self._meter.overruns,
+                worst_late=self._meter.worst_late,
             )
 
     def telemetry(self) -> Telemetry | None:
-        """The latest recorded measurement as shape and tracking error."""
+        """The latest measurement as shape and tracking error (None before the first).
+
+        The measurement is taken in the control loop; turning it into joint
+        angles and points (the inverse cable model) happens here, on the
+        caller's thread and only when asked, so that it never delays a target.
+        """
         with self._cond:
-            if self._trajectory is None or not self._records:
+            if self._streaming:
+                if self._stream_measured is None:
+                    return None
+                trajectory, positions = self._stream_measured
+                index = 0
+            elif self._trajectory is None or not self._records:
                 return None
-            index, positions = self._records[-1]
-            trajectory = self._trajectory
-        return telemetry_from_measurements(
+            else:
+                index, positions = self._records[-1]
+                trajectory = self._trajectory
+            cached = self._telemetry_cache
+        if cached is not None and cached[0] is positions:
+            return cached[1]  # asked again before the next measurement
+        telemetry = telemetry_from_measurements(
             trajectory, index=np.array([index]), positions=positions[None]
         )[0]
+        with self._cond:
+            self._telemetry_cache = (positions, telemetry)
+        return telemetry
 
     def telemetry_history(self) -> list[Telemetry]:
-        """Every measurement of the current run, batched through the cable model."""
+        """Every measurement of the current played run, batched through the cable model.
+
+        A streamed run keeps only its latest measurement (:meth:`telemetry`).
+        """
         with self._cond:
-            if self._trajectory is None or not self._records:
+            if self._streaming or self._trajectory is None or not self._records:
                 return []
             index = np.array([k for k, _ in self._records])
             positions = np.stack([p for _, p in self._records])
             trajectory = self._trajectory
         return telemetry_from_measurements(trajectory, index=index, positions=positions)
+
+    def period_stats(self) -> PeriodStats | None:
+        """Host work per control period and overruns of the current run (None before one)."""
+        return self._meter.stats()
 
     def tracking(self) -> TrackingSummary | None:
         """Tracking error over the current run's measurements."""
@@ -838,7 +872,7 @@ class StreamingController(Controller):
         except ControllerFault as exc:
             raise ControllerError(Problem("controller", f"cannot measure: {exc}")) from exc
 
-    def stream(self, sample: ControllerTrajectory) -> Telemetry | None:
+    def stream(self, sample: ControllerTrajectory) -> None:
         """Send one target now, from the caller's thread, and wait out its period (live following).
 
         ``sample`` is a one-sample trajectory: the next commanded pose. The
@@ -848,11 +882,12 @@ class StreamingController(Controller):
         target to be reached in one period, guarded like a played target
         (joint limit; actuator speed against the last target). Every
         ``telemetry_every`` targets the actuators are measured against the
-        previous target (a following error over the limit is a fault). stop()
-        ends the run with a hold; emergency_stop() works as always.
-
-        Returns:
-            The measurement against the previous target, or None when none was taken.
+        previous target (a following error over the limit is a fault);
+        :meth:`telemetry` turns the latest measurement into the robot's shape
+        when asked. The period runs from the return of one call to the end of
+        the next call's work (the caller's own work for the sample included):
+        :meth:`period_stats` and the status count the periods that overran.
+        stop() ends the run with a hold; emergency_stop() works as always.
 
         Raises:
             ControllerError: the controller cannot stream now (its state says
@@ -874,8 +909,9 @@ class StreamingController(Controller):
                 self._reset_run()
                 self._state, self._reason = "running", None
                 self._streaming, self._stream_last = True, None
+                self._meter.reset(sample.period)
         try:
-            return self._stream_one(sample, targets.positions[0], fresh)
+            self._stream_one(sample, targets.positions[0], fresh)
         except ControllerFault as exc:
             self._fault(str(exc))
             with self._cond:
@@ -884,17 +920,14 @@ class StreamingController(Controller):
                 self._device_action(self._hold)
             raise ControllerError(Problem("controller", f"fault: {exc}")) from exc
 
-    def _stream_one(
-        self, sample: ControllerTrajectory, positions: np.ndarray, fresh: bool
-    ) -> Telemetry | None:
+    def _stream_one(self, sample: ControllerTrajectory, positions: np.ndarray, fresh: bool) -> None:
         duration = sample.period
         if fresh:
             self._stream_deadline = self._now()
             for target in self._approach_targets(positions, sample):
                 if not self._send_approach(target, duration):
                     break  # stopped meanwhile: the state check below says so
-                self._stream_deadline = max(self._stream_deadline + duration, self._now())
-                self._wait_until(self._stream_deadline)
+                self._sleep_period(duration)
         with self._cond:
             if self._state != "running":
                 self._require(frozenset(), "stream a target")
@@ -913,27 +946,42 @@ class StreamingController(Controller):
             self._targets_acked += 1
             self._last_delivered = positions
             last, self._stream_last = self._stream_last, (sample, positions)
-        telemetry = None
         if last is not None and index % self._telemetry_every == 0:
-            measured = np.asarray(self._measure(), dtype=float)
             before, expected = last
-            error = np.abs(measured - expected)
-            limits = np.append(
-                np.full(before.n_cables, self._max_following), self._max_drum_following
-            )
-            if np.any(error > limits):
-                worst = int(np.argmax(error / limits))
-                name = actuator_name(worst, before.n_links)
-                raise ControllerFault(
-                    f"{name} is {error[worst]:.4g} from its target (limit {limits[worst]:.4g}): "
-                    "stuck actuator or lost updates"
-                )
-            telemetry = telemetry_from_measurements(
-                before, index=np.array([0]), positions=measured[None]
-            )[0]
-        self._stream_deadline = max(self._stream_deadline + duration, self._now())
+            measured = self._measure_against(expected, before, when="")
+            with self._cond:
+                self._stream_measured = (before, measured)
+        self._sleep_period(duration)
+
+    def _sleep_period(self, period: float) -> None:
+        """End this period's work: wait for the next target's time (overruns counted)."""
+        self._stream_deadline = self._meter.next_deadline(
+            self._stream_deadline, period, self._now()
+        )
         self._wait_until(self._stream_deadline)
-        return telemetry
+        self._meter.woke()
+
+    def _measure_against(
+        self, expected: np.ndarray, trajectory: ControllerTrajectory, *, when: str
+    ) -> np.ndarray:
+        """Measured actuator positions; a fault when one is too far from ``expected``.
+
+        Only actuator-space arithmetic: the inverse cable model is left to
+        :meth:`telemetry`, off the loop.
+        """
+        measured = np.asarray(self._measure(), dtype=float)
+        error = np.abs(measured - expected)
+        limits = np.append(
+            np.full(trajectory.n_cables, self._max_following), self._max_drum_following
+        )
+        if np.any(error > limits):
+            worst = int(np.argmax(error / limits))
+            name = actuator_name(worst, trajectory.n_links)
+            raise ControllerFault(
+                f"{name} is {error[worst]:.4g} from its target{when} "
+                f"(limit {limits[worst]:.4g}): stuck actuator or lost updates"
+            )
+        return measured
 
     def wait(self, timeout: float | None = None) -> ControllerStatus:
         """Block until the run has ended or ``timeout`` passed."""
@@ -965,8 +1013,11 @@ class StreamingController(Controller):
         self._not_delivered: list[int] = []
         self._not_sent = 0
         self._records: list[tuple[int, np.ndarray]] = []
+        self._stream_measured: tuple[ControllerTrajectory, np.ndarray] | None = None
+        self._telemetry_cache: tuple[np.ndarray, Telemetry] | None = None
         self._last_delivered: np.ndarray | None = None
         self._playing = False
+        self._meter.reset(0.0 if self._trajectory is None else self._trajectory.period)
 
     def _require(self, allowed: frozenset[str], action: str) -> None:
         if self._state not in allowed:
@@ -1025,29 +1076,39 @@ class StreamingController(Controller):
     def _play(self) -> None:
         trajectory, targets = self._trajectory, self._targets
         assert trajectory is not None and targets is not None
+        period = trajectory.period
         if not self._approach(targets.positions[0], trajectory):
             return
-        self._deliver(0, trajectory.period)
-        deadline = self._now() + trajectory.period
+        self._meter.woke()
+        deadline = self._now()
+        self._deliver(0, period)
+        deadline = self._meter.next_deadline(deadline, period, self._now())
         self._wait_until(deadline)
         for k in range(1, targets.positions.shape[0]):
+            self._meter.woke()
             resumed = self._await_running()
             if resumed is None:
                 return
-            if resumed:
+            if resumed:  # a pause ended: the schedule restarts now
                 deadline = self._now()
-            if (k - 1) % self._telemetry_every == 0:
+                self._meter.woke()
+            # The target first, then the measurement: telemetry never delays a target.
+            self._deliver(k, period)
+            if (k - 1) % self._telemetry_every == 0 and self._still_running():
                 self._record(k - 1)
-            self._deliver(k, trajectory.period)
-            deadline = max(deadline + trajectory.period, self._now())
+            deadline = self._meter.next_deadline(deadline, period, self._now())
             self._wait_until(deadline)
-        self._wait_until(self._now() + trajectory.period)
+        self._wait_until(self._now() + period)
         if self._await_running() is None:
             return
         self._record(targets.positions.shape[0] - 1)
         with self._cond:
             if self._state == "running":
                 self._state = "finished"
+
+    def _still_running(self) -> bool:
+        with self._cond:
+            return self._state == "running" and not self._closing
 
     def _await_running(self) -> bool | None:
         """Block while paused; None if the run must end, True if it was paused."""
@@ -1086,6 +1147,7 @@ class StreamingController(Controller):
         targets = self._approach_targets(first, trajectory)
         deadline, k = self._now(), 0
         while k < len(targets):
+            self._meter.woke()
             resumed = self._await_running()
             if resumed is None:
                 return False
@@ -1093,7 +1155,7 @@ class StreamingController(Controller):
                 targets, deadline, k = self._approach_targets(first, trajectory), self._now(), 0
                 continue
             self._send_approach(targets[k], trajectory.period)
-            deadline = max(deadline + trajectory.period, self._now())
+            deadline = self._meter.next_deadline(deadline, trajectory.period, self._now())
             self._wait_until(deadline)
             k += 1
         return self._await_running() is not None
@@ -1172,19 +1234,9 @@ class StreamingController(Controller):
         )
 
     def _record(self, index: int) -> None:
-        positions = np.asarray(self._measure(), dtype=float)
         targets, trajectory = self._targets, self._trajectory
         assert targets is not None and trajectory is not None
+        when = f" at t={trajectory.t[index]:.3f} s"
+        measured = self._measure_against(targets.positions[index], trajectory, when=when)
         with self._cond:
-            self._records.append((index, positions))
-        error = np.abs(positions - targets.positions[index])
-        limits = np.append(
-            np.full(trajectory.n_cables, self._max_following), self._max_drum_following
-        )
-        if np.any(error > limits):
-            worst = int(np.argmax(error / limits))
-            name = actuator_name(worst, trajectory.n_links)
-            raise ControllerFault(
-                f"{name} is {error[worst]:.4g} from its target at t={trajectory.t[index]:.3f} s "
-                f"(limit {limits[worst]:.4g}): stuck actuator or lost updates"
-            )
+            self._records.append((index, measured))

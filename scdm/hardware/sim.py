@@ -357,7 +357,9 @@ class SimController(StreamingController):
         return self._actuators
 
     def _measure(self) -> np.ndarray:
-        return self._require_actuators().measured()
+        actuators = self._require_actuators()
+        self._keepalive()  # the drives as they are now, in real time
+        return actuators.measured()
 
     def _send(self, index: int, positions: np.ndarray, duration: float) -> str | None:
         actuators = self._require_actuators()
@@ -382,29 +384,26 @@ class SimController(StreamingController):
             self._actuators.enable()
 
     def _now(self) -> float:
+        # In real time the clock is the wall clock's, also while the host works: a period
+        # whose work runs past its deadline is then late on this clock too (an overrun).
+        if self._realtime:
+            return self._sim_origin + (time.monotonic() - self._wall_origin) * self._time_scale
         with self._clock_lock:
             return self._sim_time
 
     def _wait_until(self, deadline: float) -> None:
-        if not self._realtime:
-            self._advance_to(deadline)
-            return
-        while True:
-            now = self._now()
-            if now >= deadline:
-                return
-            wall_target = self._wall_origin + (deadline - self._sim_origin) / self._time_scale
-            pause = min(0.01, wall_target - time.monotonic())
-            if pause > 0:
+        if self._realtime:
+            while True:
+                pause = min(0.01, (deadline - self._now()) / self._time_scale)
+                if pause <= 0:
+                    break
                 time.sleep(pause)
-            self._keepalive()
-            if pause <= 0:
-                self._advance_to(deadline)
+                self._keepalive()
+        self._advance_to(deadline)
 
     def _keepalive(self) -> None:
         if self._realtime:
-            wall = time.monotonic() - self._wall_origin
-            self._advance_to(self._sim_origin + wall * self._time_scale)
+            self._advance_to(self._now())
 
     def _advance_to(self, when: float) -> None:
         with self._clock_lock:

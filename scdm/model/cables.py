@@ -88,6 +88,12 @@ def joint_angles_to_cable_lengths(
     angles = _check_angles(joint_angles)
     n = angles.shape[-2]
     phi = geometry.hole_angles(n)  # (N_seg, 3)
+    if geometry.stagger_deg == 0.0:
+        # Every segment's holes at the same three angles: joint j's crossing is the same for
+        # all the cables through it, and a cable's length is a running sum over the joints.
+        crossing, _, _ = _crossing(angles[..., 0:1], angles[..., 1:2], phi[0], geometry)
+        total = np.cumsum(crossing, axis=-2)  # (..., N_seg, 3)
+        return total.reshape(angles.shape[:-2] + (CABLES_PER_SEGMENT * n,))
     passes = np.tril(np.ones((n, n), dtype=bool)).T  # passes[j, s]: joint j <= s
     flat = angles.reshape(-1, n, 2)
     out = np.empty((flat.shape[0], CABLES_PER_SEGMENT * n))
