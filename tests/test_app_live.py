@@ -77,6 +77,9 @@ def test_speed_moves_the_head_and_stop_brings_it_to_rest(live_app: App, scene: S
     assert loop.head_length() == rest  # at rest it stays
     assert_within_limits(samples_since(loop, t0), scene)
     assert wait_for(lambda: "Live" in live_app.device.live_info.content)
+    # the status says what the control periods cost and how many overran
+    assert wait_for(lambda: " overruns" in live_app.device.live_info.content)
+    assert "periods: " in live_app.device.live_info.content
     # the measured snake is drawn from the stream's telemetry
     assert wait_for(lambda: "actual" in live_app.view.nodes)
 

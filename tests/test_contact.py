@@ -162,6 +162,9 @@ def test_scdm_send_refuses_a_plan_that_drives_the_body_into_an_obstacle(
     data["obstacles"].pop()
     clean.write_text(json.dumps(data))
     assert main(["send", str(clean), "--to", "300"]) == 0
+    out = capsys.readouterr().out
+    # The report says what the periods cost; on the simulator's virtual clock none overran.
+    assert "periods: " in out and out.split("periods: ")[1].splitlines()[0].endswith("; 0 overruns")
 
 
 def test_teleop_brakes_before_an_obstacle_and_never_touches_it(

@@ -78,6 +78,10 @@ def test_a_script_ends_at_its_target_within_the_limits() -> None:
     assert all(len(r["joints"]) == 13 for r in records)
     assert records[-1]["tracking_error_mm"] is not None
     _check_limits(records, 100.0)
+    # The run says what its periods cost; on the virtual clock none is late.
+    periods = [line for line in done.stderr.splitlines() if line.startswith("periods: ")]
+    assert len(periods) == 1 and periods[0].endswith("; 0 overruns"), done.stderr
+    assert " periods of 20 ms: host work median " in periods[0]
 
 
 def test_a_bad_line_brakes_to_rest_and_names_the_line() -> None:
