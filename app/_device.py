@@ -599,6 +599,9 @@ class DevicePanel:
                 f"frames {status.frames_sent} sent, {status.frames_acked} acked, "
                 f"{status.retries} retried"
             )
+            periods = controller.period_stats()
+            if periods is not None:
+                lines.append(md_text(f"periods: {periods}"))
         if telemetry is not None:
             lines.append(
                 f"t = {telemetry.time:.2f} s: tracking error {telemetry.tracking_error:.2f} mm, "

@@ -14,7 +14,8 @@ between two targets, so that every period moves. Reported per robot: the
 loop's work per period (median, p99, max, in wall time with nothing else
 running) and, apart, what one telemetry conversion costs (measured cables
 to joint points; the app's view and ``scdm teleop`` pay it off the loop or
-every few periods).
+every few periods). A played plan (``scdm send``: the same loop without the
+follower, from ``scdm.hardware.plan_for_controller``) is measured too.
 
 Robots: the app's scene ``first_reach`` (12 links on a drum), then feeders
 of 50, 100 and 200 links of 100 mm (:func:`benchmarks.bench_app.long_scene`).
@@ -31,7 +32,7 @@ import numpy as np
 
 from benchmarks.bench_app import long_scene
 from scdm import Scene
-from scdm.hardware import SimController, sample_for_controller
+from scdm.hardware import SimController, plan_for_controller, sample_for_controller
 from scdm.motion import FollowerModel, OnlineFollower, Target
 from scdm.scene import app_scene_path
 
@@ -71,8 +72,16 @@ def measure(scene: Scene, *, periods: int = PERIODS) -> dict[str, float]:
                 costs.append(time.perf_counter() - tick)
         finally:
             gc.unfreeze()
-    assert stats is not None
+    played = plan_for_controller(scene, start=low, stop=high)
+    with SimController(realtime=False) as controller:
+        controller.connect()
+        controller.run(played, timeout=600.0)
+        send = controller.period_stats()
+    assert stats is not None and send is not None
     return {
+        "send_median": send.work_median * 1e3,
+        "send_p99": send.work_p99 * 1e3,
+        "send_overruns": send.overruns,
         "links": scene.robot.n_links,
         "periods": stats.periods,
         "median": stats.work_median * 1e3,
@@ -87,14 +96,15 @@ def measure(scene: Scene, *, periods: int = PERIODS) -> dict[str, float]:
 def main() -> None:
     print(
         "| links | periods | work median (ms) | p99 (ms) | max (ms) | CPU p99 (ms) "
-        "| telemetry, one conversion (ms) |"
+        "| telemetry, one conversion (ms) | send: work median / p99 (ms) |"
     )
-    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for scene in _scenes():
         r = measure(scene)
         print(
             f"| {r['links']} | {r['periods']} | {r['median']:.2f} | {r['p99']:.2f} "
-            f"| {r['max']:.2f} | {r['cpu_p99']:.2f} | {r['telemetry']:.2f} |"
+            f"| {r['max']:.2f} | {r['cpu_p99']:.2f} | {r['telemetry']:.2f} "
+            f"| {r['send_median']:.2f} / {r['send_p99']:.2f} |"
         )
 
 

@@ -521,6 +521,10 @@ class Controller(abc.ABC):
     def tracking(self) -> TrackingSummary | None:
         """Tracking error over the run's measurements so far."""
 
+    def period_stats(self) -> PeriodStats | None:
+        """Host work per control period and overruns of the current run (None: not measured)."""
+        return None
+
     @abc.abstractmethod
     def wait(self, timeout: float | None = None) -> ControllerStatus:
         """Block until the run ends (finished, stopped, e-stopped or fault) or ``timeout``."""
