@@ -1,7 +1,7 @@
 """The control loop's period: what each period cost the host, and which periods overran.
 
 A loop that drives a robot must keep its period: target k is due at
-``t0 + k T``. The streaming controller wakes at each deadline, does the
+``t0 + k T``, on an absolute schedule that does not drift. The streaming controller wakes at each deadline, does the
 period's work (the caller's next sample, the guard, the send, a
 measurement), and sleeps until the next deadline. When the work ends after
 that deadline, the next target goes out late and the drives, which were
@@ -112,8 +112,12 @@ class PeriodMeter:
             now: the controller clock now, with the period's work done.
 
         Returns:
-            ``deadline + period``, or ``now`` when that has passed already (an
-            overrun: the schedule restarts from now, and the count says so).
+            ``deadline + period``, also when that has passed already (an overrun,
+            counted): the next target then goes out at once and the schedule
+            catches up, so that an occasional late period does not stretch the
+            run. Only a period late by more than a whole period restarts the
+            schedule from ``now``, so that the drives never get a burst of
+            catch-up targets.
         """
         due = deadline + period
         late = now - due
@@ -125,7 +129,7 @@ class PeriodMeter:
             if late > 0.0:
                 self._overruns += 1
                 self._worst_late = max(self._worst_late, late)
-        return now if late > 0.0 else due
+        return now if late > period else due
 
     @property
     def overruns(self) -> int:
