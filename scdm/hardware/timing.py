@@ -1,9 +1,10 @@
 """The control loop's period: what each period cost the host, and which periods overran.
 
 A loop that drives a robot must keep its period: target k is due at
-``t0 + k T``, on an absolute schedule that does not drift. The streaming controller wakes at each deadline, does the
-period's work (the caller's next sample, the guard, the send, a
-measurement), and sleeps until the next deadline. When the work ends after
+``t0 + k T``, on an absolute schedule that does not drift. The streaming
+controller wakes at each deadline, does the period's work (the caller's next
+sample, the guard, the send, a measurement), and sleeps until the next
+deadline. When the work ends after
 that deadline, the next target goes out late and the drives, which were
 told to arrive in T, stand still in between: stop-and-go motion that no
 planner bounded. Such a period is an *overrun*; it is counted here and
