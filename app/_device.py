@@ -26,6 +26,7 @@ from scdm import ScdmError
 from scdm.hardware import Controller, SerialController, SimController
 from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
+from scdm.hardware.wire import DEFAULT_BAUD, DEFAULT_TELEMETRY_EVERY, wire_status
 from scdm.motion import Command, Speed, Stop, Target
 
 from ._interfaces import Callback, DeviceHost, Notify
@@ -88,6 +89,7 @@ class DevicePanel:
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
         self._verdict_seen: tuple[object, ...] | None = None  # what the last poll saw
         self._polls = 0
+        self._wire_inputs: tuple[object, ...] | None = None  # what the line text describes
         self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
         server.on_client_disconnect(self._client_gone)
         with tab:
@@ -101,7 +103,8 @@ class DevicePanel:
             "Controller", ("off", "simulated", "serial"), initial_value="off"
         )
         self.port = gui.add_text("Serial port", "/dev/ttyUSB0", visible=False)
-        self.baud = gui.add_number("Baud", 115200, min=300, step=1, visible=False)
+        self.baud = gui.add_number("Baud", DEFAULT_BAUD, min=300, step=1, visible=False)
+        self.wire = gui.add_markdown("", visible=False)  # the line's use at that baud
         self.connect = gui.add_button("Connect", icon=viser.Icon.PLUG_CONNECTED, disabled=True)
         self.range = gui.add_dropdown(
             "Send", ("whole path", "up to the head slider"), initial_value="whole path"
@@ -168,6 +171,7 @@ class DevicePanel:
         serial = self.mode.value == "serial"
         self.port.visible = serial
         self.baud.visible = serial
+        self.wire.visible = serial and bool(self.wire.content)
         with self._lock:
             connected = self._controller is not None
         self.connect.disabled = self.mode.value == "off" and not connected
@@ -331,6 +335,31 @@ class DevicePanel:
             self._show_verdict(Verdict(False, False, f"Cannot plan: {_problems(exc)}"), None)
             return
         self._verdicts.request(SendRequest(scene, start, stop, state, live))
+
+    def _show_wire(self) -> None:
+        """The serial line's use for the scene's robot at the chosen baud (poll thread; cheap).
+
+        The serial controller refuses a plan whose worst period would take more
+        than 70 % of the line (scdm.hardware.wire); this says so before Send.
+        """
+        key = self.host.path_key()
+        serial = self.mode.value == "serial"
+        inputs = (serial, int(self.baud.value), key)
+        if key is None or inputs == self._wire_inputs:
+            return  # a drag is in progress, or nothing changed
+        self._wire_inputs = inputs
+        try:
+            scene = self.host.edited_scene()
+        except ScdmError:
+            return  # an unusable path: the verdict says why
+        status = wire_status(
+            n_links=scene.robot.n_links,
+            baud=int(self.baud.value),
+            period=scene.limits.period,
+            telemetry_every=DEFAULT_TELEMETRY_EVERY,
+        )
+        self.wire.content = f"Line: {md_text(status, limit=400)}"
+        self.wire.visible = serial
 
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
         self._verdict = verdict
@@ -571,6 +600,7 @@ class DevicePanel:
             try:
                 self._show_live_end()
                 self._ask_verdict(controller)
+                self._show_wire()
                 self._polls += 1
                 if controller is None:
                     continue

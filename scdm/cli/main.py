@@ -16,6 +16,13 @@ from scdm.cli.send import add_send_parser
 from scdm.cli.teleop import add_teleop_parser
 from scdm.errors import ScdmError
 from scdm.hardware.emulator import add_device_sim_parser
+from scdm.hardware.wire import (
+    DEFAULT_BAUD,
+    DEFAULT_TELEMETRY_EVERY,
+    MAX_LINE_USE,
+    wire_status,
+    wire_table,
+)
 from scdm.scene.bounds import max_heads
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.headspec import parse_head_spec
@@ -61,6 +68,13 @@ def cmd_follow(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     scene = _load(args.scene)
+    if args.wire:
+        print(
+            f"serial line use at a {scene.limits.period * 1e3:g} ms period: worst period "
+            f"(average); bold fits with {100 - 100 * MAX_LINE_USE:.0f} % spare"
+        )
+        print(wire_table(period=scene.limits.period))
+        return 0
     scp = SlidingControlPoints.from_scene(scene)
     r = scene.robot
     base = r.base
@@ -84,6 +98,13 @@ def cmd_info(args: argparse.Namespace) -> int:
         f"limits       v_max {scene.limits.v_max} mm/s, a_max {scene.limits.a_max} mm/s^2, "
         f"period {scene.limits.period} s"
     )
+    status = wire_status(
+        n_links=r.n_links,
+        baud=args.baud,
+        period=scene.limits.period,
+        telemetry_every=args.telemetry_every,
+    )
+    print(f"serial line  {status}")
     heads = np.linspace(0.0, scp.path_length, max(2, int(scp.path_length / 5.0) + 1))
     sol = scp.solve(heads)
     problems = _summarise(sol.violations)
@@ -133,8 +154,28 @@ def build_parser() -> argparse.ArgumentParser:
         help="Algorithm 2's points before the wound joints are put on the drum",
     )
     p.set_defaults(func=cmd_follow)
-    p = sub.add_parser("info", help="robot, path length, windows and limit problems")
+    p = sub.add_parser(
+        "info", help="robot, path length, windows, serial line use and limit problems"
+    )
     p.add_argument("scene", nargs="?", help="scene JSON file (default: the built-in demo)")
+    p.add_argument(
+        "--baud",
+        type=int,
+        default=DEFAULT_BAUD,
+        help=f"baud rate for the serial line's use (default {DEFAULT_BAUD})",
+    )
+    p.add_argument(
+        "--telemetry-every",
+        type=int,
+        default=DEFAULT_TELEMETRY_EVERY,
+        help=f"telemetry every this many periods (default {DEFAULT_TELEMETRY_EVERY})",
+    )
+    p.add_argument(
+        "--wire",
+        action="store_true",
+        help="print the serial line's use for 12 .. 200 links, three baud rates and "
+        "telemetry rates at the scene's period, and nothing else",
+    )
     p.set_defaults(func=cmd_info)
     for register in (
         add_check_parser,

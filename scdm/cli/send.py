@@ -13,6 +13,7 @@ import sys
 import time
 from typing import Any
 
+from scdm.cli.line import add_baud_argument, check_line
 from scdm.cli.start import add_start_argument, parse_start, start_head_length
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import (
@@ -50,7 +51,7 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
         help="also allow port names matching this shell-style pattern (repeatable); by "
         "default only device paths (/dev/tty*, /dev/pts/N, /dev/serial/by-id/..., COMn)",
     )
-    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    add_baud_argument(p)
     add_start_argument(p)
     p.add_argument(
         "--to",
@@ -70,6 +71,8 @@ def cmd_send(args: argparse.Namespace) -> int:
     try:
         start = _check(args)
         scene = Scene.load(args.scene)
+        if args.controller == "serial":
+            check_line(scene, args.baud)
     except ScdmError as exc:
         return _fail(args, 2, [str(p) for p in exc.problems])
     controller = _controller(args)

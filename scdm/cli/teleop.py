@@ -41,6 +41,7 @@ import sys
 import threading
 from typing import IO, Any
 
+from scdm.cli.line import add_baud_argument, check_line
 from scdm.cli.start import add_start_argument, parse_start, start_head_length
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import ControllerError, StreamingController
@@ -124,7 +125,7 @@ def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("scene", help="scene JSON file")
     p.add_argument("--controller", choices=("sim", "serial"), default="sim")
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
-    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    add_baud_argument(p)
     add_start_argument(p)
     p.add_argument("--fast", action="store_true", help="sim: a virtual clock, as fast as possible")
     p.set_defaults(func=cmd_teleop)
@@ -139,6 +140,8 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
             raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
         start = parse_start(args.start)
         scene = Scene.load(args.scene)
+        if args.controller == "serial":
+            check_line(scene, args.baud)
         model = FollowerModel.from_scene(scene)
     except ScdmError as exc:
         return _fail(2, [str(p) for p in exc.problems])

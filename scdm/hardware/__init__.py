@@ -2,7 +2,7 @@
 
 Owns everything that talks to actuators: cable lengths from joint angles
 and back, actuator limits, the controller state machine and its
-trajectory, the wire protocol and an emulated device. May import every
+trajectory, the wire protocol, its line budget and an emulated device. May import every
 stage before it (:mod:`scdm.errors` .. :mod:`scdm.motion`); never
 :mod:`scdm.safety` or :mod:`scdm.cli`.
 """
@@ -34,10 +34,24 @@ from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
 from scdm.hardware.timing import PeriodStats
+from scdm.hardware.wire import (
+    DEFAULT_BAUD,
+    DEFAULT_TELEMETRY_EVERY,
+    MAX_LINE_USE,
+    WireBudget,
+    WireFit,
+    what_fits,
+    wire_budget,
+    wire_problems,
+    wire_refusal,
+)
 
 __all__ = [
     "port_problems",
     "Controller",
+    "DEFAULT_BAUD",
+    "DEFAULT_TELEMETRY_EVERY",
+    "MAX_LINE_USE",
     "ControllerError",
     "ControllerFault",
     "ControllerState",
@@ -54,6 +68,8 @@ __all__ = [
     "SimulatedActuators",
     "Telemetry",
     "TrackingSummary",
+    "WireBudget",
+    "WireFit",
     "cable_lengths_to_joint_angles",
     "check_actuator_limits",
     "check_joint_limits",
@@ -63,4 +79,8 @@ __all__ = [
     "plan_from_current",
     "sample_for_controller",
     "trajectory_from_angles",
+    "what_fits",
+    "wire_budget",
+    "wire_problems",
+    "wire_refusal",
 ]

@@ -15,6 +15,13 @@ latched until a reset; a repeated frame is answered from the reply cache
 without acting again, and an older sequence number than the newest one acted
 on is ignored; targets beyond the actuators' travel or speed are refused with
 OUT_OF_RANGE.
+
+A pty moves bytes as fast as the kernel copies them, whatever baud rate the
+host asks for; with ``enforce_baud`` the emulator delivers them as a UART at
+``baud`` would (8N1, 10 bits a byte), in both directions: a received byte
+reaches the device no sooner than ``10 / baud`` s after the previous one,
+and a reply leaves byte by byte at that pace, so a host that asks the line
+for more than it carries falls behind as it would on hardware.
 """
 
 from __future__ import annotations
@@ -66,6 +73,7 @@ from scdm.hardware.protocol import (
     seq_newer,
 )
 from scdm.hardware.sim import SimulatedActuators
+from scdm.hardware.wire import BITS_PER_BYTE, DEFAULT_BAUD
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +91,8 @@ class EmulatorStats:
         stale: frames ignored because their sequence number was old (a replay).
         out_of_range: SetTargets refused with OUT_OF_RANGE.
         frames_lost: received frames discarded unseen (fault injection).
+        bytes_received: bytes read from the line (noise and lost frames included).
+        bytes_sent: bytes written to the line.
     """
 
     frames: int = 0
@@ -95,6 +105,8 @@ class EmulatorStats:
     stale: int = 0
     out_of_range: int = 0
     frames_lost: int = 0
+    bytes_received: int = 0
+    bytes_sent: int = 0
 
 
 def cable_travel(geometry: CableGeometry, n_links: int) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +146,10 @@ class DeviceEmulator:
         stuck: actuators that do not move.
         seed: random seed for fault injection.
         initial: starting actuator positions (3N + 1,); straight and drum at 0 if None.
+        baud: the line speed the device runs at (bits per second).
+        enforce_baud: deliver bytes at ``baud`` in both directions, as a UART
+            would (a pty alone moves them at once); off by default, so that
+            tests of the protocol's logic do not wait on the wire.
     """
 
     def __init__(
@@ -148,8 +164,23 @@ class DeviceEmulator:
         stuck: Sequence[int] = (),
         seed: int | None = None,
         initial: np.ndarray | None = None,
+        baud: int = DEFAULT_BAUD,
+        enforce_baud: bool = False,
     ) -> None:
+        if not baud > 0:
+            raise InputError(Problem("baud", f"must be positive, got {baud!r}"))
         self.n_links = n_links
+        self.baud = baud
+        self.enforce_baud = enforce_baud
+        self._byte_time = BITS_PER_BYTE / baud
+        # Enforced baud: bytes read but not yet delivered, the time the first of them is
+        # due and the time the line last finished a byte (per direction: a UART is duplex).
+        self._rx = bytearray()
+        self._rx_due = 0.0
+        self._rx_line = 0.0
+        self._tx_due = 0.0
+        self._tx_line = 0.0
+        self._tx_blocked = False
         self.geometry = CableGeometry() if geometry is None else geometry
         self._travel = cable_travel(self.geometry, n_links)
         self._speed_limits = self.geometry.actuator_speed_limits(n_links)
@@ -243,16 +274,37 @@ class DeviceEmulator:
         """Serve until stop() (or the stop event) is set."""
         last = time.monotonic()
         while not self._stop.is_set():
-            writers = [self._master] if self._tx else []
-            readable, writable, _ = select.select([self._master], writers, [], 0.002)
+            enforce = self.enforce_baud
+            # Paced bytes are written when due, not when the pty has room: wait on the pty
+            # only when it refused a write.
+            wait_write = self._tx and (not enforce or self._tx_blocked)
+            writers = [self._master] if wait_write else []
+            timeout = self._wake_in(time.monotonic()) if enforce else 0.002
+            readable, writable, _ = select.select([self._master], writers, [], timeout)
             if readable:
                 self._receive()
+            if self._rx:
+                self._deliver(time.monotonic())
             if writable or self._tx:
                 self._flush()
             now = time.monotonic()
             self.actuators.advance(now - last)
             last = now
             self._check_watchdog(now)
+
+    def _wake_in(self, now: float) -> float:
+        """Seconds until the loop must act on paced bytes: the last byte due, or 2 ms."""
+        wake = 0.002
+        for buffer, due in ((self._rx, self._rx_due), (self._tx, self._tx_due)):
+            if buffer:
+                wake = min(wake, max(0.0, due + (len(buffer) - 1) * self._byte_time - now))
+        return wake
+
+    def _due(self, buffer: bytearray, due: float, now: float) -> int:
+        """How many bytes of ``buffer``, the first due at ``due``, a UART has carried by ``now``."""
+        if not buffer or now < due - 1e-9:
+            return 0
+        return min(len(buffer), int((now - due) / self._byte_time + 1e-6) + 1)
 
     def _receive(self) -> None:
         try:
@@ -262,6 +314,27 @@ class DeviceEmulator:
         except OSError:  # the terminal side went away for good
             self._stop.set()
             return
+        self._count(bytes_received=len(data))
+        if not self.enforce_baud:
+            self._handle(data)
+            return
+        if not self._rx:  # the line starts on these bytes once it is free
+            self._rx_due = max(time.monotonic(), self._rx_line) + self._byte_time
+        self._rx += data
+
+    def _deliver(self, now: float) -> None:
+        """Hand the device the received bytes a UART at ``baud`` has carried by ``now``."""
+        n = self._due(self._rx, self._rx_due, now)
+        if not n:
+            return
+        chunk = bytes(self._rx[:n])
+        del self._rx[:n]
+        self._rx_line = self._rx_due + (n - 1) * self._byte_time
+        self._rx_due += n * self._byte_time
+        self._handle(chunk)
+
+    def _handle(self, data: bytes) -> None:
+        """Decode bytes that reached the device and answer the frames they complete."""
         for event in self._decoder.feed(data):
             if self._lost():
                 continue
@@ -446,18 +519,30 @@ class DeviceEmulator:
         if self.corrupt_fraction and self._rng.random() < self.corrupt_fraction:
             data[int(self._rng.integers(len(data)))] ^= 1 << int(self._rng.integers(8))
             self._count(replies_corrupted=1)
+        if self.enforce_baud and not self._tx:  # the reply's first byte leaves once it is sent
+            self._tx_due = max(time.monotonic(), self._tx_line) + self._byte_time
         self._tx += data
         self._flush()
 
     def _flush(self) -> None:
+        enforce = self.enforce_baud
+        n = self._due(self._tx, self._tx_due, time.monotonic()) if enforce else len(self._tx)
+        if not n:
+            return
         try:
-            written = os.write(self._master, self._tx)
+            written = os.write(self._master, self._tx[:n])
         except (BlockingIOError, InterruptedError):
+            self._tx_blocked = True
             return
         except OSError:
             self._tx.clear()
             return
+        self._tx_blocked = written < n
         del self._tx[:written]
+        if enforce and written:
+            self._tx_line = self._tx_due + (written - 1) * self._byte_time
+            self._tx_due += written * self._byte_time
+        self._count(bytes_sent=written)
 
     def _count(self, **deltas: int) -> None:
         with self._lock:
@@ -516,6 +601,18 @@ def add_device_sim_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help="random seed for fault injection")
     parser.add_argument(
+        "--baud",
+        type=int,
+        default=DEFAULT_BAUD,
+        help=f"line speed the device runs at (default {DEFAULT_BAUD}); a pty ignores it "
+        "unless --enforce-baud",
+    )
+    parser.add_argument(
+        "--enforce-baud",
+        action="store_true",
+        help="deliver bytes at --baud in both directions, as a UART would (10 bits a byte)",
+    )
+    parser.add_argument(
         "--scene",
         default=None,
         help="emulate this scene's robot: its link count and cable geometry, starting at the "
@@ -538,6 +635,8 @@ def _check_options(args: argparse.Namespace) -> str | None:
         return f"--links must be 1..85, got {args.links}"
     if not args.watchdog > 0:
         return f"--watchdog must be positive, got {args.watchdog}"
+    if not args.baud > 0:
+        return f"--baud must be positive, got {args.baud}"
     for name in ("corrupt", "drop", "loss"):
         value = getattr(args, name)
         if not 0 <= value < 1:
@@ -587,6 +686,8 @@ def run_device_sim(args: argparse.Namespace) -> int:
             loss_fraction=args.loss,
             stuck=args.stuck,
             seed=args.seed,
+            baud=args.baud,
+            enforce_baud=args.enforce_baud,
         )
     except ScdmError as exc:
         for p in exc.problems:

@@ -67,6 +67,13 @@ from scdm.hardware.protocol import (
     decode_message,
     encode_message,
 )
+from scdm.hardware.wire import (
+    DEFAULT_BAUD,
+    DEFAULT_TELEMETRY_EVERY,
+    WireBudget,
+    wire_budget,
+    wire_problems,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +87,8 @@ class LinkStats:
         retries: frames written again after a timeout or a garbled exchange.
         timeouts: attempts with no matching reply in time.
         bad_frames: received frames thrown away (bad CRC, noise, wrong payload).
+        bytes_sent: bytes written to the port (whole frames, retries and ESTOPs included).
+        bytes_received: bytes read from the port (noise and bad frames included).
     """
 
     frames_sent: int = 0
@@ -88,6 +97,8 @@ class LinkStats:
     retries: int = 0
     timeouts: int = 0
     bad_frames: int = 0
+    bytes_sent: int = 0
+    bytes_received: int = 0
 
 
 class SerialLink:
@@ -104,7 +115,7 @@ class SerialLink:
     Args:
         port: device path (``/dev/ttyUSB0``, ``/dev/pts/3``), or a name matching
             one of ``allowed_ports`` (see :mod:`scdm.hardware.ports`).
-        baudrate: line speed (a pseudo-terminal ignores it).
+        baudrate: line speed (a pseudo-terminal ignores it; see :mod:`scdm.hardware.wire`).
         reply_timeout: how long to wait for each reply (s).
         max_retries: attempts after the first before the link is declared dead.
         allowed_ports: shell-style patterns of other port names the operator allows.
@@ -114,7 +125,7 @@ class SerialLink:
         self,
         *,
         port: str,
-        baudrate: int = 115200,
+        baudrate: int = DEFAULT_BAUD,
         reply_timeout: float = 0.1,
         max_retries: int = 3,
         allowed_ports: Sequence[str] = (),
@@ -317,7 +328,7 @@ class SerialLink:
                 self._fail_port(f"serial write failed: {exc}")
                 raise ControllerFault(f"serial write failed: {exc}") from exc
             self.last_write = time.monotonic()
-        self._count(frames_sent=1)
+        self._count(frames_sent=1, bytes_sent=len(frame))
 
     def _read_loop(self) -> None:
         while True:
@@ -330,6 +341,7 @@ class SerialLink:
                 self._fail_port(f"serial read failed: {exc}")
                 return
             if data:
+                self._count(bytes_received=len(data))
                 self._dispatch(self._decoder.feed(data), time.monotonic())
 
     def _dispatch(self, events: list[Frame | BadFrame], now: float) -> None:
@@ -366,7 +378,12 @@ class SerialController(StreamingController):
         port: device path, or a name matching one of ``allowed_ports``; any
             other name (``socket://``, ``spy://``, ...) is refused here, before
             anything is opened (:mod:`scdm.hardware.ports`).
-        baudrate: line speed.
+        baudrate: line speed. A trajectory (played or streamed) whose worst
+            control period, one with telemetry, would take more than 70 % of
+            the period on the line is refused before anything moves
+            (:func:`scdm.hardware.wire.wire_problems`). The default, 460,800
+            baud, carries the demo robot (12 links) in 38 % of a 20 ms period
+            (:data:`scdm.hardware.wire.DEFAULT_BAUD` says why).
         reply_timeout: per-attempt reply timeout (s).
         max_retries: retries before the device is declared unreachable.
         heartbeat_interval: send a heartbeat when nothing was written for
@@ -378,7 +395,8 @@ class SerialController(StreamingController):
         estop_repeat: seconds between ESTOP frames until acknowledged; None
             picks 2 ms or twice the wire time of an ESTOP exchange at
             ``baudrate``, whichever is longer.
-        telemetry_every: ask for telemetry every this many targets.
+        telemetry_every: ask for telemetry every this many targets (default 5:
+            the average line use; the worst period has telemetry whatever the rate).
         max_following_error, max_drum_following_error: as for
             :class:`~scdm.hardware.controller.StreamingController`.
         allowed_ports: shell-style patterns of port names the operator allows
@@ -389,14 +407,14 @@ class SerialController(StreamingController):
         self,
         *,
         port: str,
-        baudrate: int = 115200,
+        baudrate: int = DEFAULT_BAUD,
         reply_timeout: float = 0.1,
         max_retries: int = 3,
         heartbeat_interval: float = HEARTBEAT_INTERVAL,
         watchdog_timeout: float = WATCHDOG_TIMEOUT,
         estop_timeout: float = ESTOP_CONFIRM_TIMEOUT,
         estop_repeat: float | None = None,
-        telemetry_every: int = 5,
+        telemetry_every: int = DEFAULT_TELEMETRY_EVERY,
         max_following_error: float = 5.0,
         max_drum_following_error: float = 0.05,
         allowed_ports: Sequence[str] = (),
@@ -416,6 +434,8 @@ class SerialController(StreamingController):
             problems.append(
                 Problem("estop_repeat", f"must be in (0, estop_timeout], got {estop_repeat!r}")
             )
+        if not baudrate > 0:
+            problems.append(Problem("baudrate", f"must be positive, got {baudrate!r}"))
         if problems:
             raise ControllerError(problems)
         super().__init__(
@@ -439,6 +459,25 @@ class SerialController(StreamingController):
         self._estop_cancel = threading.Event()
         self._link: SerialLink | None = None
         self._device: HelloReply | None = None
+
+    @property
+    def baudrate(self) -> int:
+        """The line speed (bits per second)."""
+        return self._baudrate
+
+    @property
+    def telemetry_every(self) -> int:
+        """A telemetry exchange every this many targets."""
+        return self._telemetry_every
+
+    def wire_budget(self, *, n_links: int, period: float) -> WireBudget:
+        """The line use of ``n_links`` at ``period`` at this baud and telemetry rate."""
+        return wire_budget(
+            n_links=n_links,
+            baud=self._baudrate,
+            period=period,
+            telemetry_every=self._telemetry_every,
+        )
 
     @property
     def link(self) -> SerialLink | None:
@@ -504,6 +543,16 @@ class SerialController(StreamingController):
                     f"{trajectory.period} s is below the device's shortest target duration "
                     f"{MIN_DURATION_US / 1e6} s",
                 )
+            )
+        if trajectory.period > 0:
+            # The exchanges of one period follow one another on the line: a rate that cannot
+            # carry the worst period (one with telemetry) within the spare would fall behind.
+            problems += wire_problems(
+                n_links=trajectory.n_links,
+                baud=self._baudrate,
+                period=trajectory.period,
+                telemetry_every=self._telemetry_every,
+                field="baudrate",
             )
         if problems:
             raise ControllerError(problems)
