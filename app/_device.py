@@ -358,7 +358,7 @@ class DevicePanel:
             period=scene.limits.period,
             telemetry_every=DEFAULT_TELEMETRY_EVERY,
         )
-        self.wire.content = f"Line: {md_text(status, limit=400)}"
+        self.wire.content = f"Line: {md_text(status, limit=600)}"
         self.wire.visible = serial
 
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:

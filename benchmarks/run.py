@@ -12,6 +12,7 @@ MODULES = [
     "benchmarks.bench_app",
     "benchmarks.bench_plots",
     "benchmarks.bench_serial",
+    "benchmarks.bench_wire",
     "benchmarks.bench_estop",
     "benchmarks.bench_online",
     "benchmarks.bench_live",

@@ -22,6 +22,7 @@ from scdm.cli import main as scdm_main
 from scdm.cli import send as cli_send
 from scdm.cli import teleop as cli_teleop
 from scdm.cli.main import build_parser
+from scdm.errors import InputError
 from scdm.hardware.controller import ControllerError, trajectory_from_angles
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.locate import planned_positions
@@ -348,7 +349,7 @@ def test_emulator_paces_bytes_by_its_clock() -> None:
         assert device._due(buffer, 5.0, 5.0 + 3.5 * byte) == 4
         assert device._due(buffer, 5.0, 100.0) == 10
         assert device._due(bytearray(), 5.0, 100.0) == 0
-    with pytest.raises(Exception, match="baud"):
+    with pytest.raises(InputError, match="baud"):
         DeviceEmulator(n_links=1, baud=0)
 
 

@@ -312,7 +312,9 @@ def wire_table(
                 budget = wire_budget(n_links=n, baud=b, period=period, telemetry_every=k)
                 cell = f"{100 * budget.worst_use:.0f} % ({100 * budget.average_use:.0f} %)"
                 cells.append(f"**{cell}**" if budget.fits(max_use=max_use) else cell)
-            fit = what_fits(budget, max_use=max_use)
+            # The smallest rate depends on the worst period only, not on the rate asked at.
+            any_rate = wire_budget(n_links=n, baud=bauds[0], period=period, telemetry_every=k)
+            fit = what_fits(any_rate, max_use=max_use)
             cells.append("none" if fit.baud is None else f"{fit.baud} baud")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

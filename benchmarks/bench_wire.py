@@ -1,0 +1,93 @@
+"""Serial line use per control period: computed per setting, and measured on a paced emulator.
+
+Part 1 (no timing): the table of :func:`scdm.hardware.wire.wire_table`, the
+share of a 20 ms period the exchanges take on the line in the worst period
+(one with telemetry) and on average, for 12/50/85/100/200 links x
+115200/460800/921600 baud x telemetry every 1/5/10 periods (85 links is the
+protocol's most; beyond it "n/a"). The README's line-use figure comes from
+this table.
+
+Part 2 (measured, short): the demo robot's period with telemetry (SET_TARGETS
++ ACK, GET_TELEMETRY + TELEMETRY) exchanged over a real pty with the device
+emulator enforcing its baud rate (``DeviceEmulator(enforce_baud=True)``),
+timed over ``PERIODS`` periods back to back per baud rate, against the wire
+time the budget computes; the difference is the pty, thread wake-up and
+Python overhead a real adapter's latency replaces.
+
+Run: ``python -m benchmarks.bench_wire`` from the repository root (about 5 s).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+from scdm.hardware.cables import CableGeometry
+from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.protocol import GetTelemetry, Hello, SetTargets
+from scdm.hardware.serial import SerialLink
+from scdm.hardware.wire import MAX_LINE_USE, wire_budget, wire_table
+
+N_LINKS = 12
+PERIODS = 40
+BAUDS = (115_200, 460_800, 921_600)
+PERIOD = 0.02
+
+
+def _measure(baud: int) -> dict[str, float]:
+    """Time ``PERIODS`` periods with telemetry at ``baud`` on the paced emulator."""
+    lengths = CableGeometry().straight_lengths(N_LINKS)
+    wire = tuple(int(v) for v in np.rint(lengths * 1e3))
+    with DeviceEmulator(
+        n_links=N_LINKS, watchdog_timeout=5.0, baud=baud, enforce_baud=True
+    ) as device:
+        link = SerialLink(port=device.port, baudrate=baud, reply_timeout=0.5)
+        try:
+            link.transact(Hello())
+            times = []
+            for k in range(PERIODS):
+                start = time.perf_counter()
+                link.transact(SetTargets(k, 20_000, wire, 0))
+                link.transact(GetTelemetry())
+                times.append(time.perf_counter() - start)
+            retries = link.stats.retries
+        finally:
+            link.close()
+    times.sort()
+    budget = wire_budget(n_links=N_LINKS, baud=baud, period=PERIOD, telemetry_every=1)
+    return {
+        "baud": baud,
+        "wire_ms": 1e3 * budget.worst_seconds,
+        "median_ms": 1e3 * statistics.median(times),
+        "p95_ms": 1e3 * times[int(0.95 * (len(times) - 1))],
+        "retries": retries,
+    }
+
+
+def main() -> list[dict[str, float]]:
+    """Print the table and the measured periods; return the measurements."""
+    print(
+        f"serial line use per {PERIOD * 1e3:g} ms control period: worst period (average); "
+        f"bold fits with {100 - 100 * MAX_LINE_USE:.0f} % spare"
+    )
+    print(wire_table(period=PERIOD))
+    print()
+    print(
+        f"demo robot ({N_LINKS} links), one period with telemetry over a pty, the emulator "
+        f"enforcing its baud rate ({PERIODS} periods each)"
+    )
+    results = []
+    for baud in BAUDS:
+        r = _measure(baud)
+        results.append(r)
+        print(
+            f"  {baud:>7} baud: wire {r['wire_ms']:.2f} ms, measured median "
+            f"{r['median_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms; retries {r['retries']}"
+        )
+    return results
+
+
+if __name__ == "__main__":
+    main()

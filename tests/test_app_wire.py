@@ -1,0 +1,25 @@
+"""The controller panel's line-use status: the serial line's budget at the chosen baud rate."""
+
+from __future__ import annotations
+
+from scdm import Scene
+from scdm.scene import app_scene_path
+from tests._helpers import serve, wait_for
+
+
+def test_panel_shows_the_line_use_for_the_chosen_baud() -> None:
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as app:
+        device = app.device
+        assert not device.wire.visible  # controller off: nothing about a line
+        device.mode.value = "serial"
+        device._mode_changed(None)
+        assert wait_for(lambda: "fits" in device.wire.content, timeout=10.0)
+        assert device.wire.visible
+        assert "460800 baud, 12 links" in device.wire.content and "38 %" in device.wire.content
+        device.baud.value = 115200
+        assert wait_for(lambda: "too slow" in device.wire.content, timeout=10.0)
+        text = device.wire.content  # markdown-escaped: "\\(153 %; ..."
+        assert "153 %" in text and "460800 baud \\(38 %\\)" in text and "..." not in text
+        device.mode.value = "simulated"
+        device._mode_changed(None)
+        assert wait_for(lambda: not device.wire.visible, timeout=10.0)
