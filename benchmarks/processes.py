@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Sequence
 
 HOST = """
 import sys, time
@@ -35,11 +36,15 @@ time.sleep(60)
 """The host's script: 30 s of a smooth bend (every link to 12 deg and back), then it idles."""
 
 
-def start_device_process(n_links: int) -> tuple[subprocess.Popen[str], str]:
+def start_device_process(
+    n_links: int | None = None, *, args: Sequence[str] = ()
+) -> tuple[subprocess.Popen[str], str]:
     """Start ``python -m scdm.hardware.emulator`` (what ``scdm device-sim`` runs).
 
     Args:
-        n_links: The emulated device's number of links.
+        n_links: The emulated device's number of links (None: leave ``--links`` out, e.g.
+            when ``args`` give a ``--scene``).
+        args: More options of ``scdm device-sim`` (``--scene F``, ``--enforce-baud``, ...).
 
     Returns:
         The process and the pty it serves; the caller kills the process.
@@ -47,8 +52,9 @@ def start_device_process(n_links: int) -> tuple[subprocess.Popen[str], str]:
     Raises:
         RuntimeError: The process ended before it named its port.
     """
+    links = [] if n_links is None else ["--links", str(n_links)]
     device = subprocess.Popen(
-        [sys.executable, "-m", "scdm.hardware.emulator", "--links", str(n_links)],
+        [sys.executable, "-m", "scdm.hardware.emulator", *links, *args],
         stdout=subprocess.PIPE,
         text=True,
     )

@@ -519,8 +519,11 @@ class DeviceEmulator:
         if self.corrupt_fraction and self._rng.random() < self.corrupt_fraction:
             data[int(self._rng.integers(len(data)))] ^= 1 << int(self._rng.integers(8))
             self._count(replies_corrupted=1)
-        if self.enforce_baud and not self._tx:  # the reply's first byte leaves once it is sent
-            self._tx_due = max(time.monotonic(), self._tx_line) + self._byte_time
+        if self.enforce_baud and not self._tx:
+            # A reply answers the frame whose last byte was due at _rx_line: it leaves from
+            # then, as from a device that answers at once, not from whenever this thread ran
+            # (a loaded machine's scheduling must not lengthen the wire time).
+            self._tx_due = max(self._rx_line, self._tx_line) + self._byte_time
         self._tx += data
         self._flush()
 
