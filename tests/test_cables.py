@@ -235,7 +235,11 @@ def test_inverse_refuses_degenerate_geometry() -> None:
 def test_robot_cables_take_the_robots_joint_limit_and_size() -> None:
     robot = {"link_length": 200.0, "link_diameter": 40.0}
     geometry, problems = parse_robot_cables({"radius": 12.0}, joint_limit_deg=45.0, **robot)
-    assert problems == [] and geometry == CableGeometry(radius=12.0, joint_limit_deg=45.0)
+    # The cable limits follow the given radius: 12 / 15 of 50 mm/s and 500 mm/s^2.
+    expected = CableGeometry(
+        radius=12.0, max_cable_speed=40.0, max_cable_acceleration=400.0, joint_limit_deg=45.0
+    )
+    assert problems == [] and geometry == expected
     _, problems = parse_robot_cables(
         {"radius": 25.0, "h_before": 120.0, "h_after": 90.0, "joint_limit_deg": 45.0},
         joint_limit_deg=45.0,
@@ -267,5 +271,13 @@ def test_the_readme_documents_every_cables_field_with_its_default() -> None:
     assert set(rows) == set(fields)
     for name, default in fields.items():
         assert float(rows[name][2]) == default, name
+    # How each default follows the body (scdm.scene.default_cable_geometry).
+    follows = {name: cells[3] for name, cells in rows.items()}
+    assert follows["radius"].startswith("3/8 d") and "tan(joint limit)" in follows["radius"]
+    assert follows["h_before"] == follows["h_after"] == "L / 20"
+    assert follows["max_cable_speed"].startswith("50 x radius / 15")
+    assert follows["max_cable_acceleration"].startswith("500 x radius / 15")
+    for name in ("offset_deg", "stagger_deg", "max_drum_speed", "max_drum_acceleration"):
+        assert follows[name].split(" (")[0] == rows[name][2], name  # the same for every body
     assert rows["max_drum_speed"][1] == "**rad/s**"
     assert rows["max_drum_acceleration"][1] == "**rad/s^2**"

@@ -203,12 +203,18 @@ def _first_reach() -> dict:
 def test_the_cables_are_checked_against_the_robots_joint_limit() -> None:
     data = _first_reach()
     data["robot"]["joint_limit_deg"], data["robot"]["planning_limit_deg"] = 60.0, 30.0
-    (problem,) = _problems(data)  # default cables: 15 * tan(60 deg) = 26 mm >= 10 + 10 mm
+    data["robot"]["cables"] = {"radius": 15.0}  # 15 * tan(60 deg) = 26 mm >= 10 + 10 mm
+    (problem,) = _problems(data)
     assert problem.startswith("robot.cables: holes at radius 15 mm meet across a joint bent")
     assert "60 deg" in problem and "robot.joint_limit_deg" in problem
-    data["robot"]["cables"] = {"h_before": 14.0, "h_after": 14.0}  # 28 mm > 26 mm
+    data["robot"]["cables"] = {"radius": 15.0, "h_before": 14.0, "h_after": 14.0}  # 28 > 26 mm
     scene = Scene.from_dict(data)
     assert scene.robot.cables.joint_limit_deg == 60.0
+    assert geometry_problems(scene.robot.cable_geometry()) == []
+    # Left out, the radius follows the joint limit: its holes never meet across the joint.
+    del data["robot"]["cables"]
+    scene = Scene.from_dict(data)
+    assert scene.robot.cables.radius < 20.0 / math.tan(math.radians(60.0))
     assert geometry_problems(scene.robot.cable_geometry()) == []
 
 
@@ -223,10 +229,13 @@ def test_a_joint_limit_in_the_cables_section_is_refused() -> None:
 
 def test_cables_outside_the_body_or_longer_than_a_link_are_refused() -> None:
     data = _first_reach()
-    data["robot"]["link_diameter"] = 10.0  # the default holes at 15 mm are outside it
+    data["robot"]["link_diameter"] = 10.0
+    data["robot"]["cables"] = {"radius": 15.0}  # outside it
     (problem,) = _problems(data)
-    assert problem.startswith("robot.cables.radius: the cable holes at radius 15 mm (the default)")
+    assert problem.startswith("robot.cables.radius: the cable holes at radius 15 mm are not")
     assert "link_diameter / 2 = 5 mm" in problem
+    del data["robot"]["cables"]  # left out, the holes follow the body: 3/8 of its diameter
+    assert Scene.from_dict(data).robot.cables.radius == 3.75
     data["robot"]["cables"] = {"radius": 5.0}  # on the surface: still not inside
     assert [p.split(":")[0] for p in _problems(data)] == ["robot.cables.radius"]
     data["robot"]["cables"] = {"radius": 4.0}

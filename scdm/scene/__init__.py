@@ -19,6 +19,7 @@ from scdm.scene.bundled import (
 )
 from scdm.scene.cable_geometry import (
     CableGeometry,
+    default_cable_geometry,
     geometry_problems,
     parse_cable_geometry,
     parse_robot_cables,
@@ -55,6 +56,7 @@ __all__ = [
     "app_scene_path",
     "bundled_scene_names",
     "bundled_scene_path",
+    "default_cable_geometry",
     "demo_scene_path",
     "geometry_problems",
     "load_sphere_list",

@@ -3,6 +3,11 @@
 The scene's optional ``robot.cables`` section, validated. The cable-length
 model that uses it (lengths from joint angles and back, actuator limit
 checks) is hardware: :mod:`scdm.hardware.cables`.
+
+A field the scene leaves out follows the robot's body
+(:func:`default_cable_geometry`): the values of :class:`CableGeometry` are
+those of a 200 mm link of 40 mm diameter, scaled to the link's diameter and
+length, so a thin robot's scene needs no ``robot.cables`` section of its own.
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ CABLES_PER_SEGMENT = 3
 class CableGeometry:
     """Where the cables run and how fast their actuators may move.
 
-    Defaults suit a 200 mm link of 40 mm diameter.
+    The class defaults suit a 200 mm link of 40 mm diameter (the reference
+    body); :func:`default_cable_geometry` gives the defaults of another body.
 
     Attributes:
         radius: r_c, radius of the cable holes on the discs (mm).
@@ -76,6 +82,75 @@ class CableGeometry:
         """Cable lengths (3N,) of a straight chain: (s + 1)(h1 + h2) for segment s."""
         seg = np.repeat(np.arange(1, n_segments + 1), CABLES_PER_SEGMENT)
         return seg * (self.h_before + self.h_after)
+
+
+REFERENCE_LINK_LENGTH = 200.0
+"""Link length L (mm) the class defaults of :class:`CableGeometry` were chosen for."""
+REFERENCE_LINK_DIAMETER = 40.0
+"""Link diameter d (mm) the class defaults of :class:`CableGeometry` were chosen for."""
+HOLE_SPREAD_SHARE = 0.75
+"""Largest share of ``h_before + h_after`` a default hole radius may reach across a joint bent
+to its limit (``radius * tan(limit)``): the rest keeps the discs apart there, so that three
+lengths still fix the bend (:func:`geometry_problems` refuses a share of 1)."""
+
+
+def default_cable_geometry(
+    *,
+    link_length: float,
+    link_diameter: float,
+    joint_limit_deg: float = 30.0,
+    given: Mapping[str, float] | None = None,
+) -> CableGeometry:
+    """The cables of a body of ``link_length`` x ``link_diameter``: ``given`` fields, the rest
+    following the body.
+
+    The class defaults of :class:`CableGeometry` are those of the reference body (200 mm
+    links of 40 mm diameter) and are kept exactly there; for another body:
+
+    - ``radius`` = 3/8 of the diameter (15 of 40 mm), so the holes stay inside the body,
+      at most :data:`HOLE_SPREAD_SHARE` of ``(h_before + h_after) / tan(joint limit)`` so
+      that the holes never meet across a joint bent to its limit (a short, thick link or a
+      wide joint limit);
+    - ``h_before`` = ``h_after`` = L / 20 each (10 of 200 mm), so the discs of a link stay
+      a tenth of it apart and never cross;
+    - ``max_cable_speed`` and ``max_cable_acceleration`` in proportion to the hole radius
+      (50 mm/s and 500 mm/s^2 at 15 mm): a cable's rate is the hole radius times the
+      joint's angular rate, so the same joint rates need proportionally faster cables on
+      wider holes (and slower ones on narrower holes);
+    - ``max_drum_speed`` and ``max_drum_acceleration`` stay 0.5 rad/s and 2 rad/s^2: the
+      drum's rate is its motor's and gearing's, which the link's size does not tell (the
+      feed it gives is the drum radius times it, and the drum is the scene's own);
+    - ``offset_deg`` and ``stagger_deg`` stay 0.
+
+    A default follows the given fields it depends on (a given radius sets the cable
+    limits, given disc distances the radius's bound). Nothing is checked here:
+    :func:`parse_robot_cables` refuses given values that do not fit.
+
+    Args:
+        link_length: L (mm), positive.
+        link_diameter: d (mm), positive.
+        joint_limit_deg: the robot's joint limit (degrees), below 90.
+        given: fields the scene gives (name to value); they are kept as they are.
+
+    Returns:
+        The complete geometry, its joint limit ``joint_limit_deg``.
+    """
+    fields = dict(given or {})
+    reference = CableGeometry()
+    fields.setdefault("h_before", link_length / REFERENCE_LINK_LENGTH * reference.h_before)
+    fields.setdefault("h_after", link_length / REFERENCE_LINK_LENGTH * reference.h_after)
+    if "radius" not in fields:
+        inside = link_diameter / REFERENCE_LINK_DIAMETER * reference.radius
+        gap = fields["h_before"] + fields["h_after"]
+        apart = HOLE_SPREAD_SHARE * gap / math.tan(math.radians(joint_limit_deg))
+        fields["radius"] = min(inside, apart)
+    # A cable moves by radius x the joint's angle (the cable model's lengths), so its
+    # limits scale with the radius for the same joint rates; the ratio is 1 exactly at 15 mm.
+    scale = fields["radius"] / reference.radius
+    fields.setdefault("max_cable_speed", scale * reference.max_cable_speed)
+    fields.setdefault("max_cable_acceleration", scale * reference.max_cable_acceleration)
+    fields["joint_limit_deg"] = joint_limit_deg
+    return CableGeometry(**fields)
 
 
 def _per_actuator(n_segments: int, cable: float, drum: float) -> np.ndarray:
@@ -135,7 +210,8 @@ def parse_robot_cables(
     (``radius`` below ``link_diameter / 2``), the discs of one link must not
     cross (``h_before + h_after`` below ``link_length``), and the holes must
     not meet across a joint bent to the robot's limit (:func:`geometry_problems`).
-    These apply to the defaults too when the section leaves a field out.
+    A field the section leaves out follows the body
+    (:func:`default_cable_geometry`), which always fits it.
 
     Args:
         value: the section as loaded, or None when the scene has none.
@@ -160,9 +236,12 @@ def parse_robot_cables(
                 "cables): give it there and remove this field",
             )
         )
-    if joint_limit_deg is not None:
-        fields["joint_limit_deg"] = joint_limit_deg
-    geometry = CableGeometry(**fields)
+    geometry = default_cable_geometry(
+        link_length=link_length,
+        link_diameter=link_diameter,
+        joint_limit_deg=30.0 if joint_limit_deg is None else joint_limit_deg,
+        given=fields,
+    )
     if problems:
         return geometry, problems
     problems += _size_problems(
@@ -277,7 +356,11 @@ def _kind(value: object) -> str:
 
 __all__ = [
     "CABLES_PER_SEGMENT",
+    "HOLE_SPREAD_SHARE",
+    "REFERENCE_LINK_DIAMETER",
+    "REFERENCE_LINK_LENGTH",
     "CableGeometry",
+    "default_cable_geometry",
     "geometry_problems",
     "parse_cable_geometry",
     "parse_robot_cables",

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from scdm.rotations import axis_angle_matrix, frame_from_direction
-from scdm.scene.cable_geometry import CableGeometry
+from scdm.scene.cable_geometry import CableGeometry, default_cable_geometry
 from scdm.tolerances import ROUNDING_RTOL
 
 
@@ -168,6 +168,10 @@ class PointsBase:
 
 Base = DrumBase | PointsBase
 
+_FOLLOW_THE_BODY = CableGeometry()
+"""Stands for "no cables given" in :class:`Robot` (compared by identity, so that a
+``CableGeometry()`` someone passes is kept as given)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Robot:
@@ -183,7 +187,10 @@ class Robot:
             is a sufficient condition for the joint limits.
         base: the drum or feeder the body comes from.
         cables: where the three cables of each segment run and the actuators'
-            limits (the scene's optional ``robot.cables`` section).
+            limits (the scene's optional ``robot.cables`` section). Left out, they
+            follow the body (:func:`~scdm.scene.cable_geometry.default_cable_geometry`
+            of this link length, diameter and joint limit), so a thin robot built
+            in code gets holes inside its body; given, they are kept as given.
     """
 
     n_links: int
@@ -192,7 +199,16 @@ class Robot:
     base: Base
     joint_limit: float = math.radians(30.0)
     planning_limit: float = math.radians(30.0)
-    cables: CableGeometry = CableGeometry()
+    cables: CableGeometry = dataclasses.field(default_factory=lambda: _FOLLOW_THE_BODY)
+
+    def __post_init__(self) -> None:
+        if self.cables is _FOLLOW_THE_BODY:  # left out (never a geometry someone gave)
+            follow = default_cable_geometry(
+                link_length=self.link_length,
+                link_diameter=self.link_diameter,
+                joint_limit_deg=math.degrees(self.joint_limit),
+            )
+            object.__setattr__(self, "cables", follow)
 
     def cable_geometry(self) -> CableGeometry:
         """The cables with this robot's own joint limit: what the actuators are driven by.
