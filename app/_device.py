@@ -27,6 +27,8 @@ from scdm.hardware import Controller, SerialController, SimController
 from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
 from scdm.motion import Command, Speed, Stop, Target
+from scdm.safety import contact_check
+from scdm.scene import Scene
 
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
@@ -82,6 +84,7 @@ class DevicePanel:
         self._follow_end = False  # the run's end is still to be shown on the head slider
         self._live: LiveLoop | None = None
         self._robot_head = 0.0  # where the robot was last commanded to, or located at (mm)
+        self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
         self._where = ""  # where the robot was found on connecting, in words
         self._live_ended: tuple[LiveEnd, str | None] | None = None
         self._verdict: Verdict | None = None
@@ -173,13 +176,24 @@ class DevicePanel:
         self.connect.disabled = self.mode.value == "off" and not connected
 
     def _make_controller(self) -> Controller:
+        """The chosen controller; it refuses (before anything moves) a robot beyond its start
+        tolerance of a plan's first sample, or an approach there through an obstacle."""
         if self.mode.value == "serial":
             return SerialController(
                 port=str(self.port.value),
                 baudrate=int(self.baud.value),
                 allowed_ports=self.allowed_ports,
+                approach_check=self._approach_check,
             )
-        return SimController(realtime=True)
+        return SimController(realtime=True, approach_check=self._approach_check)
+
+    def _approach_check(self, joints: np.ndarray) -> str | None:
+        """The controller's check of its approach move: the obstacles of the scene sent."""
+        with self._lock:
+            scene = self._moving_in
+        if scene is None:
+            return None
+        return contact_check(scene.obstacles, diameter=scene.robot.link_diameter)(joints)
 
     def _toggle_connect(self, _: Any) -> None:
         with self._lock:
@@ -290,6 +304,8 @@ class DevicePanel:
                 raise refusal
             controller.load(sent.controller)
             self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
+            with self._lock:
+                self._moving_in = scene  # its approach is checked against these obstacles
             controller.start()
             self._follow_end = True
         except ScdmError as exc:
@@ -425,6 +441,7 @@ class DevicePanel:
             if state not in ("idle", "finished", "stopped"):
                 return f"The controller is {state}; stop or reset it first."
             scene = self.host.edited_scene()
+            self._moving_in = scene  # the first target's approach is checked against it
             self._live_ended = None
             self._timing = None  # the streamed run has no plan to follow on screen
             self._live = LiveLoop(

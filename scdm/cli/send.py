@@ -2,7 +2,9 @@
 
 Exit status: 0 when every target was delivered and the run finished, 1 on a
 fault (the reason is printed), 2 for unusable input (scene problems, a plan
-that breaks a limit or drives the body into an obstacle, missing options).
+that breaks a limit or drives the body into an obstacle, missing options, a
+robot farther than ``--start-tolerance`` from the plan's start or an approach
+there through an obstacle: refused before anything moves).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-from scdm.cli.start import add_start_argument, parse_start, start_head_length
+from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import (
     Controller,
@@ -27,7 +29,7 @@ from scdm.hardware.plans import plan_from_current
 from scdm.hardware.ports import port_problems
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
-from scdm.safety import MotionContact, first_contact
+from scdm.safety import MotionContact, contact_check, first_contact
 from scdm.scene.scene_file import Scene
 
 
@@ -72,7 +74,7 @@ def cmd_send(args: argparse.Namespace) -> int:
         scene = Scene.load(args.scene)
     except ScdmError as exc:
         return _fail(args, 2, [str(p) for p in exc.problems])
-    controller = _controller(args)
+    controller = _controller(args, scene)
     with controller:
         try:
             controller.connect()
@@ -94,6 +96,9 @@ def cmd_send(args: argparse.Namespace) -> int:
             return _fail(args, 2, [str(p) for p in exc.problems])
         wall = time.monotonic()
         status = _play(controller, args.timeout)
+        refusal = controller.approach_refusal
+        if refusal is not None and status.state == "stopped":  # nothing moved
+            return _fail(args, 2, [refusal])
         report = _report(args, status, controller.tracking(), time.monotonic() - wall)
         stats = controller.period_stats()
         report["periods"] = None if stats is None else {**stats.to_dict(), "summary": str(stats)}
@@ -122,15 +127,24 @@ def _check(args: argparse.Namespace) -> float | None:
             raise InputError(problems)
     if args.baud <= 0:
         raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
+    start_tolerance(args)
     return parse_start(args.start)
 
 
-def _controller(args: argparse.Namespace) -> StreamingController:
+def _controller(args: argparse.Namespace, scene: Scene) -> StreamingController:
+    """The controller, refusing a start beyond ``--start-tolerance`` or an approach move
+    (from the measured pose to the plan's first sample) that meets the scene's obstacles."""
+    check = contact_check(scene.obstacles, diameter=scene.robot.link_diameter)
+    tolerance = start_tolerance(args)
     if args.controller == "serial":
         return SerialController(
-            port=args.port, baudrate=args.baud, allowed_ports=tuple(args.allow_port)
+            port=args.port,
+            baudrate=args.baud,
+            allowed_ports=tuple(args.allow_port),
+            start_tolerance=tolerance,
+            approach_check=check,
         )
-    return SimController(realtime=args.realtime)
+    return SimController(realtime=args.realtime, start_tolerance=tolerance, approach_check=check)
 
 
 def _play(controller: Controller, timeout: float | None) -> ControllerStatus:

@@ -1,4 +1,5 @@
-"""``--from MM|current`` of ``scdm send`` and ``scdm teleop``: where the robot starts."""
+"""``--from MM|current`` and ``--start-tolerance MM`` of ``scdm send`` and ``scdm teleop``:
+where the robot starts, and how far from the plan's start it may be."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 import math
 
 from scdm.errors import InputError, Problem
+from scdm.hardware.approach import START_TOLERANCE
 from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
 from scdm.scene.scene_file import Scene
@@ -21,6 +23,29 @@ def add_start_argument(parser: argparse.ArgumentParser) -> None:
         help="head length the robot is at (mm), or 'current': located from the actuators the "
         "device measures (refused when the pose fits no length, or several); default 0",
     )
+    parser.add_argument(
+        "--start-tolerance",
+        type=float,
+        default=START_TOLERANCE,
+        metavar="MM",
+        help="refuse to move when the measured body is farther than this from the plan's "
+        "first body (the largest joint distance, mm; 'inf' for no bound); default "
+        f"{START_TOLERANCE:g}",
+    )
+
+
+def start_tolerance(args: argparse.Namespace) -> float:
+    """``--start-tolerance``: a positive distance in mm (``inf`` for no bound).
+
+    Raises:
+        InputError: not positive (or NaN).
+    """
+    value = float(getattr(args, "start_tolerance", START_TOLERANCE))
+    if not value > 0:
+        raise InputError(
+            Problem("--start-tolerance", f"must be a positive distance in mm, got {value:g}")
+        )
+    return value
 
 
 def parse_start(value: str | float) -> float | None:
@@ -60,4 +85,4 @@ def start_head_length(
     return estimate.head_length, estimate.error
 
 
-__all__ = ["add_start_argument", "parse_start", "start_head_length"]
+__all__ = ["add_start_argument", "parse_start", "start_head_length", "start_tolerance"]

@@ -26,7 +26,9 @@ input (a bad line names its number; the robot is first braked to rest).
 Obstacles: the head is kept within the obstacle-free span around where it
 starts (:func:`scdm.safety.obstacle_free_span`, said on stderr); a target or
 a speed beyond it brakes to rest at its edge. A start where the body is not
-clear of the obstacles is refused (exit 2).
+clear of the obstacles is refused (exit 2), and so, before anything moves,
+is a robot farther than ``--start-tolerance`` from the start or an approach
+there (from the measured pose) that meets an obstacle.
 """
 
 from __future__ import annotations
@@ -41,14 +43,14 @@ import sys
 import threading
 from typing import IO, Any
 
-from scdm.cli.start import add_start_argument, parse_start, start_head_length
+from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
-from scdm.hardware.controller import ControllerError, StreamingController
+from scdm.hardware.controller import ApproachRefused, ControllerError, StreamingController
 from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
-from scdm.safety import obstacle_free_span
+from scdm.safety import contact_check, obstacle_free_span
 from scdm.scene.scene_file import Scene
 
 DEAD_MAN = 0.5
@@ -138,15 +140,22 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
         if args.baud <= 0:
             raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
         start = parse_start(args.start)
+        tolerance = start_tolerance(args)
         scene = Scene.load(args.scene)
         model = FollowerModel.from_scene(scene)
     except ScdmError as exc:
         return _fail(2, [str(p) for p in exc.problems])
+    # The first target is approached from the measured pose: refused beyond the start
+    # tolerance or through an obstacle, before anything moves.
+    guard = {
+        "start_tolerance": tolerance,
+        "approach_check": contact_check(scene.obstacles, diameter=scene.robot.link_diameter),
+    }
     controller: StreamingController
     if args.controller == "serial":
-        controller = SerialController(port=args.port, baudrate=args.baud)
+        controller = SerialController(port=args.port, baudrate=args.baud, **guard)
     else:
-        controller = SimController(realtime=not args.fast)
+        controller = SimController(realtime=not args.fast, **guard)
     with controller:
         try:
             controller.connect()
@@ -240,7 +249,8 @@ class Teleop:
             except ControllerError as exc:
                 status = self.controller.status()
                 self._print(sample, state=status.state)
-                return _fail(1, [str(p) for p in exc.problems])
+                refused = isinstance(exc, ApproachRefused)  # nothing moved: unusable input
+                return _fail(2 if refused else 1, [str(p) for p in exc.problems])
             periods += 1
             if periods % TRACKING_EVERY == 0:
                 telemetry = self.controller.telemetry()

@@ -9,6 +9,7 @@ stage before it (:mod:`scdm.errors` .. :mod:`scdm.motion`); never
 
 from __future__ import annotations
 
+from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.cables import (
     LimitViolation,
     cable_lengths_to_joint_angles,
@@ -17,6 +18,7 @@ from scdm.hardware.cables import (
     joint_angles_to_cable_lengths,
 )
 from scdm.hardware.controller import (
+    ApproachRefused,
     Controller,
     ControllerError,
     ControllerFault,
@@ -37,6 +39,9 @@ from scdm.hardware.timing import PeriodStats
 
 __all__ = [
     "port_problems",
+    "START_TOLERANCE",
+    "ApproachCheck",
+    "ApproachRefused",
     "Controller",
     "ControllerError",
     "ControllerFault",

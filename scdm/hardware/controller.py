@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 
 from scdm.errors import Problem, ScdmError
-from scdm.hardware.approach import approach_targets
+from scdm.hardware.approach import START_TOLERANCE, ApproachCheck, checked_approach
 from scdm.hardware.cables import (
     CableGeometry,
     LimitViolation,
@@ -73,6 +73,11 @@ _CONNECTED: frozenset[str] = ESTOP_STATES | _PLAYING | _STARTABLE | {"fault"}
 
 class ControllerError(ScdmError):
     """A request the controller refuses (bad trajectory, wrong state, incompatible device)."""
+
+
+class ApproachRefused(ControllerError):
+    """A run refused before anything moved: the robot is beyond the start tolerance of the
+    plan's first sample, or the approach there fails the controller's approach check."""
 
 
 class ControllerFault(ScdmError):
@@ -565,6 +570,14 @@ class StreamingController(Controller):
         max_drum_following_error: the same for the drum (rad).
         telemetry_every: measure every this many targets (the last is always measured).
         keepalive_interval: how often the idle worker calls ``_keepalive`` (s).
+        start_tolerance: refuse a run whose robot is farther than this from the plan's
+            first sample (mm; the largest joint distance between the measured body
+            and the planned one): :data:`~scdm.hardware.approach.START_TOLERANCE`
+            by default, ``math.inf`` for no bound.
+        approach_check: checks the approach's bodies before anything moves (joint
+            points (K, N + 1, 3), measured first) and says why it must not move, or
+            None: the caller who knows the scene gives it (its obstacles). None
+            checks nothing.
     """
 
     def __init__(
@@ -574,9 +587,18 @@ class StreamingController(Controller):
         max_drum_following_error: float = 0.05,
         telemetry_every: int = 1,
         keepalive_interval: float = 0.05,
+        start_tolerance: float = START_TOLERANCE,
+        approach_check: ApproachCheck | None = None,
     ) -> None:
         if telemetry_every < 1:
             raise ControllerError(Problem("telemetry_every", "must be at least 1"))
+        if not start_tolerance > 0:  # NaN too; math.inf is no bound
+            raise ControllerError(
+                Problem("start_tolerance", f"must be a positive distance, got {start_tolerance!r}")
+            )
+        self._start_tolerance = float(start_tolerance)
+        self._approach_check = approach_check
+        self._approach_refusal: str | None = None
         self._max_following = max_following_error
         self._max_drum_following = max_drum_following_error
         self._telemetry_every = telemetry_every
@@ -1127,16 +1149,44 @@ class StreamingController(Controller):
                 self._cond.wait(self._keepalive_interval)
             self._keepalive()
 
+    @property
+    def approach_refusal(self) -> str | None:
+        """Why the latest approach was refused before anything moved (None if it was not).
+
+        Set each time an approach is planned: a refused run ends ``stopped`` with this as
+        its reason, and ``stream()`` raises :class:`ApproachRefused` with it.
+        """
+        with self._cond:
+            return self._approach_refusal
+
     def _approach_targets(self, first: np.ndarray, trajectory: ControllerTrajectory) -> np.ndarray:
-        """Approach targets from the measured pose up to, not including, ``first``."""
+        """Approach targets from the measured pose up to, not including, ``first``.
+
+        Checked first (:func:`~scdm.hardware.approach.checked_approach`): the start
+        tolerance, then the approach check on the bodies of this very approach.
+
+        Raises:
+            ApproachRefused: refused; the run is then ``stopped`` with the refusal as reason.
+        """
         n = trajectory.n_links
-        targets = approach_targets(
+        targets, refusal = checked_approach(
             np.asarray(self._measure(), dtype=float),
             first,
+            first_body=trajectory.joints[0],
+            bodies=lambda positions: _bodies_at_start(trajectory, positions),
             speed_limits=trajectory.cables.actuator_speed_limits(n),
             acceleration_limits=trajectory.cables.actuator_acceleration_limits(n),
             period=trajectory.period,
+            start_tolerance=self._start_tolerance,
+            check=self._approach_check,
         )
+        with self._cond:
+            self._approach_refusal = refusal
+            if refusal is not None and self._state in _PLAYING:
+                self._state, self._reason = "stopped", refusal
+                self._cond.notify_all()
+        if refusal is not None:
+            raise ApproachRefused(Problem("controller", refusal))
         return targets[:-1]
 
     def _approach(self, first: np.ndarray, trajectory: ControllerTrajectory) -> bool:
@@ -1146,9 +1196,13 @@ class StreamingController(Controller):
         is planned again from there, so it starts from rest once more.
 
         Returns:
-            False when the run ended meanwhile (stop, e-stop, close).
+            False when the run ended meanwhile (stop, e-stop, close) or its approach was
+            refused (:meth:`_approach_targets`).
         """
-        targets = self._approach_targets(first, trajectory)
+        try:
+            targets = self._approach_targets(first, trajectory)
+        except ApproachRefused:
+            return False  # stopped with the refusal as reason; nothing was sent
         deadline, k = self._now(), 0
         while k < len(targets):
             self._meter.woke()
@@ -1156,7 +1210,11 @@ class StreamingController(Controller):
             if resumed is None:
                 return False
             if resumed:
-                targets, deadline, k = self._approach_targets(first, trajectory), self._now(), 0
+                try:
+                    targets = self._approach_targets(first, trajectory)
+                except ApproachRefused:
+                    return False
+                deadline, k = self._now(), 0
                 continue
             self._send_approach(targets[k], trajectory.period)
             deadline = self._meter.next_deadline(deadline, trajectory.period, self._now())
@@ -1244,3 +1302,20 @@ class StreamingController(Controller):
         measured = self._measure_against(targets.positions[index], trajectory, when=when)
         with self._cond:
             self._records.append((index, measured))
+
+
+def _bodies_at_start(trajectory: ControllerTrajectory, positions: np.ndarray) -> np.ndarray:
+    """Joint points (K, N + 1, 3) of actuator positions (K, 3N + 1) at ``trajectory``'s first
+    sample, as telemetry computes them (:func:`telemetry_from_measurements`): the least-squares
+    bend of each joint's cables, then forward kinematics from the plan's base frame turned by
+    the drum's deviation."""
+    positions = np.asarray(positions, dtype=float)
+    angles = cable_lengths_to_joint_angles(
+        positions[:, :-1], geometry=trajectory.cables, max_residual=math.inf
+    )
+    return actual_joints(
+        trajectory,
+        index=np.zeros(positions.shape[0], dtype=int),
+        joint_angles=angles,
+        drum_angle=positions[:, -1],
+    )

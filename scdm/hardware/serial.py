@@ -28,6 +28,7 @@ import numpy as np
 import serial
 
 from scdm.errors import Problem
+from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.controller import (
     ActuatorTargets,
     ControllerError,
@@ -379,8 +380,8 @@ class SerialController(StreamingController):
             picks 2 ms or twice the wire time of an ESTOP exchange at
             ``baudrate``, whichever is longer.
         telemetry_every: ask for telemetry every this many targets.
-        max_following_error, max_drum_following_error: as for
-            :class:`~scdm.hardware.controller.StreamingController`.
+        max_following_error, max_drum_following_error, start_tolerance,
+            approach_check: as for :class:`~scdm.hardware.controller.StreamingController`.
         allowed_ports: shell-style patterns of port names the operator allows
             besides device paths (e.g. ``loop://`` in tests).
     """
@@ -400,6 +401,8 @@ class SerialController(StreamingController):
         max_following_error: float = 5.0,
         max_drum_following_error: float = 0.05,
         allowed_ports: Sequence[str] = (),
+        start_tolerance: float = START_TOLERANCE,
+        approach_check: ApproachCheck | None = None,
     ) -> None:
         problems = port_problems(port, allowed=allowed_ports)
         if not 0 < heartbeat_interval <= watchdog_timeout / 4:
@@ -423,6 +426,8 @@ class SerialController(StreamingController):
             max_drum_following_error=max_drum_following_error,
             telemetry_every=telemetry_every,
             keepalive_interval=heartbeat_interval / 2,
+            start_tolerance=start_tolerance,
+            approach_check=approach_check,
         )
         self._port = port
         self._allowed_ports = tuple(allowed_ports)

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from scdm.errors import Problem
+from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.cables import CableGeometry, cable_lengths_to_joint_angles
 from scdm.hardware.controller import (
     ActuatorTargets,
@@ -266,8 +267,8 @@ class SimController(StreamingController):
         initial: starting actuator positions (3N + 1,), or None.
         time_constant, noise, drum_noise, slack, stuck, drop_fraction, seed:
             passed to :class:`SimulatedActuators`.
-        max_following_error, max_drum_following_error, telemetry_every: as
-            for :class:`StreamingController`.
+        max_following_error, max_drum_following_error, telemetry_every,
+            start_tolerance, approach_check: as for :class:`StreamingController`.
     """
 
     def __init__(
@@ -286,6 +287,8 @@ class SimController(StreamingController):
         max_following_error: float = 5.0,
         max_drum_following_error: float = 0.05,
         telemetry_every: int = 1,
+        start_tolerance: float = START_TOLERANCE,
+        approach_check: ApproachCheck | None = None,
     ) -> None:
         if not time_scale > 0:
             raise ControllerError(Problem("time_scale", f"must be positive, got {time_scale!r}"))
@@ -293,6 +296,8 @@ class SimController(StreamingController):
             max_following_error=max_following_error,
             max_drum_following_error=max_drum_following_error,
             telemetry_every=telemetry_every,
+            start_tolerance=start_tolerance,
+            approach_check=approach_check,
         )
         self._realtime = realtime
         self._time_scale = time_scale

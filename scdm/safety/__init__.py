@@ -21,7 +21,7 @@ from scdm.safety.checks import (
     grown_contacts,
     safety_report,
 )
-from scdm.safety.contact import MotionContact, first_contact, obstacle_free_span
+from scdm.safety.contact import MotionContact, contact_check, first_contact, obstacle_free_span
 from scdm.safety.region import ControlRegion
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "check_body",
     "check_body_in_region",
     "check_region",
+    "contact_check",
     "first_contact",
     "grown_contacts",
     "obstacle_free_span",

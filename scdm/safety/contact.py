@@ -1,6 +1,6 @@
 """Whether a motion drives the body into an obstacle, before anything moves.
 
-Two questions a controller front end must answer before it sends:
+Questions a controller front end must answer before it sends:
 
 - :func:`first_contact`: the first configuration of a planned motion (its
   samples, in time order) in which a link meets an obstacle. ``scdm send``
@@ -9,6 +9,8 @@ Two questions a controller front end must answer before it sends:
   that it may reach without the body meeting an obstacle. Teleoperation
   keeps the online follower inside it, so the head brakes before a contact
   instead of stopping after one.
+- :func:`contact_check`: the check a controller runs on its approach move
+  (from the measured pose to a plan's first sample) before anything moves.
 
 The body is the capsule of radius ``link_diameter / 2`` around each link, as
 in :func:`scdm.safety.check_body`.
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -122,6 +124,36 @@ def first_contact(
                 deepest=0.0,
             )
     return None if first is None else dataclasses.replace(first, rows=rows, deepest=deepest)
+
+
+def contact_check(
+    obstacles: Sequence[Obstacle], *, diameter: float
+) -> Callable[[np.ndarray], str | None]:
+    """A check of a short motion's bodies against ``obstacles``, for a controller to run.
+
+    A controller's approach move (:func:`scdm.hardware.approach.checked_approach`) is
+    checked by whoever knows the scene, since the hardware stage never imports this
+    one: this gives it the scene's obstacles and the body's diameter.
+
+    Args:
+        obstacles: the scene's obstacles.
+        diameter: the body's diameter (mm).
+
+    Returns:
+        A callable taking joint points (K, N + 1, 3), in the order the body passes them,
+        and returning None when every one is clear, else one line: "meets an obstacle:
+        link j meets obstacle i (name) at step k of K - 1, ... mm deep there; ...".
+    """
+    kept = tuple(obstacles)
+
+    def check(joints: np.ndarray) -> str | None:
+        contact = first_contact(joints, kept, diameter=diameter)
+        if contact is None:
+            return None
+        where = f"at step {contact.row} of {len(joints) - 1}"
+        return f"meets an obstacle: {contact.describe(where)}"
+
+    return check
 
 
 def obstacle_free_span(
@@ -280,6 +312,7 @@ __all__ = [
     "ARC_PER_CHORD",
     "CONTACT_CHUNK",
     "MotionContact",
+    "contact_check",
     "first_contact",
     "link_clearance",
     "obstacle_free_span",
