@@ -26,6 +26,7 @@ import numpy as np
 
 from scdm import MotionLimits, Scene, SlidingControlPoints, plan
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.locate import planned_positions
 from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.motion import FollowerModel, OnlineFollower, Speed, Stop, Target, follow_to
@@ -97,7 +98,9 @@ def wire_latency() -> tuple[list[float], list[float]]:
         done.set()
 
     wire, ack = [], []
-    with DeviceEmulator(n_links=12) as device:
+    # The device where the follower starts: a straight one is beyond the start tolerance.
+    initial = planned_positions(scene, 100.0)
+    with DeviceEmulator(n_links=12, initial=initial) as device:
         controller = _TimedSerial(port=device.port, baudrate=1_000_000)
         controller.sends = []
         with controller:

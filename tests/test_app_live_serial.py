@@ -42,7 +42,9 @@ def scene() -> Scene:
 
 @pytest.fixture()
 def rig(scene: Scene) -> Iterator[tuple[App, DeviceEmulator]]:
-    emulator = DeviceEmulator(n_links=scene.robot.n_links).start()
+    # The device coiled where Live starts (a straight one is beyond the start tolerance).
+    coiled = measured(SlidingControlPoints.from_scene(scene), 0.0)
+    emulator = DeviceEmulator(n_links=scene.robot.n_links, initial=coiled).start()
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
     try:
@@ -173,3 +175,27 @@ def test_a_vanished_device_ends_live_as_a_fault_within_a_second(rig) -> None:
     assert time.monotonic() - killed < 1.0
     assert loop.view().error is not None
     assert wait_for(lambda: "Live ended" in app.device.live_info.content, 5.0)
+
+
+def test_live_on_a_device_far_from_the_start_is_refused_before_anything_moves(
+    scene: Scene,
+) -> None:
+    """A fresh device lies straight, far from the coiled start: Live ends saying why."""
+    emulator = DeviceEmulator(n_links=scene.robot.n_links).start()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        assert app.wait_idle(60)
+        device = app.device
+        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, BAUD
+        device._toggle_connect(None)
+        before = emulator.actuators.positions
+        assert device.start_live(OWNER) is None
+        assert wait_for(lambda: "Live ended" in device.live_info.content, 10.0)
+        assert "refused before moving" in device.live_info.content
+        assert "start tolerance" in device.live_info.content
+        np.testing.assert_array_equal(emulator.actuators.positions, before)  # nothing moved
+    finally:
+        app.close()
+        server.stop()
+        emulator.stop()

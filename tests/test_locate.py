@@ -128,9 +128,12 @@ def _send(scene: str, port: str, *extra: str) -> tuple[int, dict]:
 
 
 def test_send_and_teleop_from_current_continue_where_the_last_run_left_the_device() -> None:
-    """Out to 300 mm, back from 'current' to 100 mm, then teleop from 'current' to 120 mm."""
+    """Out to 300 mm, back from 'current' to 100 mm, then teleop from 'current' to 120 mm.
+
+    The emulated robot starts coiled, where the first plan starts (a fresh straight one is
+    beyond the start tolerance of it, and refused)."""
     scene = str(bundled_scene_path("first_reach"))
-    device, port = _device_sim(SOLVERS["first_reach"].n_links)
+    device, port = _device_sim(0, "--scene", scene, "--head", "0")
     try:
         code, report = _send(scene, port, "--to", "300")
         assert code == 0, report

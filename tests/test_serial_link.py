@@ -13,8 +13,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from benchmarks.processes import start_device_process
+from scdm import Scene
 from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.locate import planned_positions
 from scdm.hardware.protocol import (
     MAX_PAYLOAD,
     Ack,
@@ -268,8 +270,9 @@ def test_emergency_stop_stops_motors_and_stays_latched(emulator: DeviceEmulator)
         time.sleep(0.4)  # heartbeats keep flowing; the e-stop stays latched
         np.testing.assert_array_equal(emulator.actuators.positions, held)
         assert emulator.state == DeviceState.ESTOP
-    # A new host session finds the latch still set and cannot move the robot.
-    with SerialController(port=emulator.port) as again:
+    # A new host session finds the latch still set and cannot move the robot. (It was stopped
+    # mid-bend, far from the next wave's start: this session knowingly takes it back there.)
+    with SerialController(port=emulator.port, start_tolerance=math.inf) as again:
         again.connect()
         assert again.status().state == "estopped"
         with pytest.raises(ControllerError, match="estopped"):
@@ -339,7 +342,8 @@ def test_send_command_over_the_emulator(scenes_dir, demo_path, capsys) -> None:
     scene_path = scenes_dir / "external_maintenance.json"
     parser = argparse.ArgumentParser()
     cli_send.add_send_parser(parser.add_subparsers())
-    with DeviceEmulator(n_links=12, watchdog_timeout=0.5) as emulator:
+    coiled = planned_positions(Scene.load(scene_path), 0.0)  # where the plan starts
+    with DeviceEmulator(n_links=12, watchdog_timeout=0.5, initial=coiled) as emulator:
         args = parser.parse_args(
             [
                 "send",

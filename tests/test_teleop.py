@@ -132,8 +132,13 @@ def _device_sim(links: int = 12, *options: str) -> tuple[subprocess.Popen, str]:
     return device, port
 
 
+def at_30_mm() -> tuple[subprocess.Popen, str]:
+    """The emulated robot where the scripts start it (30 mm): within the start tolerance."""
+    return _device_sim(0, "--scene", str(SCENE), "--head", "30")
+
+
 def test_teleop_over_a_pty_ends_at_the_target(tmp_path: pathlib.Path) -> None:
-    device, port = _device_sim()
+    device, port = at_30_mm()
     try:
         script = tmp_path / "script.txt"
         script.write_text("# a scripted move\ntarget 60\nwait 0.2\ntarget 40\n")
@@ -154,7 +159,7 @@ def test_teleop_over_a_pty_ends_at_the_target(tmp_path: pathlib.Path) -> None:
 
 
 def test_a_killed_emulator_is_a_fault_within_a_second() -> None:
-    device, port = _device_sim()
+    device, port = at_30_mm()
     teleop = subprocess.Popen(
         [sys.executable, "-m", "scdm", "teleop", str(SCENE), "--controller", "serial",
          "--port", port, "--baud", "1000000", "--from", "30"],
