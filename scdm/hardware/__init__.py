@@ -9,6 +9,7 @@ stage before it (:mod:`scdm.errors` .. :mod:`scdm.motion`); never
 
 from __future__ import annotations
 
+from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.cables import (
     LimitViolation,
     cable_lengths_to_joint_angles,
@@ -17,6 +18,7 @@ from scdm.hardware.cables import (
     joint_angles_to_cable_lengths,
 )
 from scdm.hardware.controller import (
+    ApproachRefused,
     Controller,
     ControllerError,
     ControllerFault,
@@ -48,6 +50,9 @@ from scdm.hardware.wire import (
 
 __all__ = [
     "port_problems",
+    "START_TOLERANCE",
+    "ApproachCheck",
+    "ApproachRefused",
     "Controller",
     "DEFAULT_BAUD",
     "DEFAULT_TELEMETRY_EVERY",
