@@ -13,10 +13,12 @@ body, against the obstacles.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import math
-from typing import TYPE_CHECKING, Literal
+import threading
+from typing import TYPE_CHECKING, Literal, TypeAlias
 
 import numpy as np
 
@@ -42,6 +44,48 @@ if TYPE_CHECKING:
     from scdm.scp.solver import SlidingControlPoints
 
 # ============================================================================ the region
+
+ShellKey: TypeAlias = tuple[bytes, float, int, str]
+"""A shell's cache key: the core's corners (bytes), its ball radius, subdivisions and fit."""
+
+RECENT_SHELLS = 128
+"""Shells a family of regions keeps beyond those in use (a few hundred kB to a few MB).
+
+Enough for the last few dozen frames of a drag (each moves at most three
+blocks), so dragging a point back to where it was reuses its shells."""
+
+
+class RecentShells:
+    """A thread-safe LRU of the shells recently built or used, shared by derived regions.
+
+    Shells are keyed by their content (:data:`ShellKey`), so sharing the pool
+    never changes a region's answers: any region that finds a key finds the
+    very mesh it would have built. Only the pool's membership changes.
+    """
+
+    def __init__(self, capacity: int = RECENT_SHELLS) -> None:
+        self.capacity = int(capacity)
+        self._items: collections.OrderedDict[ShellKey, trimesh.Trimesh] = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, key: ShellKey) -> trimesh.Trimesh | None:
+        """The shell of ``key`` (now the most recent), or None."""
+        with self._lock:
+            shell = self._items.get(key)
+            if shell is not None:
+                self._items.move_to_end(key)
+            return shell
+
+    def put(self, key: ShellKey, shell: trimesh.Trimesh) -> None:
+        """Remember ``shell`` as the most recent, forgetting the oldest beyond the capacity."""
+        with self._lock:
+            self._items[key] = shell
+            self._items.move_to_end(key)
+            while len(self._items) > self.capacity:
+                self._items.popitem(last=False)
 
 
 def as_points(value: object, location: str, *, min_count: int) -> np.ndarray:
@@ -147,8 +191,15 @@ class ControlRegion:
     pieces: np.ndarray | None = None
     margins: np.ndarray | None = None
     growth: np.ndarray | None = None
-    _meshes: dict[tuple[bytes, float, int, str], trimesh.Trimesh] = dataclasses.field(
+    # The shells this region has used (at most one per core and variant), and the
+    # pool of recent ones it shares with the regions derived from it. A derived
+    # region takes from its parent only the shells of the cores it still has, so
+    # nothing accumulates over a long edit (a drag makes a region per frame).
+    _meshes: dict[ShellKey, trimesh.Trimesh] = dataclasses.field(
         default_factory=dict, init=False, repr=False
+    )
+    _recent: RecentShells = dataclasses.field(
+        default_factory=RecentShells, init=False, repr=False, compare=False
     )
 
     def __post_init__(self) -> None:
@@ -192,9 +243,22 @@ class ControlRegion:
         points = solver.control_points
         pieces, margins, growth = body_sweep(solver, _blocks_of(points))
         region = cls(points, diameter, pieces, margins, growth)
-        if previous is not None and previous.diameter == region.diameter:
-            region._meshes.update(previous._meshes)
+        if previous is not None:
+            region._adopt_shells(previous)
         return region
+
+    def _core_keys(self) -> set[tuple[bytes, float]]:
+        """(corners, ball radius) of every core: the content part of its shells' keys."""
+        radii = self.radius + self.core_margins
+        return {(core.tobytes(), float(r)) for core, r in zip(self.cores, radii, strict=True)}
+
+    def _adopt_shells(self, parent: ControlRegion) -> None:
+        """Take over ``parent``'s pool and those of its shells this region's cores still use."""
+        object.__setattr__(self, "_recent", parent._recent)
+        wanted = self._core_keys()
+        self._meshes.update(
+            (key, shell) for key, shell in parent._meshes.items() if key[:2] in wanted
+        )
 
     @property
     def n_pieces(self) -> int:
@@ -449,16 +513,23 @@ class ControlRegion:
         it (the mesh contains the exact piece, overshooting by at most 1.8 % of
         the radius at 2 subdivisions) and ``fit="inner"`` inscribes it (the mesh
         lies inside the piece). Meshes are cached by the core's corners and
-        radius, so regions built from one another share them.
+        radius, so regions built from one another share them: a derived region
+        keeps its parent's shells of unchanged cores, and a pool of the
+        :data:`RECENT_SHELLS` most recent others is shared by the whole family.
         """
         core = self.cores[block]
         radius = self.radius + float(self.core_margins[block])
-        key = (core.tobytes(), radius, subdivisions, fit)
-        if key not in self._meshes:
-            ball = _ball_polytope(subdivisions, fit) * radius
-            points = (core[:, None, :] + ball[None]).reshape(-1, 3)
-            self._meshes[key] = _convex_hull_mesh(points)
-        return self._meshes[key]
+        key: ShellKey = (core.tobytes(), radius, subdivisions, fit)
+        shell = self._meshes.get(key)
+        if shell is None:
+            shell = self._recent.get(key)
+            if shell is None:
+                ball = _ball_polytope(subdivisions, fit) * radius
+                points = (core[:, None, :] + ball[None]).reshape(-1, 3)
+                shell = _convex_hull_mesh(points)
+            self._meshes[key] = shell
+            self._recent.put(key, shell)
+        return shell
 
     def mesh(
         self, *, subdivisions: int = 2, fit: Literal["outer", "inner"] = "outer"
@@ -498,7 +569,7 @@ class ControlRegion:
         points = self.control_points.copy()
         points[index] = np.asarray(point, dtype=np.float64)
         region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
-        region._meshes.update(self._meshes)
+        region._adopt_shells(self)
         return region
 
 
@@ -632,4 +703,4 @@ def _intervals_cover(
     return group[starts][ok]
 
 
-__all__ = ["ControlRegion", "as_length", "as_points"]
+__all__ = ["RECENT_SHELLS", "ControlRegion", "RecentShells", "ShellKey", "as_length", "as_points"]

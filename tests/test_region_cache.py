@@ -1,0 +1,117 @@
+"""The region's shell cache stays bounded over a long edit and never changes a region's answers.
+
+Every drag frame of a control point makes a region with ``with_point``; the
+shells a region builds must not pile up along that chain (issue 19, item 4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scdm.safety import ControlRegion
+from scdm.safety.region import RECENT_SHELLS, RecentShells
+from scdm.scene import Scene, bundled_scene_path
+from scdm.scp.solver import SlidingControlPoints
+
+
+def _feeder_points() -> tuple[np.ndarray, float]:
+    scene = Scene.load(bundled_scene_path("feeder_cavity"))
+    solver = SlidingControlPoints.from_scene(scene)
+    return np.asarray(solver.control_points), scene.robot.link_diameter
+
+
+def _drag(region: ControlRegion, index: int, frames: int, seed: int) -> ControlRegion:
+    """``frames`` random moves of one point, each a ``with_point`` whose mesh is drawn."""
+    rng = np.random.default_rng(seed)
+    start = region.control_points[index].copy()
+    for _ in range(frames):
+        region = region.with_point(index, start + rng.normal(scale=20.0, size=3))
+        region.mesh(subdivisions=1)
+    return region
+
+
+def test_a_long_drag_keeps_the_cache_bounded() -> None:
+    points, diameter = _feeder_points()
+    first = ControlRegion.from_points(points, diameter=diameter)
+    first.mesh(subdivisions=1)
+    last = _drag(first, len(points) // 2, 300, seed=3)
+    # The region holds one shell per core it drew, the pool at most its capacity: the
+    # 300 frames built about 900 shells, which must not all be reachable.
+    assert len(last._meshes) <= len(last.cores)
+    assert len(last._recent) <= RECENT_SHELLS
+    assert last._recent is first._recent
+    # Still the right shells: the same as a region built afresh.
+    fresh = ControlRegion.from_points(last.control_points, diameter=diameter)
+    np.testing.assert_array_equal(
+        last.mesh(subdivisions=1).vertices, fresh.mesh(subdivisions=1).vertices
+    )
+
+
+def test_dragging_back_reuses_the_shells_of_where_the_point_was() -> None:
+    points, diameter = _feeder_points()
+    index = len(points) // 2
+    region = ControlRegion.from_points(points, diameter=diameter)
+    before = [region.block_mesh(j, subdivisions=1) for j in range(region.n_blocks)]
+    away = _drag(region, index, 10, seed=4)
+    back = away.with_point(index, points[index])
+    # `away` no longer has the original blocks around the point: the pool lends them.
+    assert all(
+        b is a
+        for a, b in zip(
+            before, (back.block_mesh(j, subdivisions=1) for j in range(back.n_blocks)), strict=True
+        )
+    )
+
+
+def test_holding_takes_only_the_shells_it_uses() -> None:
+    scene = Scene.load(bundled_scene_path("feeder_cavity"))
+    solver = SlidingControlPoints.from_scene(scene)
+    diameter = scene.robot.link_diameter
+    paper = ControlRegion.from_points(solver.control_points, diameter=diameter)
+    paper.mesh(subdivisions=1)
+    moved = _drag(paper, 3, 20, seed=5)
+    held = ControlRegion.holding(solver, diameter=diameter, previous=moved)
+    assert held._recent is paper._recent
+    keys = {
+        (core.tobytes(), float(r))
+        for core, r in zip(held.cores, held.radius + held.core_margins, strict=True)
+    }
+    assert all(key[:2] in keys for key in held._meshes)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 9), st.integers(0, 3)), min_size=1, max_size=60),
+    st.integers(1, 8),
+)
+def test_the_pool_is_an_lru_of_bounded_size(ops: list[tuple[int, int]], capacity: int) -> None:
+    pool = RecentShells(capacity)
+    reference: list[int] = []  # keys, oldest first
+    for key, action in ops:
+        k = (bytes([key]), 1.0, 1, "outer")
+        if action == 0:
+            found = pool.get(k)
+            assert (found is not None) == (key in reference)
+            if key in reference:
+                reference.remove(key)
+                reference.append(key)
+        else:
+            pool.put(k, key)  # type: ignore[arg-type]  # any value does for the pool
+            if key in reference:
+                reference.remove(key)
+            reference.append(key)
+            del reference[:-capacity]
+        assert len(pool) == len(reference) <= capacity
+
+
+def test_a_derived_region_does_not_change_its_parents_answers() -> None:
+    points, diameter = _feeder_points()
+    parent = ControlRegion.from_points(points, diameter=diameter)
+    mesh = parent.mesh(subdivisions=1)
+    own = dict(parent._meshes)
+    _drag(parent, 2, 200, seed=6)  # more shells than the pool holds
+    assert parent._meshes == own
+    np.testing.assert_array_equal(parent.mesh(subdivisions=1).vertices, mesh.vertices)
+    np.testing.assert_array_equal(parent.mesh(subdivisions=1).faces, mesh.faces)
