@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from scdm.errors import Problem, SceneError
-from scdm.safety.kernels import obstacle_signed_distances
+from scdm.safety.kernels import obstacle_signed_distances, segment_clearances
 from scdm.safety.region import ControlRegion, as_length
 from scdm.scene.obstacles import Obstacle
 from scdm.tolerances import SAFETY_TOL
@@ -264,9 +264,13 @@ def check_body(joints: np.ndarray, obstacles: Sequence[Obstacle], *, diameter: f
     between consecutive joint points. Spheres and capsules are handled
     analytically (point-segment, segment-segment), boxes analytically
     (closest features plus the separating axis theorem for the depth), and
-    meshes by exact segment-triangle distances after a centroid-distance
-    pruning pass (O(links x triangles), fine up to some thousands of
-    triangles), with a lower bound on the depth inside a watertight mesh.
+    meshes by exact segment-triangle distances to the nearest triangle (found
+    through the mesh's bounding-volume hierarchy from
+    :data:`~scdm.safety.kernels.BVH_MIN_TRIANGLES` triangles on), with a lower
+    bound on the depth inside a watertight mesh. A link-obstacle pair is
+    evaluated only where a ball around the obstacle says it could be the
+    link's nearest (:func:`~scdm.safety.kernels.segment_clearances`); the
+    result is the same as evaluating every pair.
 
     Args:
         joints: Joint points (T, N+1, 3), tail first, one row per cycle; a
@@ -282,10 +286,7 @@ def check_body(joints: np.ndarray, obstacles: Sequence[Obstacle], *, diameter: f
         return BodyReport(np.full((cycles, n_links), np.inf), np.full((cycles, n_links), -1), names)
     a = joints[:, :-1].reshape(-1, 3)
     b = joints[:, 1:].reshape(-1, 3)
-    cores = np.stack([a, b, b], axis=1)
-    clearance = obstacle_signed_distances(cores, obstacles, segments=True) - radius
-    nearest = clearance.argmin(axis=1)
-    best = clearance[np.arange(len(clearance)), nearest]
+    best, nearest = segment_clearances(a, b, obstacles, radius=radius)
     return BodyReport(best.reshape(cycles, n_links), nearest.reshape(cycles, n_links), names)
 
 

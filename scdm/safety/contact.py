@@ -23,8 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.safety.kernels import _sphere_segment_distance, obstacle_signed_distances
-from scdm.scene.obstacles import Box, Capsule, Obstacle, Sphere
+from scdm.safety.kernels import segment_clearances
+from scdm.scene.obstacles import Obstacle
 from scdm.scp.solver import SlidingControlPoints
 
 CONTACT_CHUNK = 256
@@ -226,44 +226,11 @@ def link_clearance(
         bound above ``needed``) and that obstacle's index.
     """
     t, n = joints.shape[0], joints.shape[1] - 1
-    radius = diameter / 2.0
     a = joints[:, :-1].reshape(-1, 3)
     b = joints[:, 1:].reshape(-1, 3)
-    centres, radii = _bounding_balls(obstacles)
-    clearance = _sphere_segment_distance(a, b, centres) - radii - radius
     limit = np.repeat(np.broadcast_to(np.asarray(needed, dtype=float), (t,)), n)
-    close = clearance <= limit[:, None]
-    close[:, [isinstance(ob, Sphere) for ob in obstacles]] = False  # its own ball: exact
-    for o in np.flatnonzero(close.any(axis=0)):
-        rows = np.flatnonzero(close[:, o])
-        cores = np.stack([a[rows], b[rows], b[rows]], axis=1)
-        exact = obstacle_signed_distances(cores, [obstacles[int(o)]], segments=True)[:, 0]
-        clearance[rows, o] = exact - radius
-    nearest = clearance.argmin(axis=1)
-    best = clearance[np.arange(len(clearance)), nearest]
+    best, nearest = segment_clearances(a, b, obstacles, radius=diameter / 2.0, needed=limit)
     return best.reshape(t, n), nearest.reshape(t, n)
-
-
-def _bounding_balls(obstacles: Sequence[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
-    """A ball holding each obstacle: centres (O, 3) and radii (O,)."""
-    centres, radii = [], []
-    for ob in obstacles:
-        if isinstance(ob, Sphere):
-            centre, reach = ob.center, ob.radius
-        elif isinstance(ob, Capsule):
-            centre = (ob.a + ob.b) / 2.0
-            reach = float(np.linalg.norm(ob.b - ob.a)) / 2.0 + ob.radius
-        elif isinstance(ob, Box):
-            centre, reach = ob.center, float(np.linalg.norm(ob.half_size))
-        else:
-            corners = ob.geometry.triangles.reshape(-1, 3)
-            centre = ob.geometry.bounds.mean(axis=0)
-            reach = float(np.linalg.norm(corners - centre, axis=1).max())
-        if not isinstance(ob, Sphere):
-            reach = reach * (1.0 + 1e-12) + 1e-9  # the bound stays below under rounding
-        centres.append(np.asarray(centre, dtype=float))
-        radii.append(reach)
-    return np.array(centres), np.array(radii)
 
 
 def _sampling_margin(heads: np.ndarray, joints: np.ndarray, ok: np.ndarray) -> np.ndarray:

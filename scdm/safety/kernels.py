@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,6 +22,13 @@ from scdm.tolerances import QUERY_LOOSEN_RTOL
 BATCH_PAIRS = 65_536
 #: Up to this many blocks, point queries evaluate every block instead of a KD-tree search.
 DENSE_BLOCKS = 32
+#: From this many triangles on, segments and points find their nearest triangle of a mesh
+#: through its bounding-volume hierarchy (python-fcl, one query each) instead of the
+#: vectorised all-centroids pass, whose cost grows with links x triangles.
+BVH_MIN_TRIANGLES = 256
+#: A pseudonormal sign is trusted when |(p - q) . n| exceeds this share of |p - q| |n|;
+#: below it (a point almost tangent to a sharp feature) the winding number decides.
+SIGN_SHARE = 1e-3
 
 # ============================================================================ primitives
 # Every function below broadcasts over leading axes; the last axis is xyz.
@@ -346,6 +354,137 @@ def _winding_number(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return out
 
 
+def _unit_z_frames(d: np.ndarray) -> np.ndarray:
+    """Rotations (M, 3, 3) whose third column is the unit vector of each ``d`` (M, 3).
+
+    Zero vectors get the identity (their capsule is a point).
+    """
+    length = np.linalg.norm(d, axis=1)
+    z = np.where(length[:, None] > 0.0, d / np.where(length > 0.0, length, 1.0)[:, None], 0.0)
+    z[length <= 0.0] = (0.0, 0.0, 1.0)
+    helper = np.where(np.abs(z[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x, axis=1)[:, None]
+    return np.stack([x, np.cross(z, x), z], axis=2)
+
+
+def _nearest_triangles(
+    a: np.ndarray, b: np.ndarray, mesh: MeshObstacle
+) -> tuple[np.ndarray, np.ndarray]:
+    """A nearest triangle of a mesh to each segment a-b (M, 3), and the exact distance to it.
+
+    Points where ``a == b``. python-fcl answers the distance between a
+    radius-0 capsule (a point when ``a == b``) and the mesh through its BVH,
+    with the triangle that attains it (within its GJK tolerance, ~1e-9 mm);
+    that triangle is then evaluated with the exact kernels, so the distance
+    returned is an exact one to a triangle of the mesh. One query per
+    segment, O(log F) each: 50-150 us at 100,000 triangles.
+    """
+    import fcl  # a compiled extension: loaded only where a large mesh is queried
+
+    model = mesh.bvh.model
+    length = np.linalg.norm(b - a, axis=1)
+    centre = (a + b) / 2.0
+    frames = _unit_z_frames(b - a)
+    request = fcl.DistanceRequest()
+    nearest = np.empty(len(a), dtype=np.int64)
+    # One query object per distinct length (a robot's links share theirs), moved to each link.
+    queries: dict[float, Any] = {}
+    for i in range(len(a)):
+        key = float(length[i])
+        query = queries.get(key)
+        if query is None:
+            shape = fcl.Capsule(0.0, key) if key > 0.0 else fcl.Sphere(0.0)
+            query = queries[key] = fcl.CollisionObject(shape, fcl.Transform())
+        query.setTransform(fcl.Transform(frames[i], centre[i]))
+        result = fcl.DistanceResult()
+        fcl.distance(model, query, request, result)
+        nearest[i] = result.b1  # the mesh is the first object: b1 is its primitive
+    tri = mesh.geometry.triangles[nearest]
+    if np.array_equal(a, b):
+        return nearest, point_triangle_distance(a, tri[:, 0], tri[:, 1], tri[:, 2])
+    return nearest, _segment_triangle_distance(a, b, tri[:, 0], tri[:, 1], tri[:, 2])[0]
+
+
+def closest_point_on_triangle(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of solid triangles to points (M, 3), and the feature each lies on.
+
+    Ericson's Voronoi-region tests (Real-Time Collision Detection, 5.1.5).
+    Features: 0, 1, 2 the corners a, b, c; 3, 4, 5 the edges ab, bc, ca
+    (edge k runs from corner k to k + 1); 6 the interior.
+    """
+    ab, ac = b - a, c - a
+    ap, bp, cp = p - a, p - b, p - c
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    regions = [
+        (d1 <= 0.0) & (d2 <= 0.0),
+        (d3 >= 0.0) & (d4 <= d3),
+        (vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0),
+        (d6 >= 0.0) & (d5 <= d6),
+        (vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0),
+        (va <= 0.0) & (d4 - d3 >= 0.0) & (d5 - d6 >= 0.0),
+    ]
+    # Ericson's order: A, B, AB, C, AC, BC, then the interior.
+    codes = np.select(regions, [0, 1, 3, 2, 5, 4], default=6)
+    t_ab = safe_div(d1, d1 - d3)
+    t_ac = safe_div(d2, d2 - d6)
+    t_bc = safe_div(d4 - d3, (d4 - d3) + (d5 - d6))
+    den = va + vb + vc
+    v, w = safe_div(vb, den), safe_div(vc, den)
+    q = np.select(
+        [(codes == k)[:, None] for k in range(6)],
+        [
+            a,
+            b,
+            c,
+            a + t_ab[:, None] * ab,
+            b + t_bc[:, None] * (c - b),
+            a + t_ac[:, None] * ac,
+        ],
+        default=a + v[:, None] * ab + w[:, None] * ac,
+    )
+    return q, codes
+
+
+def _bvh_inside_and_depth(points: np.ndarray, mesh: MeshObstacle) -> tuple[np.ndarray, np.ndarray]:
+    """Whether points (M, 3) are inside a closed mesh, and their distance to its surface.
+
+    The nearest triangle comes from the BVH, the distance from the exact
+    point-triangle kernel, and the side from the angle-weighted pseudonormal
+    of the closest feature (:attr:`~scdm.scene.obstacles.MeshBVH`). Points
+    whose sign the pseudonormal leaves in doubt (nearly tangent to a sharp
+    feature, a degenerate triangle) and meshes that are not consistently
+    wound get the generalised winding number, as every point did before.
+    """
+    geom, bvh = mesh.geometry, mesh.bvh
+    if not bvh.oriented:
+        inside = np.abs(_winding_number(points, geom.triangles)) > 0.5
+        return inside, _mesh_point_distance(points, geom)
+    idx, depth = _nearest_triangles(points, points, mesh)
+    tri = geom.triangles[idx]
+    q, feature = closest_point_on_triangle(points, tri[:, 0], tri[:, 1], tri[:, 2])
+    rows = np.arange(len(points))
+    normals = np.concatenate(
+        [bvh.vertex_normals[idx], bvh.edge_normals[idx], bvh.face_normals[idx][:, None]], axis=1
+    )[rows, feature]
+    away = points - q
+    side = dot(away, normals)
+    doubt = np.abs(side) <= SIGN_SHARE * np.linalg.norm(away, axis=1) * np.linalg.norm(
+        normals, axis=1
+    )
+    inside = side < 0.0
+    if np.any(doubt):
+        inside[doubt] = np.abs(_winding_number(points[doubt], geom.triangles)) > 0.5
+    return inside, depth
+
+
 def _mesh_signed_distance(cores: np.ndarray, mesh: MeshObstacle, *, segments: bool) -> np.ndarray:
     """Signed distance between cores and a mesh obstacle.
 
@@ -356,20 +495,28 @@ def _mesh_signed_distance(cores: np.ndarray, mesh: MeshObstacle, *, segments: bo
     out). A core crossing the surface with no corner inside gets 0.
     """
     geom = mesh.geometry
-    dist = _mesh_core_distance(cores, geom, segments=segments)
+    large = len(geom.triangles) >= BVH_MIN_TRIANGLES
+    if segments and large and len(cores):
+        a, b = cores[:, 0], cores[:, 1]
+        dist = _nearest_triangles(a, b, mesh)[1]
+    else:
+        dist = _mesh_core_distance(cores, geom, segments=segments)
     if not geom.solid:
         return dist
     corners = cores[:, :2] if segments else cores
     flat = corners.reshape(-1, 3)
     inside = np.zeros(len(flat), dtype=bool)
+    depth = np.zeros(len(flat))
     in_box = np.all((flat >= geom.bounds[0]) & (flat <= geom.bounds[1]), axis=1)
-    if np.any(in_box):
+    if np.any(in_box) and large:
+        inside[in_box], depth[in_box] = _bvh_inside_and_depth(flat[in_box], mesh)
+    elif np.any(in_box):
         inside[in_box] = np.abs(_winding_number(flat[in_box], geom.triangles)) > 0.5
+        if np.any(inside):
+            depth[inside] = _mesh_point_distance(flat[inside], geom)
     if not np.any(inside):
         return dist
-    depth = np.zeros(len(flat))
-    depth[inside] = _mesh_point_distance(flat[inside], geom)
-    depth = depth.reshape(corners.shape[:2]).max(axis=1)
+    depth = np.where(inside, depth, 0.0).reshape(corners.shape[:2]).max(axis=1)
     return np.where(inside.reshape(corners.shape[:2]).any(axis=1), -depth, dist)
 
 
@@ -397,6 +544,133 @@ def _sphere_segment_distance(a: np.ndarray, b: np.ndarray, centers: np.ndarray) 
     ww = dot(c, c)[None, :] - 2.0 * (a @ c.T) + dot(a, a)[:, None]
     t = np.clip(wd * safe_div(np.ones_like(dd), dd)[:, None], 0.0, 1.0)
     return np.sqrt(np.maximum(ww - 2.0 * t * wd + t * t * dd[:, None], 0.0))
+
+
+def bounding_balls(obstacles: Sequence[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
+    """A ball holding each obstacle: centres (O, 3) and radii (O,).
+
+    Radii are loosened past rounding (except a sphere's, which is its own
+    ball), so that a distance to the ball stays below the exact one.
+    """
+    centres, radii = [], []
+    for ob in obstacles:
+        if isinstance(ob, Sphere):
+            centre, reach = ob.center, ob.radius
+        elif isinstance(ob, Capsule):
+            centre = (ob.a + ob.b) / 2.0
+            reach = float(np.linalg.norm(ob.b - ob.a)) / 2.0 + ob.radius
+        elif isinstance(ob, Box):
+            centre, reach = ob.center, float(np.linalg.norm(ob.half_size))
+        else:
+            corners = ob.geometry.triangles.reshape(-1, 3)
+            centre = ob.geometry.bounds.mean(axis=0)
+            reach = float(np.linalg.norm(corners - centre, axis=1).max())
+        if not isinstance(ob, Sphere):
+            reach = reach * (1.0 + 1e-12) + 1e-9  # the bound stays below under rounding
+        centres.append(np.asarray(centre, dtype=float))
+        radii.append(reach)
+    return np.array(centres), np.array(radii)
+
+
+def _slab_separation(a: np.ndarray, b: np.ndarray, obstacle: Obstacle) -> np.ndarray | None:
+    """A lower bound on the distance from segments a-b (M, 3) to a box or a mesh, or None.
+
+    The largest gap, over a box's three axes (a mesh's bounding box's), between
+    the segment's and the obstacle's projections: projecting is 1-Lipschitz.
+    Zero where they overlap on every axis; exact for a wall the link faces
+    squarely, where the bounding ball says little.
+    """
+    if isinstance(obstacle, Box):
+        axes, centre, half = obstacle.rotation, obstacle.center, obstacle.half_size
+    elif isinstance(obstacle, MeshObstacle):
+        low, high = obstacle.geometry.bounds
+        axes, centre, half = np.eye(3), (low + high) / 2.0, (high - low) / 2.0
+    else:
+        return None
+    pa = (a - centre) @ axes  # box-local coordinates: columns of the rotation are its axes
+    pb = (b - centre) @ axes
+    gap = np.maximum(np.minimum(pa, pb) - half, -half - np.maximum(pa, pb))
+    return np.maximum(gap, 0.0).max(axis=1) * (1.0 - 1e-12) - 1e-9  # stays below under rounding
+
+
+def segment_clearances(
+    a: np.ndarray,
+    b: np.ndarray,
+    obstacles: Sequence[Obstacle],
+    *,
+    radius: float,
+    needed: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clearance of capsules (segments a-b (M, 3) swept by ``radius``) to their nearest obstacle.
+
+    Exact distances only where they can matter: a ball around each obstacle
+    bounds a capsule's clearance to it from below (centre distance minus
+    ball radius; exact for a sphere, its own ball), and so does, for a box
+    or a mesh, the gap along its box's axes. Without ``needed``, a pair
+    is evaluated exactly only when its bound is at most the capsule's best
+    exact clearance so far (first its most promising obstacle, then every
+    obstacle that could still be nearer), so the result equals the minimum
+    over all exact distances, with the same nearest obstacle. With
+    ``needed`` (M,), pairs are exact where their bound is at most ``needed``
+    and the clearance elsewhere is a lower bound above it.
+
+    Returns:
+        ``(clearance, nearest)``, both (M,): each capsule's clearance to its
+        nearest obstacle (negative: minus the penetration depth) and that
+        obstacle's index.
+    """
+    m, count = len(a), len(obstacles)
+    clearance = np.empty((m, count))
+    is_sphere = np.array([isinstance(ob, Sphere) for ob in obstacles], dtype=bool)
+    spheres = np.flatnonzero(is_sphere)
+    if len(spheres):
+        # As obstacle_signed_distances computes them (same centring, same rounding).
+        balls = [ob for ob in obstacles if isinstance(ob, Sphere)]
+        centres = np.array([ob.center for ob in balls])
+        radii = np.array([ob.radius for ob in balls])
+        dist = rowwise(lambda s: _sphere_segment_distance(a[s], b[s], centres), m, len(spheres), 1)
+        clearance[:, spheres] = dist - radii - radius
+    others = np.flatnonzero(~is_sphere)
+    if len(others):
+        centres, radii = bounding_balls([obstacles[int(i)] for i in others])
+        clearance[:, others] = (
+            rowwise(lambda s: _sphere_segment_distance(a[s], b[s], centres), m, len(others), 1)
+            - radii
+            - radius
+        )
+        for o in others:
+            gap = _slab_separation(a, b, obstacles[int(o)])
+            if gap is not None:  # separated on an axis: the gap bounds the distance too
+                clearance[:, o] = np.where(
+                    gap > 0.0, np.maximum(clearance[:, o], gap - radius), clearance[:, o]
+                )
+    exact = np.broadcast_to(is_sphere, (m, count)).copy()
+
+    def evaluate(todo: np.ndarray) -> None:
+        for o in np.flatnonzero(todo.any(axis=0)):
+            rows = np.flatnonzero(todo[:, o])
+            cores = np.stack([a[rows], b[rows], b[rows]], axis=1)
+            values = obstacle_signed_distances(cores, [obstacles[int(o)]], segments=True)[:, 0]
+            clearance[rows, o] = values - radius
+            exact[rows, o] = True
+
+    if needed is not None:
+        evaluate(~exact & (clearance <= np.asarray(needed, dtype=float)[:, None]))
+    elif len(others):
+        # Round 1: each capsule's most promising obstacle (smallest bound), unless a
+        # sphere is already nearer than every bound.
+        best = np.where(exact, clearance, np.inf).min(axis=1)
+        bound = np.where(exact, np.inf, clearance)
+        first = bound.argmin(axis=1)
+        todo = np.zeros((m, count), dtype=bool)
+        rows = np.flatnonzero(bound[np.arange(m), first] <= best)
+        todo[rows, first[rows]] = True
+        evaluate(todo)
+        # Round 2: every obstacle whose bound does not rule it out.
+        best = np.where(exact, clearance, np.inf).min(axis=1)
+        evaluate(~exact & (clearance <= best[:, None]))
+    nearest = clearance.argmin(axis=1)
+    return clearance[np.arange(m), nearest], nearest
 
 
 def obstacle_signed_distances(
@@ -469,8 +743,12 @@ def obstacle_signed_distances(
 
 __all__ = [
     "BATCH_PAIRS",
+    "BVH_MIN_TRIANGLES",
     "DENSE_BLOCKS",
+    "closest_point_on_triangle",
     "barycentric",
+    "bounding_balls",
+    "segment_clearances",
     "dot",
     "flatten_ball_query",
     "loosen",

@@ -234,6 +234,28 @@ class MeshGeometry(NamedTuple):
     solid: bool
 
 
+class MeshBVH(NamedTuple):
+    """A mesh's bounding-volume hierarchy and the normals that tell inside from outside.
+
+    Attributes:
+        model: The mesh as a python-fcl collision object (an OBB-RSS tree over
+            its triangles), for nearest-triangle queries in O(log F).
+        face_normals: (F, 3) unit normals (zero for degenerate triangles).
+        edge_normals: (F, 3, 3) pseudonormal of each triangle's edge k (corners
+            k, k+1): the sum of the unit normals of the faces sharing it.
+        vertex_normals: (F, 3, 3) pseudonormal of each triangle's corner k: the
+            sum of the incident faces' unit normals, each weighted by its angle there.
+        oriented: Whether the mesh is consistently wound, so that the
+            pseudonormals point out (or all in) everywhere.
+    """
+
+    model: Any
+    face_normals: np.ndarray
+    edge_normals: np.ndarray
+    vertex_normals: np.ndarray
+    oriented: bool
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class MeshObstacle:
     """A triangle mesh obstacle: a solid if watertight, otherwise a surface.
@@ -277,6 +299,52 @@ class MeshObstacle:
             vertex_tree=KDTree(vertices),
             bounds=np.array([vertices.min(axis=0), vertices.max(axis=0)]),
             solid=bool(self.mesh.is_watertight),
+        )
+
+    @functools.cached_property
+    def bvh(self) -> MeshBVH:
+        """The mesh's bounding-volume hierarchy and pseudonormals, built on first use.
+
+        The angle-weighted pseudonormals (Baerentzen and Aanaes, 2005) give the
+        sign of the distance from the closest feature: a point is inside a
+        closed, consistently wound mesh iff ``(p - q) . n < 0`` for its closest
+        point q and the pseudonormal n of the face, edge or vertex q lies on.
+        """
+        import fcl  # only where a mesh is queried: a compiled extension
+
+        vertices = np.asarray(self.mesh.vertices, dtype=np.float64)
+        faces = np.asarray(self.mesh.faces, dtype=np.int64)
+        model = fcl.BVHModel()
+        model.beginModel(len(vertices), len(faces))
+        model.addSubModel(vertices, faces)
+        model.endModel()
+        tri = vertices[faces]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        norm = np.linalg.norm(normal, axis=1)
+        unit = normal / np.where(norm > 0.0, norm, 1.0)[:, None]
+        # Edge k of a face runs from corner k to k + 1; faces sharing an edge add up.
+        edges = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2), axis=2)
+        _, which = np.unique(edges.reshape(-1, 2), axis=0, return_inverse=True)
+        which = which.reshape(-1)
+        edge_sum = np.zeros((which.max() + 1, 3))
+        np.add.at(edge_sum, which, np.repeat(unit, 3, axis=0))
+        # Corner angles, for the vertex pseudonormals.
+        u = np.roll(tri, -1, axis=1) - tri
+        v = np.roll(tri, 1, axis=1) - tri
+        cos = np.einsum("fki,fki->fk", u, v) / np.maximum(
+            np.linalg.norm(u, axis=2) * np.linalg.norm(v, axis=2), 1e-300
+        )
+        angles = np.arccos(np.clip(cos, -1.0, 1.0))
+        vertex_sum = np.zeros((len(vertices), 3))
+        np.add.at(
+            vertex_sum, faces.reshape(-1), (angles[:, :, None] * unit[:, None]).reshape(-1, 3)
+        )
+        return MeshBVH(
+            model=fcl.CollisionObject(model, fcl.Transform()),
+            face_normals=unit,
+            edge_normals=edge_sum[which].reshape(-1, 3, 3),
+            vertex_normals=vertex_sum[faces],
+            oriented=bool(self.mesh.is_winding_consistent),
         )
 
     def __eq__(self, other: object) -> bool:
