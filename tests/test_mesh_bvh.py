@@ -223,3 +223,29 @@ def test_first_contact_still_finds_the_first_contact_with_a_large_mesh() -> None
     assert contact is not None
     assert contact.row == int(np.argmax(heights < 55.0))  # 50 mm ball, 5 mm link radius
     assert contact.obstacle == "ball"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31), st.floats(5.0, 200.0))
+def test_the_segment_box_kernel_matches_the_triangle_box_kernel(seed: int, size: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from scdm.safety.kernels import _segment_box_signed_distance, _triangle_box_signed_distance
+
+    rng = np.random.default_rng(seed)
+    boxes = [
+        Box(
+            rng.normal(scale=30.0, size=3),
+            rng.uniform(1.0, size, size=3),
+            Rotation.random(random_state=seed + i).as_matrix(),
+            f"b{i}",
+        )
+        for i in range(4)
+    ]
+    p0 = rng.normal(scale=60.0, size=(300, 3))
+    p1 = p0 + rng.normal(scale=rng.uniform(0.0, 80.0), size=(300, 3))
+    p1[:20] = p0[:20]  # points
+    p1[20:40] = p0[20:40] + boxes[0].rotation[:, 0] * 10.0  # parallel to a box axis
+    fast = _segment_box_signed_distance(p0, p1, boxes)
+    slow = _triangle_box_signed_distance(np.stack([p0, p1, p1], axis=1), boxes)
+    np.testing.assert_allclose(fast, slow, rtol=0.0, atol=1e-9)

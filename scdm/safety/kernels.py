@@ -244,6 +244,46 @@ def _triangle_box_signed_distance(tri: np.ndarray, boxes: Sequence[Box]) -> np.n
     return np.where(depth >= 0.0, -depth, dist)
 
 
+def _segment_box_signed_distance(
+    p0: np.ndarray, p1: np.ndarray, boxes: Sequence[Box]
+) -> np.ndarray:
+    """Signed distance between segments p0-p1 (Q, 3) and boxes: (Q, B).
+
+    :func:`_triangle_box_signed_distance` for a segment, at a third of its
+    cost. Separated pairs get the exact distance: the minimum over the
+    segment's ends to the box and the box's 12 edges to the segment (a
+    closest pair has an end of the segment or an edge of the box in it, or
+    is tied with one that has). Intersecting pairs get minus the exact
+    penetration depth, the smallest overlap over the 6 separating axes of a
+    segment and a box (3 box axes, 3 box axes crossed with the segment).
+    """
+    centers = np.array([box.center for box in boxes])
+    rotations = np.array([box.rotation for box in boxes])
+    half = np.array([box.half_size for box in boxes])[None]  # (1, B, 3)
+    offset = np.einsum("bk,bkj->bj", centers, rotations)[None]
+    a = np.einsum("qk,bkj->qbj", p0, rotations) - offset  # box-local: (world - c) @ R
+    b = np.einsum("qk,bkj->qbj", p1, rotations) - offset
+    dist = np.minimum(
+        np.linalg.norm(a - np.clip(a, -half, half), axis=-1),
+        np.linalg.norm(b - np.clip(b, -half, half), axis=-1),
+    )
+    corners = (_BOX_SIGNS[None] * half[0][:, None, :])[None]  # (1, B, 8, 3)
+    e0 = corners[:, :, _BOX_EDGES[:, 0]]
+    e1 = corners[:, :, _BOX_EDGES[:, 1]]
+    edge_dist = _segment_segment_distance(a[:, :, None], b[:, :, None], e0, e1)
+    dist = np.minimum(dist, edge_dist.min(axis=-1))
+    crosses, crosses_ok = _cross_axis(np.eye(3), (b - a)[:, :, None, :])  # (Q, B, 3, 3)
+    lead = dist.shape
+    unit = np.concatenate([np.broadcast_to(np.eye(3), (*lead, 3, 3)), crosses], axis=2)
+    valid = np.concatenate([np.ones((*lead, 3), dtype=bool), crosses_ok], axis=2)
+    box_radius = np.einsum("qbmk,bk->qbm", np.abs(unit), half[0])
+    pa = np.einsum("qbk,qbmk->qbm", a, unit)
+    pb = np.einsum("qbk,qbmk->qbm", b, unit)
+    overlap = _interval_overlap(np.minimum(pa, pb), np.maximum(pa, pb), -box_radius, box_radius)
+    depth = np.where(valid, overlap, np.inf).min(axis=-1)
+    return np.where(depth >= 0.0, -depth, dist)
+
+
 def loosen(radius: np.ndarray | float) -> np.ndarray | float:
     """A search radius enlarged past rounding, so that ball queries never miss a boundary item."""
     return radius * (1.0 + QUERY_LOOSEN_RTOL) + QUERY_LOOSEN_RTOL
@@ -733,9 +773,14 @@ def obstacle_signed_distances(
     if boxes:
         idx = [i for i, _ in boxes]
         box_list = [ob for _, ob in boxes]
-        out[:, idx] = rowwise(
-            lambda s: _triangle_box_signed_distance(cores[s], box_list), q, len(idx), 400
-        )
+        if segments:
+            out[:, idx] = rowwise(
+                lambda s: _segment_box_signed_distance(a[s], b[s], box_list), q, len(idx), 120
+            )
+        else:
+            out[:, idx] = rowwise(
+                lambda s: _triangle_box_signed_distance(cores[s], box_list), q, len(idx), 400
+            )
     for index, mesh in meshes:
         out[:, index] = _mesh_signed_distance(cores, mesh, segments=segments)
     return out
