@@ -502,6 +502,9 @@ def _bvh_inside_and_depth(points: np.ndarray, mesh: MeshObstacle) -> tuple[np.nd
     whose sign the pseudonormal leaves in doubt (nearly tangent to a sharp
     feature, a degenerate triangle) and meshes that are not consistently
     wound get the generalised winding number, as every point did before.
+    The pseudonormal sign assumes a mesh that does not intersect itself;
+    where one does, the two may disagree inside the overlap (there the
+    winding number is 2 or more, or cancels), which neither treats well.
     """
     geom, bvh = mesh.geometry, mesh.bvh
     if not bvh.oriented:
