@@ -354,7 +354,11 @@ class Telemetry:
 
 
 def telemetry_from_measurements(
-    trajectory: ControllerTrajectory, *, index: np.ndarray, positions: np.ndarray
+    trajectory: ControllerTrajectory,
+    *,
+    index: np.ndarray,
+    positions: np.ndarray,
+    initial: np.ndarray | None = None,
 ) -> list[Telemetry]:
     """Telemetry for measured actuator positions (K, 3N + 1) at samples ``index`` (K,), batched.
 
@@ -362,11 +366,17 @@ def telemetry_from_measurements(
     stuck drive): each joint gets the least-squares bend, and its misfit shows
     in the tracking error rather than ending the run (the following-error
     check against the targets is what faults a run).
+
+    The cable model starts each joint from a warm start, ``initial`` (K, N, 2)
+    if given (e.g. the commanded angles), else the planned angles at ``index``:
+    a robot that tracks its plan is then a Gauss-Newton step or two from it, and
+    the result does not depend on the start (only the time it takes).
     """
     index = np.asarray(index, dtype=int)
     positions = np.asarray(positions, dtype=float)
+    warm = trajectory.joint_angles[index] if initial is None else initial
     angles = cable_lengths_to_joint_angles(
-        positions[:, :-1], geometry=trajectory.cables, max_residual=math.inf
+        positions[:, :-1], geometry=trajectory.cables, max_residual=math.inf, initial=warm
     )
     joints = actual_joints(
         trajectory, index=index, joint_angles=angles, drum_angle=positions[:, -1]

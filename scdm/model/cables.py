@@ -26,6 +26,7 @@ The drum rotation is one more actuator, numbered after the 3N cables.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -118,15 +119,22 @@ def cable_lengths_to_joint_angles(
     tolerance: float = 1e-12,
     max_iterations: int = 50,
     max_residual: float = 1.0,
+    initial: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joint angles from cable lengths (the inverse of the cable model).
 
     Joints are solved from the tail outwards: the lengths of segment s less
-    the crossings of the already-solved joints 0 .. s-1 (with no stagger,
-    simply the difference to segment s-1's cables) are what joint s takes,
-    and three such increments fix (alpha_s, beta_s) by Gauss-Newton from the
-    small-angle guess. Inconsistent (measured) lengths give the least-squares
-    fit.
+    the crossings of the already-solved joints 0 .. s-1 are what joint s
+    takes, and three such values fix (alpha_s, beta_s) by Gauss-Newton.
+    Inconsistent (measured) lengths give the least-squares bend of each joint
+    given the joints before it.
+
+    The work is a constant number of numpy calls per joint (vectorised over
+    poses), and with no stagger usually a constant number in all: segment s's
+    lengths less segment s-1's are then joint s's crossings, so every joint of
+    every pose is solved by one vectorised Gauss-Newton; only when that leaves
+    a misfit that the tail-first order would carry into the next joint
+    (inconsistent lengths) is the tail-first pass run, started from it.
 
     Args:
         cable_lengths: (..., 3N) lengths (mm).
@@ -134,15 +142,19 @@ def cable_lengths_to_joint_angles(
         tolerance: stop when no angle step exceeds this (radians).
         max_iterations: Gauss-Newton iterations per joint at most.
         max_residual: refuse lengths that no bend matches to within this (mm).
+        initial: optional (..., N, 2) warm start (radians), e.g. the
+            commanded angles: a joint starts from it when its lengths there
+            are already within a small misfit, skipping the start guess.
+            Only the speed depends on it, not the result.
 
     Returns:
         (..., N, 2) joint angles (radians).
 
     Raises:
         InputError: the geometry is unusable (:func:`geometry_problems`),
-            the count is not a multiple of 3, or a joint does not
-            converge or misses its lengths by more than ``max_residual``
-            (lengths no bend can produce).
+            the count is not a multiple of 3, ``initial`` has the wrong
+            shape, or a joint does not converge or misses its lengths by more
+            than ``max_residual`` (lengths no bend can produce).
     """
     problems = geometry_problems(geometry, location="geometry")
     if problems:
@@ -154,53 +166,307 @@ def cable_lengths_to_joint_angles(
         )
     n = lengths.shape[-1] // CABLES_PER_SEGMENT
     per_segment = lengths.reshape(lengths.shape[:-1] + (n, CABLES_PER_SEGMENT))
+    start = None
+    if initial is not None:
+        start = np.asarray(initial, dtype=float)
+        if start.shape[-2:] != (n, 2):
+            raise InputError(
+                Problem("initial", f"expected (..., {n}, 2) joint angles, got shape {start.shape}")
+            )
+        start = np.broadcast_to(start, per_segment.shape[:-1] + (2,))
     phi = geometry.hole_angles(n)
-    out = np.empty(lengths.shape[:-1] + (n, 2))
-    for s in range(n):
-        target = per_segment[..., s, :]
-        for j in range(s):
-            crossing, _, _ = _crossing(out[..., j, 0:1], out[..., j, 1:2], phi[s], geometry)
-            target = target - crossing
-        out[..., s, :] = _solve_joint(
-            target,
-            phi[s],
-            geometry,
-            tolerance=tolerance,
-            max_iterations=max_iterations,
+    options = _Options(tolerance=tolerance, max_iterations=max_iterations, geometry=geometry)
+    if per_segment.size == n * CABLES_PER_SEGMENT:
+        single = _tail_first_single(
+            per_segment.reshape(n, CABLES_PER_SEGMENT),
+            phi,
+            None if start is None else start.reshape(n, 2),
+            options,
             max_residual=max_residual,
-            joint=s,
         )
+        return single.reshape(per_segment.shape[:-1] + (2,))
+    if geometry.stagger_deg == 0.0:
+        # Segment s's holes are segment s-1's: the difference of their lengths is exactly
+        # joint s's three crossings, so all joints are independent (one vectorised solve).
+        increments = np.diff(per_segment, axis=-2, prepend=0.0)
+        joint_angles, done, worst = _solve(increments, phi[0], start, options)
+        # Tail first, joint s takes segment s's lengths less the *solved* crossings of joints
+        # 0 .. s-1, i.e. the increment plus joint s-1's misfit: a misfit above rounding would
+        # move the next joint, so then the tail-first pass decides (from these angles).
+        if np.all(done) and float(np.max(worst, initial=0.0)) <= min(_CARRY_MISFIT, max_residual):
+            return joint_angles
+        start = joint_angles
+    return _tail_first(per_segment, phi, start, options, max_residual=max_residual)
+
+
+_CARRY_MISFIT = 1e-11
+"""Largest joint misfit (mm) of the one-pass solve with no stagger that is not carried into
+the next joint: its effect there is below 1e-12 rad (about misfit / radius), rounding level."""
+
+_WARM_MISFIT = 0.05
+"""A start (warm or closed-form) is used when its crossings are within this (mm) of the
+joint's lengths: then it lies within about a degree of the least-squares bend, nearer than the
+grid's 2-degree spacing, so Gauss-Newton ends in the same minimum as from the grid."""
+
+_CLOSED_FORM_ITERATIONS = 30
+_CLOSED_FORM_SETTLED = 1e-9
+"""The closed form's fixed point stops once the sines move less than this: Gauss-Newton
+then needs two steps (quadratic convergence), the second below the tolerance."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Options:
+    tolerance: float
+    max_iterations: int
+    geometry: CableGeometry
+
+
+def _tail_first(
+    per_segment: np.ndarray,
+    phi: np.ndarray,
+    start: np.ndarray | None,
+    options: _Options,
+    *,
+    max_residual: float,
+) -> np.ndarray:
+    """The tail-first pass: solve joint s, then take its crossings off every later segment.
+
+    A constant number of numpy calls per joint: the crossings of joint s by all later
+    segments' cables come from one product with the holes' harmonics (:func:`_harmonics`).
+    """
+    n = per_segment.shape[-2]
+    targets = np.array(per_segment, dtype=float)
+    out = np.empty(per_segment.shape[:-1] + (2,))
+    features = _harmonics(phi)  # (N, 3, 5)
+    for s in range(n):
+        q, done, worst = _solve(
+            targets[..., s, :], phi[s], None if start is None else start[..., s, :], options
+        )
+        if not np.all(done):
+            raise InputError(Problem(f"joint {s}", "cable lengths do not converge to a joint bend"))
+        misfit = float(np.max(worst, initial=0.0))
+        if misfit > max_residual:
+            raise InputError(
+                Problem(
+                    f"joint {s}",
+                    f"cable lengths are inconsistent: no bend matches them "
+                    f"(residual {misfit:.3g} mm)",
+                )
+            )
+        out[..., s, :] = q
+        if s + 1 < n:
+            coefficients = _squared_coefficients(q, options.geometry)  # (..., 5)
+            squared = np.einsum("mkf,...f->...mk", features[s + 1 :], coefficients)
+            targets[..., s + 1 :, :] -= np.sqrt(squared)
     return out
 
 
-def _solve_joint(
-    target: np.ndarray,
+def _tail_first_single(
+    per_segment: np.ndarray,
     phi: np.ndarray,
-    geometry: CableGeometry,
+    start: np.ndarray | None,
+    options: _Options,
     *,
-    tolerance: float,
-    max_iterations: int,
+    max_residual: float,
+) -> np.ndarray:
+    """:func:`_tail_first` for one pose (N, 3), in plain floats: the per-period case.
+
+    A 2-unknown, 3-equation Gauss-Newton costs a few microseconds in Python floats and
+    some hundred in numpy calls on arrays of three, so each joint is solved here by
+    :func:`_solve_single`. With no stagger the later targets are segment lengths less a
+    running sum of three crossings; with stagger one numpy product per joint takes its
+    crossings off every later segment.
+    """
+    n = per_segment.shape[0]
+    geometry = options.geometry
+    lengths = per_segment.tolist()
+    warm = None if start is None else [(float(a), float(b)) for a, b in start.tolist()]
+    staggered = geometry.stagger_deg != 0.0
+    holes = [_Holes(row, geometry) for row in (phi.tolist() if staggered else phi[:1].tolist())]
+    targets = np.array(per_segment, dtype=float) if staggered else None
+    features = _harmonics(phi) if staggered else None
+    passed = (0.0, 0.0, 0.0)  # crossings of the solved joints (no stagger: same holes)
+    out = np.empty((n, 2))
+    for s in range(n):
+        here = holes[s] if staggered else holes[0]
+        if targets is None:
+            row = lengths[s]
+            target = (row[0] - passed[0], row[1] - passed[1], row[2] - passed[2])
+        else:
+            t0, t1, t2 = targets[s].tolist()
+            target = (t0, t1, t2)
+        alpha, beta = _solve_single(
+            target,
+            here,
+            None if warm is None else warm[s],
+            options,
+            max_residual=max_residual,
+            joint=s,
+        )
+        out[s, 0], out[s, 1] = alpha, beta
+        if s + 1 == n:
+            break
+        if targets is None:
+            c0, c1, c2 = here.lengths(alpha, beta)
+            passed = (passed[0] + c0, passed[1] + c1, passed[2] + c2)
+        else:
+            assert features is not None
+            coefficients = here.squared_coefficients(alpha, beta)
+            targets[s + 1 :] -= np.sqrt(features[s + 1 :] @ coefficients)
+    return out
+
+
+class _Holes:
+    """One segment's three holes and the joint's geometry, as plain floats.
+
+    The single-pose solver's arithmetic, unrolled over the three holes: these are its
+    hot paths, and Python floats beat numpy calls on arrays of three by far.
+    """
+
+    __slots__ = ("c3", "h1", "h2", "phi", "radius", "s3", "y", "z")
+
+    def __init__(self, phi: list[float], geometry: CableGeometry) -> None:
+        r = geometry.radius
+        self.phi = (phi[0], phi[1], phi[2])
+        self.y = (r * math.cos(phi[0]), r * math.cos(phi[1]), r * math.cos(phi[2]))
+        self.z = (r * math.sin(phi[0]), r * math.sin(phi[1]), r * math.sin(phi[2]))
+        self.c3, self.s3 = math.cos(3.0 * phi[0]), math.sin(3.0 * phi[0])
+        self.radius, self.h1, self.h2 = r, geometry.h_before, geometry.h_after
+
+    def lengths(self, alpha: float, beta: float) -> tuple[float, float, float]:
+        """The three crossings, as :func:`_crossing`."""
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        h1, h2 = self.h1, self.h2
+        (y0, y1, y2), (z0, z1, z2) = self.y, self.z
+        p, q = cb * h2, -sb * h2
+        bx0, bx1, bx2 = p + sb * z0, p + sb * z1, p + sb * z2
+        vx0, vx1, vx2 = ca * bx0 - sa * y0 + h1, ca * bx1 - sa * y1 + h1, ca * bx2 - sa * y2 + h1
+        vy0, vy1, vy2 = sa * bx0 + ca * y0 - y0, sa * bx1 + ca * y1 - y1, sa * bx2 + ca * y2 - y2
+        vz0, vz1, vz2 = q + cb * z0 - z0, q + cb * z1 - z1, q + cb * z2 - z2
+        return (
+            math.sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0),
+            math.sqrt(vx1 * vx1 + vy1 * vy1 + vz1 * vz1),
+            math.sqrt(vx2 * vx2 + vy2 * vy2 + vz2 * vz2),
+        )
+
+    def normal_equations(
+        self, alpha: float, beta: float, target: tuple[float, float, float]
+    ) -> tuple[float, float, float, float, float, float, float, float]:
+        """Gauss-Newton's sums at a bend, from the crossings and their derivatives.
+
+        Returns:
+            ``J^T J`` (aa, ab, bb), ``J^T resid`` (ra, rb), the squared misfit, the
+            rounding allowance of that cost (``sum |resid| |target|``) and the largest misfit.
+        """
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        h1, h2 = self.h1, self.h2
+        aa = ab = bb = ra = rb = cost = rounding = worst = 0.0
+        for k in range(CABLES_PER_SEGMENT):
+            y, z, t = self.y[k], self.z[k], target[k]
+            bx = cb * h2 + sb * z
+            dbx = -sb * h2 + cb * z  # also the z of R_y b
+            vx = ca * bx - sa * y + h1
+            vy = sa * bx + ca * y - y
+            vz = dbx - z
+            length = math.sqrt(vx * vx + vy * vy + vz * vz)
+            d_a = (vy * (ca * bx - sa * y) - vx * (sa * bx + ca * y)) / length
+            d_b = ((vx * ca + vy * sa) * dbx - vz * (cb * h2 + sb * z)) / length
+            res = t - length
+            aa += d_a * d_a
+            ab += d_a * d_b
+            bb += d_b * d_b
+            ra += d_a * res
+            rb += d_b * res
+            cost += res * res
+            rounding += abs(res) * abs(t)
+            worst = max(worst, abs(res))
+        return aa, ab, bb, ra, rb, cost, rounding, worst
+
+    def squared_coefficients(self, alpha: float, beta: float) -> list[float]:
+        """:func:`_squared_coefficients` of one joint."""
+        r, h1, h2 = self.radius, self.h1, self.h2
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        return [
+            h1 * h1 + h2 * h2 + 2 * r * r + 2 * h1 * h2 * ca * cb - r * r * (ca + cb),
+            -2 * r * sa * (h1 + h2 * cb),
+            2 * r * sb * (h1 * ca + h2),
+            -r * r * (ca - cb),
+            -r * r * sa * sb,
+        ]
+
+    def closed_form(self, target: tuple[float, float, float]) -> tuple[float, float]:
+        """:func:`_closed_form` of one joint."""
+        r, h1, h2, c3, s3 = self.radius, self.h1, self.h2, self.c3, self.s3
+        re = im = 0.0
+        for length, phi in zip(target, self.phi, strict=True):
+            re += length * length * math.cos(phi)
+            im += length * length * math.sin(phi)
+        re, im = 2.0 * re / 3.0, 2.0 * im / 3.0
+        ca = cb = 1.0
+        sa = sb = 0.0
+        for _ in range(_CLOSED_FORM_ITERATIONS):
+            k3, k4 = -r * r * (ca - cb), -r * r * sa * sb
+            k1 = re - (k3 * c3 + k4 * s3)
+            k2 = im + k4 * c3 - k3 * s3
+            last_a, last_b = sa, sb
+            sa = min(1.0, max(-1.0, -k1 / (2.0 * r * (h1 + h2 * cb))))
+            sb = min(1.0, max(-1.0, k2 / (2.0 * r * (h1 * ca + h2))))
+            ca, cb = math.sqrt(1.0 - sa * sa), math.sqrt(1.0 - sb * sb)
+            if (
+                abs(sa - last_a) <= _CLOSED_FORM_SETTLED
+                and abs(sb - last_b) <= _CLOSED_FORM_SETTLED
+            ):
+                break
+        return math.asin(sa), math.asin(sb)
+
+
+def _solve_single(
+    target: tuple[float, float, float],
+    holes: _Holes,
+    warm: tuple[float, float] | None,
+    options: _Options,
+    *,
     max_residual: float,
     joint: int,
-) -> np.ndarray:
-    """(alpha, beta) (..., 2) whose three crossings best match ``target`` (..., 3)."""
-    q = _start_guess(target, phi, geometry)
-    for _ in range(max_iterations):
-        length, d_a, d_b = _crossing(q[..., 0:1], q[..., 1:2], phi, geometry)
-        resid = target - length
-        jac = np.stack([d_a, d_b], axis=-1)  # (..., 3, 2)
-        jtj = np.einsum("...ki,...kj->...ij", jac, jac)
-        jtr = np.einsum("...ki,...k->...i", jac, resid)
-        try:
-            step = np.linalg.solve(jtj, jtr[..., None])[..., 0]
-        except np.linalg.LinAlgError:
+) -> tuple[float, float]:
+    """:func:`_solve` and :func:`_gauss_newton` of one joint of one pose, in plain floats.
+
+    Raises:
+        InputError: as the batched tail-first pass (naming ``joint {joint}``).
+    """
+    t0, t1, t2 = target
+
+    def misfit(q: tuple[float, float]) -> float:
+        v0, v1, v2 = holes.lengths(*q)
+        return max(abs(t0 - v0), abs(t1 - v1), abs(t2 - v2))
+
+    q = (math.nan, math.nan) if warm is None else warm
+    if not misfit(q) <= _WARM_MISFIT:
+        q = holes.closed_form(target)
+        if not misfit(q) <= _WARM_MISFIT:
+            guess = _start_guess(np.array(target), np.array(holes.phi), options.geometry)
+            q = (float(guess[0]), float(guess[1]))
+    alpha, beta = q
+    tolerance = options.tolerance
+    for _ in range(options.max_iterations):
+        aa, ab, bb, ra, rb, cost, rounding, worst = holes.normal_equations(alpha, beta, target)
+        det = aa * bb - ab * ab
+        if not det or not math.isfinite(det):
             break
-        step = _backtrack(q, np.clip(step, -_MAX_STEP, _MAX_STEP), target, resid, phi, geometry)
-        q = q + step
-        if not np.all(np.isfinite(q)):
+        step_a = min(_MAX_STEP, max(-_MAX_STEP, (bb * ra - ab * rb) / det))
+        step_b = min(_MAX_STEP, max(-_MAX_STEP, (aa * rb - ab * ra) / det))
+        if max(abs(step_a), abs(step_b)) > _TRUSTED_STEP or worst > _WARM_MISFIT:
+            # Backtracking as :func:`_backtrack`: halve while the squared misfit rises.
+            allowed = cost + _COST_ROUNDING * rounding
+            for _ in range(30):
+                v0, v1, v2 = holes.lengths(alpha + step_a, beta + step_b)
+                if (t0 - v0) ** 2 + (t1 - v1) ** 2 + (t2 - v2) ** 2 <= allowed:
+                    break
+                step_a, step_b = 0.5 * step_a, 0.5 * step_b
+        alpha, beta = alpha + step_a, beta + step_b
+        if not (math.isfinite(alpha) and math.isfinite(beta)):
             break
-        if np.max(np.abs(step), initial=0.0) <= tolerance:
-            worst = float(np.max(np.abs(resid), initial=0.0))
+        if abs(step_a) <= tolerance and abs(step_b) <= tolerance:
             if worst > max_residual:
                 raise InputError(
                     Problem(
@@ -209,11 +475,150 @@ def _solve_joint(
                         f"(residual {worst:.3g} mm)",
                     )
                 )
-            return q
+            return alpha, beta
     raise InputError(Problem(f"joint {joint}", "cable lengths do not converge to a joint bend"))
 
 
+_TRUSTED_STEP = 1e-6
+"""Steps (rad) this small from a bend within ``_WARM_MISFIT`` of its lengths need no
+backtracking test: there the Gauss-Newton map contracts (the misfit times the crossings'
+curvature is far below ``J^T J``), so the full step lowers the cost; skipping the trial
+evaluation saves a third of the single-pose work."""
+
+
+def _harmonics(phi: np.ndarray) -> np.ndarray:
+    """(1, cos phi, sin phi, cos 2 phi, sin 2 phi) of hole angles (...,) -> (..., 5)."""
+    return np.stack(
+        [np.ones_like(phi), np.cos(phi), np.sin(phi), np.cos(2 * phi), np.sin(2 * phi)], axis=-1
+    )
+
+
+def _squared_coefficients(q: np.ndarray, geometry: CableGeometry) -> np.ndarray:
+    """Coefficients K (..., 5) of a joint's squared crossing as a function of the hole angle.
+
+    ``|R b - a|^2 = |b|^2 + |a|^2 - 2 a.R b`` with ``a = (-h1, r cos phi, r sin phi)`` and
+    ``b = (h2, r cos phi, r sin phi)`` is a trigonometric polynomial of degree 2 in phi:
+    ``K0 + K1 cos phi + K2 sin phi + K3 cos 2phi + K4 sin 2phi``.
+    """
+    r, h1, h2 = geometry.radius, geometry.h_before, geometry.h_after
+    ca, sa = np.cos(q[..., 0]), np.sin(q[..., 0])
+    cb, sb = np.cos(q[..., 1]), np.sin(q[..., 1])
+    return np.stack(
+        [
+            h1 * h1 + h2 * h2 + 2 * r * r + 2 * h1 * h2 * ca * cb - r * r * (ca + cb),
+            -2 * r * sa * (h1 + h2 * cb),
+            2 * r * sb * (h1 * ca + h2),
+            -r * r * (ca - cb),
+            -r * r * sa * sb,
+        ],
+        axis=-1,
+    )
+
+
+def _closed_form(target: np.ndarray, phi: np.ndarray, geometry: CableGeometry) -> np.ndarray:
+    """Bend (..., 2) whose crossings match three lengths ``target`` (..., 3), from harmonics.
+
+    The three holes sit 120 degrees apart, so the first harmonic of the squared
+    lengths (a 3-point Fourier transform) is ``K1 - i K2`` plus the second harmonic
+    aliased, ``(K3 + i K4) exp(-3 i phi0)`` (see :func:`_squared_coefficients`). With
+    ``K1 = -2 r sin(alpha)(h1 + h2 cos(beta))`` and ``K2 = 2 r sin(beta)(h1 cos(alpha) + h2)``
+    the bend follows by a fixed-point iteration on the small second harmonic: exact for
+    consistent lengths within the joint limit (a contraction there, since
+    ``r tan(limit) < h1 + h2``), a close start for Gauss-Newton otherwise. No grid, no
+    local minima: this replaces the grid search wherever its crossings fit.
+    """
+    r, h1, h2 = geometry.radius, geometry.h_before, geometry.h_after
+    squared = target * target
+    re = (2.0 / 3.0) * np.sum(squared * np.cos(phi), axis=-1)
+    im = (2.0 / 3.0) * np.sum(squared * np.sin(phi), axis=-1)
+    c3, s3 = np.cos(3.0 * phi[..., 0]), np.sin(3.0 * phi[..., 0])
+    ca = cb = np.ones_like(re)
+    sa = sb = np.zeros_like(re)
+    for _ in range(_CLOSED_FORM_ITERATIONS):
+        k3, k4 = -r * r * (ca - cb), -r * r * sa * sb
+        k1 = re - (k3 * c3 + k4 * s3)
+        k2 = im + k4 * c3 - k3 * s3
+        last_a, last_b = sa, sb
+        sa = np.clip(-k1 / (2.0 * r * (h1 + h2 * cb)), -1.0, 1.0)
+        sb = np.clip(k2 / (2.0 * r * (h1 * ca + h2)), -1.0, 1.0)
+        ca, cb = np.sqrt(1.0 - sa * sa), np.sqrt(1.0 - sb * sb)
+        moved = np.maximum(np.abs(sa - last_a), np.abs(sb - last_b))
+        if float(np.max(moved, initial=0.0)) <= _CLOSED_FORM_SETTLED:
+            break
+    return np.stack([np.arcsin(sa), np.arcsin(sb)], axis=-1)
+
+
+def _misfit(
+    q: np.ndarray, target: np.ndarray, phi: np.ndarray, geometry: CableGeometry
+) -> np.ndarray:
+    """Largest misfit (mm) of bends ``q`` (..., 2) to lengths ``target`` (..., 3), as (...)."""
+    length, _, _ = _crossing(q[..., 0:1], q[..., 1:2], phi, geometry)
+    return np.array(np.max(np.abs(target - length), axis=-1))
+
+
+def _solve(
+    target: np.ndarray,
+    phi: np.ndarray,
+    warm: np.ndarray | None,
+    options: _Options,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares bends (..., 2) for lengths ``target`` (..., 3) at holes ``phi`` (3,).
+
+    The start is the warm start where it fits, else the closed form where that fits, else
+    the nearest bend of the grid (the former and only start: robust on wide hole circles far
+    from straight, where the least-squares cost has local minima, but a tree query).
+
+    Returns:
+        The bends, whether each converged, and each one's largest misfit (mm).
+    """
+    geometry = options.geometry
+    guess = _closed_form(target, phi, geometry) if warm is None else np.array(warm)
+    misfit = _misfit(guess, target, phi, geometry)
+    if warm is not None and np.any(poor := misfit > _WARM_MISFIT):
+        guess[poor] = _closed_form(target[poor], phi, geometry)
+        misfit[poor] = _misfit(guess[poor], target[poor], phi, geometry)
+    if np.any(poor := misfit > _WARM_MISFIT):
+        guess[poor] = _start_guess(target[poor], phi, geometry)
+    return _gauss_newton(target, phi, guess, options)
+
+
+def _gauss_newton(
+    target: np.ndarray, phi: np.ndarray, q: np.ndarray, options: _Options
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Newton with backtracking from ``q`` (..., 2) until no step exceeds the tolerance.
+
+    Returns the bends, whether each converged (its last step within the tolerance, all of
+    them finite) and each one's largest misfit before that last step, as the former
+    per-joint loop judged them.
+    """
+    geometry = options.geometry
+    done = np.zeros(q.shape[:-1], dtype=bool)
+    worst = np.full(q.shape[:-1], np.inf)
+    for _ in range(options.max_iterations):
+        length, d_a, d_b = _crossing(q[..., 0:1], q[..., 1:2], phi, geometry)
+        resid = target - length
+        # Normal equations J^T J step = J^T resid of the 3 x 2 Jacobian, solved in closed form.
+        aa = np.sum(d_a * d_a, axis=-1)
+        ab = np.sum(d_a * d_b, axis=-1)
+        bb = np.sum(d_b * d_b, axis=-1)
+        ra = np.sum(d_a * resid, axis=-1)
+        rb = np.sum(d_b * resid, axis=-1)
+        det = aa * bb - ab * ab
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.stack([(bb * ra - ab * rb) / det, (aa * rb - ab * ra) / det], axis=-1)
+        step = _backtrack(q, np.clip(step, -_MAX_STEP, _MAX_STEP), target, resid, phi, geometry)
+        q = q + step
+        worst = np.max(np.abs(resid), axis=-1)
+        done = np.all(np.abs(step) <= options.tolerance, axis=-1)
+        if np.all(done) or not np.all(np.isfinite(q)):
+            break
+    return q, done & np.all(np.isfinite(q), axis=-1), worst
+
+
 _MAX_STEP = 0.25
+_COST_ROUNDING = 8.0 * np.finfo(float).eps
+"""Relative rounding of a squared residual: each misfit ``target - length`` is off by about
+eps |target|, so its square by 2 eps |target| |misfit|; four times that for margin."""
 _GRID_HALF_WIDTH = math.radians(60.0)
 _GRID_POINTS = 61
 
@@ -248,13 +653,20 @@ def _backtrack(
     phi: np.ndarray,
     geometry: CableGeometry,
 ) -> np.ndarray:
-    """Halve ``step`` where it would not reduce the squared residual (per sample)."""
+    """Halve ``step`` where it would not reduce the squared residual (per sample).
+
+    A rise within the rounding of the squared residual is no rise: near the least-squares
+    bend of inconsistent lengths the cost changes by less than its own rounding, and halving
+    there stalled the former solver up to ~1e-10 rad short of the bend, wherever its path
+    happened to end; the Gauss-Newton step itself stays accurate there.
+    """
     cost = np.sum(resid * resid, axis=-1)
+    rounding = _COST_ROUNDING * np.sum(np.abs(resid) * np.abs(target), axis=-1)
     scale = np.ones(cost.shape)
     for _ in range(30):
         trial = q + scale[..., None] * step
         length, _, _ = _crossing(trial[..., 0:1], trial[..., 1:2], phi, geometry)
-        worse = np.sum((target - length) ** 2, axis=-1) > cost
+        worse = np.sum((target - length) ** 2, axis=-1) > cost + rounding
         if not np.any(worse):
             break
         scale = np.where(worse, 0.5 * scale, scale)
