@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import pathlib
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+import scipy.spatial
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from scdm.errors import ScdmError
+from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.cables import (
     CableGeometry,
     cable_lengths_to_joint_angles,
@@ -21,6 +23,7 @@ from scdm.hardware.cables import (
     joint_angles_to_cable_lengths,
     parse_cable_geometry,
 )
+from scdm.model import cables as cable_model
 from scdm.model.kinematics import rot_y, rot_z
 from scdm.scene import parse_robot_cables
 
@@ -138,9 +141,11 @@ def test_round_trip(
     angles = np.random.default_rng(seed).uniform(-g.joint_limit, g.joint_limit, (samples, n, 2))
     lengths = joint_angles_to_cable_lengths(angles, geometry=g)
     recovered = cable_lengths_to_joint_angles(lengths, geometry=g)
-    np.testing.assert_allclose(recovered, angles, atol=1e-9)
+    np.testing.assert_allclose(recovered, angles, rtol=0.0, atol=1e-12)
     again = joint_angles_to_cable_lengths(recovered, geometry=g)
-    np.testing.assert_allclose(again, lengths, atol=1e-6)
+    np.testing.assert_allclose(again, lengths, rtol=0.0, atol=1e-10)
+    one = cable_lengths_to_joint_angles(lengths[0], geometry=g)  # the single-pose path
+    np.testing.assert_allclose(one, angles[0], rtol=0.0, atol=1e-12)
 
 
 def test_inverse_least_squares_with_noise() -> None:
@@ -281,3 +286,396 @@ def test_the_readme_documents_every_cables_field_with_its_default() -> None:
         assert follows[name].split(" (")[0] == rows[name][2], name  # the same for every body
     assert rows["max_drum_speed"][1] == "**rad/s**"
     assert rows["max_drum_acceleration"][1] == "**rad/s^2**"
+
+
+# --- The former inverse, kept as the oracle ---------------------------------------------------
+# This is the implementation of cable_lengths_to_joint_angles before the O(N) rewrite (git:
+# scdm/model/cables.py at c114e1c), copied verbatim but for one knob: ``rounding_aware=True``
+# lets its backtracking accept a cost rise within the rounding of the squared misfit, the one
+# deliberate change of the new solver. Without it the former solver stalls up to ~1e-10 rad
+# short of the least-squares bend of inconsistent lengths (where its path happened to end), so
+# on noisy lengths the new solver is compared with the rounding-aware oracle to 1e-12 and with
+# the verbatim one to that resolution.
+
+_REF_MAX_STEP = 0.25
+_REF_GRID_HALF_WIDTH = math.radians(60.0)
+_REF_GRID_POINTS = 61
+
+
+def _ref_crossing(
+    alpha: np.ndarray, beta: np.ndarray, phi: np.ndarray, geometry: CableGeometry
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r, h1, h2 = geometry.radius, geometry.h_before, geometry.h_after
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    y, z = r * np.cos(phi), r * np.sin(phi)
+    bx = cb * h2 + sb * z
+    bz = -sb * h2 + cb * z
+    vx = ca * bx - sa * y + h1
+    vy = sa * bx + ca * y - y
+    vz = bz - z
+    length = np.sqrt(vx * vx + vy * vy + vz * vz)
+    dvx_a, dvy_a = -(sa * bx + ca * y), ca * bx - sa * y
+    dbx, dbz = -sb * h2 + cb * z, -cb * h2 - sb * z
+    d_alpha = (vx * dvx_a + vy * dvy_a) / length
+    d_beta = (vx * ca * dbx + vy * sa * dbx + vz * dbz) / length
+    return length, d_alpha, d_beta
+
+
+def _reference_inverse(
+    cable_lengths: np.ndarray,
+    *,
+    geometry: CableGeometry,
+    tolerance: float = 1e-12,
+    max_iterations: int = 50,
+    max_residual: float = 1.0,
+    rounding_aware: bool = False,
+) -> np.ndarray:
+    """The former tail-first inverse: O(N^2) crossings, a grid start and Gauss-Newton per joint."""
+    lengths = np.asarray(cable_lengths, dtype=float)
+    n = lengths.shape[-1] // 3
+    per_segment = lengths.reshape(lengths.shape[:-1] + (n, 3))
+    phi = geometry.hole_angles(n)
+    out = np.empty(lengths.shape[:-1] + (n, 2))
+    for s in range(n):
+        target = per_segment[..., s, :]
+        for j in range(s):
+            crossing, _, _ = _ref_crossing(out[..., j, 0:1], out[..., j, 1:2], phi[s], geometry)
+            target = target - crossing
+        out[..., s, :] = _ref_solve_joint(
+            target,
+            phi[s],
+            geometry,
+            tolerance=tolerance,
+            max_iterations=max_iterations,
+            max_residual=max_residual,
+            joint=s,
+            rounding_aware=rounding_aware,
+        )
+    return out
+
+
+def _ref_solve_joint(
+    target: np.ndarray,
+    phi: np.ndarray,
+    geometry: CableGeometry,
+    *,
+    tolerance: float,
+    max_iterations: int,
+    max_residual: float,
+    joint: int,
+    rounding_aware: bool,
+) -> np.ndarray:
+    q = _ref_start_guess(target, phi, geometry)
+    for _ in range(max_iterations):
+        length, d_a, d_b = _ref_crossing(q[..., 0:1], q[..., 1:2], phi, geometry)
+        resid = target - length
+        jac = np.stack([d_a, d_b], axis=-1)
+        jtj = np.einsum("...ki,...kj->...ij", jac, jac)
+        jtr = np.einsum("...ki,...k->...i", jac, resid)
+        try:
+            step = np.linalg.solve(jtj, jtr[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            break
+        step = _ref_backtrack(
+            q,
+            np.clip(step, -_REF_MAX_STEP, _REF_MAX_STEP),
+            target,
+            resid,
+            phi,
+            geometry,
+            rounding_aware=rounding_aware,
+        )
+        q = q + step
+        if not np.all(np.isfinite(q)):
+            break
+        if np.max(np.abs(step), initial=0.0) <= tolerance:
+            worst = float(np.max(np.abs(resid), initial=0.0))
+            if worst > max_residual:
+                raise InputError(
+                    Problem(
+                        f"joint {joint}",
+                        f"cable lengths are inconsistent: no bend matches them "
+                        f"(residual {worst:.3g} mm)",
+                    )
+                )
+            return q
+    raise InputError(Problem(f"joint {joint}", "cable lengths do not converge to a joint bend"))
+
+
+@functools.lru_cache(maxsize=64)
+def _ref_start_grid(
+    phi: tuple[float, float, float], geometry: CableGeometry
+) -> tuple[scipy.spatial.KDTree, np.ndarray]:
+    axis = np.linspace(-_REF_GRID_HALF_WIDTH, _REF_GRID_HALF_WIDTH, _REF_GRID_POINTS)
+    grid = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+    lengths, _, _ = _ref_crossing(grid[:, 0:1], grid[:, 1:2], np.asarray(phi), geometry)
+    return scipy.spatial.KDTree(lengths), grid
+
+
+def _ref_start_guess(target: np.ndarray, phi: np.ndarray, geometry: CableGeometry) -> np.ndarray:
+    tree, grid = _ref_start_grid(tuple(float(v) for v in phi), geometry)
+    _, nearest = tree.query(target.reshape(-1, 3))
+    return grid[nearest].reshape(target.shape[:-1] + (2,))
+
+
+def _ref_backtrack(
+    q: np.ndarray,
+    step: np.ndarray,
+    target: np.ndarray,
+    resid: np.ndarray,
+    phi: np.ndarray,
+    geometry: CableGeometry,
+    *,
+    rounding_aware: bool,
+) -> np.ndarray:
+    cost = np.sum(resid * resid, axis=-1)
+    if rounding_aware:
+        cost = cost + 8.0 * np.finfo(float).eps * np.sum(np.abs(resid) * np.abs(target), axis=-1)
+    scale = np.ones(cost.shape)
+    for _ in range(30):
+        trial = q + scale[..., None] * step
+        length, _, _ = _ref_crossing(trial[..., 0:1], trial[..., 1:2], phi, geometry)
+        worse = np.sum((target - length) ** 2, axis=-1) > cost
+        if not np.any(worse):
+            break
+        scale = np.where(worse, 0.5 * scale, scale)
+    return scale[..., None] * step
+
+
+_geometries = st.builds(
+    CableGeometry,
+    radius=st.floats(5.0, 19.0),
+    h_before=st.floats(3.0, 20.0),
+    h_after=st.floats(3.0, 20.0),
+    offset_deg=st.floats(-180.0, 180.0),
+    stagger_deg=st.one_of(st.just(0.0), st.floats(-40.0, 40.0)),
+    joint_limit_deg=st.sampled_from([30.0, 30.0, 20.0, 45.0]),
+)
+
+
+def _draw_case(
+    g: CableGeometry, n: int, poses: int, seed: int, *, noise: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Angles within the joint limit (poses, n, 2) and their lengths, with noise (mm) added."""
+    rng = np.random.default_rng(seed)
+    angles = rng.uniform(-g.joint_limit, g.joint_limit, (poses, n, 2))
+    lengths = joint_angles_to_cable_lengths(angles, geometry=g)
+    return angles, lengths + rng.normal(0.0, noise, lengths.shape) if noise else lengths
+
+
+def _warm_start(angles: np.ndarray, kind: str, seed: int) -> np.ndarray | None:
+    """No warm start, a near one (a tracking robot), or a useless one (random angles)."""
+    rng = np.random.default_rng(seed + 1)
+    if kind == "none":
+        return None
+    if kind == "near":
+        return angles + rng.normal(0.0, 0.01, angles.shape)
+    return rng.uniform(-0.5, 0.5, angles.shape)
+
+
+def _check_against_reference(
+    g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
+) -> None:
+    assume(geometry_problems(g) == [])
+    angles, lengths = _draw_case(g, n, poses, seed, noise=0.0)
+    initial = _warm_start(angles, warm, seed)
+    if single:
+        lengths, angles = lengths[0], angles[0]
+        initial = None if initial is None else initial[0]
+    expected = _reference_inverse(lengths, geometry=g)
+    got = cable_lengths_to_joint_angles(lengths, geometry=g, initial=initial)
+    assert got.shape == expected.shape == angles.shape
+    np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12)
+
+
+@given(
+    g=_geometries,
+    n=st.integers(2, 16),
+    poses=st.integers(1, 4),
+    seed=st.integers(0, 2**31),
+    warm=st.sampled_from(["none", "near", "far"]),
+    single=st.booleans(),
+)
+def test_inverse_equals_the_former_implementation(
+    g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
+) -> None:
+    _check_against_reference(g, n, poses, seed, warm, single)
+
+
+@settings(max_examples=6)
+@given(
+    g=_geometries,
+    n=st.integers(17, 200),
+    poses=st.integers(1, 3),
+    seed=st.integers(0, 2**31),
+    warm=st.sampled_from(["none", "near", "far"]),
+    single=st.booleans(),
+)
+def test_inverse_equals_the_former_implementation_on_long_robots(
+    g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
+) -> None:
+    _check_against_reference(g, n, poses, seed, warm, single)
+
+
+@settings(max_examples=40)
+@given(
+    g=_geometries,
+    n=st.integers(1, 24),
+    poses=st.integers(1, 4),
+    seed=st.integers(0, 2**31),
+    noise=st.sampled_from([1e-4, 1e-3, 0.01]),
+    warm=st.sampled_from(["none", "near", "far"]),
+    single=st.booleans(),
+)
+def test_inverse_of_inconsistent_lengths_equals_the_former_least_squares(
+    g: CableGeometry, n: int, poses: int, seed: int, noise: float, warm: str, single: bool
+) -> None:
+    """Noisy lengths: each joint's least-squares bend given the joints before it, as before.
+
+    To 1e-12 rad against the former solver with rounding-aware backtracking; the verbatim
+    former solver stops wherever cost rounding stalls it, up to ~1e-10 rad short. Misfits
+    up to 0.01 mm (a few drive resolutions), where Gauss-Newton contracts: larger ones are
+    :func:`test_large_misfits_near_the_geometry_limit_converge_as_before`.
+    """
+    assume(geometry_problems(g) == [])
+    angles, lengths = _draw_case(g, n, poses, seed, noise=noise)
+    initial = _warm_start(angles, warm, seed)
+    if single:
+        lengths, initial = lengths[0], None if initial is None else initial[0]
+    got = cable_lengths_to_joint_angles(lengths, geometry=g, max_residual=math.inf, initial=initial)
+    polished = _reference_inverse(lengths, geometry=g, max_residual=math.inf, rounding_aware=True)
+    np.testing.assert_allclose(got, polished, rtol=0.0, atol=1e-12)
+    # The verbatim one stalls where a step changes the cost by less than its rounding:
+    # about sqrt(eps |length| |misfit|) / radius short, 1e-8 rad for 0.2 mm on 5 mm holes.
+    former = _reference_inverse(lengths, geometry=g, max_residual=math.inf)
+    np.testing.assert_allclose(got, former, rtol=0.0, atol=1e-7)
+
+
+def test_the_former_solver_stalls_on_noisy_lengths_and_the_new_one_does_not() -> None:
+    """Why the oracle has a rounding-aware mode: a case where the verbatim one stops short."""
+    g = CableGeometry(offset_deg=33.0)
+    angles, lengths = _draw_case(g, 1, 20, 1, noise=1e-3)
+    former = _reference_inverse(lengths, geometry=g, max_residual=math.inf)
+    polished = _reference_inverse(lengths, geometry=g, max_residual=math.inf, rounding_aware=True)
+    got = cable_lengths_to_joint_angles(lengths, geometry=g, max_residual=math.inf)
+    assert np.max(np.abs(former - polished)) > 1e-12
+    np.testing.assert_allclose(got, polished, rtol=0.0, atol=1e-14)
+    # The least-squares bend is where J^T misfit vanishes: the new one is at it.
+    phi = g.hole_angles(1)[0]
+    for q in (got, former):
+        length, d_a, d_b = _ref_crossing(q[:, 0, 0:1], q[:, 0, 1:2], phi, g)
+        gradient = np.stack([d_a, d_b], -1) * (lengths - length)[..., None]
+        if q is got:
+            assert np.max(np.abs(gradient.sum(axis=1))) < 1e-11
+        else:
+            assert np.max(np.abs(gradient.sum(axis=1))) > 1e-10
+
+
+@pytest.mark.parametrize("stagger", [0.0, 15.0])
+@pytest.mark.parametrize("single", [True, False])
+def test_inverse_errors_name_the_joint_as_before(stagger: float, single: bool) -> None:
+    g = CableGeometry(stagger_deg=stagger)
+    _, lengths = _draw_case(g, 5, 3, 7, noise=0.0)
+    lengths[:, 3 * 2 + 1] += 4.0  # segment 2's cable 1: no bend of joint 2 fits
+    if single:
+        lengths = lengths[0]
+    with pytest.raises(InputError) as former:
+        _reference_inverse(lengths, geometry=g)
+    with pytest.raises(InputError) as new:
+        cable_lengths_to_joint_angles(lengths, geometry=g)
+    assert [p.location for p in new.value.problems] == ["joint 2"]
+    assert [p.location for p in former.value.problems] == ["joint 2"]
+    assert str(new.value) == str(former.value)  # the same residual, to the 3 digits shown
+    relaxed = cable_lengths_to_joint_angles(lengths, geometry=g, max_residual=math.inf)
+    np.testing.assert_allclose(
+        relaxed,
+        _reference_inverse(lengths, geometry=g, max_residual=math.inf, rounding_aware=True),
+        rtol=0.0,
+        atol=1e-12,
+    )
+
+
+@pytest.mark.parametrize("single", [True, False])
+def test_inverse_rejects_unknown_lengths_naming_the_field(single: bool) -> None:
+    """NaN lengths: a clear InputError (the former solver raised scipy's ValueError)."""
+    lengths = np.tile(GEOMETRY.straight_lengths(4), (2, 1))
+    lengths[:, 7] = np.nan
+    with pytest.raises(InputError, match="cable_lengths"):
+        cable_lengths_to_joint_angles(lengths[0] if single else lengths, geometry=GEOMETRY)
+
+
+def test_a_non_finite_warm_start_is_ignored() -> None:
+    angles = np.random.default_rng(4).uniform(-0.4, 0.4, (3, 6, 2))
+    lengths = joint_angles_to_cable_lengths(angles, geometry=GEOMETRY)
+    for warm in (np.full_like(angles, np.nan), np.full_like(angles, np.inf)):
+        for k in (slice(None), 0):
+            got = cable_lengths_to_joint_angles(lengths[k], geometry=GEOMETRY, initial=warm[k])
+            np.testing.assert_allclose(got, angles[k], rtol=0.0, atol=1e-12)
+
+
+def test_inverse_rejects_a_warm_start_of_the_wrong_shape() -> None:
+    lengths = GEOMETRY.straight_lengths(4)
+    with pytest.raises(InputError, match="initial"):
+        cable_lengths_to_joint_angles(lengths, geometry=GEOMETRY, initial=np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("stagger", [0.0, 12.0])
+def test_consistent_lengths_need_no_grid_search(
+    stagger: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Within the joint limit the closed-form start fits: the KD-tree is never queried."""
+
+    def refuse(*_: object) -> np.ndarray:
+        raise AssertionError("grid search used")
+
+    monkeypatch.setattr(cable_model, "_start_guess", refuse)
+    g = CableGeometry(radius=19.0, h_before=12.0, h_after=12.0, stagger_deg=stagger)
+    angles, lengths = _draw_case(g, 30, 50, 3, noise=0.0)
+    angles[:, 0] = g.joint_limit  # the corner of the limits, far from straight
+    lengths = joint_angles_to_cable_lengths(angles, geometry=g)
+    got = cable_lengths_to_joint_angles(lengths, geometry=g)
+    np.testing.assert_allclose(got, angles, rtol=0.0, atol=1e-12)
+    one = cable_lengths_to_joint_angles(lengths[0], geometry=g)
+    np.testing.assert_allclose(one, angles[0], rtol=0.0, atol=1e-12)
+
+
+def test_grossly_inconsistent_lengths_fall_back_to_the_grid_as_before() -> None:
+    """A stuck drive: no bend fits within the warm/closed-form misfit, so the former grid
+    start decides, and the least-squares bend is the former one."""
+    g = CableGeometry(radius=18.0)
+    angles, lengths = _draw_case(g, 6, 8, 11, noise=0.0)
+    lengths[:, 3 * 3] -= 3.0  # segment 3's cable 0 stuck 3 mm short
+    for initial in (None, angles):
+        got = cable_lengths_to_joint_angles(
+            lengths, geometry=g, max_residual=math.inf, initial=initial
+        )
+        expected = _reference_inverse(
+            lengths, geometry=g, max_residual=math.inf, rounding_aware=True
+        )
+        np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12)
+
+
+def test_squared_crossing_harmonics_match_the_crossing() -> None:
+    """The identity the fast tail-first pass and the closed-form start rely on."""
+    rng = np.random.default_rng(2)
+    g = CableGeometry(radius=13.0, h_before=7.0, h_after=11.0)
+    q = rng.uniform(-0.6, 0.6, (40, 2))
+    phi = rng.uniform(-np.pi, np.pi, (40, 7))
+    coefficients = cable_model._squared_coefficients(q, g)
+    squared = np.einsum("kpf,kf->kp", cable_model._harmonics(phi), coefficients)
+    length, _, _ = _ref_crossing(q[:, 0:1], q[:, 1:2], phi, g)
+    np.testing.assert_allclose(np.sqrt(squared), length, rtol=0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("single", [True, False])
+def test_large_misfits_near_the_geometry_limit_converge_as_before(single: bool) -> None:
+    """0.2 mm misfits on 5 mm holes whose discs nearly meet at 45 degrees: Gauss-Newton does
+    not contract, the cost is blind to ~1e-9 rad, and the solve ends there as the former one
+    did (strict backtracking after half the iterations) instead of failing to converge."""
+    g = CableGeometry(radius=5.0, h_before=3.0, h_after=3.0, joint_limit_deg=45.0)
+    angles, lengths = _draw_case(g, 3, 6, 0, noise=0.2)
+    if single:
+        lengths = lengths[1]
+    got = cable_lengths_to_joint_angles(lengths, geometry=g, max_residual=math.inf)
+    former = _reference_inverse(lengths, geometry=g, max_residual=math.inf)
+    np.testing.assert_allclose(got, former, rtol=0.0, atol=1e-7)

@@ -140,6 +140,27 @@ def test_telemetry_of_inconsistent_cables_is_the_best_fit_not_an_error() -> None
     np.testing.assert_allclose(item.joint_angles[0], traj.joint_angles[30, 0], atol=1e-9)
 
 
+def test_telemetry_is_the_same_whatever_the_warm_start() -> None:
+    """The cable model starts from the planned angles at ``index`` by default, or from
+    ``initial``: only the time it takes depends on the start, never the telemetry."""
+    traj = wave(samples=50, links=5)
+    index = np.array([10, 30, 31])
+    positions = trajectory_targets(traj).positions[index].copy()
+    positions[:, :-1] += np.random.default_rng(3).normal(0.0, 5e-4, positions[:, :-1].shape)
+    positions[1, 4] += 3.0  # and one cable far off, as in a stuck drive
+    default = telemetry_from_measurements(traj, index=index, positions=positions)
+    starts = [traj.joint_angles[index], np.zeros((3, 5, 2)), np.full((3, 5, 2), 0.5)]
+    for initial in starts:
+        items = telemetry_from_measurements(traj, index=index, positions=positions, initial=initial)
+        for item, reference in zip(items, default, strict=True):
+            np.testing.assert_allclose(
+                item.joint_angles, reference.joint_angles, rtol=0.0, atol=1e-12
+            )
+            np.testing.assert_allclose(item.joints, reference.joints, rtol=0.0, atol=1e-9)
+    one = telemetry_from_measurements(traj, index=index[:1], positions=positions[:1])[0]
+    np.testing.assert_allclose(one.joint_angles, default[0].joint_angles, rtol=0.0, atol=1e-12)
+
+
 def test_emergency_stop_is_immediate_and_latched() -> None:
     traj = wave(samples=150, links=3)
     with SimController(realtime=True) as controller:

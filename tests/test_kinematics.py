@@ -11,7 +11,7 @@ from hypothesis.extra.numpy import arrays
 
 from scdm import DrumBase, Robot
 from scdm.model import forward_kinematics, inverse_kinematics, planning_angles_from_joints
-from scdm.model.kinematics import frame_from_direction
+from scdm.model.kinematics import frame_from_direction, rot_y, rot_z
 
 angle_arrays = arrays(
     float, st.tuples(st.integers(1, 20), st.just(2)), elements=st.floats(-1.2, 1.2)
@@ -76,3 +76,73 @@ def test_a_joint_wound_on_the_demo_drum_bends_27_55_degrees():
     assert np.allclose(angles[:, 0], 0.0, atol=1e-9)
     assert np.allclose(np.degrees(angles[:, 1]), 2 * math.degrees(math.asin(200 / 840)))
     assert abs(np.degrees(angles[0, 1]) - 27.55) < 0.005
+
+
+# --- The former link-by-link loops, kept as the oracles ---------------------------------------
+# forward_kinematics and inverse_kinematics before they built every joint's rotations at once
+# (git: scdm/model/kinematics.py at c114e1c), verbatim.
+
+
+def _former_forward_kinematics(
+    angles: np.ndarray,
+    *,
+    base_position: np.ndarray,
+    base_rotation: np.ndarray,
+    link_length: float,
+) -> np.ndarray:
+    angles = np.asarray(angles, dtype=float)
+    frame = np.broadcast_to(base_rotation, angles.shape[:-2] + (3, 3))
+    point = np.broadcast_to(base_position, angles.shape[:-2] + (3,))
+    points = [point]
+    for i in range(angles.shape[-2]):
+        frame = frame @ rot_z(angles[..., i, 0]) @ rot_y(angles[..., i, 1])
+        point = point + link_length * frame[..., :, 0]
+        points.append(point)
+    return np.stack(points, axis=-2)
+
+
+def _former_inverse_kinematics(points: np.ndarray, *, base_rotation: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    frame = np.broadcast_to(base_rotation, points.shape[:-2] + (3, 3))
+    out = np.empty(points.shape[:-2] + (points.shape[-2] - 1, 2))
+    for i in range(points.shape[-2] - 1):
+        d = points[..., i + 1, :] - points[..., i, :]
+        p = np.einsum("...ji,...j->...i", frame, d)
+        alpha = np.arctan2(p[..., 1], p[..., 0])
+        beta = np.arctan2(-p[..., 2], np.hypot(p[..., 0], p[..., 1]))
+        out[..., i, 0], out[..., i, 1] = alpha, beta
+        frame = frame @ rot_z(alpha) @ rot_y(beta)
+    return out
+
+
+def _random_frames(rng: np.random.Generator, lead: tuple[int, ...]) -> np.ndarray:
+    q, _ = np.linalg.qr(rng.normal(size=lead + (3, 3)))
+    return q * np.sign(np.linalg.det(q))[..., None, None]  # proper rotations
+
+
+@given(
+    n=st.one_of(st.integers(1, 20), st.integers(21, 200)),
+    lead=st.sampled_from([(), (1,), (3,), (2, 3)]),
+    per_pose_base=st.booleans(),
+    seed=st.integers(0, 2**31),
+    length=st.floats(1.0, 500.0),
+)
+def test_kinematics_equal_the_former_loops(
+    n: int, lead: tuple[int, ...], per_pose_base: bool, seed: int, length: float
+) -> None:
+    """Bit for bit in practice; asserted to 1e-12 (mm for points, rad for angles)."""
+    rng = np.random.default_rng(seed)
+    angles = rng.uniform(-1.2, 1.2, lead + (n, 2))
+    base_lead = lead if per_pose_base else ()
+    rotation = _random_frames(rng, base_lead)
+    position = rng.uniform(-1000.0, 1000.0, base_lead + (3,))
+    kwargs = {"base_position": position, "base_rotation": rotation, "link_length": length}
+    points = forward_kinematics(angles, **kwargs)
+    expected = _former_forward_kinematics(angles, **kwargs)
+    assert points.shape == expected.shape == lead + (n + 1, 3)
+    np.testing.assert_allclose(points, expected, rtol=0.0, atol=1e-12)
+    noisy = points + rng.normal(0.0, 1.0, points.shape)  # links of any length, as the solver's
+    got = inverse_kinematics(noisy, base_rotation=rotation)
+    np.testing.assert_allclose(
+        got, _former_inverse_kinematics(noisy, base_rotation=rotation), rtol=0.0, atol=1e-12
+    )

@@ -152,9 +152,10 @@ def cable_lengths_to_joint_angles(
 
     Raises:
         InputError: the geometry is unusable (:func:`geometry_problems`),
-            the count is not a multiple of 3, ``initial`` has the wrong
-            shape, or a joint does not converge or misses its lengths by more
-            than ``max_residual`` (lengths no bend can produce).
+            the count is not a multiple of 3, a length is not finite,
+            ``initial`` has the wrong shape, or a joint does not converge or
+            misses its lengths by more than ``max_residual`` (lengths no bend
+            can produce).
     """
     problems = geometry_problems(geometry, location="geometry")
     if problems:
@@ -164,6 +165,8 @@ def cable_lengths_to_joint_angles(
         raise InputError(
             Problem("cable_lengths", f"expected (..., 3N) lengths, got shape {lengths.shape}")
         )
+    if not np.all(np.isfinite(lengths)):
+        raise InputError(Problem("cable_lengths", "every length must be a finite number (mm)"))
     n = lengths.shape[-1] // CABLES_PER_SEGMENT
     per_segment = lengths.reshape(lengths.shape[:-1] + (n, CABLES_PER_SEGMENT))
     start = None
@@ -173,6 +176,9 @@ def cable_lengths_to_joint_angles(
             raise InputError(
                 Problem("initial", f"expected (..., {n}, 2) joint angles, got shape {start.shape}")
             )
+        # A warm start is a hint: where it is not finite it fits nothing (NaN), and the
+        # joint starts from the closed form instead.
+        start = np.where(np.isfinite(start), start, np.nan)
         start = np.broadcast_to(start, per_segment.shape[:-1] + (2,))
     phi = geometry.hole_angles(n)
     options = _Options(tolerance=tolerance, max_iterations=max_iterations, geometry=geometry)
@@ -448,7 +454,7 @@ def _solve_single(
             q = (float(guess[0]), float(guess[1]))
     alpha, beta = q
     tolerance = options.tolerance
-    for _ in range(options.max_iterations):
+    for iteration in range(options.max_iterations):
         aa, ab, bb, ra, rb, cost, rounding, worst = holes.normal_equations(alpha, beta, target)
         det = aa * bb - ab * ab
         if not det or not math.isfinite(det):
@@ -457,7 +463,7 @@ def _solve_single(
         step_b = min(_MAX_STEP, max(-_MAX_STEP, (aa * rb - ab * ra) / det))
         if max(abs(step_a), abs(step_b)) > _TRUSTED_STEP or worst > _WARM_MISFIT:
             # Backtracking as :func:`_backtrack`: halve while the squared misfit rises.
-            allowed = cost + _COST_ROUNDING * rounding
+            allowed = cost + _allowance(iteration, options) * rounding
             for _ in range(30):
                 v0, v1, v2 = holes.lengths(alpha + step_a, beta + step_b)
                 if (t0 - v0) ** 2 + (t1 - v1) ** 2 + (t2 - v2) ** 2 <= allowed:
@@ -574,10 +580,11 @@ def _solve(
     geometry = options.geometry
     guess = _closed_form(target, phi, geometry) if warm is None else np.array(warm)
     misfit = _misfit(guess, target, phi, geometry)
-    if warm is not None and np.any(poor := misfit > _WARM_MISFIT):
+    # ``not <=`` so that a non-finite warm start counts as not fitting.
+    if warm is not None and np.any(poor := ~(misfit <= _WARM_MISFIT)):
         guess[poor] = _closed_form(target[poor], phi, geometry)
         misfit[poor] = _misfit(guess[poor], target[poor], phi, geometry)
-    if np.any(poor := misfit > _WARM_MISFIT):
+    if np.any(poor := ~(misfit <= _WARM_MISFIT)):
         guess[poor] = _start_guess(target[poor], phi, geometry)
     return _gauss_newton(target, phi, guess, options)
 
@@ -594,7 +601,7 @@ def _gauss_newton(
     geometry = options.geometry
     done = np.zeros(q.shape[:-1], dtype=bool)
     worst = np.full(q.shape[:-1], np.inf)
-    for _ in range(options.max_iterations):
+    for iteration in range(options.max_iterations):
         length, d_a, d_b = _crossing(q[..., 0:1], q[..., 1:2], phi, geometry)
         resid = target - length
         # Normal equations J^T J step = J^T resid of the 3 x 2 Jacobian, solved in closed form.
@@ -606,7 +613,15 @@ def _gauss_newton(
         det = aa * bb - ab * ab
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.stack([(bb * ra - ab * rb) / det, (aa * rb - ab * ra) / det], axis=-1)
-        step = _backtrack(q, np.clip(step, -_MAX_STEP, _MAX_STEP), target, resid, phi, geometry)
+        step = _backtrack(
+            q,
+            np.clip(step, -_MAX_STEP, _MAX_STEP),
+            target,
+            resid,
+            phi,
+            geometry,
+            allowance=_allowance(iteration, options),
+        )
         q = q + step
         worst = np.max(np.abs(resid), axis=-1)
         done = np.all(np.abs(step) <= options.tolerance, axis=-1)
@@ -619,6 +634,20 @@ _MAX_STEP = 0.25
 _COST_ROUNDING = 8.0 * np.finfo(float).eps
 """Relative rounding of a squared residual: each misfit ``target - length`` is off by about
 eps |target|, so its square by 2 eps |target| |misfit|; four times that for margin."""
+
+
+def _allowance(iteration: int, options: _Options) -> float:
+    """How much of a cost rise backtracking ignores, as a multiple of the cost's rounding.
+
+    The rounding at first, so that Gauss-Newton reaches the least-squares bend exactly
+    where it contracts (small misfits: the usual case). Where it does not (large misfits
+    on holes nearly meeting at the joint limit) the cost is blind to steps of ~1e-9 rad and
+    Gauss-Newton wanders there: after half the iterations any rise counts, as in the former
+    solver, whose halving then ends the iteration within that blind region.
+    """
+    return _COST_ROUNDING if 2 * iteration < options.max_iterations else 0.0
+
+
 _GRID_HALF_WIDTH = math.radians(60.0)
 _GRID_POINTS = 61
 
@@ -652,16 +681,19 @@ def _backtrack(
     resid: np.ndarray,
     phi: np.ndarray,
     geometry: CableGeometry,
+    *,
+    allowance: float,
 ) -> np.ndarray:
     """Halve ``step`` where it would not reduce the squared residual (per sample).
 
     A rise within the rounding of the squared residual is no rise: near the least-squares
     bend of inconsistent lengths the cost changes by less than its own rounding, and halving
     there stalled the former solver up to ~1e-10 rad short of the bend, wherever its path
-    happened to end; the Gauss-Newton step itself stays accurate there.
+    happened to end; the Gauss-Newton step itself stays accurate there. ``allowance``
+    (:func:`_allowance`) scales that rounding, ``sum |resid| |target|``.
     """
     cost = np.sum(resid * resid, axis=-1)
-    rounding = _COST_ROUNDING * np.sum(np.abs(resid) * np.abs(target), axis=-1)
+    rounding = allowance * np.sum(np.abs(resid) * np.abs(target), axis=-1)
     scale = np.ones(cost.shape)
     for _ in range(30):
         trial = q + scale[..., None] * step
