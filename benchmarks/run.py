@@ -17,6 +17,7 @@ MODULES = [
     "benchmarks.bench_online",
     "benchmarks.bench_live",
     "benchmarks.bench_period",
+    "benchmarks.bench_cables",
 ]
 
 

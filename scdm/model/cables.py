@@ -289,8 +289,10 @@ def _tail_first_single(
     warm = None if start is None else [(float(a), float(b)) for a, b in start.tolist()]
     staggered = geometry.stagger_deg != 0.0
     holes = [_Holes(row, geometry) for row in (phi.tolist() if staggered else phi[:1].tolist())]
-    targets = np.array(per_segment, dtype=float) if staggered else None
-    features = _harmonics(phi) if staggered else None
+    # Staggered: the targets and the holes' harmonics as flat (3N,) and (3N, 5), so that a
+    # joint's crossings by every later cable are one matrix-vector product.
+    targets = np.array(per_segment, dtype=float).reshape(-1) if staggered else None
+    features = _harmonics(phi).reshape(-1, 5) if staggered else None
     passed = (0.0, 0.0, 0.0)  # crossings of the solved joints (no stagger: same holes)
     out = np.empty((n, 2))
     for s in range(n):
@@ -299,7 +301,7 @@ def _tail_first_single(
             row = lengths[s]
             target = (row[0] - passed[0], row[1] - passed[1], row[2] - passed[2])
         else:
-            t0, t1, t2 = targets[s].tolist()
+            t0, t1, t2 = targets[3 * s : 3 * s + 3].tolist()
             target = (t0, t1, t2)
         alpha, beta = _solve_single(
             target,
@@ -317,8 +319,9 @@ def _tail_first_single(
             passed = (passed[0] + c0, passed[1] + c1, passed[2] + c2)
         else:
             assert features is not None
-            coefficients = here.squared_coefficients(alpha, beta)
-            targets[s + 1 :] -= np.sqrt(features[s + 1 :] @ coefficients)
+            coefficients = np.array(here.squared_coefficients(alpha, beta))
+            later = slice(CABLES_PER_SEGMENT * (s + 1), None)
+            targets[later] -= np.sqrt(features[later] @ coefficients)
     return out
 
 
@@ -360,33 +363,53 @@ class _Holes:
     ) -> tuple[float, float, float, float, float, float, float, float]:
         """Gauss-Newton's sums at a bend, from the crossings and their derivatives.
 
+        The arithmetic of :func:`_crossing`, unrolled over the three holes (the
+        single-pose solver's innermost loop).
+
         Returns:
             ``J^T J`` (aa, ab, bb), ``J^T resid`` (ra, rb), the squared misfit, the
             rounding allowance of that cost (``sum |resid| |target|``) and the largest misfit.
         """
         ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
         h1, h2 = self.h1, self.h2
-        aa = ab = bb = ra = rb = cost = rounding = worst = 0.0
-        for k in range(CABLES_PER_SEGMENT):
-            y, z, t = self.y[k], self.z[k], target[k]
-            bx = cb * h2 + sb * z
-            dbx = -sb * h2 + cb * z  # also the z of R_y b
-            vx = ca * bx - sa * y + h1
-            vy = sa * bx + ca * y - y
-            vz = dbx - z
-            length = math.sqrt(vx * vx + vy * vy + vz * vz)
-            d_a = (vy * (ca * bx - sa * y) - vx * (sa * bx + ca * y)) / length
-            d_b = ((vx * ca + vy * sa) * dbx - vz * (cb * h2 + sb * z)) / length
-            res = t - length
-            aa += d_a * d_a
-            ab += d_a * d_b
-            bb += d_b * d_b
-            ra += d_a * res
-            rb += d_b * res
-            cost += res * res
-            rounding += abs(res) * abs(t)
-            worst = max(worst, abs(res))
-        return aa, ab, bb, ra, rb, cost, rounding, worst
+        (y0, y1, y2), (z0, z1, z2) = self.y, self.z
+        t0, t1, t2 = target
+        # R_y(beta) b = (cb h2 + sb z, y, -sb h2 + cb z); d/d beta of its x is its z.
+        p, q = cb * h2, -sb * h2
+        # Hole 0.
+        y, z, t = y0, z0, t0
+        bx, dbx = p + sb * z, q + cb * z
+        vx, vy, vz = ca * bx - sa * y + h1, sa * bx + ca * y - y, dbx - z
+        length = math.sqrt(vx * vx + vy * vy + vz * vz)
+        da0 = (vy * (ca * bx - sa * y) - vx * (sa * bx + ca * y)) / length
+        db0 = ((vx * ca + vy * sa) * dbx - vz * bx) / length
+        r0 = t - length
+        # Hole 1.
+        y, z, t = y1, z1, t1
+        bx, dbx = p + sb * z, q + cb * z
+        vx, vy, vz = ca * bx - sa * y + h1, sa * bx + ca * y - y, dbx - z
+        length = math.sqrt(vx * vx + vy * vy + vz * vz)
+        da1 = (vy * (ca * bx - sa * y) - vx * (sa * bx + ca * y)) / length
+        db1 = ((vx * ca + vy * sa) * dbx - vz * bx) / length
+        r1 = t - length
+        # Hole 2.
+        y, z, t = y2, z2, t2
+        bx, dbx = p + sb * z, q + cb * z
+        vx, vy, vz = ca * bx - sa * y + h1, sa * bx + ca * y - y, dbx - z
+        length = math.sqrt(vx * vx + vy * vy + vz * vz)
+        da2 = (vy * (ca * bx - sa * y) - vx * (sa * bx + ca * y)) / length
+        db2 = ((vx * ca + vy * sa) * dbx - vz * bx) / length
+        r2 = t - length
+        return (
+            da0 * da0 + da1 * da1 + da2 * da2,
+            da0 * db0 + da1 * db1 + da2 * db2,
+            db0 * db0 + db1 * db1 + db2 * db2,
+            da0 * r0 + da1 * r1 + da2 * r2,
+            db0 * r0 + db1 * r1 + db2 * r2,
+            r0 * r0 + r1 * r1 + r2 * r2,
+            abs(r0) * abs(t0) + abs(r1) * abs(t1) + abs(r2) * abs(t2),
+            max(abs(r0), abs(r1), abs(r2)),
+        )
 
     def squared_coefficients(self, alpha: float, beta: float) -> list[float]:
         """:func:`_squared_coefficients` of one joint."""
@@ -454,6 +477,7 @@ def _solve_single(
             q = (float(guess[0]), float(guess[1]))
     alpha, beta = q
     tolerance = options.tolerance
+    last = 0.0  # the previous step's size when it was a trusted full step, else 0
     for iteration in range(options.max_iterations):
         aa, ab, bb, ra, rb, cost, rounding, worst = holes.normal_equations(alpha, beta, target)
         det = aa * bb - ab * ab
@@ -461,7 +485,9 @@ def _solve_single(
             break
         step_a = min(_MAX_STEP, max(-_MAX_STEP, (bb * ra - ab * rb) / det))
         step_b = min(_MAX_STEP, max(-_MAX_STEP, (aa * rb - ab * ra) / det))
-        if max(abs(step_a), abs(step_b)) > _TRUSTED_STEP or worst > _WARM_MISFIT:
+        size = max(abs(step_a), abs(step_b))
+        trusted = size <= _TRUSTED_STEP and worst <= _WARM_MISFIT
+        if not trusted:
             # Backtracking as :func:`_backtrack`: halve while the squared misfit rises.
             allowed = cost + _allowance(iteration, options) * rounding
             for _ in range(30):
@@ -472,7 +498,10 @@ def _solve_single(
         alpha, beta = alpha + step_a, beta + step_b
         if not (math.isfinite(alpha) and math.isfinite(beta)):
             break
-        if abs(step_a) <= tolerance and abs(step_b) <= tolerance:
+        # Converged: this step within the tolerance, or (saving the last iteration) two full
+        # steps in the contracting region predict the next one below a sixteenth of it:
+        # steps shrink at least as fast as their last ratio there (linear or quadratic).
+        if size <= tolerance or (trusted and size * size <= _PREDICTED * tolerance * last):
             if worst > max_residual:
                 raise InputError(
                     Problem(
@@ -482,7 +511,13 @@ def _solve_single(
                     )
                 )
             return alpha, beta
+        last = size if trusted else 0.0
     raise InputError(Problem(f"joint {joint}", "cable lengths do not converge to a joint bend"))
+
+
+_PREDICTED = 1.0 / 16.0
+"""The single-pose solver stops once the predicted next step is below this fraction of the
+tolerance, so that it ends within tolerance / 16 of where the full iteration would."""
 
 
 _TRUSTED_STEP = 1e-6
