@@ -134,7 +134,16 @@ def cable_lengths_to_joint_angles(
     lengths less segment s-1's are then joint s's crossings, so every joint of
     every pose is solved by one vectorised Gauss-Newton; only when that leaves
     a misfit that the tail-first order would carry into the next joint
-    (inconsistent lengths) is the tail-first pass run, started from it.
+    (inconsistent lengths) is the tail-first pass run, started from it. One
+    pose (the per-period telemetry) is solved in plain floats, joint by joint.
+
+    Each joint starts from the warm start where it fits, else from a closed
+    form (exact for consistent lengths, see :func:`_closed_form`), else, for
+    lengths no bend nearly fits, from the nearest bend of a 2-degree grid, as
+    before. The result equals the former per-segment solver's to 1e-12 rad,
+    except that backtracking now ignores cost changes within the cost's own
+    rounding, where the former one stalled up to ~1e-10 rad short of the
+    least-squares bend of noisy lengths.
 
     Args:
         cable_lengths: (..., 3N) lengths (mm).
@@ -520,11 +529,13 @@ _PREDICTED = 1.0 / 16.0
 tolerance, so that it ends within tolerance / 16 of where the full iteration would."""
 
 
-_TRUSTED_STEP = 1e-6
+_TRUSTED_STEP = 1e-4
 """Steps (rad) this small from a bend within ``_WARM_MISFIT`` of its lengths need no
-backtracking test: there the Gauss-Newton map contracts (the misfit times the crossings'
-curvature is far below ``J^T J``), so the full step lowers the cost; skipping the trial
-evaluation saves a third of the single-pose work."""
+backtracking test: there Gauss-Newton is in its basin (the misfit times the crossings'
+curvature is far below ``J^T J``, and the step's own second-order error, ~1e-8 rad, far
+below the step), so the full step lowers the cost. 1e-4 covers the first step from a warm
+start off by 1 um drive resolution (~3e-5 rad); skipping the trial evaluation saves a third
+of the single-pose work."""
 
 
 def _harmonics(phi: np.ndarray) -> np.ndarray:
