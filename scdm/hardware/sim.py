@@ -330,7 +330,11 @@ class SimController(StreamingController):
             return None
         index = min(max(sent - 1, 0), trajectory.n_samples - 1)
         side = actuators.joint_side()
-        angles = cable_lengths_to_joint_angles(side[None, :-1], geometry=trajectory.cables)
+        angles = cable_lengths_to_joint_angles(
+            side[None, :-1],
+            geometry=trajectory.cables,
+            initial=trajectory.joint_angles[index][None],  # the drives are near their target
+        )
         return actual_joints(
             trajectory, index=np.array([index]), joint_angles=angles, drum_angle=side[-1:]
         )[0]

@@ -1,8 +1,9 @@
 """Where a robot's cables run and how fast their actuators may move: plain data of the robot.
 
 The scene's optional ``robot.cables`` section, validated. The cable-length
-model that uses it (lengths from joint angles and back, actuator limit
-checks) is hardware: :mod:`scdm.hardware.cables`.
+model that uses it (lengths from joint angles and back) is the robot model's,
+:mod:`scdm.model.cables`; the actuator limit checks are hardware,
+:mod:`scdm.hardware.cables`.
 
 A field the scene leaves out follows the robot's body
 (:func:`default_cable_geometry`): the values of :class:`CableGeometry` are
