@@ -14,8 +14,8 @@ from scdm.hardware import plan_for_controller
 from scdm.model.kinematics import forward_kinematics
 from scdm.model.planning_angle import planning_angles_from_joints
 from scdm.motion import motion_restriction, plan, planning_angle_slopes, rscp
-from scdm.motion.optimal import _forward_backward
 from scdm.motion.sequences import head_sequence
+from scdm.motion.timescaling import forward_backward
 from scdm.motion.trajectory import STATUS_BITS, MotionLimits, finite_differences
 from tests._strategies import scp_problems
 
@@ -210,22 +210,25 @@ def test_bad_options_are_errors(scenes_dir) -> None:
 @given(
     st.lists(st.floats(0.0, 100.0), min_size=3, max_size=40),
     st.lists(st.floats(0.1, 50.0), min_size=2, max_size=39),
+    st.lists(st.floats(0.1, 50.0), min_size=2, max_size=39),
 )
-def test_forward_backward_is_the_sequential_recursion(caps, alphas):
-    n = min(len(caps), len(alphas) + 1)
+def test_forward_backward_is_the_sequential_recursion(caps, ups, downs):
+    """The closed-form passes are the sequential recursion (separate speed-up, slow-down)."""
+    n = min(len(caps), len(ups) + 1, len(downs) + 1)
     cap = np.array(caps[:n])
     cap[[0, -1]] = 0.0
-    alpha = np.array(alphas[: n - 1])
+    up, down = np.array(ups[: n - 1]), np.array(downs[: n - 1])
     ds = np.linspace(0.5, 1.5, n - 1)
     back = cap.copy()
     for g in range(n - 2, -1, -1):
-        back[g] = min(cap[g], back[g + 1] + 2 * alpha[g] * ds[g])
+        back[g] = min(cap[g], back[g + 1] + 2 * down[g] * ds[g])
     x = back.copy()
     x[0] = 0.0
     for g in range(n - 1):
-        x[g + 1] = min(back[g + 1], x[g] + 2 * alpha[g] * ds[g])
+        x[g + 1] = min(back[g + 1], x[g] + 2 * up[g] * ds[g])
     x[-1] = 0.0
-    np.testing.assert_allclose(_forward_backward(cap, alpha, ds), x, atol=1e-9 * (1 + x.max()))
+    got = forward_backward(cap, up, down, ds)
+    np.testing.assert_allclose(got, x, atol=1e-9 * (1 + x.max()))
 
 
 def test_motion_restriction_keeps_the_integral_and_holds_the_limit() -> None:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from scdm.errors import InputError, Problem
+from scdm.model.cables import joint_angles_to_cable_lengths
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.model.kinematics import inverse_kinematics
 from scdm.model.planning_angle import planning_angles_from_joints
@@ -28,6 +29,7 @@ from scdm.motion.trajectory import (
     Trajectory,
     finite_differences,
 )
+from scdm.scene.cable_geometry import CableGeometry
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer, validate_lengths
 from scdm.tolerances import ANGLE_TOL, LENGTH_RTOL, LIMIT_RTOL
@@ -49,6 +51,65 @@ def breakpoints(solver: SlidingControlPoints, lo: float, hi: float) -> np.ndarra
     if schedule is not None:
         x = np.concatenate([x, schedule.breakpoints()])
     return np.unique(x[(x > lo + tiny) & (x < hi - tiny)])
+
+
+# ---------------------------------------------------------------------------- actuators
+
+
+def actuator_positions(
+    solver: SlidingControlPoints, answer: Answer, geometry: CableGeometry
+) -> np.ndarray:
+    """(K, 3N + 1) cable lengths and drum angle of the solver's answers, as a controller has them.
+
+    The joint angles are those of the trajectory (the tail frame turned with
+    the drum, :func:`inverse_kinematics`), the lengths the cable model's
+    (:func:`scdm.model.cables.joint_angles_to_cable_lengths`), and a feeder's
+    drum angle is 0 (``np.nan_to_num``), exactly as
+    :func:`scdm.hardware.plans.controller_trajectory` builds what the
+    controllers check.
+    """
+    frames = solver.tail_frames(answer.drum_rotation)
+    angles = inverse_kinematics(answer.joints, base_rotation=frames)
+    return actuator_positions_of_angles(angles, answer.drum_rotation, geometry)
+
+
+def actuator_positions_of_angles(
+    joint_angles: np.ndarray, drum_rotation: np.ndarray, geometry: CableGeometry
+) -> np.ndarray:
+    """(K, 3N + 1) cable lengths and drum angle from joint angles (K, N, 2) and drum rotations."""
+    lengths = joint_angles_to_cable_lengths(joint_angles, geometry=geometry)
+    drum = np.nan_to_num(np.asarray(drum_rotation, dtype=float))
+    return np.concatenate([lengths, drum.reshape(-1, 1)], axis=1)
+
+
+def actuator_excess(
+    positions: np.ndarray, geometry: CableGeometry, period: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Worst ratio value / limit of the cable and drum limits, per cycle and per sample.
+
+    The same finite differences as
+    :func:`scdm.hardware.cables.check_actuator_limits` (speeds the forward
+    differences over each cycle, accelerations the differences of those at
+    the interior samples; the first and last sample have none) against the
+    same limits: a limit holds where the ratio is at most 1.
+
+    Args:
+        positions: (K + 1, 3N + 1) cable lengths and drum angle (:func:`actuator_positions`).
+        geometry: the limits.
+        period: T (s).
+
+    Returns:
+        ``(over_v, over_a)`` of shapes (K,) and (K + 1,).
+    """
+    n = (positions.shape[1] - 1) // 3
+    speed = np.diff(positions, axis=0) / period
+    accel = np.diff(speed, axis=0) / period
+    over_v = (np.abs(speed) / geometry.actuator_speed_limits(n)).max(axis=1, initial=0.0)
+    over_a = np.zeros(positions.shape[0])
+    over_a[1:-1] = (np.abs(accel) / geometry.actuator_acceleration_limits(n)).max(
+        axis=1, initial=0.0
+    )
+    return over_v, over_a
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -91,6 +152,7 @@ def evaluate(
     angles = inverse_kinematics(joints, base_rotation=frames)
     gamma = planning_angles_from_joints(joints)
     checks = _Checks(solver, h, limits, res.window, res.wound, joints, angles, gamma)
+    checks.drum = res.drum_rotation
     issues, status = checks.run()
     return Trajectory(
         t=start_time + limits.period * np.arange(h.size),
@@ -113,13 +175,23 @@ def motion_excess(
     head_lengths: np.ndarray,
     limits: MotionLimits,
     gamma: np.ndarray | None = None,
+    actuators: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Worst ratio value / limit of every time-scaling limit, per cycle and per sample.
 
     Returns ``(over_v, over_a)``: (K,) the largest speed-type ratio over each
-    cycle (joint speeds, head speed, planning-angle rate) and (K + 1,) the
-    largest acceleration-type ratio at each sample. A limit holds where the
-    ratio is at most 1 (+ :data:`LIMIT_RTOL`).
+    cycle (joint speeds, head speed, planning-angle rate, cable and drum
+    speeds) and (K + 1,) the largest acceleration-type ratio at each sample.
+    A limit holds where the ratio is at most 1 (+ :data:`LIMIT_RTOL`; the
+    actuators' check, like the controllers', has no tolerance).
+
+    Args:
+        joints: (K + 1, N + 1, 3) joint points.
+        head_lengths: (K + 1,) head sliding lengths.
+        limits: the limits.
+        gamma: (K + 1, N - 1) planning angles, needed for their rate limits.
+        actuators: (K + 1, 3N + 1) cable lengths and drum angle
+            (:func:`actuator_positions`), needed when ``limits.actuators`` is set.
     """
     t = limits.period
     v, a = finite_differences(joints, t)
@@ -137,6 +209,9 @@ def motion_excess(
             over_v = np.maximum(over_v, gv.max(axis=1) / limits.planning_rate_max)
         if limits.planning_accel_max:
             over_a = np.maximum(over_a, ga.max(axis=1) / limits.planning_accel_max)
+    if limits.actuators is not None and actuators is not None and head_lengths.size > 1:
+        av, aa = actuator_excess(actuators, limits.actuators, t)
+        over_v, over_a = np.maximum(over_v, av), np.maximum(over_a, aa)
     return over_v, over_a
 
 
@@ -159,6 +234,7 @@ class _Checks:
         self.joints, self.angles, self.gamma = joints, angles, gamma
         self.status = np.zeros(h.size, np.int64)
         self.issues: list[MotionIssue] = []
+        self.drum = np.full(h.size, np.nan)
 
     def run(self) -> tuple[list[MotionIssue], np.ndarray]:
         lim, t = self.limits, self.limits.period
@@ -184,9 +260,34 @@ class _Checks:
                         interval=interval,
                         where=_gamma_joint,
                     )
+        if lim.actuators is not None and self.h.size > 1:
+            self._actuators(lim.actuators)
         self._geometry()
         self.issues.sort(key=lambda i: (i.first_sample, i.kind, i.index))
         return self.issues, self.status
+
+    def _actuators(self, geometry: CableGeometry) -> None:
+        """Cable and drum speeds and accelerations, as the controllers check them (no tolerance)."""
+        t = self.limits.period
+        positions = actuator_positions_of_angles(self.angles, self.drum, geometry)
+        speed = np.abs(np.diff(positions, axis=0)) / t
+        accel = np.zeros(positions.shape)
+        accel[1:-1] = np.abs(np.diff(positions, n=2, axis=0)) / (t * t)
+        checks: tuple[tuple[IssueKind, np.ndarray, float, str, bool, Callable[[int], str]], ...] = (
+            ("cable_speed", speed[:, :-1], geometry.max_cable_speed, "mm/s", True, _cable),
+            (
+                "cable_accel",
+                accel[:, :-1],
+                geometry.max_cable_acceleration,
+                "mm/s^2",
+                False,
+                _cable,
+            ),
+            ("drum_speed", speed[:, -1:], geometry.max_drum_speed, "rad/s", True, _drum),
+            ("drum_accel", accel[:, -1:], geometry.max_drum_acceleration, "rad/s^2", False, _drum),
+        )
+        for kind, values, limit, unit, interval, where in checks:
+            self._motion(kind, values, limit, unit, interval=interval, where=where, rtol=0.0)
 
     def _motion(
         self,
@@ -197,8 +298,9 @@ class _Checks:
         *,
         interval: bool,
         where: Callable[[int], str],
+        rtol: float = LIMIT_RTOL,
     ) -> None:
-        over = values > limit * (1.0 + LIMIT_RTOL)
+        over = values > limit * (1.0 + rtol)
         if not over.any():
             return
         bit = STATUS_BITS[kind]
@@ -323,6 +425,14 @@ def _head(_: int) -> str:
     return "head"
 
 
+def _cable(i: int) -> str:
+    return f"cable {i} (segment {i // 3}, hole {i % 3})"
+
+
+def _drum(_: int) -> str:
+    return "drum"
+
+
 def _runs(mask: np.ndarray) -> list[tuple[int, int, int]]:
     """(column, first row, last row) of every run of True down the columns of ``mask``."""
     padded = np.zeros((mask.shape[0] + 2, mask.shape[1]), np.int8)
@@ -343,6 +453,9 @@ def _contiguous(rows: np.ndarray) -> list[tuple[int, int]]:
 
 
 __all__ = [
+    "actuator_excess",
+    "actuator_positions",
+    "actuator_positions_of_angles",
     "breakpoints",
     "evaluate",
     "motion_excess",

@@ -53,21 +53,16 @@ from typing import Literal
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.motion.limits import evaluate
+from scdm.motion import timescaling as ts
+from scdm.motion.limits import actuator_positions_of_angles, breakpoints, evaluate
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
-from scdm.tolerances import A_MARGIN, LENGTH_RTOL, V_MARGIN
+from scdm.tolerances import BREAK_EPS, LENGTH_RTOL
 
-KINK_SHARE = 0.85
-"""Share of a_max a kink of J(h) may take (the smooth acceleration around it gets the rest);
-the offline optimal method's value, so that both plan the same profile."""
-GRID_STEP = 0.5
-"""Grid spacing as a share of v_max T (the head's travel per period at full speed)."""
-REFINE_LEVELS = 8
-"""Nodes at step / 2, step / 4, ... on both sides of each breakpoint, so the profile can slow
-down right at a kink and speed up right after it."""
+KINK_SHARE = ts.KINK_SHARE
+"""Share of a limit a kink of J(h) may take: the shared model's (scdm.motion.timescaling)."""
 CANDIDATES = 33
 """Constant-acceleration motions tried when a planned sample fails its finite-difference check."""
 EDIT_RTOL = 1e-9
@@ -148,6 +143,9 @@ class FollowerStatus:
         previous_joints: (N + 1, 3) the sample before (equal to ``joints`` at rest).
         state: what the last sample was.
         previous_head_length: L_H of the sample before.
+        actuators: (3N + 1,) cable lengths and drum angle of the last sample,
+            when the limits hold the actuators (None: computed when needed).
+        previous_actuators: the same of the sample before.
     """
 
     t: float
@@ -157,6 +155,8 @@ class FollowerStatus:
     previous_joints: np.ndarray
     state: FollowerState
     previous_head_length: float
+    actuators: np.ndarray | None = None
+    previous_actuators: np.ndarray | None = None
 
 
 # ============================================================================ the model
@@ -185,19 +185,27 @@ class FollowerModel:
         self.solver, self.limits = solver, limits
         self.path_length = solver.path_length
         big_l = solver.link_length
-        step = min(GRID_STEP * limits.v_max * limits.period, big_l / 16.0)
-        breaks = _breakpoints(solver)
-        self.s = _grid(self.path_length, step, breaks, eps=1e-6 * big_l)
+        step = ts.grid_step(limits, big_l)
+        breaks = breakpoints(solver, 0.0, self.path_length)
+        self.s = ts.grid(0.0, self.path_length, step=step, breaks=breaks, eps=BREAK_EPS * big_l)
         self.breaks = np.flatnonzero(np.isin(self.s, breaks))
-        joints = solver.follow(self.s)  # raises where no configuration exists
-        self.cap, self.alpha = _bounds(self.s, joints, self.breaks, limits)
-        self.r = np.concatenate([[0.0], np.cumsum(2.0 * self.alpha * np.diff(self.s))])
-        cap_f, cap_b = self.cap.copy(), self.cap.copy()
-        cap_f[-1] = cap_b[0] = 0.0
-        self.forward = np.minimum.accumulate((cap_f + self.r)[::-1])[::-1] - self.r
-        self.backward = np.minimum.accumulate(cap_b - self.r) + self.r
+        answer = solver.query().batch(self.s)
+        if not (answer.valid.all() and answer.drum_feasible.all()):
+            solver.follow(self.s)  # raises where no configuration exists
+        channels = ts.path_channels(solver, self.s, limits, answer=answer)
+        # The shared model (scdm.motion.timescaling), its rounds judged on the symmetric
+        # bound this follower integrates with: one |hddot| bound either way.
+        _, bounds = ts.TimeScaling(self.s, self.breaks, channels, limits).fastest(symmetric=True)
+        self.cap, self.alpha = bounds.cap, bounds.symmetric
+        self.r, self.forward, self.backward = ts.braking_curves(
+            self.cap, self.alpha, np.diff(self.s)
+        )
         head = limits.head_speed
         self.head_speed = limits.v_max if head is None else min(head, limits.v_max)
+        act = limits.actuators
+        n = solver.n_links
+        self._act_v = None if act is None else act.actuator_speed_limits(n)
+        self._act_a = None if act is None else act.actuator_acceleration_limits(n)
         self._s_list: list[float] = self.s.tolist()
         self._r_list: list[float] = self.r.tolist()
         self._a_list: list[float] = self.alpha.tolist()
@@ -245,117 +253,36 @@ class FollowerModel:
         """Joint angles (N, 2) and drum rotation of one body, as ``solver.solve`` has them."""
         return self._tail.angles(joints, head_length)
 
+    def actuators(self, joint_angles: np.ndarray, drum_angle: float) -> np.ndarray | None:
+        """(3N + 1,) cable lengths and drum angle of one body, None without actuator limits.
+
+        The cable model on one pose: about 0.1 ms at 12 links, within the period's budget.
+        """
+        act = self.limits.actuators
+        if act is None:
+            return None
+        return actuator_positions_of_angles(joint_angles[None], np.array([drum_angle]), act)[0]
+
+    def actuator_ratios(
+        self, positions: np.ndarray, now: np.ndarray, before: np.ndarray
+    ) -> tuple[float, float]:
+        """Largest cable or drum speed and acceleration over their limits of a new sample.
+
+        The controllers' finite differences (:func:`scdm.motion.limits.actuator_excess`)
+        over the last period and at the current sample, from ``before`` and ``now``.
+        """
+        assert self._act_v is not None and self._act_a is not None
+        t = self.limits.period
+        step = positions - now
+        bend = step - (now - before)
+        return (
+            float((np.abs(step) / self._act_v).max()) / t,
+            float((np.abs(bend) / self._act_a).max()) / (t * t),
+        )
+
     def tail_frame(self, drum_angle: float) -> np.ndarray:
         """The tail frame T_1 (3, 3) at a drum rotation (NaN: a feeder's fixed frame)."""
         return self._tail.frame(drum_angle)
-
-
-def _breakpoints(solver: SlidingControlPoints) -> np.ndarray:
-    """Head lengths where J'(h) jumps: window boundaries and releases from the drum.
-
-    (The ends of the exit blends are C^1, so they count as curvature.)
-    """
-    x = solver.windows().x_start[1:]
-    schedule = solver.query().schedule
-    extra = np.zeros(0) if schedule is None else schedule.release[np.isfinite(schedule.release)]
-    b = np.unique(np.concatenate([x, extra]))
-    tiny = LENGTH_RTOL * solver.link_length
-    return b[(b > tiny) & (b < solver.path_length - tiny)]
-
-
-def _grid(length: float, step: float, breaks: np.ndarray, *, eps: float) -> np.ndarray:
-    """Nodes at multiples of ``step`` (so a longer path keeps the old ones), the breakpoints,
-    and refined nodes around them."""
-    uniform = np.arange(0.0, length, step)
-    offsets = step * 0.5 ** np.arange(1, REFINE_LEVELS + 1)
-    refine = np.concatenate(
-        [(breaks[:, None] - offsets).ravel(), (breaks[:, None] + offsets).ravel()]
-    )
-    extra = np.concatenate([uniform, refine])
-    extra = extra[(extra > 0.0) & (extra < length)]
-    if breaks.size:
-        pos = np.searchsorted(breaks, extra)
-        near = np.minimum(
-            np.abs(extra - breaks[np.minimum(pos, breaks.size - 1)]),
-            np.abs(extra - breaks[np.maximum(pos - 1, 0)]),
-        )
-        extra = extra[near > eps]
-    plain = np.unique(np.concatenate([[0.0, length], extra]))
-    plain = plain[np.concatenate([[True], np.diff(plain) > eps])]
-    if plain[-1] != length:
-        plain = np.append(plain[plain < length - eps], length)
-    return np.unique(np.concatenate([plain, breaks]))
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum("...i,...i->...", v, v))
-
-
-def _bounds(
-    s: np.ndarray, joints: np.ndarray, breaks: np.ndarray, limits: MotionLimits
-) -> tuple[np.ndarray, np.ndarray]:
-    """Caps on x at the nodes and bounds on |hddot| on the segments (as scdm.motion.optimal).
-
-    Velocity: x <= (v / |J'|)^2 on both neighbouring segments. Kinks: the
-    samples straddling a jump dJ' of the slope see |dJ'| hdot / T of
-    acceleration, so x <= (rho a T / sum |dJ'|)^2 over each cluster of kinks
-    closer than two periods' travel. Acceleration: |J' hddot + J'' x| <= a gives
-    |hddot| <= (a - |J''| x) / |J'|, with a reduced to (1 - rho) a within two
-    periods' travel of a kink.
-    """
-    v, a, period = limits.v_max, limits.a_max, limits.period
-    ds = np.diff(s)
-    m = np.diff(joints, axis=0) / ds[:, None, None]  # (G-1, N+1, 3) chord slopes
-    slope = _norm(m)
-    g = s.size
-    jump = np.zeros(joints.shape[:2])
-    jump[1:-1] = _norm(m[1:] - m[:-1])
-    half = np.ones(g)
-    half[1:-1] = 0.5 * (ds[1:] + ds[:-1])
-    curvature = jump / half[:, None]
-    is_break = np.zeros(g, bool)
-    is_break[breaks] = True
-    curvature[is_break] = 0.0
-    kink = np.where(is_break[:, None], jump, 0.0)
-
-    gain = np.zeros(g)
-    gain[:-1] = slope.max(axis=1)
-    gain[1:] = np.maximum(gain[1:], slope.max(axis=1))
-    with np.errstate(divide="ignore"):
-        cap = (v * (1.0 - V_MARGIN) / gain) ** 2
-    if limits.head_speed is not None:
-        cap = np.minimum(cap, (limits.head_speed * (1.0 - V_MARGIN)) ** 2)
-    zone = np.zeros(g - 1, bool)
-    top = float(np.sqrt(cap[np.isfinite(cap)].max(initial=v * v)))
-    a_eff = a * (1.0 - A_MARGIN)
-    if breaks.size:
-        split = np.flatnonzero(np.diff(s[breaks]) > 2.2 * top * period)
-        firsts = np.concatenate([[breaks[0]], breaks[split + 1]])
-        lasts = np.concatenate([breaks[split], [breaks[-1]]])
-        for first, last in zip(firsts.tolist(), lasts.tolist(), strict=True):
-            total = kink[first : last + 1].sum(axis=0).max()
-            if total <= 0.0:
-                continue
-            x_kink = (KINK_SHARE * a_eff * period / total) ** 2
-            members = breaks[(breaks >= first) & (breaks <= last)]
-            cap[members] = np.minimum(cap[members], x_kink)
-            reach = 2.0 * period * (min(math.sqrt(x_kink), top) + period * a)
-            zone |= (s[1:] > s[first] - reach) & (s[:-1] < s[last] + reach)
-    budget = np.where(zone, (1.0 - KINK_SHARE) * a_eff, a_eff)
-    curv = np.maximum(curvature[:-1], curvature[1:])  # (G-1, N+1)
-    with np.errstate(divide="ignore"):
-        x_curv = budget / (2.0 * curv.max(axis=1))
-    np.minimum(cap[:-1], x_curv, out=cap[:-1])
-    np.minimum(cap[1:], x_curv, out=cap[1:])
-    # Inside a segment the profile may rise above both nodes' x (it accelerates, then brakes):
-    # it is held below the larger of the two, so the curvature term is bounded with that.
-    x_seg = np.maximum(cap[:-1], cap[1:])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        per = (budget[:, None] - curv * x_seg[:, None]) / slope
-    per = np.where(slope > 0.0, per, np.inf)
-    alpha = per.min(axis=1)
-    # The head is a joint point on the path: |J_N'| = 1 bounds alpha by the budget itself.
-    return cap, np.minimum(alpha, budget)
 
 
 class _TailFrames:
@@ -477,6 +404,7 @@ class OnlineFollower:
         state: FollowerState = "moving" if v else "stopped"
         self._status = FollowerStatus(t, h, v, joints, previous, state, back)
         self._bounds = (0.0, length)
+        self._status = self._with_actuators(self._status)
 
     @classmethod
     def from_scene(
@@ -560,18 +488,41 @@ class OnlineFollower:
         )
         low, high = self._bounds
         h1 = min(max(h1, low), high)  # the closed-form integration's rounding at a bound
+        st = self._with_actuators(st)
         joints = model.joints(h1)
-        ratio_v, ratio_a = self._ratios(joints)
+        angles, drum = model.angles(joints, h1)
+        positions = model.actuators(angles, drum)
+        ratio_v, ratio_a = self._ratios(joints, positions)
         if ratio_v > 1.0 or ratio_a > 1.0:
             planned = h1
             h1, v1, joints, ratio_v, ratio_a = self._repair(h1)
+            angles, drum = model.angles(joints, h1)
+            positions = model.actuators(angles, drum)
             if h1 != planned or v1 != 0.0:
                 state = "moving"
         self._status = FollowerStatus(
-            st.t + period, h1, v1, joints, st.joints, state, st.head_length
+            st.t + period,
+            h1,
+            v1,
+            joints,
+            st.joints,
+            state,
+            st.head_length,
+            positions,
+            st.actuators,
         )
-        angles, drum = model.angles(joints, h1)
         return Sample(st.t + period, h1, v1, joints, angles, drum, state, ratio_v, ratio_a)
+
+    def _with_actuators(self, st: FollowerStatus) -> FollowerStatus:
+        """``st`` with its actuator positions filled in (a restored status may lack them)."""
+        model = self.model
+        if model.limits.actuators is None or (
+            st.actuators is not None and st.previous_actuators is not None
+        ):
+            return st
+        now = model.actuators(*model.angles(st.joints, st.head_length))
+        before = model.actuators(*model.angles(st.previous_joints, st.previous_head_length))
+        return dataclasses.replace(st, actuators=now, previous_actuators=before)
 
     def current(self) -> Sample:
         """The current sample again (what the robot was last told)."""
@@ -581,14 +532,21 @@ class OnlineFollower:
             st.t, st.head_length, st.head_speed, st.joints, angles, drum, st.state, 0.0, 0.0
         )
 
-    def _ratios(self, joints: np.ndarray) -> tuple[float, float]:
+    def _ratios(
+        self, joints: np.ndarray, positions: np.ndarray | None = None
+    ) -> tuple[float, float]:
+        """Largest speed and acceleration over their limits of a new sample (joints, actuators)."""
         st, lim = self._status, self.model.limits
         t = lim.period
         step = joints - st.joints
         bend = step - (st.joints - st.previous_joints)
-        v = float(np.sqrt(np.einsum("ij,ij->i", step, step).max())) / t
-        a = float(np.sqrt(np.einsum("ij,ij->i", bend, bend).max())) / (t * t)
-        return v / lim.v_max, a / lim.a_max
+        v = float(np.sqrt(np.einsum("ij,ij->i", step, step).max())) / t / lim.v_max
+        a = float(np.sqrt(np.einsum("ij,ij->i", bend, bend).max())) / (t * t) / lim.a_max
+        if positions is not None and st.actuators is not None:
+            before = st.actuators if st.previous_actuators is None else st.previous_actuators
+            av, aa = self.model.actuator_ratios(positions, st.actuators, before)
+            v, a = max(v, av), max(a, aa)
+        return v, a
 
     def _repair(self, planned: float) -> tuple[float, float, np.ndarray, float, float]:
         """The feasible constant-acceleration motion over the period closest to the plan."""
@@ -608,6 +566,12 @@ class OnlineFollower:
         rv = np.sqrt(np.einsum("kij,kij->ki", step, step).max(axis=1)) / t / lim.v_max
         ra = np.sqrt(np.einsum("kij,kij->ki", bend, bend).max(axis=1)) / t**2 / lim.a_max
         worst = np.maximum(rv, ra)
+        if lim.actuators is not None:
+            # Rare (the model already holds the actuators): the cable model per candidate.
+            for k in range(h.size):
+                positions = model.actuators(*model.angles(joints[k], float(h[k])))
+                assert positions is not None
+                worst[k] = max(worst[k], *self._ratios(joints[k], positions))
         ok = np.flatnonzero(worst <= 1.0 - 1e-6)
         # The feasible motion nearest the plan; if none (never seen), the least excess.
         pick = int(ok[np.argmin(np.abs(h[ok] - planned))]) if ok.size else int(np.argmin(worst))
@@ -615,7 +579,7 @@ class OnlineFollower:
         if v1 * v1 > model.brake_curve(h1, 1 if v1 > 0 else -1) and v1 != 0.0:
             v1 = math.copysign(math.sqrt(max(model.brake_curve(h1, 1 if v1 > 0 else -1), 0.0)), v1)
         joints1 = model.joints(h1)
-        ratio_v, ratio_a = self._ratios(joints1)
+        ratio_v, ratio_a = self._ratios(joints1, model.actuators(*model.angles(joints1, h1)))
         return h1, v1, joints1, ratio_v, ratio_a
 
     # -- a growing path -------------------------------------------------------------------

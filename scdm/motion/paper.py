@@ -141,8 +141,8 @@ class _PaperModel:
         self.model = model
         gain = np.zeros(model.ds.size)
         a_q = math.inf
-        for ch in model.channels:
-            slope = _gamma_slopes(model, ch.slope) if ch.name == "gamma" else ch.slope
+        for ch, chord in model.channel_slopes():
+            slope = _gamma_slopes(model, chord) if ch.name == "gamma" else chord
             gain = np.maximum(gain, slope.max(axis=1) / ch.v_limit)
             if ch.a_limit is not None and math.isfinite(ch.v_limit):
                 a_q = min(a_q, ch.a_limit / ch.v_limit)

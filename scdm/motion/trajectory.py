@@ -21,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from scdm.errors import InputError, Problem
+from scdm.scene.cable_geometry import CableGeometry
 from scdm.scene.scene_file import Scene
 
 IssueKind = Literal[
@@ -32,9 +33,14 @@ IssueKind = Literal[
     "planning_angle",
     "joint_angle",
     "control_angle",
+    "cable_speed",
+    "cable_accel",
+    "drum_speed",
+    "drum_accel",
 ]
-"""What a :class:`MotionIssue` is about. The first five can be fixed by time scaling; the
-rest are properties of the path (its angles), reported where they occur."""
+"""What a :class:`MotionIssue` is about. The planning and geometry angles (``planning_angle``,
+``joint_angle``, ``control_angle``) are properties of the path, reported where they occur;
+every other kind can be fixed by time scaling."""
 
 #: Bit of :attr:`Trajectory.status` set for each kind of issue at a sample.
 STATUS_BITS: dict[str, int] = {
@@ -46,9 +52,23 @@ STATUS_BITS: dict[str, int] = {
     "planning_angle": 32,
     "joint_angle": 64,
     "control_angle": 128,
+    "cable_speed": 256,
+    "cable_accel": 512,
+    "drum_speed": 1024,
+    "drum_accel": 2048,
 }
 TIME_SCALING_KINDS = frozenset(
-    {"velocity", "acceleration", "head_speed", "planning_rate", "planning_accel"}
+    {
+        "velocity",
+        "acceleration",
+        "head_speed",
+        "planning_rate",
+        "planning_accel",
+        "cable_speed",
+        "cable_accel",
+        "drum_speed",
+        "drum_accel",
+    }
 )
 
 
@@ -64,6 +84,11 @@ class MotionLimits:
             (None: only the joint limits bound it).
         planning_rate_max: limit of |d gamma/dt| at every joint (rad/s), or None.
         planning_accel_max: limit of |d2 gamma/dt2| (rad/s^2), or None.
+        actuators: the robot's cables and drum, whose speed and acceleration
+            limits (``max_cable_speed`` ... ``max_drum_acceleration``) the
+            motion must hold too, checked on the samples as the controllers
+            check them (:func:`scdm.motion.limits.motion_excess`); None: only
+            the limits above. :meth:`from_scene` fills it from the robot.
     """
 
     v_max: float
@@ -72,6 +97,7 @@ class MotionLimits:
     head_speed: float | None = None
     planning_rate_max: float | None = None
     planning_accel_max: float | None = None
+    actuators: CableGeometry | None = None
 
     def __post_init__(self) -> None:
         problems = []
@@ -83,6 +109,21 @@ class MotionLimits:
             value = getattr(self, name)
             if value is not None and not _positive(value):
                 problems.append(Problem(name, f"must be a positive number or None, got {value!r}"))
+        act = self.actuators
+        if act is not None:
+            if not isinstance(act, CableGeometry):
+                problems.append(
+                    Problem("actuators", f"must be a CableGeometry or None, got {act!r}")
+                )
+            else:
+                for name in _ACTUATOR_FIELDS:
+                    value = getattr(act, name)
+                    if not _positive(value):
+                        problems.append(
+                            Problem(
+                                f"actuators.{name}", f"must be a positive number, got {value!r}"
+                            )
+                        )
         if problems:
             raise InputError(problems)
         for name in ("v_max", "a_max", "period"):
@@ -99,8 +140,13 @@ class MotionLimits:
         head_speed: float | None = None,
         planning_rate_max: float | None = None,
         planning_accel_max: float | None = None,
+        actuators: bool = True,
     ) -> MotionLimits:
-        """The scene's ``limits``, with any value given here taking precedence."""
+        """The scene's ``limits``, with any value given here taking precedence.
+
+        ``actuators``: hold the robot's cable and drum limits too
+        (``scene.robot.cable_geometry()``); False leaves them to a later check.
+        """
         lim = scene.limits
         return cls(
             v_max=lim.v_max if v_max is None else v_max,
@@ -109,10 +155,26 @@ class MotionLimits:
             head_speed=head_speed,
             planning_rate_max=planning_rate_max,
             planning_accel_max=planning_accel_max,
+            actuators=scene.robot.cable_geometry() if actuators else None,
         )
 
-    def to_dict(self) -> dict[str, float | None]:
-        return dataclasses.asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "actuators"
+        }
+        act = self.actuators
+        out["actuators"] = (
+            None if act is None else {name: getattr(act, name) for name in _ACTUATOR_FIELDS}
+        )
+        return out
+
+
+_ACTUATOR_FIELDS = (
+    "max_cable_speed",
+    "max_cable_acceleration",
+    "max_drum_speed",
+    "max_drum_acceleration",
+)
 
 
 def _positive(value: object) -> bool:
@@ -170,6 +232,10 @@ class MotionIssue:
             "planning_angle": "planning angle",
             "joint_angle": "joint angle",
             "control_angle": "control angle deviation from 180 deg",
+            "cable_speed": "cable speed",
+            "cable_accel": "cable acceleration",
+            "drum_speed": "drum speed",
+            "drum_accel": "drum acceleration",
         }[self.kind]
         a, b = self.head_lengths
         return (
