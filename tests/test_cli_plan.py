@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 
@@ -94,19 +95,23 @@ def test_plan_unusable_input_exits_2(capsys, tmp_path, scenes_dir) -> None:
         assert code == 2 and err.startswith("error: ")
 
 
-def test_plan_checks_the_actuators_of_the_scenes_cable_section(
-    capsys, tmp_path, scenes_dir
-) -> None:
-    """R-SCP holds the joint limits; slow cable drives the plan breaks are named (exit 1)."""
+def test_plan_holds_the_actuators_of_the_scenes_cable_section(capsys, tmp_path, scenes_dir) -> None:
+    """R-SCP holds the cable drives' limits too: with 2 mm/s cables it slows down (exit 0)."""
     data = json.loads((scenes_dir / "first_reach.json").read_text())
     assert main(["plan", str(scenes_dir / "first_reach.json")]) == 0
-    assert "actuators: all within their limits" in capsys.readouterr().out
+    fast = capsys.readouterr().out
+    assert "actuators: all within their limits" in fast
     data["robot"]["cables"] = {"max_cable_speed": 2.0, "max_cable_acceleration": 20.0}
     slow = tmp_path / "slow.json"
     slow.write_text(json.dumps(data))
-    assert main(["plan", str(slow)]) == 1
-    out, err = capsys.readouterr()
-    assert "limits: all hold" in out  # the joints'
-    assert "limits broken (a controller refuses this plan)" in out
-    assert "actuator: cable " in err
-    assert "exceeds 2 mm/s" in err or "exceeds 20 mm/s^2" in err
+    assert main(["plan", str(slow)]) == 0
+    out, _ = capsys.readouterr()
+    assert "limits: all hold" in out
+    assert "actuators: all within their limits" in out
+
+    def seconds(text: str) -> float:
+        found = re.search(r" in ([0-9.]+) s \(", text)
+        assert found is not None, text
+        return float(found.group(1))
+
+    assert seconds(out) > seconds(fast)  # slowed down for the cables

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from scdm import Scene
 from scdm.hardware import SimController
 from scdm.hardware.cables import check_actuator_limits
+from scdm.hardware.controller import check_trajectory
 from scdm.hardware.plans import controller_trajectory, sample_for_controller
 from scdm.model.cables import joint_angles_to_cable_lengths
 from scdm.motion import (
@@ -155,8 +156,11 @@ def _slow_scene(scenes_dir) -> Scene:
 
 def test_slow_cables_a_plan_plays_without_refusal(scenes_dir) -> None:
     scene = _slow_scene(scenes_dir)
-    traj = plan(scene, stop=150.0)
+    ignoring = plan(scene, limits=MotionLimits.from_scene(scene, actuators=False))
+    assert check_trajectory(controller_trajectory(ignoring, scene))  # the cables bind
+    traj = plan(scene)
     assert traj.motion_ok
+    assert check_trajectory(controller_trajectory(traj, scene)) == []
     with SimController(realtime=False) as controller:
         controller.connect()
         status = controller.run(controller_trajectory(traj, scene), timeout=60.0)
@@ -167,18 +171,20 @@ def test_slow_cables_a_plan_plays_without_refusal(scenes_dir) -> None:
 def test_slow_cables_the_follower_streamed_reaches_its_target_without_fault(scenes_dir) -> None:
     scene = _slow_scene(scenes_dir)
     model = FollowerModel.from_scene(scene)
-    follower = OnlineFollower(model, head_length=0.0)
+    # Where the cables bind (a plan ignoring them breaks cable 35's speed from 1602 mm on,
+    # and cable accelerations at the window boundaries at 1600 and 1800 mm).
+    follower = OnlineFollower(model, head_length=1500.0)
     controller = SimController(realtime=False)
     try:
         controller.connect()
-        samples = follow_to(follower, 120.0)
+        samples = follow_to(follower, 1900.0)
         for sample in samples:
             controller.stream(sample_for_controller(sample, scene, model))
         assert controller.status().state == "running"  # a fault would have raised
         controller.stop()
     finally:
         controller.close()
-    assert samples[-1].state == "at_target" and samples[-1].head_length == 120.0
+    assert samples[-1].state == "at_target" and samples[-1].head_length == 1900.0
 
 
 # ---------------------------------------------------------------------------- optimality

@@ -7,19 +7,23 @@ speed, or a stop. :class:`OnlineFollower` answers each period with the next
 sample, such that for *any* command sequence every joint point's speed and
 acceleration, as the finite differences of the samples it returns
 (:func:`scdm.motion.trajectory.finite_differences`), stay within v_max and
-a_max, the head never leaves [0, path length], and a held target is reached
-exactly and held at rest.
+a_max (and, when the limits carry the robot's actuators, every cable's and
+the drum's speed and acceleration as the controllers check them), the head
+never leaves [0, path length], and a held target is reached exactly and held
+at rest.
 
 How. Joint velocity is J'(h) hdot and acceleration J''(h) hdot^2 + J'(h) hddot
 (h the head sliding length), so the joint limits become limits of a 1-D
 motion with state-dependent bounds. :class:`FollowerModel` computes them once
-per control-point set on a fine grid of h (vectorised), exactly as the
-offline method does: a cap on x = hdot^2 at every node (speed, and the kinks
-where the body changes control lines or a joint leaves the drum), and a bound
-alpha on |hddot| on every segment (the acceleration budget left after the
-curvature term). It also runs the backward pass twice, once towards each end
-of the path: B_f(h) (resp. B_b(h)) is the largest x from which the head can
-still brake to rest before the end while holding every cap on the way.
+per control-point set on a fine grid of h (vectorised) with the offline
+method's own model, :mod:`scdm.motion.timescaling`: a cap on x = hdot^2 at
+every node (speed, curvature, and the kinks where the body changes control
+lines or a joint leaves the drum), and a bound alpha on |hddot| on every
+segment (the smaller of the speed-up and slow-down bounds: one bound either
+way keeps the closed-form integration below simple). It also runs the
+backward pass twice, once towards each end of the path: B_f(h) (resp.
+B_b(h)) is the largest x from which the head can still brake to rest before
+the end while holding every cap on the way.
 Because a stop at a target t is a cap x = 0 there, the braking curve to t is
 min(B_f(h), r(t) - r(h)) with r the running sum of 2 alpha dh, so a new
 target costs nothing to plan.
@@ -53,16 +57,21 @@ from typing import Literal
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.motion import timescaling as ts
 from scdm.motion.limits import actuator_positions_of_angles, breakpoints, evaluate
 from scdm.motion.plan import plan
+from scdm.motion.timescaling import (
+    KINK_SHARE,
+    TimeScaling,
+    braking_curves,
+    grid,
+    grid_step,
+    path_channels,
+)
 from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
 from scdm.tolerances import BREAK_EPS, LENGTH_RTOL
 
-KINK_SHARE = ts.KINK_SHARE
-"""Share of a limit a kink of J(h) may take: the shared model's (scdm.motion.timescaling)."""
 CANDIDATES = 33
 """Constant-acceleration motions tried when a planned sample fails its finite-difference check."""
 EDIT_RTOL = 1e-9
@@ -185,21 +194,19 @@ class FollowerModel:
         self.solver, self.limits = solver, limits
         self.path_length = solver.path_length
         big_l = solver.link_length
-        step = ts.grid_step(limits, big_l)
+        step = grid_step(limits, big_l)
         breaks = breakpoints(solver, 0.0, self.path_length)
-        self.s = ts.grid(0.0, self.path_length, step=step, breaks=breaks, eps=BREAK_EPS * big_l)
+        self.s = grid(0.0, self.path_length, step=step, breaks=breaks, eps=BREAK_EPS * big_l)
         self.breaks = np.flatnonzero(np.isin(self.s, breaks))
         answer = solver.query().batch(self.s)
         if not (answer.valid.all() and answer.drum_feasible.all()):
             solver.follow(self.s)  # raises where no configuration exists
-        channels = ts.path_channels(solver, self.s, limits, answer=answer)
+        channels = path_channels(solver, self.s, limits, answer=answer)
         # The shared model (scdm.motion.timescaling), its rounds judged on the symmetric
         # bound this follower integrates with: one |hddot| bound either way.
-        _, bounds = ts.TimeScaling(self.s, self.breaks, channels, limits).fastest(symmetric=True)
+        _, bounds = TimeScaling(self.s, self.breaks, channels, limits).fastest(symmetric=True)
         self.cap, self.alpha = bounds.cap, bounds.symmetric
-        self.r, self.forward, self.backward = ts.braking_curves(
-            self.cap, self.alpha, np.diff(self.s)
-        )
+        self.r, self.forward, self.backward = braking_curves(self.cap, self.alpha, np.diff(self.s))
         head = limits.head_speed
         self.head_speed = limits.v_max if head is None else min(head, limits.v_max)
         act = limits.actuators

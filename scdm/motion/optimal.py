@@ -1,22 +1,25 @@
 """Time-optimal scaling of a head sliding motion (R-SCP's default ``optimal`` method).
 
 J(s) is known along the whole motion (s = head distance travelled), so
-joint velocity is J'(s) sdot and acceleration J''(s) sdot^2 + J'(s) sddot.
-A forward-backward pass on x = sdot^2 over a fine grid of s (the
-phase-plane / TOPP construction) gives the fastest profile those bounds
-allow, in closed form and vectorised: with a constant bound on sddot per
-grid segment, the backward pass is a reversed running minimum and the
-forward pass a running minimum (see :func:`_forward_backward`). Where the
-body changes control lines (a window boundary) J'(s) jumps, so the
-samples see an acceleration |Delta J'| sdot / T: the profile passes such
-a *kink* at sdot <= rho a_max T / |Delta J'| and keeps the remaining
-(1 - rho) a_max for the smooth part around it (:data:`KINK_SHARE`). The
-profile is then sampled at the control period, and the samples are
-checked by finite differences; where a sample overshoots (the grid model
-is a model), the profile is lowered locally and the pass repeated, up to
-``k_max`` times (the loop of Algorithm 1). J(s) is continuous everywhere
-(joints leave a drum through the exit hand-over of
-:mod:`scdm.scp.handover`), so every speed and acceleration limit can be held.
+every limited quantity Y (joint points, the head, planning angles, cable
+lengths, the drum angle) has velocity Y'(s) sdot and acceleration
+Y'(s) sddot + Y''(s) sdot^2. The phase-plane model on x = sdot^2 over a
+fine grid of s -- caps at the nodes, bounds on sddot on the segments, the
+kinks where J'(s) jumps (a window boundary, a joint leaving the drum) --
+and its closed-form forward-backward passes are shared with the online
+follower: :mod:`scdm.motion.timescaling`. Offline, the profile may use
+separate bounds for speeding up and for slowing down (the follower uses
+the smaller of the two both ways), so it is never slower than the
+follower's for the same move.
+
+The profile is then sampled at the control period, and the samples are
+checked by finite differences (:func:`scdm.motion.limits.motion_excess`,
+the controllers' own check for the cables and the drum); where a sample
+overshoots (the grid model is a model), the profile is lowered locally and
+the pass repeated, up to ``k_max`` times (the loop of Algorithm 1). J(s)
+is continuous everywhere (joints leave a drum through the exit hand-over
+of :mod:`scdm.scp.handover`), so every speed and acceleration limit can be
+held.
 
 The path model here (:class:`PathModel`) is shared with the paper's method
 (:mod:`scdm.motion.paper`).
@@ -32,15 +35,20 @@ from scdm.errors import InputError, Problem
 from scdm.model.planning_angle import (
     planning_angles_from_joints,
 )
-from scdm.motion import timescaling as ts
 from scdm.motion.limits import actuator_positions, breakpoints, motion_excess
+from scdm.motion.timescaling import (
+    Channel,
+    TimeScaling,
+    forward_backward,
+    grid,
+    grid_step,
+    path_channels,
+)
 from scdm.motion.trajectory import MotionLimits
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer
 from scdm.tolerances import BREAK_EPS
 
-GRID_STEP = ts.GRID_STEP
-"""Grid spacing in s as a share of v_max T (the head's travel per cycle at full speed)."""
 MIN_LOCAL_CAP = 1e-3
 """Paper method: a local limit is never lowered below this share of the full one."""
 PAPER_GROWTH = 20
@@ -58,7 +66,7 @@ class PathModel:
     s runs from 0 to S = |stop - start|, L_H = start + sign * s. The grid is
     the shared one (:func:`scdm.motion.timescaling.grid`, the online
     follower's grid of the same span): uniform at multiples of
-    :data:`GRID_STEP` of v_max T in L_H, plus every breakpoint in between
+    :data:`scdm.motion.timescaling.GRID_STEP` of v_max T in L_H, plus every breakpoint in between
     (window boundaries, joints leaving the drum), refined around them, so
     that each segment lies where J(s) is smooth.
 
@@ -78,7 +86,7 @@ class PathModel:
         self.length = abs(self.stop - self.start)
         lo, hi = min(self.start, self.stop), max(self.start, self.stop)
         eps = BREAK_EPS * solver.link_length
-        step = ts.grid_step(limits, solver.link_length)
+        step = grid_step(limits, solver.link_length)
         if self.length < 1e3 * eps:
             # Too short a motion to resolve breakpoints gets a plain grid.
             nodes = np.zeros(0)
@@ -86,7 +94,7 @@ class PathModel:
         else:
             nodes = self._breakpoint_nodes(lo, hi)
             # At least 8 segments, however short the motion.
-            heads = ts.grid(lo, hi, step=min(step, self.length / 8.0), breaks=nodes, eps=eps)
+            heads = grid(lo, hi, step=min(step, self.length / 8.0), breaks=nodes, eps=eps)
         if self.sign < 0:
             heads = heads[::-1]
         self.h = heads
@@ -96,8 +104,8 @@ class PathModel:
         self.breaks = np.flatnonzero(np.isin(self.h, nodes))
         self.ds = np.diff(self.s)
         self.joints = solver.follow(self.h)
-        self.channels = ts.path_channels(solver, self.h, limits, s=self.s)
-        self.scaling = ts.TimeScaling(self.s, self.breaks, self.channels, limits)
+        self.channels = path_channels(solver, self.h, limits, s=self.s)
+        self.scaling = TimeScaling(self.s, self.breaks, self.channels, limits)
 
     def _breakpoint_nodes(self, lo: float, hi: float) -> np.ndarray:
         """The breakpoints within the motion as head lengths, sorted, duplicates dropped.
@@ -115,7 +123,7 @@ class PathModel:
         """(G, N - 1) planning angles on the grid, from the joint points (Eq. 14)."""
         return planning_angles_from_joints(self.joints)
 
-    def channel_slopes(self) -> list[tuple[ts.Channel, np.ndarray]]:
+    def channel_slopes(self) -> list[tuple[Channel, np.ndarray]]:
         """Every channel with |dY/ds| (G - 1, C) on every grid segment (chord slopes)."""
         out = []
         for ch in self.channels:
@@ -169,7 +177,7 @@ def optimal_heads(model: PathModel, *, k_max: int) -> tuple[np.ndarray, Answer]:
     up, down = bounds.speed_up.copy(), bounds.slow_down.copy()
     for iteration in range(1, k_max + 1):
         if iteration > 1:
-            x = ts.forward_backward(cap, up, down, model.ds)
+            x = forward_backward(cap, up, down, model.ds)
         x[[0, -1]] = 0.0
         heads = to_heads(model, _sample(model.s, x, model.limits.period))
         answer, over_v, over_a = sample_excess(model, heads)

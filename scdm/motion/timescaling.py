@@ -62,7 +62,7 @@ difference sees a kink only between its two neighbours, one cycle either side (a
 for the speed changing meanwhile)."""
 CURVE_SHARE = 0.5
 """First round: the curvature term may take this share of the acceleration budget."""
-GROWTH = (2.0, 1.5, 1.25, 1.1, 1.04)
+GROWTH = (1.5, 1.1)
 """Later rounds: the curvature term is bounded for x up to this factor times the previous
 round's profile (so the bound follows the profile, ever more tightly)."""
 CURVE_LIMIT = 0.999
@@ -322,9 +322,9 @@ class TimeScaling:
 
         On a segment x may reach the larger of its nodes' caps (the online
         follower accelerates and brakes within a segment), so the curvature
-        term is bounded with that, the same in both planners. Within two
-        cycles' travel of a kink, a channel's budget is what the kink leaves:
-        a - |Delta Y'| sqrt(x_kink) / T, at least (1 - rho) a.
+        term is bounded with that, the same in both planners. Within
+        :data:`REACH` cycles' travel of a kink, a channel's budget is what the
+        kink leaves: a - |Delta Y'| sqrt(x_kink) / T, at least (1 - rho) a.
         """
         x_seg = np.maximum(cap[:-1], cap[1:])
         up = np.full(self.s.size - 1, np.inf)
