@@ -77,7 +77,13 @@ def time_optimal_bound(
     lo, hi = min(start, stop), max(start, stop)
     step = min(0.5 * limits.v_max * limits.period, solver.link_length / 16.0) / FINE
     kinks = breakpoints(solver, lo, hi)
-    edges = np.concatenate([[lo], kinks, [hi]])
+    # Breakpoints closer than a micrometre share one kink (their pieces would have nodes
+    # that round to the same s).
+    edges = [lo]
+    for k in kinks.tolist():
+        if k - edges[-1] > 1e-3 and hi - k > 1e-3:
+            edges.append(k)
+    edges = np.array([*edges, hi])
     pieces = []
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         n = max(4, math.ceil((b - a) / step))
@@ -101,9 +107,10 @@ def time_optimal_bound(
     # Merge each kink's two nodes into one (the left one carries the kink).
     keep = np.concatenate([[True], np.diff(s) > 0.0])
     left = np.flatnonzero(~keep) - 1
-    return min(
-        _integrate(s, keep, left, quantities, limits.period, share=share) for share in SHARES
-    )
+    out = min(_integrate(s, keep, left, quantities, limits.period, share=share) for share in SHARES)
+    if not math.isfinite(out):
+        raise ArithmeticError(f"no finite bound from {start} to {stop}")
+    return out
 
 
 def _derivatives(
