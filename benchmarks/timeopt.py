@@ -302,19 +302,24 @@ def slow_cables(scene: Scene, speed: float) -> Scene:
     return Scene.from_dict(data)
 
 
-def rows(*, quick: bool, cables: float | None) -> list[Row]:
-    out = []
+def rows(*, quick: bool, cables: float | None, progress: bool = False) -> list[Row]:
+    """Every row of the table (see the module); ``progress``: each row to stderr as it comes."""
+    out: list[Row] = []
     for path in sorted(SCENES.glob("*.json")):
         scene = Scene.load(path)
         if cables is not None:
             scene = slow_cables(scene, cables)
         stop = 300.0 if quick else None
         out.append(measure(path.stem, scene, stop=stop))
+        if progress:
+            print(markdown(out[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     for v2_a in RATIOS_V2_A:
         scene = generated_scene(v2_a)
         if cables is not None:
             scene = slow_cables(scene, cables)
         out.append(measure(f"feeder v^2/a={v2_a:g} mm", scene, stop=700.0 if quick else None))
+        if progress:
+            print(markdown(out[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     return out
 
 
@@ -338,7 +343,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--slow-cables", type=float, default=None, metavar="MM_S")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    table = rows(quick=args.quick, cables=args.slow_cables)
+    table = rows(quick=args.quick, cables=args.slow_cables, progress=True)
     print(markdown(table))
     print(f"\n({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return 0

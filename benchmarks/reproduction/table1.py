@@ -211,7 +211,10 @@ def run_scene(
             diameter=diameter,
             cycle_seconds=seconds[name] / len(h),
         )
-    limits = MotionLimits.from_scene(scene)
+    # The paper's limits: v_max and a_max on the joint points. The robot's cable and drum
+    # limits (which scdm.plan holds too) are not part of Table I, and toppra's reference
+    # knows nothing of them.
+    limits = MotionLimits.from_scene(scene, actuators=False)
     plans: dict[str, Trajectory] = {}
     for method in ("optimal", "paper"):
         name = f"R-SCP {method}"
