@@ -81,8 +81,9 @@ def inverse_kinematics(points: np.ndarray, *, base_rotation: np.ndarray) -> np.n
     reproduces J exactly when every link is L long.
 
     Each frame depends on the angles before it, so links go one at a time, but
-    with a handful of numpy calls each (vectorised over the leading axes); the
-    results equal the former loop's bit for bit.
+    with a handful of whole-array operations each (vectorised over the leading
+    axes, the frame's columns kept as (3, T) arrays); the results equal the
+    former matrix loop's to a few 1e-16 rad.
 
     Args:
         points: (..., N + 1, 3) joint points, tail first.
@@ -93,16 +94,40 @@ def inverse_kinematics(points: np.ndarray, *, base_rotation: np.ndarray) -> np.n
     """
     points = np.asarray(points, dtype=float)
     lead, n = points.shape[:-2], points.shape[-2] - 1
+    count = int(np.prod(lead, dtype=int))
+    # Component-major storage: link i's direction and the frame's columns are (3, T)
+    # arrays, so each link costs a few whole-array operations rather than (T, 3, 3)
+    # matrix products (which were most of solve()'s time).
+    flat = np.ascontiguousarray(points.reshape(count, n + 1, 3).transpose(1, 2, 0))
+    links = flat[1:] - flat[:-1]  # (N, 3, T)
     frame = np.broadcast_to(np.asarray(base_rotation, dtype=float), lead + (3, 3))
-    links = np.moveaxis(points[..., 1:, :] - points[..., :-1, :], -2, 0)  # (N, ..., 3)
-    out = np.empty((n,) + lead + (2,))
+    frame = np.ascontiguousarray(frame.reshape(count, 3, 3).transpose(2, 1, 0))
+    fx, fy, fz = frame[0], frame[1], frame[2]  # (component, T) each
+    out = np.empty((n, 2, count))
     for i in range(n):
-        p = np.einsum("...ji,...j->...i", frame, links[i])  # frame^T d, Eq. (2)
-        out[i, ..., 0] = np.arctan2(p[..., 1], p[..., 0])  # Eq. (3)
-        out[i, ..., 1] = np.arctan2(-p[..., 2], np.hypot(p[..., 0], p[..., 1]))
-        rz, ry = _rotations(out[i])
-        frame = frame @ rz @ ry
-    return np.moveaxis(out, 0, -2)
+        d = links[i]
+        # frame^T d, Eq. (2)
+        px = fx[0] * d[0] + fx[1] * d[1] + fx[2] * d[2]
+        py = fy[0] * d[0] + fy[1] * d[1] + fy[2] * d[2]
+        pz = fz[0] * d[0] + fz[1] * d[1] + fz[2] * d[2]
+        horizontal = np.sqrt(px * px + py * py)
+        out[i, 0] = np.arctan2(py, px)  # Eq. (3)
+        out[i, 1] = np.arctan2(-pz, horizontal)
+        # cos and sin of alpha and beta straight from p (numpy's cos and sin cost ten
+        # arctan2s); a link along z (or of zero length) has alpha = 0 (beta = 0), as
+        # arctan2(0, 0) gives.
+        radial = np.sqrt(horizontal * horizontal + pz * pz)
+        along = horizontal > 0.0
+        inv_h = 1.0 / np.where(along, horizontal, 1.0)
+        ca, sa = np.where(along, px * inv_h, 1.0), py * inv_h
+        some = radial > 0.0
+        inv_r = 1.0 / np.where(some, radial, 1.0)
+        cb, sb = np.where(some, horizontal * inv_r, 1.0), -pz * inv_r
+        # T_{i+1} = T_i Rot(Z, alpha) Rot(Y, beta), column by column (Eq. 1): with
+        # u = ca x + sa y, the new axes are (cb u - sb z, ca y - sa x, sb u + cb z).
+        u = ca * fx + sa * fy
+        fx, fy, fz = cb * u - sb * fz, ca * fy - sa * fx, sb * u + cb * fz
+    return out.transpose(2, 0, 1).reshape(lead + (n, 2))
 
 
 __all__ = [

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from typing import Literal, overload
+import operator
+from collections.abc import Callable, Iterable
+from itertools import repeat
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -28,7 +32,7 @@ ViolationKind = Literal[
 ]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, slots=True)
 class Violation:
     """A limit broken, or a reason a head length could not be answered.
 
@@ -94,7 +98,7 @@ class SCPSolution:
         drum_rotation: (T,) drum rotation since L_H = 0 (rad); NaN for a feeder
             and in raw mode.
         wound: (T,) joints still on the drum.
-        violations: every problem found, in head-length order.
+        violations: every problem found, in head-length order (see the property).
     """
 
     head_lengths: np.ndarray
@@ -108,7 +112,19 @@ class SCPSolution:
     joint_angles: np.ndarray
     drum_rotation: np.ndarray
     wound: np.ndarray
-    violations: list[Violation]
+    _describe: Callable[[], list[Violation]] = dataclasses.field(repr=False, compare=False)
+
+    @functools.cached_property
+    def violations(self) -> list[Violation]:
+        """Every problem found, in head-length order.
+
+        Described on first use (in one vectorised pass) and then kept: a limit
+        broken is a Python object, about two per sample on the demo, and making
+        them cost more than the rest of :meth:`SlidingControlPoints.solve`, which
+        callers that only want the joints or angles (locating the robot, the
+        safety spans, the app's motion) should not pay for.
+        """
+        return self._describe()
 
 
 class SlidingControlPoints:
@@ -156,6 +172,17 @@ class SlidingControlPoints:
         if self._problems:
             raise SolverError(self._problems)
         self.split, self.split_source = split_path(path, self.link_length)
+        # Fixed per solver (an edit builds a new one, see with_path), so computed once here
+        # rather than per call: follow(float) would otherwise spend a third of its time on it.
+        steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        self._path_length = float(steps.sum())
+        self._length_tol = LENGTH_RTOL * max(self._path_length, 1.0)
+        # Arc length along the control sequence (base points, then the path), the head's
+        # start at 0: where describe_window_point finds the control point to blame.
+        self._sequence_arcs = np.concatenate(
+            [np.arange(-self.n_links, 0) * self.link_length, [0.0], np.cumsum(steps)]
+        )
+        self._names: list[str] | None = None
         self._windows: dict[bool, Windows] = {}
         self._queries: dict[bool, Query] = {}
         if _reuse is not None:
@@ -181,7 +208,7 @@ class SlidingControlPoints:
     @property
     def path_length(self) -> float:
         """Arc length of the path polyline (mm): the largest head sliding length."""
-        return float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        return self._path_length
 
     @property
     def n_windows(self) -> int:
@@ -225,11 +252,13 @@ class SlidingControlPoints:
             SolverError: a length is outside the path, or no exact configuration
                 exists; the message names the length and the control point.
         """
-        if np.ndim(head_lengths) == 0:
+        if isinstance(head_lengths, float | int) or np.ndim(head_lengths) == 0:
+            # One length (a controller's period, Table I's rows): plain floats, no arrays.
             h0 = float(head_lengths)
-            tol = LENGTH_RTOL * max(self.path_length, 1.0)
-            if -tol <= h0 <= self.path_length + tol:
-                joints = self.query(raw=raw).single(min(max(h0, 0.0), self.path_length))
+            top, tol = self._path_length, self._length_tol
+            if -tol <= h0 <= top + tol:
+                query = self._queries.get(raw or self.drum is None) or self.query(raw=raw)
+                joints = query.single(min(max(h0, 0.0), top))
                 if joints is not None:
                     return joints
         h = np.asarray(head_lengths, dtype=float)
@@ -279,7 +308,11 @@ class SlidingControlPoints:
         theta = windows.theta[res.window]
         gamma = planning_angles_from_joints(res.joints)
         angles = inverse_kinematics(res.joints, base_rotation=self.tail_frames(res.drum_rotation))
-        violations = self._violations(h, inside, res, theta, gamma, angles, raw=raw)
+        # Only what the violations read, so a kept solution holds no second copy of joints.
+        flags = dataclasses.replace(res, joints=res.joints[:0])
+        describe = functools.partial(
+            self._violations, h, inside, flags, theta, gamma, angles, raw=raw
+        )
         return SCPSolution(
             head_lengths=h,
             joints=joints,
@@ -292,7 +325,7 @@ class SlidingControlPoints:
             joint_angles=angles,
             drum_rotation=res.drum_rotation,
             wound=res.wound,
-            violations=violations,
+            _describe=describe,
         )
 
     def tail_frames(self, drum_rotation: np.ndarray) -> np.ndarray:
@@ -331,17 +364,36 @@ class SlidingControlPoints:
         base point or path control point there is the one a limit is blamed
         on ("near path control point 3").
         """
-        n, big_l = self.n_links, self.link_length
-        x = float(self.windows(raw=raw).x_start[window]) - (n - point) * big_l
-        arcs = np.concatenate([np.arange(-n, 0) * big_l, self._path_arcs()])
-        i = int(np.argmin(np.abs(arcs - x)))
+        i = int(self._nearest_points(np.array([window]), np.array([point]), raw=raw)[0])
+        n = self.n_links
         if i < n:
             return f"base point {i}", i, None
         return f"path control point {i - n}", i - n, i - n
 
-    def _path_arcs(self) -> np.ndarray:
-        steps = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
-        return np.concatenate([[0.0], np.cumsum(steps)])
+    def _nearest_points(self, window: np.ndarray, point: np.ndarray, *, raw: bool) -> np.ndarray:
+        """:meth:`describe_window_point` for many (window, point) pairs at once.
+
+        Returns the index in the control sequence (base points, then the path
+        control points from path[0]) nearest to each pair; ties go to the lower
+        index, as an argmin over all of them would.
+        """
+        n, big_l = self.n_links, self.link_length
+        arcs = self._sequence_arcs
+        x = self.windows(raw=raw).x_start[window] - (n - point) * big_l
+        # The arcs rise strictly (repeated points are refused), so the nearest is one of
+        # the two that bracket x: a search instead of a (V, K) table of distances.
+        hi = np.clip(np.searchsorted(arcs, x, side="left"), 1, len(arcs) - 1)
+        lo = hi - 1
+        return np.where(np.abs(arcs[lo] - x) <= np.abs(arcs[hi] - x), lo, hi)
+
+    def _point_names(self) -> list[str]:
+        """The name of every control-sequence point, as describe_window_point gives it."""
+        if self._names is None:
+            n = self.n_links
+            self._names = [f"base point {i}" for i in range(n)] + [
+                f"path control point {k}" for k in range(len(self.path))
+            ]
+        return self._names
 
     def _violations(
         self,
@@ -354,81 +406,107 @@ class SlidingControlPoints:
         *,
         raw: bool,
     ) -> list[Violation]:
-        out: list[Violation] = []
+        """Every violation, each kind found and described for all samples in one pass.
+
+        The kinds are listed in a fixed order and then stably sorted by head
+        length, so violations at one length keep that order.
+        """
         joint_limit = self.robot.joint_limit if self.robot else math.radians(30.0)
         plan_limit = self.robot.planning_limit if self.robot else joint_limit
         n = self.n_links
-        for t in np.flatnonzero(~inside):
-            out.append(
-                Violation("out_of_range", float(h[t]), "head", -1, float(h[t]), self.path_length)
-            )
-        for t in np.flatnonzero(inside & ~res.valid):
-            j = int(res.bad_joint[t])
-            where, idx, point = self.describe_window_point(int(res.window[t]), j + 1, raw=raw)
-            out.append(
-                Violation(
-                    "off_control_line",
-                    float(h[t]),
-                    f"joint {j} near {where}",
-                    idx,
-                    float(res.taus[t, j]),
-                    1.0,
-                    control_point=point,
-                )
-            )
-        for t in np.flatnonzero(inside & ~res.drum_feasible):
-            out.append(Violation("drum", float(h[t]), "drum", int(res.wound[t]), 0.0, 0.0))
+        names = self._point_names()
+        joint_names = [f"joint {i}" for i in range(n + 1)]
+        # Columns per kind, turned into Violations by one map each (no per-item bytecode).
+        groups: list[tuple[np.ndarray, list[Violation]]] = []
+
+        def add(kind: ViolationKind, t: np.ndarray, *columns: Iterable[object]) -> None:
+            fields = (repeat(kind), h[t].tolist(), *columns)
+            groups.append((t, list(map(_violation, *fields))))  # type: ignore[arg-type]
+
+        def blamed(t: np.ndarray, point: np.ndarray) -> tuple[list[int], list[int], list[Any]]:
+            """The control point nearest window ``res.window[t]``'s ``point``.
+
+            Returns its index in the control sequence, its index among the base
+            or the path points, and its path control point index (None: a base point).
+            """
+            near = self._nearest_points(res.window[t], point, raw=raw)
+            path = near >= n
+            index = np.where(path, near - n, near).tolist()
+            point_of = [i if p else None for i, p in zip(index, path.tolist(), strict=True)]
+            return near.tolist(), index, point_of
+
+        t = np.flatnonzero(~inside)
+        add("out_of_range", t, repeat("head"), repeat(-1), h[t].tolist(), repeat(self.path_length))
+        t = np.flatnonzero(inside & ~res.valid)
+        j = res.bad_joint[t]
+        near, index, point = blamed(t, j + 1)
+        where = [f"joint {jj} near {names[i]}" for jj, i in zip(j.tolist(), near, strict=True)]
+        add("off_control_line", t, where, index, res.taus[t, j].tolist(), repeat(1.0), point)
+        t = np.flatnonzero(inside & ~res.drum_feasible)
+        add("drum", t, repeat("drum"), res.wound[t].tolist(), repeat(0.0), repeat(0.0))
         used = np.arange(n)[None, :] >= (0 if raw else res.wound[:, None])
         dev = np.abs(theta - np.pi)
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + ANGLE_TOL)),
-            strict=True,
-        ):
-            where, idx, point = self.describe_window_point(int(res.window[t]), int(j) + 1, raw=raw)
-            out.append(
-                Violation(
-                    "control_angle",
-                    float(h[t]),
-                    where,
-                    idx,
-                    math.degrees(theta[t, j]),
-                    math.degrees(WORKING_RANGE_HALF_WIDTH),
-                    control_point=point,
-                )
-            )
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & (gamma > plan_limit + ANGLE_TOL)), strict=True
-        ):
-            out.append(
-                Violation(
-                    "planning_angle",
-                    float(h[t]),
-                    f"joint {j + 1}",
-                    int(j) + 1,
-                    math.degrees(gamma[t, j]),
-                    math.degrees(plan_limit),
-                )
-            )
+        t, j = np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + ANGLE_TOL))
+        near, index, point = blamed(t, j + 1)
+        limit = math.degrees(WORKING_RANGE_HALF_WIDTH)
+        # np.degrees multiplies by the same 180 / pi as math.degrees: equal bit for bit.
+        value = np.degrees(theta[t, j]).tolist()
+        add("control_angle", t, map(names.__getitem__, near), index, value, repeat(limit), point)
+        t, j = np.nonzero(inside[:, None] & (gamma > plan_limit + ANGLE_TOL))
+        value = np.degrees(gamma[t, j]).tolist()
+        k = (j + 1).tolist()
+        limit = math.degrees(plan_limit)
+        add("planning_angle", t, map(joint_names.__getitem__, k), k, value, repeat(limit))
         over = np.abs(angles).max(axis=2)
         if raw:
             # Without the drum step the tail frame does not turn with the drum, so joint 0's
             # angles are measured against the starting frame and mean nothing.
             over[:, 0] = 0.0
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & (over > joint_limit + ANGLE_TOL)), strict=True
-        ):
-            out.append(
-                Violation(
-                    "joint_angle",
-                    float(h[t]),
-                    f"joint {j}",
-                    int(j),
-                    math.degrees(over[t, j]),
-                    math.degrees(joint_limit),
-                )
-            )
-        out.sort(key=lambda v: v.head_length)
-        return out
+        t, j = np.nonzero(inside[:, None] & (over > joint_limit + ANGLE_TOL))
+        value = np.degrees(over[t, j]).tolist()
+        k = j.tolist()
+        limit = math.degrees(joint_limit)
+        add("joint_angle", t, map(joint_names.__getitem__, k), k, value, repeat(limit))
+        out = [v for _, part in groups for v in part]
+        keys = h[np.concatenate([t for t, _ in groups])]
+        if np.isnan(keys).any():
+            out.sort(key=_head_length)  # NaN keys: keep list.sort's order exactly
+            return out
+        # A stable sort by head length, as list.sort(key=head_length), without a key call
+        # per violation.
+        return list(map(out.__getitem__, np.argsort(keys, kind="stable").tolist()))
+
+
+_head_length = operator.attrgetter("head_length")
+_SET = tuple(getattr(Violation, f.name).__set__ for f in dataclasses.fields(Violation))
+
+
+def _violation(
+    kind: ViolationKind,
+    head_length: float,
+    where: str,
+    index: int,
+    value: float,
+    limit: float,
+    control_point: int | None = None,
+) -> Violation:
+    """``Violation(...)`` without the frozen dataclass's ``object.__setattr__`` per field.
+
+    solve() builds one per limit broken (about two per sample on the demo), and
+    the generated ``__init__`` was most of their cost. Setting the slots
+    through their descriptors gives the same instance (equal, hashable,
+    frozen) at half the cost.
+    """
+    v = object.__new__(Violation)
+    s_kind, s_head, s_where, s_index, s_value, s_limit, s_point = _SET
+    s_kind(v, kind)
+    s_head(v, head_length)
+    s_where(v, where)
+    s_index(v, index)
+    s_value(v, value)
+    s_limit(v, limit)
+    s_point(v, control_point)
+    return v
 
 
 def _check_inputs(base: np.ndarray, path: np.ndarray, link_length: float) -> list[Problem]:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -37,7 +38,7 @@ import numpy as np
 from scdm.model.control_points import control_angles, cos_control_angles, split_path, tau_prev
 from scdm.scene.robot import DrumBase, DrumCircle
 from scdm.scp.handover import EXIT_BLEND, ExitSchedule, exit_schedule
-from scdm.tolerances import LENGTH_RTOL, TAU_TOL
+from scdm.tolerances import LENGTH_RTOL, ROUNDING_RTOL, TAU_TOL
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,9 +63,9 @@ class Windows:
     final: np.ndarray
     source: np.ndarray
 
-    @property
+    @functools.cached_property
     def theta(self) -> np.ndarray:
-        """(M, N) control angles with the case split of Eq. (5)."""
+        """(M, N) control angles with the case split of Eq. (5) (computed once)."""
         return control_angles(self.control)
 
 
@@ -228,6 +229,29 @@ class Query:
             # The tail passes the exit at angle 0, N steps from where it started.
             self.released = self.n * self.circle.step
         self._release: list[float] = [] if self.schedule is None else self.schedule.release.tolist()
+        # release[:N] falls towards the head, so its reverse rises: bisect counts the wound.
+        self._rising: list[float] = self._release[: self.n][::-1]
+        self._last = len(self.x_end) - 1
+        # Wound slot k behind the first free joint is at phi + k step (Eq. of the drum
+        # circle): the step's asin and the (cos, sin) of k step are fixed per drum, so they
+        # are tabulated once and a closure rotates (cos phi, sin phi) by them.
+        self._cos_k = np.ones(self.n + 1)
+        self._sin_k = np.zeros(self.n + 1)
+        self._circle_floats: tuple[list[float], list[float], list[float], float] | None = None
+        if self.circle is not None:
+            k_step = np.arange(self.n + 1) * self.circle.step
+            self._cos_k, self._sin_k = np.cos(k_step), np.sin(k_step)
+            self._circle_floats = (
+                self.circle.center.tolist(),
+                self.circle.e1.tolist(),
+                self.circle.e2.tolist(),
+                float(self.circle.radius),
+            )
+        self._cos_k_list: list[float] = self._cos_k.tolist()
+        self._sin_k_list: list[float] = self._sin_k.tolist()
+        self._blend_rows: list[list[float]] = (
+            [] if self.schedule is None else self.schedule.offset.tolist()
+        )
 
     def wound(self, head_lengths: np.ndarray) -> np.ndarray:
         """Joints still on the drum: joint j leaves when L_H reaches its release length."""
@@ -301,42 +325,113 @@ class Query:
         rotation = np.full(h.shape, np.nan)
         feasible = np.ones(h.shape, bool)
         if self.circle is not None:
-            rotation, feasible = _close_on_drum(joints, wound, self.circle, self.released)
+            rotation, feasible = _close_on_drum(
+                joints, wound, self.circle, self.released, self._cos_k, self._sin_k
+            )
         return Answer(joints, w, taus, wound, rotation, valid, bad, feasible)
 
     def single(self, head_length: float) -> np.ndarray | None:
-        """Joint points (N + 1, 3) for one length in plain floats; None if not exact."""
-        x_end, x_start, cos_rows = self._plain()
-        release = self._release
-        w = min(bisect.bisect_left(x_end, head_length), len(x_end) - 1)
+        """Joint points (N + 1, 3) for one length; None if not exact (the batch says why).
+
+        :meth:`batch`'s arithmetic operation for operation (so the taus and the
+        free joints equal its answer bit for bit, and wound joints to the
+        rounding of one cos/sin), but on Python floats with the windows and the
+        drum tabulated once: on (N + 1, 3) arrays numpy's per-call overhead is
+        most of the cost.
+        """
+        if self._lists is None:
+            self._plain()
+        x_end, x_start, cos_rows = self._lists  # type: ignore[misc]
+        h = head_length
         n = self.n
-        m = sum(1 for r in release[:n] if r > head_length)
-        t = (head_length - x_start[w]) / self.link_length
+        w = bisect.bisect_left(x_end, h)
+        if w > self._last:
+            w = self._last
+        # Joints still wound: those with r_j > L_H (as ExitSchedule.wound).
+        m = n - bisect.bisect_right(self._rising, h) if self._rising else 0
+        t = (h - x_start[w]) / self.link_length  # Algorithm 2, line 7
         taus = [0.0] * (n + 1)
         taus[n] = t
         cos = cos_rows[w]
-        for j in range(n - 1, -1, -1):
+        for j in range(n - 1, -1, -1):  # lines 9-12
             c = cos[j]
             root = 1.0 - t * t * (1.0 - c * c)
-            t = 1.0 - t * c - math.sqrt(root if root > 0.0 else 0.0)
+            if root >= 0.0:
+                t = 1.0 - t * c - math.sqrt(root)
+            elif j >= m:
+                return None  # the circle misses the control line (the batch's NaN)
+            else:
+                t = math.nan  # a wound joint: replaced on the drum below, as in the batch
             if j >= m and not (-math.inf if j == 0 else -TAU_TOL) <= t <= 1.0 + TAU_TOL:
                 return None
             taus[j] = t
-        joints = self.start[w] + np.array(taus)[:, None] * self.diff[w]
+        # Joints in one flat list: numpy builds (N + 1, 3) from it twice as fast as from rows.
+        start, diff = self._start_rows[w], self._diff_rows[w]
+        out = [0.0] * (3 * n + 3)
+        for j in range(m, n + 1):  # line 10, Eq. (4); wound joints are placed below
+            s, d, tj = start[j], diff[j], taus[j]
+            k = 3 * j
+            out[k], out[k + 1], out[k + 2] = s[0] + tj * d[0], s[1] + tj * d[1], s[2] + tj * d[2]
         if self.schedule is not None:
-            blend = self.schedule.blend
-            h = np.array([head_length])
-            for j in range(n - 1, m - 1, -1):
-                if release[j] <= head_length < release[j] + blend:
-                    joints[j] = self.schedule._blend(joints[None, j + 1], joints[None, j], h, j)[0]
-        if m:
-            assert self.circle is not None  # joints are wound only on a drum
-            a = joints[m]
-            phi = self.circle.behind_scalar(a[0], a[1], a[2])
-            if phi is None:
-                return None  # the batch path reports why
-            joints[:m] = self.circle.points(phi + (m - 1 - np.arange(m)) * self.circle.step)
-        return joints
+            self._blend_single(out, h, m)
+        if m and not self._close_single(out, m):
+            return None
+        return np.array(out).reshape(n + 1, 3)
+
+    def _blend_single(self, out: list[float], h: float, m: int) -> None:
+        """:meth:`ExitSchedule.body` at one length, in place (``_blend``'s operations).
+
+        r_j falls with j, so the joints still fading (r_j <= L_H < r_j + blend) are
+        m, m + 1, ... up to the first that is not; they are blended head first.
+        """
+        assert self.schedule is not None
+        blend, big_l = self.schedule.blend, self.link_length
+        release, offsets = self._release, self._blend_rows
+        top = m
+        while top < self.n and h < release[top] + blend:
+            top += 1
+        for j in range(top - 1, m - 1, -1):
+            x = min(max((h - release[j]) / blend, 0.0), 1.0)
+            fade = 1.0 - x * x * (3.0 - 2.0 * x)
+            o, k = offsets[j], 3 * j
+            ax, ay, az = out[k + 3], out[k + 4], out[k + 5]
+            d0 = out[k] + fade * o[0] - ax
+            d1 = out[k + 1] + fade * o[1] - ay
+            d2 = out[k + 2] + fade * o[2] - az
+            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            out[k], out[k + 1], out[k + 2] = (
+                ax + big_l * d0 / norm,
+                ay + big_l * d1 / norm,
+                az + big_l * d2 / norm,
+            )
+
+    def _close_single(self, out: list[float], m: int) -> bool:
+        """:func:`_close_on_drum` at one length, in place; False where it cannot close."""
+        assert self._circle_floats is not None  # joints are wound only on a drum
+        (cx, cy, cz), (u0, u1, u2), (v0, v1, v2), r = self._circle_floats
+        big_l = self.link_length
+        # DrumCircle.behind for one anchor: |c + r u(phi) - anchor| = L, the tail-side root.
+        rx, ry, rz = out[3 * m] - cx, out[3 * m + 1] - cy, out[3 * m + 2] - cz
+        a1 = rx * u0 + ry * u1 + rz * u2
+        a2 = rx * v0 + ry * v1 + rz * v2
+        q = (r * r + (rx * rx + ry * ry + rz * rz) - big_l * big_l) / (2.0 * r)
+        rho = math.hypot(a1, a2)
+        if rho == 0.0 or abs(q / rho) > 1.0 + ROUNDING_RTOL:
+            return False
+        phi = math.atan2(a2, a1) + math.acos(max(-1.0, min(1.0, q / rho)))
+        cp, sp = math.cos(phi), math.sin(phi)
+        ck, sk = self._cos_k_list, self._sin_k_list
+        for col in range(m):
+            k = m - 1 - col  # slot k behind the first free joint is at phi + k step
+            rca = r * (cp * ck[k] - sp * sk[k])
+            rsa = r * (sp * ck[k] + cp * sk[k])
+            i = 3 * col
+            out[i], out[i + 1], out[i + 2] = (
+                cx + rca * u0 + rsa * v0,
+                cy + rca * u1 + rsa * v1,
+                cz + rca * u2 + rsa * v2,
+            )
+        return True
 
 
 def _on_line(taus: np.ndarray, *, tail: bool = False) -> np.ndarray:
@@ -356,8 +451,13 @@ def _close_on_drum(
     wound: np.ndarray,
     circle: DrumCircle,
     release_rotation: float,
+    cos_k: np.ndarray,
+    sin_k: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Move wound joints onto the drum circle in place; return drum rotation and feasibility."""
+    """Move wound joints onto the drum circle in place; return drum rotation and feasibility.
+
+    ``cos_k``, ``sin_k``: (N + 1,) cos and sin of k times the drum step (see :class:`Query`).
+    """
     n = joints.shape[1] - 1
     rotation = np.full(joints.shape[0], release_rotation)
     feasible = np.ones(joints.shape[0], bool)
@@ -369,7 +469,7 @@ def _close_on_drum(
         # Slot k behind the anchor's neighbour is at phi + k step: rotate (cos phi, sin phi)
         # by precomputed (cos k step, sin k step) instead of evaluating a cosine per joint.
         k = m[rows] - 1 - cols
-        ck, sk = np.cos(np.arange(n + 1) * circle.step), np.sin(np.arange(n + 1) * circle.step)
+        ck, sk = cos_k, sin_k
         cp, sp = np.cos(phi)[rows], np.sin(phi)[rows]
         ca, sa = cp * ck[k] - sp * sk[k], sp * ck[k] + cp * sk[k]
         r = circle.radius
