@@ -1,4 +1,12 @@
-"""SCP solver speed: per-head-length cost one at a time and in batches, and window builds."""
+"""SCP solver speed: per-head-length cost one at a time and in batches, and window builds.
+
+Also the figures of issue 19: ``follow(float)`` one head length at a time
+(median and p99 of single calls), batch ``follow`` per length, and ``solve()``
+against ``follow()`` for the same 5,000 demo lengths (with and without
+describing the violations, which ``solve()`` does on first use). Wall times;
+the CPU time of the ratio is printed as well, being less disturbed by other
+work on a shared machine.
+"""
 
 from __future__ import annotations
 
@@ -62,10 +70,72 @@ def long_feeder_problem(n_links: int = 100, n_points: int = 1000, seed: int = 0)
     return base, path, link
 
 
+def call_times(fn, count: int, *, timer=time.perf_counter) -> np.ndarray:
+    """Seconds of each of ``count`` calls of ``fn()``."""
+    out = np.empty(count)
+    for i in range(count):
+        t0 = timer()
+        fn()
+        out[i] = timer() - t0
+    return out
+
+
+def single_rows(scp: SlidingControlPoints, heads: np.ndarray) -> list[tuple[str, float, str]]:
+    """follow(float) per call: median and p99 over calls at the lengths ``heads``."""
+    out = []
+    for raw in (False, True):
+        label = "demo: follow(float)" + (" raw" if raw else "")
+        times = np.concatenate(
+            [call_times(lambda h=h, raw=raw: scp.follow(h, raw=raw), 20) for h in heads.tolist()]
+        )
+        out.append((f"{label}, median of {len(times):,} calls", np.median(times) * 1e6, "us"))
+        out.append((f"{label}, p99", np.percentile(times, 99) * 1e6, "us"))
+        t = np.median(call_times(lambda raw=raw: scp.follow(250.0, raw=raw), 20_000))
+        out.append((f"{label} at L_H = 250, median", t * 1e6, "us"))
+    return out
+
+
+def solve_rows(scp: SlidingControlPoints, heads: np.ndarray) -> list[tuple[str, float, str]]:
+    """solve() against follow() for the same lengths (medians of interleaved runs)."""
+    runs = {
+        "follow": lambda: scp.follow(heads),
+        "solve": lambda: scp.solve(heads),
+        "solve + violations": lambda: scp.solve(heads).violations,
+    }
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(15):
+        for name, fn in runs.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[name].append(time.perf_counter() - w0)
+            cpu[name].append(time.process_time() - c0)
+    out = []
+    count = f"{len(heads):,} demo lengths"
+    base_wall, base_cpu = np.median(wall["follow"]), np.median(cpu["follow"])
+    for name in runs:
+        out.append((f"{name}() of {count}", np.median(wall[name]) * 1e3, "ms"))
+    n_viol = len(scp.solve(heads).violations)
+    for name in ("solve", "solve + violations"):
+        out.append(
+            (
+                f"{name} / follow ({n_viol:,} violations), wall",
+                np.median(wall[name]) / base_wall,
+                "x",
+            )
+        )
+        out.append((f"{name} / follow, CPU", np.median(cpu[name]) / base_cpu, "x"))
+    return out
+
+
 def rows() -> list[tuple[str, float, str]]:
     out = []
     scene = Scene.load(demo_scene_path())
     scp = SlidingControlPoints.from_scene(scene)
+    scp.follow(250.0)
+    scp.follow(250.0, raw=True)
+    out += single_rows(scp, np.random.default_rng(2).uniform(0, scp.path_length, 500))
+    out += solve_rows(scp, np.random.default_rng(1).uniform(0, scp.path_length, 5000))
     rng = np.random.default_rng(1)
     heads = rng.uniform(0, scp.path_length, 10_000)
     for raw in (False, True):

@@ -215,6 +215,9 @@ def auxiliary_angle(points: np.ndarray) -> np.ndarray:
 def planning_angles_from_joints(joints: np.ndarray) -> np.ndarray:
     """gamma at every interior joint from joint points (Eq. 14): (..., N+1, 3) -> (..., N-1)."""
     links = joints[..., 1:, :] - joints[..., :-1, :]
-    a, b = links[..., :-1, :], links[..., 1:, :]
+    ax, ay, az = links[..., :-1, 0], links[..., :-1, 1], links[..., :-1, 2]
+    bx, by, bz = links[..., 1:, 0], links[..., 1:, 1], links[..., 1:, 2]
+    # a x b and a . b by components: np.cross and the norm's reduction were most of the cost.
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     # atan2 of |a x b| and a . b keeps full precision for small angles, unlike arccos.
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("...i,...i->...", a, b))
+    return np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), ax * bx + ay * by + az * bz)

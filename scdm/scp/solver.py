@@ -252,7 +252,7 @@ class SlidingControlPoints:
             SolverError: a length is outside the path, or no exact configuration
                 exists; the message names the length and the control point.
         """
-        if isinstance(head_lengths, float | int) or np.ndim(head_lengths) == 0:
+        if isinstance(head_lengths, _PLAIN_SCALARS) or np.ndim(head_lengths) == 0:
             # One length (a controller's period, Table I's rows): plain floats, no arrays.
             h0 = float(head_lengths)
             top, tol = self._path_length, self._length_tol
@@ -478,6 +478,7 @@ class SlidingControlPoints:
 
 
 _head_length = operator.attrgetter("head_length")
+_PLAIN_SCALARS = (float, int)  # a tuple: isinstance with a float | int union costs 4 times more
 _SET = tuple(getattr(Violation, f.name).__set__ for f in dataclasses.fields(Violation))
 
 

@@ -353,16 +353,18 @@ class Query:
         taus = [0.0] * (n + 1)
         taus[n] = t
         cos = cos_rows[w]
+        sqrt, low, high = math.sqrt, -TAU_TOL, 1.0 + TAU_TOL
         for j in range(n - 1, -1, -1):  # lines 9-12
             c = cos[j]
             root = 1.0 - t * t * (1.0 - c * c)
             if root >= 0.0:
-                t = 1.0 - t * c - math.sqrt(root)
+                t = 1.0 - t * c - sqrt(root)
             elif j >= m:
                 return None  # the circle misses the control line (the batch's NaN)
             else:
                 t = math.nan  # a wound joint: replaced on the drum below, as in the batch
-            if j >= m and not (-math.inf if j == 0 else -TAU_TOL) <= t <= 1.0 + TAU_TOL:
+            # Free joints must stay on their units (_on_line; the tail may lie behind its own).
+            if j >= m and not ((t >= low or j == 0) and t <= high):
                 return None
             taus[j] = t
         # Joints in one flat list: numpy builds (N + 1, 3) from it twice as fast as from rows.
