@@ -247,8 +247,17 @@ class Query:
                 self.circle.e2.tolist(),
                 float(self.circle.radius),
             )
-        self._cos_k_list: list[float] = self._cos_k.tolist()
-        self._sin_k_list: list[float] = self._sin_k.tolist()
+        # Slot k at phi + k step is c + cos(phi) A_k + sin(phi) B_k with
+        # A_k = r (cos(k step) e1 + sin(k step) e2), B_k = r (cos(k step) e2 - sin(k step) e1).
+        self._center = np.zeros(3)
+        self._wound_a = np.zeros((self.n + 1, 3))
+        self._wound_b = np.zeros((self.n + 1, 3))
+        if self.circle is not None:
+            r, e1, e2 = self.circle.radius, self.circle.e1, self.circle.e2
+            ck, sk = self._cos_k[:, None], self._sin_k[:, None]
+            self._center = np.asarray(self.circle.center, dtype=float)
+            self._wound_a = r * (ck * e1 + sk * e2)
+            self._wound_b = r * (ck * e2 - sk * e1)
         self._blend_rows: list[list[float]] = (
             [] if self.schedule is None else self.schedule.offset.tolist()
         )
@@ -376,9 +385,18 @@ class Query:
             out[k], out[k + 1], out[k + 2] = s[0] + tj * d[0], s[1] + tj * d[1], s[2] + tj * d[2]
         if self.schedule is not None:
             self._blend_single(out, h, m)
-        if m and not self._close_single(out, m):
-            return None
-        return np.array(out).reshape(n + 1, 3)
+        if not m:
+            return np.array(out).reshape(n + 1, 3)
+        phi = self._behind_single(out, m)
+        if phi is None:
+            return None  # the wound part cannot be closed on the drum (the batch says why)
+        # Wound joint i sits at phi + (m - 1 - i) step on the circle: the precomputed
+        # c + cos(phi) A_k + sin(phi) B_k, one numpy step for the whole wound block.
+        joints = np.array(out).reshape(n + 1, 3)
+        ks = slice(m - 1, None, -1)  # k = m - 1 .. 0 for joints 0 .. m - 1
+        cp, sp = math.cos(phi), math.sin(phi)
+        joints[:m] = self._center + cp * self._wound_a[ks] + sp * self._wound_b[ks]
+        return joints
 
     def _blend_single(self, out: list[float], h: float, m: int) -> None:
         """:meth:`ExitSchedule.body` at one length, in place (``_blend``'s operations).
@@ -407,33 +425,22 @@ class Query:
                 az + big_l * d2 / norm,
             )
 
-    def _close_single(self, out: list[float], m: int) -> bool:
-        """:func:`_close_on_drum` at one length, in place; False where it cannot close."""
+    def _behind_single(self, out: list[float], m: int) -> float | None:
+        """:meth:`DrumCircle.behind` for the first free joint ``m``; None where it has no root.
+
+        |c + r u(phi) - P_m| = L, the root towards the tail, in plain floats.
+        """
         assert self._circle_floats is not None  # joints are wound only on a drum
         (cx, cy, cz), (u0, u1, u2), (v0, v1, v2), r = self._circle_floats
         big_l = self.link_length
-        # DrumCircle.behind for one anchor: |c + r u(phi) - anchor| = L, the tail-side root.
         rx, ry, rz = out[3 * m] - cx, out[3 * m + 1] - cy, out[3 * m + 2] - cz
         a1 = rx * u0 + ry * u1 + rz * u2
         a2 = rx * v0 + ry * v1 + rz * v2
         q = (r * r + (rx * rx + ry * ry + rz * rz) - big_l * big_l) / (2.0 * r)
         rho = math.hypot(a1, a2)
         if rho == 0.0 or abs(q / rho) > 1.0 + ROUNDING_RTOL:
-            return False
-        phi = math.atan2(a2, a1) + math.acos(max(-1.0, min(1.0, q / rho)))
-        cp, sp = math.cos(phi), math.sin(phi)
-        ck, sk = self._cos_k_list, self._sin_k_list
-        for col in range(m):
-            k = m - 1 - col  # slot k behind the first free joint is at phi + k step
-            rca = r * (cp * ck[k] - sp * sk[k])
-            rsa = r * (sp * ck[k] + cp * sk[k])
-            i = 3 * col
-            out[i], out[i + 1], out[i + 2] = (
-                cx + rca * u0 + rsa * v0,
-                cy + rca * u1 + rsa * v1,
-                cz + rca * u2 + rsa * v2,
-            )
-        return True
+            return None
+        return math.atan2(a2, a1) + math.acos(max(-1.0, min(1.0, q / rho)))
 
 
 def _on_line(taus: np.ndarray, *, tail: bool = False) -> np.ndarray:
