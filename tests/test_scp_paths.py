@@ -8,8 +8,9 @@ here against the other path or a straightforward reference.
 
 Tolerance of single against batch: the taus and the free joints are the same
 IEEE operations in the same order (equal bit for bit, checked on feeders);
-wound joints differ by the rounding of one cos/sin/acos (math against numpy)
-times the drum radius, a few 1e-13 mm on the bundled scenes. 1e-9 mm leaves
+wound joints differ by rounding (math's acos/cos/sin against numpy's, and
+the rotation of the slot angles factored differently) times the drum radius,
+a few 1e-13 mm on the bundled scenes. 1e-9 mm leaves
 three orders of magnitude for larger drums and far coordinates.
 """
 

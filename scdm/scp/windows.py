@@ -343,10 +343,10 @@ class Query:
         """Joint points (N + 1, 3) for one length; None if not exact (the batch says why).
 
         :meth:`batch`'s arithmetic operation for operation (so the taus and the
-        free joints equal its answer bit for bit, and wound joints to the
-        rounding of one cos/sin), but on Python floats with the windows and the
-        drum tabulated once: on (N + 1, 3) arrays numpy's per-call overhead is
-        most of the cost.
+        free joints equal its answer bit for bit; wound joints agree to rounding,
+        a few 1e-13 mm on the bundled drums), but on Python floats with the
+        windows and the drum tabulated once: on (N + 1, 3) arrays numpy's
+        per-call overhead is most of the cost.
         """
         if self._lists is None:
             self._plain()
