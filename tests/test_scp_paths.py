@@ -333,9 +333,17 @@ def test_violations_on_bundled_scenes_equal_the_reference(path):
         _same(sol.violations, _reference_violations(scp, sol, raw))
 
 
-def test_violations_are_described_once():
+def test_violations_are_described_once_from_what_solve_found():
     scp = SlidingControlPoints.from_scene(Scene.load(scdm.demo_scene_path()))
-    sol = scp.solve(np.linspace(0.0, scp.path_length, 50))
+    h = np.linspace(0.0, scp.path_length, 50)
+    expected = scp.solve(h).violations
+    sol = scp.solve(h)
+    # Edits of the caller's lengths or of the solution's arrays before the first read
+    # change nothing: solve() kept its own copies of what it found.
+    h[:] = 1.0
+    for array in (sol.head_lengths, sol.control_angles, sol.planning_angles, sol.joint_angles):
+        array[...] = 0.0
+    assert expected and sol.violations == expected
     assert sol.violations is sol.violations
     assert "_describe" not in repr(sol)
 

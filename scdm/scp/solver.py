@@ -8,7 +8,7 @@ import math
 import operator
 from collections.abc import Callable, Iterable
 from itertools import repeat
-from typing import Any, Literal, overload
+from typing import Literal, overload
 
 import numpy as np
 
@@ -118,11 +118,12 @@ class SCPSolution:
     def violations(self) -> list[Violation]:
         """Every problem found, in head-length order.
 
-        Described on first use (in one vectorised pass) and then kept: a limit
-        broken is a Python object, about two per sample on the demo, and making
-        them cost more than the rest of :meth:`SlidingControlPoints.solve`, which
-        callers that only want the joints or angles (locating the robot, the
-        safety spans, the app's motion) should not pay for.
+        :meth:`SlidingControlPoints.solve` finds them for the whole batch at
+        once; the Violation objects are made on first use and then kept. There
+        are about two per sample on the demo, and making them costs more than
+        the rest of ``solve()``, which callers that only want the joints or
+        angles (locating the robot, the safety spans, the app's motion) should
+        not pay for.
         """
         return self._describe()
 
@@ -308,11 +309,7 @@ class SlidingControlPoints:
         theta = windows.theta[res.window]
         gamma = planning_angles_from_joints(res.joints)
         angles = inverse_kinematics(res.joints, base_rotation=self.tail_frames(res.drum_rotation))
-        # Only what the violations read, so a kept solution holds no second copy of joints.
-        flags = dataclasses.replace(res, joints=res.joints[:0])
-        describe = functools.partial(
-            self._violations, h, inside, flags, theta, gamma, angles, raw=raw
-        )
+        describe = self._violations(h, inside, res, theta, gamma, angles, raw=raw)
         return SCPSolution(
             head_lengths=h,
             joints=joints,
@@ -405,76 +402,114 @@ class SlidingControlPoints:
         angles: np.ndarray,
         *,
         raw: bool,
-    ) -> list[Violation]:
-        """Every violation, each kind found and described for all samples in one pass.
+    ) -> Callable[[], list[Violation]]:
+        """Find every violation now, for all samples at once; return what describes them.
 
-        The kinds are listed in a fixed order and then stably sorted by head
-        length, so violations at one length keep that order.
+        Finding (which samples, joints and control points, what values) is
+        numpy on the whole batch and holds only fresh arrays, so later edits of
+        the solution's arrays change nothing. Describing makes the Violation
+        objects, the kinds in a fixed order, stably sorted by head length (so
+        violations at one length keep that order).
         """
         joint_limit = self.robot.joint_limit if self.robot else math.radians(30.0)
         plan_limit = self.robot.planning_limit if self.robot else joint_limit
         n = self.n_links
-        names = self._point_names()
-        joint_names = [f"joint {i}" for i in range(n + 1)]
-        # Columns per kind, turned into Violations by one map each (no per-item bytecode).
-        groups: list[tuple[np.ndarray, list[Violation]]] = []
 
-        def add(kind: ViolationKind, t: np.ndarray, *columns: Iterable[object]) -> None:
-            fields = (repeat(kind), h[t].tolist(), *columns)
-            groups.append((t, list(map(_violation, *fields))))  # type: ignore[arg-type]
-
-        def blamed(t: np.ndarray, point: np.ndarray) -> tuple[list[int], list[int], list[Any]]:
+        def near(t: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             """The control point nearest window ``res.window[t]``'s ``point``.
 
-            Returns its index in the control sequence, its index among the base
-            or the path points, and its path control point index (None: a base point).
+            Returns its index in the control sequence, among the base or the path
+            points, and as a path control point (-1: a base point).
             """
-            near = self._nearest_points(res.window[t], point, raw=raw)
-            path = near >= n
-            index = np.where(path, near - n, near).tolist()
-            point_of = [i if p else None for i, p in zip(index, path.tolist(), strict=True)]
-            return near.tolist(), index, point_of
+            i = self._nearest_points(res.window[t], point, raw=raw)
+            path = i >= n
+            return i, np.where(path, i - n, i), np.where(path, i - n, -1)
 
         t = np.flatnonzero(~inside)
-        add("out_of_range", t, repeat("head"), repeat(-1), h[t].tolist(), repeat(self.path_length))
+        found = [
+            _Found("out_of_range", h[t], np.full(t.size, -1), h[t], self.path_length, where="head")
+        ]
         t = np.flatnonzero(inside & ~res.valid)
         j = res.bad_joint[t]
-        near, index, point = blamed(t, j + 1)
-        where = [f"joint {jj} near {names[i]}" for jj, i in zip(j.tolist(), near, strict=True)]
-        add("off_control_line", t, where, index, res.taus[t, j].tolist(), repeat(1.0), point)
+        i, index, point = near(t, j + 1)
+        value = res.taus[t, j]
+        found.append(
+            _Found("off_control_line", h[t], index, value, 1.0, joint=j, near=i, point=point)
+        )
         t = np.flatnonzero(inside & ~res.drum_feasible)
-        add("drum", t, repeat("drum"), res.wound[t].tolist(), repeat(0.0), repeat(0.0))
+        found.append(_Found("drum", h[t], res.wound[t], np.zeros(t.size), 0.0, where="drum"))
         used = np.arange(n)[None, :] >= (0 if raw else res.wound[:, None])
         dev = np.abs(theta - np.pi)
         t, j = np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + ANGLE_TOL))
-        near, index, point = blamed(t, j + 1)
         limit = math.degrees(WORKING_RANGE_HALF_WIDTH)
-        # np.degrees multiplies by the same 180 / pi as math.degrees: equal bit for bit.
-        value = np.degrees(theta[t, j]).tolist()
-        add("control_angle", t, map(names.__getitem__, near), index, value, repeat(limit), point)
+        value = np.degrees(theta[t, j])
+        i, index, point = near(t, j + 1)
+        found.append(_Found("control_angle", h[t], index, value, limit, near=i, point=point))
         t, j = np.nonzero(inside[:, None] & (gamma > plan_limit + ANGLE_TOL))
-        value = np.degrees(gamma[t, j]).tolist()
-        k = (j + 1).tolist()
-        limit = math.degrees(plan_limit)
-        add("planning_angle", t, map(joint_names.__getitem__, k), k, value, repeat(limit))
+        value, limit = np.degrees(gamma[t, j]), math.degrees(plan_limit)
+        found.append(_Found("planning_angle", h[t], j + 1, value, limit, joint=j + 1))
         over = np.abs(angles).max(axis=2)
         if raw:
             # Without the drum step the tail frame does not turn with the drum, so joint 0's
             # angles are measured against the starting frame and mean nothing.
             over[:, 0] = 0.0
         t, j = np.nonzero(inside[:, None] & (over > joint_limit + ANGLE_TOL))
-        value = np.degrees(over[t, j]).tolist()
-        k = j.tolist()
-        limit = math.degrees(joint_limit)
-        add("joint_angle", t, map(joint_names.__getitem__, k), k, value, repeat(limit))
-        out = [v for _, part in groups for v in part]
-        keys = h[np.concatenate([t for t, _ in groups])]
-        if np.isnan(keys).any():
-            out.sort(key=_head_length)  # NaN keys: keep list.sort's order exactly
-            return out
-        # A stable sort by head length, as list.sort(key=head_length), without a key call
-        # per violation.
-        return list(map(out.__getitem__, np.argsort(keys, kind="stable").tolist()))
+        value, limit = np.degrees(over[t, j]), math.degrees(joint_limit)
+        found.append(_Found("joint_angle", h[t], j, value, limit, joint=j))
+        return functools.partial(_describe, found, self._point_names())
+
+
+@dataclasses.dataclass(frozen=True)
+class _Found:
+    """Violations of one kind, found for a batch: one entry per violation in each array.
+
+    ``where`` is a fixed text, else built from ``joint`` ("joint j"), ``near``
+    (the nearest control-sequence point's name) or both ("joint j near ...").
+    ``point`` is the path control point, -1 for none. Values are already in
+    their unit (np.degrees multiplies by the same 180 / pi as math.degrees).
+    """
+
+    kind: ViolationKind
+    heads: np.ndarray
+    index: np.ndarray
+    value: np.ndarray
+    limit: float
+    where: str | None = None
+    joint: np.ndarray | None = None
+    near: np.ndarray | None = None
+    point: np.ndarray | None = None
+
+    def violations(self, names: list[str]) -> list[Violation]:
+        """The Violations, by one map (no per-item bytecode but the where texts')."""
+        joints = self.joint.tolist() if self.joint is not None else None
+        nears = self.near.tolist() if self.near is not None else None
+        where: Iterable[str]
+        if self.where is not None:
+            where = repeat(self.where)
+        elif joints is not None and nears is not None:
+            where = [f"joint {j} near {names[i]}" for j, i in zip(joints, nears, strict=True)]
+        elif nears is not None:
+            where = map(names.__getitem__, nears)
+        else:
+            assert joints is not None
+            where = [f"joint {j}" for j in joints]
+        point: Iterable[int | None] = repeat(None)
+        if self.point is not None:
+            point = [None if p < 0 else p for p in self.point.tolist()]
+        columns = (self.heads.tolist(), where, self.index.tolist(), self.value.tolist())
+        return list(map(_violation, repeat(self.kind), *columns, repeat(self.limit), point))
+
+
+def _describe(found: list[_Found], names: list[str]) -> list[Violation]:
+    """All violations found, stably sorted by head length (see ``_violations``)."""
+    out = [v for f in found for v in f.violations(names)]
+    keys = np.concatenate([f.heads for f in found])
+    if np.isnan(keys).any():
+        out.sort(key=_head_length)  # NaN keys: keep list.sort's order exactly
+        return out
+    # A stable sort by head length, as list.sort(key=head_length) did, without a key call
+    # per violation.
+    return list(map(out.__getitem__, np.argsort(keys, kind="stable").tolist()))
 
 
 _head_length = operator.attrgetter("head_length")
