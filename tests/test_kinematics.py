@@ -130,7 +130,7 @@ def _random_frames(rng: np.random.Generator, lead: tuple[int, ...]) -> np.ndarra
 def test_kinematics_equal_the_former_loops(
     n: int, lead: tuple[int, ...], per_pose_base: bool, seed: int, length: float
 ) -> None:
-    """Bit for bit in practice; asserted to 1e-12 (mm for points, rad for angles)."""
+    """Forward: bit for bit in practice, asserted to 1e-12 mm; inverse: to 1e-12 N rad."""
     rng = np.random.default_rng(seed)
     angles = rng.uniform(-1.2, 1.2, lead + (n, 2))
     base_lead = lead if per_pose_base else ()
@@ -143,6 +143,9 @@ def test_kinematics_equal_the_former_loops(
     np.testing.assert_allclose(points, expected, rtol=0.0, atol=1e-12)
     noisy = points + rng.normal(0.0, 1.0, points.shape)  # links of any length, as the solver's
     got = inverse_kinematics(noisy, base_rotation=rotation)
+    # The frame is advanced by columns, its cos and sin taken from the link rather than
+    # from the angles: rounding differs by an ulp per link and chains along the N links
+    # (noisy links as short as the noise amplify it), a few 1e-12 rad at N = 200.
     np.testing.assert_allclose(
-        got, _former_inverse_kinematics(noisy, base_rotation=rotation), rtol=0.0, atol=1e-12
+        got, _former_inverse_kinematics(noisy, base_rotation=rotation), rtol=0.0, atol=1e-12 * n
     )
