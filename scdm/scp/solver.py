@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
+from collections.abc import Callable, Iterable
+from itertools import repeat
 from typing import Literal, overload
 
 import numpy as np
@@ -28,7 +32,7 @@ ViolationKind = Literal[
 ]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, slots=True)
 class Violation:
     """A limit broken, or a reason a head length could not be answered.
 
@@ -94,7 +98,7 @@ class SCPSolution:
         drum_rotation: (T,) drum rotation since L_H = 0 (rad); NaN for a feeder
             and in raw mode.
         wound: (T,) joints still on the drum.
-        violations: every problem found, in head-length order.
+        violations: every problem found, in head-length order (see the property).
     """
 
     head_lengths: np.ndarray
@@ -108,7 +112,20 @@ class SCPSolution:
     joint_angles: np.ndarray
     drum_rotation: np.ndarray
     wound: np.ndarray
-    violations: list[Violation]
+    _describe: Callable[[], list[Violation]] = dataclasses.field(repr=False, compare=False)
+
+    @functools.cached_property
+    def violations(self) -> list[Violation]:
+        """Every problem found, in head-length order.
+
+        :meth:`SlidingControlPoints.solve` finds them for the whole batch at
+        once; the Violation objects are made on first use and then kept. There
+        are about two per sample on the demo, and making them costs more than
+        the rest of ``solve()``, which callers that only want the joints or
+        angles (locating the robot, the safety spans, the app's motion) should
+        not pay for.
+        """
+        return self._describe()
 
 
 class SlidingControlPoints:
@@ -156,6 +173,17 @@ class SlidingControlPoints:
         if self._problems:
             raise SolverError(self._problems)
         self.split, self.split_source = split_path(path, self.link_length)
+        # Fixed per solver (an edit builds a new one, see with_path), so computed once here
+        # rather than per call: follow(float) would otherwise spend a third of its time on it.
+        steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        self._path_length = float(steps.sum())
+        self._length_tol = LENGTH_RTOL * max(self._path_length, 1.0)
+        # Arc length along the control sequence (base points, then the path), the head's
+        # start at 0: where describe_window_point finds the control point to blame.
+        self._sequence_arcs = np.concatenate(
+            [np.arange(-self.n_links, 0) * self.link_length, [0.0], np.cumsum(steps)]
+        )
+        self._names: list[str] | None = None
         self._windows: dict[bool, Windows] = {}
         self._queries: dict[bool, Query] = {}
         if _reuse is not None:
@@ -181,7 +209,7 @@ class SlidingControlPoints:
     @property
     def path_length(self) -> float:
         """Arc length of the path polyline (mm): the largest head sliding length."""
-        return float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        return self._path_length
 
     @property
     def n_windows(self) -> int:
@@ -225,11 +253,13 @@ class SlidingControlPoints:
             SolverError: a length is outside the path, or no exact configuration
                 exists; the message names the length and the control point.
         """
-        if np.ndim(head_lengths) == 0:
+        if isinstance(head_lengths, _PLAIN_SCALARS) or np.ndim(head_lengths) == 0:
+            # One length (a controller's period, Table I's rows): plain floats, no arrays.
             h0 = float(head_lengths)
-            tol = LENGTH_RTOL * max(self.path_length, 1.0)
-            if -tol <= h0 <= self.path_length + tol:
-                joints = self.query(raw=raw).single(min(max(h0, 0.0), self.path_length))
+            top, tol = self._path_length, self._length_tol
+            if -tol <= h0 <= top + tol:
+                query = self._queries.get(raw or self.drum is None) or self.query(raw=raw)
+                joints = query.single(min(max(h0, 0.0), top))
                 if joints is not None:
                     return joints
         h = np.asarray(head_lengths, dtype=float)
@@ -279,7 +309,7 @@ class SlidingControlPoints:
         theta = windows.theta[res.window]
         gamma = planning_angles_from_joints(res.joints)
         angles = inverse_kinematics(res.joints, base_rotation=self.tail_frames(res.drum_rotation))
-        violations = self._violations(h, inside, res, theta, gamma, angles, raw=raw)
+        describe = self._violations(h, inside, res, theta, gamma, angles, raw=raw)
         return SCPSolution(
             head_lengths=h,
             joints=joints,
@@ -292,7 +322,7 @@ class SlidingControlPoints:
             joint_angles=angles,
             drum_rotation=res.drum_rotation,
             wound=res.wound,
-            violations=violations,
+            _describe=describe,
         )
 
     def tail_frames(self, drum_rotation: np.ndarray) -> np.ndarray:
@@ -331,17 +361,36 @@ class SlidingControlPoints:
         base point or path control point there is the one a limit is blamed
         on ("near path control point 3").
         """
-        n, big_l = self.n_links, self.link_length
-        x = float(self.windows(raw=raw).x_start[window]) - (n - point) * big_l
-        arcs = np.concatenate([np.arange(-n, 0) * big_l, self._path_arcs()])
-        i = int(np.argmin(np.abs(arcs - x)))
+        i = int(self._nearest_points(np.array([window]), np.array([point]), raw=raw)[0])
+        n = self.n_links
         if i < n:
             return f"base point {i}", i, None
         return f"path control point {i - n}", i - n, i - n
 
-    def _path_arcs(self) -> np.ndarray:
-        steps = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
-        return np.concatenate([[0.0], np.cumsum(steps)])
+    def _nearest_points(self, window: np.ndarray, point: np.ndarray, *, raw: bool) -> np.ndarray:
+        """:meth:`describe_window_point` for many (window, point) pairs at once.
+
+        Returns the index in the control sequence (base points, then the path
+        control points from path[0]) nearest to each pair; ties go to the lower
+        index, as an argmin over all of them would.
+        """
+        n, big_l = self.n_links, self.link_length
+        arcs = self._sequence_arcs
+        x = self.windows(raw=raw).x_start[window] - (n - point) * big_l
+        # The arcs rise strictly (repeated points are refused), so the nearest is one of
+        # the two that bracket x: a search instead of a (V, K) table of distances.
+        hi = np.clip(np.searchsorted(arcs, x, side="left"), 1, len(arcs) - 1)
+        lo = hi - 1
+        return np.where(np.abs(arcs[lo] - x) <= np.abs(arcs[hi] - x), lo, hi)
+
+    def _point_names(self) -> list[str]:
+        """The name of every control-sequence point, as describe_window_point gives it."""
+        if self._names is None:
+            n = self.n_links
+            self._names = [f"base point {i}" for i in range(n)] + [
+                f"path control point {k}" for k in range(len(self.path))
+            ]
+        return self._names
 
     def _violations(
         self,
@@ -353,82 +402,147 @@ class SlidingControlPoints:
         angles: np.ndarray,
         *,
         raw: bool,
-    ) -> list[Violation]:
-        out: list[Violation] = []
+    ) -> Callable[[], list[Violation]]:
+        """Find every violation now, for all samples at once; return what describes them.
+
+        Finding (which samples, joints and control points, what values) is
+        numpy on the whole batch and holds only fresh arrays, so later edits of
+        the solution's arrays change nothing. Describing makes the Violation
+        objects, the kinds in a fixed order, stably sorted by head length (so
+        violations at one length keep that order).
+        """
         joint_limit = self.robot.joint_limit if self.robot else math.radians(30.0)
         plan_limit = self.robot.planning_limit if self.robot else joint_limit
         n = self.n_links
-        for t in np.flatnonzero(~inside):
-            out.append(
-                Violation("out_of_range", float(h[t]), "head", -1, float(h[t]), self.path_length)
-            )
-        for t in np.flatnonzero(inside & ~res.valid):
-            j = int(res.bad_joint[t])
-            where, idx, point = self.describe_window_point(int(res.window[t]), j + 1, raw=raw)
-            out.append(
-                Violation(
-                    "off_control_line",
-                    float(h[t]),
-                    f"joint {j} near {where}",
-                    idx,
-                    float(res.taus[t, j]),
-                    1.0,
-                    control_point=point,
-                )
-            )
-        for t in np.flatnonzero(inside & ~res.drum_feasible):
-            out.append(Violation("drum", float(h[t]), "drum", int(res.wound[t]), 0.0, 0.0))
+
+        def near(t: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """The control point nearest window ``res.window[t]``'s ``point``.
+
+            Returns its index in the control sequence, among the base or the path
+            points, and as a path control point (-1: a base point).
+            """
+            i = self._nearest_points(res.window[t], point, raw=raw)
+            path = i >= n
+            return i, np.where(path, i - n, i), np.where(path, i - n, -1)
+
+        t = np.flatnonzero(~inside)
+        found = [
+            _Found("out_of_range", h[t], np.full(t.size, -1), h[t], self.path_length, where="head")
+        ]
+        t = np.flatnonzero(inside & ~res.valid)
+        j = res.bad_joint[t]
+        i, index, point = near(t, j + 1)
+        value = res.taus[t, j]
+        found.append(
+            _Found("off_control_line", h[t], index, value, 1.0, joint=j, near=i, point=point)
+        )
+        t = np.flatnonzero(inside & ~res.drum_feasible)
+        found.append(_Found("drum", h[t], res.wound[t], np.zeros(t.size), 0.0, where="drum"))
         used = np.arange(n)[None, :] >= (0 if raw else res.wound[:, None])
         dev = np.abs(theta - np.pi)
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + ANGLE_TOL)),
-            strict=True,
-        ):
-            where, idx, point = self.describe_window_point(int(res.window[t]), int(j) + 1, raw=raw)
-            out.append(
-                Violation(
-                    "control_angle",
-                    float(h[t]),
-                    where,
-                    idx,
-                    math.degrees(theta[t, j]),
-                    math.degrees(WORKING_RANGE_HALF_WIDTH),
-                    control_point=point,
-                )
-            )
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & (gamma > plan_limit + ANGLE_TOL)), strict=True
-        ):
-            out.append(
-                Violation(
-                    "planning_angle",
-                    float(h[t]),
-                    f"joint {j + 1}",
-                    int(j) + 1,
-                    math.degrees(gamma[t, j]),
-                    math.degrees(plan_limit),
-                )
-            )
+        t, j = np.nonzero(inside[:, None] & used & (dev > WORKING_RANGE_HALF_WIDTH + ANGLE_TOL))
+        limit = math.degrees(WORKING_RANGE_HALF_WIDTH)
+        value = np.degrees(theta[t, j])
+        i, index, point = near(t, j + 1)
+        found.append(_Found("control_angle", h[t], index, value, limit, near=i, point=point))
+        t, j = np.nonzero(inside[:, None] & (gamma > plan_limit + ANGLE_TOL))
+        value, limit = np.degrees(gamma[t, j]), math.degrees(plan_limit)
+        found.append(_Found("planning_angle", h[t], j + 1, value, limit, joint=j + 1))
         over = np.abs(angles).max(axis=2)
         if raw:
             # Without the drum step the tail frame does not turn with the drum, so joint 0's
             # angles are measured against the starting frame and mean nothing.
             over[:, 0] = 0.0
-        for t, j in zip(
-            *np.nonzero(inside[:, None] & (over > joint_limit + ANGLE_TOL)), strict=True
-        ):
-            out.append(
-                Violation(
-                    "joint_angle",
-                    float(h[t]),
-                    f"joint {j}",
-                    int(j),
-                    math.degrees(over[t, j]),
-                    math.degrees(joint_limit),
-                )
-            )
-        out.sort(key=lambda v: v.head_length)
+        t, j = np.nonzero(inside[:, None] & (over > joint_limit + ANGLE_TOL))
+        value, limit = np.degrees(over[t, j]), math.degrees(joint_limit)
+        found.append(_Found("joint_angle", h[t], j, value, limit, joint=j))
+        return functools.partial(_describe, found, self._point_names())
+
+
+@dataclasses.dataclass(frozen=True)
+class _Found:
+    """Violations of one kind, found for a batch: one entry per violation in each array.
+
+    ``where`` is a fixed text, else built from ``joint`` ("joint j"), ``near``
+    (the nearest control-sequence point's name) or both ("joint j near ...").
+    ``point`` is the path control point, -1 for none. Values are already in
+    their unit (np.degrees multiplies by the same 180 / pi as math.degrees).
+    """
+
+    kind: ViolationKind
+    heads: np.ndarray
+    index: np.ndarray
+    value: np.ndarray
+    limit: float
+    where: str | None = None
+    joint: np.ndarray | None = None
+    near: np.ndarray | None = None
+    point: np.ndarray | None = None
+
+    def violations(self, names: list[str]) -> list[Violation]:
+        """The Violations, by one map (no per-item bytecode but the where texts')."""
+        joints = self.joint.tolist() if self.joint is not None else None
+        nears = self.near.tolist() if self.near is not None else None
+        where: Iterable[str]
+        if self.where is not None:
+            where = repeat(self.where)
+        elif joints is not None and nears is not None:
+            where = [f"joint {j} near {names[i]}" for j, i in zip(joints, nears, strict=True)]
+        elif nears is not None:
+            where = map(names.__getitem__, nears)
+        else:
+            assert joints is not None
+            where = [f"joint {j}" for j in joints]
+        point: Iterable[int | None] = repeat(None)
+        if self.point is not None:
+            point = [None if p < 0 else p for p in self.point.tolist()]
+        columns = (self.heads.tolist(), where, self.index.tolist(), self.value.tolist())
+        return list(map(_violation, repeat(self.kind), *columns, repeat(self.limit), point))
+
+
+def _describe(found: list[_Found], names: list[str]) -> list[Violation]:
+    """All violations found, stably sorted by head length (see ``_violations``)."""
+    out = [v for f in found for v in f.violations(names)]
+    keys = np.concatenate([f.heads for f in found])
+    if np.isnan(keys).any():
+        out.sort(key=_head_length)  # NaN keys: keep list.sort's order exactly
         return out
+    # A stable sort by head length, as list.sort(key=head_length) did, without a key call
+    # per violation.
+    return list(map(out.__getitem__, np.argsort(keys, kind="stable").tolist()))
+
+
+_head_length = operator.attrgetter("head_length")
+_PLAIN_SCALARS = (float, int)  # a tuple: isinstance with a float | int union costs 4 times more
+_SET = tuple(getattr(Violation, f.name).__set__ for f in dataclasses.fields(Violation))
+
+
+def _violation(
+    kind: ViolationKind,
+    head_length: float,
+    where: str,
+    index: int,
+    value: float,
+    limit: float,
+    control_point: int | None = None,
+) -> Violation:
+    """``Violation(...)`` without the frozen dataclass's ``object.__setattr__`` per field.
+
+    solve() builds one per limit broken (about two per sample on the demo), and
+    the generated ``__init__`` was most of their cost. Setting the slots
+    through their descriptors gives the same instance (equal, hashable,
+    frozen) at half the cost.
+    """
+    v = object.__new__(Violation)
+    s_kind, s_head, s_where, s_index, s_value, s_limit, s_point = _SET
+    s_kind(v, kind)
+    s_head(v, head_length)
+    s_where(v, where)
+    s_index(v, index)
+    s_value(v, value)
+    s_limit(v, limit)
+    s_point(v, control_point)
+    return v
 
 
 def _check_inputs(base: np.ndarray, path: np.ndarray, link_length: float) -> list[Problem]:
