@@ -32,11 +32,11 @@ from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.model.kinematics import inverse_kinematics
 from scdm.motion.limits import breakpoints
 from scdm.motion.online import FollowerModel
-from scdm.rotations import rot_y, rot_z
 from scdm.scp.solver import Violation, _violation
 from scdm.scp.windows import validate_lengths
 from scdm.tolerances import ANGLE_TOL
 from tests._strategies import scp_problems
+from tests.test_kinematics import _former_inverse_kinematics as former_ik
 
 SCENES = sorted(glob.glob(str(pathlib.Path(scdm.__file__).parent / "scene/scenes/*.json")))
 AGREE_MM = 1e-9
@@ -370,20 +370,6 @@ def test_fast_violation_is_the_dataclass(kind, h, where, index, value, limit, po
 # -- inverse kinematics ------------------------------------------------------------------
 
 
-def _reference_ik(points: np.ndarray, base_rotation: np.ndarray) -> np.ndarray:
-    """Eqs. (2)-(3) with the frame advanced by Rot(Z) Rot(Y) matrix products."""
-    frame = np.broadcast_to(base_rotation, points.shape[:-2] + (3, 3))
-    out = np.empty(points.shape[:-2] + (points.shape[-2] - 1, 2))
-    for i in range(points.shape[-2] - 1):
-        d = points[..., i + 1, :] - points[..., i, :]
-        p = np.einsum("...ji,...j->...i", frame, d)
-        alpha = np.arctan2(p[..., 1], p[..., 0])
-        beta = np.arctan2(-p[..., 2], np.hypot(p[..., 0], p[..., 1]))
-        out[..., i, 0], out[..., i, 1] = alpha, beta
-        frame = frame @ rot_z(alpha) @ rot_y(beta)
-    return out
-
-
 def _random_frames(rng: np.random.Generator, count: int) -> np.ndarray:
     q, _ = np.linalg.qr(rng.normal(size=(count, 3, 3)))
     return q * np.sign(np.linalg.det(q))[:, None, None]
@@ -400,15 +386,16 @@ def test_inverse_kinematics_equals_the_matrix_loop(seed, n, count):
     frames[0] = np.eye(3)
     got = inverse_kinematics(points, base_rotation=frames)
     assert got.shape == (count, n, 2)
-    assert np.abs(got - _reference_ik(points, frames)).max() < 1e-12
+    assert np.abs(got - former_ik(points, base_rotation=frames)).max() < 1e-12
     # Unbatched, and two leading axes with one shared frame.
     one = inverse_kinematics(points[0], base_rotation=frames[0])
-    assert np.abs(one - _reference_ik(points[0], frames[0])).max() < 1e-12
+    assert np.abs(one - former_ik(points[0], base_rotation=frames[0])).max() < 1e-12
     grid = np.stack([points, points[::-1]])
     assert inverse_kinematics(grid, base_rotation=frames[0]).shape == (2, count, n, 2)
     assert (
         np.abs(
-            inverse_kinematics(grid, base_rotation=frames[0]) - _reference_ik(grid, frames[0])
+            inverse_kinematics(grid, base_rotation=frames[0])
+            - former_ik(grid, base_rotation=frames[0])
         ).max()
         < 1e-12
     )
