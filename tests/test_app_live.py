@@ -140,6 +140,9 @@ def test_a_disconnect_while_moving_brakes_within_a_max(live_app: App, scene: Sce
 
 def test_the_dead_man_stops_an_unrepeated_speed_command(live_app: App, scene: Scene) -> None:
     loop = loop_of(live_app)
+    # The follower is built on the loop's thread first; a speed sent before it runs is
+    # stale (past the dead man) by the time the loop takes it, and never moves the robot.
+    assert wait_for(lambda: loop.view().sample is not None)
     assert live_app.device.live_command(Speed(1.0), OWNER) is None
     assert wait_for(lambda: "dead man" in loop.view().command, 5.0)
     assert wait_for(lambda: loop.view().sample.state != "moving")

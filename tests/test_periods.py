@@ -48,30 +48,27 @@ class SlowLink(SimController):
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.lists(st.floats(0.0, 2.5 * PERIOD), min_size=1, max_size=40))
-def test_meter_counts_the_late_periods_and_keeps_the_schedule(works: list[float]) -> None:
-    """A period that ends after its next target was due is one overrun; the schedule does not
-    drift: it catches up, unless a period ends more than a whole period late (then it restarts).
-    """
+@given(st.lists(st.floats(0.0, 3.0 * PERIOD), min_size=1, max_size=40))
+def test_meter_counts_exactly_the_late_periods_and_the_time_they_lost(works: list[float]) -> None:
+    """A period whose work outlasts T is one overrun, late by work - T; the schedule restarts
+    there, so the run is longer by exactly the lateness summed (``lost``)."""
     meter = PeriodMeter()
     meter.reset(PERIOD)
-    deadline, end, late, grid = 0.0, 0.0, [], 0.0
+    deadline, wakes = 0.0, []
     for work in works:
-        wake = max(deadline, end)  # the loop sleeps until the deadline, unless past it
-        if late and late[-1] <= PERIOD:
-            assert deadline == pytest.approx(grid, abs=1e-12)  # still on the k T grid
+        wakes.append(deadline)
         meter.woke()
-        end = wake + work
-        late.append(end - (deadline + PERIOD))
-        new = meter.next_deadline(deadline, PERIOD, end)
-        grid = deadline + PERIOD if late[-1] <= PERIOD else end
-        assert new == pytest.approx(grid, abs=1e-12)
-        deadline = new
-    over = [x for x in late if x > 0.0]
-    assert meter.overruns == len(over)
-    assert meter.worst_late == pytest.approx(max(over, default=0.0), abs=1e-12)
+        deadline = meter.next_deadline(deadline, PERIOD, deadline + work)
+    late = [w - PERIOD for w in works if w > PERIOD]
+    assert meter.overruns == len(late)
+    assert meter.worst_late == pytest.approx(max(late, default=0.0), abs=1e-12)
+    # Each wake-up is one period after the last, or when the late work ended.
+    expected = np.concatenate([[0.0], np.cumsum(np.maximum(works, PERIOD))[:-1]])
+    np.testing.assert_allclose(wakes, expected, atol=1e-12)
     stats = meter.stats()
-    assert stats is not None and stats.periods == len(works) and stats.overruns == len(over)
+    assert stats is not None and stats.periods == len(works) and stats.overruns == len(late)
+    assert stats.lost == pytest.approx(sum(late), abs=1e-12)
+    assert deadline == pytest.approx(len(works) * PERIOD + stats.lost, abs=1e-12)
 
 
 def _scene() -> Scene:
@@ -97,20 +94,22 @@ def test_a_streamed_run_on_time_has_no_overrun_and_its_targets_are_one_period_ap
         np.testing.assert_allclose(np.diff(controller.sent_at), PERIOD, rtol=1e-9)
 
 
-def test_one_late_period_is_counted_and_the_run_catches_up_without_drift() -> None:
+def test_one_late_period_is_counted_and_shifts_the_rest_by_what_it_lost() -> None:
     with SlowLink(cost=0.0, slow=(10,), extra=1.5 * PERIOD) as controller:
         controller.connect()
         _stream(controller, 40)
         status = controller.status()
-        assert status.overruns == 1
+        stats = controller.period_stats()
+        assert status.overruns == 1 and stats is not None and stats.overruns == 1
         assert status.worst_late == pytest.approx(0.5 * PERIOD, rel=1e-6)
+        assert stats.lost == pytest.approx(0.5 * PERIOD, rel=1e-6)
+        assert "1 overruns (worst 10.0 ms late, 10.0 ms lost in all)" in str(stats)
+        # Send 10 took 1.5 periods: every later target is half a period behind the start's
+        # grid, none is sent early to catch up (no burst), and the rest keep the period.
         sent = np.array(controller.sent_at)
-        # Send 10 took 1.5 periods: send 11 went out at once, half a period late, and every
-        # other target is on the grid of the run's start (the run did not stretch).
         grid = sent[0] + PERIOD * np.arange(sent.size)
-        on_time = np.arange(sent.size) != 11
-        np.testing.assert_allclose(sent[on_time], grid[on_time], atol=1e-9)
-        assert sent[11] == pytest.approx(grid[11] + 0.5 * PERIOD)
+        np.testing.assert_allclose(sent[:11], grid[:11], atol=1e-9)
+        np.testing.assert_allclose(sent[11:], grid[11:] + 0.5 * PERIOD, atol=1e-9)
 
 
 def test_a_device_slower_than_the_period_overruns_every_period_and_says_so() -> None:
@@ -118,13 +117,13 @@ def test_a_device_slower_than_the_period_overruns_every_period_and_says_so() -> 
         controller.connect()
         _stream(controller, 30)
         status = controller.status()
+        # Every period after the first target's overran by half a period.
         assert status.overruns >= 29
-        # Lateness grows until a period ends more than a period late; then the schedule
-        # restarts rather than send a burst of catch-up targets.
-        assert PERIOD < status.worst_late <= 1.5 * PERIOD + 1e-9
+        assert status.worst_late == pytest.approx(0.5 * PERIOD, rel=1e-6)
         stats = controller.period_stats()
         assert stats is not None and stats.overruns == status.overruns
         assert f"{status.overruns} overruns" in str(stats)
+        # The schedule restarts from the late send (no burst of catch-up targets).
         np.testing.assert_allclose(np.diff(controller.sent_at), 1.5 * PERIOD, rtol=1e-9)
 
 
@@ -135,7 +134,7 @@ def test_a_played_run_counts_its_overruns() -> None:
         status = controller.run(traj, timeout=30.0)
         assert status.state == "finished", status.reason
         assert status.overruns >= 79
-        assert 0.25 * PERIOD <= status.worst_late <= 1.25 * PERIOD + 1e-9
+        assert status.worst_late == pytest.approx(0.25 * PERIOD, rel=1e-6)
     with SlowLink(cost=0.1 * PERIOD) as controller:
         controller.connect()
         status = controller.run(traj, timeout=30.0)

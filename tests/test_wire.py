@@ -23,7 +23,7 @@ from scdm.cli import send as cli_send
 from scdm.cli import teleop as cli_teleop
 from scdm.cli.main import build_parser
 from scdm.errors import InputError
-from scdm.hardware.controller import ControllerError, trajectory_from_angles
+from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.locate import planned_positions
 from scdm.hardware.plans import plan_from_current
@@ -38,6 +38,7 @@ from scdm.hardware.protocol import (
     encode_message,
 )
 from scdm.hardware.serial import SerialController, SerialLink
+from scdm.hardware.timing import PeriodStats
 from scdm.hardware.wire import (
     BITS_PER_BYTE,
     DEFAULT_BAUD,
@@ -379,8 +380,11 @@ def test_enforced_baud_delays_every_exchange_by_its_wire_time() -> None:
             link.close()
 
 
-def _timed_run(scene: Scene, traj, *, enforce_baud: bool) -> float:
-    """Wall time (s) from start() to the end of ``traj`` played on the emulator at the defaults."""
+def _timed_run(
+    scene: Scene, traj, *, enforce_baud: bool
+) -> tuple[float, ControllerStatus, PeriodStats]:
+    """Wall time (s) from start() to the end of ``traj`` played on the emulator at the defaults,
+    the run's final status and its periods."""
     with (
         DeviceEmulator(
             n_links=scene.robot.n_links,
@@ -399,29 +403,32 @@ def _timed_run(scene: Scene, traj, *, enforce_baud: bool) -> float:
         wall = time.monotonic() - start
         assert status.state == "finished", status.reason
         assert status.targets_acked == traj.n_samples and not status.not_delivered
-    return wall
+        stats = controller.period_stats()
+        assert stats is not None
+    return wall, status, stats
 
 
 @pytest.mark.wallclock
-def test_first_reach_at_50_hz_keeps_its_duration_on_an_enforced_line() -> None:
-    """At the default settings the whole run takes its planned time, to within 2 %.
+def test_first_reach_at_50_hz_on_an_enforced_line_is_late_only_by_its_counted_overruns() -> None:
+    """At the default settings the run is longer than planned by the time its overruns lost.
 
     The planned time is one period per target (the last one waited out too). A
-    loaded machine makes periods late on its own (the controller does not win
-    back an overrun): when the run is late by more than 2 %, the same run on a
-    pty that does not pace the bytes measures that lateness, and the paced line
-    may add at most 2 % to it.
+    late period is counted and restarts the schedule, so whatever the machine's
+    load the run is longer by exactly the lateness its overruns report, and by
+    nothing else (margin: 0.5 % for the start and the end). On this project's
+    2-core machine the host's exchanges themselves are slow enough that a
+    whole run is a few per cent late (figures in README.md, "The wire"); the
+    wall-clock margin below bounds that, the equality above is the invariant.
     """
     scene = Scene.load(bundled_scene_path("first_reach"))
     traj = plan_from_current(scene, head_length=0.0, stop=None)
     planned = traj.n_samples * traj.period
     assert traj.period == pytest.approx(0.02) and planned > 10.0
-    paced = _timed_run(scene, traj, enforce_baud=True)
-    assert paced >= planned - 0.02 * planned  # bytes did take their time: never early
-    late = paced - planned
-    if late > 0.02 * planned:
-        machine = _timed_run(scene, traj, enforce_baud=False) - planned
-        assert late - max(machine, 0.0) <= 0.02 * planned, (paced, planned, machine)
+    paced, status, stats = _timed_run(scene, traj, enforce_baud=True)
+    assert paced >= planned - 0.005 * planned  # bytes did take their time: never early
+    assert status.overruns == stats.overruns
+    assert abs(paced - planned - stats.lost) <= 0.005 * planned, (paced, planned, str(stats))
+    assert paced - planned <= 0.25 * planned, (paced, planned, str(stats))
 
 
 def test_device_sim_options(capsys) -> None:

@@ -1,14 +1,17 @@
 """The control loop's period: what each period cost the host, and which periods overran.
 
 A loop that drives a robot must keep its period: target k is due at
-``t0 + k T``, on an absolute schedule that does not drift. The streaming
-controller wakes at each deadline, does the period's work (the caller's next
-sample, the guard, the send, a measurement), and sleeps until the next
-deadline. When the work ends after
+``t0 + k T``. The streaming controller wakes at each deadline, does the
+period's work (the caller's next sample, the guard, the send, a
+measurement), and sleeps until the next deadline. When the work ends after
 that deadline, the next target goes out late and the drives, which were
 told to arrive in T, stand still in between: stop-and-go motion that no
 planner bounded. Such a period is an *overrun*; it is counted here and
 reported (the run's report, the app's status), never silently absorbed.
+The schedule then restarts from the late moment, as ros2_control's loop
+does: catching up would send the next targets back to back, faster than
+the plan's timing, so the run is longer by exactly the time lost, which the
+figures say (``lost``).
 
 Work is measured per period in wall time (what decides an overrun) and in
 the loop thread's CPU time (what the host spends, whatever else runs).
@@ -38,6 +41,7 @@ class PeriodStats:
         periods: periods measured (each from a wake-up to the next sleep).
         overruns: periods whose work ended after the next target was due.
         worst_late: the most a target was sent after it was due (s; 0 if none).
+        lost: the time all overruns added to the run (s): their lateness summed.
         work_median, work_p99, work_max: wall time of a period's work (s).
         cpu_median, cpu_p99, cpu_max: the loop thread's CPU time per period (s).
     """
@@ -46,6 +50,7 @@ class PeriodStats:
     periods: int
     overruns: int
     worst_late: float
+    lost: float
     work_median: float
     work_p99: float
     work_max: float
@@ -55,7 +60,11 @@ class PeriodStats:
 
     def __str__(self) -> str:
         ms = 1e3
-        late = f" (worst {self.worst_late * ms:.1f} ms late)" if self.overruns else ""
+        late = (
+            f" (worst {self.worst_late * ms:.1f} ms late, {self.lost * ms:.1f} ms lost in all)"
+            if self.overruns
+            else ""
+        )
         return (
             f"{self.periods} periods of {self.period * ms:g} ms: host work median "
             f"{self.work_median * ms:.2f} ms, p99 {self.work_p99 * ms:.2f} ms, max "
@@ -70,6 +79,7 @@ class PeriodStats:
             "periods": self.periods,
             "overruns": self.overruns,
             "worst_late_ms": self.worst_late * ms,
+            "lost_ms": self.lost * ms,
             "work_median_ms": self.work_median * ms,
             "work_p99_ms": self.work_p99 * ms,
             "work_max_ms": self.work_max * ms,
@@ -98,6 +108,7 @@ class PeriodMeter:
             self._cpu: collections.deque[float] = collections.deque(maxlen=KEPT_PERIODS)
             self._overruns = 0
             self._worst_late = 0.0
+            self._lost = 0.0
             self._woke: tuple[float, float] | None = None
 
     def woke(self) -> None:
@@ -113,12 +124,9 @@ class PeriodMeter:
             now: the controller clock now, with the period's work done.
 
         Returns:
-            ``deadline + period``, also when that has passed already (an overrun,
-            counted): the next target then goes out at once and the schedule
-            catches up, so that an occasional late period does not stretch the
-            run. Only a period late by more than a whole period restarts the
-            schedule from ``now``, so that the drives never get a burst of
-            catch-up targets.
+            ``deadline + period``, or ``now`` when that has passed already (an
+            overrun: counted, its lateness added to ``lost``, and the schedule
+            restarts from now rather than send the next targets back to back).
         """
         due = deadline + period
         late = now - due
@@ -130,7 +138,8 @@ class PeriodMeter:
             if late > 0.0:
                 self._overruns += 1
                 self._worst_late = max(self._worst_late, late)
-        return now if late > period else due
+                self._lost += late
+        return now if late > 0.0 else due
 
     @property
     def overruns(self) -> int:
@@ -149,6 +158,7 @@ class PeriodMeter:
                 return None
             work, cpu = np.array(self._work), np.array(self._cpu)
             overruns, worst, period = self._overruns, self._worst_late, self._period
+            lost = self._lost
         w50, w99 = np.percentile(work, [50.0, 99.0])
         c50, c99 = np.percentile(cpu, [50.0, 99.0])
         return PeriodStats(
@@ -156,6 +166,7 @@ class PeriodMeter:
             periods=int(work.size),
             overruns=overruns,
             worst_late=worst,
+            lost=lost,
             work_median=float(w50),
             work_p99=float(w99),
             work_max=float(work.max()),
