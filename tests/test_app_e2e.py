@@ -139,6 +139,9 @@ def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
 
 def test_a_second_browser_shares_the_editing_state(browser: Any, page: Any, served: App) -> None:
     other = open_page(browser, served, viewport={"width": 640, "height": 480})
+    # The app frames a new browser from its report a moment after it loads; a person moves
+    # the slider once the page has settled (as the click tests wait, tests._helpers).
+    wait_framed(other, served)
     served.set_head(300.0)
     assert served.wait_frame()
     expected = SlidingControlPoints.from_scene(served.scene.with_path(served.editor.path)).follow(
