@@ -15,7 +15,6 @@ obstacle and cached on it; "cold" is that first build):
 from __future__ import annotations
 
 import os
-import statistics
 import time
 from collections.abc import Callable
 
@@ -24,6 +23,7 @@ import trimesh
 
 import scdm
 import scdm.safety.kernels as kernels
+from benchmarks.bench_safety import _median_ms
 from scdm.safety import check_body
 from scdm.safety.kernels import obstacle_signed_distances
 from scdm.scene import Scene, bundled_scene_path
@@ -34,13 +34,8 @@ MESH_SIZES = {"1k": 24, "10k": 50, "100k": 160}
 
 
 def _median_s(fn: Callable[[], object], *, repeat: int = 3) -> float:
-    fn()
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    """Median wall time of ``fn`` in seconds, after one warm-up call (bench_safety's timer)."""
+    return 1e-3 * _median_ms(fn, repeat=repeat)
 
 
 def _every_pair(joints: np.ndarray, obstacles: list[Obstacle], diameter: float) -> np.ndarray:
