@@ -85,6 +85,7 @@ VIEW_GEOMETRY_JS = """
 (() => {
   const field = %(field)s;
   let last = "";
+  let ticks = 0;
   const report = () => {
     const viewer = window.__viserMutable;
     if (!viewer || typeof viewer.sendMessage !== "function" || !viewer.canvas) return;
@@ -96,7 +97,10 @@ VIEW_GEOMETRY_JS = """
       v.push(r.left - c.left, r.top - c.top, r.right - c.left, r.bottom - c.top);
     }
     const text = JSON.stringify(v.map((x) => Math.round(x)));
-    if (text === last) return;
+    // Unchanged, it is sent again every 2 s: a report lost while the socket reconnected or
+    // refused while the page was laying out is not final (the server ignores repeats).
+    ticks = (ticks + 1) %% 4;
+    if (text === last && ticks !== 0) return;
     last = text;
     viewer.sendMessage({ type: "GuiUpdateMessage", uuid: field, updates: { value: text } });
   };
@@ -315,19 +319,37 @@ class Cameras:
         self._lock = threading.Lock()
         self._following: dict[int, np.ndarray | None] = {}
         self._geometry: dict[int, ViewGeometry] = {}
+        # Per browser: where the app last framed its camera (position, look_at) and for
+        # which free part of its canvas.
+        self._framed: dict[int, tuple[np.ndarray, Viewport]] = {}
         self.point_radius = 0.0
 
     # -- what each browser reported of its view -----------------------------------------
 
-    def report_geometry(self, client_id: int, text: object) -> bool:
-        """A browser's geometry report; True when it is its first well-formed one."""
+    def report_geometry(self, client_id: int, text: object, *, camera: Any = None) -> bool:
+        """A browser's geometry report; True when the browser should be framed again.
+
+        That is its first well-formed report, or one whose free part differs from
+        the one its camera was last framed for while ``camera`` is still where
+        that framing put it (the panel settled after the first report; a person
+        who has turned the view since keeps it).
+        """
         geometry = parse_view_geometry(text)
         if geometry is None:
             return False
         with self._lock:
             first = client_id not in self._geometry
             self._geometry[client_id] = geometry
-        return first
+            framed = self._framed.get(client_id)
+        if first:
+            return True
+        if framed is None or camera is None or framed[1] == geometry.uncovered():
+            return False
+        try:
+            here = np.concatenate([np.asarray(camera.position), np.asarray(camera.look_at)])
+        except Exception:
+            return False
+        return bool(np.allclose(here, framed[0], rtol=0.0, atol=1e-4))  # 0.1 mm: a round trip
 
     def geometry(self, client_id: int | None) -> ViewGeometry | None:
         """What ``client_id`` last reported (None: nothing yet)."""
@@ -352,6 +374,7 @@ class Cameras:
         """A browser left."""
         with self._lock:
             self._geometry.pop(client_id, None)
+            self._framed.pop(client_id, None)
             self._following.pop(client_id, None)
 
     # -- framing -------------------------------------------------------------------------
@@ -373,6 +396,12 @@ class Cameras:
             camera.position = tuple(position)  # this moves look_at along: set it after
             camera.look_at = tuple(look_at)
             camera.far = max(100.0, extent * 20)
+        cid = _client_id(client)
+        if cid is not None:
+            placed = np.concatenate([np.asarray(position, float), np.asarray(look_at, float)])
+            framed_for = self.viewport(client)
+            with self._lock:
+                self._framed[cid] = (placed, framed_for)
         self.camera_moved(camera)
 
     def frame_everyone(self, points: np.ndarray, *, back: np.ndarray | None = None) -> None:

@@ -205,8 +205,8 @@ class ViewTools:
         client_id = int(client.client_id)
 
         def reported(event: Any) -> None:
-            if self.cameras.report_geometry(client_id, event.target.value):
-                self.frame_all(client)  # framed at connect by an estimate: now exactly
+            if self.cameras.report_geometry(client_id, event.target.value, camera=client.camera):
+                self.frame_all(client)  # framed by an estimate, or before the panel settled
 
         field.on_update(self._guard(reported))
         source = VIEW_GEOMETRY_JS % {"field": json.dumps(field._impl.uuid)}

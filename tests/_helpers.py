@@ -37,7 +37,7 @@ ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-TIMEOUT_MS = 30_000
+TIMEOUT_MS = 60_000
 """How long a browser wait may take (ms): software rendering on a loaded machine is slow."""
 VIEWPORT = {"width": 1000, "height": 700}
 
@@ -221,6 +221,7 @@ def open_page(
         The page; the caller closes it.
     """
     page = browser.new_page(viewport=dict(viewport or VIEWPORT))
+    page.set_default_timeout(TIMEOUT_MS)  # clicks and waits alike
     query = "" if dpr is None else f"?fixedDpr={dpr:g}"
     page.goto(f"http://127.0.0.1:{app.server.get_port()}/{query}")
     ready = ["window.__viserSceneTree"]
@@ -250,7 +251,7 @@ def wait_client_joints(page: Any, expected_mm: np.ndarray, timeout: float = 15.0
         time.sleep(0.1)
 
 
-def wait_framed(page: Any, app: App, timeout: float = 30.0) -> None:
+def wait_framed(page: Any, app: App, timeout: float = 60.0) -> None:
     """Wait until every browser is framed from its own report and ``page``'s camera is still.
 
     A browser reports its canvas and panel a moment after it loads, and the

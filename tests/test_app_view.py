@@ -488,6 +488,33 @@ def test_keep_in_view_reframes_only_browsers_that_lost_the_point() -> None:
     assert reframed == [2]
 
 
+def test_the_geometry_script_is_filled_with_its_field_and_nothing_else() -> None:
+    from scdm_app._camera import VIEW_GEOMETRY_JS
+
+    source = VIEW_GEOMETRY_JS % {"field": '"f-1"'}
+    assert 'const field = "f-1";' in source and "%" in source  # the modulo survives
+    assert "%(" not in source
+
+
+def test_a_settling_panel_reframes_an_untouched_view_and_never_a_turned_one() -> None:
+    camera = FakeCamera()
+    client = fake_client(4, camera)
+    cameras = Cameras(types.SimpleNamespace(get_clients=lambda: {4: client}), on_point_radius=print)
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.2]])
+    assert cameras.report_geometry(4, "[1000, 700, 665, 0, 985, 700]", camera=camera)
+    cameras.frame(client, points)
+    # The same report again (the browser repeats it) or a malformed one: nothing to do.
+    assert not cameras.report_geometry(4, "[1000, 700, 665, 0, 985, 700]", camera=camera)
+    assert not cameras.report_geometry(4, "[1000, 700, 985, 0, 665, 700]", camera=camera)
+    # The panel settled wider while the camera is where the app put it: frame again.
+    assert cameras.report_geometry(4, "[1000, 700, 601, 0, 985, 700]", camera=camera)
+    cameras.frame(client, points)
+    camera.position = camera.position + np.array([0.0, 0.0, 0.01])  # the person turned it
+    assert not cameras.report_geometry(4, "[1000, 700, 640, 0, 985, 700]", camera=camera)
+    cameras.forget(4)
+    assert cameras.report_geometry(4, "[1000, 700, 640, 0, 985, 700]", camera=camera)
+
+
 def test_follow_the_head_frames_it_then_moves_with_it(
     app: App, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -117,6 +117,7 @@ def test_the_browser_reports_its_canvas_and_panel_and_framing_uses_them(
     """At half a device pixel per CSS pixel (as the other browser tests render), the
     framing still fills exactly the part left of the panel the browser measured."""
     pg = browser.new_page(viewport=VIEWPORT)
+    pg.set_default_timeout(TIMEOUT_MS)
     try:
         before = set(served.server.get_clients())
         pg.goto(f"http://127.0.0.1:{served.server.get_port()}/?fixedDpr=0.5")
@@ -124,20 +125,25 @@ def test_the_browser_reports_its_canvas_and_panel_and_framing_uses_them(
             "() => window.__viserSceneTree && window.__viserSceneTree.getState()['/path/points']",
             timeout=TIMEOUT_MS,
         )
-        deadline = time.monotonic() + 20.0
-        while len(served.server.get_clients()) == len(before) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        (cid,) = set(served.server.get_clients()) - before
-        deadline = time.monotonic() + 20.0
-        while served.tools.cameras.geometry(cid) is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        geometry = served.tools.cameras.geometry(cid)
-        assert geometry is not None, "the browser reported its view"
-        panel = pg.evaluate(PANEL_RECT)
-        canvas = pg.evaluate("() => window.__viserMutable.canvas.getBoundingClientRect().width")
-        assert geometry.width == pytest.approx(canvas, abs=1.0)
-        assert geometry.panel is not None
-        assert geometry.panel[0] == pytest.approx(panel[0], abs=1.0)
+        # The page's report arrives a moment after it loads and again whenever the panel
+        # settles (it lays out over a few frames; a busy machine draws them slowly): wait
+        # until the server holds the report of what the page shows now.
+        deadline = time.monotonic() + 60.0
+        matched = None
+        while matched is None and time.monotonic() < deadline:
+            panel = pg.evaluate(PANEL_RECT)
+            canvas = pg.evaluate("() => window.__viserMutable.canvas.getBoundingClientRect().width")
+            for cid in set(served.server.get_clients()) - before:
+                geometry = served.tools.cameras.geometry(cid)
+                if (
+                    geometry is not None
+                    and geometry.panel is not None
+                    and abs(geometry.width - canvas) <= 1.0
+                    and abs(geometry.panel[0] - panel[0]) <= 1.0
+                ):
+                    matched = geometry
+            time.sleep(0.2)
+        assert matched is not None, "the server holds the browser's report of its view"
         assert wait_uncovered(pg) == []
         shown = pg.evaluate(POINTS_ON_SCREEN)
         xs = [p[0] for p in shown["points"]]
