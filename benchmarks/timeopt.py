@@ -7,7 +7,8 @@ follower's time to a held target (:func:`scdm.motion.follow_to`), the
 offline plan's (:func:`scdm.motion.plan`, method ``optimal``), the bound
 (:func:`time_optimal_bound`) and the ratios offline / online and offline /
 bound. Options: ``--quick`` (fewer, shorter moves), ``--slow-cables MM_S``
-(give every scene cable drives this slow, acceleration ten times that).
+(give every scene cable drives this slow, acceleration ten times that),
+``--scan V2_A`` (instead, moves of 150 to 393 mm every 9 mm on one feeder).
 
 The bound is computed here, independently of the library's passes
 (:mod:`scdm.motion.timescaling`): the same limits (joint points, head
@@ -18,7 +19,9 @@ continuous-time constraints |Y'| sdot <= v and |Y' sddot + Y'' sdot^2| <= a
 nodes, central-difference derivatives within each smooth piece of Y(s),
 and at a kink (a window boundary or a release from the drum, where Y'
 jumps by Delta Y') the whole acceleration limit for the samples that
-straddle it: sdot <= a T / |Delta Y'| (the library keeps KINK_SHARE of it).
+straddle it: sdot <= a T / |Delta Y'| (the library gives a kink KINK_SHARE
+of it, or the speed at which it can cruise through the kink and the bend
+beside it, whichever is faster).
 The phase plane is integrated sequentially node by node (a backward pass
 of braking curves and a forward pass), the classic numerical-integration
 TOPP, not the library's closed-form running minima. Its time is not rounded
@@ -341,9 +344,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter moves")
     parser.add_argument("--slow-cables", type=float, default=None, metavar="MM_S")
+    parser.add_argument(
+        "--scan",
+        type=float,
+        default=None,
+        metavar="V2_A",
+        help="instead: moves from 0 to 150, 159, ..., 393 mm on the feeder with this v^2/a",
+    )
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    table = rows(quick=args.quick, cables=args.slow_cables, progress=True)
+    if args.scan is not None:
+        scene = generated_scene(args.scan)
+        stops = np.arange(150.0, 401.0, 9.0)
+        table = [measure(f"feeder v^2/a={args.scan:g} mm", scene, stop=s) for s in stops]
+    else:
+        table = rows(quick=args.quick, cables=args.slow_cables, progress=True)
     print(markdown(table))
     print(f"\n({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return 0

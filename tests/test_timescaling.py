@@ -211,4 +211,17 @@ def test_offline_is_never_slower_than_online_and_near_the_bound(v2_a, stop):
     bound = time_optimal_bound(solver, head, start=0.0, stop=stop)
     # One period of rounding: the plan is a whole number of periods.
     assert offline.duration <= 1.02 * bound + lim.period
-    assert math.isfinite(bound) and bound <= offline.duration * (1 + 1e-9)
+    # The bound is a continuous-time model: at a kink, the samples' second differences see
+    # less than |Delta Y'| sdot / T when the kink falls between samples, so a plan that holds
+    # every limit on its samples may beat it by about a period (v2_a=30, stop=357: 1.30 s
+    # against 1.322 s). What must hold is the limits on the samples, and no more than that.
+    assert math.isfinite(bound) and bound <= offline.duration + 2.0 * lim.period
+    joints = offline.joints
+    speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1) / lim.period
+    accel = np.linalg.norm(np.diff(joints, 2, axis=0), axis=-1) / lim.period**2
+    assert speed.max() <= lim.v_max * (1 + 1e-9) and accel.max() <= lim.a_max * (1 + 1e-9)
+    positions = actuator_positions(
+        solver, solver.query().batch(offline.head_lengths), lim.actuators
+    )
+    over_v, over_a = actuator_excess(positions, lim.actuators, lim.period)
+    assert over_v.max() <= 1 + 1e-9 and over_a.max() <= 1 + 1e-9

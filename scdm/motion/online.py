@@ -60,7 +60,6 @@ from scdm.errors import InputError, Problem
 from scdm.motion.limits import actuator_positions_of_angles, breakpoints, evaluate
 from scdm.motion.plan import plan
 from scdm.motion.timescaling import (
-    KINK_SHARE,
     TimeScaling,
     braking_curves,
     grid,
@@ -898,7 +897,6 @@ __all__ = [
     "FollowerModel",
     "FollowerState",
     "FollowerStatus",
-    "KINK_SHARE",
     "OnlineFollower",
     "PathEditError",
     "Sample",

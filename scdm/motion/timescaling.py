@@ -14,9 +14,10 @@ s this module builds, once:
   drives' speed and acceleration) and the drum angle (the drum's);
 - *caps* on x = sdot^2 at the nodes: speed (x <= (v / |Y'|)^2), kinks (where
   Y' jumps, at a window boundary or a joint's release from the drum, the
-  samples straddling it see |Delta Y'| sdot / T: x <= (rho a T / |Delta Y'|)^2,
-  rho = :data:`KINK_SHARE`) and curvature (x <= a / |Y''|, else not even
-  cruising holds);
+  samples straddling it see |Delta Y'| sdot / T and the bend beside it
+  |Y''| sdot^2: the kink takes rho = :data:`KINK_SHARE` of the limit, or
+  more where cruising through it is faster, :func:`crossing_speed`) and
+  curvature (x <= a / |Y''|, else not even cruising holds);
 - *bounds* on sddot per segment, one for speeding up and one for slowing
   down (:class:`Bounds`): the exact constraint |Y' u + Y'' x| <= a for every
   x the profile may take on the segment (up to the larger cap of its nodes),
@@ -49,8 +50,8 @@ from scdm.scp.windows import Answer
 from scdm.tolerances import A_MARGIN, V_MARGIN
 
 KINK_SHARE = 0.85
-"""rho: the largest share of a channel's acceleration limit a kink may take; the smooth
-acceleration around it gets the rest (and more where the kink is passed slower)."""
+"""rho: a kink may always take this share of a channel's acceleration limit (more when the
+path beside it is straight enough to cruise through it faster, :func:`crossing_speed`)."""
 GRID_STEP = 0.5
 """Grid spacing as a share of v_max T (the head's travel per cycle at full speed)."""
 REFINE_LEVELS = 8
@@ -271,7 +272,13 @@ class TimeScaling:
         """Speed caps at every node (both neighbouring segments) and kink caps.
 
         Kinks closer than two cycles' travel form a cluster whose second
-        differences can add up: x <= (rho a T / sum |Delta Y'|)^2 over it.
+        differences can add up. Its cap is the faster of two crossings: with
+        rho of the limit (x <= (rho a T / sum |Delta Y'|)^2, the bend beside it
+        left to the smooth part), and cruising through, where the jump and the
+        bend beside it share the whole limit (:func:`crossing_speed`; on a
+        straight path a kink may then take all of it). Either is checked on
+        the samples by both planners, which lower the profile where one
+        overshoots.
         """
         g = self.s.size
         cap = np.full(g, np.inf)
@@ -287,13 +294,22 @@ class TimeScaling:
         top = float(np.sqrt(cap[np.isfinite(cap)].max(initial=self.limits.v_max**2)))
         t = self.limits.period
         for members in self._clusters(2.2 * top * t):
+            reach = REACH * t * top
+            zone = (self.s >= self.s[members[0]] - reach) & (self.s <= self.s[members[-1]] + reach)
             x = math.inf
             for geo in self.geometry:
                 if geo.a_limit is None:
                     continue
-                jump = geo.kink[members].sum(axis=0).max()
-                if jump > 0.0:
-                    x = min(x, (KINK_SHARE * geo.a_limit * (1.0 - A_MARGIN) * t / jump) ** 2)
+                jump = geo.kink[members].sum(axis=0)  # (C,)
+                if not (jump > 0.0).any():
+                    continue
+                a = geo.a_limit * (1.0 - A_MARGIN)
+                bend = _norm(geo.curvature[zone]).max(axis=0)  # (C,) |Y''| beside the kink
+                cruising = float(crossing_speed(jump / t, bend, a)[jump > 0.0].min())
+                # Where the path bends hard beside a kink, cruising through it would be slow:
+                # the kink keeps KINK_SHARE and the profile slows down for the bend elsewhere.
+                shared = KINK_SHARE * a * t / float(jump.max())
+                x = min(x, max(cruising, shared) ** 2)
             cap[members] = np.minimum(cap[members], x)
         return cap
 
@@ -397,6 +413,23 @@ class TimeScaling:
                 best = (duration, x, b)
         assert best is not None
         return best[1], best[2]
+
+
+def crossing_speed(jump_rate: np.ndarray, bend: np.ndarray, a: float) -> np.ndarray:
+    """The fastest sdot at which a kink is crossed cruising: |Delta Y'| sdot / T + |Y''| sdot^2 = a.
+
+    The sample straddling a kink sees its slope jump (|Delta Y'| sdot / T) and
+    the path's bend beside it (|Y''| sdot^2); cruising through the kink zone
+    (sddot = 0) the two share the whole limit. The positive root, in the form
+    that stays exact as |Y''| goes to 0 (then a T / |Delta Y'|).
+
+    Args:
+        jump_rate: (C,) |Delta Y'| / T per quantity.
+        bend: (C,) |Y''| per quantity, the largest within the kink zone.
+        a: the acceleration limit.
+    """
+    with np.errstate(divide="ignore"):  # neither jump nor bend: no bound (inf)
+        return 2.0 * a / (jump_rate + np.sqrt(jump_rate * jump_rate + 4.0 * bend * a))
 
 
 def _with_ends(cap: np.ndarray, ends: tuple[bool, bool]) -> np.ndarray:
@@ -508,6 +541,7 @@ __all__ = [
     "KINK_SHARE",
     "TimeScaling",
     "braking_curves",
+    "crossing_speed",
     "forward_backward",
     "grid",
     "grid_step",
