@@ -55,6 +55,7 @@ from scdm.hardware.wire import (
 )
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.scene_file import Scene
+from tests.test_teleop import _device_sim
 
 LINKS = st.integers(1, 85)
 BAUDS = st.integers(300, 4_000_000)
@@ -408,27 +409,47 @@ def _timed_run(
     return wall, status, stats
 
 
+OVERRUN_SHARE = 0.01
+"""Periods of a 50 Hz run that may overrun on a loaded test machine (on a quiet one: none,
+README.md, "The wire")."""
+
+
 @pytest.mark.wallclock
-def test_first_reach_at_50_hz_on_an_enforced_line_is_late_only_by_its_counted_overruns() -> None:
-    """At the default settings the run is longer than planned by the time its overruns lost.
+def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
+    """``scdm device-sim --enforce-baud`` in its own process (a device is another machine)
+    at the default baud: a 50 Hz run of first_reach finishes within 2 % of its planned time.
 
     The planned time is one period per target (the last one waited out too). A
-    late period is counted and restarts the schedule, so whatever the machine's
-    load the run is longer by exactly the lateness its overruns report, and by
-    nothing else (margin: 0.5 % for the start and the end). On this project's
-    2-core machine the host's exchanges themselves are slow enough that a
-    whole run is a few per cent late (figures in README.md, "The wire"); the
-    wall-clock margin below bounds that, the equality above is the invariant.
+    late period is counted and restarts the schedule, so the run is longer by
+    exactly the lateness its overruns report, and by nothing else (margin 0.5 %
+    for the start and the end); at most :data:`OVERRUN_SHARE` of the periods
+    may overrun while the rest of the test suite loads the machine.
     """
-    scene = Scene.load(bundled_scene_path("first_reach"))
+    path = bundled_scene_path("first_reach")
+    scene = Scene.load(path)
     traj = plan_from_current(scene, head_length=0.0, stop=None)
     planned = traj.n_samples * traj.period
     assert traj.period == pytest.approx(0.02) and planned > 10.0
-    paced, status, stats = _timed_run(scene, traj, enforce_baud=True)
+    device, port = _device_sim(0, "--scene", str(path), "--enforce-baud")
+    try:
+        with SerialController(port=port) as controller:
+            controller.connect()
+            controller.load(traj)
+            start = time.monotonic()
+            controller.start()
+            status = controller.wait(3.0 * planned)
+            paced = time.monotonic() - start
+            stats = controller.period_stats()
+    finally:
+        device.terminate()
+        device.wait(timeout=10)
+    assert status.state == "finished", status.reason
+    assert status.targets_acked == traj.n_samples and not status.not_delivered
+    assert stats is not None and status.overruns == stats.overruns
     assert paced >= planned - 0.005 * planned  # bytes did take their time: never early
-    assert status.overruns == stats.overruns
     assert abs(paced - planned - stats.lost) <= 0.005 * planned, (paced, planned, str(stats))
-    assert paced - planned <= 0.25 * planned, (paced, planned, str(stats))
+    assert paced - planned <= 0.02 * planned, (paced, planned, str(stats))
+    assert stats.overruns <= OVERRUN_SHARE * traj.n_samples, str(stats)
 
 
 def test_device_sim_options(capsys) -> None:
