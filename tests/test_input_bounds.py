@@ -312,10 +312,39 @@ def test_non_device_ports_are_refused_before_anything_opens(port: str, capsys) -
 
 @pytest.mark.parametrize(
     "port",
-    ["/dev/ttyUSB0", "/dev/ttyACM1", "/dev/pts/7", "/dev/serial/by-id/usb-FTDI_A1-if00", "COM3"],
-)
+    ["/dev/ttyUSB0", "/dev/ttyACM1", "/dev/ttyS0", "/dev/pts/7", "/dev/tty.usbserial-A1",
+     "/dev/serial/by-id/usb-FTDI_A1-if00"],
+)  # fmt: skip
 def test_device_paths_are_accepted(port: str) -> None:
-    assert port_problems(port) == []
+    assert port_problems(port, windows=False) == []
+
+
+@pytest.mark.parametrize("port", ["COM3", "com7", "\\\\.\\COM12"])
+def test_com_ports_are_windows_only(port: str, tmp_path, monkeypatch, capsys) -> None:
+    """Elsewhere ``COM1`` is a relative path: a file or FIFO in the working directory."""
+    assert port_problems(port, windows=True) == []
+    (problem,) = port_problems(port, windows=False)
+    assert problem.location == "port"
+    assert "COMn names a serial port on Windows only" in problem.message
+    if sys.platform != "win32":
+        monkeypatch.chdir(tmp_path)
+        os.mkfifo(tmp_path / port)  # what the probe opened: a FIFO called com7
+        code, err = run_cli(["send", str(DEMO), "--controller", "serial", "--port", port], capsys)
+        assert code == 2 and "error: --port: " in err and "Windows only" in err
+
+
+@pytest.mark.parametrize(
+    "port", ["/dev/tty", "/dev/tty0", "/dev/tty1", "/dev/tty63", "/dev/console"]
+)
+def test_this_machines_terminals_are_refused_whatever_is_allowed(port: str, capsys) -> None:
+    for allowed in ((), ("/dev/*",), ("*",)):
+        (problem,) = port_problems(port, allowed=allowed, where="--port")
+        assert "is a terminal or console of this machine, not a serial link" in problem.message
+    code, err = run_cli(
+        ["send", str(DEMO), "--controller", "serial", "--port", port, "--allow-port", "*"],
+        capsys,
+    )
+    assert code == 2 and f"error: --port: {port!r} refused: {port} is a terminal" in err
 
 
 def test_the_operator_may_allow_a_pattern() -> None:
