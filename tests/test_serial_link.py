@@ -18,7 +18,9 @@ from scdm.hardware.controller import ControllerError, ControllerStatus, trajecto
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.locate import planned_positions
 from scdm.hardware.protocol import (
+    MAX_FRAME,
     MAX_PAYLOAD,
+    OVERHEAD,
     Ack,
     BadFrame,
     DeviceState,
@@ -31,6 +33,7 @@ from scdm.hardware.protocol import (
     HelloReply,
     Nak,
     ProtocolError,
+    Reset,
     SetTargets,
     crc16_ccitt,
     decode_frame,
@@ -39,6 +42,7 @@ from scdm.hardware.protocol import (
     encode_message,
     set_targets_frame_size,
 )
+from scdm.hardware.protocol import SOF as SOF_BYTES
 from scdm.hardware.serial import SerialController, SerialLink
 
 INT32 = st.integers(-(2**31), 2**31 - 1)
@@ -79,12 +83,15 @@ def test_crc_vector() -> None:
 
 
 def test_frame_layout() -> None:
-    frame = encode_frame(seq=0x1234, command=0x03, payload=b"")
+    frame = encode_frame(seq=0x1234, command=0x03, payload=b"", conn=0xDEADBEEF)
     assert frame[:2] == b"\xa5\x5a"
-    assert frame[2:4] == b"\x00\x00" and frame[4:6] == b"\x34\x12" and frame[6] == 0x03
-    assert int.from_bytes(frame[7:9], "little") == crc16_ccitt(frame[2:7])
-    assert len(encode_message(SetTargets(1, 2, (0,) * 36, 3), seq=1)) == 166
-    assert set_targets_frame_size(36) == 166
+    assert frame[2:4] == b"\x00\x00" and frame[4:8] == b"\xef\xbe\xad\xde"
+    assert frame[8:10] == b"\x34\x12" and frame[10] == 0x03
+    assert int.from_bytes(frame[11:13], "little") == crc16_ccitt(frame[2:11])
+    assert len(frame) == OVERHEAD == 13
+    assert len(encode_message(SetTargets(1, 2, (0,) * 36, 3), seq=1)) == 170
+    assert set_targets_frame_size(36) == 170
+    assert decode_frame(frame) == Frame(seq=0x1234, command=0x03, payload=b"", conn=0xDEADBEEF)
 
 
 messages = st.one_of(
@@ -97,6 +104,7 @@ messages = st.one_of(
         drum_urad=INT32,
     ),
     st.just(Heartbeat()),
+    st.builds(Reset, latch=U32),
     st.builds(Ack, state=U8),
     st.builds(Nak, code=U8, state=U8),
     st.builds(HelloReply, version=U8, n_cables=U8, n_drums=U8),
@@ -104,6 +112,7 @@ messages = st.one_of(
         DeviceTelemetry,
         state=U8,
         fault=U8,
+        latch=U32,
         last_target_id=U32,
         time_ms=U32,
         lengths_um=st.lists(INT32, max_size=255).map(tuple),
@@ -112,10 +121,10 @@ messages = st.one_of(
 )
 
 
-@given(message=messages, seq=st.integers(0, 0xFFFF))
-def test_encode_decode_round_trip(message, seq: int) -> None:
-    frame = decode_frame(encode_message(message, seq=seq))
-    assert frame.seq == seq
+@given(message=messages, seq=st.integers(0, 0xFFFF), conn=U32)
+def test_encode_decode_round_trip(message, seq: int, conn: int) -> None:
+    frame = decode_frame(encode_message(message, seq=seq, conn=conn))
+    assert frame.seq == seq and frame.conn == conn
     assert decode_message(frame) == message
 
 
@@ -175,6 +184,73 @@ def test_decoder_survives_a_corrupted_length() -> None:
     assert any(isinstance(e, BadFrame) for e in events)
 
 
+NOISE = b"\xa5\x5a\x0b\x04"  # a start of frame and LEN 1035 every 4 bytes: the worst case
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 4096, 64 * 1024])
+def test_start_byte_noise_costs_one_crc_per_start_byte(chunk: int) -> None:
+    """64 KiB of ``A5 5A 0B 04`` (issue 22 item 11): bounded work, and the frame after it found.
+
+    The work is counted, not timed: each start byte is judged once (one CRC over at most
+    one frame), however the bytes are split into reads. The old decoder judged the start
+    bytes behind an incomplete front frame again on every read.
+    """
+    noise = NOISE * (64 * 1024 // len(NOISE))
+    frame = encode_message(Ack(1), seq=7, conn=0xC0FFEE)
+    stream = noise + frame
+    decoder = FrameDecoder()
+    events = []
+    for start in range(0, len(stream), chunk):
+        events += decoder.feed(stream[start : start + chunk])
+    starts = stream.count(SOF_BYTES)
+    assert starts == len(noise) // 4 + 1
+    assert decoder.crc_checks <= starts
+    assert decoder.crc_bytes <= starts * (MAX_FRAME - 4)
+    frames = [e for e in events if isinstance(e, Frame)]
+    assert frames == [Frame(seq=7, command=Ack.COMMAND, payload=b"\x01", conn=0xC0FFEE)]
+    assert sum(e.size for e in events if isinstance(e, BadFrame)) == len(noise)
+    # Noise draws no replies worth sending: none of its bad frames claims a connection that a
+    # host would own (the device answers BAD_CRC only for its current connection's frames).
+    claimed = {e.conn for e in events if isinstance(e, BadFrame) and e.conn is not None}
+    assert claimed <= {int.from_bytes(NOISE, "little")}
+
+
+@given(
+    chunks=st.lists(
+        st.tuples(st.binary(max_size=24), st.integers(0, 0xFFFF), st.binary(max_size=40)),
+        min_size=1,
+        max_size=8,
+    ),
+    cuts=st.lists(st.integers(1, 400), min_size=1, max_size=30),
+)
+def test_decoder_work_is_bounded_by_the_start_bytes(chunks, cuts: list[int]) -> None:
+    """Whatever the noise and the reads, no more CRCs than start bytes, and every frame found.
+
+    The noise keeps its start bytes (unlike the test above), so candidates overlap frames.
+    """
+    stream = b"".join(
+        noise + SOF_BYTES + encode_frame(seq=seq, command=0x80, payload=payload, conn=seq + 1)
+        for noise, seq, payload in chunks
+    )
+    decoder, events, start = FrameDecoder(), [], 0
+    for cut in cuts * (len(stream) // max(sum(cuts), 1) + 1):
+        events += decoder.feed(stream[start : start + cut])
+        start += cut
+        if start >= len(stream):
+            break
+    events += decoder.feed(stream[start:])
+    assert decoder.crc_checks <= stream.count(SOF_BYTES)
+    got = iter((e.seq, e.conn, e.payload) for e in events if isinstance(e, Frame))
+    # Every frame is found, in order: a start byte in the noise whose LEN reaches over a
+    # frame is overtaken by it. (Noise may, once in 65536 candidates, pass a CRC itself: an
+    # extra frame, so the frames sent are a subsequence of those found.)
+    assert all((seq, seq + 1, p) in got for _, seq, p in chunks)
+    consumed = sum(e.size for e in events if isinstance(e, BadFrame)) + sum(
+        OVERHEAD + len(e.payload) for e in events if isinstance(e, Frame)
+    )
+    assert consumed <= len(stream)
+
+
 # -- host against the emulator on a pty ----------------------------------------------------
 
 
@@ -188,7 +264,7 @@ def test_full_trajectory_delivered_and_acknowledged(emulator: DeviceEmulator) ->
     traj = wave(samples=100, links=4)
     with SerialController(port=emulator.port, telemetry_every=5) as controller:
         controller.connect()
-        assert controller.device == HelloReply(1, 12, 1)
+        assert controller.device == HelloReply(2, 12, 1)
         status = controller.run(traj, timeout=10.0)
         assert status.state == "finished", status.reason
         assert status.targets_acked == 100 and status.not_delivered == () and status.not_sent == 0

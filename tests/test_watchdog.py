@@ -49,17 +49,21 @@ LINKS = 4
 
 
 class Raw:
-    """A bare protocol client on the emulator's pty: frames in, frames out, nothing hidden."""
+    """A bare protocol client on the emulator's pty: frames in, frames out, nothing hidden.
 
-    def __init__(self, port: str) -> None:
+    Its frames carry connection id ``conn`` unless a call names another.
+    """
+
+    def __init__(self, port: str, conn: int = 0x5C0DE001) -> None:
         self.port = serial.Serial(port, timeout=0.005)
         self.decoder = FrameDecoder()
+        self.conn = conn
 
     def write(self, data: bytes) -> None:
         self.port.write(data)
 
-    def send(self, message: Message, seq: int) -> None:
-        self.write(encode_message(message, seq=seq))
+    def send(self, message: Message, seq: int, conn: int | None = None) -> None:
+        self.write(encode_message(message, seq=seq, conn=self.conn if conn is None else conn))
 
     def replies(self, wait: float = 0.05) -> list[Frame]:
         """Every valid frame that arrives within ``wait`` s."""
@@ -69,13 +73,16 @@ class Raw:
             out += [e for e in self.decoder.feed(data) if isinstance(e, Frame)]
         return out
 
-    def ask(self, message: Message, seq: int, wait: float = 0.5) -> Message | None:
-        """Send and return the reply echoing ``seq``, None if none came in ``wait`` s."""
-        self.send(message, seq)
+    def ask(
+        self, message: Message, seq: int, wait: float = 0.5, conn: int | None = None
+    ) -> Message | None:
+        """Send; the reply echoing ``seq`` and the connection, None if none in ``wait`` s."""
+        conn = self.conn if conn is None else conn
+        self.send(message, seq, conn)
         end = time.monotonic() + wait
         while time.monotonic() < end:
             for frame in self.replies(0.01):
-                if frame.seq == seq:
+                if frame.seq == seq and frame.conn == conn:
                     return decode_message(frame)
         return None
 
@@ -127,7 +134,7 @@ def test_watchdog_is_rearmed_after_a_trip_and_a_reset(device: DeviceEmulator, ra
         reply = raw.ask(move(device, 99, by=1.0, seconds=1.0), seq)
         assert reply == Nak(ErrorCode.WATCHDOG_TRIPPED, DeviceState.WATCHDOG)
         seq += 1
-        assert raw.ask(Reset(), seq) == Ack(DeviceState.IDLE)  # a RESET re-arms, never disarms
+        assert raw.ask(Reset(device.latch), seq) == Ack(DeviceState.IDLE)  # re-arms, never disarms
         seq += 1
         assert device.armed
 
@@ -135,7 +142,7 @@ def test_watchdog_is_rearmed_after_a_trip_and_a_reset(device: DeviceEmulator, ra
 def test_watchdog_is_rearmed_after_an_estop_and_a_reset(device: DeviceEmulator, raw: Raw) -> None:
     assert isinstance(raw.ask(Hello(), 7), HelloReply)
     assert raw.ask(EStop(), 8) == Ack(DeviceState.ESTOP)
-    assert raw.ask(Reset(), 9) == Ack(DeviceState.IDLE)
+    assert raw.ask(Reset(device.latch), 9) == Ack(DeviceState.IDLE)
     assert raw.ask(move(device, 1, by=3.0, seconds=2.0), 10) == Ack(DeviceState.MOVING)
     assert wait_for(lambda: device.state == DeviceState.WATCHDOG, 1.0)
     assert np.all(device.actuators.velocities == 0.0)
@@ -145,7 +152,7 @@ def test_nothing_moves_before_hello(device: DeviceEmulator, raw: Raw) -> None:
     target = move(device, 1, by=2.0, seconds=1.0)
     assert raw.ask(target, 1) == Nak(ErrorCode.NO_SESSION, DeviceState.IDLE)
     assert raw.ask(Pause(), 2) == Nak(ErrorCode.NO_SESSION, DeviceState.IDLE)
-    assert raw.ask(Reset(), 3) == Nak(ErrorCode.NO_SESSION, DeviceState.IDLE)
+    assert raw.ask(Reset(0), 3) == Nak(ErrorCode.NO_SESSION, DeviceState.IDLE)
     assert raw.ask(Heartbeat(), 4) == Ack(DeviceState.IDLE)  # harmless commands are answered
     time.sleep(0.05)
     assert device.stats.targets == 0 and not device.actuators.moving
@@ -153,7 +160,7 @@ def test_nothing_moves_before_hello(device: DeviceEmulator, raw: Raw) -> None:
     assert raw.ask(EStop(), 5) == Ack(DeviceState.ESTOP)
     assert isinstance(raw.ask(Hello(), 6), HelloReply)
     assert device.state == DeviceState.ESTOP  # HELLO does not clear an e-stop
-    assert raw.ask(Reset(), 7) == Ack(DeviceState.IDLE)
+    assert raw.ask(Reset(device.latch), 7) == Ack(DeviceState.IDLE)
     assert raw.ask(target, 8) == Ack(DeviceState.MOVING)  # the same target, in a session
 
 
@@ -208,13 +215,13 @@ def test_accepted_targets_are_within_travel_and_speed(
 ) -> None:
     device = DeviceEmulator(n_links=2)
     try:
-        device.respond(Frame(1, Hello.COMMAND, Hello().encode_payload()))
+        device.respond(Frame(1, Hello.COMMAND, Hello().encode_payload(), conn=7))
         start = device.actuators.goal
         target = start + np.append(np.full(6, by), drum)
         message = SetTargets(
             1, duration_us, tuple(int(v) for v in np.rint(target[:-1] * 1e3)), round(drum * 1e6)
         )
-        reply = device.respond(Frame(2, SetTargets.COMMAND, message.encode_payload()))
+        reply = device.respond(Frame(2, SetTargets.COMMAND, message.encode_payload(), conn=7))
         shortest, longest = cable_travel(device.geometry, 2)
         goal = device.actuators.goal
         if reply == Ack(DeviceState.MOVING):
@@ -254,15 +261,15 @@ def test_replayed_old_frames_are_ignored(device: DeviceEmulator, raw: Raw) -> No
     assert device.stats.stale == 1 and device.stats.targets == targets
     np.testing.assert_array_equal(device.actuators.goal, goal)
     # A replayed RESET cannot clear an e-stop latched after it.
-    assert raw.ask(Reset(), 1) == Ack(DeviceState.IDLE)
+    assert raw.ask(Reset(device.latch), 1) == Ack(DeviceState.IDLE)
     assert raw.ask(EStop(), 2) == Ack(DeviceState.ESTOP)
-    assert raw.ask(Reset(), 1, wait=0.1) is None
+    assert raw.ask(Reset(device.latch), 1, wait=0.1) is None
     assert device.state == DeviceState.ESTOP and device.stats.stale == 2
     # A stale ESTOP is still obeyed: stopping is always safe.
-    assert raw.ask(Reset(), 3) == Ack(DeviceState.IDLE)
+    assert raw.ask(Reset(device.latch), 3) == Ack(DeviceState.IDLE)
     assert raw.ask(EStop(), 2) == Ack(DeviceState.ESTOP)
     # A stale frame does not feed the watchdog.
-    assert raw.ask(Reset(), 4) == Ack(DeviceState.IDLE)
+    assert raw.ask(Reset(device.latch), 4) == Ack(DeviceState.IDLE)
     before = device.last_frame_at
     raw.send(Heartbeat(), 3)
     time.sleep(0.05)
@@ -298,19 +305,19 @@ def test_no_single_bit_flip_or_truncation_of_a_target_is_acted_on() -> None:
 
 def _flips_and_truncations(device: DeviceEmulator, raw: Raw) -> None:
     assert isinstance(raw.ask(Hello(), 1), HelloReply)
-    good = encode_message(move(device, 5, by=0.5, seconds=0.5), seq=5)
+    good = encode_message(move(device, 5, by=0.5, seconds=0.5), seq=5, conn=raw.conn)
     flips = 0
     for position in range(len(good)):
         for bit in range(8):
             bad = bytearray(good)
             bad[position] ^= 1 << bit
-            raw.write(bytes(bad) + encode_message(Heartbeat(), seq=3))
+            raw.write(bytes(bad) + encode_message(Heartbeat(), seq=3, conn=raw.conn))
             flips += 1
         raw.replies(0.0)
-    assert flips == 8 * set_targets_frame_size(36) == 1328
+    assert flips == 8 * set_targets_frame_size(36) == 8 * 170
     for size in range(1, len(good)):
         raw.write(good[:size])
-    raw.write(encode_message(Heartbeat(), seq=4))
+    raw.write(encode_message(Heartbeat(), seq=4, conn=raw.conn))
     time.sleep(0.1)
     raw.replies(0.05)
     assert device.stats.targets == 0 and not device.actuators.moving
@@ -323,20 +330,23 @@ def test_malformed_but_crc_valid_frames_are_refused(device: DeviceEmulator, raw:
     target = move(device, 5, by=0.5, seconds=0.5).encode_payload()
     cases = [
         (
-            encode_frame(seq=2, command=SetTargets.COMMAND, payload=target[:-1]),
+            encode_frame(seq=2, conn=raw.conn, command=SetTargets.COMMAND, payload=target[:-1]),
             ErrorCode.BAD_LENGTH,
         ),
         (
-            encode_frame(seq=3, command=SetTargets.COMMAND, payload=target + b"\0"),
+            encode_frame(seq=3, conn=raw.conn, command=SetTargets.COMMAND, payload=target + b"\0"),
             ErrorCode.BAD_LENGTH,
         ),
-        (encode_frame(seq=4, command=0x7E, payload=b""), ErrorCode.UNKNOWN_COMMAND),
-        (encode_frame(seq=5, command=Heartbeat.COMMAND, payload=b"\1"), ErrorCode.BAD_LENGTH),
+        (encode_frame(seq=4, conn=raw.conn, command=0x7E, payload=b""), ErrorCode.UNKNOWN_COMMAND),
         (
-            encode_message(SetTargets(1, 500_000, (20_000,) * 9, 0), seq=6),
+            encode_frame(seq=5, conn=raw.conn, command=Heartbeat.COMMAND, payload=b"\1"),
+            ErrorCode.BAD_LENGTH,
+        ),
+        (
+            encode_message(SetTargets(1, 500_000, (20_000,) * 9, 0), seq=6, conn=raw.conn),
             ErrorCode.WRONG_COUNT,
         ),
-        (encode_message(Hello(version=2), seq=7), ErrorCode.BAD_VERSION),
+        (encode_message(Hello(version=1), seq=7, conn=raw.conn), ErrorCode.BAD_VERSION),
     ]
     for data, code in cases:
         raw.write(data)

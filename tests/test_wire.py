@@ -110,23 +110,23 @@ def _encoded_period(n_links: int) -> tuple[int, int]:
     target = len(encode_message(SetTargets(1, 20_000, (0,) * n, 0), seq=1))
     ack = len(encode_message(Ack(1), seq=1))
     request = len(encode_message(GetTelemetry(), seq=2))
-    reply = len(encode_message(DeviceTelemetry(1, 0, 1, 0, (0,) * n, 0), seq=2))
+    reply = len(encode_message(DeviceTelemetry(1, 0, 3, 1, 0, (0,) * n, 0), seq=2))
     return target + ack, request + reply
 
 
-def test_demo_robot_at_115200_baud_needs_153_percent() -> None:
+def test_demo_robot_at_115200_baud_needs_162_percent() -> None:
     budget = wire_budget(n_links=12, baud=115_200, period=0.02, telemetry_every=5)
-    assert (budget.target_bytes, budget.telemetry_bytes) == (176, 177)
-    assert budget.worst_bytes == 353
-    assert budget.worst_seconds == pytest.approx(0.030642, abs=1e-6)
-    assert budget.worst_use == pytest.approx(1.532, abs=1e-3)
-    assert budget.average_bytes == pytest.approx(211.4)
-    assert budget.average_use == pytest.approx(0.9175, abs=1e-4)  # README's old "about 92 %"
+    assert (budget.target_bytes, budget.telemetry_bytes) == (184, 189)
+    assert budget.worst_bytes == 373
+    assert budget.worst_seconds == pytest.approx(0.032378, abs=1e-6)
+    assert budget.worst_use == pytest.approx(1.619, abs=1e-3)
+    assert budget.average_bytes == pytest.approx(221.8)
+    assert budget.average_use == pytest.approx(0.9627, abs=1e-4)
     assert not budget.fits()
     at_default = wire_budget(
         n_links=12, baud=DEFAULT_BAUD, period=0.02, telemetry_every=DEFAULT_TELEMETRY_EVERY
     )
-    assert at_default.fits() and at_default.worst_use == pytest.approx(0.383, abs=1e-3)
+    assert at_default.fits() and at_default.worst_use == pytest.approx(0.405, abs=1e-3)
 
 
 @given(n_links=LINKS, baud=BAUDS, period=PERIODS, every=RATES)
@@ -173,13 +173,13 @@ def test_refusal_says_what_would_fit() -> None:
     refusal = wire_refusal(budget)
     assert refusal is not None
     assert refusal.startswith(
-        "at 115200 baud, 12 links, telemetry every 5 periods need 30.6 ms of a 20 ms period "
-        "(153 %; 92 % on average)"
+        "at 115200 baud, 12 links, telemetry every 5 periods need 32.4 ms of a 20 ms period "
+        "(162 %; 96 % on average)"
     )
-    assert "460800 baud (38 %)" in refusal and "a period of 43.8 ms" in refusal
+    assert "460800 baud (40 %)" in refusal and "a period of 46.3 ms" in refusal
     assert "telemetry less often does not help" in refusal
     fit = what_fits(budget)
-    assert (fit.baud, fit.period) == (460_800, pytest.approx(0.0438))
+    assert (fit.baud, fit.period) == (460_800, pytest.approx(0.0463))
     # 85 links (the protocol's most) at 50 Hz need 2 Mbaud.
     most = wire_budget(n_links=85, baud=921_600, period=0.02, telemetry_every=5)
     assert what_fits(most).baud == 2_000_000
@@ -198,11 +198,11 @@ def test_bad_values_name_their_field() -> None:
 
 def test_status_and_table() -> None:
     ok = wire_status(n_links=12, baud=DEFAULT_BAUD, period=0.02, telemetry_every=5)
-    assert ok.startswith("at 460800 baud, 12 links") and "(38 %; 23 % on average): fits" in ok
+    assert ok.startswith("at 460800 baud, 12 links") and "(40 %; 24 % on average): fits" in ok
     slow = wire_status(n_links=12, baud=115_200, period=0.02, telemetry_every=5)
     assert slow.startswith("too slow: ")
     table = wire_table().splitlines()
-    assert "| 12 | 5 | 153 % (92 %) | **38 % (23 %)** | **19 % (11 %)** | 460800 baud |" in table
+    assert "| 12 | 5 | 162 % (96 %) | **40 % (24 %)** | **20 % (12 %)** | 460800 baud |" in table
     assert any(line.startswith("| 200 | 10 | n/a") for line in table)
     assert len(table) == 2 + 5 * 3
 
@@ -251,7 +251,7 @@ def test_controller_refuses_a_played_and_a_streamed_run_over_budget() -> None:
             controller.load(_wave(samples=20, links=12))
         message = str(played.value.problems[0])
         assert message.startswith("baudrate: at 115200 baud, 12 links, telemetry every 5")
-        assert "460800 baud (38 %)" in message
+        assert "460800 baud (40 %)" in message
         with pytest.raises(ControllerError, match=r"baudrate: at 115200 baud.*460800 baud"):
             controller.stream(_wave(samples=1, links=12))
         assert device.stats.targets == 0  # nothing moved
@@ -271,8 +271,8 @@ def test_send_and_teleop_refuse_the_baud_before_connecting(capsys) -> None:
     args = parser.parse_args(["send", scene, *base])
     assert args.func(args) == 2
     err = capsys.readouterr().err
-    assert "error: --baud: at 115200 baud, 12 links, telemetry every 5 periods need 30.6 ms" in err
-    assert "460800 baud (38 %) or a period of 43.8 ms would fit" in err
+    assert "error: --baud: at 115200 baud, 12 links, telemetry every 5 periods need 32.4 ms" in err
+    assert "460800 baud (40 %) or a period of 46.3 ms would fit" in err
     args = parser.parse_args(["teleop", scene, *base])
     assert cli_teleop.cmd_teleop(args, stdin=io.StringIO("")) == 2
     assert "error: --baud: at 115200 baud" in capsys.readouterr().err
@@ -285,12 +285,12 @@ def test_info_prints_the_line_use(capsys) -> None:
     scene = str(bundled_scene_path("first_reach"))
     assert scdm_main(["info", scene]) == 0
     out = capsys.readouterr().out
-    assert "serial line  at 460800 baud, 12 links, telemetry every 5 periods need 7.7 ms" in out
+    assert "serial line  at 460800 baud, 12 links, telemetry every 5 periods need 8.1 ms" in out
     assert scdm_main(["info", scene, "--baud", "115200", "--telemetry-every", "10"]) == 0
     assert "serial line  too slow: at 115200 baud" in capsys.readouterr().out
     assert scdm_main(["info", scene, "--wire"]) == 0
     out = capsys.readouterr().out
-    assert "| 50 | 5 | 549 % (329 %) | 137 % (82 %) | **69 % (41 %)** | 921600 baud |" in out
+    assert "| 50 | 5 | 558 % (334 %) | 139 % (83 %) | **70 % (42 %)** | 921600 baud |" in out
 
 
 # -- bytes on the line agree with the budget -------------------------------------------------
@@ -361,7 +361,7 @@ def test_enforced_baud_delays_every_exchange_by_its_wire_time() -> None:
         link = SerialLink(port=device.port, baudrate=baud, reply_timeout=1.0)
         try:
             hello = len(encode_message(Hello(), seq=1)) + len(
-                encode_message(HelloReply(1, 6, 1), seq=1)
+                encode_message(HelloReply(2, 6, 1), seq=1)
             )
             start = time.monotonic()
             link.transact(Hello())

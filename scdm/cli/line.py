@@ -5,6 +5,10 @@ period (one with telemetry) would take more than 70 % of the period on the
 line (:mod:`scdm.hardware.wire`), and say what would fit. The serial
 controller refuses it again when a plan is loaded or a run streamed; saying
 it here names the option and spares the connection.
+
+``--baud`` takes one of the standard rates (:data:`scdm.hardware.wire.STANDARD_BAUDS`)
+and nothing else: argparse refuses any other value with a message naming the
+option and listing the rates, exit status 2, before anything is opened.
 """
 
 from __future__ import annotations
@@ -12,18 +16,41 @@ from __future__ import annotations
 import argparse
 
 from scdm.errors import InputError
-from scdm.hardware.wire import DEFAULT_BAUD, DEFAULT_TELEMETRY_EVERY, wire_problems
+from scdm.hardware.wire import (
+    DEFAULT_BAUD,
+    DEFAULT_TELEMETRY_EVERY,
+    STANDARD_BAUDS,
+    wire_problems,
+)
+from scdm.scene.bounds import excerpt
 from scdm.scene.scene_file import Scene
+
+RATES = ", ".join(str(b) for b in STANDARD_BAUDS)
+
+
+def baud_rate(text: str) -> int:
+    """``--baud``'s value: one of the standard rates, written in ASCII digits.
+
+    Raises:
+        argparse.ArgumentTypeError: anything else (argparse names ``--baud`` and exits 2).
+    """
+    value = int(text) if text.isascii() and text.isdigit() and len(text) <= 8 else None
+    if value not in STANDARD_BAUDS:
+        raise argparse.ArgumentTypeError(
+            f"{excerpt(text)} is not a standard baud rate; use one of {RATES}"
+        )
+    return value
 
 
 def add_baud_argument(parser: argparse.ArgumentParser) -> None:
     """Register ``--baud`` (default :data:`scdm.hardware.wire.DEFAULT_BAUD`)."""
     parser.add_argument(
         "--baud",
-        type=int,
+        type=baud_rate,
         default=DEFAULT_BAUD,
-        help=f"baud rate (default {DEFAULT_BAUD}); a rate the line cannot carry at the "
-        "scene's control period is refused, saying what would fit",
+        metavar="B",
+        help=f"baud rate, one of {RATES} (default {DEFAULT_BAUD}); a rate the line cannot "
+        "carry at the scene's control period is refused, saying what would fit",
     )
 
 

@@ -128,8 +128,6 @@ def _check(args: argparse.Namespace) -> float | None:
         problems = port_problems(args.port, allowed=args.allow_port, where="--port")
         if problems:
             raise InputError(problems)
-    if args.baud <= 0:
-        raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
     start_tolerance(args)
     return parse_start(args.start)
 

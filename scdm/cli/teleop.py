@@ -2,8 +2,12 @@
 
 One command per line: ``target L`` (mm), ``speed F`` (a signed fraction of the
 maximum head speed, -1 .. 1), ``stop``, ``estop``, ``wait S`` (let S seconds
-pass before reading the next line, for scripts); blank lines and ``#``
-comments are ignored. Every period the latest command goes through the
+pass before reading the next line, for scripts; at most :data:`MAX_WAIT`,
+600 s); blank lines and ``#`` comments are ignored. Numbers are written in
+ASCII digits (``12``, ``-0.5``, ``1e3``): Python's ``float`` would also take
+Arabic-Indic or fullwidth digits, underscores and ``inf``, which a script
+typed by a person should not mean. A bad line is quoted in the error cut to
+:data:`QUOTE_CHARS` (200) characters. Every period the latest command goes through the
 online follower (:class:`scdm.motion.OnlineFollower`) and its sample is
 streamed to the controller; one JSON line per period goes to stdout with
 ``t``, ``head_length``, ``head_speed``, ``joints`` (commanded, tail first),
@@ -39,6 +43,7 @@ import gc
 import json
 import math
 import queue
+import re
 import sys
 import threading
 from typing import IO, Any
@@ -52,10 +57,17 @@ from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
 from scdm.safety import contact_check, obstacle_free_span
+from scdm.scene.bounds import excerpt
 from scdm.scene.scene_file import Scene
 
 DEAD_MAN = 0.5
 """Seconds without a command after which a ``speed`` motion is braked to rest."""
+MAX_WAIT = 600.0
+"""The longest ``wait`` (s): a script that means to pause longer is cut off by it, loudly."""
+QUOTE_CHARS = 200
+"""Longest quotation of a bad line or word in an error message."""
+NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?", re.ASCII)
+"""A decimal number in ASCII digits (``float``'s other spellings are refused)."""
 TRACKING_EVERY = 5
 """Periods between updates of the printed tracking error (0.1 s at 50 Hz): turning a
 measurement into joint points (the inverse cable model) costs more than the rest of a period."""
@@ -90,7 +102,7 @@ def parse_line(text: str, number: int) -> Line | None:
     arity = {"target": 1, "speed": 1, "wait": 1, "stop": 0, "estop": 0}
     if name not in arity:
         raise InputError(
-            Problem(where, f"unknown command {words[0]!r} (target, speed, stop, estop, wait)")
+            Problem(where, f"unknown command {_quote(words[0])} (target, speed, stop, estop, wait)")
         )
     if len(rest) != arity[name]:
         raise InputError(Problem(where, f"{name} takes {arity[name]} value(s), got {len(rest)}"))
@@ -98,12 +110,15 @@ def parse_line(text: str, number: int) -> Line | None:
         return Stop()
     if name == "estop":
         return EStop()
-    try:
-        value = float(rest[0])
-    except ValueError:
-        raise InputError(Problem(where, f"{name}: {rest[0]!r} is not a number")) from None
+    word = rest[0]
+    if word.lower() in ("nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"):
+        raise InputError(Problem(where, f"{name}: {_quote(word)} is not a finite number"))
+    if len(word) > 64 or not NUMBER.fullmatch(word):  # no float() of a megabyte of digits
+        hint = "; write numbers in ASCII digits 0-9" if not word.isascii() else ""
+        raise InputError(Problem(where, f"{name}: {_quote(word)} is not a number{hint}"))
+    value = float(word)
     if not math.isfinite(value):
-        raise InputError(Problem(where, f"{name}: {rest[0]!r} is not a finite number"))
+        raise InputError(Problem(where, f"{name}: {_quote(word)} is not a finite number"))
     if name == "target":
         return Target(value)
     if name == "speed":
@@ -112,7 +127,14 @@ def parse_line(text: str, number: int) -> Line | None:
         return Speed(value)
     if value < 0.0:
         raise InputError(Problem(where, f"wait {value:g}: seconds must not be negative"))
+    if value > MAX_WAIT:
+        raise InputError(Problem(where, f"wait {value:g}: at most {MAX_WAIT:g} s"))
     return Wait(value)
+
+
+def _quote(word: str) -> str:
+    """``word`` quoted for a message, cut to :data:`QUOTE_CHARS` characters."""
+    return excerpt(word, limit=QUOTE_CHARS)
 
 
 def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -138,8 +160,6 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
     try:
         if args.controller == "serial" and not args.port:
             raise InputError(Problem("--port", "is required with --controller serial"))
-        if args.baud <= 0:
-            raise InputError(Problem("--baud", f"must be positive, got {args.baud}"))
         start = parse_start(args.start)
         tolerance = start_tolerance(args)
         scene = Scene.load(args.scene)
@@ -317,6 +337,8 @@ def _fail(code: int, messages: list[str]) -> int:
 
 __all__ = [
     "DEAD_MAN",
+    "MAX_WAIT",
+    "QUOTE_CHARS",
     "EStop",
     "Teleop",
     "Wait",

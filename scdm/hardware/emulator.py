@@ -6,15 +6,19 @@ and serves until SIGINT or SIGTERM. A host opens that path with pyserial as
 if it were a USB serial adapter. Fault injection (corrupted or dropped
 replies, stuck actuators) exercises the host's retries and fault handling.
 
-Device behaviour (docs/protocol.md): nothing moves before a HELLO; from the
-HELLO on the watchdog is armed and stays armed (a trip, a RESET or an e-stop
-never disarms it), and it stops the motors when no frame was acted on for
-``watchdog_timeout``, refusing targets until a reset or a new hello; an
-e-stop stops the motors at once, whatever its sequence number, and stays
-latched until a reset; a repeated frame is answered from the reply cache
-without acting again, and an older sequence number than the newest one acted
-on is ignored; targets beyond the actuators' travel or speed are refused with
-OUT_OF_RANGE.
+Device behaviour (docs/protocol.md): nothing moves before a HELLO; a HELLO
+with a connection id the device has not seen opens that connection, and from
+then on only frames of it are acted on (others get NAK BAD_CONNECTION), with
+sequence numbers that only go forward; a HELLO of the current connection or
+of one it has retired changes nothing. From the first HELLO on the watchdog is
+armed and stays armed (a trip, a RESET or an e-stop never disarms it), and it
+stops the motors when no frame was acted on for ``watchdog_timeout``,
+refusing targets until a reset or a new connection; an e-stop stops the
+motors at once, whatever its connection and sequence number, and stays
+latched until a RESET that names the latch's number; a repeated frame is
+answered from the reply cache without acting again, and an older sequence
+number than the newest one acted on is ignored; targets beyond the
+actuators' travel or speed are refused with OUT_OF_RANGE.
 
 A pty moves bytes as fast as the kernel copies them, whatever baud rate the
 host asks for; with ``enforce_baud`` the emulator delivers them as a UART at
@@ -27,6 +31,7 @@ for more than it carries falls behind as it would on hardware.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import dataclasses
 import math
@@ -47,6 +52,7 @@ from scdm.hardware.protocol import (
     LAG_ALLOWANCE,
     MAX_DURATION_US,
     MIN_DURATION_US,
+    NO_CONNECTION,
     PROTOCOL_VERSION,
     WATCHDOG_TIMEOUT,
     Ack,
@@ -88,7 +94,9 @@ class EmulatorStats:
         replies_dropped: replies not sent (fault injection).
         replies_corrupted: replies sent with a flipped bit (fault injection).
         watchdog_trips: times the watchdog stopped the motors.
-        stale: frames ignored because their sequence number was old (a replay).
+        stale: frames ignored because their sequence number was old (a replay), or
+            HELLOs of a retired connection.
+        other_connection: frames refused because they belong to another connection.
         out_of_range: SetTargets refused with OUT_OF_RANGE.
         frames_lost: received frames discarded unseen (fault injection).
         bytes_received: bytes read from the line (noise and lost frames included).
@@ -103,6 +111,7 @@ class EmulatorStats:
     replies_corrupted: int = 0
     watchdog_trips: int = 0
     stale: int = 0
+    other_connection: int = 0
     out_of_range: int = 0
     frames_lost: int = 0
     bytes_received: int = 0
@@ -128,6 +137,10 @@ def cable_travel(geometry: CableGeometry, n_links: int) -> tuple[np.ndarray, np.
     straight = geometry.h_before + geometry.h_after
     crossings = np.repeat(np.arange(1, n_links + 1), 3)
     return crossings * max(straight - swing, 0.0), crossings * (straight + swing)
+
+
+RETIRED_CONNECTIONS = 256
+"""How many replaced connection ids the device remembers, to ignore their HELLOs."""
 
 
 class DeviceEmulator:
@@ -199,11 +212,14 @@ class DeviceEmulator:
         self._state = DeviceState.IDLE
         self._fault = 0
         self._armed = False
+        self._conn: int | None = None  # the current connection, None before any HELLO
+        self._retired: collections.deque[int] = collections.deque(maxlen=RETIRED_CONNECTIONS)
+        self._latch = 0  # number of the latest latched stop
         self._last_seq: int | None = None
         self._last_frame = time.monotonic()
         self._stopped_at: float | None = None
         self._last_target = 0
-        self._cache: tuple[int, int, bytes, Message] | None = None
+        self._cache: tuple[int, int, int, bytes, Message] | None = None
         self._tx = bytearray()
         self._stats = EmulatorStats()
         self._lock = threading.Lock()
@@ -226,6 +242,18 @@ class DeviceEmulator:
         """Whether the watchdog is armed (from the first HELLO on)."""
         with self._lock:
             return self._armed
+
+    @property
+    def connection(self) -> int | None:
+        """The current connection id (None before the first HELLO)."""
+        with self._lock:
+            return self._conn
+
+    @property
+    def latch(self) -> int:
+        """The number of the latest latched stop (0 before any); a RESET must name it."""
+        with self._lock:
+            return self._latch
 
     @property
     def stopped_at(self) -> float | None:
@@ -340,12 +368,14 @@ class DeviceEmulator:
                 continue
             if isinstance(event, BadFrame):
                 self._count(bad_frames=1)
-                if event.seq is not None:
-                    self._reply(event.seq, Nak(ErrorCode.BAD_CRC, self.state))
+                # A retry is worth asking for only from our own host: noise made of start
+                # bytes would otherwise draw a NAK per start byte.
+                if event.seq is not None and event.conn == self.connection:
+                    self._reply(event.seq, Nak(ErrorCode.BAD_CRC, self.state), event.conn)
                 continue
             reply = self.respond(event)
             if reply is not None:
-                self._reply(event.seq, reply)
+                self._reply(event.seq, reply, event.conn)
 
     def _lost(self) -> bool:
         loss = self.loss_fraction
@@ -357,28 +387,75 @@ class DeviceEmulator:
     def respond(self, frame: Frame) -> Message | None:
         """Act on one received frame; the reply to send, or None for an ignored stale frame.
 
-        HELLO opens a session and sets the sequence reference; ESTOP is acted
-        on whatever its sequence number (stopping again is always safe). In a
-        session, a repeat of the last frame is answered from the cache and a
-        frame whose sequence number is not newer than the last one acted on is
-        ignored without a reply and does not feed the watchdog: a line that
-        duplicates or replays frames cannot move the robot again, nor keep it
-        moving after the host went silent.
+        A HELLO with a connection id not seen before opens that connection
+        (the previous one is retired) and sets the sequence reference. In a
+        connection, a repeat of the last frame is answered from the cache, a
+        frame whose sequence number is not newer than the last one acted on
+        is ignored without a reply and does not feed the watchdog, and a frame
+        of any other connection is refused (NAK BAD_CONNECTION) without
+        acting: a line that duplicates or replays frames, or a host that lost
+        the device to another, cannot move the robot again, clear a latch,
+        nor keep it moving after its host went silent. A HELLO of the current
+        or a retired connection opens nothing. ESTOP is acted on whatever its
+        connection and sequence number (stopping again is always safe).
         """
         with self._lock:
             self._stats = _bump(self._stats, frames=1)
-            cached = self._cache
-            last = self._last_seq
+            current = self._conn
         command = frame.command
-        if command not in (Hello.COMMAND, EStop.COMMAND) and last is not None:
-            if cached is not None and cached[:3] == (frame.seq, command, frame.payload):
-                with self._lock:
-                    self._last_frame = time.monotonic()
-                    self._stats = _bump(self._stats, repeats=1)
-                return cached[3]
-            if not seq_newer(frame.seq, last):
-                self._count(stale=1)
-                return None
+        if command == EStop.COMMAND:
+            return self._decode_and_act(frame, track=frame.conn == current)
+        if command == Hello.COMMAND and frame.conn != current:
+            return self._open(frame)
+        if current is None:  # no connection: only what cannot lead to motion is done
+            return self._decode_and_act(frame, track=False)
+        if frame.conn != current:
+            self._count(other_connection=1)
+            return Nak(ErrorCode.BAD_CONNECTION, self.state)
+        with self._lock:
+            cached, last = self._cache, self._last_seq
+        key = (frame.conn, frame.seq, command, frame.payload)
+        if cached is not None and cached[:4] == key:
+            with self._lock:
+                self._last_frame = time.monotonic()
+                self._stats = _bump(self._stats, repeats=1)
+            return cached[4]
+        if last is not None and not seq_newer(frame.seq, last):
+            self._count(stale=1)
+            return None
+        return self._decode_and_act(frame, track=True)
+
+    def _open(self, frame: Frame) -> Message | None:
+        """A HELLO of a connection other than the current one: open it, or say why not."""
+        with self._lock:
+            retired = frame.conn in self._retired
+        if retired:  # a HELLO of a connection already replaced: the line replayed it
+            self._count(stale=1)
+            return None
+        if frame.conn == NO_CONNECTION:
+            return Nak(ErrorCode.BAD_CONNECTION, self.state)
+        try:
+            message = decode_message(frame)
+        except ProtocolError as exc:
+            return Nak(exc.code, self.state)
+        assert isinstance(message, Hello)
+        with self._lock:
+            if message.version != PROTOCOL_VERSION:
+                return Nak(ErrorCode.BAD_VERSION, self._state)
+            if self._conn is not None:
+                self._retired.append(self._conn)
+            self._conn, self._last_seq = frame.conn, frame.seq
+            self._armed = True  # and it stays armed: nothing below disarms it
+            if self._state == DeviceState.WATCHDOG:  # a new host clears a watchdog trip
+                self.actuators.enable()
+                self._state, self._fault = DeviceState.IDLE, 0
+            reply = HelloReply(PROTOCOL_VERSION, 3 * self.n_links, 1)
+            self._last_frame = time.monotonic()
+            self._cache = (frame.conn, frame.seq, frame.command, frame.payload, reply)
+        return reply
+
+    def _decode_and_act(self, frame: Frame, *, track: bool) -> Message:
+        """Act on ``frame``; with ``track``, as the current connection's newest frame."""
         try:
             message = decode_message(frame)
         except ProtocolError as exc:
@@ -387,22 +464,25 @@ class DeviceEmulator:
             reply = self._act(message, frame.seq)
         with self._lock:
             self._last_frame = time.monotonic()
-            opens = command == Hello.COMMAND and isinstance(reply, HelloReply)
-            if opens or (last is not None and seq_newer(frame.seq, last)):
+            last = self._last_seq
+            if track and (last is None or seq_newer(frame.seq, last)):
                 self._last_seq = frame.seq
-            self._cache = (frame.seq, command, frame.payload, reply)
+                self._cache = (frame.conn, frame.seq, frame.command, frame.payload, reply)
         return reply
 
     def _act(self, message: Message, seq: int) -> Message:
         with self._lock:
             if self._state == DeviceState.MOVING and not self.actuators.moving:
                 self._state = DeviceState.IDLE
-            if isinstance(message, Hello):
-                return self._hello(message)
+            if isinstance(message, Hello):  # of the current connection: nothing to do
+                if message.version != PROTOCOL_VERSION:
+                    return Nak(ErrorCode.BAD_VERSION, self._state)
+                return HelloReply(PROTOCOL_VERSION, 3 * self.n_links, 1)
             if isinstance(message, EStop):
                 self.actuators.emergency_stop()
                 if self._state != DeviceState.ESTOP:
                     self._stopped_at = time.monotonic()
+                    self._latch = (self._latch + 1) & 0xFFFFFFFF
                 self._state, self._fault = DeviceState.ESTOP, ErrorCode.ESTOP_LATCHED
                 return Ack(self._state)
             if isinstance(message, GetTelemetry):
@@ -414,20 +494,13 @@ class DeviceEmulator:
             if isinstance(message, SetTargets):
                 return self._set_targets(message)
             if isinstance(message, Reset):
+                if self._refusal() is not None and message.latch != self._latch:
+                    return Nak(ErrorCode.WRONG_LATCH, self._state)  # a stop it never saw
                 self.actuators.enable()
                 self.actuators.hold()
                 self._state, self._fault = DeviceState.IDLE, 0
                 return Ack(self._state)
             return self._pause_resume(message)
-
-    def _hello(self, message: Hello) -> Message:
-        if message.version != PROTOCOL_VERSION:
-            return Nak(ErrorCode.BAD_VERSION, self._state)
-        self._armed = True  # and it stays armed: nothing below disarms it
-        if self._state == DeviceState.WATCHDOG:  # a new host session clears a watchdog trip
-            self.actuators.enable()
-            self._state, self._fault = DeviceState.IDLE, 0
-        return HelloReply(PROTOCOL_VERSION, 3 * self.n_links, 1)
 
     def _refusal(self) -> ErrorCode | None:
         if self._state == DeviceState.ESTOP:
@@ -491,6 +564,7 @@ class DeviceEmulator:
         return DeviceTelemetry(
             state=self._state,
             fault=self._fault,
+            latch=self._latch,
             last_target_id=self._last_target,
             time_ms=int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF,
             lengths_um=tuple(int(v) for v in np.rint(measured[:-1] * 1e3)),
@@ -506,16 +580,17 @@ class DeviceEmulator:
                 return
             self.actuators.emergency_stop()
             self._state, self._fault = DeviceState.WATCHDOG, ErrorCode.WATCHDOG_TRIPPED
+            self._latch = (self._latch + 1) & 0xFFFFFFFF
             self._stopped_at = now
             self._stats = _bump(self._stats, watchdog_trips=1)
 
-    def _reply(self, seq: int, message: Message) -> None:
+    def _reply(self, seq: int, message: Message, conn: int | None) -> None:
         if self.drop_fraction and self._rng.random() < self.drop_fraction:
             self._count(replies_dropped=1)
             return
         if self._lost():
             return
-        data = bytearray(encode_message(message, seq=seq))
+        data = bytearray(encode_message(message, seq=seq, conn=conn or NO_CONNECTION))
         if self.corrupt_fraction and self._rng.random() < self.corrupt_fraction:
             data[int(self._rng.integers(len(data)))] ^= 1 << int(self._rng.integers(8))
             self._count(replies_corrupted=1)

@@ -2,13 +2,17 @@
 
 A frame is::
 
-    SOF (0xA5 0x5A) | LEN u16 | SEQ u16 | CMD u8 | PAYLOAD (LEN bytes) | CRC u16
+    SOF (0xA5 0x5A) | LEN u16 | CONN u32 | SEQ u16 | CMD u8 | PAYLOAD (LEN bytes) | CRC u16
 
 All integers are little-endian. The CRC is CRC-16/CCITT-FALSE (polynomial
-0x1021, initial value 0xFFFF, no reflection, no final XOR) over LEN, SEQ, CMD
-and PAYLOAD. Every host command gets exactly one reply echoing its SEQ, so the
-host can match replies, retry a lost exchange with the same SEQ and let the
-device answer a repeat from its cache instead of acting twice.
+0x1021, initial value 0xFFFF, no reflection, no final XOR) over LEN, CONN,
+SEQ, CMD and PAYLOAD. CONN is the connection id a host picks at random for
+its HELLO and puts in every later frame; the device acts only on frames of
+its current connection (ESTOP excepted), so frames of an earlier host,
+replayed or delayed by the line, cannot act. Every host command gets
+exactly one reply echoing its CONN and SEQ, so the host can match replies,
+retry a lost exchange with the same SEQ and let the device answer a repeat
+from its cache instead of acting twice.
 """
 
 from __future__ import annotations
@@ -16,20 +20,29 @@ from __future__ import annotations
 import binascii
 import dataclasses
 import enum
+import heapq
 import struct
+from collections import deque
 from typing import ClassVar
 
 from scdm.errors import ScdmError
 
 SOF = b"\xa5\x5a"
-PROTOCOL_VERSION = 1
-HEADER = struct.Struct("<HHB")  # LEN, SEQ, CMD
+PROTOCOL_VERSION = 2
+"""Version 2 added the connection id (CONN) to every frame and the latch number to
+TELEMETRY and RESET (docs/protocol.md)."""
+HEADER = struct.Struct("<HIHB")  # LEN, CONN, SEQ, CMD
 CRC = struct.Struct("<H")
 OVERHEAD = len(SOF) + HEADER.size + CRC.size
 MAX_ACTUATORS = 255
-MAX_PAYLOAD = 15 + 4 * MAX_ACTUATORS  # the largest message, telemetry of 255 cables
+MAX_PAYLOAD = 19 + 4 * MAX_ACTUATORS  # the largest message, telemetry of 255 cables
+MAX_FRAME = OVERHEAD + MAX_PAYLOAD
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 SEQ_MODULUS = 0x10000
+CONN_MODULUS = 0x1_0000_0000
+NO_CONNECTION = 0
+"""The connection id of a frame sent outside any connection (an ESTOP from a bare
+tool); a HELLO may not open connection 0."""
 
 WATCHDOG_TIMEOUT = 0.5
 """The device stops its motors after this long (s) without a frame it acts on (docs/protocol.md)."""
@@ -75,6 +88,8 @@ class ErrorCode(enum.IntEnum):
     WATCHDOG_TRIPPED = 8
     PAUSED = 9
     NO_SESSION = 10
+    BAD_CONNECTION = 11
+    WRONG_LATCH = 12
 
 
 class DeviceState(enum.IntEnum):
@@ -109,7 +124,7 @@ def seq_newer(seq: int, last: int) -> bool:
     return 0 < (seq - last) % SEQ_MODULUS < SEQ_MODULUS // 2
 
 
-def crc16_ccitt(data: bytes, *, initial: int = 0xFFFF) -> int:
+def crc16_ccitt(data: bytes | bytearray | memoryview, *, initial: int = 0xFFFF) -> int:
     """CRC-16/CCITT-FALSE of ``data`` ("123456789" gives 0x29B1).
 
     :func:`binascii.crc_hqx` is this CRC (polynomial 0x1021, MSB first, no
@@ -122,11 +137,12 @@ def crc16_ccitt(data: bytes, *, initial: int = 0xFFFF) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class Frame:
-    """One well-formed frame: its sequence number, command code and raw payload."""
+    """One well-formed frame: its sequence number, command code, raw payload and connection id."""
 
     seq: int
     command: int
     payload: bytes
+    conn: int = NO_CONNECTION
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,20 +153,26 @@ class BadFrame:
         seq: the (untrusted) sequence number of a bad-CRC frame, else None.
         reason: what was wrong.
         size: bytes discarded.
+        conn: the (untrusted) connection id of a bad-CRC frame, else None.
     """
 
     seq: int | None
     reason: str
     size: int
+    conn: int | None = None
 
 
-def encode_frame(*, seq: int, command: int, payload: bytes = b"") -> bytes:
-    """Frame ``payload`` with start bytes, length, sequence number, command and CRC."""
+def encode_frame(
+    *, seq: int, command: int, payload: bytes = b"", conn: int = NO_CONNECTION
+) -> bytes:
+    """Frame ``payload`` with start bytes, length, connection id, sequence number, command, CRC."""
     if not 0 <= seq <= 0xFFFF:
         raise ValueError(f"sequence number {seq} is outside 0..65535")
+    if not 0 <= conn < CONN_MODULUS:
+        raise ValueError(f"connection id {conn} is outside 0..{CONN_MODULUS - 1}")
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
-    body = HEADER.pack(len(payload), seq, command) + payload
+    body = HEADER.pack(len(payload), conn, seq, command) + payload
     return SOF + body + CRC.pack(crc16_ccitt(body))
 
 
@@ -165,7 +187,7 @@ def decode_frame(data: bytes) -> Frame:
         raise ProtocolError(ErrorCode.BAD_LENGTH, "frame does not start with 0xA5 0x5A")
     if len(data) < OVERHEAD:
         raise ProtocolError(ErrorCode.BAD_LENGTH, f"frame of {len(data)} bytes is too short")
-    length, seq, command = HEADER.unpack_from(data, 2)
+    length, conn, seq, command = HEADER.unpack_from(data, 2)
     if length > MAX_PAYLOAD or len(data) != OVERHEAD + length:
         raise ProtocolError(
             ErrorCode.BAD_LENGTH,
@@ -175,80 +197,173 @@ def decode_frame(data: bytes) -> Frame:
     (crc,) = CRC.unpack_from(data, 2 + HEADER.size + length)
     if crc != crc16_ccitt(body):
         raise ProtocolError(ErrorCode.BAD_CRC, f"CRC mismatch in frame with seq {seq}")
-    return Frame(seq=seq, command=command, payload=bytes(body[HEADER.size :]))
+    return Frame(seq=seq, command=command, payload=bytes(body[HEADER.size :]), conn=conn)
+
+
+@dataclasses.dataclass(eq=False)
+class _Candidate:
+    """A start of frame seen in the stream, judged once its bytes are in.
+
+    ``state`` is "header" (waiting for LEN, CONN, SEQ, CMD), "body" (waiting for
+    the rest of the frame), "ok" or "bad"; ``need`` is the stream offset its
+    next judgement waits for.
+    """
+
+    pos: int
+    need: int
+    state: str = "header"
+    seq: int | None = None
+    conn: int | None = None
+    reason: str = ""
+    frame: Frame | None = None
 
 
 class FrameDecoder:
     """Stream decoder: feed it bytes as they arrive, get frames and discarded garbage.
 
-    It resynchronises after noise or corruption by searching for the next
-    start bytes. A corrupted length field cannot stall it: while the frame at
-    the front is incomplete, a later frame that is complete and passes its
-    CRC wins and the bytes before it are discarded.
+    Every start-of-frame (``A5 5A``) in the stream is a candidate, found by one
+    scan of the bytes and judged exactly once when all the bytes its length
+    field claims have arrived: at most one CRC per candidate, over at most
+    :data:`MAX_FRAME` bytes, and no byte is scanned twice. Line noise made of
+    start bytes and long length fields (``A5 5A 0B 04`` repeated) therefore
+    costs time in proportion to its length, not to its square, and does not
+    hold up the frames behind it. A corrupted length field cannot stall the
+    stream: the earliest complete candidate with a good CRC wins, and every
+    byte before it (an incomplete frame included) is discarded.
+
+    Attributes:
+        crc_checks: CRCs computed so far (the decoder's work, for tests).
+        crc_bytes: bytes those CRCs covered.
     """
 
     def __init__(self) -> None:
         self._buffer = bytearray()
+        self._base = 0  # stream offset of _buffer[0]
+        self._searched = 0  # every start of frame before this stream offset is a candidate
+        self._candidates: deque[_Candidate] = deque()  # by position, unconsumed
+        self._waiting: list[tuple[int, int, _Candidate]] = []  # heap by the offset awaited
+        self._valid: list[tuple[int, int, _Candidate]] = []  # heap by position
+        self._serial = 0  # heap tie-breaker
+        self.crc_checks = 0
+        self.crc_bytes = 0
 
     def feed(self, data: bytes) -> list[Frame | BadFrame]:
         """Add received bytes; return the frames (and bad frames) now complete, in order."""
         self._buffer += data
-        out: list[Frame | BadFrame] = []
+        self._find_starts()
+        self._judge()
+        return self._emit()
+
+    @property
+    def _end(self) -> int:
+        return self._base + len(self._buffer)
+
+    def _find_starts(self) -> None:
+        buf, base = self._buffer, self._base
+        index = max(self._searched - base, 0)
         while True:
-            event = self._next()
-            if event is None:
-                return out
-            out.append(event)
+            index = buf.find(SOF, index)
+            if index < 0:
+                break
+            pos = base + index
+            candidate = _Candidate(pos=pos, need=pos + 2 + HEADER.size)
+            self._candidates.append(candidate)
+            self._wait(candidate)
+            index += 1
+        # The last byte may be the first half of a start of frame: search it again.
+        self._searched = max(self._searched, self._end - 1)
 
-    def _next(self) -> Frame | BadFrame | None:
-        buf = self._buffer
-        start = buf.find(SOF)
-        if start < 0:
-            keep = 1 if buf[-1:] == SOF[:1] else 0
-            dropped = len(buf) - keep
-            del buf[: len(buf) - keep]
-            return BadFrame(None, "noise without start bytes", dropped) if dropped else None
-        if start > 0:
-            del buf[:start]
-            return BadFrame(None, "noise before start bytes", start)
-        status, frame, seq = self._try_at(0)
-        if status == "ok":
-            assert frame is not None
-            del buf[: OVERHEAD + len(frame.payload)]
-            return frame
-        if status == "bad":
-            del buf[:1]
-            reason = "bad CRC" if seq is not None else "length beyond maximum"
-            return BadFrame(seq, reason, 1)
-        later = self._later_valid_frame()
-        if later is None:
-            return None
-        del buf[:later]
-        return BadFrame(None, "incomplete frame overtaken by a valid one", later)
+    def _wait(self, candidate: _Candidate) -> None:
+        self._serial += 1
+        heapq.heappush(self._waiting, (candidate.need, self._serial, candidate))
 
-    def _try_at(self, pos: int) -> tuple[str, Frame | None, int | None]:
-        """Parse a frame at ``pos``: ("ok", frame, seq), ("bad", None, seq) or ("short", ...)."""
-        buf = self._buffer
-        if len(buf) - pos < 2 + HEADER.size:
-            return "short", None, None
-        length, seq, _ = HEADER.unpack_from(buf, pos + 2)
-        if length > MAX_PAYLOAD:
-            return "bad", None, None
-        end = pos + OVERHEAD + length
-        if len(buf) < end:
-            return "short", None, seq
-        try:
-            return "ok", decode_frame(bytes(buf[pos:end])), seq
-        except ProtocolError:
-            return "bad", None, seq
+    def _judge(self) -> None:
+        """Judge every candidate whose awaited bytes have arrived (each one once per stage)."""
+        end = self._end
+        while self._waiting and self._waiting[0][0] <= end:
+            _, _, candidate = heapq.heappop(self._waiting)
+            if candidate.pos < self._base:  # inside a frame already delivered
+                continue
+            offset = candidate.pos - self._base
+            if candidate.state == "header":
+                length, conn, seq, _ = HEADER.unpack_from(self._buffer, offset + 2)
+                candidate.conn, candidate.seq = conn, seq
+                if length > MAX_PAYLOAD:
+                    candidate.state, candidate.reason = "bad", "length beyond maximum"
+                    candidate.seq = candidate.conn = None
+                    continue
+                candidate.state, candidate.need = "body", candidate.pos + OVERHEAD + length
+                if candidate.need > end:
+                    self._wait(candidate)
+                    continue
+            self._check(candidate, offset)
 
-    def _later_valid_frame(self) -> int | None:
-        pos = self._buffer.find(SOF, 1)
-        while pos > 0:
-            if self._try_at(pos)[0] == "ok":
-                return pos
-            pos = self._buffer.find(SOF, pos + 1)
-        return None
+    def _check(self, candidate: _Candidate, offset: int) -> None:
+        """The one CRC of a candidate whose bytes are all in."""
+        size = candidate.need - candidate.pos
+        self.crc_checks += 1
+        self.crc_bytes += size - len(SOF) - CRC.size
+        with memoryview(self._buffer) as view:
+            body = view[offset + 2 : offset + size - CRC.size]
+            good = crc16_ccitt(body) == CRC.unpack_from(view, offset + size - CRC.size)[0]
+            frame = bytes(body) if good else b""
+            body.release()
+        if not good:
+            candidate.state, candidate.reason = "bad", "bad CRC"
+            return
+        _, conn, seq, command = HEADER.unpack_from(frame)
+        candidate.state = "ok"
+        candidate.frame = Frame(seq=seq, command=command, payload=frame[HEADER.size :], conn=conn)
+        self._serial += 1
+        heapq.heappush(self._valid, (candidate.pos, self._serial, candidate))
+
+    def _emit(self) -> list[Frame | BadFrame]:
+        out: list[Frame | BadFrame] = []
+        while self._valid:
+            _, _, first = heapq.heappop(self._valid)
+            if first.pos < self._base:  # inside a frame already delivered
+                continue
+            self._discard(first.pos, out)
+            assert first.frame is not None
+            out.append(first.frame)
+            self._drop(first.need)
+            while self._candidates and self._candidates[0].pos < self._base:
+                self._candidates.popleft()  # start bytes inside the frame: part of it
+        # No valid frame waits: what lies before the first undecided candidate is garbage.
+        candidates = self._candidates
+        while candidates and candidates[0].state == "bad":
+            self._discard(candidates[1].pos if len(candidates) > 1 else self._searched, out)
+        if candidates:
+            self._discard(candidates[0].pos, out)
+        else:  # keep a last byte that may be the first half of a start of frame
+            self._discard(self._end - (self._buffer[-1:] == SOF[:1]), out)
+        return out
+
+    def _discard(self, until: int, out: list[Frame | BadFrame]) -> None:
+        """Throw away the bytes before stream offset ``until``, saying what they were."""
+        while self._base < until:
+            head = self._candidates[0] if self._candidates else None
+            if head is None or head.pos >= until:
+                out.append(BadFrame(None, "noise before start bytes", until - self._base))
+                self._drop(until)
+                return
+            if head.pos > self._base:
+                out.append(BadFrame(None, "noise before start bytes", head.pos - self._base))
+                self._drop(head.pos)
+                continue
+            self._candidates.popleft()
+            nxt = self._candidates[0].pos if self._candidates else until
+            size = min(nxt, until) - self._base
+            if head.state == "bad":
+                out.append(BadFrame(head.seq, head.reason, size, head.conn))
+            else:
+                reason = "incomplete frame overtaken by a valid one"
+                out.append(BadFrame(None, reason, size))
+            self._drop(self._base + size)
+
+    def _drop(self, until: int) -> None:
+        del self._buffer[: until - self._base]
+        self._base = until
 
 
 # Messages ------------------------------------------------------------------------------
@@ -341,10 +456,27 @@ class EStop(_Empty):
     COMMAND = Command.ESTOP
 
 
-class Reset(_Empty):
-    """Clear a latched e-stop or watchdog trip; the device becomes idle."""
+@dataclasses.dataclass(frozen=True)
+class Reset:
+    """Release latched stop number ``latch``; the device becomes idle.
 
-    COMMAND = Command.RESET
+    The device counts its latched stops (e-stops and watchdog trips) and
+    reports the number of the latest in telemetry. A RESET releases a latch
+    only if it names that number, so a RESET written before the host saw a
+    newer stop (or one the line duplicated) cannot release it: the host
+    reads the latch, then names it, and the release is the device's ACK.
+    """
+
+    COMMAND: ClassVar[Command] = Command.RESET
+    latch: int
+
+    def encode_payload(self) -> bytes:
+        return struct.pack("<I", self.latch)
+
+    @classmethod
+    def decode_payload(cls, payload: bytes) -> Reset:
+        _expect_size(cls.COMMAND, payload, 4)
+        return cls(latch=struct.unpack("<I", payload)[0])
 
 
 class GetTelemetry(_Empty):
@@ -419,6 +551,8 @@ class DeviceTelemetry:
     Attributes:
         state: DeviceState.
         fault: the ErrorCode of the latched stop, 0 if none.
+        latch: the number of the device's latest latched stop (0 before any); a
+            Reset must name it to release the stop.
         last_target_id: target_id of the last accepted SetTargets.
         time_ms: device clock (milliseconds, wraps at 2^32).
         lengths_um: measured cable lengths (micrometres).
@@ -428,6 +562,7 @@ class DeviceTelemetry:
     COMMAND: ClassVar[Command] = Command.TELEMETRY
     state: int
     fault: int
+    latch: int
     last_target_id: int
     time_ms: int
     lengths_um: tuple[int, ...]
@@ -436,9 +571,10 @@ class DeviceTelemetry:
     def encode_payload(self) -> bytes:
         n = len(self.lengths_um)
         return struct.pack(
-            f"<BBIIB{n}ii",
+            f"<BBIIIB{n}ii",
             self.state,
             self.fault,
+            self.latch,
             self.last_target_id,
             self.time_ms,
             n,
@@ -448,9 +584,9 @@ class DeviceTelemetry:
 
     @classmethod
     def decode_payload(cls, payload: bytes) -> DeviceTelemetry:
-        n = _counted(cls.COMMAND, payload, offset=10, fixed=15)
-        state, fault, last, time_ms, _, *values = struct.unpack(f"<BBIIB{n}ii", payload)
-        return cls(state, fault, last, time_ms, tuple(values[:n]), values[n])
+        n = _counted(cls.COMMAND, payload, offset=14, fixed=19)
+        state, fault, latch, last, time_ms, _, *values = struct.unpack(f"<BBIIIB{n}ii", payload)
+        return cls(state, fault, latch, last, time_ms, tuple(values[:n]), values[n])
 
 
 Message = (
@@ -506,9 +642,11 @@ def _counted(command: Command, payload: bytes, *, offset: int, fixed: int) -> in
     return n
 
 
-def encode_message(message: Message, *, seq: int) -> bytes:
-    """A complete frame carrying ``message``."""
-    return encode_frame(seq=seq, command=message.COMMAND, payload=message.encode_payload())
+def encode_message(message: Message, *, seq: int, conn: int = NO_CONNECTION) -> bytes:
+    """A complete frame carrying ``message`` in connection ``conn``."""
+    return encode_frame(
+        seq=seq, command=message.COMMAND, payload=message.encode_payload(), conn=conn
+    )
 
 
 def decode_message(frame: Frame) -> Message:
@@ -530,7 +668,7 @@ def set_targets_frame_size(n_cables: int) -> int:
 
 def telemetry_frame_size(n_cables: int) -> int:
     """Bytes on the wire of one Telemetry frame for ``n_cables``."""
-    return OVERHEAD + 15 + 4 * n_cables
+    return OVERHEAD + 19 + 4 * n_cables
 
 
 ACK_FRAME_SIZE = OVERHEAD + 1

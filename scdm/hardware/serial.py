@@ -20,6 +20,10 @@ watchdog stops it.
 from __future__ import annotations
 
 import dataclasses
+import os
+import secrets
+import stat
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -37,13 +41,14 @@ from scdm.hardware.controller import (
     ControllerTrajectory,
     StreamingController,
 )
-from scdm.hardware.ports import port_problems
+from scdm.hardware.ports import opened_port_problems, port_problems
 from scdm.hardware.protocol import (
     ESTOP_CONFIRM_TIMEOUT,
     HEARTBEAT_INTERVAL,
     INT32_MAX,
     INT32_MIN,
     MIN_DURATION_US,
+    NO_CONNECTION,
     PROTOCOL_VERSION,
     WATCHDOG_TIMEOUT,
     Ack,
@@ -113,6 +118,13 @@ class SerialLink:
     :meth:`estop_end`, so that nothing but ESTOP frames leaves the host while
     an e-stop is unconfirmed.
 
+    Every link is one protocol connection: its frames carry a connection id
+    drawn at random when it opens (:attr:`conn`), and only replies echoing it
+    are taken. The port is opened exclusively (an advisory ``flock`` through
+    pyserial's ``exclusive=True`` on POSIX, as Windows opens COM ports), and
+    a process-wide table refuses a second link to the same device under any
+    name, so two hosts never share one line.
+
     Args:
         port: device path (``/dev/ttyUSB0``, ``/dev/pts/3``), or a name matching
             one of ``allowed_ports`` (see :mod:`scdm.hardware.ports`).
@@ -134,14 +146,17 @@ class SerialLink:
         problems = port_problems(port, allowed=allowed_ports)
         if problems:
             raise ControllerError(problems)
+        self._claim = _claim_port(port)
         try:
             # A write that cannot drain in 0.5 s (a hung device, a full buffer) fails the
             # port rather than blocking an e-stop behind it.
             self._serial = serial.serial_for_url(
-                port, baudrate=baudrate, timeout=0.005, write_timeout=0.5
+                port, baudrate=baudrate, timeout=0.005, write_timeout=0.5, exclusive=_EXCLUSIVE
             )
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise ControllerFault(f"cannot open {port}: {exc}") from exc
+        except (serial.SerialException, OSError, ValueError, OverflowError) as exc:
+            _release_port(self._claim)
+            raise ControllerFault(f"cannot open {port}: {_open_failure(exc)}") from exc
+        self.conn = _new_connection_id()
         self.port = port
         self.baudrate = baudrate
         self._reply_timeout = reply_timeout
@@ -193,6 +208,7 @@ class SerialLink:
             self._reader.join(timeout=1.0)
         with self._write_lock:
             self._serial.close()
+        _release_port(self._claim)
 
     def transact(self, message: Message) -> Message:
         """Send ``message`` and return the device's reply (ACK, NAK, hello reply or telemetry).
@@ -210,7 +226,7 @@ class SerialLink:
                     raise ControllerFault("an e-stop is in progress: nothing else is sent")
                 seq = self._next_seq()
                 epoch = self._estop_epoch
-            frame = encode_message(message, seq=seq)
+            frame = encode_message(message, seq=seq, conn=self.conn)
             try:
                 return self._exchange_frame(type(message).__name__, frame, seq, epoch)
             finally:
@@ -244,6 +260,14 @@ class SerialLink:
                 reply = got[0]
                 if isinstance(reply, Nak) and reply.code == ErrorCode.BAD_CRC:
                     continue
+                if isinstance(reply, Nak) and reply.code == ErrorCode.BAD_CONNECTION:
+                    # The device serves another connection now: nothing this link sends acts.
+                    reason = (
+                        f"device refused {name} (seq {seq}): BAD_CONNECTION, another host "
+                        "has connected to the device since"
+                    )
+                    self._dead = self._dead or reason
+                    raise ControllerFault(reason)
                 self._stats = _bump(
                     self._stats, **({"naks": 1} if isinstance(reply, Nak) else {"frames_acked": 1})
                 )
@@ -284,7 +308,7 @@ class SerialLink:
         if not wait and self._write_lock.locked():
             return "the line is busy"
         try:
-            self._write(encode_message(EStop(), seq=seq))
+            self._write(encode_message(EStop(), seq=seq, conn=self.conn))
         except ControllerFault as exc:
             return str(exc)
         return None
@@ -356,13 +380,89 @@ class SerialLink:
                 except ProtocolError:
                     self._stats = _bump(self._stats, bad_frames=1)
                     continue
-                if event.seq in self._waiting:
+                # A reply of another connection (an earlier host's, replayed) is not ours.
+                if event.conn == self.conn and event.seq in self._waiting:
                     self._replies[event.seq] = (reply, now)
             self._cond.notify_all()
 
 
+# pyserial locks the port with flock(LOCK_EX | LOCK_NB) on POSIX; Windows opens a COM port
+# for one process only, and its pyserial has no such option.
+_EXCLUSIVE: bool | None = None if sys.platform == "win32" else True
+_claims: set[str] = set()
+_claims_lock = threading.Lock()
+
+
+def _new_connection_id() -> int:
+    """A random connection id, never :data:`NO_CONNECTION` (which a HELLO may not use)."""
+    while True:
+        conn = secrets.randbits(32)
+        if conn != NO_CONNECTION:
+            return conn
+
+
+def _claim_port(port: str) -> str:
+    """Reserve ``port`` for one link in this process; the key to release it.
+
+    A device path is keyed by the device it resolves to, so a second name for
+    it (``/dev/serial/by-id/...`` and ``/dev/ttyUSB0``) is refused too; it
+    must be a character device, and not the console (a ``/dev/serial/...``
+    link to ``/dev/tty0`` is refused as ``/dev/tty0`` would be).
+
+    Raises:
+        ControllerError: the path is not a serial device.
+        ControllerFault: another link of this process has the port open.
+    """
+    key = port
+    if port.startswith("/"):
+        key = os.path.realpath(port)
+        problems = opened_port_problems(port, key)
+        if not problems:
+            try:
+                mode = os.stat(key).st_mode
+            except OSError as exc:
+                raise ControllerFault(f"cannot open {port}: {exc.strerror or exc}") from exc
+            if not stat.S_ISCHR(mode):
+                problems = [Problem("port", f"{port!r} is not a character device")]
+        if problems:
+            raise ControllerError(problems)
+    if "://" in port:  # a URL the operator allowed: the far end decides who may connect
+        return ""
+    with _claims_lock:
+        if key in _claims:
+            raise ControllerFault(
+                f"cannot open {port}: this process has it open already (one host per port)"
+            )
+        _claims.add(key)
+    return key
+
+
+def _release_port(key: str) -> None:
+    if not key:
+        return
+    with _claims_lock:
+        _claims.discard(key)
+
+
+def _open_failure(exc: BaseException) -> str:
+    """What went wrong opening a port, saying "in use" when another process holds it."""
+    text = str(exc)
+    if "exclusively lock" in text or "Resource temporarily unavailable" in text:
+        return "another process has the port open (one host per port)"
+    return text
+
+
 def _bump(stats: LinkStats, **deltas: int) -> LinkStats:
     return dataclasses.replace(stats, **{k: getattr(stats, k) + v for k, v in deltas.items()})
+
+
+def _refusal(reply: Nak) -> str:
+    """A NAK's reason, with what it means when the cause is not on this host's side."""
+    if reply.code == ErrorCode.BAD_CONNECTION:
+        return "BAD_CONNECTION (another host has connected to the device since)"
+    if reply.code == ErrorCode.WRONG_LATCH:
+        return "WRONG_LATCH (the device latched a new stop since its last report; look, then reset)"
+    return reply.reason
 
 
 def _state_name(state: int) -> str:
@@ -383,7 +483,7 @@ class SerialController(StreamingController):
             control period, one with telemetry, would take more than 70 % of
             the period on the line is refused before anything moves
             (:func:`scdm.hardware.wire.wire_problems`). The default, 460,800
-            baud, carries the demo robot (12 links) in 38 % of a 20 ms period
+            baud, carries the demo robot (12 links) in 40 % of a 20 ms period
             (:data:`scdm.hardware.wire.DEFAULT_BAUD` says why).
         reply_timeout: per-attempt reply timeout (s).
         max_retries: retries before the device is declared unreachable.
@@ -571,7 +671,7 @@ class SerialController(StreamingController):
         reply = self._require_link().transact(message)
         if isinstance(reply, Nak) and reply.code not in (ErrorCode.ESTOP_LATCHED,):
             name = type(message).__name__
-            raise ControllerFault(f"device refused {name}: {reply.reason}")
+            raise ControllerFault(f"device refused {name}: {_refusal(reply)}")
         return reply
 
     def _measure(self) -> np.ndarray:
@@ -597,7 +697,7 @@ class SerialController(StreamingController):
         if isinstance(reply, Ack):
             return None
         if isinstance(reply, Nak):
-            return f"device refused it: {reply.reason} (device {_state_name(reply.state)})"
+            return f"device refused it: {_refusal(reply)} (device {_state_name(reply.state)})"
         return f"unexpected reply {reply}"
 
     def _hold(self) -> None:
@@ -699,7 +799,12 @@ class SerialController(StreamingController):
         self._estop_thread = None
 
     def _clear(self) -> None:
-        self._command(Reset())
+        # Name the latch the device reports: a stop latched after this reading (one the
+        # operator has not seen) is not released by this RESET, whatever the line does.
+        telemetry = self._require_link().transact(GetTelemetry())
+        if not isinstance(telemetry, DeviceTelemetry):
+            raise ControllerFault(f"device answered a telemetry request with {telemetry}")
+        self._command(Reset(latch=telemetry.latch))
 
     def _now(self) -> float:
         return time.monotonic()

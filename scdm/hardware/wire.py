@@ -12,7 +12,7 @@ setting whose worst period uses more than :data:`MAX_LINE_USE` of the period.
 
 A pseudo-terminal (the emulator's pty) does not enforce a baud rate, so this
 budget is the only place a slow line shows before hardware does: at 115,200
-baud the demo robot's worst period needs 30.6 ms of a 20 ms period (153 %).
+baud the demo robot's worst period needs 32.4 ms of a 20 ms period (162 %).
 
 Frame sizes come from :mod:`scdm.hardware.protocol` (its size functions and
 the encoded empty frames), never from numbers written here.
@@ -66,20 +66,20 @@ DEFAULT_BAUD = 460_800
 """The host's and the emulator's default line speed.
 
 At 460,800 baud the demo robot (12 links, telemetry every 5 periods) uses
-38 % of a 20 ms period in its worst period, leaving 62 % spare; 115,200
-baud (the old default) needed 153 %. It is the lowest standard rate that
+40 % of a 20 ms period in its worst period, leaving 60 % spare; 115,200
+baud (the old default) needs 162 %. It is the lowest standard rate that
 fits 12 links with the required 30 % spare, and the lower of the two fast
 rates every common USB-serial adapter runs (921,600 is the other), which is
-kinder to UART clock error and to long cables. It fits up to 24 links at
-50 Hz; more links need 921,600 baud (up to 51) or a longer period.
+kinder to UART clock error and to long cables. It fits up to 23 links at
+50 Hz; more links need 921,600 baud (up to 50) or a longer period.
 """
 
 DEFAULT_TELEMETRY_EVERY = 5
 """Ask for telemetry every this many targets (the serial controller's default).
 
 The rate does not change the worst period (one with telemetry) but sets the
-average load: at 12 links and 460,800 baud the line is busy 23 % of the time
-on average, against 38 % in a period with telemetry.
+average load: at 12 links and 460,800 baud the line is busy 24 % of the time
+on average, against 40 % in a period with telemetry.
 """
 
 GET_TELEMETRY_FRAME_SIZE = len(encode_message(GetTelemetry(), seq=0))
@@ -127,7 +127,7 @@ class WireBudget:
         return self.worst_use <= max_use * (1 + 1e-9)
 
     def describe(self) -> str:
-        """One line, e.g. "at 115200 baud, 12 links, telemetry every 5 periods need 30.6 ms ..."."""
+        """One line, e.g. "at 115200 baud, 12 links, telemetry every 5 periods need 32.4 ms ..."."""
         return (
             f"at {self.baud} baud, {self.n_links} links, telemetry every "
             f"{_periods(self.telemetry_every)} need {1e3 * self.worst_seconds:.1f} ms of a "
@@ -216,9 +216,9 @@ def what_fits(budget: WireBudget, *, max_use: float = MAX_LINE_USE) -> WireFit:
 def wire_refusal(budget: WireBudget, *, max_use: float = MAX_LINE_USE) -> str | None:
     """Why the line cannot carry ``budget``'s setting and what would, or None when it fits.
 
-    E.g. "at 115200 baud, 12 links, telemetry every 5 periods need 30.6 ms of
-    a 20 ms period (153 %; 92 % on average), over the 70 % limit ...: 460800
-    baud (38 %) or a period of 43.8 ms would fit ...".
+    E.g. "at 115200 baud, 12 links, telemetry every 5 periods need 32.4 ms of
+    a 20 ms period (162 %; 96 % on average), over the 70 % limit ...: 460800
+    baud (40 %) or a period of 46.3 ms would fit ...".
     """
     if budget.fits(max_use=max_use):
         return None
@@ -296,7 +296,7 @@ def wire_table(
     """A Markdown table of the line use per setting: worst period (average), and what fits.
 
     Rows are link counts times telemetry rates, columns baud rates; a cell
-    reads "38 % (23 %)", bold when the worst period fits with the spare. Link
+    reads "40 % (24 %)", bold when the worst period fits with the spare. Link
     counts beyond the protocol's 85 read "n/a".
     """
     head = ["links", "telemetry every", *(f"{b} baud" for b in bauds), "smallest that fits"]
@@ -342,7 +342,7 @@ def _periods(k: int) -> str:
 
 
 def _ms(seconds: float) -> str:
-    """Milliseconds without trailing zeros: 20 ms, 43.8 ms."""
+    """Milliseconds without trailing zeros: 20 ms, 46.3 ms."""
     return f"{1e3 * seconds:.1f}".removesuffix(".0")
 
 
