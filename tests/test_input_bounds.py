@@ -347,6 +347,26 @@ def test_this_machines_terminals_are_refused_whatever_is_allowed(port: str, caps
     assert code == 2 and f"error: --port: {port!r} refused: {port} is a terminal" in err
 
 
+@pytest.mark.parametrize("command", ["send", "teleop"])
+@pytest.mark.parametrize("baud", ["1000000000000000", "460801", "0", "-9600", "fast",
+                                  "\u0664\u0666\u0660\u0668\u0660\u0660"])  # fmt: skip
+def test_a_baud_rate_off_the_standard_list_exits_2_naming_the_option(
+    command: str, baud: str
+) -> None:
+    """The probe's ``--baud 1000000000000000`` printed a traceback (issue 22 item 8)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "scdm", command, str(DEMO), "--controller", "serial",
+         "--port", "/dev/pts/987654", "--baud", baud],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert (
+        "error: argument --baud: " in done.stderr and "is not a standard baud rate" in done.stderr
+    )
+    assert "use one of 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600" in done.stderr
+
+
 def test_the_operator_may_allow_a_pattern() -> None:
     assert port_problems("loop://", allowed=("loop://",)) == []
     assert port_problems("socket://127.0.0.1:7000", allowed=("socket://127.0.0.1:*",)) == []

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from scdm import MotionLimits, Scene
-from scdm.cli.teleop import DEAD_MAN, EStop, Wait, parse_line
+from scdm.cli.teleop import DEAD_MAN, MAX_WAIT, QUOTE_CHARS, EStop, Wait, parse_line
 from scdm.errors import InputError
 from scdm.motion import Speed, Stop, Target, finite_differences
 from scdm.scene.bundled import bundled_scene_path
@@ -65,6 +65,47 @@ def test_parse_line() -> None:
         with pytest.raises(InputError) as info:
             parse_line(text, 9)
         assert message in str(info.value)
+
+
+def test_numbers_are_ascii_decimals_and_waits_are_bounded() -> None:
+    """``float`` takes Arabic-Indic and fullwidth digits, underscores and "infinity"; we do not."""
+    assert parse_line(f"wait {MAX_WAIT:g}", 1) == Wait(600.0)
+    assert parse_line("speed -.5", 1) == Speed(-0.5) and parse_line("target 1e3", 1) == Target(1e3)
+    ascii_only = "is not a number; write numbers in ASCII digits 0-9"
+    for text, message in [
+        (
+            "target \u0663\u0660",
+            f"line 4: target: '\\u0663\\u0660' {ascii_only}",
+        ),  # Arabic-Indic 30
+        ("target \uff13\uff10", f"line 4: target: '\\uff13\\uff10' {ascii_only}"),  # fullwidth 30
+        ("wait \u0661", f"line 4: wait: '\\u0661' {ascii_only}"),
+        ("speed 0_5", "line 4: speed: '0_5' is not a number"),
+        ("target infinity", "line 4: target: 'infinity' is not a finite number"),
+        ("target 1e999", "line 4: target: '1e999' is not a finite number"),
+        ("wait 1e300", "line 4: wait 1e+300: at most 600 s"),
+        ("wait 600.5", "line 4: wait 600.5: at most 600 s"),
+    ]:
+        with pytest.raises(InputError) as info:
+            parse_line(text, 4)
+        assert str(info.value) == message
+
+
+def test_a_huge_bad_line_is_quoted_cut_to_200_characters() -> None:
+    for text in ("x" * 20_000_000, "target " + "9" * 20_000_000, "speed " + "\u0663" * 3_000_000):
+        with pytest.raises(InputError) as info:
+            parse_line(text, 12)
+        message = str(info.value)
+        assert message.startswith("line 12: ") and "..." in message  # cut, and says so
+        assert QUOTE_CHARS < len(message) < QUOTE_CHARS + 80  # the rest is a fixed text
+
+
+def test_an_endless_wait_is_refused_after_braking() -> None:
+    """``wait 1e300`` used to wait for ever; now it is a bad line: brake, exit 2."""
+    done = _teleop("speed 1\nwait 0.2\nspeed 1\nwait 1e300\n", "--fast", "--from", "50")
+    assert done.returncode == 2, done.stderr
+    assert "error: line 4: wait 1e+300: at most 600 s" in done.stderr
+    records = _records(done.stdout)
+    assert records[-1]["state"] != "moving" and records[-1]["head_speed"] == 0.0
 
 
 def test_a_script_ends_at_its_target_within_the_limits() -> None:
