@@ -300,9 +300,10 @@ def test_a_stop_the_host_has_not_seen_is_not_released_by_its_reset(
 def test_a_host_whose_device_was_taken_over_faults(device: DeviceEmulator) -> None:
     with SerialController(port=device.port) as controller:
         controller.connect()
-        other = Raw(device.port, conn=0x0DDBA11)
+        other = Raw(device.port, conn=0x0DDBA11)  # the line's replies go to the host's reader
         try:
-            assert isinstance(other.ask(Hello(), 1), HelloReply)
+            other.send(Hello(), 1)
+            assert wait_for(lambda: device.connection == 0x0DDBA11, 2.0)
         finally:
             other.close()
         assert wait_for(lambda: controller.status().state == "fault", 2.0)
