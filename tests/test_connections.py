@@ -377,3 +377,10 @@ def test_only_character_devices_are_opened(tmp_path) -> None:
     console.symlink_to("/dev/tty0")
     with pytest.raises(ControllerError, match=r"/dev/tty0, which it leads to, is a terminal"):
         SerialLink(port=str(console), allowed_ports=(str(tmp_path / "*"),))
+
+
+def test_a_baud_rate_the_port_cannot_take_is_a_stated_fault(device: DeviceEmulator) -> None:
+    """The library's answer to the probe's 10^15 baud: a fault naming the rate, no traceback."""
+    with pytest.raises(ControllerFault, match=r"baud rate 1000000000000000 cannot be set"):
+        SerialLink(port=device.port, baudrate=10**15)
+    SerialLink(port=device.port).close()  # the failed open released its claim on the port

@@ -155,7 +155,7 @@ class SerialLink:
             )
         except (serial.SerialException, OSError, ValueError, OverflowError) as exc:
             _release_port(self._claim)
-            raise ControllerFault(f"cannot open {port}: {_open_failure(exc)}") from exc
+            raise ControllerFault(f"cannot open {port}: {_open_failure(exc, baudrate)}") from exc
         self.conn = _new_connection_id()
         self.port = port
         self.baudrate = baudrate
@@ -444,11 +444,13 @@ def _release_port(key: str) -> None:
         _claims.discard(key)
 
 
-def _open_failure(exc: BaseException) -> str:
-    """What went wrong opening a port, saying "in use" when another process holds it."""
+def _open_failure(exc: BaseException, baudrate: int) -> str:
+    """What went wrong opening a port: "in use" when another process holds it, or the rate."""
     text = str(exc)
     if "exclusively lock" in text or "Resource temporarily unavailable" in text:
         return "another process has the port open (one host per port)"
+    if isinstance(exc, OverflowError | ValueError):  # termios refuses the rate
+        return f"baud rate {baudrate} cannot be set ({text})"
     return text
 
 
