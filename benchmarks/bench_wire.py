@@ -14,21 +14,33 @@ timed over ``PERIODS`` periods back to back per baud rate, against the wire
 time the budget computes; the difference is the pty, thread wake-up and
 Python overhead a real adapter's latency replaces.
 
-Run: ``python -m benchmarks.bench_wire`` from the repository root (about 5 s).
+Part 3 (measured, about 2 min): a whole ``first_reach`` run at 50 Hz through
+``scdm device-sim --scene first_reach.json`` in its own process (a device is
+another machine), the line paced (``--enforce-baud``) at the default baud and
+unpaced: wall time against the planned time, the run's overruns and what they
+lost, and the host's work per period.
+
+Run: ``python -m benchmarks.bench_wire`` from the repository root (about 2 min;
+``--quick`` leaves out part 3).
 """
 
 from __future__ import annotations
 
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
 
 from scdm.hardware.cables import CableGeometry
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.plans import plan_from_current
 from scdm.hardware.protocol import GetTelemetry, Hello, SetTargets
-from scdm.hardware.serial import SerialLink
+from scdm.hardware.serial import SerialController, SerialLink
 from scdm.hardware.wire import MAX_LINE_USE, wire_budget, wire_table
+from scdm.scene.bundled import bundled_scene_path
+from scdm.scene.scene_file import Scene
 
 N_LINKS = 12
 PERIODS = 40
@@ -66,8 +78,43 @@ def _measure(baud: int) -> dict[str, float]:
     }
 
 
-def main() -> list[dict[str, float]]:
+def whole_run(*, enforce_baud: bool) -> str:
+    """first_reach uncoiled at 50 Hz through ``scdm device-sim`` in its own process: a line."""
+    path = bundled_scene_path("first_reach")
+    scene = Scene.load(path)
+    traj = plan_from_current(scene, head_length=0.0, stop=None)
+    planned = traj.n_samples * traj.period
+    pace = ["--enforce-baud"] if enforce_baud else []
+    device = subprocess.Popen(
+        [sys.executable, "-m", "scdm", "device-sim", "--scene", str(path), *pace],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert device.stdout is not None
+        port = device.stdout.readline().strip()
+        with SerialController(port=port) as controller:
+            controller.connect()
+            controller.load(traj)
+            start = time.monotonic()
+            controller.start()
+            status = controller.wait(3.0 * planned)
+            wall = time.monotonic() - start
+            stats = controller.period_stats()
+    finally:
+        device.terminate()
+        device.wait(timeout=10)
+    line = "paced" if enforce_baud else "unpaced"
+    return (
+        f"  {line}: {status.state}, {traj.n_samples} targets, planned {planned:.2f} s, "
+        f"took {wall:.2f} s ({100 * (wall / planned - 1):+.2f} %); {stats}"
+    )
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, float]]:
     """Print the table and the measured periods; return the measurements."""
+    quick = "--quick" in (sys.argv[1:] if argv is None else argv)
     print(
         f"serial line use per {PERIOD * 1e3:g} ms control period: worst period (average); "
         f"bold fits with {100 - 100 * MAX_LINE_USE:.0f} % spare"
@@ -86,6 +133,11 @@ def main() -> list[dict[str, float]]:
             f"  {baud:>7} baud: wire {r['wire_ms']:.2f} ms, measured median "
             f"{r['median_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms; retries {r['retries']}"
         )
+    if not quick:
+        print()
+        print("first_reach at 50 Hz through scdm device-sim in its own process, default baud")
+        for paced in (True, False):
+            print(whole_run(enforce_baud=paced), flush=True)
     return results
 
 
