@@ -18,6 +18,8 @@ import sys
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given
+from hypothesis import strategies as st
 
 from scdm import InputError, Scene, SceneError, plan
 from scdm.cli.main import main as scdm_main
@@ -79,6 +81,52 @@ def test_deep_nesting_is_refused_before_parsing() -> None:
     data["extra"] = [[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[0]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]
     with pytest.raises(SceneError, match="nests deeper"):
         Scene.from_dict(data)
+
+
+def _nesting_by_hand(text: str) -> tuple[int, bool]:
+    """JSON text's nesting depth by a plain state machine (strings and escapes skipped),
+    and whether a string is left open at the end."""
+    depth = deepest = 0
+    inside = escaped = False
+    for ch in text:
+        if inside:
+            escaped, inside = (False, True) if escaped else (ch == "\\", ch != '"')
+        elif ch == '"':
+            inside = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest, inside
+
+
+@given(
+    st.lists(
+        st.sampled_from(["[", "]", "{", "}", '"', "\\", "a", ",", '"[{', '\\"', "\\\\"]),
+        max_size=40,
+    ).map("".join)
+)
+def test_json_nesting_skips_strings_and_escapes(text: str) -> None:
+    deepest, open_string = _nesting_by_hand(text)
+    if not open_string:  # as in any JSON the parser accepts
+        assert bounds.json_nesting(text) == deepest
+
+
+def test_a_4_mb_name_costs_no_memory_to_skip() -> None:
+    """Measured in a fresh process: the peak resident size the nesting check adds."""
+    code = (
+        "import resource; from scdm.scene.bounds import json_nesting\n"
+        "q, b = chr(34), chr(92)\n"
+        "text = '{' + q + 'o' + q + ': [{' + q + 'name' + q + ': ' + q + 'a' * 4_000_000"
+        " + b + q + 'x' + q + '}]}'\n"
+        "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "assert json_nesting(text) == 3\n"
+        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout) < 50, f"{done.stdout.strip()} MB"  # the former pattern: 460 MB
 
 
 @pytest.mark.parametrize(

@@ -157,7 +157,9 @@ def _too_large(size: int, what: str) -> str:
     return f"is {size} bytes or more; a {what} may have at most {MAX_SCENE_BYTES} bytes"
 
 
-_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+# The "unrolled loop" form: runs of plain characters match as one repeat, so the engine
+# keeps no mark per character (the form (?:[^"\\]|\\.)* took 460 MB for a 4 MB name).
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
 
 
 def json_nesting(text: str) -> int:
