@@ -115,3 +115,61 @@ def test_a_derived_region_does_not_change_its_parents_answers() -> None:
     assert parent._meshes == own
     np.testing.assert_array_equal(parent.mesh(subdivisions=1).vertices, mesh.vertices)
     np.testing.assert_array_equal(parent.mesh(subdivisions=1).faces, mesh.faces)
+
+
+# ------------------------------------------------------------------ candidate search
+
+
+def _wandering(n: int, rng: np.random.Generator) -> np.ndarray:
+    steps = rng.normal(size=(n, 3)) * 60.0 + np.array([80.0, 0.0, 0.0])
+    return np.cumsum(steps, axis=0)
+
+
+def _dense_distance(region: ControlRegion, points: np.ndarray) -> np.ndarray:
+    """Every point against every core: what the candidate search must reproduce."""
+    from scdm.safety.kernels import point_triangle_distance
+
+    tri, g = region.cores, region.core_margins
+    return (
+        point_triangle_distance(points[:, None], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2])
+        - g[None, :]
+    ).min(axis=1)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), far=st.floats(1e3, 1e6))
+def test_a_far_control_point_widens_only_its_own_blocks_search(seed: int, far: float) -> None:
+    """One control point up to a kilometre off (issue 22: 97.6M candidate pairs, a
+    MemoryError): the distances stay exact, and the pairs stay near those of the path
+    without it, plus its own few blocks."""
+    rng = np.random.default_rng(seed)
+    path = _wandering(60, rng)
+    region = ControlRegion(path, 40.0)
+    moved = path.copy()
+    moved[-1] = moved[-2] + far * np.array([1.0, 0.3, -0.2])
+    wide = ControlRegion(moved, 40.0)
+    queries = path[:-3] + rng.normal(size=(57, 3)) * 30.0
+    np.testing.assert_allclose(
+        wide._core_distance(queries), _dense_distance(wide, queries), rtol=0, atol=1e-9
+    )
+    assert _pairs_looked_at(wide, queries) <= _pairs_looked_at(region, queries) + 2 * len(queries)
+
+
+def _pairs_looked_at(region: ControlRegion, queries: np.ndarray) -> int:
+    """How many (query, block) pairs the KD-tree searches hand over before the exact filter."""
+    import scdm.safety.region as module
+
+    seen = [0]
+    plain = module.flatten_ball_query
+
+    def counting(lists: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        qi, bj = plain(lists)
+        seen[0] += len(qi)
+        return qi, bj
+
+    module.flatten_ball_query = counting
+    try:
+        region._candidates(queries, region._point_tree.query(queries)[0])
+    finally:
+        module.flatten_ball_query = plain
+    return seen[0]

@@ -48,6 +48,14 @@ if TYPE_CHECKING:
 ShellKey: TypeAlias = tuple[bytes, float, int, str]
 """A shell's cache key: the core's corners (bytes), its ball radius, subdivisions and fit."""
 
+_Tier: TypeAlias = "tuple[np.ndarray, float, KDTree]"
+"""Block indices of one radius tier, its largest radius and a KD-tree over their centres."""
+
+RADIUS_TIER = 4.0
+"""Blocks whose bounding radii lie within this factor share a candidate search (a tier)."""
+TIER_FLOOR = 1e-6
+"""Radii below this (mm) count as this when grouping tiers (degenerate blocks)."""
+
 RECENT_SHELLS = 128
 """Shells a family of regions keeps beyond those in use (a few hundred kB to a few MB).
 
@@ -331,14 +339,30 @@ class ControlRegion:
         return np.stack([p[:-1], p[1:], p[1:]], axis=1)
 
     @functools.cached_property
-    def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, KDTree]:
-        """Core bounding balls (centres, radii with margins) and a KD-tree over the centres."""
+    def _block_bounds(self) -> tuple[np.ndarray, np.ndarray, list[_Tier]]:
+        """Core bounding balls (centres, radii with margins) and their radius tiers.
+
+        A tier holds blocks whose radii lie within :data:`RADIUS_TIER` of each
+        other, with a KD-tree over their centres: a query widened by a tier's
+        largest radius then takes few blocks too many. With one tree, one huge
+        block (a control point a kilometre off) widened every query to all blocks.
+        """
         centers = self.cores.mean(axis=1)
         radii = np.linalg.norm(self.cores - centers[:, None], axis=-1).max(axis=1)
         radii = radii + self.core_margins
         from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
-        return centers, radii, KDTree(centers)
+        order = np.argsort(radii, kind="stable")
+        ranked = radii[order]
+        tiers = []
+        start = 0
+        while start < order.size:
+            top = max(float(ranked[start]), TIER_FLOOR) * RADIUS_TIER
+            stop = max(int(np.searchsorted(ranked, top, side="right")), start + 1)
+            idx = order[start:stop]
+            tiers.append((idx, float(radii[idx].max()), KDTree(centers[idx])))
+            start = stop
+        return centers, radii, tiers
 
     @functools.cached_property
     def _point_tree(self) -> KDTree:
@@ -349,12 +373,16 @@ class ControlRegion:
 
     def _candidates(self, centers: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (query, block) whose balls (centre, reach) and block bounding balls meet."""
-        block_centers, block_radii, tree = self._block_bounds
-        query = tree.query_ball_point(centers, loosen(reach + block_radii.max()))
-        qi, bj = flatten_ball_query(query)
-        gap = np.linalg.norm(centers[qi] - block_centers[bj], axis=1)
-        keep = gap <= loosen(reach[qi] + block_radii[bj])
-        return qi[keep], bj[keep]
+        block_centers, block_radii, tiers = self._block_bounds
+        found_q, found_b = [], []
+        for idx, widest, tree in tiers:
+            qi, k = flatten_ball_query(tree.query_ball_point(centers, loosen(reach + widest)))
+            bj = idx[k]
+            gap = np.linalg.norm(centers[qi] - block_centers[bj], axis=1)
+            keep = gap <= loosen(reach[qi] + block_radii[bj])
+            found_q.append(qi[keep])
+            found_b.append(bj[keep])
+        return np.concatenate(found_q), np.concatenate(found_b)
 
     def _core_distance(self, points: np.ndarray) -> np.ndarray:
         """min over cores of (distance to the core - its margin) for points (M, 3) (exact).
