@@ -25,6 +25,7 @@ from scdm import InputError, Scene, SceneError, plan
 from scdm.cli.main import main as scdm_main
 from scdm.hardware import ControllerError, SerialController, port_problems
 from scdm.scene import bounds
+from scdm.scene.bundled import bundled_scene_path
 
 DEMO = (
     pathlib.Path(__file__).resolve().parents[1] / "scdm" / "scene" / "scenes" / "ccdhrm_demo.json"
@@ -436,3 +437,14 @@ def test_excerpts_are_short_whatever_the_value() -> None:
         assert len(text) <= bounds.EXCERPT_CHARS
         text.encode("utf-8")
     assert np.isinf(bounds.min_plan_samples(1.0, v_max=5e-324, a_max=1.0, period=1.0))
+
+
+def test_running_out_of_memory_is_a_message_not_a_traceback(monkeypatch, capsys) -> None:
+    from scdm.cli import check as cli_check
+
+    def exhausted(*_args: object, **_kwargs: object) -> None:
+        raise MemoryError
+
+    monkeypatch.setattr(cli_check, "safety_report", exhausted)  # where a big scene runs out
+    code, err = run_cli(["check", str(bundled_scene_path("first_reach"))], capsys)
+    assert code == 2 and "scdm check ran out of memory" in err and "Traceback" not in err

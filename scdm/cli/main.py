@@ -200,6 +200,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except BrokenPipeError:  # e.g. piped into head
         return 0
+    except MemoryError:
+        # Never a traceback: say what ran out and what to make smaller.
+        print(
+            f"error: scdm {args.command} ran out of memory; the scene is too large for this "
+            "machine (fewer links, control points, obstacles or mesh triangles, or a "
+            "smaller extent)",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":
