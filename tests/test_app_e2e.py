@@ -250,7 +250,7 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
         cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
     assert device._controller is not None
     page.get_by_role("tab", name="Device").click()
-    page.get_by_role("button", name="EMERGENCY STOP").click(timeout=10_000)  # must be hittable
+    page.get_by_role("button", name="EMERGENCY STOP").click(timeout=TIMEOUT_MS)  # must be hittable
     deadline = time.monotonic() + 10.0
     state = ""
     while time.monotonic() < deadline:

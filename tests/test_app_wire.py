@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 from scdm import Scene
+from scdm.hardware.wire import wire_budget
 from scdm.scene import app_scene_path
 from tests._helpers import serve, wait_for
+
+
+def _use(baud: int) -> str:
+    """The worst period's line use the protocol's own frame sizes give (as the panel says it)."""
+    budget = wire_budget(n_links=12, baud=baud, period=0.02, telemetry_every=5)
+    return f"{100 * budget.worst_use:.0f} %"
 
 
 def test_panel_shows_the_line_use_for_the_chosen_baud() -> None:
@@ -15,11 +22,12 @@ def test_panel_shows_the_line_use_for_the_chosen_baud() -> None:
         device._mode_changed(None)
         assert wait_for(lambda: "fits" in device.wire.content, timeout=10.0)
         assert device.wire.visible
-        assert "460800 baud, 12 links" in device.wire.content and "38 %" in device.wire.content
+        fast, slow = _use(460800), _use(115200)
+        assert "460800 baud, 12 links" in device.wire.content and fast in device.wire.content
         device.baud.value = 115200
         assert wait_for(lambda: "too slow" in device.wire.content, timeout=10.0)
-        text = device.wire.content  # markdown-escaped: "\\(153 %; ..."
-        assert "153 %" in text and "460800 baud \\(38 %\\)" in text and "..." not in text
+        text = device.wire.content  # markdown-escaped: "\\(162 %; ..."
+        assert slow in text and f"460800 baud \\({fast}\\)" in text and "..." not in text
         device.mode.value = "simulated"
         device._mode_changed(None)
         assert wait_for(lambda: not device.wire.visible, timeout=10.0)
