@@ -26,9 +26,11 @@ import numpy as np
 import viser
 
 from scdm import DrumBase, ScdmError, Scene
+from scdm.scene.bounds import MAX_COORDINATE
 
 from ._compute import Analysis, Frame, Planner
 from ._device import DevicePanel
+from ._guard import InputGuard
 from ._highlight import Highlight
 from ._interfaces import ExportFormat
 from ._motion import Motion, MotionPlanner
@@ -36,8 +38,9 @@ from ._panels import Panels
 from ._player import Direction, LoopMode, Player
 from ._scene_view import MM, SceneView
 from ._selection import SelectionMarker
-from ._state import PathEditor, Snapshot
+from ._state import PathEditor, Snapshot, in_bounds
 from ._view_tools import ViewTools
+from ._viser_compat import ViserCompatError, guard_installed, install_message_guard
 from ._worker import LatestWorker
 
 LATENCY_WINDOW = 200
@@ -54,6 +57,10 @@ class App:
         mesh_dir: the folder uploaded scenes may take mesh files from; None:
             uploaded scenes must embed their meshes.
         allowed_ports: serial port name patterns allowed besides device paths.
+
+    Raises:
+        ViserCompatError: viser's message dispatch cannot be guarded
+            (:mod:`scdm_app._guard`); the app does not run unguarded.
     """
 
     def __init__(
@@ -65,6 +72,11 @@ class App:
         allowed_ports: tuple[str, ...] = (),
     ) -> None:
         self.server = server
+        # First: every value a browser sends is checked before viser stores or rebroadcasts it.
+        self.guard = InputGuard(self._refused)
+        install_message_guard(server, self.guard)
+        if not guard_installed(server):
+            raise ViserCompatError("the input guard is not installed; the app does not start")
         self.mesh_dir = mesh_dir
         self.lock = threading.RLock()
         self.scene = scene
@@ -398,6 +410,19 @@ class App:
         """A notification (to ``client`` only when given)."""
         self.panels.notify(title, body, error=True, client=client)
 
+    def _refused(self, client_id: int, title: str, body: str) -> None:
+        """The guard refused what browser ``client_id`` sent: tell it (only it), and log it."""
+        panels = getattr(self, "panels", None)
+        if panels is None:
+            print(f"{title}: {body}", flush=True)  # before the panels exist: nothing to show
+            return
+        client = self._client(client_id)
+        if client is None:  # not yet a browser viser knows: the log keeps it
+            panels.notices.append((title, body))
+            panels.log.add(title, body, error=True)
+            return
+        panels.notify(title, body, error=True, client=client)
+
     def internal_error(self, text: str) -> None:
         """A callback raised: shown like a worker error."""
         self._worker_error(text)
@@ -462,6 +487,9 @@ class App:
                 self.end_drag(drag)
             else:
                 point = np.asarray(event.target.position, dtype=float) / MM
+                if not in_bounds(point):
+                    self._drag_refused(drag, point, getattr(event, "client", None))
+                    return
                 with self.lock:
                     index = self.editor.dragged(drag)
                     if index is not None:
@@ -471,6 +499,21 @@ class App:
                     self.redraw()
         except Exception:
             self._worker_error(traceback.format_exc())
+
+    def _drag_refused(self, drag: object, point: np.ndarray, client: Any | None) -> None:
+        """A drag update outside the scene bound: refused, the point stays where it was."""
+        with self.lock:
+            index = self.editor.dragged(drag)
+        which = f"path[{index}]" if index is not None else "the dragged point"
+        with np.errstate(invalid="ignore"):
+            shown = ", ".join(f"{v:.4g}" for v in point)
+        self.panels.notify(
+            "Drag refused",
+            f"{which}: ({shown}) mm is outside the scene's bounds of +-{MAX_COORDINATE:g} mm; "
+            "it stays where it was.",
+            error=True,
+            client=client,
+        )
 
     # -- exports -----------------------------------------------------------------------------
 

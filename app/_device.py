@@ -22,14 +22,21 @@ from typing import Any, Literal
 import numpy as np
 import viser
 
-from scdm import ScdmError
+from scdm import InputError, ScdmError
+from scdm.errors import Problem
 from scdm.hardware import Controller, SerialController, SimController
 from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
-from scdm.hardware.wire import DEFAULT_BAUD, DEFAULT_TELEMETRY_EVERY, wire_status
+from scdm.hardware.wire import (
+    DEFAULT_BAUD,
+    DEFAULT_TELEMETRY_EVERY,
+    STANDARD_BAUDS,
+    wire_status,
+)
 from scdm.motion import Command, Speed, Stop, Target
 from scdm.safety import contact_check
 from scdm.scene import Scene
+from scdm.scene.bounds import excerpt
 
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
@@ -106,7 +113,14 @@ class DevicePanel:
             "Controller", ("off", "simulated", "serial"), initial_value="off"
         )
         self.port = gui.add_text("Serial port", "/dev/ttyUSB0", visible=False)
-        self.baud = gui.add_number("Baud", DEFAULT_BAUD, min=300, step=1, visible=False)
+        # A list of the standard rates, not a number box: nothing else can be chosen (a typed
+        # 300-digit number was kept and rebroadcast by viser, see scdm_app._guard).
+        self.baud = gui.add_dropdown(
+            "Baud",
+            tuple(str(b) for b in STANDARD_BAUDS),
+            initial_value=str(DEFAULT_BAUD),
+            visible=False,
+        )
         self.wire = gui.add_markdown("", visible=False)  # the line's use at that baud
         self.connect = gui.add_button("Connect", icon=viser.Icon.PLUG_CONNECTED, disabled=True)
         self.range = gui.add_dropdown(
@@ -185,11 +199,25 @@ class DevicePanel:
         if self.mode.value == "serial":
             return SerialController(
                 port=str(self.port.value),
-                baudrate=int(self.baud.value),
+                baudrate=self.baudrate(),
                 allowed_ports=self.allowed_ports,
                 approach_check=self._approach_check,
             )
         return SimController(realtime=True, approach_check=self._approach_check)
+
+    def baudrate(self) -> int:
+        """The chosen baud rate, one of :data:`scdm.hardware.wire.STANDARD_BAUDS`.
+
+        Raises:
+            InputError: the box holds anything else (the field is ``Baud``).
+        """
+        value = self.baud.value
+        text = str(value).strip()
+        baud = int(text) if text.isdigit() and len(text) <= 8 else 0
+        if baud not in STANDARD_BAUDS:
+            rates = ", ".join(str(b) for b in STANDARD_BAUDS)
+            raise InputError(Problem("Baud", f"{excerpt(text)} is not a standard rate ({rates})"))
+        return baud
 
     def _approach_check(self, joints: np.ndarray) -> str | None:
         """The controller's check of its approach move: the obstacles of the scene sent."""
@@ -360,7 +388,12 @@ class DevicePanel:
         """
         key = self.host.path_key()
         serial = self.mode.value == "serial"
-        inputs = (serial, int(self.baud.value), key)
+        try:
+            baud = self.baudrate()
+        except InputError as exc:
+            self.wire.content = f"Line: {md_text(exc.problems[0])}"
+            return
+        inputs = (serial, baud, key)
         if key is None or inputs == self._wire_inputs:
             return  # a drag is in progress, or nothing changed
         self._wire_inputs = inputs
@@ -370,7 +403,7 @@ class DevicePanel:
             return  # an unusable path: the verdict says why
         status = wire_status(
             n_links=scene.robot.n_links,
-            baud=int(self.baud.value),
+            baud=baud,
             period=scene.limits.period,
             telemetry_every=DEFAULT_TELEMETRY_EVERY,
         )

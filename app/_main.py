@@ -73,6 +73,7 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
     import pathlib
 
     from ._origin import make_server, normalize_origin
+    from ._viser_compat import ViserCompatError
 
     try:
         origins = [normalize_origin(o) for o in args.allow_origin]
@@ -87,10 +88,18 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
             return 2
     try:
         server = make_server(host=args.host, port=args.port, allowed_origins=origins)
+    except ViserCompatError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"error: cannot listen on {args.host}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2
-    app = App(server, scene, mesh_dir=mesh_dir, allowed_ports=tuple(args.allow_port))
+    try:
+        app = App(server, scene, mesh_dir=mesh_dir, allowed_ports=tuple(args.allow_port))
+    except ViserCompatError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        server.stop()
+        return 2
     host = "localhost" if args.host in ("0.0.0.0", "::") else args.host
     print(f"scdm-app: {scene.name} at http://{host}:{server.get_port()}", flush=True)
     stop = stop or threading.Event()

@@ -8,14 +8,16 @@ serial port. The websockets library refuses a handshake whose Origin is not
 in the ``origins`` list it is given (HTTP 403), but viser's call to
 ``websockets.asyncio.server.serve`` in ``viser.infra._infra`` passes none.
 
-What this module patches, exactly: the name ``websockets`` *inside the module
-viser.infra._infra* is replaced by a thin proxy whose
-``asyncio.server.serve`` is :func:`_serve_with_origins` (every other attribute
-is the real websockets package). That function calls the real ``serve`` with
-the same arguments plus ``origins=`` an :class:`AppOrigins` for the host and
-the port the server actually bound (also when the port was 0). Nothing else
-of viser or websockets changes, and no other user of websockets in the
-process is affected. Installed by :func:`make_server` before viser starts.
+What this module changes, exactly: through the serve hook of
+:mod:`._viser_compat` (which holds every use of viser's private API), viser's
+call to ``serve`` gets ``origins=`` an :class:`AppOrigins` for the host and
+the port the server actually bound (also when the port was 0), a
+``process_response`` that adds :data:`FRAME_HEADERS` to every HTTP response
+(the page, its assets and refused handshakes alike: no page may frame the
+app), and a :data:`MAX_MESSAGE_BYTES` bound on incoming messages in place of
+viser's 50 MB. Nothing else of viser or websockets changes, and no other user
+of websockets in the process is affected. Installed by :func:`make_server`
+before viser starts.
 
 Admitted origins: ``http://127.0.0.1:PORT``, ``http://localhost:PORT``,
 ``http://[::1]:PORT``, ``http://HOST:PORT`` for the ``--host`` given (unless
@@ -28,18 +30,20 @@ carry no state and cannot act.
 
 from __future__ import annotations
 
+import inspect
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import viser
 
+from ._viser_compat import install_serve_hook
+
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "[::]")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 _lock = threading.Lock()
 _extra_origins: tuple[str, ...] = ()
-_installed = False
 
 
 def normalize_origin(origin: str) -> str:
@@ -91,30 +95,56 @@ class AppOrigins(Sequence[str | None]):
         return self._all()[index]
 
 
-class _Forward:
-    """A stand-in for a module: the given attributes, and the module's for everything else."""
+MAX_MESSAGE_BYTES = 1 << 20
+"""Largest websocket message a browser may send (bytes). viser allows 50 MB; its browser
+sends nothing larger than a 512 KiB upload part, and websockets reads a whole message into
+memory before anything can look at it."""
+MAX_QUEUED_MESSAGES = 4
+"""Messages websockets reads ahead per connection before it stops reading the socket."""
+FRAME_HEADERS = {
+    "X-Frame-Options": "DENY",
+    "Content-Security-Policy": "frame-ancestors 'none'",
+}
+"""Sent with every HTTP response: no page may show the app in a frame (clickjacking: a
+framed app at opacity 0 under decoy buttons passes the Origin check, being itself)."""
 
-    def __init__(self, module: Any, **overrides: Any) -> None:
-        self._module = module
-        self.__dict__.update(overrides)
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._module, name)
+def _refuse_framing(
+    inner: Callable[..., Any] | None,
+) -> Callable[[Any, Any, Any], Any]:
+    async def process_response(connection: Any, request: Any, response: Any) -> Any:
+        if inner is not None:
+            result = inner(connection, request, response)
+            if inspect.isawaitable(result):
+                result = await result
+            response = result if result is not None else response
+        for name, value in FRAME_HEADERS.items():
+            if name in response.headers:  # Headers holds repeated names: keep one of each
+                del response.headers[name]
+            response.headers[name] = value
+        return response
+
+    return process_response
 
 
-def _serve_with_origins(real_serve: Callable[..., Any]) -> Callable[..., Any]:
-    def serve(handler: Any, host: Any = None, port: Any = None, *args: Any, **kwargs: Any) -> Any:
-        origins = AppOrigins(host, _extra_origins)
-        kwargs["origins"] = origins
-        server = real_serve(handler, host, port, *args, **kwargs)
+def _serve_options(host: Any, port: Any, kwargs: dict[str, Any]) -> Callable[[Any], None]:
+    """The serve hook (:func:`scdm_app._viser_compat.install_serve_hook`) of the app."""
+    origins = AppOrigins(host, _extra_origins)
+    kwargs["origins"] = origins
+    kwargs["max_size"] = MAX_MESSAGE_BYTES
+    kwargs["max_queue"] = MAX_QUEUED_MESSAGES
+    kwargs["process_response"] = _refuse_framing(kwargs.get("process_response"))
+
+    def after(server: Any) -> None:
         origins.server = server.server  # the asyncio server whose sockets are bound
-        return server
 
-    return serve
+    return after
 
 
 def install_origin_check(extra_origins: Sequence[str] = ()) -> None:
     """Make every viser server started from now on refuse foreign Origins (idempotent).
+
+    Also refuses framing and bounds incoming messages (see the module docstring).
 
     Args:
         extra_origins: origins to admit besides the server's own (e.g.
@@ -122,23 +152,13 @@ def install_origin_check(extra_origins: Sequence[str] = ()) -> None:
 
     Raises:
         ValueError: an extra origin is not of the form ``scheme://host[:port]``.
+        ViserCompatError: viser does not start its server the way the hook expects.
     """
-    global _extra_origins, _installed
+    global _extra_origins
     extra = tuple(normalize_origin(o) for o in extra_origins)
-    from viser.infra import _infra
-
     with _lock:
         _extra_origins = extra
-        if _installed:
-            return
-        namespace: dict[str, Any] = _infra.__dict__  # the globals viser's code looks names up in
-        real = namespace["websockets"]
-        server_module = _Forward(
-            real.asyncio.server, serve=_serve_with_origins(real.asyncio.server.serve)
-        )
-        proxy = _Forward(real, asyncio=_Forward(real.asyncio, server=server_module))
-        namespace["websockets"] = proxy
-        _installed = True
+    install_serve_hook(_serve_options)
 
 
 def make_server(
@@ -149,4 +169,11 @@ def make_server(
     return viser.ViserServer(host=host, port=port, verbose=False)
 
 
-__all__ = ["AppOrigins", "install_origin_check", "make_server", "normalize_origin"]
+__all__ = [
+    "FRAME_HEADERS",
+    "MAX_MESSAGE_BYTES",
+    "AppOrigins",
+    "install_origin_check",
+    "make_server",
+    "normalize_origin",
+]

@@ -17,9 +17,20 @@ import math
 import numpy as np
 
 from scdm.rotations import frame_from_direction, rot_y, rot_z
+from scdm.scene.bounds import MAX_COORDINATE
 
 HISTORY_LIMIT = 200
 """Undo steps kept; older ones are forgotten."""
+
+
+def in_bounds(points: np.ndarray) -> bool:
+    """Whether every coordinate is finite and within the scene bound (+-MAX_COORDINATE mm).
+
+    A control point beyond it is one no scene file may hold, and one whose
+    arithmetic (distances, squares) overflows.
+    """
+    p = np.asarray(points, dtype=float)
+    return bool(np.isfinite(p).all() and (np.abs(p) <= MAX_COORDINATE).all())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,10 +171,10 @@ class PathEditor:
 
         Returns:
             False (and changes nothing) for point 0, an index out of range
-            or a non-finite point.
+            or a point that is not finite or outside the scene bound.
         """
         p = np.asarray(point, dtype=float)
-        if not 1 <= index < len(self._path) or p.shape != (3,) or not np.isfinite(p).all():
+        if not 1 <= index < len(self._path) or p.shape != (3,) or not in_bounds(p):
             return False
         if np.array_equal(self._path[index], p):
             return True
@@ -228,15 +239,27 @@ class PathEditor:
             The appended point.
 
         Raises:
-            ValueError: ``step`` is not a positive finite number.
+            ValueError: ``step`` is not a positive finite number, an angle is
+                not finite, or the new point would lie outside the scene bound;
+                the message names the field (and the point) concerned.
         """
         if not (math.isfinite(step) and step > 0.0):
-            raise ValueError(f"step length must be a positive number, got {step}")
+            raise ValueError(f"Step length (mm): must be a positive number, got {step:.6g}")
+        for name, angle in (("Alpha (deg)", alpha_deg), ("Beta (deg)", beta_deg)):
+            if not math.isfinite(angle):
+                raise ValueError(f"{name}: must be a finite angle, got {angle}")
         path = self._path
         frame = frame_from_direction(path[-1] - path[-2], np.asarray(up, dtype=float))
         turn = rot_z(np.radians(alpha_deg)) @ rot_y(np.radians(beta_deg))
         direction = frame @ turn[:, 0]
-        new = path[-1] + step * direction
+        with np.errstate(over="ignore", invalid="ignore"):  # refused below when it overflows
+            new = path[-1] + step * direction
+        if not in_bounds(new):
+            shown = ", ".join(f"{v:.4g}" for v in new)
+            raise ValueError(
+                f"Step length (mm): {step:.6g} would put path[{len(path)}] at ({shown}) mm, "
+                f"outside the scene's bounds of +-{MAX_COORDINATE:g} mm; nothing was appended"
+            )
         self._record()
         self._set(np.vstack([path, new]))
         self.selected = len(self._path) - 1
@@ -252,10 +275,10 @@ class PathEditor:
 
         Returns:
             False (and changes nothing) when the path stays the same, or
-            ``points`` is not finite (n, 3).
+            ``points`` is not finite (n, 3) within the scene bound.
         """
         new = np.asarray(points, dtype=float).reshape(-1, 3)
-        if not np.isfinite(new).all():
+        if not in_bounds(new):
             return False
         keep = int(min(max(keep, 2), len(self._path)))
         path = np.vstack([self._path[:keep], new])
