@@ -245,11 +245,12 @@ class InputGuard:
         upload_idle: float = UPLOAD_IDLE_S,
     ) -> None:
         self._refused = refused
-        self._clock = clock
+        self.clock = clock
+        """Seconds, monotonic, that upload timeouts are measured in (tests pass their own)."""
         self.upload_idle = upload_idle
         self._lock = threading.Lock()
         self._transfers: dict[str, _Transfer] = {}
-        self._armed = False  # an expiry check is scheduled on the event loop
+        self._armed_at: float | None = None  # when the scheduled check runs (real monotonic s)
         self.refusals = 0
         """Messages refused so far (tests)."""
 
@@ -361,7 +362,7 @@ class InputGuard:
                     refusal = "Other browsers are uploading; try again in a moment."
                 else:
                     self._transfers[key] = _Transfer(
-                        client_id, handle, name, size, count, {}, 0, self._clock()
+                        client_id, handle, name, size, count, {}, 0, self.clock()
                     )
         if refusal is not None:
             compat.upload_progress(server, client_id, message, max(size, 0), max(size, 0))
@@ -393,7 +394,7 @@ class InputGuard:
                 assert isinstance(content, bytes) and isinstance(index, int)
                 transfer.parts[index] = content
                 transfer.received += len(content)
-                transfer.last = self._clock()
+                transfer.last = self.clock()
             done = problem is None and len(transfer.parts) == transfer.part_count
         if problem is not None:
             compat.upload_progress(server, client_id, message, transfer.size, transfer.size)
@@ -427,25 +428,28 @@ class InputGuard:
         )
 
     def _arm(self, server: viser.ViserServer, delay: float) -> None:
-        """Schedule one expiry check (one at a time, however many parts arrive)."""
+        """Schedule an expiry check in ``delay`` s, unless one runs by then (however many
+        parts arrive, few timers wait)."""
+        delay = max(delay, 0.01)
         with self._lock:
-            if self._armed:
+            deadline = time.monotonic() + delay  # the loop's timers run in real time
+            if self._armed_at is not None and self._armed_at <= deadline:
                 return
-            self._armed = True
-        compat.call_later(server, max(delay, 0.01), lambda: self._tick(server))
+            self._armed_at = deadline
+        compat.call_later(server, delay, lambda: self._tick(server))
 
     def _tick(self, server: viser.ViserServer) -> None:
         with self._lock:
-            self._armed = False
+            self._armed_at = None
         self._expire(server)
         with self._lock:
             lasts = [t.last for t in self._transfers.values()]
         if lasts:
-            self._arm(server, min(lasts) + self.upload_idle - self._clock())
+            self._arm(server, min(lasts) + self.upload_idle - self.clock())
 
     def _expire(self, server: viser.ViserServer) -> None:
         """Drop every upload that waited :attr:`upload_idle` seconds or more for a part."""
-        now = self._clock()
+        now = self.clock()
         with self._lock:
             stale = [t for t in self._transfers.values() if now - t.last >= self.upload_idle]
             self._transfers = {

@@ -22,7 +22,7 @@ import viser
 
 from scdm import ScdmError, Scene
 from scdm.scene import bundled_scene_names
-from scdm.scene.bounds import MAX_SCENE_BYTES, decode_text
+from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES, decode_text
 
 from ._commit import Commits
 from ._compute import (
@@ -112,7 +112,14 @@ class Panels:
     def _build_path_tab(self) -> None:
         gui = self.gui
         self.selected = gui.add_slider("Selected point", min=1, max=2, step=1, initial_value=1)
-        self.position = gui.add_vector3("Position (mm)", (0.0, 0.0, 0.0), step=1.0)
+        # A scene's coordinate bound: no scene file may hold a point beyond it.
+        self.position = gui.add_vector3(
+            "Position (mm)",
+            (0.0, 0.0, 0.0),
+            step=1.0,
+            min=(-MAX_COORDINATE,) * 3,
+            max=(MAX_COORDINATE,) * 3,
+        )
         self.position.precision = 3  # shown and typed to the micrometre, as scene files give it
         self.insert = gui.add_button("Insert after", icon=viser.Icon.PLUS)
         self.delete = gui.add_button("Delete point", icon=viser.Icon.TRASH)
@@ -121,7 +128,9 @@ class Panels:
         self.labels = gui.add_checkbox("Index labels", initial_value=False)
         self.region = gui.add_checkbox("Safety region", initial_value=True)
         with gui.add_folder("Step move (teleoperation)"):
-            self.step = gui.add_number("Step length (mm)", 200.0, min=1.0, step=10.0)
+            self.step = gui.add_number(
+                "Step length (mm)", 200.0, min=1.0, max=MAX_COORDINATE, step=10.0
+            )
             self.alpha = gui.add_slider("Alpha (deg)", min=-60, max=60, step=1, initial_value=0)
             self.beta = gui.add_slider("Beta (deg)", min=-60, max=60, step=1, initial_value=0)
             self.step_button = gui.add_button("Append step", icon=viser.Icon.ARROW_RIGHT)

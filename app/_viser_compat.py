@@ -44,6 +44,8 @@ TransformControlsUpdateMessage = _messages.TransformControlsUpdateMessage
 FileTransferStartUpload = _messages.FileTransferStartUpload
 FileTransferPart = _messages.FileTransferPart
 FileTransferPartAck = _messages.FileTransferPartAck
+TransformControlsDragStartMessage = _messages.TransformControlsDragStartMessage
+TransformControlsDragEndMessage = _messages.TransformControlsDragEndMessage
 Message = _messages.Message
 
 SUPPORTED_VIEWER = "1.1.1"
@@ -412,10 +414,13 @@ def unencodable(messages: Sequence[Any]) -> list[str]:
 
 __all__ = [
     "FileTransferPart",
+    "FileTransferPartAck",
     "FileTransferStartUpload",
     "GuiUpdateMessage",
     "MessageGate",
     "SUPPORTED_VIEWER",
+    "TransformControlsDragEndMessage",
+    "TransformControlsDragStartMessage",
     "TransformControlsUpdateMessage",
     "ViserCompatError",
     "broadcast_messages",

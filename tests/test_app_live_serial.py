@@ -52,7 +52,7 @@ def rig(scene: Scene) -> Iterator[tuple[App, DeviceEmulator]]:
         device = app.device
         device.mode.value = "serial"
         device.port.value = emulator.port
-        device.baud.value = BAUD
+        device.baud.value = str(BAUD)
         device._toggle_connect(None)
         assert isinstance(device._controller, SerialController)
         assert device.start_live(OWNER) is None
@@ -149,7 +149,7 @@ def test_a_robot_found_mid_path_is_located_on_connecting_and_live_starts_there(
     try:
         assert app.wait_idle(60)
         device = app.device
-        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, BAUD
+        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, str(BAUD)
         device._toggle_connect(None)
         assert wait_for(lambda: "located at head 300.0 mm" in device.info.content, 5.0)
         assert device.start_live(OWNER) is None
@@ -187,7 +187,7 @@ def test_live_on_a_device_far_from_the_start_is_refused_before_anything_moves(
     try:
         assert app.wait_idle(60)
         device = app.device
-        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, BAUD
+        device.mode.value, device.port.value, device.baud.value = "serial", emulator.port, str(BAUD)
         device._toggle_connect(None)
         before = emulator.actuators.positions
         assert device.start_live(OWNER) is None

@@ -122,14 +122,14 @@ def test_a_hostile_file_name_is_shown_as_text(app: App) -> None:
     upload(app, f"{HOSTILE}.json", scene)
     assert app.wait_idle(60)
     status = app.panels.status.content
-    assert '<span style="position' not in status and "&lt;span" in status
+    assert '<span style="position' not in status and "&#60;span" in status
     assert md_text(app.scene.name) in status
 
 
 def test_markup_escaping_leaves_no_tag_link_or_table() -> None:
     text = md_text("<img src=x onerror=alert(1)> [a](javascript:x) | *b* \n# h \udcff")
     assert "<" not in text and ">" not in text and "](" not in text
-    assert "\\|" in text and "\n" not in text
+    assert "|" not in text and "&#124;" in text and "\n" not in text and "\\" not in text
     text.encode("utf-8")
 
 

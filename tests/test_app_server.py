@@ -321,14 +321,14 @@ def test_save_export_and_load(app: App, demo: Scene, scenes_dir) -> None:
 def test_callbacks_never_raise(app: App) -> None:
     handle = app.gizmo
     handle.position = (float("nan"), 0.0, 0.0)
-    fire(handle, "update")  # ignored, not raised
+    fire(handle, "update")  # refused with a located notification, not raised
     app.select(0)  # path[0] is fixed: notified, not raised
     app.panels.position.value = (1.0, 2.0, 3.0)
     assert app.wait_idle()
     assert app.frame is not None
     app.step_move(step=-5.0, alpha_deg=0.0, beta_deg=0.0)  # refused with a notification
     assert app.wait_idle()
-    assert [t for t, _ in app.panels.notices] == ["path[0] is fixed", "Step move"]
+    assert [t for t, _ in app.panels.notices] == ["Drag refused", "path[0] is fixed", "Step move"]
 
 
 def test_cli_serves_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
