@@ -44,9 +44,23 @@ import viser
 
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES
 
-from . import _viser_compat as compat
 from ._markup import MAX_TEXT_CHARS
 from ._scene_view import MM
+from ._viser_compat import (
+    FileTransferPart,
+    FileTransferStartUpload,
+    GuiUpdateMessage,
+    TransformControlsUpdateMessage,
+    call_later,
+    deliver_upload,
+    handle_value,
+    input_handles,
+    is_transform_control,
+    off_loop,
+    reset_input,
+    reset_pose,
+    upload_progress,
+)
 
 MAX_TEXT_INPUT = 2_000
 """Longest text a browser may put into a text box (characters)."""
@@ -156,7 +170,7 @@ def check_value(handle: Any, value: object) -> object:
             raise Refusal(f"{len(value)} characters, at most {MAX_TEXT_INPUT}")
         return value
     if isinstance(handle, viser.GuiNumberHandle | viser.GuiSliderHandle):
-        integral = isinstance(compat.handle_value(handle), int)
+        integral = isinstance(handle_value(handle), int)
         number = _bounded(_number(value), handle.min, handle.max, integral=integral)
         return int(number) if integral else number
     if isinstance(handle, viser.GuiMultiSliderHandle):
@@ -258,18 +272,18 @@ class InputGuard:
 
     def admit(self, server: viser.ViserServer, scope: Any, client_id: int, message: Any) -> bool:
         """Whether viser may handle ``message`` (see the module docstring)."""
-        if isinstance(message, compat.FileTransferStartUpload | compat.FileTransferPart):
+        if isinstance(message, FileTransferStartUpload | FileTransferPart):
             if scope is server.gui:  # a connection's own scope sees the same message: once
                 self._upload(server, client_id, message)
             return False
-        if isinstance(message, compat.GuiUpdateMessage):
+        if isinstance(message, GuiUpdateMessage):
             return self._gui_update(server, scope, client_id, message)
-        if isinstance(message, compat.TransformControlsUpdateMessage):
+        if isinstance(message, TransformControlsUpdateMessage):
             problem = check_pose(message.position, message.wxyz)
             if problem is None:
                 return True
-            if scope is server.gui and compat.is_transform_control(server, message.name):
-                compat.reset_pose(server, client_id, message.name)
+            if scope is server.gui and is_transform_control(server, message.name):
+                reset_pose(server, client_id, message.name)
                 self._refuse(server, client_id, "Drag refused", f"The handle at {problem}.")
             return False
         if not wire_safe(message):
@@ -290,7 +304,7 @@ class InputGuard:
     ) -> bool:
         if scope is None or not isinstance(message.uuid, str):
             return True  # no such handle in this scope: viser ignores the message
-        handle = compat.input_handles(scope).get(message.uuid)
+        handle = input_handles(scope).get(message.uuid)
         if handle is None:
             return True
         label = str(getattr(handle, "label", "") or "an input")[:MAX_TEXT_CHARS]
@@ -302,12 +316,12 @@ class InputGuard:
             accepted = check_value(handle, updates["value"])
         except Refusal as exc:
             if not isinstance(handle, viser.GuiButtonHandle):
-                compat.reset_input(server, client_id, handle)
+                reset_input(server, client_id, handle)
             self._refuse(
                 server,
                 client_id,
                 f"{label}: value refused",
-                f"{label}: {exc}; it keeps {_short(compat.handle_value(handle))}.",
+                f"{label}: {exc}; it keeps {_short(handle_value(handle))}.",
             )
             return False
         message.updates = {"value": accepted}
@@ -315,7 +329,7 @@ class InputGuard:
 
     def _refuse(self, server: viser.ViserServer, client_id: int, title: str, body: str) -> None:
         self.refusals += 1
-        compat.off_loop(server, self._refused, client_id, title, body)
+        off_loop(server, self._refused, client_id, title, body)
 
     # -- uploads -------------------------------------------------------------------------
 
@@ -326,7 +340,7 @@ class InputGuard:
 
     def _upload(self, server: viser.ViserServer, client_id: int, message: Any) -> None:
         self._expire(server)
-        if isinstance(message, compat.FileTransferStartUpload):
+        if isinstance(message, FileTransferStartUpload):
             self._start(server, client_id, message)
         else:
             self._part(server, client_id, message)
@@ -335,7 +349,7 @@ class InputGuard:
         key, size, count = message.transfer_uuid, message.size_bytes, message.part_count
         name = message.filename if isinstance(message.filename, str) else "upload"
         name = name[:MAX_TEXT_CHARS]
-        handle = compat.input_handles(server.gui).get(str(message.source_component_uuid))
+        handle = input_handles(server.gui).get(str(message.source_component_uuid))
         well_formed = (
             isinstance(key, str)
             and 0 < len(key) <= 100
@@ -365,7 +379,7 @@ class InputGuard:
                         client_id, handle, name, size, count, {}, 0, self.clock()
                     )
         if refusal is not None:
-            compat.upload_progress(server, client_id, message, max(size, 0), max(size, 0))
+            upload_progress(server, client_id, message, max(size, 0), max(size, 0))
             self._refuse(server, client_id, f"Cannot open {name}", refusal)
             return
         if count == 0:
@@ -397,7 +411,7 @@ class InputGuard:
                 transfer.last = self.clock()
             done = problem is None and len(transfer.parts) == transfer.part_count
         if problem is not None:
-            compat.upload_progress(server, client_id, message, transfer.size, transfer.size)
+            upload_progress(server, client_id, message, transfer.size, transfer.size)
             self._refuse(
                 server,
                 client_id,
@@ -405,7 +419,7 @@ class InputGuard:
                 f"The browser sent {problem}.",
             )
             return
-        compat.upload_progress(server, client_id, message, transfer.received, transfer.size)
+        upload_progress(server, client_id, message, transfer.received, transfer.size)
         if done:
             self._finish(server, key)
 
@@ -423,9 +437,7 @@ class InputGuard:
                 f"The browser sent {len(content)} bytes of the {transfer.size} it declared.",
             )
             return
-        compat.deliver_upload(
-            server, transfer.client_id, transfer.handle, transfer.filename, content
-        )
+        deliver_upload(server, transfer.client_id, transfer.handle, transfer.filename, content)
 
     def _arm(self, server: viser.ViserServer, delay: float) -> None:
         """Schedule an expiry check in ``delay`` s, unless one runs by then (however many
@@ -436,7 +448,7 @@ class InputGuard:
             if self._armed_at is not None and self._armed_at <= deadline:
                 return
             self._armed_at = deadline
-        compat.call_later(server, delay, lambda: self._tick(server))
+        call_later(server, delay, lambda: self._tick(server))
 
     def _tick(self, server: viser.ViserServer) -> None:
         with self._lock:

@@ -117,8 +117,8 @@ class Panels:
             "Position (mm)",
             (0.0, 0.0, 0.0),
             step=1.0,
-            min=(-MAX_COORDINATE,) * 3,
-            max=(MAX_COORDINATE,) * 3,
+            min=(-MAX_COORDINATE, -MAX_COORDINATE, -MAX_COORDINATE),
+            max=(MAX_COORDINATE, MAX_COORDINATE, MAX_COORDINATE),
         )
         self.position.precision = 3  # shown and typed to the micrometre, as scene files give it
         self.insert = gui.add_button("Insert after", icon=viser.Icon.PLUS)
