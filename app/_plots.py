@@ -51,12 +51,12 @@ from typing import Any
 import numpy as np
 import viser
 import viser.uplot
-from viser import _messages as viser_messages
 
 from scdm import Scene
 
 from ._compute import plot_series
 from ._motion import Motion
+from ._viser_compat import handle_uuid, queue_javascript
 
 Seek = Callable[[float, int], None]
 """Moves the head to a head length (mm) for a client id (-1: not from a browser)."""
@@ -156,12 +156,12 @@ class Plots:
 
     def _send_click_to_seek(self, gui: viser.GuiApi) -> None:
         """Send the click-to-seek script to every browser (viser replays it to later ones)."""
-        uuids = [handle._impl.uuid for handle, _ in self._charts]
+        uuids = [handle_uuid(handle) for handle, _ in self._charts]
         source = CLICK_TO_SEEK_JS % {
             "charts": json.dumps(uuids),
-            "slider": json.dumps(self.time._impl.uuid),
+            "slider": json.dumps(handle_uuid(self.time)),
         }
-        gui._websock_interface.queue_message(viser_messages.RunJavascriptMessage(source=source))
+        queue_javascript(gui, source)
 
     def _chart(
         self,
