@@ -5,6 +5,7 @@ from __future__ import annotations
 from scdm import Scene
 from scdm.hardware.wire import wire_budget
 from scdm.scene import app_scene_path
+from scdm_app._markup import shown_text
 from tests._helpers import serve, wait_for
 
 
@@ -24,10 +25,10 @@ def test_panel_shows_the_line_use_for_the_chosen_baud() -> None:
         assert device.wire.visible
         fast, slow = _use(460800), _use(115200)
         assert "460800 baud, 12 links" in device.wire.content and fast in device.wire.content
-        device.baud.value = 115200
+        device.baud.value = "115200"  # the dropdown of standard rates
         assert wait_for(lambda: "too slow" in device.wire.content, timeout=10.0)
-        text = device.wire.content  # markdown-escaped: "\\(162 %; ..."
-        assert slow in text and f"460800 baud \\({fast}\\)" in text and "..." not in text
+        text = shown_text(device.wire.content)  # as the browser shows the escaped markdown
+        assert slow in text and f"460800 baud ({fast})" in text and "..." not in text
         device.mode.value = "simulated"
         device._mode_changed(None)
         assert wait_for(lambda: not device.wire.visible, timeout=10.0)
