@@ -26,7 +26,6 @@ from typing import Any, Protocol
 
 import numpy as np
 import viser
-from viser import _messages as viser_messages
 
 from scdm import Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
@@ -43,6 +42,7 @@ from ._drag import (
 )
 from ._scene_view import MM
 from ._state import PathEditor
+from ._viser_compat import handle_uuid, queue_javascript
 
 DRAG_MM_PER_PX = 3.0
 """A drag moves a point at most this far per pixel by default (zoom in for finer moves)."""
@@ -209,10 +209,8 @@ class ViewTools:
                 self.frame_all(client)  # framed by an estimate, or before the panel settled
 
         field.on_update(self._guard(reported))
-        source = VIEW_GEOMETRY_JS % {"field": json.dumps(field._impl.uuid)}
-        client.gui._websock_interface.queue_message(
-            viser_messages.RunJavascriptMessage(source=source)
-        )
+        source = VIEW_GEOMETRY_JS % {"field": json.dumps(handle_uuid(field))}
+        queue_javascript(client.gui, source)
 
     def frame_all(self, client: Any, back: np.ndarray | None = None) -> None:
         """Fit the path, the base and the obstacles near them into ``client``'s free view.
