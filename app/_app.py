@@ -80,6 +80,7 @@ class App:
         self.rscp: tuple[int, Motion | None, str | None] | None = None
         self._rscp_shown = False
         self._rscp_asked = -1
+        self._drag_scenes: dict[object, int] = {}  # drag -> generation of the scene it began on
         self.motion_planner = MotionPlanner(self._rscp_done)
         self.view = SceneView(server, on_point_click=lambda i, c: self.select(i, client=c))
         self.view.build(scene)
@@ -168,7 +169,7 @@ class App:
         with self.lock:
             if self.editor.in_gesture:
                 return None
-            return (id(self.scene), id(self._pending_scene), self.editor.version)
+            return (self.editor.generation, id(self._pending_scene), self.editor.version)
 
     def step_length(self) -> float:
         """The step-move length set in the Path tab (mm)."""
@@ -320,6 +321,8 @@ class App:
         """
         self._commit_typed()
         with self.lock:
+            if not self._drag_on_scene(drag):
+                return
             self.editor.begin_gesture(drag)
             dragging = self.editor.in_gesture
             index = self.editor.dragged(drag)
@@ -330,6 +333,7 @@ class App:
     def end_drag(self, drag: object = None) -> None:
         """A drag ends: analyse the new path."""
         with self.lock:
+            self._drag_scenes.pop(drag, None)
             self.editor.end_gesture(drag)
             dragging = self.editor.in_gesture
             self.tools.end_point_drag(drag)
@@ -463,6 +467,8 @@ class App:
             else:
                 point = np.asarray(event.target.position, dtype=float) / MM
                 with self.lock:
+                    if not self._drag_on_scene(drag):
+                        return
                     index = self.editor.dragged(drag)
                     if index is not None:
                         point = self.tools.snapped(drag, point, self.editor.path, index)
@@ -471,6 +477,17 @@ class App:
                     self.redraw()
         except Exception:
             self._worker_error(traceback.format_exc())
+
+    def _drag_on_scene(self, drag: object) -> bool:
+        """True when drag ``drag`` began on the scene open now (under the lock).
+
+        A drag is bound to the scene it began on (an update handled before
+        its own start binds it too): once another scene is opened, its
+        updates are discarded, so a browser still dragging a point of the
+        old scene never moves a point of the new one.
+        """
+        generation = self._drag_scenes.setdefault(drag, self.editor.generation)
+        return generation == self.editor.generation
 
     # -- exports -----------------------------------------------------------------------------
 
@@ -505,6 +522,7 @@ class App:
         frame = self._merge_analysis(self.planner.frame(snap.path, snap.head, version=snap.version))
         with self.server.atomic():
             if scene is not None:
+                self.device.scene_changed()
                 self.view.build(scene)
                 self.gizmo = self.view.add_gizmo(self.handle_gizmo)
                 self.highlight.clear()
@@ -544,7 +562,9 @@ class App:
     def _swap_scene(self, scene: Scene) -> None:
         """Start over on ``scene`` (under the lock; the view is rebuilt by the caller)."""
         self.scene = scene
-        self.editor = PathEditor(scene.path)
+        old = self.editor
+        # Versions go on growing: an answer for the old scene's path is never taken for the new's.
+        self.editor = PathEditor(scene.path, version=old.version + 1, generation=old.generation + 1)
         self.planner = Planner(scene)
         self.analysis = None
         self._analysis_job = None
@@ -587,8 +607,15 @@ class App:
         self.worker.poke()  # redraw the control points with the whole-path statuses
 
     def _rscp_done(self, version: int, motion: Motion | None, error: str | None) -> None:
-        """R-SCP finished (on its own thread): keep it and let the worker show it."""
-        self.rscp = (version, motion, error)
+        """R-SCP finished (on its own thread): keep it and let the worker show it.
+
+        An answer for another path version (an earlier edit, or another
+        scene: versions are unique across scenes) is discarded.
+        """
+        with self.lock:
+            if version != self.editor.version or self._pending_scene is not None:
+                return
+            self.rscp = (version, motion, error)
         self._rscp_shown = False
         self.worker.poke()
 

@@ -377,6 +377,17 @@ class DevicePanel:
         self.wire.content = f"Line: {md_text(status, limit=600)}"
         self.wire.visible = serial
 
+    def scene_changed(self) -> None:
+        """Another scene was opened (the worker, inside its atomic update).
+
+        The verdict shown, and one being judged, answer the old scene: both
+        are dropped at once, so the new scene never shows the old one's.
+        """
+        self._verdicts.forget()
+        self._verdict = None
+        self.verdict.content = "Checking what Send would send ..."
+        self.goto.visible = False
+
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
         self._verdict = verdict
         self.verdict.content = _verdict_markup(verdict.executable, verdict.text)

@@ -30,7 +30,9 @@ class Snapshot:
         path: (K, 3) control points (mm), read-only.
         head: requested head sliding length (mm); may exceed the path.
         selected: index of the selected control point.
-        version: increases with every path change (not with head moves).
+        version: increases with every path change (not with head moves), and across
+            scenes: the first version of a scene opened later is above every earlier one.
+        generation: which scene opened in the app this path belongs to.
         handle: the point the gizmo sits on: the one being dragged during a
             drag (the latest drag's, when two browsers drag), else the selected one.
     """
@@ -40,6 +42,7 @@ class Snapshot:
     selected: int
     version: int
     handle: int
+    generation: int = 0
 
 
 def _frozen(points: np.ndarray) -> np.ndarray:
@@ -61,14 +64,19 @@ class PathEditor:
 
     Args:
         path: (K, 3) control points (mm), K >= 2.
+        version: the first path version: above every version of the scenes
+            opened before, so that an answer computed for an earlier scene's
+            path (an R-SCP plan, an analysis) never passes for this one's.
+        generation: the scene's number among the scenes opened in the app.
     """
 
-    def __init__(self, path: np.ndarray) -> None:
+    def __init__(self, path: np.ndarray, *, version: int = 0, generation: int = 0) -> None:
         self._path = _frozen(path)
         self._undo: list[np.ndarray] = []
         self._redo: list[np.ndarray] = []
         self._drags: dict[object, int | None] = {}
-        self.version = 0
+        self.version = version
+        self.generation = generation
         self.selected = min(1, len(self._path) - 1)
         self.head = 0.0
 
@@ -100,7 +108,7 @@ class PathEditor:
         """The state as one immutable value."""
         live = [i for i in self._drags.values() if i is not None]
         handle = live[-1] if live else self.selected
-        return Snapshot(self._path, self.head, self.selected, self.version, handle)
+        return Snapshot(self._path, self.head, self.selected, self.version, handle, self.generation)
 
     # -- selection and head ----------------------------------------------------------------
 

@@ -114,6 +114,7 @@ class _PointDrag:
 class _TargetDrag:
     keep: int
     base: np.ndarray
+    generation: int  # the scene it began on: another scene's path is never grown from it
     recorded: bool = False
 
 
@@ -366,7 +367,8 @@ class ViewTools:
     def _start_target(self, drag: object) -> None:
         with self.host.lock:
             path = self.host.editor.path
-        self._target_drags[drag] = _TargetDrag(keep=len(path), base=path)
+            generation = self.host.editor.generation
+        self._target_drags[drag] = _TargetDrag(keep=len(path), base=path, generation=generation)
 
     def _grow(self, drag: object, target: np.ndarray) -> None:
         state = self._target_drags.get(drag)
@@ -380,6 +382,8 @@ class ViewTools:
         up = self.host.up_hint()
         grown = extend_toward(state.base, target, step=step, up=up)
         with self.host.lock:
+            if state.generation != self.host.editor.generation:
+                return  # it began on a scene opened before this one
             changed = self.host.editor.grow(state.keep, grown, record=not state.recorded)
         if changed:
             state.recorded = True
