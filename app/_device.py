@@ -46,6 +46,8 @@ from ._verdict import (
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
+STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
+"""Controller states in which the run's timing says where the robot is."""
 """Seconds between status and telemetry reads."""
 
 
@@ -84,7 +86,10 @@ class DevicePanel:
         self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
         self._follow_end = False  # the run's end is still to be shown on the head slider
         self._live: LiveLoop | None = None
-        self._robot_head = 0.0  # where the robot was last commanded to, or located at (mm)
+        # Where the connected robot was last commanded to, or located at (mm). It belongs to
+        # the connection and its scene: forgotten on disconnect, connect and scene change.
+        self._robot_head = 0.0
+        self._relocate = False  # the scene changed: locate the connected robot on its path
         self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
         self._where = ""  # where the robot was found on connecting, in words
         self._live_ended: tuple[LiveEnd, str | None] | None = None
@@ -170,7 +175,17 @@ class DevicePanel:
 
     # -- callbacks ---------------------------------------------------------------------------
 
+    def _forget_robot(self) -> None:
+        """Forget where the robot is (under :attr:`_lock`): no pose outlives its connection."""
+        self._robot_head = 0.0
+        self._where = ""
+        self._timing = None
+        self._follow_end = False
+
     def _mode_changed(self, _: Any) -> None:
+        with self._lock:
+            if self._controller is None:
+                self._forget_robot()  # another controller is another robot
         serial = self.mode.value == "serial"
         self.port.visible = serial
         self.baud.visible = serial
@@ -213,6 +228,9 @@ class DevicePanel:
         except ScdmError as exc:
             self.notify("Cannot connect", _problems(exc), error=True)
             return
+        with self._lock:
+            self._forget_robot()  # this robot is found where it is, never where another was
+            self._relocate = False
         where = self._locate(controller)
         with self._lock:
             self._controller = controller
@@ -260,6 +278,8 @@ class DevicePanel:
             live.join(5.0)
         with self._lock:
             controller, self._controller = self._controller, None
+            self._forget_robot()
+            self._relocate = False
         if controller is not None:
             controller.close()
         self._buttons(connected=False)
@@ -387,6 +407,23 @@ class DevicePanel:
         self._verdict = None
         self.verdict.content = "Checking what Send would send ..."
         self.goto.visible = False
+        with self._lock:
+            if self._live is None:  # Live follows its own scene until it is turned off
+                # The head length was on the old path: locate the robot on the new one.
+                self._forget_robot()
+                self._relocate = self._controller is not None
+
+    def _locate_again(self, controller: Controller | None) -> None:
+        """After a scene change, find the connected robot on the new path (poll thread)."""
+        with self._lock:
+            if not self._relocate or controller is None or self._controller is not controller:
+                return
+            self._relocate = False
+        where = self._locate(controller)
+        with self._lock:
+            if self._controller is controller:
+                self._where = where
+                self._last_text = ""
 
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
         self._verdict = verdict
@@ -627,6 +664,7 @@ class DevicePanel:
                 controller = self._controller
             try:
                 self._show_live_end()
+                self._locate_again(controller)
                 self._ask_verdict(controller)
                 self._show_wire()
                 self._polls += 1
@@ -676,11 +714,13 @@ class DevicePanel:
             self._show_live(live)
             return
         self._draw_actual(None if telemetry is None else telemetry.joints)
-        timing = self._timing
+        with self._lock:
+            timing = self._timing if self._controller is controller else None
         if timing is not None and telemetry is not None:
             head = float(np.interp(telemetry.time, timing[0], timing[1]))
-            if status.state in ("running", "paused", "finished", "stopped"):
-                self._robot_head = head
+            with self._lock:  # never into the next connection's (or scene's) pose
+                if status.state in STOPPED_OR_RUNNING and self._timing is timing:
+                    self._robot_head = head
             if self.follow.value and status.state in ("running", "paused"):
                 self.host.set_head(head)
             elif self.follow.value and self._follow_end and status.state in ("finished", "stopped"):

@@ -1,0 +1,107 @@
+"""The robot's pose belongs to its connection (a real viser server, no browser).
+
+Where the robot is (the head length Sends and Live start from) is learnt from
+the connected controller: a run's end, or its measured pose located on the
+path. It is forgotten when the controller is disconnected, when another
+controller is connected and when another scene is opened (the robot is then
+located on the new path), so no verdict or Send starts from a robot that is
+not there. The controller runs on its virtual clock: a run ends as fast as
+the machine computes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from scdm import ScdmError, Scene, demo_scene_path
+from scdm.hardware import SimController
+from scdm.hardware.locate import locate_head
+from scdm.scene import app_scene_path
+from scdm_app import App
+from scdm_app._verdict import SendRequest, judge
+from tests._helpers import serve, wait_for
+
+RUN_TO = 800.0
+
+
+class Click:
+    client = None
+    client_id = None
+
+
+@pytest.fixture()
+def app() -> Iterator[App]:
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as a:
+        device = a.device
+        device._make_controller = lambda: SimController(  # type: ignore[method-assign]
+            realtime=False, approach_check=device._approach_check
+        )
+        yield a
+
+
+def connect(app: App) -> SimController:
+    app.device.mode.value = "simulated"
+    app.device._toggle_connect(None)
+    controller = app.device._controller
+    assert isinstance(controller, SimController)
+    return controller
+
+
+def run_to(app: App, head: float) -> None:
+    """Send the plan up to ``head`` and wait until the robot is there."""
+    app.device.range.value = "up to the head slider"
+    app.set_head(head)
+    assert app.wait_frame()
+    app.device._send(Click())
+    assert wait_for(lambda: abs(app.device._robot_head - head) < 1e-6, 60)
+
+
+def assert_verdict_from(app: App, start: float, state: str | None) -> None:
+    """The verdict beside Send answers a send from ``start`` to the chosen end."""
+    app.device.range.value = "whole path"
+    assert app.wait_idle(60)
+    expected = judge(SendRequest(app.edited_scene(), start, None, state, False))
+    assert wait_for(lambda: app.device.verdict_now == expected, 30)
+
+
+def test_a_disconnect_forgets_where_the_robot_was(app: App) -> None:
+    connect(app)
+    run_to(app, RUN_TO)
+    app.device.disconnect()
+    assert app.device._robot_head == 0.0
+    assert_verdict_from(app, 0.0, None)  # nothing connected: no send "from 800 mm"
+    assert app.open_bundled("ccdhrm_demo")
+    assert_verdict_from(app, 0.0, None)
+    assert f"{RUN_TO:.1f}" not in app.device.verdict.content
+
+
+def test_another_controller_starts_from_its_own_pose(app: App) -> None:
+    connect(app)
+    run_to(app, RUN_TO)
+    app.device.disconnect()
+    app.device.mode.value = "off"  # the operator switches controller
+    app.device._mode_changed(None)
+    fresh = connect(app)  # a new simulator: no pose yet, so not the last robot's 800 mm
+    assert fresh.measured_positions() is None
+    assert app.device._robot_head == 0.0
+    assert "no measured pose yet" in app.device._where
+    assert_verdict_from(app, 0.0, "idle")
+
+
+def test_another_scene_locates_the_connected_robot_on_its_path(app: App) -> None:
+    controller = connect(app)
+    run_to(app, RUN_TO)
+    assert app.open_bundled("ccdhrm_demo")
+    assert wait_for(lambda: not app.device._relocate and app.device._where != "", 30)
+    positions = controller.measured_positions()
+    assert positions is not None
+    scene = Scene.load(demo_scene_path())
+    try:
+        expected = locate_head(scene, positions).head_length
+    except ScdmError:
+        expected = 0.0  # the pose fits no head length of this path: not the old 800 mm
+    assert app.device._robot_head == pytest.approx(expected, abs=1e-9)
+    state = controller.status().state
+    assert_verdict_from(app, app.device._robot_head, state)
