@@ -19,7 +19,7 @@ import pathlib
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from ._compute import Analysis, Frame, Planner
 from ._device import DevicePanel
 from ._highlight import Highlight
 from ._interfaces import ExportFormat
+from ._live import LiveLoop
 from ._motion import Motion, MotionPlanner
 from ._panels import Panels
 from ._player import Direction, LoopMode, Player
@@ -42,6 +43,8 @@ from ._worker import LatestWorker
 
 LATENCY_WINDOW = 200
 """Frames kept for the latency statistics."""
+REFUSAL_REPEAT_S = 1.0
+"""A refusal of the same kind of edit is told the same browser at most once in this time."""
 
 
 class App:
@@ -81,6 +84,7 @@ class App:
         self._rscp_shown = False
         self._rscp_asked = -1
         self._drag_scenes: dict[object, int] = {}  # drag -> generation of the scene it began on
+        self._refusals_shown: dict[tuple[object, str], float] = {}
         self.motion_planner = MotionPlanner(self._rscp_done)
         self.view = SceneView(server, on_point_click=lambda i, c: self.select(i, client=c))
         self.view.build(scene)
@@ -305,12 +309,76 @@ class App:
             self.highlight.show(scene, path, point=point, obstacle=obstacle)
         self.redraw()
 
-    def move_point(self, index: int, point_mm: np.ndarray) -> None:
-        """Move control point ``index`` to ``point_mm``."""
+    # -- edits: every change of the path goes through :meth:`_edit` -----------------------------
+
+    def _edit(
+        self, change: Callable[[PathEditor], object], *, title: str, client: Any | None = None
+    ) -> bool:
+        """Apply one edit of the path: the one place every edit, of any kind, goes through.
+
+        ``change`` edits the editor under the lock. In Live mode the edited
+        path is handed to the follower (taken ahead of the head) or refused
+        at once with the reason; a refused edit is taken back as if it never
+        happened, so the screen shows the path the robot follows (the handle
+        snaps back, as a pose the server rejects does).
+
+        Returns:
+            True when the path changed and the change stands.
+        """
+        live = self.device.live_loop  # before the lock: the device takes its lock, then ours
         with self.lock:
-            ok = self.editor.move(index, np.asarray(point_mm, dtype=float))
-        if ok:
-            self.redraw()
+            editor = self.editor
+            before, version = editor.checkpoint(), editor.version
+            change(editor)
+            if editor.version == version:
+                return False
+            refusal = None if live is None else self._hand_to_live(live)
+            if refusal is not None:
+                editor.restore(before)
+        if refusal is not None:
+            self._refused(title, refusal, client)
+        self.redraw()
+        return refusal is None
+
+    def _hand_to_live(self, live: LiveLoop) -> str | None:
+        """Hand the edited path to the Live follower (under the lock); the refusal, or None."""
+        try:
+            scene = self.scene.with_path(self.editor.path)
+        except ScdmError as exc:
+            return "the robot cannot follow this path: " + "; ".join(
+                str(p) for p in exc.problems[:3]
+            )
+        return live.edit(scene)
+
+    def _refused(self, title: str, reason: str, client: Any | None) -> None:
+        """Say why an edit was refused, once per browser and kind a second (drags repeat it)."""
+        key = (getattr(client, "client_id", None), title)
+        now = time.monotonic()
+        if now - self._refusals_shown.get(key, -math.inf) < REFUSAL_REPEAT_S:
+            return
+        self._refusals_shown[key] = now
+        self.panels.notify(
+            f"{title} refused",
+            f"Live: {reason}. The edit was taken back.",
+            error=True,
+            client=client,
+        )
+
+    def live_refused(self, reason: str, followed: np.ndarray) -> None:
+        """The follower refused an edit it was handed: the path goes back to the one it follows."""
+        with self.lock:
+            self.editor.revert(followed)
+        self.panels.notify(
+            "Path edit refused",
+            f"Live: {reason}. The path is back to the one the robot follows.",
+            error=True,
+        )
+        self.redraw()
+
+    def move_point(self, index: int, point_mm: np.ndarray, *, client: Any | None = None) -> None:
+        """Move control point ``index`` to ``point_mm`` (a typed position, or the server's)."""
+        point = np.asarray(point_mm, dtype=float)
+        self._edit(lambda e: e.move(index, point), title="Point move", client=client)
 
     def begin_drag(self, drag: object = None) -> None:
         """A drag starts on the selected point: one undo step for all its moves.
@@ -330,6 +398,20 @@ class App:
                 self.tools.begin_point_drag(drag, self.editor.path, index)
         self.view.set_dragging(dragging)
 
+    def drag_to(self, drag: object, point_mm: np.ndarray) -> None:
+        """A drag's update: its point follows the handle (scaled and snapped by the view tools)."""
+
+        def change(editor: PathEditor) -> None:
+            if not self._drag_on_scene(drag):
+                return
+            point = np.asarray(point_mm, dtype=float)
+            index = editor.dragged(drag)
+            if index is not None:
+                point = self.tools.snapped(drag, point, editor.path, index)
+            editor.move_dragged(drag, point)
+
+        self._edit(change, title="Drag", client=self._client_of(drag))
+
     def end_drag(self, drag: object = None) -> None:
         """A drag ends: analyse the new path."""
         with self.lock:
@@ -340,63 +422,75 @@ class App:
         self.view.set_dragging(dragging)
         self.redraw()
 
-    def insert_after_selected(self) -> None:
+    def insert_after_selected(self, *, client: Any | None = None) -> None:
         """Insert a control point after the selected one (it becomes the selection)."""
         self._commit_typed()
-        with self.lock:
-            self.editor.insert_after(self.editor.selected)
-        self.redraw()
+        self._edit(lambda e: e.insert_after(e.selected), title="Insert", client=client)
 
     def delete_selected(self, *, client: Any | None = None) -> None:
         """Delete the selected control point (path[0] and the last two stay)."""
         self._commit_typed()
-        with self.lock:
-            ok = self.editor.delete(self.editor.selected)
-        if not ok:
+        deleted: list[bool] = []
+        self._edit(lambda e: deleted.append(e.delete(e.selected)), title="Delete", client=client)
+        if deleted == [False]:
             self.panels.notify(
                 "Cannot delete", "A path needs its start and one more point.", client=client
             )
-        self.redraw()
+            self.redraw()
 
-    def undo(self) -> None:
+    def undo(self, *, client: Any | None = None) -> None:
         """Take the last edit back."""
         self._commit_typed()
-        with self.lock:
-            self.editor.undo()
-        self.redraw()
+        self._edit(lambda e: e.undo(), title="Undo", client=client)
 
-    def redo(self) -> None:
+    def redo(self, *, client: Any | None = None) -> None:
         """Redo the last edit taken back."""
         self._commit_typed()
-        with self.lock:
-            self.editor.redo()
-        self.redraw()
+        self._edit(lambda e: e.redo(), title="Redo", client=client)
 
     def step_move(
         self, *, step: float, alpha_deg: float, beta_deg: float, client: Any | None = None
     ) -> None:
         """Append a control point by turning the head direction (teleoperation step)."""
         self._commit_typed()
+        up = self.up_hint()
         try:
-            with self.lock:
-                self.editor.step_move(
-                    step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=self.up_hint()
-                )
+            done = self._edit(
+                lambda e: e.step_move(step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=up),
+                title="Step move",
+                client=client,
+            )
         except ValueError as exc:
             self.panels.notify("Step move", str(exc), error=True, client=client)
             return
-        self.device.live_path_changed()  # in Live mode the robot steers onto the new point
-        self.redraw()
-        self.tools.path_appended()
+        if done:
+            self.tools.path_appended()
 
-    def path_grown(self) -> None:
-        """The head target grew the path: the head slides to its end, as step moves do live."""
-        if self.device.live_loop is None:
+    def grow_path(
+        self, keep: int, points: np.ndarray, *, record: bool, generation: int, drag: object
+    ) -> bool:
+        """A head-target drag grows the path (see :meth:`PathEditor.grow`); True when it did.
+
+        Out of Live the head slides to the new end, as step moves do live.
+        Nothing grows on a scene other than the one the drag began on
+        (``generation``).
+        """
+
+        def change(editor: PathEditor) -> None:
+            if editor.generation == generation:
+                editor.grow(keep, points, record=record)
+
+        grown = self._edit(change, title="Head target", client=self._client_of(drag))
+        if grown and self.device.live_loop is None:
             with self.lock:
                 path = self.editor.path
                 self.editor.set_head(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()))
-        self.device.live_path_changed()  # in Live mode the robot steers onto the new points
-        self.redraw()
+            self.redraw()
+        return grown
+
+    def _client_of(self, drag: object) -> Any | None:
+        """The browser a drag comes from (None: not a browser's)."""
+        return self._client(drag) if isinstance(drag, int) else None
 
     def report(self, title: str, body: str, *, client: Any | None = None) -> None:
         """A notification (to ``client`` only when given)."""
@@ -465,16 +559,7 @@ class App:
             elif event.phase == "end":
                 self.end_drag(drag)
             else:
-                point = np.asarray(event.target.position, dtype=float) / MM
-                with self.lock:
-                    if not self._drag_on_scene(drag):
-                        return
-                    index = self.editor.dragged(drag)
-                    if index is not None:
-                        point = self.tools.snapped(drag, point, self.editor.path, index)
-                    ok = self.editor.move_dragged(drag, point)
-                if ok:
-                    self.redraw()
+                self.drag_to(drag, np.asarray(event.target.position, dtype=float) / MM)
         except Exception:
             self._worker_error(traceback.format_exc())
 

@@ -585,13 +585,6 @@ class DevicePanel:
         """The head slider in Live mode: a target for the follower."""
         return self.live_command(Target(head), client)
 
-    def live_path_changed(self) -> None:
-        """The path was edited: hand it to the Live loop (taken ahead of the head, or refused)."""
-        with self._lock:
-            live = self._live
-        if live is not None:
-            live.path_changed(self.host.edited_scene())
-
     def _speed(self, event: Any, sign: float) -> None:
         fraction = float(self.live_speed.value)  # a browser's value: checked by the loop
         self._live_command(event, Speed(sign * fraction))
@@ -611,8 +604,9 @@ class DevicePanel:
 
     def _show_live(self, live: LiveLoop) -> None:
         view = live.view()
-        while live.messages:
-            self.notify("Live: path edit refused", live.messages.popleft(), error=True)
+        while live.refusals:
+            reason, followed = live.refusals.popleft()
+            self.host.live_refused(reason, followed)
         sample, telemetry = view.sample, view.telemetry
         holder = "nobody (braked)" if view.owner is None else f"browser {view.owner}"
         lines = [f"**Live** - control: {md_text(holder)}; command: {md_text(view.command)}"]

@@ -15,9 +15,13 @@ commands, so the loop only decides *which* command counts:
   repeated within :data:`DEAD_MAN` seconds, the command becomes Stop and the
   follower brakes to rest within a_max. A held target needs no repetition
   (it stops by itself), but a disconnect stops it too.
-- The path may grow while moving (step-move): the new path's model is built
-  on a helper thread and taken with ``follower.with_path`` without a stop;
-  an edit that would move the body where it is now is refused.
+- The path may be edited while moving (:meth:`LiveLoop.edit`, every kind of
+  edit): an edit that changes the path where the body is, or where the head
+  gets before it could take the new path, is refused at once with the
+  reason; any other is handed on: its model is built on a helper thread and
+  taken with ``follower.with_path`` without a stop. An edit the follower
+  still refuses then is reported in :attr:`LiveLoop.refusals` with the path
+  the robot goes on following, so the screen can be put back to it.
 - Obstacles: the follower keeps the head within the obstacle-free span
   around the robot (:func:`scdm.safety.obstacle_free_span`), computed with
   each path off the loop's thread, so a target or a speed into an obstacle
@@ -38,6 +42,8 @@ import time
 from collections.abc import Callable
 from typing import Literal
 
+import numpy as np
+
 from scdm import ScdmError, Scene
 from scdm.errors import InputError
 from scdm.hardware import ControllerError, Telemetry, sample_for_controller
@@ -53,11 +59,14 @@ from scdm.motion import (
     Target,
 )
 from scdm.safety import obstacle_free_span
+from scdm.scene import Limits
 
 DEAD_MAN = 0.5
 """Seconds without a repeated speed command after which the robot is braked to rest."""
 HISTORY = 3000
 """Commanded samples kept (60 s at 50 Hz) for the view and the tests."""
+EDIT_LEAD_S = 0.5
+"""Seconds of head travel an edit must leave before it: the new path's model is built meanwhile."""
 
 ClientId = int
 LiveEnd = Literal["released", "estop", "fault", "closed"]
@@ -128,12 +137,15 @@ class LiveLoop:
         self._pending_model: tuple[Scene, FollowerModel, tuple[float, float]] | None = None
         self._building = False
         self._build_request: Scene | None = None
+        self._handed = scene.path  # the newest path accepted: the follower's, or on its way
         self._sample: Sample | None = None
         self._error: str | None = None
         self._running = True
         self._on_end = on_end
         self.samples: collections.deque[Sample] = collections.deque(maxlen=HISTORY)
-        self.messages: collections.deque[str] = collections.deque(maxlen=50)
+        # Edits the follower refused after :meth:`edit` accepted them: (reason, the path it
+        # goes on following).
+        self.refusals: collections.deque[tuple[str, np.ndarray]] = collections.deque(maxlen=50)
         self._thread = threading.Thread(target=self._run, name="scdm-app-live", daemon=True)
         self._thread.start()
 
@@ -180,8 +192,33 @@ class LiveLoop:
                 self._owner = None
                 self._command, self._text = Stop(), "stop (dead man: the browser disconnected)"
 
-    def path_changed(self, scene: Scene) -> None:
-        """The path was edited (step-move): build its model off the loop, then take it."""
+    def edit(self, scene: Scene) -> str | None:
+        """The path was edited (``scene`` has the new one): hand it on, or the refusal.
+
+        Refused at once when the edit changes the path behind the point the
+        head reaches before it could take the new path: where the body is
+        now, plus :data:`EDIT_LEAD_S` of travel and the braking distance.
+        Otherwise the new path's model is built off the loop and taken ahead
+        of the head; should the follower still refuse it, the reason and the
+        path it keeps following are put in :attr:`refusals`.
+        """
+        new = np.asarray(scene.path, dtype=float)
+        with self.lock:
+            follower = self._follower
+            if follower is None:
+                head, speed = self._start, 0.0
+            else:
+                status = follower.status
+                head, speed = status.head_length, status.head_speed
+            refusal = _edit_refusal(self._handed, new, head, speed, self._scene.limits)
+            if refusal is not None:
+                return refusal
+            self._handed = new
+        self._hand(scene)
+        return None
+
+    def _hand(self, scene: Scene) -> None:
+        """Build ``scene``'s model off the loop; the loop takes it when it is ready."""
         with self.lock:
             self._build_request = scene
             if self._building:
@@ -304,6 +341,8 @@ class LiveLoop:
         """The follower on the newest built path, if one is waiting and it may be taken."""
         with self.lock:
             pending, self._pending_model = self._pending_model, None
+            if pending is not None and not np.array_equal(pending[0].path, self._handed):
+                pending = None  # built for a path refused since, or superseded by a newer one
         if pending is None:
             return follower
         scene, model, span = pending
@@ -311,7 +350,7 @@ class LiveLoop:
             new = follower.with_path(model)
             new.keep_within(*span)
         except InputError as exc:  # PathEditError, or a span the head has left or cannot keep
-            self.messages.append("; ".join(str(p) for p in exc.problems))
+            self._refuse(scene, "; ".join(str(p) for p in exc.problems))
             return follower
         with self.lock:
             self._follower, self._scene = new, scene
@@ -328,10 +367,49 @@ class LiveLoop:
                 model = FollowerModel.from_scene(scene)
                 span = _clear_span(scene, model, self.head_length())
             except ScdmError as exc:
-                self.messages.append("; ".join(str(p) for p in exc.problems))
+                self._refuse(scene, "; ".join(str(p) for p in exc.problems))
                 continue
             with self.lock:
                 self._pending_model = (scene, model, span)
+
+    def _refuse(self, scene: Scene, reason: str) -> None:
+        """The follower cannot take ``scene``'s path: it keeps its own, and says so."""
+        with self.lock:
+            if not np.array_equal(scene.path, self._handed):
+                return  # a newer edit was handed meanwhile: it is built next
+            followed = self._scene.path
+            self._handed = followed
+            self._build_request = None
+            self.refusals.append((reason, followed))
+
+
+def _edit_refusal(
+    old: np.ndarray, new: np.ndarray, head: float, speed: float, limits: Limits
+) -> str | None:
+    """Why the edit from path ``old`` to ``new`` cannot be taken at ``head`` (mm), or None.
+
+    Control point ``d``, the first that differs, turns the control lines
+    from point ``d - 1`` on; the body lies on the control lines behind the
+    head, so the edit is clear of it when that line starts where the head
+    cannot be before the new path is taken.
+    """
+    n = min(len(old), len(new))
+    differ = np.flatnonzero(np.any(old[:n] != new[:n], axis=1))
+    first = int(differ[0]) if differ.size else n
+    if first >= len(old) and len(old) == len(new):
+        return None  # the same path
+    if first == 0:
+        return "path[0] is where the head leaves the base; it cannot change"
+    starts = float(np.linalg.norm(np.diff(new[:first], axis=0), axis=1).sum())
+    reach = head + abs(speed) * EDIT_LEAD_S + speed * speed / (2.0 * limits.a_max)
+    if starts >= reach:
+        return None
+    return (
+        f"it changes the path from control point {first} on, and that control line starts at "
+        f"{starts:.1f} mm, where the body already is (head at {head:.1f} mm"
+        + (f", reaching {reach:.1f} mm before it could take the new path" if reach > head else "")
+        + "); edit only ahead of the head, or stop Live first"
+    )
 
 
 def _clear_span(scene: Scene, model: FollowerModel, head_length: float) -> tuple[float, float]:

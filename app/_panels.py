@@ -131,10 +131,10 @@ class Panels:
             self.guarded(lambda e: app.select(int(e.target.value), client=e.client))
         )
         self.position.on_update(self.guarded(self._position_edited))
-        self.insert.on_click(self.guarded(lambda _: app.insert_after_selected()))
+        self.insert.on_click(self.guarded(lambda e: app.insert_after_selected(client=e.client)))
         self.delete.on_click(self.guarded(lambda e: app.delete_selected(client=e.client)))
-        self.undo.on_click(self.guarded(lambda _: app.undo()))
-        self.redo.on_click(self.guarded(lambda _: app.redo()))
+        self.undo.on_click(self.guarded(lambda e: app.undo(client=e.client)))
+        self.redo.on_click(self.guarded(lambda e: app.redo(client=e.client)))
         self.labels.on_update(self.guarded(self._toggle_labels))
         self.region.on_update(self.guarded(self._toggle_region))
         self.step_button.on_click(
@@ -242,11 +242,15 @@ class Panels:
         index = int(self.selected.value)
         point = np.asarray(event.target.value, dtype=float)
         client = getattr(event, "client_id", None)
+        browser = getattr(event, "client", None)
         if client is None:
-            self.actions.move_point(index, point)
+            self.actions.move_point(index, point, client=browser)
             return
         self.commits.submit(
-            "position", client, point, lambda value: self.actions.move_point(index, value)
+            "position",
+            client,
+            point,
+            lambda value: self.actions.move_point(index, value, client=browser),
         )
 
     def commit_typed(self) -> None:

@@ -45,6 +45,18 @@ class Snapshot:
     generation: int = 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """The editor's state before an edit, to put back when the edit is refused."""
+
+    path: np.ndarray
+    undo: tuple[np.ndarray, ...]
+    redo: tuple[np.ndarray, ...]
+    drags: tuple[tuple[object, int | None], ...]
+    selected: int
+    gesture_recorded: bool
+
+
 def _frozen(points: np.ndarray) -> np.ndarray:
     out = np.array(points, dtype=float, copy=True)
     out.setflags(write=False)
@@ -54,8 +66,8 @@ def _frozen(points: np.ndarray) -> np.ndarray:
 class PathEditor:
     """The edited path with a selection and an undo/redo history.
 
-    A drag is one gesture: :meth:`begin_gesture` records one undo step and
-    the many :meth:`move_dragged` calls that follow do not, so one undo takes
+    A drag is one gesture: its first move records one undo step and the
+    many :meth:`move_dragged` calls that follow do not, so one undo takes
     the whole drag back. A drag holds the index of the point it started on
     and keeps it pointing at that same point when other edits (another
     browser's insert or delete) shift the indices; a selection made meanwhile
@@ -75,6 +87,7 @@ class PathEditor:
         self._undo: list[np.ndarray] = []
         self._redo: list[np.ndarray] = []
         self._drags: dict[object, int | None] = {}
+        self._gesture_recorded = False  # the drags going on have recorded their undo step
         self.version = version
         self.generation = generation
         self.selected = min(1, len(self._path) - 1)
@@ -132,7 +145,9 @@ class PathEditor:
         if drag in self._drags:
             return
         if not self._drags:
-            self._record()
+            # Recorded by its first move: a drag that moves nothing (or whose every move is
+            # refused) leaves the history, redo included, as it was.
+            self._gesture_recorded = False
         self._drags[drag] = self.selected
 
     def end_gesture(self, drag: object = None) -> None:
@@ -175,8 +190,9 @@ class PathEditor:
             return False
         if np.array_equal(self._path[index], p):
             return True
-        if not self._drags:
+        if not self._drags or not self._gesture_recorded:
             self._record()
+            self._gesture_recorded = bool(self._drags)
         path = self._path.copy()
         path[index] = p
         self._set(path)
@@ -308,6 +324,38 @@ class PathEditor:
         self._drop_drag_points()
         self.select(self.selected)
         return True
+
+    def checkpoint(self) -> Checkpoint:
+        """The state now, for :meth:`restore` (cheap: the arrays are never mutated)."""
+        return Checkpoint(
+            self._path,
+            tuple(self._undo),
+            tuple(self._redo),
+            tuple(self._drags.items()),
+            self.selected,
+            self._gesture_recorded,
+        )
+
+    def restore(self, checkpoint: Checkpoint) -> None:
+        """Take an edit back as if it never happened: the path, history, drags and selection.
+
+        The path gets a new version (what was drawn for the refused edit
+        must not pass for it); drags that began since keep going.
+        """
+        self._undo = list(checkpoint.undo)
+        self._redo = list(checkpoint.redo)
+        self._drags.update(checkpoint.drags)
+        self._gesture_recorded = checkpoint.gesture_recorded
+        self._set(checkpoint.path)
+        self.select(checkpoint.selected)
+
+    def revert(self, path: np.ndarray) -> None:
+        """Put ``path`` back (the robot follows it and refused what came after); history stays."""
+        if path.shape == self._path.shape and np.array_equal(path, self._path):
+            return
+        self._set(path)
+        self._drop_drag_points()
+        self.select(self.selected)
 
     # -- internals -------------------------------------------------------------------------
 

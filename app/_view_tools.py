@@ -67,7 +67,9 @@ class ViewHost(Protocol):
 
     def step_length(self) -> float: ...
 
-    def path_grown(self) -> None: ...
+    def grow_path(
+        self, keep: int, points: np.ndarray, *, record: bool, generation: int, drag: object
+    ) -> bool: ...
 
     def report(self, title: str, body: str, *, client: Any | None = None) -> None: ...
 
@@ -381,13 +383,11 @@ class ViewTools:
             return
         up = self.host.up_hint()
         grown = extend_toward(state.base, target, step=step, up=up)
-        with self.host.lock:
-            if state.generation != self.host.editor.generation:
-                return  # it began on a scene opened before this one
-            changed = self.host.editor.grow(state.keep, grown, record=not state.recorded)
-        if changed:
+        # An edit like any other (refused in Live behind the head); never of a later scene.
+        if self.host.grow_path(
+            state.keep, grown, record=not state.recorded, generation=state.generation, drag=drag
+        ):
             state.recorded = True
-            self.host.path_grown()
 
     # -- helpers -----------------------------------------------------------------------------
 

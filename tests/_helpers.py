@@ -137,9 +137,9 @@ def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
     calls: list[tuple[int, np.ndarray]] = []
     real = app.move_point
 
-    def move_point(index: int, point_mm: np.ndarray) -> None:
+    def move_point(index: int, point_mm: np.ndarray, *, client: Any | None = None) -> None:
         calls.append((index, np.array(point_mm, dtype=float)))
-        real(index, point_mm)
+        real(index, point_mm, client=client)
 
     app.move_point = move_point  # type: ignore[method-assign]
     return calls

@@ -317,17 +317,6 @@ def test_dragging_the_head_target_grows_the_path_and_the_snake_follows(app: App)
     np.testing.assert_array_equal(app.editor.path, path0)
 
 
-def test_head_target_growth_hands_the_path_to_live_teleoperation(app: App) -> None:
-    calls = []
-    app.device.live_path_changed = lambda: calls.append(len(app.editor.path))  # type: ignore[method-assign]
-    target = app.tools.target
-    fire(target, "start")
-    target.position = tuple((app.editor.path[-1] + np.array([500.0, 0, 0])) * MM)
-    fire(target, "update")
-    fire(target, "end")
-    assert calls and calls[-1] == len(app.editor.path) > 13
-
-
 def test_snapped_point_drags(app: App) -> None:
     app.select(5)
     assert app.wait_idle(60)
