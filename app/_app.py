@@ -216,6 +216,7 @@ class App:
         refusal = self.device.live_target(head, client)
         if refusal is not None:
             self.panels.notify("Live", refusal, error=True, client=self._client(client))
+            self.redraw()  # the slider goes back to the head
 
     def preview_head(self, head: float) -> None:
         """A head slider drag's value before it commits: drawn in edit mode, never a Live target."""
@@ -312,20 +313,36 @@ class App:
     # -- edits: every change of the path goes through :meth:`_edit` -----------------------------
 
     def _edit(
-        self, change: Callable[[PathEditor], object], *, title: str, client: Any | None = None
+        self,
+        change: Callable[[PathEditor], object],
+        *,
+        title: str,
+        client: Any | None = None,
+        client_id: int | None = None,
     ) -> bool:
         """Apply one edit of the path: the one place every edit, of any kind, goes through.
 
-        ``change`` edits the editor under the lock. In Live mode the edited
+        ``change`` edits the editor under the lock; ``client`` (or, for a
+        drag, ``client_id``) is the browser asking. In Live mode the edited
         path is handed to the follower (taken ahead of the head) or refused
         at once with the reason; a refused edit is taken back as if it never
         happened, so the screen shows the path the robot follows (the handle
         snaps back, as a pose the server rejects does).
 
+        A browser watching a robot another browser controls edits nothing:
+        it is told so, and the handle or field snaps back.
+
         Returns:
             True when the path changed and the change stands.
         """
-        live = self.device.live_loop  # before the lock: the device takes its lock, then ours
+        # Before the lock: the device takes its own lock, then ours.
+        who = client_id if client_id is not None else _id_of(client)
+        watching = self.device.control_refusal(who, f"edit the path ({title.lower()})")
+        if watching is not None:
+            self.panels.notify("Watching", watching, error=True, client=client)
+            self.redraw()
+            return False
+        live = self.device.live_loop
         with self.lock:
             editor = self.editor
             before, version = editor.checkpoint(), editor.version
@@ -410,7 +427,7 @@ class App:
                 point = self.tools.snapped(drag, point, editor.path, index)
             editor.move_dragged(drag, point)
 
-        self._edit(change, title="Drag", client=self._client_of(drag))
+        self._edit(change, title="Drag", client=self._client_of(drag), client_id=_drag_id(drag))
 
     def end_drag(self, drag: object = None) -> None:
         """A drag ends: analyse the new path."""
@@ -480,7 +497,9 @@ class App:
             if editor.generation == generation:
                 editor.grow(keep, points, record=record)
 
-        grown = self._edit(change, title="Head target", client=self._client_of(drag))
+        grown = self._edit(
+            change, title="Head target", client=self._client_of(drag), client_id=_drag_id(drag)
+        )
         if grown and self.device.live_loop is None:
             with self.lock:
                 path = self.editor.path
@@ -505,6 +524,24 @@ class App:
         self.view.min_point_radius = radius
         self.redraw()
 
+    def _scene_refusal(self, name: str, client: Any | None) -> bool:
+        """True (and the browser told why) when ``client`` may not open a scene now.
+
+        Only the browser in control of the robot may, and nobody while Live
+        runs: the robot follows the open scene's path among its obstacles.
+        """
+        refusal = self.device.control_refusal(_id_of(client), f"open {name[:80]}")
+        if refusal is None and self.device.live_loop is not None:
+            refusal = (
+                f"Cannot open {name[:80]}: the robot follows this scene in Live; "
+                "turn Live off first."
+            )
+        if refusal is None:
+            return False
+        self.panels.notify("Scene not opened", refusal, error=True, client=client)
+        self.panels.scene_changed_back(self.scene)
+        return True
+
     def load_scene_text(self, text: str, *, name: str = "scene", client: Any | None = None) -> bool:
         """Open an uploaded scene from JSON text; False (with the problems shown) when unusable.
 
@@ -513,6 +550,8 @@ class App:
         it is bounded, so parsing it is bounded too. Mesh files come only
         from :attr:`mesh_dir` (or are embedded).
         """
+        if self._scene_refusal(name, client):
+            return False
         try:
             scene = Scene.from_json(text, name=name, mesh_dir=self.mesh_dir)
         except ScdmError as exc:
@@ -526,6 +565,8 @@ class App:
         """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened)."""
         from scdm.scene import bundled_scene_names, bundled_scene_path
 
+        if self._scene_refusal(name, client):
+            return False
         if name not in bundled_scene_names():
             self.panels.notify(
                 "Cannot open", f"no bundled scene {name[:80]!r}", error=True, client=client
@@ -743,6 +784,17 @@ class App:
         self.device.close()
         self.motion_planner.close()
         self.worker.stop()
+
+
+def _id_of(client: Any | None) -> int | None:
+    """A browser's client id (None: no browser, e.g. the server's own request)."""
+    client_id = getattr(client, "client_id", None)
+    return None if client_id is None else int(client_id)
+
+
+def _drag_id(drag: object) -> int | None:
+    """The browser a drag comes from, by its id (None: not a browser's)."""
+    return drag if isinstance(drag, int) else None
 
 
 def load_scene(path: str | pathlib.Path | None) -> Scene:

@@ -90,6 +90,11 @@ class DevicePanel:
         # the connection and its scene: forgotten on disconnect, connect and scene change.
         self._robot_head = 0.0
         self._relocate = False  # the scene changed: locate the connected robot on its path
+        # The browser in control of the connected robot while Live is off (None: nobody, or
+        # the server itself); while Live runs the loop's owner is, and this is unused.
+        self._holder: ClientId | None = None
+        self._snapping = False  # the server puts a watcher's input back: not a request
+        self._settings: dict[str, Any] = {}  # the holder's values of the shared inputs
         self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
         self._where = ""  # where the robot was found on connecting, in words
         self._live_ended: tuple[LiveEnd, str | None] | None = None
@@ -164,14 +169,79 @@ class DevicePanel:
         self.forward.on_click(guarded(lambda e: self._speed(e, 1.0)))
         self.back.on_click(guarded(lambda e: self._speed(e, -1.0)))
         self.live_stop.on_click(guarded(lambda e: self._live_command(e, Stop())))
+        self._settings = {
+            "mode": self.mode.value,
+            "port": self.port.value,
+            "baud": self.baud.value,
+            "speed": self.live_speed.value,
+        }
         self.mode.on_update(guarded(self._mode_changed))
+        self.port.on_update(guarded(lambda e: self._setting(e, "port", self.port)))
+        self.baud.on_update(guarded(lambda e: self._setting(e, "baud", self.baud)))
+        self.live_speed.on_update(guarded(lambda e: self._setting(e, "speed", self.live_speed)))
         self.connect.on_click(guarded(self._toggle_connect))
         self.send.on_click(guarded(self._send))
         self.goto.on_click(guarded(self._go_to_problem))
         self.stop.on_click(guarded(lambda _: self._call("stop")))
         self.estop.on_click(guarded(self._estop))
-        self.reset.on_click(guarded(lambda _: self._call("reset")))
+        self.reset.on_click(guarded(self._reset))
         self.show_actual.on_update(guarded(lambda _: self._draw_actual(None)))
+
+    # -- control -----------------------------------------------------------------------------
+
+    def holder(self) -> ClientId | None:
+        """The browser in control of the robot: Live's owner, else the one that connected it."""
+        with self._lock:
+            if self._controller is None:
+                return None
+            live = self._live
+            return live.owner if live is not None else self._holder
+
+    def control_refusal(self, client: ClientId | None, action: str) -> str | None:
+        """Why browser ``client`` may not ``action`` (it watches a robot another controls).
+
+        None: it may (nothing is connected, it holds control, nobody holds it
+        outside Live, or ``client`` is None: the server's own request).
+        """
+        if client is None:
+            return None
+        with self._lock:
+            if self._controller is None:
+                return None
+            live = self._live
+        holder = self.holder()
+        if holder == client:
+            return None
+        if live is not None and holder is None:
+            return f"Cannot {action}: nobody holds control of the robot in Live; take it first."
+        if holder is None:
+            return None
+        return f"Cannot {action}: browser {holder} controls the robot; you are watching."
+
+    def _refused(self, refusal: str | None, event: Any) -> bool:
+        """Tell the browser of ``event`` why it was refused; True when it was."""
+        if refusal is None:
+            return False
+        self.notify("Watching", refusal, error=True, client=getattr(event, "client", None))
+        return True
+
+    def _snap(self, handle: Any, value: Any) -> None:
+        """Put a shared input back to the holder's value (its callback ignores this write)."""
+        self._snapping = True
+        try:
+            handle.value = value
+        finally:
+            self._snapping = False
+
+    def _setting(self, event: Any, name: str, handle: Any) -> None:
+        """A shared setting (port, baud, Live speed): the holder's to change, else it snaps back."""
+        if self._snapping:
+            return
+        refusal = self.control_refusal(_client_id(event), f"change the {name}")
+        if self._refused(refusal, event):
+            self._snap(handle, self._settings[name])
+            return
+        self._settings[name] = handle.value
 
     # -- callbacks ---------------------------------------------------------------------------
 
@@ -182,10 +252,19 @@ class DevicePanel:
         self._timing = None
         self._follow_end = False
 
-    def _mode_changed(self, _: Any) -> None:
+    def _mode_changed(self, event: Any) -> None:
+        if self._snapping:
+            return
         with self._lock:
-            if self._controller is None:
+            connected = self._controller is not None
+            if not connected:
                 self._forget_robot()  # another controller is another robot
+        if connected:  # the connected controller stays what it is until it is disconnected
+            refusal = self.control_refusal(_client_id(event), "choose another controller")
+            self._refused(refusal or "Disconnect the controller first.", event)
+            self._snap(self.mode, self._settings["mode"])
+            return
+        self._settings["mode"] = self.mode.value
         serial = self.mode.value == "serial"
         self.port.visible = serial
         self.baud.visible = serial
@@ -214,11 +293,12 @@ class DevicePanel:
             return None
         return contact_check(scene.obstacles, diameter=scene.robot.link_diameter)(joints)
 
-    def _toggle_connect(self, _: Any) -> None:
+    def _toggle_connect(self, event: Any) -> None:
         with self._lock:
             controller = self._controller
         if controller is not None:
-            self.disconnect()
+            if not self._refused(self.control_refusal(_client_id(event), "disconnect"), event):
+                self.disconnect()
             return
         if self.mode.value == "off":
             return
@@ -234,6 +314,7 @@ class DevicePanel:
         where = self._locate(controller)
         with self._lock:
             self._controller = controller
+            self._holder = _client_id(event)  # who connected it controls it
             self._where = where
             self._last_text = ""  # the poll thread writes this connection's state next
             mode = md_text(str(self.mode.value))
@@ -278,6 +359,7 @@ class DevicePanel:
             live.join(5.0)
         with self._lock:
             controller, self._controller = self._controller, None
+            self._holder = None
             self._forget_robot()
             self._relocate = False
         if controller is not None:
@@ -313,6 +395,8 @@ class DevicePanel:
             live = self._live
             start = self._robot_head
         if controller is None:
+            return
+        if self._refused(self.control_refusal(_client_id(event), "send"), event):
             return
         if live is not None:
             self.notify("Send", "Turn Live off first.", error=True, client=event.client)
@@ -470,6 +554,10 @@ class DevicePanel:
             return
         controller.emergency_stop("emergency stop pressed in the app")
 
+    def _reset(self, event: Any) -> None:
+        if not self._refused(self.control_refusal(_client_id(event), "reset"), event):
+            self._call("reset")
+
     def _call(self, action: str) -> None:
         with self._lock:
             controller = self._controller
@@ -512,6 +600,8 @@ class DevicePanel:
                 return "Connect a controller first."
             if live is not None:
                 return None
+            if self._holder not in (None, client) and client is not None:
+                return f"browser {self._holder} controls the robot; you are watching"
             if not isinstance(controller, StreamingController):
                 return "This controller cannot stream."
             state = controller.status().state
@@ -549,22 +639,36 @@ class DevicePanel:
             live, self._live = self._live, None
             if live is not None:
                 self._robot_head = live.head_length()
+                self._holder = live.owner  # control goes on with the connection
             self._live_ended = (end, error)
 
     def _take(self, event: Any) -> None:
         self._report(self.take_control(client_of(event)), event)
 
     def _release(self, event: Any) -> None:
+        client = client_of(event)
+        refusal: str | None = None
         with self._lock:
             live = self._live
-        self._report(None if live is None else live.release(client_of(event)), event)
+            if live is None:
+                if self._holder not in (None, client):
+                    refusal = f"browser {self._holder} holds control; you are watching"
+                else:
+                    self._holder = None
+        self._report(refusal if live is None else live.release(client), event)
 
     def take_control(self, client: ClientId) -> str | None:
         """``client`` takes control of Live mode; the refusal message, or None."""
         with self._lock:
             live = self._live
         if live is None:
-            return "Live is off."
+            with self._lock:
+                if self._controller is None:
+                    return "Connect a controller first."
+                if self._holder not in (None, client):
+                    return f"browser {self._holder} holds control; it must release it first"
+                self._holder = client
+            return None
         return live.take_control(client)
 
     def live_command(self, command: Command, client: ClientId) -> str | None:
@@ -586,7 +690,8 @@ class DevicePanel:
         return self.live_command(Target(head), client)
 
     def _speed(self, event: Any, sign: float) -> None:
-        fraction = float(self.live_speed.value)  # a browser's value: checked by the loop
+        # The holder's own speed, never a watcher's slider value; a browser's: checked by the loop
+        fraction = float(self._settings["speed"])
         self._live_command(event, Speed(sign * fraction))
 
     def _live_command(self, event: Any, command: Command) -> None:
@@ -599,6 +704,8 @@ class DevicePanel:
     def _client_gone(self, client: Any) -> None:
         with self._lock:
             live = self._live
+            if self._holder == int(client.client_id):
+                self._holder = None
         if live is not None:
             live.client_gone(int(client.client_id))
 
@@ -742,6 +849,12 @@ def client_of(event: Any) -> ClientId:
     """The id of the browser an event came from (-1: not from a browser, e.g. a test)."""
     client = getattr(event, "client_id", None)
     return -1 if client is None else int(client)
+
+
+def _client_id(event: Any) -> ClientId | None:
+    """The id of the browser an event came from; None: the server's own (or a test's) request."""
+    client = getattr(event, "client_id", None)
+    return None if client is None else int(client)
 
 
 def _verdict_markup(ok: bool, text: str) -> str:

@@ -395,6 +395,12 @@ class Panels:
         self.motion_info.content = ""
         self.plots.clear()
 
+    def scene_changed_back(self, scene: Scene) -> None:
+        """A scene choice was refused: the picker shows the open scene again."""
+        with self._quiet():
+            if scene.name in self.scene_picker.options:
+                self.scene_picker.value = scene.name
+
     def show_frame(self, frame: Frame, snap: Snapshot) -> None:
         """Write one frame's numbers into the panel."""
         k = len(frame.path)
