@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from scdm import Scene
 from scdm.scene import app_scene_path
@@ -202,3 +204,45 @@ def _recording(notify: Callable[..., None], browser: Browser) -> Callable[..., N
         notify(title, body, error=error, client=client)
 
     return record
+
+
+_edit_steps = st.lists(
+    st.tuples(
+        st.sampled_from(["move", "insert", "delete", "undo", "redo", "step"]),
+        st.integers(1, 12),
+        st.floats(-40.0, 40.0),
+    ),
+    min_size=1,
+    max_size=6,
+)
+
+
+@settings(
+    max_examples=5,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(steps=_edit_steps)
+def test_any_edits_leave_the_screen_on_the_path_the_robot_follows(
+    live_app: App, steps: list
+) -> None:
+    """Whatever is accepted or refused, at rest the screen shows the followed path."""
+    if loop_of(live_app).head_length() != BEYOND:
+        drive_to(live_app, BEYOND)
+    for kind, index, offset in steps:
+        index = min(index, len(live_app.editor.path) - 1)
+        if kind == "move":
+            live_app.move_point(index, live_app.editor.path[index] + np.array([0.0, 0.0, offset]))
+        elif kind in ("insert", "delete"):
+            live_app.select(index)
+            (live_app.insert_after_selected if kind == "insert" else live_app.delete_selected)()
+        elif kind == "undo":
+            live_app.undo()
+        elif kind == "redo":
+            live_app.redo()
+        else:
+            live_app.step_move(step=120.0, alpha_deg=offset / 2.0, beta_deg=0.0)
+    assert reaches_the_follower(live_app)
+    path = live_app.editor.path
+    # the control lines up to the head (path[1] to path[2] holds it) are the ones it started on
+    np.testing.assert_array_equal(path[:3], Scene.load(app_scene_path()).path[:3])
