@@ -19,7 +19,7 @@ import pathlib
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -33,6 +33,7 @@ from ._device import DevicePanel
 from ._guard import InputGuard
 from ._highlight import Highlight
 from ._interfaces import ExportFormat
+from ._live import LiveLoop
 from ._motion import Motion, MotionPlanner
 from ._panels import Panels
 from ._player import Direction, LoopMode, Player
@@ -45,6 +46,8 @@ from ._worker import LatestWorker
 
 LATENCY_WINDOW = 200
 """Frames kept for the latency statistics."""
+REFUSAL_REPEAT_S = 1.0
+"""A refusal of the same kind of edit is told the same browser at most once in this time."""
 
 
 class App:
@@ -73,7 +76,7 @@ class App:
     ) -> None:
         self.server = server
         # First: every value a browser sends is checked before viser stores or rebroadcasts it.
-        self.guard = InputGuard(self._refused)
+        self.guard = InputGuard(self._guard_refused)
         install_message_guard(server, self.guard)
         if not guard_installed(server):
             raise ViserCompatError("the input guard is not installed; the app does not start")
@@ -92,6 +95,8 @@ class App:
         self.rscp: tuple[int, Motion | None, str | None] | None = None
         self._rscp_shown = False
         self._rscp_asked = -1
+        self._drag_scenes: dict[object, int] = {}  # drag -> generation of the scene it began on
+        self._refusals_shown: dict[tuple[object, str], float] = {}
         self.motion_planner = MotionPlanner(self._rscp_done)
         self.view = SceneView(server, on_point_click=lambda i, c: self.select(i, client=c))
         self.view.build(scene)
@@ -180,7 +185,7 @@ class App:
         with self.lock:
             if self.editor.in_gesture:
                 return None
-            return (id(self.scene), id(self._pending_scene), self.editor.version)
+            return (self.editor.generation, id(self._pending_scene), self.editor.version)
 
     def step_length(self) -> float:
         """The step-move length set in the Path tab (mm)."""
@@ -223,6 +228,7 @@ class App:
         refusal = self.device.live_target(head, client)
         if refusal is not None:
             self.panels.notify("Live", refusal, error=True, client=self._client(client))
+            self.redraw()  # the slider goes back to the head
 
     def preview_head(self, head: float) -> None:
         """A head slider drag's value before it commits: drawn in edit mode, never a Live target."""
@@ -316,12 +322,92 @@ class App:
             self.highlight.show(scene, path, point=point, obstacle=obstacle)
         self.redraw()
 
-    def move_point(self, index: int, point_mm: np.ndarray) -> None:
-        """Move control point ``index`` to ``point_mm``."""
-        with self.lock:
-            ok = self.editor.move(index, np.asarray(point_mm, dtype=float))
-        if ok:
+    # -- edits: every change of the path goes through :meth:`_edit` -----------------------------
+
+    def _edit(
+        self,
+        change: Callable[[PathEditor], object],
+        *,
+        title: str,
+        client: Any | None = None,
+        client_id: int | None = None,
+    ) -> bool:
+        """Apply one edit of the path: the one place every edit, of any kind, goes through.
+
+        ``change`` edits the editor under the lock; ``client`` (or, for a
+        drag, ``client_id``) is the browser asking. In Live mode the edited
+        path is handed to the follower (taken ahead of the head) or refused
+        at once with the reason; a refused edit is taken back as if it never
+        happened, so the screen shows the path the robot follows (the handle
+        snaps back, as a pose the server rejects does).
+
+        A browser watching a robot another browser controls edits nothing:
+        it is told so, and the handle or field snaps back.
+
+        Returns:
+            True when the path changed and the change stands.
+        """
+        # Before the lock: the device takes its own lock, then ours.
+        who = client_id if client_id is not None else _id_of(client)
+        watching = self.device.control_refusal(who, f"edit the path ({title.lower()})")
+        if watching is not None:
+            self.panels.notify("Watching", watching, error=True, client=client)
             self.redraw()
+            return False
+        live = self.device.live_loop
+        with self.lock:
+            editor = self.editor
+            before, version = editor.checkpoint(), editor.version
+            change(editor)
+            if editor.version == version:
+                return False
+            refusal = None if live is None else self._hand_to_live(live)
+            if refusal is not None:
+                editor.restore(before)
+        if refusal is not None:
+            self._edit_refused(title, refusal, client)
+        self.redraw()
+        return refusal is None
+
+    def _hand_to_live(self, live: LiveLoop) -> str | None:
+        """Hand the edited path to the Live follower (under the lock); the refusal, or None."""
+        try:
+            scene = self.scene.with_path(self.editor.path)
+        except ScdmError as exc:
+            return "the robot cannot follow this path: " + "; ".join(
+                str(p) for p in exc.problems[:3]
+            )
+        return live.edit(scene)
+
+    def _edit_refused(self, title: str, reason: str, client: Any | None) -> None:
+        """Say why an edit was refused, once per browser and kind a second (drags repeat it)."""
+        key = (getattr(client, "client_id", None), title)
+        now = time.monotonic()
+        if now - self._refusals_shown.get(key, -math.inf) < REFUSAL_REPEAT_S:
+            return
+        self._refusals_shown[key] = now
+        self.panels.notify(
+            f"{title} refused",
+            f"Live: {reason}. The edit was taken back.",
+            error=True,
+            client=client,
+        )
+
+    def live_refused(self, reason: str, followed: np.ndarray) -> None:
+        """The follower refused an edit it was handed: the path goes back to the one it follows."""
+        with self.lock:
+            self.editor.revert(followed)
+        self.panels.notify(
+            "Path edit refused",
+            f"Live: {reason}. The path is back to the one the robot follows.",
+            error=True,
+        )
+        self.redraw()
+
+    def move_point(self, index: int, point_mm: np.ndarray, *, client: Any | None = None) -> None:
+        """Move control point ``index`` to ``point_mm`` (a typed position, or the server's)."""
+        point = np.asarray(point_mm, dtype=float)
+        self._edit(lambda e: e.move(index, point), title="Point move", client=client)
 
     def begin_drag(self, drag: object = None) -> None:
         """A drag starts on the selected point: one undo step for all its moves.
@@ -332,6 +418,8 @@ class App:
         """
         self._commit_typed()
         with self.lock:
+            if not self._drag_on_scene(drag):
+                return
             self.editor.begin_gesture(drag)
             dragging = self.editor.in_gesture
             index = self.editor.dragged(drag)
@@ -339,78 +427,107 @@ class App:
                 self.tools.begin_point_drag(drag, self.editor.path, index)
         self.view.set_dragging(dragging)
 
+    def drag_to(self, drag: object, point_mm: np.ndarray) -> None:
+        """A drag's update: its point follows the handle (scaled and snapped by the view tools)."""
+
+        def change(editor: PathEditor) -> None:
+            if not self._drag_on_scene(drag):
+                return
+            point = np.asarray(point_mm, dtype=float)
+            index = editor.dragged(drag)
+            if index is not None:
+                point = self.tools.snapped(drag, point, editor.path, index)
+            editor.move_dragged(drag, point)
+
+        self._edit(change, title="Drag", client=self._client_of(drag), client_id=_drag_id(drag))
+
     def end_drag(self, drag: object = None) -> None:
         """A drag ends: analyse the new path."""
         with self.lock:
+            self._drag_scenes.pop(drag, None)
             self.editor.end_gesture(drag)
             dragging = self.editor.in_gesture
             self.tools.end_point_drag(drag)
         self.view.set_dragging(dragging)
         self.redraw()
 
-    def insert_after_selected(self) -> None:
+    def insert_after_selected(self, *, client: Any | None = None) -> None:
         """Insert a control point after the selected one (it becomes the selection)."""
         self._commit_typed()
-        with self.lock:
-            self.editor.insert_after(self.editor.selected)
-        self.redraw()
+        self._edit(lambda e: e.insert_after(e.selected), title="Insert", client=client)
 
     def delete_selected(self, *, client: Any | None = None) -> None:
         """Delete the selected control point (path[0] and the last two stay)."""
         self._commit_typed()
-        with self.lock:
-            ok = self.editor.delete(self.editor.selected)
-        if not ok:
+        deleted: list[bool] = []
+        self._edit(lambda e: deleted.append(e.delete(e.selected)), title="Delete", client=client)
+        if deleted == [False]:
             self.panels.notify(
                 "Cannot delete", "A path needs its start and one more point.", client=client
             )
-        self.redraw()
+            self.redraw()
 
-    def undo(self) -> None:
+    def undo(self, *, client: Any | None = None) -> None:
         """Take the last edit back."""
         self._commit_typed()
-        with self.lock:
-            self.editor.undo()
-        self.redraw()
+        self._edit(lambda e: e.undo(), title="Undo", client=client)
 
-    def redo(self) -> None:
+    def redo(self, *, client: Any | None = None) -> None:
         """Redo the last edit taken back."""
         self._commit_typed()
-        with self.lock:
-            self.editor.redo()
-        self.redraw()
+        self._edit(lambda e: e.redo(), title="Redo", client=client)
 
     def step_move(
         self, *, step: float, alpha_deg: float, beta_deg: float, client: Any | None = None
     ) -> None:
         """Append a control point by turning the head direction (teleoperation step)."""
         self._commit_typed()
+        up = self.up_hint()
         try:
-            with self.lock:
-                self.editor.step_move(
-                    step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=self.up_hint()
-                )
+            done = self._edit(
+                lambda e: e.step_move(step=step, alpha_deg=alpha_deg, beta_deg=beta_deg, up=up),
+                title="Step move",
+                client=client,
+            )
         except ValueError as exc:
             self.panels.notify("Step move", str(exc), error=True, client=client)
             return
-        self.device.live_path_changed()  # in Live mode the robot steers onto the new point
-        self.redraw()
-        self.tools.path_appended()
+        if done:
+            self.tools.path_appended()
 
-    def path_grown(self) -> None:
-        """The head target grew the path: the head slides to its end, as step moves do live."""
-        if self.device.live_loop is None:
+    def grow_path(
+        self, keep: int, points: np.ndarray, *, record: bool, generation: int, drag: object
+    ) -> bool:
+        """A head-target drag grows the path (see :meth:`PathEditor.grow`); True when it did.
+
+        Out of Live the head slides to the new end, as step moves do live.
+        Nothing grows on a scene other than the one the drag began on
+        (``generation``).
+        """
+
+        def change(editor: PathEditor) -> None:
+            if editor.generation == generation:
+                editor.grow(keep, points, record=record)
+
+        grown = self._edit(
+            change, title="Head target", client=self._client_of(drag), client_id=_drag_id(drag)
+        )
+        if grown and self.device.live_loop is None:
             with self.lock:
                 path = self.editor.path
                 self.editor.set_head(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()))
-        self.device.live_path_changed()  # in Live mode the robot steers onto the new points
-        self.redraw()
+            self.redraw()
+        return grown
+
+    def _client_of(self, drag: object) -> Any | None:
+        """The browser a drag comes from (None: not a browser's)."""
+        return self._client(drag) if isinstance(drag, int) else None
 
     def report(self, title: str, body: str, *, client: Any | None = None) -> None:
         """A notification (to ``client`` only when given)."""
         self.panels.notify(title, body, error=True, client=client)
 
-    def _refused(self, client_id: int, title: str, body: str) -> None:
+    def _guard_refused(self, client_id: int, title: str, body: str) -> None:
         """The guard refused what browser ``client_id`` sent: tell it (only it), and log it."""
         panels = getattr(self, "panels", None)
         if panels is None:
@@ -432,6 +549,24 @@ class App:
         self.view.min_point_radius = radius
         self.redraw()
 
+    def _scene_refusal(self, name: str, client: Any | None) -> bool:
+        """True (and the browser told why) when ``client`` may not open a scene now.
+
+        Only the browser in control of the robot may, and nobody while Live
+        runs: the robot follows the open scene's path among its obstacles.
+        """
+        refusal = self.device.control_refusal(_id_of(client), f"open {name[:80]}")
+        if refusal is None and self.device.live_loop is not None:
+            refusal = (
+                f"Cannot open {name[:80]}: the robot follows this scene in Live; "
+                "turn Live off first."
+            )
+        if refusal is None:
+            return False
+        self.panels.notify("Scene not opened", refusal, error=True, client=client)
+        self.panels.scene_changed_back(self.scene)
+        return True
+
     def load_scene_text(self, text: str, *, name: str = "scene", client: Any | None = None) -> bool:
         """Open an uploaded scene from JSON text; False (with the problems shown) when unusable.
 
@@ -440,6 +575,8 @@ class App:
         it is bounded, so parsing it is bounded too. Mesh files come only
         from :attr:`mesh_dir` (or are embedded).
         """
+        if self._scene_refusal(name, client):
+            return False
         try:
             scene = Scene.from_json(text, name=name, mesh_dir=self.mesh_dir)
         except ScdmError as exc:
@@ -453,6 +590,8 @@ class App:
         """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened)."""
         from scdm.scene import bundled_scene_names, bundled_scene_path
 
+        if self._scene_refusal(name, client):
+            return False
         if name not in bundled_scene_names():
             self.panels.notify(
                 "Cannot open", f"no bundled scene {name[:80]!r}", error=True, client=client
@@ -490,13 +629,7 @@ class App:
                 if not in_bounds(point):
                     self._drag_refused(drag, point, getattr(event, "client", None))
                     return
-                with self.lock:
-                    index = self.editor.dragged(drag)
-                    if index is not None:
-                        point = self.tools.snapped(drag, point, self.editor.path, index)
-                    ok = self.editor.move_dragged(drag, point)
-                if ok:
-                    self.redraw()
+                self.drag_to(drag, point)
         except Exception:
             self._worker_error(traceback.format_exc())
 
@@ -514,6 +647,17 @@ class App:
             error=True,
             client=client,
         )
+
+    def _drag_on_scene(self, drag: object) -> bool:
+        """True when drag ``drag`` began on the scene open now (under the lock).
+
+        A drag is bound to the scene it began on (an update handled before
+        its own start binds it too): once another scene is opened, its
+        updates are discarded, so a browser still dragging a point of the
+        old scene never moves a point of the new one.
+        """
+        generation = self._drag_scenes.setdefault(drag, self.editor.generation)
+        return generation == self.editor.generation
 
     # -- exports -----------------------------------------------------------------------------
 
@@ -548,6 +692,7 @@ class App:
         frame = self._merge_analysis(self.planner.frame(snap.path, snap.head, version=snap.version))
         with self.server.atomic():
             if scene is not None:
+                self.device.scene_changed()
                 self.view.build(scene)
                 self.gizmo = self.view.add_gizmo(self.handle_gizmo)
                 self.highlight.clear()
@@ -587,7 +732,9 @@ class App:
     def _swap_scene(self, scene: Scene) -> None:
         """Start over on ``scene`` (under the lock; the view is rebuilt by the caller)."""
         self.scene = scene
-        self.editor = PathEditor(scene.path)
+        old = self.editor
+        # Versions go on growing: an answer for the old scene's path is never taken for the new's.
+        self.editor = PathEditor(scene.path, version=old.version + 1, generation=old.generation + 1)
         self.planner = Planner(scene)
         self.analysis = None
         self._analysis_job = None
@@ -630,8 +777,15 @@ class App:
         self.worker.poke()  # redraw the control points with the whole-path statuses
 
     def _rscp_done(self, version: int, motion: Motion | None, error: str | None) -> None:
-        """R-SCP finished (on its own thread): keep it and let the worker show it."""
-        self.rscp = (version, motion, error)
+        """R-SCP finished (on its own thread): keep it and let the worker show it.
+
+        An answer for another path version (an earlier edit, or another
+        scene: versions are unique across scenes) is discarded.
+        """
+        with self.lock:
+            if version != self.editor.version or self._pending_scene is not None:
+                return
+            self.rscp = (version, motion, error)
         self._rscp_shown = False
         self.worker.poke()
 
@@ -674,6 +828,17 @@ class App:
         self.device.close()
         self.motion_planner.close()
         self.worker.stop()
+
+
+def _id_of(client: Any | None) -> int | None:
+    """A browser's client id (None: no browser, e.g. the server's own request)."""
+    client_id = getattr(client, "client_id", None)
+    return None if client_id is None else int(client_id)
+
+
+def _drag_id(drag: object) -> int | None:
+    """The browser a drag comes from, by its id (None: not a browser's)."""
+    return drag if isinstance(drag, int) else None
 
 
 def load_scene(path: str | pathlib.Path | None) -> Scene:

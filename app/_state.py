@@ -41,7 +41,9 @@ class Snapshot:
         path: (K, 3) control points (mm), read-only.
         head: requested head sliding length (mm); may exceed the path.
         selected: index of the selected control point.
-        version: increases with every path change (not with head moves).
+        version: increases with every path change (not with head moves), and across
+            scenes: the first version of a scene opened later is above every earlier one.
+        generation: which scene opened in the app this path belongs to.
         handle: the point the gizmo sits on: the one being dragged during a
             drag (the latest drag's, when two browsers drag), else the selected one.
     """
@@ -51,6 +53,19 @@ class Snapshot:
     selected: int
     version: int
     handle: int
+    generation: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """The editor's state before an edit, to put back when the edit is refused."""
+
+    path: np.ndarray
+    undo: tuple[np.ndarray, ...]
+    redo: tuple[np.ndarray, ...]
+    drags: tuple[tuple[object, int | None], ...]
+    selected: int
+    gesture_recorded: bool
 
 
 def _frozen(points: np.ndarray) -> np.ndarray:
@@ -62,8 +77,8 @@ def _frozen(points: np.ndarray) -> np.ndarray:
 class PathEditor:
     """The edited path with a selection and an undo/redo history.
 
-    A drag is one gesture: :meth:`begin_gesture` records one undo step and
-    the many :meth:`move_dragged` calls that follow do not, so one undo takes
+    A drag is one gesture: its first move records one undo step and the
+    many :meth:`move_dragged` calls that follow do not, so one undo takes
     the whole drag back. A drag holds the index of the point it started on
     and keeps it pointing at that same point when other edits (another
     browser's insert or delete) shift the indices; a selection made meanwhile
@@ -72,14 +87,20 @@ class PathEditor:
 
     Args:
         path: (K, 3) control points (mm), K >= 2.
+        version: the first path version: above every version of the scenes
+            opened before, so that an answer computed for an earlier scene's
+            path (an R-SCP plan, an analysis) never passes for this one's.
+        generation: the scene's number among the scenes opened in the app.
     """
 
-    def __init__(self, path: np.ndarray) -> None:
+    def __init__(self, path: np.ndarray, *, version: int = 0, generation: int = 0) -> None:
         self._path = _frozen(path)
         self._undo: list[np.ndarray] = []
         self._redo: list[np.ndarray] = []
         self._drags: dict[object, int | None] = {}
-        self.version = 0
+        self._gesture_recorded = False  # the drags going on have recorded their undo step
+        self.version = version
+        self.generation = generation
         self.selected = min(1, len(self._path) - 1)
         self.head = 0.0
 
@@ -111,7 +132,7 @@ class PathEditor:
         """The state as one immutable value."""
         live = [i for i in self._drags.values() if i is not None]
         handle = live[-1] if live else self.selected
-        return Snapshot(self._path, self.head, self.selected, self.version, handle)
+        return Snapshot(self._path, self.head, self.selected, self.version, handle, self.generation)
 
     # -- selection and head ----------------------------------------------------------------
 
@@ -135,7 +156,9 @@ class PathEditor:
         if drag in self._drags:
             return
         if not self._drags:
-            self._record()
+            # Recorded by its first move: a drag that moves nothing (or whose every move is
+            # refused) leaves the history, redo included, as it was.
+            self._gesture_recorded = False
         self._drags[drag] = self.selected
 
     def end_gesture(self, drag: object = None) -> None:
@@ -178,8 +201,9 @@ class PathEditor:
             return False
         if np.array_equal(self._path[index], p):
             return True
-        if not self._drags:
+        if not self._drags or not self._gesture_recorded:
             self._record()
+            self._gesture_recorded = bool(self._drags)
         path = self._path.copy()
         path[index] = p
         self._set(path)
@@ -323,6 +347,38 @@ class PathEditor:
         self._drop_drag_points()
         self.select(self.selected)
         return True
+
+    def checkpoint(self) -> Checkpoint:
+        """The state now, for :meth:`restore` (cheap: the arrays are never mutated)."""
+        return Checkpoint(
+            self._path,
+            tuple(self._undo),
+            tuple(self._redo),
+            tuple(self._drags.items()),
+            self.selected,
+            self._gesture_recorded,
+        )
+
+    def restore(self, checkpoint: Checkpoint) -> None:
+        """Take an edit back as if it never happened: the path, history, drags and selection.
+
+        The path gets a new version (what was drawn for the refused edit
+        must not pass for it); drags that began since keep going.
+        """
+        self._undo = list(checkpoint.undo)
+        self._redo = list(checkpoint.redo)
+        self._drags.update(checkpoint.drags)
+        self._gesture_recorded = checkpoint.gesture_recorded
+        self._set(checkpoint.path)
+        self.select(checkpoint.selected)
+
+    def revert(self, path: np.ndarray) -> None:
+        """Put ``path`` back (the robot follows it and refused what came after); history stays."""
+        if path.shape == self._path.shape and np.array_equal(path, self._path):
+            return
+        self._set(path)
+        self._drop_drag_points()
+        self.select(self.selected)
 
     # -- internals -------------------------------------------------------------------------
 

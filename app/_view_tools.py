@@ -67,7 +67,9 @@ class ViewHost(Protocol):
 
     def step_length(self) -> float: ...
 
-    def path_grown(self) -> None: ...
+    def grow_path(
+        self, keep: int, points: np.ndarray, *, record: bool, generation: int, drag: object
+    ) -> bool: ...
 
     def report(self, title: str, body: str, *, client: Any | None = None) -> None: ...
 
@@ -114,6 +116,7 @@ class _PointDrag:
 class _TargetDrag:
     keep: int
     base: np.ndarray
+    generation: int  # the scene it began on: another scene's path is never grown from it
     recorded: bool = False
 
 
@@ -364,7 +367,8 @@ class ViewTools:
     def _start_target(self, drag: object) -> None:
         with self.host.lock:
             path = self.host.editor.path
-        self._target_drags[drag] = _TargetDrag(keep=len(path), base=path)
+            generation = self.host.editor.generation
+        self._target_drags[drag] = _TargetDrag(keep=len(path), base=path, generation=generation)
 
     def _grow(self, drag: object, target: np.ndarray) -> None:
         state = self._target_drags.get(drag)
@@ -377,11 +381,11 @@ class ViewTools:
             return
         up = self.host.up_hint()
         grown = extend_toward(state.base, target, step=step, up=up)
-        with self.host.lock:
-            changed = self.host.editor.grow(state.keep, grown, record=not state.recorded)
-        if changed:
+        # An edit like any other (refused in Live behind the head); never of a later scene.
+        if self.host.grow_path(
+            state.keep, grown, record=not state.recorded, generation=state.generation, drag=drag
+        ):
             state.recorded = True
-            self.host.path_grown()
 
     # -- helpers -----------------------------------------------------------------------------
 
