@@ -104,7 +104,7 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
     assert resets == []
     for handle, value in (
         (device.port, "/dev/ttyS9"),
-        (device.baud, 9600),
+        (device.baud, "9600"),  # one of the dropdown's rates
         (device.live_speed, 1.0),
     ):
         before = handle.value
