@@ -26,6 +26,7 @@ Run: ``python -m benchmarks.bench_wire`` from the repository root (about 2 min;
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import subprocess
 import sys
@@ -34,10 +35,12 @@ import time
 import numpy as np
 
 from scdm.hardware.cables import CableGeometry
+from scdm.hardware.controller import ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.plans import plan_from_current
 from scdm.hardware.protocol import GetTelemetry, Hello, SetTargets
 from scdm.hardware.serial import SerialController, SerialLink
+from scdm.hardware.timing import PeriodStats
 from scdm.hardware.wire import MAX_LINE_USE, wire_budget, wire_table
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.scene_file import Scene
@@ -78,11 +81,32 @@ def _measure(baud: int) -> dict[str, float]:
     }
 
 
-def whole_run(*, enforce_baud: bool) -> str:
-    """first_reach uncoiled at 50 Hz through ``scdm device-sim`` in its own process: a line."""
+@dataclasses.dataclass(frozen=True)
+class WholeRun:
+    """A whole run played to ``scdm device-sim`` in its own process (see :func:`whole_run`)."""
+
+    n_targets: int
+    planned: float  # s: one period per target
+    wall: float  # s: from start() to the run's end
+    status: ControllerStatus
+    stats: PeriodStats | None
+
+    def describe(self, *, paced: bool) -> str:
+        return (
+            f"  {'paced' if paced else 'unpaced'}: {self.status.state}, {self.n_targets} targets, "
+            f"planned {self.planned:.2f} s, took {self.wall:.2f} s "
+            f"({100 * (self.wall / self.planned - 1):+.2f} %); {self.stats}"
+        )
+
+
+def whole_run(*, enforce_baud: bool) -> WholeRun:
+    """first_reach uncoiled at 50 Hz through ``scdm device-sim`` in its own process.
+
+    The default settings (baud, telemetry rate, period), the line paced as a
+    UART's or not; the device starts in the plan's first pose.
+    """
     path = bundled_scene_path("first_reach")
-    scene = Scene.load(path)
-    traj = plan_from_current(scene, head_length=0.0, stop=None)
+    traj = plan_from_current(Scene.load(path), head_length=0.0, stop=None)
     planned = traj.n_samples * traj.period
     pace = ["--enforce-baud"] if enforce_baud else []
     device = subprocess.Popen(
@@ -105,11 +129,7 @@ def whole_run(*, enforce_baud: bool) -> str:
     finally:
         device.terminate()
         device.wait(timeout=10)
-    line = "paced" if enforce_baud else "unpaced"
-    return (
-        f"  {line}: {status.state}, {traj.n_samples} targets, planned {planned:.2f} s, "
-        f"took {wall:.2f} s ({100 * (wall / planned - 1):+.2f} %); {stats}"
-    )
+    return WholeRun(traj.n_samples, planned, wall, status, stats)
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, float]]:
@@ -137,7 +157,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, float]]:
         print()
         print("first_reach at 50 Hz through scdm device-sim in its own process, default baud")
         for paced in (True, False):
-            print(whole_run(enforce_baud=paced), flush=True)
+            print(whole_run(enforce_baud=paced).describe(paced=paced), flush=True)
     return results
 
 

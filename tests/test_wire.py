@@ -55,7 +55,6 @@ from scdm.hardware.wire import (
 )
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.scene_file import Scene
-from tests.test_teleop import _device_sim
 
 LINKS = st.integers(1, 85)
 BAUDS = st.integers(300, 4_000_000)
@@ -425,31 +424,19 @@ def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
     for the start and the end); at most :data:`OVERRUN_SHARE` of the periods
     may overrun while the rest of the test suite loads the machine.
     """
-    path = bundled_scene_path("first_reach")
-    scene = Scene.load(path)
-    traj = plan_from_current(scene, head_length=0.0, stop=None)
-    planned = traj.n_samples * traj.period
-    assert traj.period == pytest.approx(0.02) and planned > 10.0
-    device, port = _device_sim(0, "--scene", str(path), "--enforce-baud")
-    try:
-        with SerialController(port=port) as controller:
-            controller.connect()
-            controller.load(traj)
-            start = time.monotonic()
-            controller.start()
-            status = controller.wait(3.0 * planned)
-            paced = time.monotonic() - start
-            stats = controller.period_stats()
-    finally:
-        device.terminate()
-        device.wait(timeout=10)
+    from benchmarks.bench_wire import whole_run
+
+    run = whole_run(enforce_baud=True)
+    status, stats, planned, paced = run.status, run.stats, run.planned, run.wall
+    assert planned > 10.0
     assert status.state == "finished", status.reason
-    assert status.targets_acked == traj.n_samples and not status.not_delivered
+    assert status.targets_acked == run.n_targets and not status.not_delivered
     assert stats is not None and status.overruns == stats.overruns
+    assert stats.period == pytest.approx(0.02)
     assert paced >= planned - 0.005 * planned  # bytes did take their time: never early
     assert abs(paced - planned - stats.lost) <= 0.005 * planned, (paced, planned, str(stats))
     assert paced - planned <= 0.02 * planned, (paced, planned, str(stats))
-    assert stats.overruns <= OVERRUN_SHARE * traj.n_samples, str(stats)
+    assert stats.overruns <= OVERRUN_SHARE * run.n_targets, str(stats)
 
 
 def test_device_sim_options(capsys) -> None:
