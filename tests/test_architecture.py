@@ -149,3 +149,14 @@ def test_the_public_api_is_small_and_importable() -> None:
     assert len(scdm.__all__) <= 20
     for name in scdm.__all__:
         assert getattr(scdm, name) is not None
+
+
+def test_the_viser_pin_admits_exactly_the_release_the_compat_module_knows() -> None:
+    import tomllib
+
+    from scdm_app._viser_compat import SUPPORTED_VIEWER
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    (pin,) = [d for d in project["dependencies"] if d.startswith("viser")]
+    major, minor, _ = SUPPORTED_VIEWER.split(".")
+    assert pin == f"viser>={SUPPORTED_VIEWER},<{major}.{int(minor) + 1}", pin
