@@ -384,3 +384,79 @@ def test_a_baud_rate_the_port_cannot_take_is_a_stated_fault(device: DeviceEmulat
     with pytest.raises(ControllerFault, match=r"baud rate 1000000000000000 cannot be set"):
         SerialLink(port=device.port, baudrate=10**15)
     SerialLink(port=device.port).close()  # the failed open released its claim on the port
+
+
+# ---------------------------------------------------------------------------- the device's log
+
+
+STAMP = r"^\d\d:\d\d:\d\d\.\d{3} "
+
+
+def test_device_sim_logs_connections_stops_resets_and_watchdog_trips() -> None:
+    """Issue 18, defect 10: `scdm device-sim` says what the device did, a line each, timed."""
+    import re
+
+    device = subprocess.Popen(
+        [sys.executable, "-m", "scdm", "device-sim", "--links", "2", "--watchdog", "0.3"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert device.stdout is not None
+        port = device.stdout.readline().strip()
+        controller = SerialController(port=port)
+        controller.connect()
+        controller.emergency_stop()
+        controller.reset()
+        controller.close()  # the host goes quiet: the watchdog trips
+        seen = _read_until(device, "WATCHDOG", timeout=20.0)
+        again = SerialController(port=port)
+        again.connect()  # a new host clears the trip
+        again.close()
+    finally:
+        device.terminate()
+        _, rest = device.communicate(timeout=10)
+    err = "".join(seen) + rest
+    lines = [line for line in err.splitlines() if re.match(STAMP, line)]
+    text = "\n".join(lines)
+    assert len(re.findall(r"HELLO: connection [0-9a-f]{8} opened", text)) == 2, err
+    assert "ESTOP: motors stopped, latched (latch 1)" in text, err
+    assert "RESET: latch 1 (ESTOP_LATCHED) released" in text, err
+    assert re.search(r"WATCHDOG: no frame for 0\.\d\d s \(limit 0\.3 s\).*latch 2", text), err
+    assert re.search(r"HELLO: connection [0-9a-f]{8} opened, [0-9a-f]{8} retired; "
+                     r"the watchdog trip is cleared", text), err  # fmt: skip
+    order = [next(i for i, line in enumerate(lines) if word in line)
+             for word in ("HELLO", "ESTOP", "RESET", "WATCHDOG")]  # fmt: skip
+    assert order == sorted(order), text
+
+
+def _read_until(device: subprocess.Popen, word: str, *, timeout: float) -> list[str]:
+    """Lines of ``device``'s stderr up to the first holding ``word`` (all of them by then)."""
+    import select
+    import time
+
+    assert device.stderr is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not any(word in line for line in lines):
+        ready, _, _ = select.select([device.stderr], [], [], 0.1)
+        if ready:
+            lines.append(device.stderr.readline())
+    return lines
+
+
+def test_refused_targets_are_logged_once_a_run() -> None:
+    events: list[str] = []
+    with DeviceEmulator(n_links=2, on_event=events.append) as device:
+        link = SerialLink(port=device.port, reply_timeout=1.0)
+        try:
+            link.transact(Hello())
+            link.transact(EStop())
+            lengths = tuple(int(v) for v in np.rint(device.actuators.goal[:-1] * 1e3))
+            for k in range(5):  # e-stopped: every one refused, one line
+                assert isinstance(link.transact(SetTargets(k, 20_000, lengths, 0)), Nak)
+        finally:
+            link.close()
+    refused = [e for e in events if e.startswith("SET_TARGETS refused")]
+    assert refused == ["SET_TARGETS refused: ESTOP_LATCHED (until targets are taken again)"]

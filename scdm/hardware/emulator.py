@@ -42,7 +42,7 @@ import sys
 import threading
 import time
 import tty
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -163,6 +163,11 @@ class DeviceEmulator:
         enforce_baud: deliver bytes at ``baud`` in both directions, as a UART
             would (a pty alone moves them at once); off by default, so that
             tests of the protocol's logic do not wait on the wire.
+        on_event: called with one line for each event an operator would want
+            to see a device log: a connection opened (HELLO), an e-stop, a
+            watchdog trip, a reset (done or refused), targets refused (the
+            first of a run of them). Called with the device's lock held: keep
+            it short (``scdm device-sim`` prints it to stderr).
     """
 
     def __init__(
@@ -179,7 +184,10 @@ class DeviceEmulator:
         initial: np.ndarray | None = None,
         baud: int = DEFAULT_BAUD,
         enforce_baud: bool = False,
+        on_event: Callable[[str], None] | None = None,
     ) -> None:
+        self._on_event = on_event
+        self._refusing: ErrorCode | None = None  # the code of the run of refused targets
         if not baud > 0:
             raise InputError(Problem("baud", f"must be positive, got {baud!r}"))
         self.n_links = n_links
@@ -442,13 +450,21 @@ class DeviceEmulator:
         with self._lock:
             if message.version != PROTOCOL_VERSION:
                 return Nak(ErrorCode.BAD_VERSION, self._state)
+            old = self._conn
             if self._conn is not None:
                 self._retired.append(self._conn)
             self._conn, self._last_seq = frame.conn, frame.seq
             self._armed = True  # and it stays armed: nothing below disarms it
-            if self._state == DeviceState.WATCHDOG:  # a new host clears a watchdog trip
+            cleared = self._state == DeviceState.WATCHDOG
+            if cleared:  # a new host clears a watchdog trip
                 self.actuators.enable()
                 self._state, self._fault = DeviceState.IDLE, 0
+            self._event(
+                f"HELLO: connection {frame.conn:08x} opened"
+                + ("" if old is None else f", {old:08x} retired")
+                + ("; the watchdog trip is cleared" if cleared else "")
+                + (f"; still e-stopped (latch {self._latch})" if self._refusal() else "")
+            )
             reply = HelloReply(PROTOCOL_VERSION, 3 * self.n_links, 1)
             self._last_frame = time.monotonic()
             self._cache = (frame.conn, frame.seq, frame.command, frame.payload, reply)
@@ -483,6 +499,7 @@ class DeviceEmulator:
                 if self._state != DeviceState.ESTOP:
                     self._stopped_at = time.monotonic()
                     self._latch = (self._latch + 1) & 0xFFFFFFFF
+                    self._event(f"ESTOP: motors stopped, latched (latch {self._latch})")
                 self._state, self._fault = DeviceState.ESTOP, ErrorCode.ESTOP_LATCHED
                 return Ack(self._state)
             if isinstance(message, GetTelemetry):
@@ -492,15 +509,35 @@ class DeviceEmulator:
             if not self._armed:  # no session: nothing that could lead to motion
                 return Nak(ErrorCode.NO_SESSION, self._state)
             if isinstance(message, SetTargets):
-                return self._set_targets(message)
+                return self._targets_logged(self._set_targets(message))
             if isinstance(message, Reset):
-                if self._refusal() is not None and message.latch != self._latch:
+                stopped = self._refusal()
+                if stopped is not None and message.latch != self._latch:
+                    self._event(
+                        f"RESET refused: it names latch {message.latch}, the device is "
+                        f"{stopped.name} at latch {self._latch}"
+                    )
                     return Nak(ErrorCode.WRONG_LATCH, self._state)  # a stop it never saw
                 self.actuators.enable()
                 self.actuators.hold()
                 self._state, self._fault = DeviceState.IDLE, 0
+                if stopped is not None:
+                    self._event(f"RESET: latch {self._latch} ({stopped.name}) released")
                 return Ack(self._state)
             return self._pause_resume(message)
+
+    def _event(self, text: str) -> None:
+        if self._on_event is not None:
+            with contextlib.suppress(Exception):  # a log that fails never stops the device
+                self._on_event(text)
+
+    def _targets_logged(self, reply: Message) -> Message:
+        """Log the first of a run of refused targets (a host may send fifty a second)."""
+        code = ErrorCode(reply.code) if isinstance(reply, Nak) else None
+        if code is not None and code != self._refusing:
+            self._event(f"SET_TARGETS refused: {code.name} (until targets are taken again)")
+        self._refusing = code
+        return reply
 
     def _refusal(self) -> ErrorCode | None:
         if self._state == DeviceState.ESTOP:
@@ -583,6 +620,10 @@ class DeviceEmulator:
             self._latch = (self._latch + 1) & 0xFFFFFFFF
             self._stopped_at = now
             self._stats = _bump(self._stats, watchdog_trips=1)
+            self._event(
+                f"WATCHDOG: no frame for {quiet:.2f} s (limit {self.watchdog_timeout:g} s): "
+                f"motors stopped, latched (latch {self._latch})"
+            )
 
     def _reply(self, seq: int, message: Message, conn: int | None) -> None:
         if self.drop_fraction and self._rng.random() < self.drop_fraction:
@@ -745,6 +786,13 @@ def _scene_robot(
     return robot.n_links, robot.cable_geometry(), pose
 
 
+def _print_event(text: str) -> None:
+    """One line of the device's log on stderr, with the local time to the millisecond."""
+    now = time.time()
+    stamp = time.strftime("%H:%M:%S", time.localtime(now)) + f".{int(now % 1 * 1000):03d}"
+    print(f"{stamp} {text}", file=sys.stderr, flush=True)
+
+
 def run_device_sim(args: argparse.Namespace) -> int:
     """Serve in the foreground until SIGINT or SIGTERM; exit status 0 (2 for bad options)."""
     problem = _check_options(args)
@@ -766,6 +814,7 @@ def run_device_sim(args: argparse.Namespace) -> int:
             seed=args.seed,
             baud=args.baud,
             enforce_baud=args.enforce_baud,
+            on_event=_print_event,
         )
     except ScdmError as exc:
         for p in exc.problems:
