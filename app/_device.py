@@ -577,15 +577,18 @@ class DevicePanel:
                 return self._verdict is not None
         return False
 
-    def _estop(self, _: Any) -> None:
+    def _estop(self, event: Any) -> None:
         # Anyone may stop the robot, control or not; the live loop ends when its stream is refused.
         with self._lock:
             controller = self._controller
         self.host.pause()
+        who = _who(event)
         if controller is None:
-            self.notify("E-stop", "No controller is connected.")
+            self.notify("E-stop", f"Pressed by {who}; no controller is connected.")
             return
-        controller.emergency_stop("emergency stop pressed in the app")
+        controller.emergency_stop(f"emergency stop pressed in the app by {who}")
+        # Every browser is told, and the Log keeps it (notify appends there).
+        self.notify("EMERGENCY STOP", f"Pressed by {who}: the robot is stopped.", error=True)
 
     def _reset(self, event: Any) -> None:
         if not self._refused(self.control_refusal(_client_id(event), "reset"), event):
@@ -650,6 +653,7 @@ class DevicePanel:
                 head_length=min(self._robot_head, float(self.host.path_length())),
                 owner=client,
                 on_end=self._live_end,
+                on_brake=lambda why: self.notify("Dead man", f"Live braked to rest: {why}."),
             )
         self.host.pause()
         self.send.disabled = True
@@ -902,3 +906,9 @@ def _problems(exc: ScdmError) -> str:
     if len(exc.problems) > 6:
         lines.append(f"... and {len(exc.problems) - 6} more")
     return "\n".join(lines)
+
+
+def _who(event: Any) -> str:
+    """The browser an event came from, in the words the Log uses ("browser 3", "the server")."""
+    cid = _client_id(event)
+    return "the server" if cid is None else f"browser {cid}"

@@ -109,6 +109,8 @@ class LiveLoop:
         head_length: where the robot is now (mm): the last commanded head length.
         owner: the client turning Live on; it holds control.
         on_end: called (on the loop's thread) with the reason when the loop ends.
+        on_brake: called with the reason each time the dead man brakes the robot
+            (its browser left, or no command came for :data:`DEAD_MAN` s while moving).
 
     The follower is built on the loop's thread (it costs a solve of the
     path); when it cannot start there (head off the path, unusable path) the
@@ -123,7 +125,9 @@ class LiveLoop:
         head_length: float,
         owner: ClientId | None,
         on_end: Callable[[LiveEnd, str | None], None] | None = None,
+        on_brake: Callable[[str], None] | None = None,
     ) -> None:
+        self._on_brake = on_brake
         self.controller = controller
         self.lock = threading.Lock()
         self._scene = scene
@@ -188,9 +192,12 @@ class LiveLoop:
     def client_gone(self, client: ClientId) -> None:
         """A browser disconnected: if it held control, brake to rest (the dead man)."""
         with self.lock:
-            if self._owner == client:
+            gone = self._owner == client
+            if gone:
                 self._owner = None
                 self._command, self._text = Stop(), "stop (dead man: the browser disconnected)"
+        if gone:
+            self._braked(f"browser {client}, which held control, disconnected")
 
     def edit(self, scene: Scene) -> str | None:
         """The path was edited (``scene`` has the new one): hand it on, or the refusal.
@@ -281,18 +288,28 @@ class LiveLoop:
 
     def _latest(self, moving: bool) -> tuple[Command, bool]:
         """The command that counts this period (the dead man applied) and whether Live is on."""
+        braked = False
         with self.lock:
             command = self._command
             # Also at rest (a path end): a stale speed must not start a motion later.
             if isinstance(command, Speed) and time.monotonic() - self._commanded_at >= DEAD_MAN:
                 command, self._command = Stop(), Stop()
+                braked = moving
                 if moving:
                     self._text = f"stop (dead man: no command for {DEAD_MAN:g} s)"
                 else:
                     self._text = "stop"
             if not self._want:
                 command = Stop()
-            return command, self._want
+            want = self._want
+        if braked:
+            self._braked(f"no command from browser {self._owner} for {DEAD_MAN:g} s")
+        return command, want
+
+    def _braked(self, why: str) -> None:
+        if self._on_brake is not None:
+            with contextlib.suppress(Exception):  # a log that fails never holds the loop up
+                self._on_brake(why)
 
     def _run(self) -> None:
         end: LiveEnd = "released"

@@ -121,9 +121,11 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
     assert device.port.value == "/dev/ttyS9"
     clicks(device.reset, holder)
     assert resets == [True]
-    # The emergency stop is every browser's.
+    # The emergency stop is every browser's, and the Log says whose press it was.
     clicks(device.estop, watcher)
     assert controller.status().state.startswith("estop")
+    pressed = [e.body for e in connected.panels.log.entries if e.title == "EMERGENCY STOP"]
+    assert pressed == [f"Pressed by browser {watcher.client_id}: the robot is stopped."]
     clicks(device.connect, holder)
     assert device._controller is None and device.holder() is None
 

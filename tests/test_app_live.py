@@ -136,6 +136,8 @@ def test_a_disconnect_while_moving_brakes_within_a_max(live_app: App, scene: Sce
     assert speeds[-1] == 0.0 and np.all(np.diff(speeds) <= 1e-9)  # it only slows down
     # nobody holds control now: commands are refused until someone takes it
     assert "take control" in live_app.device.live_command(Speed(1.0), OWNER)
+    assert braked(live_app) == [f"Live braked to rest: browser {OWNER}, which held control, "
+                                "disconnected."]  # fmt: skip
 
 
 def test_the_dead_man_stops_an_unrepeated_speed_command(live_app: App, scene: Scene) -> None:
@@ -147,6 +149,13 @@ def test_the_dead_man_stops_an_unrepeated_speed_command(live_app: App, scene: Sc
     assert wait_for(lambda: "dead man" in loop.view().command, 5.0)
     assert wait_for(lambda: loop.view().sample.state != "moving")
     assert_within_limits(list(loop.samples), scene)
+    assert wait_for(lambda: braked(live_app), 5.0)
+    assert braked(live_app) == [f"Live braked to rest: no command from browser {OWNER} for 0.5 s."]
+
+
+def braked(app: App) -> list[str]:
+    """What the Log holds of the dead man's brakes."""
+    return [e.body for e in app.panels.log.entries if e.title == "Dead man"]
 
 
 def test_a_second_browser_watches_until_control_is_released(live_app: App) -> None:
