@@ -166,7 +166,11 @@ def estop_answers(app: App, client_id: int) -> bool:
         compat.GuiUpdateMessage(compat.handle_uuid(app.device.estop), {"value": True}),
     )
     return wait_for(
-        lambda: ("E-stop", "No controller is connected.") in list(app.panels.notices), 10.0
+        lambda: (
+            ("E-stop", f"Pressed by browser {client_id}; no controller is connected.")
+            in list(app.panels.notices)
+        ),
+        10.0,
     )
 
 
