@@ -112,6 +112,7 @@ class App:
             notify=self.panels.notify,
             guarded=self.panels.guarded,
             allowed_ports=allowed_ports,
+            log=self.panels.log.add,
         )
         self.tools = ViewTools(
             server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius

@@ -69,6 +69,7 @@ class DevicePanel:
         guarded: wraps a GUI callback so that it never raises.
         allowed_ports: port name patterns the operator allowed besides device
             paths (:mod:`scdm.hardware.ports`); the port box is client input.
+        log: appends an entry (title, body) to the Log without a notification.
     """
 
     def __init__(
@@ -80,8 +81,10 @@ class DevicePanel:
         notify: Notify,
         guarded: Callable[[Callback], Callback],
         allowed_ports: tuple[str, ...] = (),
+        log: Callable[[str, str], None] | None = None,
     ) -> None:
         self.host = host
+        self._log = log
         self.allowed_ports = allowed_ports
         self.notify = notify
         self.guarded = guarded
@@ -577,6 +580,11 @@ class DevicePanel:
                 return self._verdict is not None
         return False
 
+    def _braked(self, why: str) -> None:
+        """The dead man braked Live: into the Log only (a click jog ends this way each time)."""
+        if self._log is not None:
+            self._log("Dead man", f"Live braked to rest: {why}.")
+
     def _estop(self, event: Any) -> None:
         # Anyone may stop the robot, control or not; the live loop ends when its stream is refused.
         with self._lock:
@@ -653,7 +661,7 @@ class DevicePanel:
                 head_length=min(self._robot_head, float(self.host.path_length())),
                 owner=client,
                 on_end=self._live_end,
-                on_brake=lambda why: self.notify("Dead man", f"Live braked to rest: {why}."),
+                on_brake=self._braked,
             )
         self.host.pause()
         self.send.disabled = True
