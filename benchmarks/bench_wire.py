@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from benchmarks.processes import start_device_process
 from scdm.hardware.cables import CableGeometry
 from scdm.hardware.controller import ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
@@ -109,15 +110,10 @@ def whole_run(*, enforce_baud: bool) -> WholeRun:
     traj = plan_from_current(Scene.load(path), head_length=0.0, stop=None)
     planned = traj.n_samples * traj.period
     pace = ["--enforce-baud"] if enforce_baud else []
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm", "device-sim", "--scene", str(path), *pace],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
+    device, port = start_device_process(
+        None, args=["--scene", str(path), *pace], stderr=subprocess.DEVNULL
     )
     try:
-        assert device.stdout is not None
-        port = device.stdout.readline().strip()
         with SerialController(port=port) as controller:
             controller.connect()
             controller.load(traj)

@@ -37,7 +37,7 @@ time.sleep(60)
 
 
 def start_device_process(
-    n_links: int | None = None, *, args: Sequence[str] = ()
+    n_links: int | None = None, *, args: Sequence[str] = (), stderr: int | None = None
 ) -> tuple[subprocess.Popen[str], str]:
     """Start ``python -m scdm.hardware.emulator`` (what ``scdm device-sim`` runs).
 
@@ -45,6 +45,7 @@ def start_device_process(
         n_links: The emulated device's number of links (None: leave ``--links`` out, e.g.
             when ``args`` give a ``--scene``).
         args: More options of ``scdm device-sim`` (``--scene F``, ``--enforce-baud``, ...).
+        stderr: Where its log goes (``subprocess.PIPE``, ``DEVNULL``; None: this process's).
 
     Returns:
         The process and the pty it serves; the caller kills the process.
@@ -56,6 +57,7 @@ def start_device_process(
     device = subprocess.Popen(
         [sys.executable, "-m", "scdm.hardware.emulator", *links, *args],
         stdout=subprocess.PIPE,
+        stderr=stderr,
         text=True,
     )
     port = device.stdout.readline().strip() if device.stdout is not None else ""

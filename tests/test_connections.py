@@ -21,6 +21,7 @@ import serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from benchmarks.processes import start_device_process
 from scdm.hardware.controller import ControllerError, ControllerFault
 from scdm.hardware.emulator import RETIRED_CONNECTIONS, DeviceEmulator
 from scdm.hardware.protocol import (
@@ -396,15 +397,8 @@ def test_device_sim_logs_connections_stops_resets_and_watchdog_trips() -> None:
     """Issue 18, defect 10: `scdm device-sim` says what the device did, a line each, timed."""
     import re
 
-    device = subprocess.Popen(
-        [sys.executable, "-m", "scdm", "device-sim", "--links", "2", "--watchdog", "0.3"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    device, port = start_device_process(2, args=["--watchdog", "0.3"], stderr=subprocess.PIPE)
     try:
-        assert device.stdout is not None
-        port = device.stdout.readline().strip()
         controller = SerialController(port=port)
         controller.connect()
         controller.emergency_stop()
