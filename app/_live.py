@@ -301,9 +301,9 @@ class LiveLoop:
                     self._text = "stop"
             if not self._want:
                 command = Stop()
-            want = self._want
+            want, owner = self._want, self._owner
         if braked:
-            self._braked(f"no command from browser {self._owner} for {DEAD_MAN:g} s")
+            self._braked(f"no command from browser {owner} for {DEAD_MAN:g} s")
         return command, want
 
     def _braked(self, why: str) -> None:
