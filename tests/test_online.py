@@ -7,6 +7,8 @@ before the first sample.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -142,6 +144,33 @@ def test_bundled_scenes_hold_the_limits(bundled_models, data) -> None:
     samples = _run(follower, commands)
     goal = follower.status.head_length + data.draw(st.floats(-1.0, 1.0)) * big_l
     samples += _hold(follower, goal, 100_000)
+    _check(model, first, samples)
+
+
+@settings(max_examples=25)
+@given(
+    st.data(),
+    st.one_of(st.floats(-1.0, 1.0), st.floats(-1e-150, 1e-150), st.sampled_from([1e-300, -5e-324])),
+)
+def test_a_speed_command_never_drives_faster_than_its_fraction(bundled_models, data, fraction) -> None:
+    """From rest, Speed(f) moves the head towards sign(f) at most at |f| of the head speed.
+
+    A fraction whose square underflows (1e-300) is a stop: the head stays put.
+    """
+    name = data.draw(st.sampled_from(sorted(bundled_models)))
+    model = bundled_models[name]
+    start = data.draw(st.floats(0.0, 1.0)) * model.path_length
+    follower = OnlineFollower(model, head_length=start)
+    first = follower.status.joints
+    samples = _run(follower, [(Speed(fraction), 30)])
+    heads = np.array([start] + [s.head_length for s in samples])
+    speeds = np.array([s.head_speed for s in samples])
+    cap = abs(fraction) * model.head_speed
+    assert np.abs(speeds).max() <= cap * (1 + 1e-9)
+    assert np.abs(np.diff(heads)).max() <= cap * model.limits.period * (1 + 1e-9)
+    assert np.all(np.diff(heads) * math.copysign(1.0, fraction) >= 0.0)
+    if (fraction * model.head_speed) ** 2 == 0.0:
+        assert all(s.state == "stopped" for s in samples)
     _check(model, first, samples)
 
 

@@ -663,10 +663,10 @@ def _advance(
     low, length = (0.0, model.path_length) if bounds is None else bounds
     state: FollowerState = "moving"
     for _ in range(16):
-        if isinstance(command, Speed) and command.fraction != 0.0:
-            frac = max(-1.0, min(1.0, float(command.fraction)))
+        frac = max(-1.0, min(1.0, float(command.fraction))) if isinstance(command, Speed) else 0.0
+        cap = (frac * model.head_speed) ** 2
+        if cap > 0.0:  # a fraction so small that its square underflows is a stop
             goal = length if frac > 0 else low
-            cap = (abs(frac) * model.head_speed) ** 2
             rest: FollowerState = "at_end"
         elif isinstance(command, Target):
             goal = min(max(float(command.head_length), low), length)
@@ -766,6 +766,8 @@ def _run(
         for w_a, x_a, w_b, x_b in pieces:
             dist = (w_b - w_a) / (2.0 * a_i)  # head travel along d (mm)
             va, vb = math.sqrt(max(x_a, 0.0)), math.sqrt(max(x_b, 0.0))
+            if va + vb == 0.0 and dist > 0.0:
+                return min(max(h, 0.0), length), 0.0, 0.0, False  # at rest, it never gets there
             dt = 2.0 * dist / (va + vb) if va + vb > 0.0 else 0.0
             if dt > left:
                 acc = (x_b - x_a) / (2.0 * dist)
