@@ -152,7 +152,9 @@ def test_bundled_scenes_hold_the_limits(bundled_models, data) -> None:
     st.data(),
     st.one_of(st.floats(-1.0, 1.0), st.floats(-1e-150, 1e-150), st.sampled_from([1e-300, -5e-324])),
 )
-def test_a_speed_command_never_drives_faster_than_its_fraction(bundled_models, data, fraction) -> None:
+def test_a_speed_command_never_drives_faster_than_its_fraction(
+    bundled_models, data, fraction
+) -> None:
     """From rest, Speed(f) moves the head towards sign(f) at most at |f| of the head speed.
 
     A fraction whose square underflows (1e-300) is a stop: the head stays put.
