@@ -396,7 +396,15 @@ def test_this_machines_terminals_are_refused_whatever_is_allowed(port: str, caps
     assert code == 2 and f"error: --port: {port!r} refused: {port} is a terminal" in err
 
 
-@pytest.mark.parametrize("command", ["send", "teleop"])
+BAUD_COMMANDS = {
+    "send": [str(DEMO), "--controller", "serial", "--port", "/dev/pts/987654"],
+    "teleop": [str(DEMO), "--controller", "serial", "--port", "/dev/pts/987654"],
+    "info": [str(DEMO)],
+    "device-sim": ["--links", "3"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(BAUD_COMMANDS))
 @pytest.mark.parametrize("baud", ["1000000000000000", "460801", "0", "-9600", "fast",
                                   "\u0664\u0666\u0660\u0668\u0660\u0660"])  # fmt: skip
 def test_a_baud_rate_off_the_standard_list_exits_2_naming_the_option(
@@ -404,8 +412,7 @@ def test_a_baud_rate_off_the_standard_list_exits_2_naming_the_option(
 ) -> None:
     """The probe's ``--baud 1000000000000000`` printed a traceback (issue 22 item 8)."""
     done = subprocess.run(
-        [sys.executable, "-m", "scdm", command, str(DEMO), "--controller", "serial",
-         "--port", "/dev/pts/987654", "--baud", baud],
+        [sys.executable, "-m", "scdm", command, *BAUD_COMMANDS[command], "--baud", baud],
         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr

@@ -442,8 +442,10 @@ def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
 def test_device_sim_options(capsys) -> None:
     from scdm.hardware import emulator
 
-    assert emulator.main(["--links", "2", "--baud", "0"]) == 2
-    assert "--baud must be positive, got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        emulator.main(["--links", "2", "--baud", "0"])
+    assert stop.value.code == 2
+    assert "'0' is not a standard baud rate" in capsys.readouterr().err
     args = emulator.build_parser().parse_args(["--enforce-baud", "--baud", "921600"])
     assert args.enforce_baud and args.baud == 921_600
     assert not emulator.build_parser().parse_args([]).enforce_baud

@@ -17,29 +17,13 @@ import argparse
 
 from scdm.errors import InputError
 from scdm.hardware.wire import (
+    BAUD_RATES_TEXT,
     DEFAULT_BAUD,
     DEFAULT_TELEMETRY_EVERY,
-    STANDARD_BAUDS,
+    baud_rate,
     wire_problems,
 )
-from scdm.scene.bounds import excerpt
 from scdm.scene.scene_file import Scene
-
-RATES = ", ".join(str(b) for b in STANDARD_BAUDS)
-
-
-def baud_rate(text: str) -> int:
-    """``--baud``'s value: one of the standard rates, written in ASCII digits.
-
-    Raises:
-        argparse.ArgumentTypeError: anything else (argparse names ``--baud`` and exits 2).
-    """
-    value = int(text) if text.isascii() and text.isdigit() and len(text) <= 8 else None
-    if value not in STANDARD_BAUDS:
-        raise argparse.ArgumentTypeError(
-            f"{excerpt(text)} is not a standard baud rate; use one of {RATES}"
-        )
-    return value
 
 
 def add_baud_argument(parser: argparse.ArgumentParser) -> None:
@@ -49,8 +33,8 @@ def add_baud_argument(parser: argparse.ArgumentParser) -> None:
         type=baud_rate,
         default=DEFAULT_BAUD,
         metavar="B",
-        help=f"baud rate, one of {RATES} (default {DEFAULT_BAUD}); a rate the line cannot "
-        "carry at the scene's control period is refused, saying what would fit",
+        help=f"baud rate, one of {BAUD_RATES_TEXT} (default {DEFAULT_BAUD}); a rate the line "
+        "cannot carry at the scene's control period is refused, saying what would fit",
     )
 
 

@@ -17,9 +17,11 @@ from scdm.cli.teleop import add_teleop_parser
 from scdm.errors import ScdmError
 from scdm.hardware.emulator import add_device_sim_parser
 from scdm.hardware.wire import (
+    BAUD_RATES_TEXT,
     DEFAULT_BAUD,
     DEFAULT_TELEMETRY_EVERY,
     MAX_LINE_USE,
+    baud_rate,
     wire_status,
     wire_table,
 )
@@ -160,9 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", nargs="?", help="scene JSON file (default: the built-in demo)")
     p.add_argument(
         "--baud",
-        type=int,
+        type=baud_rate,
         default=DEFAULT_BAUD,
-        help=f"baud rate for the serial line's use (default {DEFAULT_BAUD})",
+        metavar="B",
+        help=f"baud rate for the serial line's use, one of {BAUD_RATES_TEXT} "
+        f"(default {DEFAULT_BAUD})",
     )
     p.add_argument(
         "--telemetry-every",

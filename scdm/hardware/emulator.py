@@ -79,7 +79,7 @@ from scdm.hardware.protocol import (
     seq_newer,
 )
 from scdm.hardware.sim import SimulatedActuators
-from scdm.hardware.wire import BITS_PER_BYTE, DEFAULT_BAUD
+from scdm.hardware.wire import BAUD_RATES_TEXT, BITS_PER_BYTE, DEFAULT_BAUD, baud_rate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -721,9 +721,11 @@ def add_device_sim_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="random seed for fault injection")
     parser.add_argument(
         "--baud",
-        type=int,
+        type=baud_rate,
         default=DEFAULT_BAUD,
-        help=f"line speed the device runs at (default {DEFAULT_BAUD}); a pty ignores it "
+        metavar="B",
+        help=f"line speed the device runs at, one of {BAUD_RATES_TEXT} "
+        f"(default {DEFAULT_BAUD}); a pty ignores it "
         "unless --enforce-baud",
     )
     parser.add_argument(
@@ -754,8 +756,6 @@ def _check_options(args: argparse.Namespace) -> str | None:
         return f"--links must be 1..85, got {args.links}"
     if not args.watchdog > 0:
         return f"--watchdog must be positive, got {args.watchdog}"
-    if not args.baud > 0:
-        return f"--baud must be positive, got {args.baud}"
     for name in ("corrupt", "drop", "loss"):
         value = getattr(args, name)
         if not 0 <= value < 1:

@@ -20,6 +20,7 @@ the encoded empty frames), never from numbers written here.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 
@@ -61,6 +62,26 @@ STANDARD_BAUDS = (
     3_000_000,
 )
 """Baud rates USB-serial adapters (FTDI, CP210x, CH340) and microcontroller UARTs commonly run."""
+
+_QUOTED_CHARS = 40  # a refused value is quoted this far
+
+BAUD_RATES_TEXT = ", ".join(str(b) for b in STANDARD_BAUDS)
+
+
+def baud_rate(text: str) -> int:
+    """``--baud``'s value: one of the standard rates, written in ASCII digits.
+
+    Raises:
+        argparse.ArgumentTypeError: anything else (argparse names ``--baud`` and exits 2).
+    """
+    value = int(text) if text.isascii() and text.isdigit() and len(text) <= 8 else None
+    if value not in STANDARD_BAUDS:
+        raise argparse.ArgumentTypeError(
+            f"{ascii(text[:_QUOTED_CHARS])} is not a standard baud rate; "
+            f"use one of {BAUD_RATES_TEXT}"
+        )
+    return value
+
 
 DEFAULT_BAUD = 460_800
 """The host's and the emulator's default line speed.
@@ -347,6 +368,7 @@ def _ms(seconds: float) -> str:
 
 
 __all__ = [
+    "BAUD_RATES_TEXT",
     "BITS_PER_BYTE",
     "DEFAULT_BAUD",
     "DEFAULT_TELEMETRY_EVERY",
@@ -358,6 +380,7 @@ __all__ = [
     "TABLE_LINKS",
     "TABLE_TELEMETRY",
     "WireBudget",
+    "baud_rate",
     "WireFit",
     "wire_budget",
     "wire_problems",
