@@ -221,6 +221,13 @@ class App:
         is the end itself, so the end is reachable exactly.
         """
         if self.device.live_loop is None:
+            # The slider is every browser's view: a watcher scrubs the holder's screen too.
+            who = None if client < 0 else client
+            watching = self.device.control_refusal(who, "move the head slider")
+            if watching is not None:
+                self.panels.notify("Watching", watching, error=True, client=self._client(client))
+                self.redraw()  # the slider goes back to the head
+                return
             self.set_head(head)
             return
         length = self.path_length()
@@ -231,9 +238,13 @@ class App:
             self.panels.notify("Live", refusal, error=True, client=self._client(client))
             self.redraw()  # the slider goes back to the head
 
-    def preview_head(self, head: float) -> None:
-        """A head slider drag's value before it commits: drawn in edit mode, never a Live target."""
-        if self.device.live_loop is None:
+    def preview_head(self, head: float, *, client: int) -> None:
+        """A head slider drag's value before it commits: drawn in edit mode, never a Live target.
+
+        A watcher's drag is not drawn; its commit says why (:meth:`head_slider`).
+        """
+        who = None if client < 0 else client
+        if self.device.live_loop is None and self.device.control_refusal(who, "scrub") is None:
             self.set_head(head)
 
     def _client(self, client_id: int) -> Any | None:
@@ -269,8 +280,14 @@ class App:
         self.player.direction = direction
         self.player.loop = loop
 
-    def play(self) -> None:
+    def play(self, *, client: Any | None = None) -> bool:
+        """Start playback; refused (False) for a browser watching a robot another controls."""
+        watching = self.device.control_refusal(_id_of(client), "play the motion")
+        if watching is not None:
+            self.panels.notify("Watching", watching, error=True, client=client)
+            return False
         self.player.play()
+        return True
 
     def pause(self) -> None:
         self.player.pause()

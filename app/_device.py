@@ -36,7 +36,7 @@ from scdm.hardware.wire import (
 from scdm.motion import Command, Speed, Stop, Target
 from scdm.safety import contact_check
 from scdm.scene import Scene
-from scdm.scene.bounds import excerpt
+from scdm.scene.bounds import MAX_COORDINATE, excerpt
 
 from ._interfaces import Callback, DeviceHost, Notify
 from ._live import ClientId, LiveEnd, LiveLoop
@@ -53,9 +53,11 @@ from ._verdict import (
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
+"""Seconds between status and telemetry reads."""
 STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
 """Controller states in which the run's timing says where the robot is."""
-"""Seconds between status and telemetry reads."""
+SEND_RANGES = ("whole path", "to the Send target")
+"""Where a Send ends: the path's end, or the Send target (its own control, not the slider)."""
 
 
 class DevicePanel:
@@ -137,7 +139,21 @@ class DevicePanel:
         self.wire = gui.add_markdown("", visible=False)  # the line's use at that baud
         self.connect = gui.add_button("Connect", icon=viser.Icon.PLUG_CONNECTED, disabled=True)
         self.range = gui.add_dropdown(
-            "Send", ("whole path", "up to the head slider"), initial_value="whole path"
+            "Send", SEND_RANGES, initial_value=SEND_RANGES[0], hint="Where a Send ends"
+        )
+        # The Send target is its own control: the head slider is the playback cursor, which
+        # a run and Play move, so it cannot also say where the robot is to go.
+        self.send_target = gui.add_number(
+            "Send target (mm)",
+            initial_value=0.0,
+            min=0.0,
+            max=MAX_COORDINATE,
+            step=0.1,
+            visible=False,
+            hint="The head sliding length a Send to the Send target ends at",
+        )
+        self.target_from_head = gui.add_button(
+            "Send target = head slider", icon=viser.Icon.ARROW_DOWN, visible=False
         )
         self.send = gui.add_button("Send trajectory", icon=viser.Icon.SEND, disabled=True)
         self.verdict = gui.add_markdown("Checking what Send would send ...")
@@ -165,15 +181,27 @@ class DevicePanel:
                 "target; forward/back drive at the chosen speed",
             )
             self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB, disabled=True)
+            self.take_over_button = gui.add_button(
+                "Take over (emergency)",
+                icon=viser.Icon.ALERT_TRIANGLE,
+                color="orange",
+                disabled=True,
+                hint="Take control from the browser that holds it, without its release: the "
+                "robot stops first, and the Log and every browser are told who took it",
+            )
             self.release = gui.add_button(
                 "Release control", icon=viser.Icon.HAND_STOP, disabled=True
             )
             self.live_speed = gui.add_slider(
                 "Speed (of max)", min=0.05, max=1.0, step=0.05, initial_value=0.5
             )
-            self.forward = gui.add_button("Forward", icon=viser.Icon.PLAYER_TRACK_NEXT)
-            self.back = gui.add_button("Back", icon=viser.Icon.PLAYER_TRACK_PREV)
-            self.live_stop = gui.add_button("Stop motion", icon=viser.Icon.PLAYER_PAUSE)
+            self.forward = gui.add_button(
+                "Forward", icon=viser.Icon.PLAYER_TRACK_NEXT, disabled=True
+            )
+            self.back = gui.add_button("Back", icon=viser.Icon.PLAYER_TRACK_PREV, disabled=True)
+            self.live_stop = gui.add_button(
+                "Stop motion", icon=viser.Icon.PLAYER_PAUSE, disabled=True
+            )
             self.live_info = gui.add_markdown(
                 "Live is off. Forward/back drive for 0.5 s per click (the dead man): click "
                 "again to keep going, or set a target with the head slider."
@@ -182,6 +210,7 @@ class DevicePanel:
         guarded = self.guarded
         self.live.on_update(guarded(self._toggle_live))
         self.take.on_click(guarded(self._take))
+        self.take_over_button.on_click(guarded(self._take_over))
         self.release.on_click(guarded(self._release))
         self.forward.on_click(guarded(lambda e: self._speed(e, 1.0)))
         self.back.on_click(guarded(lambda e: self._speed(e, -1.0)))
@@ -191,11 +220,18 @@ class DevicePanel:
             "port": self.port.value,
             "baud": self.baud.value,
             "speed": self.live_speed.value,
+            "Send range": self.range.value,
+            "Send target": self.send_target.value,
         }
         self.mode.on_update(guarded(self._mode_changed))
         self.port.on_update(guarded(lambda e: self._setting(e, "port", self.port)))
         self.baud.on_update(guarded(lambda e: self._setting(e, "baud", self.baud)))
         self.live_speed.on_update(guarded(lambda e: self._setting(e, "speed", self.live_speed)))
+        self.range.on_update(guarded(self._range_changed))
+        self.send_target.on_update(
+            guarded(lambda e: self._setting(e, "Send target", self.send_target))
+        )
+        self.target_from_head.on_click(guarded(self._target_from_head))
         self.connect.on_click(guarded(self._toggle_connect))
         self.send.on_click(guarded(self._send))
         self.goto.on_click(guarded(self._go_to_problem))
@@ -414,6 +450,9 @@ class DevicePanel:
             with self._quiet_live():
                 self.live.value = False
         self.take.disabled = self.release.disabled = not connected
+        self.take_over_button.disabled = not connected
+        if not connected:
+            self._drive_buttons(live=False)
 
     def _send(self, event: Any) -> None:
         """Send the plan from where the robot is to the chosen end (send from anywhere).
@@ -454,8 +493,24 @@ class DevicePanel:
             self._verdicts.forget()  # judged again when anything changes
 
     def _send_stop(self) -> float | None:
-        """The chosen end: None for the path's end, else the head slider (mm)."""
-        return None if self.range.value == "whole path" else float(self.host.head)
+        """The chosen end: None for the path's end, else the Send target within the path (mm)."""
+        settings = self._settings  # the holder's, never a watcher's
+        if settings["Send range"] == SEND_RANGES[0]:
+            return None
+        return min(float(settings["Send target"]), float(self.host.path_length()))
+
+    def _range_changed(self, event: Any) -> None:
+        self._setting(event, "Send range", self.range)
+        to_target = self._settings["Send range"] != SEND_RANGES[0]
+        self.send_target.visible = self.target_from_head.visible = to_target
+
+    def _target_from_head(self, event: Any) -> None:
+        """Copy the head slider into the Send target (the holder's choice, at its click)."""
+        if self._refused(self.control_refusal(_client_id(event), "set the Send target"), event):
+            return
+        head = round(float(self.host.head), 1)
+        self._snap(self.send_target, head)  # the server's own write: stored here, not refused
+        self._settings["Send target"] = head
 
     @staticmethod
     def _run_timing(t: np.ndarray, heads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -665,7 +720,12 @@ class DevicePanel:
             )
         self.host.pause()
         self.send.disabled = True
+        self._drive_buttons(live=True)
         return None
+
+    def _drive_buttons(self, *, live: bool) -> None:
+        """Forward, Back and Stop motion act only on a Live follower: disabled without one."""
+        self.forward.disabled = self.back.disabled = self.live_stop.disabled = not live
 
     def stop_live(self, client: ClientId) -> str | None:
         """Turn Live off (the robot brakes to rest first); only the holder may (None if done)."""
@@ -701,6 +761,42 @@ class DevicePanel:
                 else:
                     self._holder = None
         self._report(refusal if live is None else live.release(client), event)
+
+    def _take_over(self, event: Any) -> None:
+        self._report(self.take_over(client_of(event)), event)
+
+    def take_over(self, client: ClientId) -> str | None:
+        """Emergency hand-over to ``client``: the robot stops, then ``client`` holds control.
+
+        Unlike :meth:`take_control` it needs no release: it is for the holder
+        who walked away or whose browser froze. A run (Send) is stopped and a
+        Live motion brakes to rest; every browser and the Log are told who
+        took control from whom. The refusal message, or None.
+        """
+        with self._lock:
+            controller, live = self._controller, self._live
+            if controller is None:
+                return "Connect a controller first."
+            before = None if live is not None else self._holder
+            if live is None:
+                self._holder = client
+        if live is not None:
+            before = live.take_over(client)
+        elif before not in (None, client):
+            try:
+                controller.stop()
+            except ScdmError as exc:
+                self.notify("Cannot stop", _problems(exc), error=True)
+        if before in (None, client):
+            return None
+        # Every browser is told, and the Log keeps it (notify appends there).
+        self.notify(
+            "Control taken over",
+            f"Browser {client} took control of the robot from browser {before}; "
+            "the robot was stopped.",
+            error=True,
+        )
+        return None
 
     def take_control(self, client: ClientId) -> str | None:
         """``client`` takes control of Live mode; the refusal message, or None."""
@@ -796,6 +892,7 @@ class DevicePanel:
         with self._lock:
             connected = self._controller is not None
         self.send.disabled = not connected
+        self._drive_buttons(live=False)
         word = {"released": "Live off", "estop": "Live ended: e-stop", "fault": "Live ended"}
         body = f"{word.get(end, 'Live ended')}; the robot is at {self._robot_head:.1f} mm."
         self.live_info.content = md_text(body + (f" {error}" if error else ""))

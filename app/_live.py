@@ -180,6 +180,18 @@ class LiveLoop:
             self._owner = client
         return None
 
+    def take_over(self, client: ClientId) -> ClientId | None:
+        """Emergency hand-over: ``client`` takes control whoever holds it; the robot brakes.
+
+        Returns:
+            The browser that held control before (None: nobody, or ``client`` itself).
+        """
+        with self.lock:
+            before = self._owner
+            self._owner = client
+            self._command, self._text = Stop(), f"stop (browser {client} took over)"
+        return None if before == client else before
+
     def release(self, client: ClientId | None) -> str | None:
         """``client`` gives control up: the robot brakes to rest; the refusal, or None."""
         with self.lock:

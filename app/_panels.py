@@ -241,7 +241,7 @@ class Panels:
         if self.commits.submit(
             "head", cid, head, lambda value: self.actions.head_slider(value, client=cid)
         ):
-            self.actions.preview_head(head)
+            self.actions.preview_head(head, client=cid)
 
     def _seek(self, head: float, client: int) -> None:
         self.actions.head_slider(head, client=client)
@@ -287,12 +287,12 @@ class Panels:
         client.camera.look_at = tuple(look_at)
         client.camera.position = tuple(position)
 
-    def _toggle_play(self, _: Any) -> None:
+    def _toggle_play(self, event: Any) -> None:
         if self.state.playing:
             self.actions.pause()
         else:
             self._player_options(None)
-            self.actions.play()
+            self.actions.play(client=getattr(event, "client", None))
         self._show_play_button()
 
     def _player_options(self, _: Any) -> None:

@@ -106,6 +106,8 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
         (device.port, "/dev/ttyS9"),
         (device.baud, "9600"),  # one of the dropdown's rates
         (device.live_speed, 1.0),
+        (device.range, "to the Send target"),  # would change what the holder's Send sends
+        (device.send_target, 321.0),
     ):
         before = handle.value
         watcher.notes.clear()
@@ -218,3 +220,88 @@ def test_in_live_only_the_holder_drives_and_nobody_opens_another_scene(
         assert app.wait_frame() and app.scene is before
         clicks(device.estop, watcher)  # still every browser's
         assert loop.join(10)
+
+
+def test_a_watcher_cannot_scrub_or_play_what_the_holder_sends(
+    connected: App, holder: Browser, watcher: Browser
+) -> None:
+    """The head slider is every browser's view: a watcher's scrub or Play moves the holder's."""
+    app = connected
+    panels = app.panels
+    length = app.path_length()
+    app.head_slider(0.5 * length, client=HOLDER)
+    assert app.editor.head == pytest.approx(0.5 * length)
+    app.preview_head(0.1 * length, client=WATCHER)  # a watcher's drag is not drawn
+    app.head_slider(0.1 * length, client=WATCHER)  # nor is its commit taken
+    assert app.editor.head == pytest.approx(0.5 * length)
+    assert any("move the head slider" in b for _, b in panels.notices)  # found by its id
+    clicks(panels.play, watcher)
+    assert not app.playing and told_watching(watcher)
+    assert panels.play.label == "Play"
+    clicks(panels.play, holder)
+    assert app.playing
+    clicks(panels.play, holder)  # pause
+    assert not app.playing
+
+
+def test_take_over_stops_the_run_moves_control_and_is_logged(
+    connected: App, holder: Browser, watcher: Browser
+) -> None:
+    device = connected.device
+    controller = device._controller
+    assert controller is not None
+    stops: list[bool] = []
+    real_stop = controller.stop
+    controller.stop = lambda: (stops.append(True), real_stop())[-1]  # type: ignore[method-assign]
+    clicks(device.take, watcher)  # the ordinary way needs the holder's release
+    assert device.holder() == HOLDER
+    clicks(device.take_over_button, watcher)
+    assert device.holder() == WATCHER and stops == [True]
+    logged = [e.body for e in connected.panels.log.entries if e.title == "Control taken over"]
+    assert logged == [
+        f"Browser {WATCHER} took control of the robot from browser {HOLDER}; the robot was stopped."
+    ]
+    holder.notes.clear()
+    clicks(device.send, holder)  # the former holder now watches
+    assert controller.status().n_targets == 0 and told_watching(holder)
+    clicks(device.take_over_button, watcher)  # its own control: nothing to stop, nothing logged
+    assert stops == [True]
+    assert [e.title for e in connected.panels.log.entries].count("Control taken over") == 1
+
+
+def test_take_over_in_live_brakes_the_robot_and_hands_the_loop_over(
+    holder: Browser, watcher: Browser
+) -> None:
+    with simulated_live(Scene.load(app_scene_path()), HOLDER) as app:
+        device = app.device
+        loop = loop_of(app)
+        assert wait_for(lambda: loop.view().sample is not None)
+        clicks(device.forward, holder)
+        assert wait_for(lambda: loop.view().sample.head_speed > 0.0)
+        clicks(device.take_over_button, watcher)
+        assert device.holder() == WATCHER
+        assert wait_for(lambda: loop.view().sample.head_speed == 0.0)  # braked to rest
+        assert "took over" in loop.view().command
+        holder.notes.clear()
+        clicks(device.forward, holder)
+        assert any("holds control" in b for _, b in holder.notes)
+        clicks(device.forward, watcher)  # the new holder drives
+        assert wait_for(lambda: loop.view().sample.head_speed > 0.0)
+        logged = [e.body for e in app.panels.log.entries if e.title == "Control taken over"]
+        assert logged and f"from browser {HOLDER}" in logged[0]
+        clicks(device.estop, holder)
+        assert loop.join(10)
+
+
+def test_the_drive_buttons_act_only_in_live(connected: App, holder: Browser) -> None:
+    """Forward, Back and Stop motion need a Live follower: disabled without one (issue 18)."""
+    device = connected.device
+    drive = (device.forward, device.back, device.live_stop)
+    assert all(b.disabled for b in drive)
+    assert not device.take_over_button.disabled  # it acts on a connected robot, Live or not
+    assert device.start_live(HOLDER) is None
+    assert not any(b.disabled for b in drive)
+    assert device.stop_live(HOLDER) is None
+    assert wait_for(lambda: all(b.disabled for b in drive))
+    clicks(device.connect, holder)  # Disconnect
+    assert all(b.disabled for b in drive) and device.take_over_button.disabled

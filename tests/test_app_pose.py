@@ -51,9 +51,8 @@ def connect(app: App) -> SimController:
 
 def run_to(app: App, head: float) -> None:
     """Send the plan up to ``head`` and wait until the robot is there."""
-    app.device.range.value = "up to the head slider"
-    app.set_head(head)
-    assert app.wait_frame()
+    app.device.range.value = "to the Send target"
+    app.device.send_target.value = head
     app.device._send(Click())
     assert wait_for(lambda: abs(app.device._robot_head - head) < 1e-6, 60)
 

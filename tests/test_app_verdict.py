@@ -96,24 +96,31 @@ def test_the_demo_verdict_names_the_first_refusal_and_where_it_is(demo_app: App)
     )
 
 
-def test_the_verdict_follows_the_head_slider_and_the_controller(feeder_app: App) -> None:
+def test_the_verdict_follows_the_send_target_and_the_controller(feeder_app: App) -> None:
     device = feeder_app.device
     assert device.wait_verdict()
     verdict = device.verdict_now
     assert verdict is not None and verdict.executable and not verdict.sendable
     assert "connect a controller" in verdict.text and not device.goto.visible
-    device.range.value = "up to the head slider"
+    device.range.value = "to the Send target"
+    assert device.send_target.visible and device.target_from_head.visible
     for head in (700.0, 1300.0):
-        feeder_app.set_head(head)
-        assert feeder_app.wait_frame() and device.wait_verdict()
+        device.send_target.value = head
+        assert device.wait_verdict()
         assert f"0.0 -> {head:.1f} mm (uncoil)" in device.verdict_now.text  # type: ignore[union-attr]
-    feeder_app.set_head(0.0)
+    feeder_app.set_head(400.0)  # the playback cursor is not the Send target
     assert feeder_app.wait_frame() and device.wait_verdict()
+    assert "0.0 -> 1300.0 mm (uncoil)" in device.verdict_now.text  # type: ignore[union-attr]
+    click(device.target_from_head)  # unless the operator says so
+    assert device.send_target.value == 400.0 and device.wait_verdict()
+    assert "0.0 -> 400.0 mm (uncoil)" in device.verdict_now.text  # type: ignore[union-attr]
+    device.send_target.value = 0.0
+    assert device.wait_verdict()
     assert "Nothing to send" in device.verdict_now.text  # type: ignore[union-attr]
     device.mode.value = "simulated"
     click(device.connect)
     try:
-        feeder_app.set_head(900.0)
+        device.send_target.value = 900.0
         assert device.wait_verdict()
         assert device.verdict_now.sendable  # type: ignore[union-attr]
         assert device.verdict_now.text.startswith("Executable: 0.0 -> 900.0 mm")  # type: ignore[union-attr]
@@ -203,8 +210,9 @@ def test_send_starts_where_the_robot_is_uncoiling_or_coiling_back(feeder_app: Ap
     click(device.connect)
     try:
         solver = SlidingControlPoints.from_scene(feeder_app.edited_scene())
-        device.range.value = "up to the head slider"
-        feeder_app.set_head(60.0)
+        device.range.value = "to the Send target"
+        device.send_target.value = 60.0
+        feeder_app.set_head(1500.0)  # the cursor elsewhere: the run moves it, never the target
         click(device.send)  # a short real run: 0 -> 60 mm
         assert wait_for(lambda: "in progress" in device.verdict.content, 10.0)
         assert not device.verdict_now.executable  # type: ignore[union-attr]
@@ -216,8 +224,8 @@ def test_send_starts_where_the_robot_is_uncoiling_or_coiling_back(feeder_app: Ap
         loaded = device._controller._trajectory
         np.testing.assert_allclose(loaded.joints[0], solver.follow(0.0), atol=1e-6)
         np.testing.assert_allclose(loaded.joints[-1], solver.follow(60.0), atol=1e-6)
-        feeder_app.set_head(20.0)  # coil back from where the run ended
-        assert feeder_app.wait_frame()
+        assert device.send_target.value == 60.0
+        device.send_target.value = 20.0  # coil back from where the run ended
         click(device.send)
         assert wait_for(lambda: device._controller.status().state in ("running", "finished"))
         loaded = device._controller._trajectory
