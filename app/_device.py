@@ -56,6 +56,11 @@ POLL_PERIOD = 0.1
 """Seconds between status and telemetry reads."""
 STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
 """Controller states in which the run's timing says where the robot is."""
+LIVE_OFF_TEXT = (
+    "Live is off. Forward/back drive for 0.5 s per click (the dead man): click "
+    "again to keep going, or set a target with the head slider."
+)
+"""The Live folder's words when no Live session has anything to say (a new connection)."""
 SEND_RANGES = ("whole path", "to the Send target")
 """Where a Send ends: the path's end, or the Send target (its own control, not the slider)."""
 
@@ -109,6 +114,7 @@ class DevicePanel:
         self._settings: dict[str, Any] = {}  # the holder's values of the shared inputs
         self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
         self._where = ""  # where the robot was found on connecting, in words
+        self._commanded = False  # a run or Live moved it since: _where is history
         self._live_ended: tuple[LiveEnd, str | None] | None = None
         self._verdict: Verdict | None = None
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
@@ -202,10 +208,7 @@ class DevicePanel:
             self.live_stop = gui.add_button(
                 "Stop motion", icon=viser.Icon.PLAYER_PAUSE, disabled=True
             )
-            self.live_info = gui.add_markdown(
-                "Live is off. Forward/back drive for 0.5 s per click (the dead man): click "
-                "again to keep going, or set a target with the head slider."
-            )
+            self.live_info = gui.add_markdown(LIVE_OFF_TEXT)
         self.info = gui.add_markdown("Controller off.")
         guarded = self.guarded
         self.live.on_update(guarded(self._toggle_live))
@@ -302,6 +305,7 @@ class DevicePanel:
         """Forget where the robot is (under :attr:`_lock`): no pose outlives its connection."""
         self._robot_head = 0.0
         self._where = ""
+        self._commanded = False
         self._timing = None
         self._follow_end = False
 
@@ -382,7 +386,7 @@ class DevicePanel:
         with self._lock:
             self._controller = controller
             self._holder = _client_id(event)  # who connected it controls it
-            self._where = where
+            self._where, self._commanded = where, False
             self._last_text = ""  # the poll thread writes this connection's state next
             mode = md_text(str(self.mode.value))
             self.info.content = f"Connected ({mode}); reading its state ..."
@@ -439,6 +443,7 @@ class DevicePanel:
                 self.info.content = "Disconnected."
 
     def _buttons(self, *, connected: bool) -> None:
+        self.live_info.content = LIVE_OFF_TEXT  # a new connection, or none: no old session's words
         self.connect.label = "Disconnect" if connected else "Connect"
         self.connect.disabled = not connected and self.mode.value == "off"
         self.mode.disabled = connected
@@ -484,6 +489,7 @@ class DevicePanel:
             self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
             with self._lock:
                 self._moving_in = scene  # its approach is checked against these obstacles
+                self._commanded = True
             controller.start()
             self._follow_end = True
         except ScdmError as exc:
@@ -526,11 +532,13 @@ class DevicePanel:
             return  # a drag is in progress: judged when it ends
         with self._lock:
             start, live = self._robot_head, self._live is not None
-        state = None if controller is None else controller.status().state
+        status = None if controller is None else controller.status()
+        state = None if status is None else status.state
+        reason = "" if status is None else status.reason or ""
         stop = self._send_stop()
         inputs: tuple[object, ...] = (key, round(start, 6), stop, state, live)
         if state is not None and state not in STARTABLE:
-            inputs = (state, live)  # nothing can be sent: the path and the ends do not count
+            inputs = (state, reason, live)  # nothing can be sent: the path and ends do not count
         seen, self._verdict_seen = self._verdict_seen, inputs
         if inputs == self._verdict_inputs or inputs != seen:
             return  # judged already, or still changing (a scrubbed slider): judge it at rest
@@ -540,7 +548,7 @@ class DevicePanel:
         except ScdmError as exc:
             self._show_verdict(Verdict(False, False, f"Cannot plan: {_problems(exc)}"), None)
             return
-        self._verdicts.request(SendRequest(scene, start, stop, state, live))
+        self._verdicts.request(SendRequest(scene, start, stop, state, live, reason))
 
     def _show_wire(self) -> None:
         """The serial line's use for the scene's robot at the chosen baud (poll thread; cheap).
@@ -597,7 +605,7 @@ class DevicePanel:
         where = self._locate(controller)
         with self._lock:
             if self._controller is controller:
-                self._where = where
+                self._where, self._commanded = where, False
                 self._last_text = ""
 
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
@@ -656,6 +664,8 @@ class DevicePanel:
     def _reset(self, event: Any) -> None:
         if not self._refused(self.control_refusal(_client_id(event), "reset"), event):
             self._call("reset")
+            if self.live_loop is None:
+                self.live_info.content = LIVE_OFF_TEXT  # the end it told of is cleared
 
     def _call(self, action: str) -> None:
         with self._lock:
@@ -708,6 +718,7 @@ class DevicePanel:
                 return f"The controller is {state}; stop or reset it first."
             scene = self.host.edited_scene()
             self._moving_in = scene  # the first target's approach is checked against it
+            self._commanded = True
             self._live_ended = None
             self._timing = None  # the streamed run has no plan to follow on screen
             self._live = LiveLoop(
@@ -927,8 +938,7 @@ class DevicePanel:
         telemetry = controller.telemetry()
         reason = f" ({md_text(status.reason)})" if status.reason else ""
         lines = [f"**State:** {md_text(status.state)}{reason}"]
-        with self._lock:
-            where = self._where
+        where = self._where_now()
         if where:
             lines.append(md_text(where))
         if status.n_targets:
@@ -969,6 +979,16 @@ class DevicePanel:
             elif self.follow.value and self._follow_end and status.state in ("finished", "stopped"):
                 self._follow_end = False  # once: the slider shows where the run ended
                 self.host.set_head(head)
+
+    def _where_now(self) -> str:
+        """Where the robot is, in words: as located, or as the last run or Live left it."""
+        live = self.live_loop
+        if live is not None:
+            return f"Robot at head {live.head_length():.1f} mm (Live)."
+        with self._lock:
+            if not self._commanded:
+                return self._where
+            return f"Robot at head {self._robot_head:.1f} mm, as the last run or Live left it."
 
     def _draw_actual(self, joints: np.ndarray | None) -> None:
         if joints is None:

@@ -53,6 +53,7 @@ class SendRequest:
         stop: the chosen end (mm), or None for the path's end.
         controller: the controller's state, None when none is connected.
         live: Live mode is on (Send is refused then).
+        reason: why the controller is in its state (a fault's words), "" if none.
     """
 
     scene: Scene
@@ -60,6 +61,7 @@ class SendRequest:
     stop: float | None
     controller: str | None
     live: bool
+    reason: str = ""
 
     def key(self) -> tuple[object, ...]:
         """Equal for requests with the same answer (the scene by its path and identity)."""
@@ -145,6 +147,11 @@ def judge(request: SendRequest) -> Verdict:
     if state is not None and state not in STARTABLE:
         if state in ("running", "paused"):
             text = f"A run is in progress ({state}): wait for its end, or stop it."
+        elif "link is down" in request.reason:
+            text = (
+                f"The controller's {request.reason}: Reset cannot bring it back; "
+                "disconnect, check the cable and the device, and connect again."
+            )
         else:
             text = f"The controller is {state}: reset it first."
         return Verdict(False, False, text)

@@ -104,3 +104,50 @@ def test_another_scene_locates_the_connected_robot_on_its_path(app: App) -> None
     assert app.device._robot_head == pytest.approx(expected, abs=1e-9)
     state = controller.status().state
     assert_verdict_from(app, app.device._robot_head, state)
+
+
+def status_text(app: App) -> str:
+    return str(app.device.info.content)
+
+
+def test_the_status_says_where_the_last_run_left_the_robot(app: App) -> None:
+    """Not the pose found on connecting, which a run makes history (issue 18, defect 6)."""
+    connect(app)
+    assert wait_for(
+        lambda: "no measured pose yet" in status_text(app) or "located" in status_text(app)
+    )
+    run_to(app, RUN_TO)
+    expected = f"Robot at head {RUN_TO:.1f} mm, as the last run or Live left it."
+    assert wait_for(lambda: expected in status_text(app), 10)
+    text = status_text(app)
+    assert "no measured pose yet" not in text and "located at head 0.0" not in text
+    app.device.disconnect()
+    connect(app)  # a new connection: located again, the old run's words gone
+    assert wait_for(lambda: "State:" in status_text(app), 10)
+    assert "as the last run" not in status_text(app)
+
+
+def test_a_live_end_is_cleared_by_reset_and_by_a_new_connection(app: App) -> None:
+    controller = connect(app)
+    device = app.device
+    assert device.start_live(-1) is None
+    device._estop(Click())
+    assert wait_for(lambda: device.live_loop is None, 10)
+    assert wait_for(lambda: "Live ended: e-stop" in str(device.live_info.content), 10)
+    device._reset(Click())
+    assert controller.status().state == "idle"
+    assert "Live is off." in str(device.live_info.content)
+    assert device.start_live(-1) is None
+    device._estop(Click())
+    assert wait_for(lambda: "Live ended: e-stop" in str(device.live_info.content), 10)
+    device.disconnect()
+    assert "Live is off." in str(device.live_info.content)
+
+
+def test_a_link_that_is_down_is_not_offered_a_reset() -> None:
+    scene = Scene.load(app_scene_path())
+    down = judge(SendRequest(scene, 0.0, None, "fault", False, "link is down: link closed"))
+    assert not down.executable and "Reset cannot bring it back" in down.text
+    assert "disconnect" in down.text
+    other = judge(SendRequest(scene, 0.0, None, "fault", False, "device fault: stall"))
+    assert other.text == "The controller is fault: reset it first."
