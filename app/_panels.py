@@ -52,6 +52,18 @@ KIND_WORDS = {
     "off_control_line": "no exact configuration",
 }
 MAX_PROBLEM_ROWS = 40
+OPEN_MARK = "open: "
+"""Prefix of the scene picker's entry for an open scene that is not bundled (an upload)."""
+PICKER_NAME_CHARS = 60
+"""Longest scene name the picker shows (an uploaded name is the uploader's text)."""
+
+
+def picker_options(open_name: str) -> tuple[str, ...]:
+    """The scene picker's entries: the open scene first when it is not a bundled one."""
+    names = tuple(bundled_scene_names())
+    if open_name in names:
+        return names
+    return (OPEN_MARK + open_name[:PICKER_NAME_CHARS], *names)
 
 
 def _swatch(status: int) -> str:
@@ -179,12 +191,12 @@ class Panels:
 
     def _build_files_tab(self) -> None:
         gui = self.gui
-        names = tuple(bundled_scene_names())
+        options = picker_options(self.state.scene.name)
         self.scene_picker = gui.add_dropdown(
-            "Bundled scene",
-            names,
-            initial_value=self.state.scene.name if self.state.scene.name in names else names[0],
-            hint="Open one of the scenes that ship with scdm",
+            "Scene",
+            options,
+            initial_value=options[0] if options[0].startswith(OPEN_MARK) else self.state.scene.name,
+            hint="The open scene; choose another to open one of the scenes that ship with scdm",
         )
         self.scene_picker.on_update(self.guarded(self._pick_scene))
         self.upload = gui.add_upload_button(
@@ -348,6 +360,8 @@ class Panels:
 
     def _pick_scene(self, event: Any) -> None:
         name = str(event.target.value)[:MAX_TEXT_CHARS]
+        if name.startswith(OPEN_MARK):
+            return  # the open (uploaded) scene: nothing to open
         if self.actions.open_bundled(name, client=event.client):
             self.notify("Scene opened", name, client=event.client)
 
@@ -397,8 +411,7 @@ class Panels:
             self.alpha.value = 0
             self.beta.value = 0
             self.head.value = 0.0
-            if scene.name in self.scene_picker.options:
-                self.scene_picker.value = scene.name
+            self._show_scene_name(scene)
         self.problems.content = "Analysing the path ..."
         self.problem_list.clear()
         self.motion_info.content = ""
@@ -407,8 +420,16 @@ class Panels:
     def scene_changed_back(self, scene: Scene) -> None:
         """A scene choice was refused: the picker shows the open scene again."""
         with self._quiet():
-            if scene.name in self.scene_picker.options:
-                self.scene_picker.value = scene.name
+            self._show_scene_name(scene)
+
+    def _show_scene_name(self, scene: Scene) -> None:
+        """The picker names the open scene, an uploaded one included (under :meth:`_quiet`)."""
+        options = picker_options(scene.name)
+        value = options[0] if options[0].startswith(OPEN_MARK) else scene.name
+        if tuple(self.scene_picker.options) != options:
+            self.scene_picker.options = options
+        if self.scene_picker.value != value:
+            self.scene_picker.value = value
 
     def show_frame(self, frame: Frame, snap: Snapshot) -> None:
         """Write one frame's numbers into the panel."""

@@ -196,7 +196,7 @@ def _blocked(sent: SendPlan, violations: list[LimitViolation], scene: Scene) -> 
     unit = {"joint angle": "deg", "speed": "/s", "acceleration": "/s^2"}[v.quantity]
     if v.quantity != "joint angle":
         unit = ("rad" if v.name == "drum" else "mm") + unit
-    more = f" (+{len(violations) - 1} more)" if len(violations) > 1 else ""
+    more = _more_limits([x for x in violations if x is not v])
     text = (
         f"Blocked: {v.name}: {v.quantity} {abs(v.worst_value) * scale:.1f} {unit} over "
         f"{v.limit * scale:.1f} {unit}, from head {head:.0f} mm, near control point "
@@ -214,7 +214,7 @@ def blocking(sent: SendPlan, scene: Scene) -> Verdict | None:
     if contact is not None and (
         not violations or sent.trajectory.t[contact.row] <= min(v.first_time for v in violations)
     ):
-        return _meets(sent, contact, scene, limits=len(violations))
+        return _meets(sent, contact, scene, limits=violations)
     return _blocked(sent, violations, scene) if violations else None
 
 
@@ -228,17 +228,30 @@ def send_refusal(sent: SendPlan, scene: Scene) -> InputError | None:
     )
 
 
-def _meets(sent: SendPlan, contact: MotionContact, scene: Scene, *, limits: int) -> Verdict:
+def _meets(
+    sent: SendPlan, contact: MotionContact, scene: Scene, *, limits: list[LimitViolation]
+) -> Verdict:
     """The body meets an obstacle before any limit is broken: where, and which obstacle."""
     traj = sent.trajectory
     head = float(traj.head_lengths[contact.row])
     point = point_near(scene.path, traj.joints[contact.row, contact.link + 1])
-    also = f" (+{limits} limits broken)" if limits else ""
+    also = _more_limits(limits)
     text = (
         f"Blocked: {contact.describe(f'at head {head:.0f} mm')}, near control point {point}"
         f"{also}; sending {sent.start:.1f} -> {sent.stop:.1f} mm"
     )
     return Verdict(False, False, text, head=head, point=point, obstacle=contact.obstacle_index)
+
+
+def _more_limits(others: list[LimitViolation], shown: int = 3) -> str:
+    """The other limits this motion breaks, named, so that no bare count is read as the
+    Problems tab's (which lists the path's problems by control point, not the motion's)."""
+    if not others:
+        return ""
+    names = ", ".join(f"{x.name} {x.quantity}" for x in others[:shown])
+    tail = ", ..." if len(others) > shown else ""
+    word = "limit" if len(others) == 1 else "limits"
+    return f" (and {len(others)} more {word} of this motion: {names}{tail})"
 
 
 def _joint_of(v: LimitViolation, n_links: int) -> int | None:

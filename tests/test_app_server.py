@@ -17,6 +17,7 @@ import pytest
 import viser
 
 from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._main import main
 from scdm_app._scene_view import MM
@@ -428,5 +429,19 @@ def test_opens_on_the_app_scene_and_the_picker_opens_every_bundled_scene(
         before = app.scene.name
         assert not app.open_bundled("../../../etc/passwd")  # a browser's value is hostile
         assert app.scene.name == before and "no bundled scene" in app.panels.notices[-1][1]
+        # An uploaded scene is named in the picker, not the bundled one it replaced.
+        text = Scene.load(bundled_scene_path("first_reach")).to_json()
+        assert app.load_scene_text(text, name="my_cell.json")
+        assert app.wait_idle(60)
+        assert picker.value == "open: " + app.scene.name
+        assert picker.options[0] == picker.value and tuple(picker.options[1:]) == tuple(
+            bundled_scene_names()
+        )
+        picker.value = picker.value  # choosing the open scene opens nothing
+        assert app.wait_idle(60) and picker.value.startswith("open: ")
+        assert app.open_bundled("ccdhrm_demo") and app.wait_idle(60)
+        assert picker.value == "ccdhrm_demo" and tuple(picker.options) == tuple(
+            bundled_scene_names()
+        )
     finally:
         app.close()

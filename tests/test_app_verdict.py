@@ -420,3 +420,17 @@ def test_a_problem_is_never_placed_on_the_fixed_first_point(path, where) -> None
     nearest = int(np.argmin(distances))
     if nearest != 0:
         assert distances[index] == distances[nearest]  # the nearest point, unless it is path[0]
+
+
+def test_the_verdict_names_the_other_limits_it_counts() -> None:
+    """A bare "+11 more" read as the Problems tab's count, which counts something else."""
+    scene = Scene.load(demo_scene_path())
+    verdict = judge(SendRequest(scene, 0.0, None, "idle", False))
+    sent = _verdict.plan_send(scene, start=0.0, stop=None)
+    violations = check_trajectory(sent.controller)
+    assert len(violations) > 4
+    others = len(violations) - 1
+    assert f"(and {others} more limits of this motion: " in verdict.text
+    shown = min(violations, key=lambda x: (x.first_time, x.index))
+    named = [f"{x.name} {x.quantity}" for x in violations if x is not shown][:3]
+    assert f"of this motion: {', '.join(named)}, ...)" in verdict.text
