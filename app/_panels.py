@@ -106,7 +106,13 @@ class Panels:
         with tabs.add_tab("Motion"):
             self._build_motion_tab()
         with tabs.add_tab("Plots"):
-            self.plots = Plots(self.gui, guarded=self.guarded, quiet=self._quiet, seek=self._seek)
+            self.plots = Plots(
+                self.gui,
+                server=self.server,
+                guarded=self.guarded,
+                quiet=self._quiet,
+                seek=self._seek,
+            )
         with tabs.add_tab("Problems"):
             self.problem_list = ProblemList(
                 self.gui, go=actions.go_to_problem, guarded=self.guarded

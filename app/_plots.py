@@ -56,7 +56,7 @@ from scdm import Scene
 
 from ._compute import plot_series
 from ._motion import Motion
-from ._viser_compat import handle_uuid, queue_javascript
+from ._viser_compat import handle_uuid, queue_javascript, reset_input
 
 Seek = Callable[[float, int], None]
 """Moves the head to a head length (mm) for a client id (-1: not from a browser)."""
@@ -118,10 +118,12 @@ class Plots:
         self,
         gui: viser.GuiApi,
         *,
+        server: viser.ViserServer,
         guarded: Callable[[Callable[[Any], None]], Callable[[Any], None]],
         quiet: Callable[[], contextlib.AbstractContextManager[None]],
         seek: Seek,
     ) -> None:
+        self._server = server
         self._quiet = quiet
         self._seek = seek
         self._lock = threading.Lock()
@@ -210,6 +212,10 @@ class Plots:
         head = motion.head_at(t)
         self._sought = (t, head)
         client = getattr(event, "client_id", None)
+        if client is not None:
+            # A click on a chart set the value behind the browser's own box, and viser echoes
+            # a value to every browser but its sender: show the sender what it chose.
+            reset_input(self._server, int(client), self.time)
         self._seek(head, -1 if client is None else int(client))
 
     # -- output (the worker's thread) ----------------------------------------------------------

@@ -19,7 +19,7 @@ import pytest
 
 from scdm_app import App
 from tests import test_app_e2e as e2e
-from tests._helpers import TIMEOUT_MS
+from tests._helpers import TIMEOUT_MS, wait_for
 
 # The served demo app and its page are test_app_e2e's fixtures (the browser is conftest's).
 served = e2e.served
@@ -169,6 +169,10 @@ def test_clicking_on_a_plot_seeks_there(page: Any, served: App) -> None:
     assert t == pytest.approx(0.3 * motion.duration, rel=0.03), "seeked where clicked"
     assert served.editor.head == pytest.approx(motion.head_at(t), abs=1e-6)
     wait_cursor(page, served, t)  # type: ignore[arg-type]
+    # The clicking browser's own Time (s) box shows the time it chose (it kept the old one).
+    label = page.locator("label", has_text="Time (s)")
+    box = page.locator(f"[id='{label.get_attribute('for')}'] ~ div input").first
+    assert wait_for(lambda: abs(float(box.input_value() or "nan") - t) <= 0.006, 10.0)
     # A drag on the plot zooms (uPlot's own) and does not seek.
     head = served.editor.head
     page.mouse.move(x, y)
