@@ -14,6 +14,7 @@ beside the planned one.
 from __future__ import annotations
 
 import contextlib
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -50,6 +51,7 @@ from ._verdict import (
     plan_send,
     send_refusal,
 )
+from ._viser_compat import handle_uuid, queue_javascript
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -61,6 +63,42 @@ LIVE_OFF_TEXT = (
     "again to keep going, or set a target with the head slider."
 )
 """The Live folder's words when no Live session has anything to say (a new connection)."""
+FIXED_ESTOP_JS = """
+(() => {
+  if (document.getElementById("scdm-estop")) return;
+  const button = %(button)s;
+  const make = () => {
+    const viewer = window.__viserMutable;
+    if (!document.body || !viewer || typeof viewer.sendMessage !== "function") {
+      setTimeout(make, 200);
+      return;
+    }
+    if (document.getElementById("scdm-estop")) return;
+    const b = document.createElement("button");
+    b.id = "scdm-estop";
+    b.type = "button";
+    b.textContent = "EMERGENCY STOP";
+    b.setAttribute("aria-label", "EMERGENCY STOP (fixed)");
+    b.title = "Stops the robot at once, from any tab (the Device tab's button does the same)";
+    Object.assign(b.style, {
+      position: "fixed", left: "12px", bottom: "12px", zIndex: "2147483647",
+      background: "#d11", color: "#fff", font: "bold 16px sans-serif",
+      padding: "12px 18px", border: "3px solid #600", borderRadius: "8px",
+      cursor: "pointer", boxShadow: "0 2px 8px rgba(0,0,0,.45)",
+    });
+    // The same message the Device tab's button sends: one e-stop, one code path.
+    b.addEventListener("click", () => viewer.sendMessage(
+      { type: "GuiUpdateMessage", uuid: button, updates: { value: true } }));
+    document.body.appendChild(b);
+  };
+  make();
+})();
+"""
+"""A fixed EMERGENCY STOP over the 3D view, in every tab and at every scroll position.
+
+viser's panel scrolls and its tabs hide their contents, so the Device tab's
+button is not always at hand; this one presses it (viser has no fixed control).
+"""
 SEND_RANGES = ("whole path", "to the Send target")
 """Where a Send ends: the path's end, or the Send target (its own control, not the slider)."""
 
@@ -171,6 +209,7 @@ class DevicePanel:
         )
         self.stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
         self.estop = gui.add_button("EMERGENCY STOP", color="red", icon=viser.Icon.ALERT_OCTAGON)
+        queue_javascript(gui, FIXED_ESTOP_JS % {"button": json.dumps(handle_uuid(self.estop))})
         self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH, disabled=True)
         self.show_actual = gui.add_checkbox("Show actual robot", initial_value=True)
         self.follow = gui.add_checkbox(

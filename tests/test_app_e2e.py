@@ -41,6 +41,7 @@ from tests._helpers import (
     point_on_screen,
     serve,
     wait_client_joints,
+    wait_for,
     wait_framed,
 )
 
@@ -250,7 +251,9 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
         cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
     assert device._controller is not None
     page.get_by_role("tab", name="Device").click()
-    page.get_by_role("button", name="EMERGENCY STOP").click(timeout=TIMEOUT_MS)  # must be hittable
+    page.get_by_role("button", name="EMERGENCY STOP", exact=True).click(
+        timeout=TIMEOUT_MS
+    )  # must be hittable
     deadline = time.monotonic() + 10.0
     state = ""
     while time.monotonic() < deadline:
@@ -261,6 +264,40 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
     assert state in ("estopped", "estop_pending"), state
     device.disconnect()
     device.mode.value = "off"
+
+
+def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
+    page: Any, served: App
+) -> None:
+    """Issue 18: the Device tab's button scrolled out of view and hid in other tabs."""
+    fixed = page.get_by_role("button", name="EMERGENCY STOP (fixed)", exact=True)
+    fixed.wait_for(timeout=TIMEOUT_MS)
+    size = page.viewport_size
+    for tab in ("Motion", "Plots", "Problems", "Files", "Device"):
+        page.get_by_role("tab", name=tab).click()
+        page.mouse.move(size["width"] - 40, size["height"] / 2)  # over the panel: scroll it
+        page.mouse.wheel(0, 5000)
+        box = fixed.bounding_box()
+        assert box is not None and box["width"] > 40, tab
+        assert box["x"] >= 0 and box["x"] + box["width"] <= size["width"], tab
+        assert box["y"] >= 0 and box["y"] + box["height"] <= size["height"], tab
+        centre = (box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        on_top = page.evaluate("([x, y]) => document.elementFromPoint(x, y)?.id", list(centre))
+        assert on_top == "scdm-estop", (tab, on_top)  # nothing covers it
+    device = served.device
+    device.mode.value = "simulated"
+    for cb in list(device.connect._impl.update_cb):
+        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
+    controller = device._controller
+    assert controller is not None
+    try:
+        page.get_by_role("tab", name="Plots").click()
+        fixed.click(timeout=TIMEOUT_MS)
+        assert wait_for(lambda: controller.status().state in ("estopped", "estop_pending"))
+        pressed = [e.body for e in served.panels.log.entries if e.title == "EMERGENCY STOP"]
+        assert pressed and pressed[-1].startswith("Pressed by browser ")
+    finally:
+        device.disconnect()
 
 
 def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path) -> None:
