@@ -40,6 +40,7 @@ from scdm.scene import Scene
 from scdm.scene.bounds import MAX_COORDINATE, excerpt
 
 from ._interfaces import Callback, DeviceHost, Notify
+from ._jog import Jog
 from ._live import ClientId, LiveEnd, LiveLoop
 from ._markup import md_text
 from ._verdict import (
@@ -59,8 +60,8 @@ POLL_PERIOD = 0.1
 STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
 """Controller states in which the run's timing says where the robot is."""
 LIVE_OFF_TEXT = (
-    "Live is off. Forward/back drive for 0.5 s per click (the dead man): click "
-    "again to keep going, or set a target with the head slider."
+    "Live is off. *Jog forward* / *Jog back* drive while on; Forward/Back drive for "
+    "0.5 s per click (the dead man); or set a target with the head slider."
 )
 """The Live folder's words when no Live session has anything to say (a new connection)."""
 FIXED_ESTOP_JS = """
@@ -134,6 +135,8 @@ class DevicePanel:
         self.notify = notify
         self.guarded = guarded
         self.gui = server.gui
+        self._server = server
+        self._joining = threading.Lock()
         self._controller: Controller | None = None
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -160,9 +163,15 @@ class DevicePanel:
         self._polls = 0
         self._wire_inputs: tuple[object, ...] | None = None  # what the line text describes
         self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
+        self.jog = Jog(
+            lambda command, client: self.live_command(command, client),
+            lambda: float(self._settings["speed"]),  # the holder's, never a watcher's
+            self._jog_refused,
+        )
         server.on_client_disconnect(self._client_gone)
         with tab:
             self._build()
+        server.on_client_connect(self._client_joined)
         self._thread = threading.Thread(target=self._poll, name="scdm-app-device", daemon=True)
         self._thread.start()
 
@@ -217,7 +226,8 @@ class DevicePanel:
             initial_value=True,
             hint="During a run, move the head slider to the sample the device is at",
         )
-        with gui.add_folder("Live (the robot follows you)"):
+        self.live_folder = gui.add_folder("Live (the robot follows you)")
+        with self.live_folder:
             self.live = gui.add_checkbox(
                 "Live",
                 initial_value=False,
@@ -892,7 +902,17 @@ class DevicePanel:
         if refusal is not None:
             self.notify("Live", refusal, error=True, client=event.client)
 
+    def _client_joined(self, client: Any) -> None:
+        """A browser connected: its own jog switches, in the Live folder."""
+        with self._joining, self.live_folder:  # one `with` of a folder at a time
+            self.jog.add_browser(client, self.guarded)
+
+    def _jog_refused(self, client_id: int, reason: str) -> None:
+        client = self._server.get_clients().get(client_id)
+        self.notify("Jog", reason, error=True, client=client)
+
     def _client_gone(self, client: Any) -> None:
+        self.jog.remove_browser(int(client.client_id))
         with self._lock:
             live = self._live
             if self._holder == int(client.client_id):
@@ -943,6 +963,7 @@ class DevicePanel:
             connected = self._controller is not None
         self.send.disabled = not connected
         self._drive_buttons(live=False)
+        self.jog.stop_all()
         word = {"released": "Live off", "estop": "Live ended: e-stop", "fault": "Live ended"}
         body = f"{word.get(end, 'Live ended')}; the robot is at {self._robot_head:.1f} mm."
         self.live_info.content = md_text(body + (f" {error}" if error else ""))

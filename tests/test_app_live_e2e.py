@@ -89,3 +89,36 @@ def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, s
     assert wait_for(lambda: device.live_loop is None), "the e-stop ends Live"
     device.disconnect()
     device.mode.value = "off"
+
+
+def test_jog_drives_while_on_and_stops_when_switched_off(page: Any, served: App) -> None:
+    """Hold-to-jog (issue 18): the page's heartbeat keeps the robot going, not clicks."""
+    device = served.device
+    device.mode.value = "simulated"
+    for cb in list(device.connect._impl.update_cb):
+        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
+    assert device._controller is not None
+    try:
+        page.get_by_role("tab", name="Device").click()
+        (browser_id,) = list(served.server.get_clients())
+        assert device.start_live(browser_id) is None
+        loop = device.live_loop
+        assert loop is not None
+        label = page.locator("label").filter(has_text=re.compile(r"^\s*Jog forward\s*$")).first
+        label.wait_for(timeout=TIMEOUT_MS)
+        switch = page.locator(f"[id='{label.get_attribute('for')}']")
+        switch.scroll_into_view_if_needed()
+        switch.click()
+        assert wait_for(lambda: device.jog.jogging(browser_id) == 1, 10)
+        start = loop.head_length()
+        time.sleep(2.0)  # four dead-man times: only the heartbeat keeps it going
+        moving = loop.view().sample
+        assert moving is not None and moving.head_speed > 0.0, "still driving after 2 s"
+        assert loop.head_length() - start > 10.0
+        switch.click()  # off: it brakes to rest
+        assert wait_for(lambda: device.jog.jogging(browser_id) == 0, 10)
+        assert wait_for(lambda: (s := loop.view().sample) is not None and s.head_speed == 0.0)
+        assert "dead man" not in loop.view().command  # a Stop, not the dead man's brake
+    finally:
+        device.disconnect()
+        device.mode.value = "off"
