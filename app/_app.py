@@ -325,9 +325,17 @@ class App:
             self.redraw()
 
     def go_to_problem(
-        self, *, head: float | None, point: int | None, obstacle: int | None = None
+        self,
+        *,
+        head: float | None,
+        point: int | None,
+        obstacle: int | None = None,
+        client: Any | None = None,
     ) -> None:
-        """Show a problem: the head at ``head``, ``point`` selected, both caged in 3D."""
+        """Show a problem: the head at ``head``, ``point`` selected, both caged in 3D.
+
+        The browser that asked (``client``) has its view framed on the problem.
+        """
         with self.lock:
             path = self.editor.path
             if point is not None and 0 < point < len(path):
@@ -339,6 +347,7 @@ class App:
         with self.server.atomic():
             self.highlight.show(scene, path, point=point, obstacle=obstacle)
         self.redraw()
+        self.tools.frame_problem(client, point=point, obstacle=obstacle)
 
     # -- edits: every change of the path goes through :meth:`_edit` -----------------------------
 

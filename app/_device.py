@@ -668,11 +668,14 @@ class DevicePanel:
         last = text.strip().splitlines()[-1] if text.strip() else "error"
         self.verdict.content = _verdict_markup(False, f"Cannot judge the send: {last}")
 
-    def _go_to_problem(self, _: Any) -> None:
+    def _go_to_problem(self, event: Any) -> None:
         verdict = self._verdict
         if verdict is not None:
             self.host.go_to_problem(
-                head=verdict.head, point=verdict.point, obstacle=verdict.obstacle
+                head=verdict.head,
+                point=verdict.point,
+                obstacle=verdict.obstacle,
+                client=getattr(event, "client", None),
             )
 
     @property

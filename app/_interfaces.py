@@ -76,7 +76,12 @@ class PanelActions(Protocol):
     def head_slider(self, head: float, *, client: int) -> None: ...
 
     def go_to_problem(
-        self, *, head: float | None, point: int | None, obstacle: int | None = None
+        self,
+        *,
+        head: float | None,
+        point: int | None,
+        obstacle: int | None = None,
+        client: Any | None = None,
     ) -> None: ...
 
     def preview_head(self, head: float, *, client: int) -> None: ...
@@ -123,7 +128,12 @@ class DeviceHost(Protocol):
         ...
 
     def go_to_problem(
-        self, *, head: float | None, point: int | None, obstacle: int | None = None
+        self,
+        *,
+        head: float | None,
+        point: int | None,
+        obstacle: int | None = None,
+        client: Any | None = None,
     ) -> None: ...
 
     def live_refused(self, reason: str, followed: np.ndarray) -> None:

@@ -95,7 +95,7 @@ class ProblemList:
 
     Args:
         gui: the server's GUI API.
-        go: shows a problem: ``go(head=..., point=..., obstacle=...)``.
+        go: shows a problem: ``go(head=..., point=..., obstacle=..., client=...)``.
         guarded: wraps a callback so that it never raises.
     """
 
@@ -119,8 +119,8 @@ class ProblemList:
         self.choice.on_update(guarded(self._chosen))
         self.again.on_click(guarded(self._chosen))
 
-    def _chosen(self, _: Any) -> None:
-        self.go_to(str(self.choice.value))
+    def _chosen(self, event: Any) -> None:
+        self.go_to(str(self.choice.value), client=getattr(event, "client", None))
 
     def show(self, analysis: Analysis) -> None:
         """List the problems of ``analysis`` (the worker writes this; no callback fires)."""
@@ -138,12 +138,15 @@ class ProblemList:
         self.choice.value = NO_ROW
         self.again.disabled = True
 
-    def go_to(self, label: str) -> bool:
-        """Show the row labelled ``label`` (a browser's value: only a listed row counts)."""
+    def go_to(self, label: str, *, client: Any | None = None) -> bool:
+        """Show the row labelled ``label`` (a browser's value: only a listed row counts).
+
+        ``client``, the browser that chose it, has its view framed on the problem.
+        """
         row = next((r for r in self.rows if r.label == label), None)
         if row is None:
             return False
-        self._go(head=row.head, point=row.point, obstacle=row.obstacle)
+        self._go(head=row.head, point=row.point, obstacle=row.obstacle, client=client)
         return True
 
 

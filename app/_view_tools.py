@@ -76,6 +76,20 @@ class ViewHost(Protocol):
     def internal_error(self, text: str) -> None: ...
 
 
+def obstacle_corners(ob: object) -> np.ndarray | None:
+    """Points (mm) whose bounding box is the obstacle's (None: a kind without one)."""
+    if isinstance(ob, Sphere):
+        return ob.center + np.array([[-1, -1, -1], [1, 1, 1]]) * ob.radius
+    if isinstance(ob, Box):
+        return ob.vertices()
+    if isinstance(ob, Capsule):
+        r = ob.radius
+        return np.array([ob.a - r, ob.a + r, ob.b - r, ob.b + r])
+    if isinstance(ob, MeshObstacle):
+        return np.asarray(ob.mesh.bounds, dtype=float)
+    return None
+
+
 def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:
     """Points (mm) that "Frame all" fits in the view: path, base, and obstacles near them.
 
@@ -90,18 +104,9 @@ def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:
     lo_c, hi_c = lo - pad, hi + pad
     extra = []
     for ob in scene.obstacles:
-        if isinstance(ob, Sphere):
-            corners = ob.center + np.array([[-1, -1, -1], [1, 1, 1]]) * ob.radius
-        elif isinstance(ob, Box):
-            corners = ob.vertices()
-        elif isinstance(ob, Capsule):
-            r = ob.radius
-            corners = np.array([ob.a - r, ob.a + r, ob.b - r, ob.b + r])
-        elif isinstance(ob, MeshObstacle):
-            corners = np.asarray(ob.mesh.bounds, dtype=float)
-        else:
-            continue
-        extra.append(np.clip(corners, lo_c, hi_c))
+        corners = obstacle_corners(ob)
+        if corners is not None:
+            extra.append(np.clip(corners, lo_c, hi_c))
     return np.vstack([core, *extra])
 
 
@@ -245,6 +250,27 @@ class ViewTools:
         near = path[max(i - 1, 0) : i + 2]
         points = with_radius(near, path[i], SELECTION_LINKS * link) * MM
         self.cameras.frame(client, points)
+
+    def frame_problem(self, client: Any, *, point: int | None, obstacle: int | None) -> None:
+        """Zoom ``client``'s view onto a problem: its control point's neighbours and obstacle.
+
+        A large obstacle (a wall) is clipped to a few links around the point,
+        so the point stays legible.
+        """
+        if client is None:
+            return
+        with self.host.lock:
+            path, scene = self.host.editor.path, self.host.scene
+        link = scene.robot.link_length
+        i = int(np.clip(point if point is not None else 0, 0, len(path) - 1))
+        near = path[max(i - 1, 0) : i + 2]
+        points = [with_radius(near, path[i], SELECTION_LINKS * link)]
+        if obstacle is not None and 0 <= obstacle < len(scene.obstacles):
+            corners = obstacle_corners(scene.obstacles[obstacle])
+            if corners is not None:
+                reach = (SELECTION_LINKS + 2) * link
+                points.append(np.clip(corners, path[i] - reach, path[i] + reach))
+        self.cameras.frame(client, np.vstack(points) * MM)
 
     def follow(self, client: Any, on: bool) -> None:
         """Start (framing the head first) or stop following the head in ``client``'s view."""

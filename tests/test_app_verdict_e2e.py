@@ -14,10 +14,13 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
+from scdm_app._scene_view import MM
+from scdm_app._view_tools import SELECTION_LINKS
 from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
 
 
@@ -63,6 +66,19 @@ def test_the_verdict_beside_send_names_the_blocking_problem(page: Any, served: A
     page.wait_for_function(
         "() => !!window.__viserSceneTree.getState()['/highlight/point']", timeout=TIMEOUT_MS
     )
+    # The view moved to the problem (it stayed where it was): it looks at the point's
+    # neighbourhood and is no farther than the framing of a few links needs.
+    (client,) = served.server.get_clients().values()
+    point = served.editor.path[expected.point] * MM
+    link = served.scene.robot.link_length * MM
+
+    def framed() -> bool:
+        look_at = np.asarray(client.camera.look_at, dtype=float)
+        position = np.asarray(client.camera.position, dtype=float)
+        near = np.linalg.norm(look_at - point) < (SELECTION_LINKS + 1) * link
+        return bool(near and np.linalg.norm(position - look_at) < 12 * SELECTION_LINKS * link)
+
+    assert wait_for(framed), (client.camera.look_at, point)
 
 
 def test_a_reconnect_shows_the_state_of_the_new_connection(page: Any, served: App) -> None:
