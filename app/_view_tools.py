@@ -76,6 +76,15 @@ class ViewHost(Protocol):
     def internal_error(self, text: str) -> None: ...
 
 
+STANDARD_VIEWS: dict[str, np.ndarray] = {
+    # A top view tilts by 0.06 deg: a camera looking straight down its up axis has no "up".
+    "Top": np.array([0.0, -1e-3, 1.0]) / np.linalg.norm([0.0, -1e-3, 1.0]),
+    "Front": np.array([0.0, -1.0, 0.0]),
+    "Side": np.array([1.0, 0.0, 0.0]),
+}
+"""Directions from the scene to the camera of the standard views (z is up)."""
+
+
 def obstacle_corners(ob: object) -> np.ndarray | None:
     """Points (mm) whose bounding box is the obstacle's (None: a kind without one)."""
     if isinstance(ob, Sphere):
@@ -156,6 +165,7 @@ class ViewTools:
         with self.folder:
             self.frame_all_button = gui.add_button("Frame all", icon=viser.Icon.ZOOM_RESET)
             self.frame_selection_button = gui.add_button("Frame selection", icon=viser.Icon.ZOOM_IN)
+            self.view_buttons = gui.add_button_group("Standard view", tuple(STANDARD_VIEWS))
             self.snap = gui.add_dropdown(
                 "Snap drags", tuple(SNAP_WORDS[m] for m in SNAP_MODES), initial_value="off"
             )
@@ -175,6 +185,9 @@ class ViewTools:
             )
         self.frame_all_button.on_click(self._guard(lambda e: self.frame_all(e.client)))
         self.frame_selection_button.on_click(self._guard(lambda e: self.frame_selection(e.client)))
+        self.view_buttons.on_click(
+            self._guard(lambda e: self.standard_view(e.client, e.target.value))
+        )
         self.head_target_box.on_update(self._guard(lambda _: self.host.redraw()))
         self.target = server.scene.add_transform_controls(
             "/path/head_target",
@@ -239,6 +252,12 @@ class ViewTools:
         """Frame every browser (a new scene), from the default direction."""
         for client in list(self.server.get_clients().values()):
             self.frame_all(client, DEFAULT_BACK)
+
+    def standard_view(self, client: Any, name: str) -> None:
+        """Frame all from one of :data:`STANDARD_VIEWS` (a browser's value: others do nothing)."""
+        back = STANDARD_VIEWS.get(str(name))
+        if back is not None:
+            self.frame_all(client, back)
 
     def frame_selection(self, client: Any) -> None:
         """Zoom ``client``'s view onto the selected point and its neighbours."""

@@ -26,6 +26,7 @@ from tests._helpers import (
     drag_mouse,
     gizmo_arrow,
     open_page,
+    wait_for,
     wait_framed,
 )
 
@@ -164,6 +165,23 @@ def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
         time.sleep(0.2)
     assert uncovered_problems(page), "the view moved away"
     page.get_by_role("button", name="Frame all").click()
+    assert wait_uncovered(page) == []
+
+
+@pytest.mark.parametrize("name", ["Top", "Front", "Side"])
+def test_a_standard_view_looks_from_its_side_and_shows_the_whole_path(
+    page: Any, served: App, name: str
+) -> None:
+    from scdm_app._view_tools import STANDARD_VIEWS
+
+    (client,) = served.server.get_clients().values()
+    page.get_by_role("button", name=name, exact=True).click()
+
+    def from_its_side() -> bool:
+        back = np.asarray(client.camera.position) - np.asarray(client.camera.look_at)
+        return float(np.dot(back / np.linalg.norm(back), STANDARD_VIEWS[name])) > 0.999
+
+    assert wait_for(from_its_side), (name, client.camera.position, client.camera.look_at)
     assert wait_uncovered(page) == []
 
 
