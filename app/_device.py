@@ -82,7 +82,7 @@ FIXED_ESTOP_JS = """
     b.setAttribute("aria-label", "EMERGENCY STOP (fixed)");
     b.title = "Stops the robot at once, from any tab (the Device tab's button does the same)";
     Object.assign(b.style, {
-      position: "fixed", left: "12px", bottom: "12px", zIndex: "2147483647",
+      position: "fixed", left: "12px", top: "12px", zIndex: "2147483647",
       background: "#d11", color: "#fff", font: "bold 16px sans-serif",
       padding: "12px 18px", border: "3px solid #600", borderRadius: "8px",
       cursor: "pointer", boxShadow: "0 2px 8px rgba(0,0,0,.45)",

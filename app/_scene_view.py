@@ -39,10 +39,56 @@ JOINT_FINE = (215, 220, 230)
 POINT_FINE = (40, 170, 110)
 SELECTED_COLOR = (255, 255, 255)
 HEAD_COLOR = (30, 200, 90)
-OBSTACLE_COLOR = (120, 128, 145)
+OBSTACLE_PALETTE = (
+    (66, 112, 200),  # blue
+    (0, 140, 130),  # teal
+    (140, 70, 170),  # purple
+    (220, 140, 20),  # amber
+    (120, 85, 60),  # brown
+    (80, 110, 125),  # slate
+    (60, 70, 170),  # indigo
+    (150, 160, 40),  # olive
+)
+"""Obstacle colours by index: distinct from each other, from the robot, and from red (a hit)."""
 OBSTACLE_HIT = (230, 60, 60)
-OBSTACLE_OPACITY = 0.28
-OBSTACLE_HIT_OPACITY = 0.5
+OBSTACLE_OPACITY = 0.5
+CROWD_COLOR = (120, 128, 145)
+CROWD_OPACITY = 0.28
+"""A crowded scene's obstacles: one pale grey, so that dozens of them do not hide the robot."""
+OBSTACLE_HIT_OPACITY = 0.65
+MAX_OBSTACLE_LABELS = 20
+"""Scenes with at most this many obstacles name each in 3D and colour each its own;
+more are a crowd (the names are in the Problems tab)."""
+OBSTACLE_LABEL_CHARS = 40
+"""Longest obstacle name drawn in 3D (the whole name is in the Problems tab)."""
+
+
+def obstacle_color(index: int, count: int = 0) -> tuple[int, int, int]:
+    """The colour obstacle ``index`` of ``count`` is drawn in while the body is clear of it."""
+    if count > MAX_OBSTACLE_LABELS:
+        return CROWD_COLOR
+    return OBSTACLE_PALETTE[index % len(OBSTACLE_PALETTE)]
+
+
+def obstacle_opacity(count: int) -> float:
+    """The opacity of a scene's ``count`` obstacles while the body is clear of them."""
+    return CROWD_OPACITY if count > MAX_OBSTACLE_LABELS else OBSTACLE_OPACITY
+
+
+def obstacle_corners(ob: object) -> np.ndarray | None:
+    """Points (mm) whose bounding box is the obstacle's (None: a kind without one)."""
+    if isinstance(ob, Sphere):
+        return ob.center + np.array([[-1, -1, -1], [1, 1, 1]]) * ob.radius
+    if isinstance(ob, Box):
+        return ob.vertices()
+    if isinstance(ob, Capsule):
+        r = ob.radius
+        return np.array([ob.a - r, ob.a + r, ob.b - r, ob.b + r])
+    if isinstance(ob, MeshObstacle):
+        return np.asarray(ob.mesh.bounds, dtype=float)
+    return None
+
+
 REGION_COLOR = (90, 170, 255)
 ACTUAL_COLOR = (250, 150, 40)
 DRUM_COLOR = (120, 125, 135)
@@ -223,8 +269,8 @@ class SceneView:
                 batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(spheres), 1)),
                 batched_positions=np.array([s.center for s in spheres]) * MM,
                 batched_scales=np.array([s.radius for s in spheres]) * MM,
-                batched_colors=OBSTACLE_COLOR,
-                batched_opacities=np.full(len(spheres), OBSTACLE_OPACITY),
+                batched_colors=self._colors(self._sphere_ids, np.zeros(len(scene.obstacles), bool)),
+                batched_opacities=np.full(len(spheres), obstacle_opacity(len(scene.obstacles))),
                 opacity=1.0,
                 cast_shadow=False,
             )
@@ -237,8 +283,8 @@ class SceneView:
                 batched_wxyzs=np.array([quat_from_matrix(b.rotation) for b in boxes]),
                 batched_positions=np.array([b.center for b in boxes]) * MM,
                 batched_scales=np.array([b.size for b in boxes]) * MM,
-                batched_colors=OBSTACLE_COLOR,
-                batched_opacities=np.full(len(boxes), OBSTACLE_OPACITY),
+                batched_colors=self._colors(self._box_ids, np.zeros(len(scene.obstacles), bool)),
+                batched_opacities=np.full(len(boxes), obstacle_opacity(len(scene.obstacles))),
                 opacity=1.0,
                 flat_shading=True,
                 cast_shadow=False,
@@ -252,11 +298,33 @@ class SceneView:
                 f"/obstacles/other_{i}",
                 vertices=np.asarray(mesh.vertices) * MM,
                 faces=np.asarray(mesh.faces),
-                color=OBSTACLE_COLOR,
-                opacity=OBSTACLE_OPACITY,
+                color=obstacle_color(i, len(scene.obstacles)),
+                opacity=obstacle_opacity(len(scene.obstacles)),
                 cast_shadow=False,
             )
         self._obstacle_hit = np.zeros(len(scene.obstacles), bool)
+        self._add_obstacle_labels(scene)
+
+    def _add_obstacle_labels(self, scene: Scene) -> None:
+        """Name each obstacle at its centre, in scenes with few enough of them."""
+        if len(scene.obstacles) > MAX_OBSTACLE_LABELS:
+            return
+        for i, ob in enumerate(scene.obstacles):
+            corners = obstacle_corners(ob)
+            name = str(getattr(ob, "name", "") or "")[:OBSTACLE_LABEL_CHARS]
+            if corners is None or not name:
+                continue
+            centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+            self.nodes[f"obstacle_label{i}"] = self.api.add_label(
+                f"/obstacles/labels/{i}", name, position=tuple(centre * MM), font_screen_scale=0.8
+            )
+
+    @staticmethod
+    def _colors(ids: list[int], hit: np.ndarray) -> np.ndarray:
+        """Per-instance colours of the obstacles ``ids``: their own, or red where hit."""
+        return np.array(
+            [OBSTACLE_HIT if hit[i] else obstacle_color(i, len(hit)) for i in ids], dtype=np.uint8
+        )
 
     def _add_snake(self, scene: Scene) -> None:
         n = scene.robot.n_links
@@ -503,16 +571,14 @@ class SceneView:
         for key, ids in (("spheres", self._sphere_ids), ("boxes", self._box_ids)):
             node = self.nodes.get(key)
             if node is not None:
-                node.batched_colors = np.array(
-                    [OBSTACLE_HIT if hit[i] else OBSTACLE_COLOR for i in ids], dtype=np.uint8
-                )
+                node.batched_colors = self._colors(ids, hit)
                 node.batched_opacities = np.where(
-                    hit[ids], OBSTACLE_HIT_OPACITY, OBSTACLE_OPACITY
+                    hit[ids], OBSTACLE_HIT_OPACITY, obstacle_opacity(len(hit))
                 ).astype(np.float32)
         for i in self._other_ids:
             node = self.nodes[f"obstacle{i}"]
-            node.color = OBSTACLE_HIT if hit[i] else OBSTACLE_COLOR
-            node.opacity = OBSTACLE_HIT_OPACITY if hit[i] else OBSTACLE_OPACITY
+            node.color = OBSTACLE_HIT if hit[i] else obstacle_color(i, len(hit))
+            node.opacity = OBSTACLE_HIT_OPACITY if hit[i] else obstacle_opacity(len(hit))
 
     def _show_problem(self, frame: Frame) -> None:
         label = self.nodes["problem"]

@@ -28,7 +28,6 @@ import numpy as np
 import viser
 
 from scdm import Scene
-from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
 from ._camera import DEFAULT_BACK, VIEW_GEOMETRY_JS, Cameras, with_radius
 from ._drag import (
@@ -40,7 +39,7 @@ from ._drag import (
     snap_point,
     tangent_at,
 )
-from ._scene_view import MM
+from ._scene_view import MM, obstacle_corners
 from ._state import PathEditor
 from ._viser_compat import handle_uuid, queue_javascript
 
@@ -83,20 +82,6 @@ STANDARD_VIEWS: dict[str, np.ndarray] = {
     "Side": np.array([1.0, 0.0, 0.0]),
 }
 """Directions from the scene to the camera of the standard views (z is up)."""
-
-
-def obstacle_corners(ob: object) -> np.ndarray | None:
-    """Points (mm) whose bounding box is the obstacle's (None: a kind without one)."""
-    if isinstance(ob, Sphere):
-        return ob.center + np.array([[-1, -1, -1], [1, 1, 1]]) * ob.radius
-    if isinstance(ob, Box):
-        return ob.vertices()
-    if isinstance(ob, Capsule):
-        r = ob.radius
-        return np.array([ob.a - r, ob.a + r, ob.b - r, ob.b + r])
-    if isinstance(ob, MeshObstacle):
-        return np.asarray(ob.mesh.bounds, dtype=float)
-    return None
 
 
 def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:

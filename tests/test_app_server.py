@@ -445,3 +445,35 @@ def test_opens_on_the_app_scene_and_the_picker_opens_every_bundled_scene(
         )
     finally:
         app.close()
+
+
+def test_obstacles_have_distinct_colours_and_few_of_them_are_named_in_3d(
+    server: viser.ViserServer,
+) -> None:
+    """The crate was pale grey and nearly invisible, and no obstacle was named (issue 18)."""
+    from scdm_app._scene_view import (
+        MAX_OBSTACLE_LABELS,
+        OBSTACLE_HIT,
+        OBSTACLE_OPACITY,
+        obstacle_color,
+    )
+
+    colours = {obstacle_color(i) for i in range(8)}
+    assert len(colours) == 8 and OBSTACLE_HIT not in colours and OBSTACLE_OPACITY >= 0.5
+    scene = Scene.load(bundled_scene_path("first_reach"))
+    app = App(server, scene)
+    try:
+        assert app.wait_idle(60)
+        labels = {k: v for k, v in app.view.nodes.items() if k.startswith("obstacle_label")}
+        assert sorted(h.text for h in labels.values()) == sorted(o.name for o in scene.obstacles)
+        assert app.open_bundled("ccdhrm_demo") and app.wait_idle(60)
+        assert len(app.scene.obstacles) > MAX_OBSTACLE_LABELS
+        assert not any(k.startswith("obstacle_label") for k in app.view.nodes)
+        spheres = app.view.nodes["spheres"]
+        shown = np.asarray(spheres.batched_colors).reshape(-1, 3)
+        ids = app.view._sphere_ids
+        hit = app.view._obstacle_hit
+        for row, i in zip(shown, ids, strict=True):
+            assert tuple(row) == (OBSTACLE_HIT if hit[i] else obstacle_color(i, len(hit)))
+    finally:
+        app.close()
