@@ -34,6 +34,7 @@ from ._guard import InputGuard
 from ._highlight import Highlight
 from ._interfaces import ExportFormat
 from ._live import LiveLoop
+from ._markup import md_text
 from ._motion import Motion, MotionPlanner
 from ._panels import Panels
 from ._player import Direction, LoopMode, Player
@@ -84,6 +85,7 @@ class App:
         self.lock = threading.RLock()
         self.scene = scene
         self.editor = PathEditor(scene.path)
+        self._saved_path = np.asarray(scene.path, dtype=float).copy()  # what a Save wrote last
         self.planner = Planner(scene)
         self.frame: Frame | None = None
         self.analysis: Analysis | None = None
@@ -610,11 +612,23 @@ class App:
             body = "\n".join(str(p) for p in exc.problems[:8])
             self.panels.notify(f"Cannot open {name}", body, error=True, client=client)
             return False
+
+        def replace() -> None:
+            if not self._scene_refusal(name, client):  # control may have changed meanwhile
+                self.open_scene(scene)
+
+        if not self._may_replace(client, name, replace):
+            return False
         self.open_scene(scene)
         return True
 
-    def open_bundled(self, name: str, *, client: Any | None = None) -> bool:
-        """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened)."""
+    def open_bundled(
+        self, name: str, *, client: Any | None = None, confirmed: bool = False
+    ) -> bool:
+        """Open the bundled scene ``name`` (a browser's choice: only a listed name is opened).
+
+        With unsaved edits a browser is asked first (``confirmed``: it said Replace).
+        """
         from scdm.scene import bundled_scene_names, bundled_scene_path
 
         if self._scene_refusal(name, client):
@@ -624,6 +638,9 @@ class App:
                 "Cannot open", f"no bundled scene {name[:80]!r}", error=True, client=client
             )
             return False
+        again = lambda: self.open_bundled(name, client=client, confirmed=True)  # noqa: E731
+        if not confirmed and not self._may_replace(client, name, again):
+            return False
         try:
             scene = Scene.load(bundled_scene_path(name))
         except ScdmError as exc:
@@ -632,6 +649,39 @@ class App:
             return False
         self.open_scene(scene)
         return True
+
+    def unsaved(self) -> bool:
+        """Whether the path differs from the scene's as opened or last saved."""
+        with self.lock:
+            return not np.array_equal(self.editor.path, self._saved_path)
+
+    def _may_replace(self, client: Any | None, name: str, replace: Callable[[], None]) -> bool:
+        """True to open ``name`` now; False when ``client`` is asked first about unsaved edits.
+
+        The browser gets a prompt: *Replace* calls ``replace``, *Keep editing*
+        leaves everything as it is. The server's own requests are not asked.
+        """
+        gui = getattr(client, "gui", None)
+        if gui is None or not self.unsaved():
+            return True
+        with gui.add_modal("Unsaved edits") as modal:
+            gui.add_markdown(
+                f"The path of **{md_text(self.scene.name)}** has edits that were not saved "
+                f"(*Files > Save scene*). Opening **{md_text(name[:80])}** replaces them."
+            )
+            go = gui.add_button("Replace the edited scene", color="red")
+            keep = gui.add_button("Keep editing")
+
+        def chosen(proceed: bool) -> None:
+            modal.close()
+            if proceed:
+                replace()
+            else:
+                self.panels.scene_changed_back(self.scene)
+
+        go.on_click(self.panels.guarded(lambda _: chosen(True)))
+        keep.on_click(self.panels.guarded(lambda _: chosen(False)))
+        return False
 
     def open_scene(self, scene: Scene) -> None:
         """Replace the scene (the compute thread rebuilds the view)."""
@@ -689,8 +739,13 @@ class App:
     # -- exports -----------------------------------------------------------------------------
 
     def scene_json(self) -> str:
-        """The edited scene as JSON text."""
-        return self.edited_scene().to_json()
+        """The edited scene as JSON text (for a Save: the edits count as saved from now)."""
+        with self.lock:
+            scene, path = self.scene, self.editor.path.copy()
+        text = scene.with_path(path).to_json()
+        with self.lock:
+            self._saved_path = path
+        return text
 
     def export_motion(self, fmt: ExportFormat) -> bytes:
         """The planned motion at the control period as CSV or JSON (raises ScdmError).
@@ -759,6 +814,7 @@ class App:
     def _swap_scene(self, scene: Scene) -> None:
         """Start over on ``scene`` (under the lock; the view is rebuilt by the caller)."""
         self.scene = scene
+        self._saved_path = np.asarray(scene.path, dtype=float).copy()
         old = self.editor
         # Versions go on growing: an answer for the old scene's path is never taken for the new's.
         self.editor = PathEditor(scene.path, version=old.version + 1, generation=old.generation + 1)

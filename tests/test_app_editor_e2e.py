@@ -9,6 +9,7 @@ deadline, so a loaded machine makes the tests slower, not wrong.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -146,3 +147,32 @@ def test_the_head_box_reaches_the_path_end_exactly(page: Any, served: App) -> No
     assert wait_for(lambda: served.frame is not None and served.frame.head == length, 20.0)
     assert served.editor.head == pytest.approx(end_mark)
     assert wait_for(lambda: abs(float(box.input_value() or "nan") - length) <= 0.05 + 1e-9)
+
+
+def pick_scene(page: Any, name: str) -> None:
+    """Choose ``name`` in the Files tab's scene picker (a Mantine select)."""
+    page.get_by_role("tab", name="Files").click(no_wait_after=True)
+    label = page.locator("label").filter(has_text=re.compile(r"^\s*Scene\s*$")).first
+    page.locator(f"[id='{label.get_attribute('for')}']").click()
+    page.get_by_role("option", name=name, exact=True).click()
+
+
+def test_a_scene_does_not_replace_unsaved_edits_without_asking(page: Any, served: App) -> None:
+    """Issue 18: an upload or a picked scene replaced the edited path without a word."""
+    served.move_point(3, served.editor.path[3] + np.array([0.0, 0.0, 20.0]))
+    assert served.wait_idle(60) and served.unsaved()
+    before = served.scene
+    pick_scene(page, "first_reach")
+    page.get_by_text("has edits that were not saved").wait_for(timeout=TIMEOUT_MS)
+    page.get_by_role("button", name="Keep editing").click()
+    assert wait_for(lambda: served.panels.scene_picker.value == before.name)
+    assert served.scene is before and served.unsaved()
+    pick_scene(page, "first_reach")
+    page.get_by_role("button", name="Replace the edited scene").click()
+    assert wait_for(lambda: served.scene.name == "first_reach", 30)
+    assert served.wait_idle(60) and not served.unsaved()
+    served.move_point(2, served.editor.path[2] + np.array([0.0, 0.0, 20.0]))
+    served.scene_json()  # a Save: nothing is lost any more, so nothing is asked
+    pick_scene(page, before.name)
+    assert wait_for(lambda: served.scene.name == before.name, 30)
+    assert page.get_by_text("has edits that were not saved").count() == 0
