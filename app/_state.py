@@ -21,6 +21,8 @@ from scdm.scene.bounds import MAX_COORDINATE
 
 HISTORY_LIMIT = 200
 """Undo steps kept; older ones are forgotten."""
+MOVE_TOL_MM = 1e-6
+"""A point moved by at most this (mm) on every axis has not moved: no edit, no undo step."""
 
 
 def in_bounds(points: np.ndarray) -> bool:
@@ -199,7 +201,9 @@ class PathEditor:
         p = np.asarray(point, dtype=float)
         if not 1 <= index < len(self._path) or p.shape != (3,) or not in_bounds(p):
             return False
-        if np.array_equal(self._path[index], p):
+        if np.all(np.abs(self._path[index] - p) <= MOVE_TOL_MM):
+            # No move: a gizmo pressed and let go sends back its pose through metres, a few
+            # ulps off; that is no edit and leaves no undo step (issue 18, defect 7).
             return True
         if not self._drags or not self._gesture_recorded:
             self._record()

@@ -477,3 +477,34 @@ def test_two_browsers_typing_at_once_commit_once_each(app: App, demo: Scene) -> 
     assert wait_for(lambda: len(moves) == 2, 10.0)
     assert not app.panels.commits.pending("position")
     assert sorted(float(m[1][0]) for m in moves) == [45.0, 321.0]
+
+
+def test_a_gizmo_pressed_and_let_go_leaves_no_undo_step() -> None:
+    """Its pose comes back through metres a few ulps off: no edit (issue 18, defect 7)."""
+    from scdm_app._state import PathEditor
+
+    rng = np.random.default_rng(7)
+    base = Scene.load(demo_scene_path()).path
+    tried = 0
+    for _ in range(2000):
+        index = int(rng.integers(1, len(base)))
+        where = rng.uniform(-5000.0, 5000.0, 3)
+        back = (where * MM) / MM  # the gizmo's round trip
+        if np.array_equal(back, where):
+            continue  # exact for this point: nothing to show
+        tried += 1
+        path = base.copy()
+        path[index] = where
+        editor = PathEditor(path)
+        editor.select(index)
+        version = editor.version
+        editor.begin_gesture("browser")
+        assert editor.move_dragged("browser", back)
+        editor.end_gesture("browser")
+        assert not editor.can_undo and editor.version == version
+        np.testing.assert_array_equal(editor.path, path)
+        editor.begin_gesture("browser")
+        editor.move_dragged("browser", where + np.array([0.0, 0.0, 1e-3]))  # a real move
+        editor.end_gesture("browser")
+        assert editor.can_undo
+    assert tried > 50
