@@ -28,6 +28,7 @@ from scdm.motion import (
     plan_from_state,
 )
 from scdm.scene.bundled import bundled_scene_names, bundled_scene_path
+from scdm.tolerances import LENGTH_RTOL
 from tests._strategies import scp_problems
 
 TOL = 1e-9
@@ -169,7 +170,10 @@ def test_a_speed_command_never_drives_faster_than_its_fraction(
     speeds = np.array([s.head_speed for s in samples])
     cap = abs(fraction) * model.head_speed
     assert np.abs(speeds).max() <= cap * (1 + 1e-9)
-    assert np.abs(np.diff(heads)).max() <= cap * model.limits.period * (1 + 1e-9)
+    # Besides the speed: the snap onto a path end (rounding of the closed-form approach,
+    # LENGTH_RTOL of the path) and the head lengths' own rounding (a few ulps).
+    slack = LENGTH_RTOL * max(model.path_length, 1.0) + 4 * np.spacing(model.path_length)
+    assert np.abs(np.diff(heads)).max() <= cap * model.limits.period * (1 + 1e-9) + slack
     assert np.all(np.diff(heads) * math.copysign(1.0, fraction) >= 0.0)
     if (fraction * model.head_speed) ** 2 == 0.0:
         assert all(s.state == "stopped" for s in samples)
