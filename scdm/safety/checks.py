@@ -22,6 +22,9 @@ from scdm.safety.region import ControlRegion, as_length
 from scdm.scene.obstacles import Obstacle
 from scdm.tolerances import SAFETY_TOL
 
+CHECK_PAIRS = 2_000_000
+"""(link, obstacle) pairs :func:`check_body` bounds at once (a few tens of MB)."""
+
 # ============================================================================ reports
 
 
@@ -286,7 +289,14 @@ def check_body(joints: np.ndarray, obstacles: Sequence[Obstacle], *, diameter: f
         return BodyReport(np.full((cycles, n_links), np.inf), np.full((cycles, n_links), -1), names)
     a = joints[:, :-1].reshape(-1, 3)
     b = joints[:, 1:].reshape(-1, 3)
-    best, nearest = segment_clearances(a, b, obstacles, radius=radius)
+    best = np.empty(len(a))
+    nearest = np.empty(len(a), dtype=np.int64)
+    # Links are independent: in chunks, so that the (links, obstacles) bounds stay small
+    # (4,000,000 links against 1000 obstacles would be 32 GB at once).
+    step = max(1, CHECK_PAIRS // len(obstacles))
+    for start in range(0, len(a), step):
+        sl = slice(start, start + step)
+        best[sl], nearest[sl] = segment_clearances(a[sl], b[sl], obstacles, radius=radius)
     return BodyReport(best.reshape(cycles, n_links), nearest.reshape(cycles, n_links), names)
 
 
@@ -362,12 +372,21 @@ def check_body_in_region(
     """
     joints = _as_joints(joints)
     radius = as_length(diameter, "diameter") / 2.0
-    a, b = joints[:, :-1], joints[:, 1:]
-    inside = region.contains_capsules(a, b, radius, tol=tol)
-    excess = np.zeros(inside.shape)
-    if not inside.all():
-        excess[~inside] = np.maximum(region.capsule_excess(a[~inside], b[~inside], radius), 0.0)
-    return RegionExitReport(inside, excess)
+    a, b = joints[:, :-1].reshape(-1, 3), joints[:, 1:].reshape(-1, 3)
+    inside = np.empty(len(a), dtype=bool)
+    excess = np.zeros(len(a))
+    # In chunks of links, so that the candidate (link, core) pairs stay bounded.
+    step = max(1, CHECK_PAIRS // 16)
+    for start in range(0, len(a), step):
+        sl = slice(start, start + step)
+        inside[sl] = region.contains_capsules(a[sl], b[sl], radius, tol=tol)
+    out = np.flatnonzero(~inside)
+    for start in range(0, len(out), step):
+        rows = out[start : start + step]
+        excess[rows] = np.maximum(region.capsule_excess(a[rows], b[rows], radius), 0.0)
+    shape = joints.shape[:2]
+    shape = (shape[0], shape[1] - 1)
+    return RegionExitReport(inside.reshape(shape), excess.reshape(shape))
 
 
 def safety_report(

@@ -107,11 +107,14 @@ def _window_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]
     if not w.size:
         return np.zeros((0, 3, 3)), np.zeros(0)
     query = solver.query(raw=True)
-    lo = query.raw(start[w, j])[2]
-    hi = query.raw(windows.x_end[w])[2]
-    rows = np.arange(w.size)
-    a0, a1 = lo[rows, j], hi[rows, j]
-    b0, b1 = lo[rows, j + 1], hi[rows, j + 1]
+    # Each start is a window's x_start or a joint's settling length: at most M + N distinct
+    # lengths, so the joints are computed once per length, not once per (window, link)
+    # (200 links on 1000 control points: 180,000 pairs of 201 joints each, 870 MB).
+    lengths, which = np.unique(np.concatenate([start[w, j], windows.x_end]), return_inverse=True)
+    joints = query.raw(lengths)[2]
+    lo, hi = which[: w.size], which[w.size :][w]
+    a0, a1 = joints[lo, j], joints[hi, j]
+    b0, b1 = joints[lo, j + 1], joints[hi, j + 1]
     tail = j == 0
     if tail.any():
         control = windows.control
