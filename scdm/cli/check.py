@@ -6,10 +6,12 @@ import argparse
 import json
 import sys
 
+from scdm.errors import InputError
 from scdm.safety import ControlRegion, safety_report
-from scdm.scene.bounds import max_heads
+from scdm.scene.bounds import check_cost_problems, max_heads, region_mesh_problems
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.headspec import parse_head_spec
+from scdm.scene.obstacles import MeshObstacle
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
 
@@ -32,6 +34,21 @@ def cmd_check(args: argparse.Namespace) -> int:
     heads = parse_head_spec(
         args.head or "0:end:10", path_length=scp.path_length, max_count=max_heads(scp.n_links)
     )
+    # The cost model (scdm.scene.bounds): refuse up front what would take too long.
+    problems = check_cost_problems(
+        n_links=scp.n_links,
+        n_points=len(scene.path),
+        n_obstacles=len(scene.obstacles),
+        n_heads=len(heads),
+        head_field="--head" if args.head else "--head (default 0:end:10)",
+    )
+    if problems:
+        raise InputError(problems)
+    region = ControlRegion.holding(scp, diameter=scene.robot.link_diameter)
+    triangles = sum(len(o.mesh.faces) for o in scene.obstacles if isinstance(o, MeshObstacle))
+    problems = region_mesh_problems(len(region.cores), triangles)
+    if problems:
+        raise InputError(problems)
     sol = scp.solve(heads)
     ok = sol.ok
     report = safety_report(
@@ -40,7 +57,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         obstacles=scene.obstacles,
         joints=sol.joints[ok],
         head_lengths=heads[ok],
-        region=ControlRegion.holding(scp, diameter=scene.robot.link_diameter),
+        region=region,
     )
     unanswered = [float(h) for h in heads[~ok]]
     report["unanswered_head_lengths"] = unanswered

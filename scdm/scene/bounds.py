@@ -51,6 +51,23 @@ MAX_PLAN_SAMPLES = 100_000
 """Most control samples a planned motion may have (33 minutes at 20 ms)."""
 MAX_JOINT_SAMPLES = 4_000_000
 """Most joint points (samples x (n_links + 1)) one solve or plan may compute."""
+MAX_PLAN_JOINT_POINTS = 1_000_000
+"""Most joint points (samples x (n_links + 1)) ``plan`` may time-scale: about 30 s and 1 GB.
+
+The cost model of a plan (``python -m benchmarks.bench_cost``): time and memory grow
+with the joint points, about 30 us and 1.5 kB each on a 2-core machine (200 links
+over 19,811 samples took 103 s and 6 GB)."""
+MAX_CHECK_LINKS = 1_000_000
+"""Most link positions (head lengths x n_links) ``check`` may check: about 15 us each."""
+MAX_CHECK_PAIRS = 100_000_000
+"""Most (link position, obstacle) pairs ``check`` may measure (head lengths x n_links x
+obstacles): about 0.1 us each."""
+MAX_SWEEP = 100_000
+"""Most n_links x control points for the holding region (its pieces grow as both; 200
+links on 1000 points made 800,000 pieces and took 23 s before any obstacle was looked at)."""
+MAX_REGION_MESH_PAIRS = 10_000_000
+"""Most (region core, mesh triangle) pairs ``check`` may measure: the region's cores
+against every triangle, about 1.5 us each."""
 EXCERPT_CHARS = 80
 """Longest quotation of a bad value in a message."""
 
@@ -260,7 +277,7 @@ def plan_size_problems(
     v_max, a_max or period is refused at once instead of running for hours.
     """
     samples = min_plan_samples(length, v_max=v_max, a_max=a_max, period=period)
-    cap = min(MAX_PLAN_SAMPLES, MAX_JOINT_SAMPLES // (n_links + 1))
+    cap = min(MAX_PLAN_SAMPLES, MAX_PLAN_JOINT_POINTS // (n_links + 1))
     if samples <= cap:
         return []
     count = "infinitely many" if math.isinf(samples) else f"at least {math.ceil(samples)}"
@@ -274,6 +291,70 @@ def plan_size_problems(
     ]
 
 
+def check_cost_problems(
+    *, n_links: int, n_points: int, n_obstacles: int, n_heads: int, head_field: str = "--head"
+) -> list[Problem]:
+    """Problems of a ``check`` whose predicted cost exceeds the budget (before any work).
+
+    The cost model: the holding region's pieces grow as n_links x control points
+    (:data:`MAX_SWEEP`), the body's containment check as head lengths x n_links
+    (:data:`MAX_CHECK_LINKS`) and its clearance check as that times the obstacles
+    (:data:`MAX_CHECK_PAIRS`). Each bound keeps its part within a few tens of seconds
+    and well under 1 GB on a 2-core machine; every product is monotone in each size.
+    """
+    problems = []
+    sweep = n_links * n_points
+    if sweep > MAX_SWEEP:
+        problems.append(
+            Problem(
+                "path",
+                f"{n_links} links x {n_points} control points = {sweep} exceeds the "
+                f"{MAX_SWEEP} a safety check can hold in its region; use fewer control "
+                f"points (at most {max(2, MAX_SWEEP // n_links)} for {n_links} links) "
+                "or fewer links",
+            )
+        )
+    links = n_heads * n_links
+    if links > MAX_CHECK_LINKS:
+        most = max(1, MAX_CHECK_LINKS // n_links)
+        problems.append(
+            Problem(
+                head_field,
+                f"{n_heads} head lengths x {n_links} links = {links} link positions exceeds "
+                f"the {MAX_CHECK_LINKS} a check may look at; give at most {most} head "
+                "lengths (a coarser --head step)",
+            )
+        )
+    pairs = links * n_obstacles
+    if pairs > MAX_CHECK_PAIRS:
+        most = max(1, MAX_CHECK_PAIRS // max(1, n_links * n_obstacles))
+        problems.append(
+            Problem(
+                "obstacles",
+                f"{n_heads} head lengths x {n_links} links x {n_obstacles} obstacles = "
+                f"{pairs} exceeds the {MAX_CHECK_PAIRS} pairs a check may measure; use "
+                f"fewer obstacles or at most {most} head lengths (a coarser --head step)",
+            )
+        )
+    return problems
+
+
+def region_mesh_problems(n_cores: int, mesh_triangles: int) -> list[Problem]:
+    """Problems of a region check against meshes predicted beyond :data:`MAX_REGION_MESH_PAIRS`."""
+    pairs = n_cores * mesh_triangles
+    if pairs <= MAX_REGION_MESH_PAIRS:
+        return []
+    most = MAX_REGION_MESH_PAIRS // max(1, n_cores)
+    return [
+        Problem(
+            "obstacles",
+            f"the safety region's {n_cores} pieces x {mesh_triangles} mesh triangles = "
+            f"{pairs} exceeds the {MAX_REGION_MESH_PAIRS} pairs a check may measure; use "
+            f"meshes of at most {most} triangles in all, or fewer control points",
+        )
+    ]
+
+
 def max_heads(n_links: int) -> int:
     """Most head lengths one solve may ask for with ``n_links`` links (a joint-point budget)."""
     return max(1, min(MAX_HEAD_LENGTHS, MAX_JOINT_SAMPLES // (n_links + 1)))
@@ -282,6 +363,8 @@ def max_heads(n_links: int) -> int:
 __all__ = [
     "EXCERPT_CHARS",
     "LIMIT_RANGES",
+    "MAX_CHECK_LINKS",
+    "MAX_CHECK_PAIRS",
     "MAX_CONTROL_POINTS",
     "MAX_COORDINATE",
     "MAX_HEAD_LENGTHS",
@@ -290,8 +373,12 @@ __all__ = [
     "MAX_NESTING",
     "MAX_N_LINKS",
     "MAX_OBSTACLES",
+    "MAX_PLAN_JOINT_POINTS",
     "MAX_PLAN_SAMPLES",
+    "MAX_REGION_MESH_PAIRS",
     "MAX_SCENE_BYTES",
+    "MAX_SWEEP",
+    "check_cost_problems",
     "decode_text",
     "excerpt",
     "finite_float",
@@ -301,5 +388,6 @@ __all__ = [
     "min_plan_samples",
     "plan_size_problems",
     "read_text_file",
+    "region_mesh_problems",
     "tree_problems",
 ]
