@@ -20,8 +20,9 @@ Scenes (:func:`scenes`), all at the bounds of :mod:`scdm.scene.bounds`:
 - ``realistic``: 50 links, 200 control points, 100 spheres (must stay admitted);
 - ``edge`` and ``edge_mesh``: the largest scenes the cost model of
   :mod:`scdm.scene.bounds` admits (200 links x 500 points with 1000 spheres,
-  checked at 495 head lengths; 100 links x 1000 points with 999 spheres and a
-  mesh of 4,000 triangles), which must finish within the target;
+  checked at 495 head lengths and planned over 1,200 samples; 100 links x
+  1000 points with 999 spheres and a mesh of 4,000 triangles), which must
+  finish within the target;
 - ``demo``: the authors' demo scene (``ccdhrm_demo``), as a reference.
 """
 
@@ -186,10 +187,10 @@ def scenes() -> dict[str, tuple[Callable[[], dict], list[str]]]:
         "far": (far_scene, []),
         "realistic": (lambda: long_scene(n_links=50, n_points=200, n_spheres=100), []),
         # The largest the cost model admits: 200 links x 500 points (MAX_SWEEP), 1000
-        # spheres at 495 head lengths (MAX_CHECK_PAIRS), a plan of 4,900 samples.
+        # spheres at 495 head lengths (MAX_CHECK_PAIRS), a plan of 1,200 samples (MAX_PLAN_WORK).
         "edge": (
             lambda: long_scene(
-                n_links=MAX_N_LINKS, n_points=500, n_spheres=MAX_OBSTACLES, samples=4_900.0
+                n_links=MAX_N_LINKS, n_points=500, n_spheres=MAX_OBSTACLES, samples=1_200.0
             ),
             ["--head", "0:end:200"],
         ),
@@ -200,7 +201,7 @@ def scenes() -> dict[str, tuple[Callable[[], dict], list[str]]]:
                 n_points=MAX_CONTROL_POINTS,
                 n_spheres=MAX_OBSTACLES - 1,
                 mesh_triangles=4_000,
-                samples=9_000.0,
+                samples=4_800.0,
             ),
             ["--head", "0:end:200"],
         ),

@@ -85,7 +85,7 @@ def test_planning_the_largest_scenes_is_refused_by_the_cost_model(
     largest: dict[str, str], name: str, capsys
 ) -> None:
     code, err = run_cli(["plan", largest[name]], capsys)
-    cap = bounds.MAX_PLAN_JOINT_POINTS // (bounds.MAX_N_LINKS + 1)
+    cap = bounds.MAX_PLAN_WORK // (bounds.MAX_N_LINKS + 1) ** 2
     assert code == 2 and "Traceback" not in err, err
     assert err.startswith("error: limits: ") and f"more than the {cap} allowed" in err
 

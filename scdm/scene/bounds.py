@@ -57,6 +57,10 @@ MAX_PLAN_JOINT_POINTS = 1_000_000
 The cost model of a plan (``python -m benchmarks.bench_cost``): time and memory grow
 with the joint points, about 30 us and 1.5 kB each on a 2-core machine (200 links
 over 19,811 samples took 103 s and 6 GB)."""
+MAX_PLAN_WORK = 50_000_000
+"""Most samples x (n_links + 1)^2 ``plan`` may take on: a long robot costs more per joint
+point (its actuators' check, cables per link); 200 links over 4,900 samples took 105 s and
+2.7 GB, 50 links over 19,195 samples (49.9 million) 30 s and 1 GB."""
 MAX_CHECK_LINKS = 1_000_000
 """Most link positions (head lengths x n_links) ``check`` may check: about 15 us each."""
 MAX_CHECK_PAIRS = 100_000_000
@@ -277,7 +281,11 @@ def plan_size_problems(
     v_max, a_max or period is refused at once instead of running for hours.
     """
     samples = min_plan_samples(length, v_max=v_max, a_max=a_max, period=period)
-    cap = min(MAX_PLAN_SAMPLES, MAX_PLAN_JOINT_POINTS // (n_links + 1))
+    cap = min(
+        MAX_PLAN_SAMPLES,
+        MAX_PLAN_JOINT_POINTS // (n_links + 1),
+        MAX_PLAN_WORK // (n_links + 1) ** 2,
+    )
     if samples <= cap:
         return []
     count = "infinitely many" if math.isinf(samples) else f"at least {math.ceil(samples)}"
@@ -375,6 +383,7 @@ __all__ = [
     "MAX_OBSTACLES",
     "MAX_PLAN_JOINT_POINTS",
     "MAX_PLAN_SAMPLES",
+    "MAX_PLAN_WORK",
     "MAX_REGION_MESH_PAIRS",
     "MAX_SCENE_BYTES",
     "MAX_SWEEP",
