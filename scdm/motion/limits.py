@@ -29,7 +29,7 @@ from scdm.motion.trajectory import (
     Trajectory,
     finite_differences,
 )
-from scdm.scene.cable_geometry import CableGeometry
+from scdm.scene.cable_geometry import CABLES_PER_SEGMENT, CableGeometry
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer, validate_lengths
 from scdm.tolerances import ANGLE_TOL, LENGTH_RTOL, LIMIT_RTOL
@@ -55,6 +55,10 @@ def breakpoints(solver: SlidingControlPoints, lo: float, hi: float) -> np.ndarra
 
 # ---------------------------------------------------------------------------- actuators
 
+CHUNK_JOINT_POINTS = 250_000
+"""Joint points (poses x (N + 1)) whose actuator positions are computed at once (6 MB per
+intermediate array), so that a plan's grid of millions of joint points fits in memory."""
+
 
 def actuator_positions(
     solver: SlidingControlPoints, answer: Answer, geometry: CableGeometry
@@ -68,9 +72,18 @@ def actuator_positions(
     :func:`scdm.hardware.plans.controller_trajectory` builds what the
     controllers check.
     """
-    frames = solver.tail_frames(answer.drum_rotation)
-    angles = inverse_kinematics(answer.joints, base_rotation=frames)
-    return actuator_positions_of_angles(angles, answer.drum_rotation, geometry)
+    joints, drum = answer.joints, answer.drum_rotation
+    n = joints.shape[1] - 1
+    out = np.empty((joints.shape[0], CABLES_PER_SEGMENT * n + 1))
+    # Poses in chunks: the kinematics' and the cable model's intermediates are a few arrays
+    # of the chunk's joint points each, not of a whole plan's (each pose's row is its own).
+    step = max(1, CHUNK_JOINT_POINTS // (n + 1))
+    for start in range(0, joints.shape[0], step):
+        part = slice(start, start + step)
+        frames = solver.tail_frames(drum[part])
+        angles = inverse_kinematics(joints[part], base_rotation=frames)
+        out[part] = actuator_positions_of_angles(angles, drum[part], geometry)
+    return out
 
 
 def actuator_positions_of_angles(

@@ -226,21 +226,23 @@ class _Geometry:
 
     slope: np.ndarray  # (G-1, C, D) chord slopes dY/ds
     curvature: np.ndarray  # (G, C, D) d2Y/ds2 at the nodes (zero at kinks)
-    kink: np.ndarray  # (G, C) |jump of dY/ds| at kink nodes (zero elsewhere)
+    kink: np.ndarray  # (B, C) |jump of dY/ds| at the kink nodes (the breaks, in order)
     v_limit: float
     a_limit: float | None
 
 
-def _geometry(channel: Channel, s: np.ndarray, is_break: np.ndarray) -> _Geometry:
+def _geometry(channel: Channel, s: np.ndarray, breaks: np.ndarray) -> _Geometry:
     ds = np.diff(s)
     m = np.diff(channel.values, axis=0) / ds[:, None, None]
-    jump = np.zeros(channel.values.shape)
-    jump[1:-1] = m[1:] - m[:-1]
     half = np.ones(s.size)
     half[1:-1] = 0.5 * (ds[1:] + ds[:-1])
-    curvature = jump / half[:, None, None]
-    curvature[is_break] = 0.0
-    kink = np.where(is_break[:, None], _norm(jump), 0.0)
+    # The jump of the slope at every node, in place in the curvature's array (no second
+    # (G, C, D) array): zero at the ends, and at a kink its norm is kept apart (only there).
+    curvature = np.zeros(channel.values.shape)
+    np.subtract(m[1:], m[:-1], out=curvature[1:-1])
+    kink = _norm(curvature[breaks])
+    curvature /= half[:, None, None]
+    curvature[breaks] = 0.0
     return _Geometry(m, curvature, kink, channel.v_limit, channel.a_limit)
 
 
@@ -262,7 +264,7 @@ class TimeScaling:
         is_break = np.zeros(s.size, bool)
         is_break[breaks] = True
         self.breaks = np.flatnonzero(is_break)
-        self.geometry = [_geometry(ch, s, is_break) for ch in channels]
+        self.geometry = [_geometry(ch, s, self.breaks) for ch in channels]
         self.hard = self._hard_caps()
         self.curve_limit = self._curvature_limit()
 
@@ -293,14 +295,15 @@ class TimeScaling:
                 cap = np.minimum(cap, (geo.v_limit * (1.0 - V_MARGIN) / gain) ** 2)
         top = float(np.sqrt(cap[np.isfinite(cap)].max(initial=self.limits.v_max**2)))
         t = self.limits.period
-        for members in self._clusters(2.2 * top * t):
+        for kinks in self._clusters(2.2 * top * t):
+            members = self.breaks[kinks]
             reach = REACH * t * top
             zone = (self.s >= self.s[members[0]] - reach) & (self.s <= self.s[members[-1]] + reach)
             x = math.inf
             for geo in self.geometry:
                 if geo.a_limit is None:
                     continue
-                jump = geo.kink[members].sum(axis=0)  # (C,)
+                jump = geo.kink[kinks].sum(axis=0)  # (C,)
                 if not (jump > 0.0).any():
                     continue
                 a = geo.a_limit * (1.0 - A_MARGIN)
@@ -314,11 +317,12 @@ class TimeScaling:
         return cap
 
     def _clusters(self, gap: float) -> list[np.ndarray]:
+        """Kink clusters as positions in :attr:`breaks` (their nodes: ``breaks[members]``)."""
         b = self.breaks
         if not b.size:
             return []
         split = np.flatnonzero(np.diff(self.s[b]) > gap)
-        return np.split(b, split + 1)
+        return np.split(np.arange(b.size), split + 1)
 
     def _curvature_limit(self) -> np.ndarray:
         """(G,) largest x at every node at which cruising (sddot = 0) holds: a / |Y''|."""
@@ -353,8 +357,9 @@ class TimeScaling:
             budget = np.full(x_seg.shape, a)
             finite = x_seg[np.isfinite(x_seg)]
             gap = 2.2 * math.sqrt(float(finite.max(initial=0.0))) * t
-            for members in self._clusters(gap):
-                jump = geo.kink[members].sum(axis=0).max()
+            for kinks in self._clusters(gap):
+                members = self.breaks[kinks]
+                jump = geo.kink[kinks].sum(axis=0).max()
                 if jump <= 0.0:
                     continue
                 speed = math.sqrt(float(cap[members].max()))
@@ -364,10 +369,9 @@ class TimeScaling:
                 lo, hi = self.s[members[0]] - reach, self.s[members[-1]] + reach
                 zone = (self.s[1:] > lo) & (self.s[:-1] < hi)
                 budget[zone] = np.minimum(budget[zone], left)
-            m = geo.slope  # (G-1, C, D)
-            for c in (geo.curvature[:-1], geo.curvature[1:]):
-                up = np.minimum(up, _speed_up_bound(m, c, x_seg, budget))
-                down = np.minimum(down, _speed_up_bound(-m, c, x_seg, budget))
+            speed_up, slow_down = _segment_bounds(geo.slope, geo.curvature, x_seg, budget)
+            up = np.minimum(up, speed_up)
+            down = np.minimum(down, slow_down)
         return Bounds(cap, np.maximum(up, 0.0), np.maximum(down, 0.0))
 
     # -- the profile -----------------------------------------------------------------------
@@ -439,6 +443,52 @@ def _with_ends(cap: np.ndarray, ends: tuple[bool, bool]) -> np.ndarray:
     if ends[1]:
         out[-1] = 0.0
     return out
+
+
+CHUNK_VALUES = 1_000_000
+"""Grid values (segments x quantities) :func:`_segment_bounds` works on at once (8 MB per
+intermediate array): a long robot's grid has tens of millions."""
+
+
+def _segment_bounds(
+    m: np.ndarray, curvature: np.ndarray, x_max: np.ndarray, budget: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(G-1,) speed-up and slow-down bounds of one channel, both ends' curvatures held.
+
+    :func:`_speed_up_bound` for slopes ``m`` and ``-m`` with the curvature at either end
+    of every segment, in chunks of segments (each segment's bound is its own): the dot
+    products are computed once for both directions (negating m negates m . c exactly).
+
+    Args:
+        m: (G-1, C, D) slopes; curvature: (G, C, D) at the nodes.
+        x_max, budget: (G-1,) as for :func:`_speed_up_bound`.
+    """
+    up = np.empty(m.shape[0])
+    down = np.empty(m.shape[0])
+    step = max(1, CHUNK_VALUES // max(1, m.shape[1] * m.shape[2]))
+    for start in range(0, m.shape[0], step):
+        seg = slice(start, start + step)
+        ms = m[seg]
+        aa = np.einsum("gcd,gcd->gc", ms, ms)
+        x = np.where(np.isfinite(x_max[seg]), x_max[seg], 0.0)[:, None]
+        limit = budget[seg][:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at_zero = limit / np.sqrt(aa)
+        moving = aa > 0.0
+        ups, downs = [], []
+        for c in (curvature[start : start + ms.shape[0]], curvature[start + 1 : seg.stop + 1]):
+            mc = np.einsum("gcd,gcd->gc", ms, c) * x
+            cc = np.einsum("gcd,gcd->gc", c, c) * x * x - limit**2
+            still = cc > 0.0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                disc = np.sqrt(np.maximum(mc * mc - aa * cc, 0.0))
+                for bb, out in ((mc, ups), (-mc, downs)):
+                    root = (-bb + disc) / aa
+                    u = np.minimum(np.where(still, 0.0, root), at_zero)
+                    out.append(np.where(moving, u, np.inf).min(axis=1))
+        up[seg] = np.minimum(ups[0], ups[1])
+        down[seg] = np.minimum(downs[0], downs[1])
+    return up, down
 
 
 def _speed_up_bound(
