@@ -43,8 +43,10 @@ from scdm.motion.timescaling import (
     grid,
     grid_step,
     path_channels,
+    profile_duration,
 )
-from scdm.motion.trajectory import MotionLimits
+from scdm.motion.trajectory import MotionLimits, staggered_cables
+from scdm.scene.bounds import plan_grid_problems, planned_samples_problems
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer
 from scdm.tolerances import BREAK_EPS
@@ -103,9 +105,24 @@ class PathModel:
         self.s[-1] = self.length
         self.breaks = np.flatnonzero(np.isin(self.h, nodes))
         self.ds = np.diff(self.s)
-        self.joints = solver.follow(self.h)
+        # Bounded work (scdm.scene.bounds): the model keeps every joint point on the grid.
+        problems = plan_grid_problems(
+            self.h.size,
+            n_links=solver.n_links,
+            length=self.length,
+            staggered=staggered_cables(limits),
+        )
+        if problems:
+            raise InputError(problems)
+        # The channels' joints are J(s) on the grid (path_channels raises the solver's own
+        # error where no configuration exists); the model keeps one copy of them.
         self.channels = path_channels(solver, self.h, limits, s=self.s)
         self.scaling = TimeScaling(self.s, self.breaks, self.channels, limits)
+
+    @property
+    def joints(self) -> np.ndarray:
+        """(G, N + 1, 3) J(s) on the grid (the ``joints`` channel)."""
+        return self.channels[0].values
 
     def _breakpoint_nodes(self, lo: float, hi: float) -> np.ndarray:
         """The breakpoints within the motion as head lengths, sorted, duplicates dropped.
@@ -179,6 +196,7 @@ def optimal_heads(model: PathModel, *, k_max: int) -> tuple[np.ndarray, Answer]:
         if iteration > 1:
             x = forward_backward(cap, up, down, model.ds)
         x[[0, -1]] = 0.0
+        _check_samples(model, profile_duration(model.s, x))
         heads = to_heads(model, _sample(model.s, x, model.limits.period))
         answer, over_v, over_a = sample_excess(model, heads)
         held = over_v.max(initial=0.0) <= 1.0 and over_a.max(initial=0.0) <= 1.0
@@ -188,6 +206,23 @@ def optimal_heads(model: PathModel, *, k_max: int) -> tuple[np.ndarray, Answer]:
             return heads, answer
         _tighten(model, heads, over_v, over_a, cap, up, down)
     raise InputError(Problem("k_max", f"must be a positive integer, got {k_max!r}"))
+
+
+def _check_samples(model: PathModel, duration: float) -> None:
+    """Refuse a profile of more samples than a plan may have, before it is sampled.
+
+    Raises:
+        InputError: located at ``limits`` (:func:`scdm.scene.bounds.planned_samples_problems`).
+    """
+    samples = duration / model.limits.period
+    problems = planned_samples_problems(
+        samples,
+        n_links=model.solver.n_links,
+        duration=duration,
+        staggered=staggered_cables(model.limits),
+    )
+    if problems:
+        raise InputError(problems)
 
 
 def _one_period_less(

@@ -17,12 +17,15 @@ import math
 
 import numpy as np
 
+from scdm.errors import InputError
 from scdm.model.planning_angle import (
     auxiliary_angle,
     planning_angle_jet,
 )
 from scdm.motion.optimal import REPAIR_SHRINK, PathModel, overshoot_spans, sample_excess, to_heads
 from scdm.motion.sequences import HeadSequence
+from scdm.motion.trajectory import staggered_cables
+from scdm.scene.bounds import planned_samples_problems
 from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer
 from scdm.tolerances import LIMIT_RTOL
@@ -218,6 +221,15 @@ def paper_heads(
         y = _paper_pass(request, pm, local_cap, period)
         q = _integrate_to(y, float(pm.q[-1]), period)  # IntPlanAngle, d = 1
         heads = to_heads(model, pm.s_of_q(q))  # RevCalcPlanAngle
+        samples = heads.size - 1
+        problems = planned_samples_problems(
+            samples,
+            n_links=model.solver.n_links,
+            duration=samples * period,
+            staggered=staggered_cables(model.limits),
+        )
+        if problems:
+            raise InputError(problems)
         answer, over_v, over_a = sample_excess(model, heads)
         bad = int((over_v > 1.0).sum() + (over_a > 1.0).sum())
         if best is None or (bad, heads.size) < best[:2]:

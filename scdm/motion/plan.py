@@ -39,7 +39,7 @@ from scdm.motion.limits import (
 from scdm.motion.optimal import PathModel, optimal_heads
 from scdm.motion.paper import paper_heads
 from scdm.motion.sequences import HeadSequence, head_sequence
-from scdm.motion.trajectory import MotionLimits, Trajectory
+from scdm.motion.trajectory import MotionLimits, Trajectory, staggered_cables
 from scdm.scene.bounds import limit_problems, plan_size_problems
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
@@ -86,6 +86,7 @@ def plan(
         a_max=limits.a_max,
         period=limits.period,
         n_links=solver.n_links,
+        staggered=staggered_cables(limits),
     )
     if problems:
         raise InputError(problems)

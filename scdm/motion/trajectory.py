@@ -395,6 +395,11 @@ class Trajectory:
                 )
 
 
+def staggered_cables(limits: MotionLimits) -> bool:
+    """Whether the limits hold cables whose holes are staggered (a cable model of N^2 per pose)."""
+    return limits.actuators is not None and limits.actuators.stagger_deg != 0.0
+
+
 __all__ = [
     "IssueKind",
     "STATUS_BITS",
@@ -403,4 +408,5 @@ __all__ = [
     "MotionLimits",
     "Trajectory",
     "finite_differences",
+    "staggered_cables",
 ]

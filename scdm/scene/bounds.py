@@ -61,6 +61,17 @@ MAX_PLAN_WORK = 50_000_000
 """Most samples x (n_links + 1)^2 ``plan`` may take on: a long robot costs more per joint
 point (its actuators' check, cables per link); 200 links over 4,900 samples took 105 s and
 2.7 GB, 50 links over 19,195 samples (49.9 million) 30 s and 1 GB."""
+MAX_PLAN_GRID_POINTS = 4_000_000
+"""Most joint points (grid nodes x (n_links + 1)) of a plan's path model: the time scaling
+samples the whole motion on a grid of head lengths (at most L / 16 apart, refined around every
+breakpoint) and keeps every joint point, cable length and their slopes and curvatures there,
+about 250 bytes per joint point (4 million: about 1 GB and 20 s on a 2-core machine)."""
+MAX_PLAN_STAGGER_WORK = 30_000_000
+"""Most poses x (n_links + 1)^2 of a plan whose cable holes are staggered
+(``robot.cables.stagger_deg`` not 0): each cable then crosses every joint before it at an
+angle of its own, N^2 crossings per pose (200 links on 2,640 grid nodes, 107 million, took
+35 s). Bounds the path model's grid nodes, and the samples (which are checked about a dozen
+times) to a twelfth of it."""
 MAX_CHECK_LINKS = 1_000_000
 """Most link positions (head lengths x n_links) ``check`` may check: about 15 us each."""
 MAX_CHECK_PAIRS = 100_000_000
@@ -273,7 +284,13 @@ def min_plan_samples(length: float, *, v_max: float, a_max: float, period: float
 
 
 def plan_size_problems(
-    length: float, *, v_max: float, a_max: float, period: float, n_links: int
+    length: float,
+    *,
+    v_max: float,
+    a_max: float,
+    period: float,
+    n_links: int,
+    staggered: bool = False,
 ) -> list[Problem]:
     """Problems of a plan that would need more samples than :data:`MAX_PLAN_SAMPLES`.
 
@@ -281,11 +298,7 @@ def plan_size_problems(
     v_max, a_max or period is refused at once instead of running for hours.
     """
     samples = min_plan_samples(length, v_max=v_max, a_max=a_max, period=period)
-    cap = min(
-        MAX_PLAN_SAMPLES,
-        MAX_PLAN_JOINT_POINTS // (n_links + 1),
-        MAX_PLAN_WORK // (n_links + 1) ** 2,
-    )
+    cap = plan_sample_cap(n_links, staggered=staggered)
     if samples <= cap:
         return []
     count = "infinitely many" if math.isinf(samples) else f"at least {math.ceil(samples)}"
@@ -295,6 +308,75 @@ def plan_size_problems(
             f"a motion over {length:.6g} mm with v_max {v_max:g} mm/s, a_max {a_max:g} mm/s^2 "
             f"and period {period:g} s needs {count} samples, more than the {cap} allowed "
             f"(raise v_max, a_max or period, or plan a shorter stretch)",
+        )
+    ]
+
+
+def plan_sample_cap(n_links: int, *, staggered: bool = False) -> int:
+    """Most control samples a plan of a robot of ``n_links`` links may have.
+
+    The least of :data:`MAX_PLAN_SAMPLES`, :data:`MAX_PLAN_JOINT_POINTS` / (n_links + 1)
+    and :data:`MAX_PLAN_WORK` / (n_links + 1)^2; with ``staggered`` cable holes also
+    :data:`MAX_PLAN_STAGGER_WORK` / 12 / (n_links + 1)^2.
+    """
+    cap = min(
+        MAX_PLAN_SAMPLES,
+        MAX_PLAN_JOINT_POINTS // (n_links + 1),
+        MAX_PLAN_WORK // (n_links + 1) ** 2,
+    )
+    if staggered:
+        cap = min(cap, MAX_PLAN_STAGGER_WORK // 12 // (n_links + 1) ** 2)
+    return max(1, cap)
+
+
+def planned_samples_problems(
+    samples: float, *, n_links: int, duration: float, staggered: bool = False
+) -> list[Problem]:
+    """Problems of a planned profile that needs more samples than :func:`plan_sample_cap`.
+
+    :func:`plan_size_problems` bounds the samples from the head's own limits, before
+    planning; the body's limits (a joint point, a cable) may slow the motion down far more
+    (a long robot's kinks), which only the planned profile tells. Checked on the profile,
+    before it is sampled and its samples evaluated.
+    """
+    cap = plan_sample_cap(n_links, staggered=staggered)
+    if samples <= cap:
+        return []
+    count = "infinitely many" if not math.isfinite(samples) else f"{math.ceil(samples)}"
+    return [
+        Problem(
+            "limits",
+            f"the motion that holds every limit of the body ({n_links} links) takes "
+            f"{duration:.6g} s, {count} samples, more than the {cap} allowed (raise the "
+            "limits that slow it down -- the cables' and the drum's in robot.cables, "
+            "a_max -- or plan a shorter stretch with --from and --to)",
+        )
+    ]
+
+
+def plan_grid_problems(
+    nodes: int, *, n_links: int, length: float, staggered: bool = False
+) -> list[Problem]:
+    """Problems of a plan whose path model exceeds :data:`MAX_PLAN_GRID_POINTS` joint points
+    (and, with ``staggered`` cable holes, :data:`MAX_PLAN_STAGGER_WORK`)."""
+    points = nodes * (n_links + 1)
+    most = MAX_PLAN_GRID_POINTS // (n_links + 1)
+    what = f"{nodes} head lengths x {n_links + 1} joint points = {points}"
+    budget = MAX_PLAN_GRID_POINTS
+    if staggered and nodes * (n_links + 1) ** 2 > MAX_PLAN_STAGGER_WORK:
+        points = nodes * (n_links + 1) ** 2
+        most = MAX_PLAN_STAGGER_WORK // (n_links + 1) ** 2
+        what = f"{nodes} head lengths x {n_links + 1}^2 (staggered cable holes) = {points}"
+        budget = MAX_PLAN_STAGGER_WORK
+    if points <= budget:
+        return []
+    return [
+        Problem(
+            "path",
+            f"a motion over {length:.6g} mm models the path on {what}, more than the "
+            f"{budget} a plan may hold (at most {max(1, most)} head lengths for {n_links} "
+            "links); plan a shorter stretch with --from and --to, or use fewer control "
+            "points or links",
         )
     ]
 
@@ -381,8 +463,10 @@ __all__ = [
     "MAX_NESTING",
     "MAX_N_LINKS",
     "MAX_OBSTACLES",
+    "MAX_PLAN_GRID_POINTS",
     "MAX_PLAN_JOINT_POINTS",
     "MAX_PLAN_SAMPLES",
+    "MAX_PLAN_STAGGER_WORK",
     "MAX_PLAN_WORK",
     "MAX_REGION_MESH_PAIRS",
     "MAX_SCENE_BYTES",
@@ -395,7 +479,10 @@ __all__ = [
     "json_nesting",
     "limit_problems",
     "min_plan_samples",
+    "plan_grid_problems",
+    "plan_sample_cap",
     "plan_size_problems",
+    "planned_samples_problems",
     "read_text_file",
     "region_mesh_problems",
     "tree_problems",
