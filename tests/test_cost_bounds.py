@@ -12,6 +12,7 @@ margins in the subprocess tests.
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 import subprocess
 import sys
@@ -127,9 +128,109 @@ def _child(args: list[str], timeout: float = 150.0) -> tuple[int, str, float]:
 def test_a_control_point_a_kilometre_off_checks_and_plans_in_budget(tmp_path, command: str) -> None:
     """first_reach with a point at x = 990 m (issue 22: a MemoryError at 5.5 GB): it finishes
     (wide margin on memory: 2 GB; the benchmark measures 0.5-0.9 GB)."""
-    status, err, peak = _child([command, write(tmp_path, "far", far_scene())])
+    # check's default --head 0:end:10 is 99,015 head lengths x 12 links, over MAX_CHECK_LINKS
+    # (refused at once, test_checking_far_at_the_default_head_step_is_refused); every 20 mm is not.
+    extra = ["--head", "0:end:20"] if command == "check" else []
+    status, err, peak = _child([command, write(tmp_path, "far", far_scene()), *extra])
     assert status in (0, 1) and "Traceback" not in err, err
     assert peak < 2048.0
+
+
+def test_checking_far_at_the_default_head_step_is_refused(tmp_path, capsys) -> None:
+    code, err = run_cli(["check", write(tmp_path, "far", far_scene())], capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert err.startswith("error: --head (default 0:end:10): ") and "exceeds the 1000000" in err
+
+
+# ------------------------------------------------------------------ the plan's own size
+
+
+def _edge_plan_scene() -> dict:
+    """bench_cost's ``edge``: 200 links x 500 points, 1000 spheres, about 1,200 samples."""
+    return long_scene(n_links=bounds.MAX_N_LINKS, n_points=500, n_spheres=1000, samples=1_200.0)
+
+
+def test_planning_the_edge_scene_is_refused_before_its_path_model(tmp_path, capsys) -> None:
+    """Its path model would be 32,770 grid nodes x 201 joint points (and 3.8 million samples,
+    23 GB, before the grid bound): refused at once, naming the path and the numbers."""
+    code, err = run_cli(["plan", write(tmp_path, "edge", _edge_plan_scene())], capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert err.startswith("error: path: a motion over ")
+    assert "x 201 joint points = " in err and f"more than the {bounds.MAX_PLAN_GRID_POINTS}" in err
+    assert "--from and --to" in err
+
+
+@pytest.mark.wallclock
+def test_the_largest_admitted_plan_grid_is_refused_by_its_samples_in_budget(tmp_path) -> None:
+    """The edge scene up to L_H = 55 m: its grid (about 18,000 nodes x 201) is admitted; its
+    body's kinks slow the motion to over a million samples, refused before they are sampled
+    (the benchmark measures about 11 s and 0.9 GB)."""
+    file = write(tmp_path, "edge", _edge_plan_scene())
+    status, err, peak = _child(["plan", file, "--to", "55000"])
+    cap = bounds.plan_sample_cap(bounds.MAX_N_LINKS)
+    assert status == 2 and "Traceback" not in err, err
+    assert err.startswith("error: limits: the motion that holds every limit of the body (200")
+    assert f"more than the {cap} allowed" in err
+    assert peak < 2048.0
+
+
+@pytest.mark.wallclock
+def test_a_long_robot_on_a_long_path_plans_in_budget(tmp_path) -> None:
+    """100 links on 250 points (a grid of 16,354 x 101): it plans (the benchmark: 11-16 s and
+    0.5 GB; 0.76 GB before the path model was chunked)."""
+    data = long_scene(n_links=100, n_points=250, n_spheres=500, samples=1_200.0)
+    status, err, peak = _child(["plan", write(tmp_path, "long", data)])
+    assert status in (0, 1) and "Traceback" not in err, err
+    assert peak < 2048.0
+
+
+def test_the_plan_grid_bound_is_exact_and_located() -> None:
+    n = 200
+    most = bounds.MAX_PLAN_GRID_POINTS // (n + 1)
+    assert bounds.plan_grid_problems(most, n_links=n, length=1e4) == []
+    (problem,) = bounds.plan_grid_problems(most + 1, n_links=n, length=1e4)
+    assert problem.field == ("path",) and f"at most {most} head lengths" in problem.message
+    # Staggered cable holes: N^2 crossings per pose.
+    most = bounds.MAX_PLAN_STAGGER_WORK // (n + 1) ** 2
+    assert bounds.plan_grid_problems(most, n_links=n, length=1e4, staggered=True) == []
+    (problem,) = bounds.plan_grid_problems(most + 1, n_links=n, length=1e4, staggered=True)
+    assert "staggered cable holes" in problem.message
+
+
+def test_the_planned_samples_bound_is_exact_and_located() -> None:
+    for staggered in (False, True):
+        cap = bounds.plan_sample_cap(50, staggered=staggered)
+        assert cap >= 1
+        assert not bounds.planned_samples_problems(
+            cap, n_links=50, duration=cap * 0.02, staggered=staggered
+        )
+        (problem,) = bounds.planned_samples_problems(
+            cap + 0.5, n_links=50, duration=(cap + 0.5) * 0.02, staggered=staggered
+        )
+        assert problem.field == ("limits",) and f"more than the {cap} allowed" in problem.message
+    assert bounds.plan_sample_cap(50, staggered=True) <= bounds.plan_sample_cap(50)
+    (problem,) = bounds.planned_samples_problems(math.inf, n_links=5, duration=math.inf)
+    assert "infinitely many samples" in problem.message
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    nodes=st.integers(2, 10**6),
+    n_links=st.integers(2, 200),
+    more_nodes=st.integers(0, 10**6),
+    more_links=st.integers(0, 100),
+    staggered=st.booleans(),
+)
+def test_the_plan_grid_cost_model_is_monotone(
+    nodes: int, n_links: int, more_nodes: int, more_links: int, staggered: bool
+) -> None:
+    if bounds.plan_grid_problems(nodes, n_links=n_links, length=1.0, staggered=staggered):
+        assert bounds.plan_grid_problems(
+            nodes + more_nodes,
+            n_links=min(200, n_links + more_links),
+            length=1.0,
+            staggered=staggered,
+        )
 
 
 # ------------------------------------------------------------------ the cost model
