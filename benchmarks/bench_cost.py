@@ -19,10 +19,17 @@ Scenes (:func:`scenes`), all at the bounds of :mod:`scdm.scene.bounds`:
   990,000 mm (just inside the +-1e6 mm coordinate bound);
 - ``realistic``: 50 links, 200 control points, 100 spheres (must stay admitted);
 - ``edge`` and ``edge_mesh``: the largest scenes the cost model of
-  :mod:`scdm.scene.bounds` admits (200 links x 500 points with 1000 spheres,
-  checked at 495 head lengths and planned over 1,200 samples; 100 links x
-  1000 points with 999 spheres and a mesh of 4,000 triangles), which must
-  finish within the target;
+  :mod:`scdm.scene.bounds` admits for ``check`` (200 links x 500 points with
+  1000 spheres, checked at 495 head lengths; 100 links x 1000 points with 999
+  spheres and a mesh of 4,000 triangles), which must finish within the
+  target; ``edge``'s plan (at least 1,200 samples) is refused at once: its
+  path model would be 32,770 grid nodes x 201 joint points, over
+  ``MAX_PLAN_GRID_POINTS``;
+- ``edge_plan``: ``edge`` planned up to L_H = 55 m (``--to 55000``), the
+  largest grid the plan bound admits for 200 links: the body's kinks slow it
+  to over a million samples, refused before they are sampled;
+- ``long``: 100 links x 250 points with 500 spheres, planned in full (a grid
+  of 16,354 x 101 joint points);
 - ``demo``: the authors' demo scene (``ccdhrm_demo``), as a reference.
 """
 
@@ -166,8 +173,11 @@ def far_scene(coordinate: float = 990_000.0) -> dict:
     return data
 
 
-def scenes() -> dict[str, tuple[Callable[[], dict], list[str]]]:
-    """The benchmark's scenes by name (built on demand), with extra ``check`` arguments."""
+def scenes() -> dict[
+    str, tuple[Callable[[], dict], list[str]] | tuple[Callable[[], dict], list[str], list[str]]
+]:
+    """The benchmark's scenes by name (built on demand), with extra ``check`` (and ``plan``)
+    arguments."""
     return {
         "mesh": (
             lambda: long_scene(
@@ -184,15 +194,18 @@ def scenes() -> dict[str, tuple[Callable[[], dict], list[str]]]:
             ),
             [],
         ),
-        "far": (far_scene, []),
+        # The default --head 0:end:10 is 99,015 x 12 link positions, over MAX_CHECK_LINKS.
+        "far": (far_scene, ["--head", "0:end:20"]),
         "realistic": (lambda: long_scene(n_links=50, n_points=200, n_spheres=100), []),
         # The largest the cost model admits: 200 links x 500 points (MAX_SWEEP), 1000
-        # spheres at 495 head lengths (MAX_CHECK_PAIRS), a plan of 1,200 samples (MAX_PLAN_WORK).
-        "edge": (
-            lambda: long_scene(
-                n_links=MAX_N_LINKS, n_points=500, n_spheres=MAX_OBSTACLES, samples=1_200.0
-            ),
-            ["--head", "0:end:200"],
+        # spheres at 495 head lengths (MAX_CHECK_PAIRS); its plan's grid is over
+        # MAX_PLAN_GRID_POINTS.
+        "edge": (_edge, ["--head", "0:end:200"]),
+        # The largest plan grid admitted for 200 links (about 18,000 nodes x 201).
+        "edge_plan": (_edge, ["--head", "0:end:200"], ["--to", "55000"]),
+        "long": (
+            lambda: long_scene(n_links=100, n_points=250, n_spheres=500, samples=1_200.0),
+            ["--head", "0:end:50"],
         ),
         # 100 links x 1000 points (MAX_SWEEP) with one mesh of 4,000 triangles.
         "edge_mesh": (
@@ -207,6 +220,10 @@ def scenes() -> dict[str, tuple[Callable[[], dict], list[str]]]:
         ),
         "demo": (lambda: _bundled("ccdhrm_demo"), []),
     }
+
+
+def _edge() -> dict:
+    return long_scene(n_links=MAX_N_LINKS, n_points=500, n_spheres=MAX_OBSTACLES, samples=1_200.0)
 
 
 def write_scene(data: dict, path: pathlib.Path) -> pathlib.Path:
@@ -254,14 +271,19 @@ def run_command(
 
 
 def measure(
-    name: str, build: Callable[[], dict], check_args: list[str], folder: pathlib.Path
+    name: str,
+    build: Callable[[], dict],
+    check_args: list[str],
+    folder: pathlib.Path,
+    plan_args: list[str] | None = None,
 ) -> list[dict]:
     """Check and plan one scene, each in a fresh child process (run via a wrapper so that
     ``ru_maxrss`` is that command's alone)."""
     file = write_scene(build(), folder / f"{name}.json")
     rows = []
     for command in ("check", "plan"):
-        row = _isolated([command, str(file), *(check_args if command == "check" else [])])
+        extra = check_args if command == "check" else plan_args or []
+        row = _isolated([command, str(file), *extra])
         row |= {"scene": name, "command": command, "bytes": file.stat().st_size}
         rows.append(row)
         _print_row(row)
@@ -309,8 +331,8 @@ def main(names: list[str]) -> None:
     )
     with tempfile.TemporaryDirectory() as tmp:
         for name in chosen:
-            build, check_args = table[name]
-            measure(name, build, check_args, pathlib.Path(tmp))
+            build, check_args, *plan_args = table[name]
+            measure(name, build, check_args, pathlib.Path(tmp), *plan_args)
 
 
 if __name__ == "__main__":
