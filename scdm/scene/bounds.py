@@ -51,6 +51,38 @@ MAX_PLAN_SAMPLES = 100_000
 """Most control samples a planned motion may have (33 minutes at 20 ms)."""
 MAX_JOINT_SAMPLES = 4_000_000
 """Most joint points (samples x (n_links + 1)) one solve or plan may compute."""
+MAX_PLAN_JOINT_POINTS = 1_000_000
+"""Most joint points (samples x (n_links + 1)) ``plan`` may time-scale: about 30 s and 1 GB.
+
+The cost model of a plan (``python -m benchmarks.bench_cost``): time and memory grow
+with the joint points, about 30 us and 1.5 kB each on a 2-core machine (200 links
+over 19,811 samples took 103 s and 6 GB)."""
+MAX_PLAN_WORK = 50_000_000
+"""Most samples x (n_links + 1)^2 ``plan`` may take on: a long robot costs more per joint
+point (its actuators' check, cables per link); 200 links over 4,900 samples took 105 s and
+2.7 GB, 50 links over 19,195 samples (49.9 million) 30 s and 1 GB."""
+MAX_PLAN_GRID_POINTS = 4_000_000
+"""Most joint points (grid nodes x (n_links + 1)) of a plan's path model: the time scaling
+samples the whole motion on a grid of head lengths (at most L / 16 apart, refined around every
+breakpoint) and keeps every joint point, cable length and their slopes and curvatures there,
+about 250 bytes per joint point (4 million: about 1 GB and 20 s on a 2-core machine)."""
+MAX_PLAN_STAGGER_WORK = 30_000_000
+"""Most poses x (n_links + 1)^2 of a plan whose cable holes are staggered
+(``robot.cables.stagger_deg`` not 0): each cable then crosses every joint before it at an
+angle of its own, N^2 crossings per pose (200 links on 2,640 grid nodes, 107 million, took
+35 s). Bounds the path model's grid nodes, and the samples (which are checked about a dozen
+times) to a twelfth of it."""
+MAX_CHECK_LINKS = 1_000_000
+"""Most link positions (head lengths x n_links) ``check`` may check: about 15 us each."""
+MAX_CHECK_PAIRS = 100_000_000
+"""Most (link position, obstacle) pairs ``check`` may measure (head lengths x n_links x
+obstacles): about 0.1 us each."""
+MAX_SWEEP = 100_000
+"""Most n_links x control points for the holding region (its pieces grow as both; 200
+links on 1000 points made 800,000 pieces and took 23 s before any obstacle was looked at)."""
+MAX_REGION_MESH_PAIRS = 10_000_000
+"""Most (region core, mesh triangle) pairs ``check`` may measure: the region's cores
+against every triangle, about 1.5 us each."""
 EXCERPT_CHARS = 80
 """Longest quotation of a bad value in a message."""
 
@@ -252,7 +284,13 @@ def min_plan_samples(length: float, *, v_max: float, a_max: float, period: float
 
 
 def plan_size_problems(
-    length: float, *, v_max: float, a_max: float, period: float, n_links: int
+    length: float,
+    *,
+    v_max: float,
+    a_max: float,
+    period: float,
+    n_links: int,
+    staggered: bool = False,
 ) -> list[Problem]:
     """Problems of a plan that would need more samples than :data:`MAX_PLAN_SAMPLES`.
 
@@ -260,7 +298,7 @@ def plan_size_problems(
     v_max, a_max or period is refused at once instead of running for hours.
     """
     samples = min_plan_samples(length, v_max=v_max, a_max=a_max, period=period)
-    cap = min(MAX_PLAN_SAMPLES, MAX_JOINT_SAMPLES // (n_links + 1))
+    cap = plan_sample_cap(n_links, staggered=staggered)
     if samples <= cap:
         return []
     count = "infinitely many" if math.isinf(samples) else f"at least {math.ceil(samples)}"
@@ -274,6 +312,139 @@ def plan_size_problems(
     ]
 
 
+def plan_sample_cap(n_links: int, *, staggered: bool = False) -> int:
+    """Most control samples a plan of a robot of ``n_links`` links may have.
+
+    The least of :data:`MAX_PLAN_SAMPLES`, :data:`MAX_PLAN_JOINT_POINTS` / (n_links + 1)
+    and :data:`MAX_PLAN_WORK` / (n_links + 1)^2; with ``staggered`` cable holes also
+    :data:`MAX_PLAN_STAGGER_WORK` / 12 / (n_links + 1)^2.
+    """
+    cap = min(
+        MAX_PLAN_SAMPLES,
+        MAX_PLAN_JOINT_POINTS // (n_links + 1),
+        MAX_PLAN_WORK // (n_links + 1) ** 2,
+    )
+    if staggered:
+        cap = min(cap, MAX_PLAN_STAGGER_WORK // 12 // (n_links + 1) ** 2)
+    return max(1, cap)
+
+
+def planned_samples_problems(
+    samples: float, *, n_links: int, duration: float, staggered: bool = False
+) -> list[Problem]:
+    """Problems of a planned profile that needs more samples than :func:`plan_sample_cap`.
+
+    :func:`plan_size_problems` bounds the samples from the head's own limits, before
+    planning; the body's limits (a joint point, a cable) may slow the motion down far more
+    (a long robot's kinks), which only the planned profile tells. Checked on the profile,
+    before it is sampled and its samples evaluated.
+    """
+    cap = plan_sample_cap(n_links, staggered=staggered)
+    if samples <= cap:
+        return []
+    count = "infinitely many" if not math.isfinite(samples) else f"{math.ceil(samples)}"
+    return [
+        Problem(
+            "limits",
+            f"the motion that holds every limit of the body ({n_links} links) takes "
+            f"{duration:.6g} s, {count} samples, more than the {cap} allowed (raise the "
+            "limits that slow it down -- the cables' and the drum's in robot.cables, "
+            "a_max -- or plan a shorter stretch with --from and --to)",
+        )
+    ]
+
+
+def plan_grid_problems(
+    nodes: int, *, n_links: int, length: float, staggered: bool = False
+) -> list[Problem]:
+    """Problems of a plan whose path model exceeds :data:`MAX_PLAN_GRID_POINTS` joint points
+    (and, with ``staggered`` cable holes, :data:`MAX_PLAN_STAGGER_WORK`)."""
+    points = nodes * (n_links + 1)
+    most = MAX_PLAN_GRID_POINTS // (n_links + 1)
+    what = f"{nodes} head lengths x {n_links + 1} joint points = {points}"
+    budget = MAX_PLAN_GRID_POINTS
+    if staggered and nodes * (n_links + 1) ** 2 > MAX_PLAN_STAGGER_WORK:
+        points = nodes * (n_links + 1) ** 2
+        most = MAX_PLAN_STAGGER_WORK // (n_links + 1) ** 2
+        what = f"{nodes} head lengths x {n_links + 1}^2 (staggered cable holes) = {points}"
+        budget = MAX_PLAN_STAGGER_WORK
+    if points <= budget:
+        return []
+    return [
+        Problem(
+            "path",
+            f"a motion over {length:.6g} mm models the path on {what}, more than the "
+            f"{budget} a plan may hold (at most {max(1, most)} head lengths for {n_links} "
+            "links); plan a shorter stretch with --from and --to, or use fewer control "
+            "points or links",
+        )
+    ]
+
+
+def check_cost_problems(
+    *, n_links: int, n_points: int, n_obstacles: int, n_heads: int, head_field: str = "--head"
+) -> list[Problem]:
+    """Problems of a ``check`` whose predicted cost exceeds the budget (before any work).
+
+    The cost model: the holding region's pieces grow as n_links x control points
+    (:data:`MAX_SWEEP`), the body's containment check as head lengths x n_links
+    (:data:`MAX_CHECK_LINKS`) and its clearance check as that times the obstacles
+    (:data:`MAX_CHECK_PAIRS`). Each bound keeps its part within a few tens of seconds
+    and well under 1 GB on a 2-core machine; every product is monotone in each size.
+    """
+    problems = []
+    sweep = n_links * n_points
+    if sweep > MAX_SWEEP:
+        problems.append(
+            Problem(
+                "path",
+                f"{n_links} links x {n_points} control points = {sweep} exceeds the "
+                f"{MAX_SWEEP} a safety check can hold in its region; use fewer control "
+                f"points (at most {max(2, MAX_SWEEP // n_links)} for {n_links} links) "
+                "or fewer links",
+            )
+        )
+    links = n_heads * n_links
+    if links > MAX_CHECK_LINKS:
+        most = max(1, MAX_CHECK_LINKS // n_links)
+        problems.append(
+            Problem(
+                head_field,
+                f"{n_heads} head lengths x {n_links} links = {links} link positions exceeds "
+                f"the {MAX_CHECK_LINKS} a check may look at; give at most {most} head "
+                "lengths (a coarser --head step)",
+            )
+        )
+    pairs = links * n_obstacles
+    if pairs > MAX_CHECK_PAIRS:
+        most = max(1, MAX_CHECK_PAIRS // max(1, n_links * n_obstacles))
+        problems.append(
+            Problem(
+                "obstacles",
+                f"{n_heads} head lengths x {n_links} links x {n_obstacles} obstacles = "
+                f"{pairs} exceeds the {MAX_CHECK_PAIRS} pairs a check may measure; use "
+                f"fewer obstacles or at most {most} head lengths (a coarser --head step)",
+            )
+        )
+    return problems
+
+
+def region_mesh_problems(n_cores: int, mesh_triangles: int) -> list[Problem]:
+    """Problems of a region check against meshes predicted beyond :data:`MAX_REGION_MESH_PAIRS`."""
+    pairs = n_cores * mesh_triangles
+    if pairs <= MAX_REGION_MESH_PAIRS:
+        return []
+    most = MAX_REGION_MESH_PAIRS // max(1, n_cores)
+    return [
+        Problem(
+            "obstacles",
+            f"the safety region's {n_cores} pieces x {mesh_triangles} mesh triangles = "
+            f"{pairs} exceeds the {MAX_REGION_MESH_PAIRS} pairs a check may measure; use "
+            f"meshes of at most {most} triangles in all, or fewer control points",
+        )
+    ]
+
+
 def max_heads(n_links: int) -> int:
     """Most head lengths one solve may ask for with ``n_links`` links (a joint-point budget)."""
     return max(1, min(MAX_HEAD_LENGTHS, MAX_JOINT_SAMPLES // (n_links + 1)))
@@ -282,6 +453,8 @@ def max_heads(n_links: int) -> int:
 __all__ = [
     "EXCERPT_CHARS",
     "LIMIT_RANGES",
+    "MAX_CHECK_LINKS",
+    "MAX_CHECK_PAIRS",
     "MAX_CONTROL_POINTS",
     "MAX_COORDINATE",
     "MAX_HEAD_LENGTHS",
@@ -290,8 +463,15 @@ __all__ = [
     "MAX_NESTING",
     "MAX_N_LINKS",
     "MAX_OBSTACLES",
+    "MAX_PLAN_GRID_POINTS",
+    "MAX_PLAN_JOINT_POINTS",
     "MAX_PLAN_SAMPLES",
+    "MAX_PLAN_STAGGER_WORK",
+    "MAX_PLAN_WORK",
+    "MAX_REGION_MESH_PAIRS",
     "MAX_SCENE_BYTES",
+    "MAX_SWEEP",
+    "check_cost_problems",
     "decode_text",
     "excerpt",
     "finite_float",
@@ -299,7 +479,11 @@ __all__ = [
     "json_nesting",
     "limit_problems",
     "min_plan_samples",
+    "plan_grid_problems",
+    "plan_sample_cap",
     "plan_size_problems",
+    "planned_samples_problems",
     "read_text_file",
+    "region_mesh_problems",
     "tree_problems",
 ]
