@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import pathlib
 import time
+import types
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -143,6 +144,15 @@ def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
 
     app.move_point = move_point  # type: ignore[method-assign]
     return calls
+
+
+def connect_simulated(app: App) -> None:
+    """Connect ``app`` to the simulated controller as the server would (no browser holds it)."""
+    device = app.device
+    device.mode.value = "simulated"
+    for cb in list(device.connect._impl.update_cb):
+        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
+    assert device._controller is not None
 
 
 @contextmanager

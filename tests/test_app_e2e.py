@@ -20,7 +20,6 @@ import os
 import pathlib
 import threading
 import time
-import types
 from collections.abc import Iterator
 from typing import Any
 
@@ -35,6 +34,7 @@ from scdm_app._scene_view import MM
 from tests._helpers import (
     TIMEOUT_MS,
     client_array,
+    connect_simulated,
     drag_mouse,
     gizmo_arrow,
     open_page,
@@ -246,10 +246,7 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
     )
     assert fixed == 0  # ... and no element of it is live markup
     device = served.device
-    device.mode.value = "simulated"
-    for cb in list(device.connect._impl.update_cb):
-        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
-    assert device._controller is not None
+    connect_simulated(served)
     page.get_by_role("tab", name="Device").click()
     page.get_by_role("button", name="EMERGENCY STOP", exact=True).click(
         timeout=TIMEOUT_MS
@@ -285,9 +282,7 @@ def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
         on_top = page.evaluate("([x, y]) => document.elementFromPoint(x, y)?.id", list(centre))
         assert on_top == "scdm-estop", (tab, on_top)  # nothing covers it
     device = served.device
-    device.mode.value = "simulated"
-    for cb in list(device.connect._impl.update_cb):
-        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
+    connect_simulated(served)
     controller = device._controller
     assert controller is not None
     try:

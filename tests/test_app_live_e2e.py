@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import re
 import time
-import types
 from collections.abc import Iterator
 from typing import Any
 
@@ -22,7 +21,7 @@ from scdm import Scene
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._scene_view import MM
-from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
+from tests._helpers import TIMEOUT_MS, connect_simulated, open_page, serve, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -51,10 +50,7 @@ def actual_head(page: Any) -> np.ndarray | None:
 
 def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, served: App) -> None:
     device = served.device
-    device.mode.value = "simulated"
-    for cb in list(device.connect._impl.update_cb):
-        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
-    assert device._controller is not None
+    connect_simulated(served)
     page.get_by_role("tab", name="Device").click()
     page.wait_for_function(
         "() => [...document.querySelectorAll('label')].some(l => l.innerText.trim() === 'Live')",
@@ -94,10 +90,7 @@ def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, s
 def test_jog_drives_while_on_and_stops_when_switched_off(page: Any, served: App) -> None:
     """Hold-to-jog (issue 18): the page's heartbeat keeps the robot going, not clicks."""
     device = served.device
-    device.mode.value = "simulated"
-    for cb in list(device.connect._impl.update_cb):
-        cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
-    assert device._controller is not None
+    connect_simulated(served)
     try:
         page.get_by_role("tab", name="Device").click()
         (browser_id,) = list(served.server.get_clients())
