@@ -638,7 +638,10 @@ class App:
                 "Cannot open", f"no bundled scene {name[:80]!r}", error=True, client=client
             )
             return False
-        again = lambda: self.open_bundled(name, client=client, confirmed=True)  # noqa: E731
+
+        def again() -> None:
+            self.open_bundled(name, client=client, confirmed=True)
+
         if not confirmed and not self._may_replace(client, name, again):
             return False
         try:
