@@ -151,7 +151,9 @@ class DevicePanel:
         # The browser in control of the connected robot while Live is off (None: nobody, or
         # the server itself); while Live runs the loop's owner is, and this is unused.
         self._holder: ClientId | None = None
-        self._snapping = False  # the server puts a watcher's input back: not a request
+        # The server puts a watcher's input back (its callback runs on the writing thread,
+        # synchronously): not a request. Per thread, so another browser's update is never lost.
+        self._snap_local = threading.local()
         self._settings: dict[str, Any] = {}  # the holder's values of the shared inputs
         self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
         self._where = ""  # where the robot was found on connecting, in words
@@ -330,17 +332,20 @@ class DevicePanel:
         self.notify("Watching", refusal, error=True, client=getattr(event, "client", None))
         return True
 
+    def _snapping(self) -> bool:
+        return bool(getattr(self._snap_local, "on", False))
+
     def _snap(self, handle: Any, value: Any) -> None:
         """Put a shared input back to the holder's value (its callback ignores this write)."""
-        self._snapping = True
+        self._snap_local.on = True
         try:
             handle.value = value
         finally:
-            self._snapping = False
+            self._snap_local.on = False
 
     def _setting(self, event: Any, name: str, handle: Any) -> None:
         """A shared setting (port, baud, Live speed): the holder's to change, else it snaps back."""
-        if self._snapping:
+        if self._snapping():
             return
         refusal = self.control_refusal(_client_id(event), f"change the {name}")
         if self._refused(refusal, event):
@@ -359,7 +364,7 @@ class DevicePanel:
         self._follow_end = False
 
     def _mode_changed(self, event: Any) -> None:
-        if self._snapping:
+        if self._snapping():
             return
         with self._lock:
             connected = self._controller is not None

@@ -625,3 +625,77 @@ def test_every_http_response_refuses_framing(app: App) -> None:
     assert refused.getheader("X-Frame-Options") == "DENY"
     assert refused.getheader("Content-Security-Policy") == "frame-ancestors 'none'"
     connection.close()
+
+
+# -- control over the socket: two raw clients --------------------------------------------------
+
+
+def _press(handle: Any) -> dict[str, Any]:
+    return gui_update(handle, True)  # what the browser sends for a button's click
+
+
+def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> None:
+    """Two raw websocket clients, as two browsers: every control of the robot is the holder's.
+
+    The watcher tries each control (and the emergency hand-over last); nothing it sends
+    reaches the robot, its settings, the path or the scene, until it takes over.
+    """
+    with serve(Scene.load(app_scene_path())) as app:
+        device, panels = app.device, app.panels
+        before = set(app.server.get_clients())
+        with raw_clients(app, 2) as (holder, watcher):
+            holder_id, watcher_id = client_ids(app, before)
+            holder.send(gui_update(device.mode, "simulated"))
+            holder.send(_press(device.connect))
+            assert wait_for(lambda: device.holder() == holder_id, 30)
+            controller = device._controller
+            path, scene = app.editor.path.copy(), app.scene
+            settings = dict(device._settings)
+            tries = [
+                gui_update(device.mode, "serial"),
+                gui_update(device.port, "/dev/ttyS9"),
+                gui_update(device.baud, "9600"),
+                gui_update(device.range, "to the Send target"),
+                gui_update(device.send_target, 300.0),
+                gui_update(device.live_speed, 1.0),
+                gui_update(device.live, True),
+                gui_update(panels.scene_picker, "feeder_cavity"),
+                gui_update(panels.head, 700.0),
+                _press(device.send),
+                _press(device.reset),
+                _press(device.take),
+                _press(device.release),
+                _press(panels.step_button),
+                _press(panels.insert),
+                _press(panels.delete),
+                _press(panels.play),
+                _press(device.connect),  # Disconnect
+            ]
+            for message in tries:
+                watcher.send(message)
+            assert wait_for(
+                lambda: len([m for m in watcher.received("NotificationShowMessage")
+                             if "watching" in str(m) or "holds control" in str(m)]) >= 12,
+                30,
+            )  # fmt: skip
+            assert app.wait_idle(60)
+            assert device._controller is controller and device.holder() == holder_id
+            assert device.live_loop is None and controller.status().n_targets == 0
+            assert device._settings == settings
+            assert app.scene is scene and np.array_equal(app.editor.path, path)
+            assert not app.playing
+            # The emergency hand-over: logged, and control is the watcher's from then on.
+            watcher.send(_press(device.take_over_button))
+            assert wait_for(lambda: device.holder() == watcher_id, 30)
+            taken = [e.body for e in panels.log.entries if e.title == "Control taken over"]
+            assert taken == [
+                f"Browser {watcher_id} took control of the robot from browser {holder_id}; "
+                "the robot was stopped."
+            ]
+            holder.send(gui_update(device.live_speed, 0.3))  # refused: it watches now
+            watcher.send(gui_update(device.live_speed, 0.8))
+            assert wait_for(lambda: device._settings["speed"] == 0.8, 30)
+            assert device.live_speed.value == 0.8
+            holder.send(_press(device.estop))  # the emergency stop stays everyone's
+            assert wait_for(lambda: controller.status().state.startswith("estop"), 30)
+            device.disconnect()
