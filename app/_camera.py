@@ -379,17 +379,22 @@ class Cameras:
 
     # -- framing -------------------------------------------------------------------------
 
-    def frame(self, client: Any, points: np.ndarray, *, back: np.ndarray | None = None) -> None:
-        """Turn ``client``'s camera so that ``points`` (world units) fill its uncovered part."""
+    def framing(
+        self, client: Any, points: np.ndarray, *, back: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The (position, look_at) :meth:`frame` would give ``client``'s camera (nothing moves)."""
         camera = client.camera
         width, height = int(camera.image_width), int(camera.image_height)
         aspect = width / height if width > 0 and height > 0 else 1.6
         fov = float(camera.fov) if float(camera.fov) > 0 else math.radians(50)
         viewport = self.viewport(client).shrunk(MARGIN)
         direction = view_back(camera) if back is None else back
-        position, look_at = frame_points(
-            points, back=direction, fov=fov, aspect=aspect, viewport=viewport
-        )
+        return frame_points(points, back=direction, fov=fov, aspect=aspect, viewport=viewport)
+
+    def frame(self, client: Any, points: np.ndarray, *, back: np.ndarray | None = None) -> None:
+        """Turn ``client``'s camera so that ``points`` (world units) fill its uncovered part."""
+        camera = client.camera
+        position, look_at = self.framing(client, points, back=back)
         extent = float(np.ptp(np.asarray(points).reshape(-1, 3), axis=0).max())
         with client.atomic():
             camera.up_direction = tuple(UP)

@@ -75,6 +75,8 @@ class ViewHost(Protocol):
     def internal_error(self, text: str) -> None: ...
 
 
+TARGET_GIZMO_PX = 80.0
+"""Length of the head target's arrows on screen (CSS px; a fixed-size gizmo)."""
 STANDARD_VIEWS: dict[str, np.ndarray] = {
     # A top view tilts by 0.06 deg: a camera looking straight down its up axis has no "up".
     "Top": np.array([0.0, -1e-3, 1.0]) / np.linalg.norm([0.0, -1e-3, 1.0]),
@@ -176,7 +178,7 @@ class ViewTools:
         self.head_target_box.on_update(self._guard(lambda _: self.host.redraw()))
         self.target = server.scene.add_transform_controls(
             "/path/head_target",
-            scale=80.0,
+            scale=TARGET_GIZMO_PX,
             fixed=True,
             disable_rotations=True,
             depth_test=False,
@@ -229,9 +231,18 @@ class ViewTools:
             scene, path = self.host.scene, self.host.editor.path
         points = frame_points_mm(scene, path)
         ahead = self._ahead(path)
-        if ahead is not None and bool(self.head_target_box.value):
-            points = np.vstack([points, ahead])  # the head target too
-        self.cameras.frame(client, points * MM, back=back)
+        if ahead is None or not bool(self.head_target_box.value):
+            self.cameras.frame(client, points * MM, back=back)
+            return
+        world = np.vstack([points, ahead]) * MM  # the head target too
+        # Its arrows are TARGET_GIZMO_PX long on screen whatever the zoom: pad the target by
+        # that many pixels at the depth it would be framed at, so no arrow is cut.
+        position, _ = self.cameras.framing(client, world, back=back)
+        depth = float(np.linalg.norm(position - ahead * MM))
+        reach = 1.25 * TARGET_GIZMO_PX * self.cameras.px_size(client, depth)
+        if reach > 0.0 and math.isfinite(reach):
+            world = np.vstack([world, ahead * MM + np.vstack([np.eye(3), -np.eye(3)]) * reach])
+        self.cameras.frame(client, world, back=back)
 
     def frame_everyone(self) -> None:
         """Frame every browser (a new scene), from the default direction."""

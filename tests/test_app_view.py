@@ -554,3 +554,30 @@ def test_a_step_move_out_of_view_reframes_that_browser(
     )
     vp = uncovered_viewport(1000, 700)
     assert depth[0] > 0 and 0 <= xy[0, 0] <= vp.x1 and 0 <= xy[0, 1] <= 1
+
+
+def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App) -> None:
+    """Its arrows are a fixed 80 px long: the first view and Frame all cut them (issue 18)."""
+    from scdm_app._camera import project
+    from scdm_app._view_tools import TARGET_GIZMO_PX
+
+    camera = FakeCamera()
+    client = fake_client(9, camera)
+    tools = app.tools
+    tools.frame_all(client)
+    ahead = tools._ahead(app.editor.path)
+    assert ahead is not None
+    target = ahead * MM
+    depth = float(np.linalg.norm(camera.position - target))
+    arrow = TARGET_GIZMO_PX * tools.cameras.px_size(client, depth)
+    tips = target + np.vstack([np.eye(3), -np.eye(3)]) * arrow
+    screen, _ = project(
+        tips,
+        position=camera.position,
+        look_at=camera.look_at,
+        fov=camera.fov,
+        aspect=camera.image_width / camera.image_height,
+    )
+    free = tools.cameras.viewport(client)
+    assert np.all(screen[:, 0] >= free.x0 - 1e-6) and np.all(screen[:, 0] <= free.x1 + 1e-6)
+    assert np.all(screen[:, 1] >= free.y0 - 1e-6) and np.all(screen[:, 1] <= free.y1 + 1e-6)
