@@ -116,6 +116,10 @@ class App:
             allowed_ports=allowed_ports,
             log=self.panels.log.add,
         )
+        for name, handle in self.device.shared_settings().items():
+            self.guard.owned(
+                handle, lambda cid, n=name: self.device.control_refusal(cid, f"change the {n}")
+            )
         self.tools = ViewTools(
             server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius
         )

@@ -332,6 +332,17 @@ class DevicePanel:
         self.notify("Watching", refusal, error=True, client=getattr(event, "client", None))
         return True
 
+    def shared_settings(self) -> dict[str, Any]:
+        """The inputs every browser shares and the holder alone sets, by name (see the guard)."""
+        return {
+            "controller": self.mode,
+            "port": self.port,
+            "baud": self.baud,
+            "speed": self.live_speed,
+            "Send range": self.range,
+            "Send target": self.send_target,
+        }
+
     def _snapping(self) -> bool:
         return bool(getattr(self._snap_local, "on", False))
 

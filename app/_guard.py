@@ -53,6 +53,7 @@ from ._viser_compat import (
     TransformControlsUpdateMessage,
     call_later,
     deliver_upload,
+    handle_uuid,
     handle_value,
     input_handles,
     is_transform_control,
@@ -265,6 +266,7 @@ class InputGuard:
         self._lock = threading.Lock()
         self._transfers: dict[str, _Transfer] = {}
         self._armed_at: float | None = None  # when the scheduled check runs (real monotonic s)
+        self._owned: dict[str, Callable[[int], str | None]] = {}  # uuid -> who may set it
         self.refusals = 0
         """Messages refused so far (tests)."""
 
@@ -290,6 +292,17 @@ class InputGuard:
             self.refusals += 1
             return False
         return True
+
+    def owned(self, handle: Any, refusal: Callable[[int], str | None]) -> None:
+        """Only a browser ``refusal`` answers None for may set ``handle``; others are reset.
+
+        For the inputs every browser shares and one controls (the robot's
+        settings): refused here, the value is never stored or broadcast, so no
+        snap-back can race with the controlling browser's own update.
+        ``refusal`` runs on viser's message thread: it must be quick.
+        """
+        with self._lock:
+            self._owned[handle_uuid(handle)] = refusal
 
     def client_gone(self, client_id: int) -> None:
         """Drop the unfinished uploads of a browser that left."""
@@ -323,6 +336,14 @@ class InputGuard:
                 f"{label}: value refused",
                 f"{label}: {exc}; it keeps {_short(handle_value(handle))}.",
             )
+            return False
+        with self._lock:
+            owner = self._owned.get(message.uuid)
+        why = None if owner is None else owner(client_id)
+        if why is not None:
+            if not isinstance(handle, viser.GuiButtonHandle):
+                reset_input(server, client_id, handle)
+            self._refuse(server, client_id, "Watching", why)
             return False
         message.updates = {"value": accepted}
         return True

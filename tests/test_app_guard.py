@@ -446,6 +446,7 @@ def acks_kept(app: App) -> int:
 def test_uploads_are_bounded_before_they_are_buffered(app: App) -> None:
     """Every attack of the probe, through the consumer's path: the server keeps < 50 MB."""
     app.panels.notices.clear()
+    assert app.wait_idle(120)  # what is traced is the uploads', not a plan's computing
     before = set(app.server.get_clients())
     with raw_clients(app, 4) as clients:
         ids = client_ids(app, before)
