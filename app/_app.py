@@ -28,22 +28,25 @@ import viser
 from scdm import DrumBase, ScdmError, Scene
 from scdm.scene.bounds import MAX_COORDINATE
 
-from ._compute import Analysis, Frame, Planner
-from ._device import DevicePanel
-from ._guard import InputGuard
-from ._highlight import Highlight
-from ._interfaces import ExportFormat
-from ._live import LiveLoop
 from ._markup import md_text
-from ._motion import Motion, MotionPlanner
-from ._panels import Panels
-from ._player import Direction, LoopMode, Player
-from ._scene_view import MM, SceneView
-from ._selection import SelectionMarker
-from ._state import PathEditor, Snapshot, in_bounds
-from ._view_tools import ViewTools
-from ._viser_compat import ViserCompatError, guard_installed, install_message_guard
-from ._worker import LatestWorker
+from ._units import MM
+from .compute.frames import Frame
+from .compute.motion import Motion, MotionPlanner
+from .compute.planner import Planner
+from .compute.player import Direction, LoopMode, Player
+from .compute.problems import Analysis
+from .compute.worker import LatestWorker
+from .panels.control import Panels
+from .panels.device import DevicePanel
+from .panels.interfaces import ExportFormat
+from .robot.live import LiveLoop
+from .server.guard import InputGuard
+from .server.viser_compat import ViserCompatError, guard_installed, install_message_guard
+from .state.editing import PathEditor, Snapshot, in_bounds
+from .view.highlight import Highlight
+from .view.scene import SceneView
+from .view.selection import SelectionMarker
+from .view.tools import ViewTools
 
 LATENCY_WINDOW = 200
 """Frames kept for the latency statistics."""
@@ -56,7 +59,7 @@ class App:
 
     Args:
         server: the viser server to draw into (its scene and GUI are taken over);
-            :func:`scdm_app._origin.make_server` makes one that refuses foreign origins.
+            :func:`scdm_app.server.origin.make_server` makes one that refuses foreign origins.
         scene: the scene to open.
         mesh_dir: the folder uploaded scenes may take mesh files from; None:
             uploaded scenes must embed their meshes.
@@ -64,7 +67,7 @@ class App:
 
     Raises:
         ViserCompatError: viser's message dispatch cannot be guarded
-            (:mod:`scdm_app._guard`); the app does not run unguarded.
+            (:mod:`scdm_app.server.guard`); the app does not run unguarded.
     """
 
     def __init__(
@@ -761,7 +764,7 @@ class App:
         otherwise it is planned now (or, without R-SCP, the constant-speed
         motion at the control period).
         """
-        from ._motion import export_motion, plan_motion
+        from .compute.motion import export_motion, plan_motion
 
         motion = self.motion()
         if motion is None or motion.source != "R-SCP":

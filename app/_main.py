@@ -72,8 +72,8 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
         return 2
     import pathlib
 
-    from ._origin import make_server, normalize_origin
-    from ._viser_compat import ViserCompatError
+    from .server.origin import make_server, normalize_origin
+    from .server.viser_compat import ViserCompatError
 
     try:
         origins = [normalize_origin(o) for o in args.allow_origin]

@@ -83,7 +83,7 @@ def drag_latencies(
     import viser
 
     from scdm_app._app import App
-    from scdm_app._scene_view import MM
+    from scdm_app._units import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
@@ -117,7 +117,7 @@ def drag_rate(scene: Scene, *, seconds: float = 10.0, index: int | None = None) 
     import viser
 
     from scdm_app._app import App
-    from scdm_app._scene_view import MM
+    from scdm_app._units import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
@@ -160,7 +160,7 @@ def undo_redo_latencies(scene: Scene, *, edits: int = EDITS) -> tuple[np.ndarray
     import viser
 
     from scdm_app._app import App
-    from scdm_app._scene_view import MM
+    from scdm_app._units import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)

@@ -1,6 +1,6 @@
 """The app's Live mode: time to rest after the operator's browser disconnects.
 
-The app's Live loop (:class:`scdm_app._live.LiveLoop`) streams to the
+The app's Live loop (:class:`scdm_app.robot.live.LiveLoop`) streams to the
 simulated controller in real time on the app's default scene
 (``first_reach``). Each trial drives the head forward at full speed for a
 while (the speed command repeated faster than the dead man), then the
@@ -24,7 +24,7 @@ from scdm import Scene
 from scdm.hardware import SimController
 from scdm.motion import Speed
 from scdm.scene import app_scene_path
-from scdm_app._live import LiveLoop
+from scdm_app.robot.live import LiveLoop
 
 TRIALS = 8
 OWNER = 1

@@ -23,9 +23,9 @@ import viser
 
 from scdm import Scene
 from scdm_app import App
-from scdm_app._live import LiveLoop
-from scdm_app._origin import make_server
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
+from scdm_app.robot.live import LiveLoop
+from scdm_app.server.origin import make_server
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
 ARGS = [
@@ -94,7 +94,7 @@ def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]
 
     Args:
         origin_checked: Serve as ``scdm-app`` does, admitting websockets from its own
-            origin only (:func:`scdm_app._origin.make_server`); else a plain viser server.
+            origin only (:func:`scdm_app.server.origin.make_server`); else a plain viser server.
 
     Yields:
         The running server.

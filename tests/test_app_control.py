@@ -21,7 +21,7 @@ from scdm.hardware import SimController
 from scdm.motion import Speed
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
 from tests._helpers import loop_of, serve, simulated_live, wait_for
 
 HOLDER, WATCHER = 11, 22

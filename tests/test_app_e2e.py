@@ -30,7 +30,7 @@ import viser
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
 from tests._helpers import (
     TIMEOUT_MS,
     client_array,

@@ -1,6 +1,6 @@
 """The path editor's own rules on a real viser server, driven through its handles (no browser).
 
-Typed numbers commit once (:mod:`scdm_app._commit`), a point that cannot
+Typed numbers commit once (:mod:`scdm_app.state.commit`), a point that cannot
 move is not selected and the browser that clicked it is told, undo and redo
 go back to what was computed for a path before, the head reaches the path's
 end exactly, "Look at the head" never zooms out, a scene file's angles are
@@ -21,15 +21,15 @@ import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import scdm_app._motion
+import scdm_app.compute.motion
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._commit import Commits
-from scdm_app._compute import Planner
-from scdm_app._panels import head_view
-from scdm_app._scene_view import MM
-from scdm_app._selection import NODE
+from scdm_app._units import MM
+from scdm_app.compute.planner import Planner
+from scdm_app.panels.control import head_view
+from scdm_app.state.commit import Commits
+from scdm_app.view.selection import NODE
 from tests import test_app_server as on_server
 from tests._helpers import recorded_moves, simulated_live, wait_for
 
@@ -293,7 +293,7 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(app: App, demo: S
 
 
 def test_the_selected_point_is_highlighted_whatever_its_status(app: App, demo: Scene) -> None:
-    from scdm_app._compute import FINE
+    from scdm_app.compute.frames import FINE
 
     assert app.frame is not None
     status = app.frame.point_status
@@ -378,13 +378,13 @@ def test_undo_and_redo_show_the_kept_rscp_plan_without_planning_again(
     assert motion_after is not None and motion_after.source == "R-SCP"
     assert motion_after is not motion_before
     planned: list[Scene] = []
-    real = scdm_app._motion.plan_motion
+    real = scdm_app.compute.motion.plan_motion
 
     def counting(scene: Scene) -> object:
         planned.append(scene)
         return real(scene)
 
-    monkeypatch.setattr(scdm_app._motion, "plan_motion", counting)
+    monkeypatch.setattr(scdm_app.compute.motion, "plan_motion", counting)
     for step, expected in ((app.undo, motion_before), (app.redo, motion_after)):
         step()
         assert app.wait_idle(60)
@@ -481,7 +481,7 @@ def test_two_browsers_typing_at_once_commit_once_each(app: App, demo: Scene) -> 
 
 def test_a_gizmo_pressed_and_let_go_leaves_no_undo_step() -> None:
     """Its pose comes back through metres a few ulps off: no edit (issue 18, defect 7)."""
-    from scdm_app._state import PathEditor
+    from scdm_app.state.editing import PathEditor
 
     rng = np.random.default_rng(7)
     base = Scene.load(demo_scene_path()).path

@@ -19,8 +19,8 @@ import pytest
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
-from scdm_app._scene_view import MM
-from scdm_app._selection import NODE
+from scdm_app._units import MM
+from scdm_app.view.selection import NODE
 from tests._helpers import (
     TIMEOUT_MS,
     client_array,

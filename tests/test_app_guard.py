@@ -1,7 +1,7 @@
 """The app's server refuses hostile values, framing and uploads (issue 22), without a browser.
 
 Messages go through the path viser's websocket consumer takes: raw websocket
-clients speaking viser's protocol, or :func:`scdm_app._viser_compat.dispatch`
+clients speaking viser's protocol, or :func:`scdm_app.server.viser_compat.dispatch`
 (the consumer's own call, on the server's event loop) for values no wire can
 carry (``10**300``). What must hold afterwards: the broadcast buffer, which
 every browser that connects later downloads, stays encodable by msgpack (so
@@ -39,15 +39,15 @@ from scdm.scene import app_scene_path
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES
 from scdm_app import App
 from scdm_app import _viser_compat as compat
-from scdm_app._guard import (
+from scdm_app._units import MM
+from scdm_app.server.guard import (
     MAX_UPLOAD_PARTS,
     MAX_UPLOADS,
     UPLOAD_IDLE_S,
     Refusal,
     check_value,
 )
-from scdm_app._origin import FRAME_HEADERS, MAX_MESSAGE_BYTES
-from scdm_app._scene_view import MM
+from scdm_app.server.origin import FRAME_HEADERS, MAX_MESSAGE_BYTES
 from tests._helpers import serve, wait_for
 
 PART = 512 * 1024  # what viser's browser sends per upload part

@@ -20,7 +20,7 @@ import pytest
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
-from scdm_app._panels import LEGEND
+from scdm_app.panels.control import LEGEND
 from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
 
 NAME = r"www.evil.example <b>bold</b> a_b \ c"

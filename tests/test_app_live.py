@@ -21,7 +21,7 @@ from scdm.motion import Speed, Stop, Target
 from scdm.scene import app_scene_path
 from scdm.scene.obstacles import Sphere
 from scdm_app import App
-from scdm_app._live import DEAD_MAN, LiveLoop
+from scdm_app.robot.live import DEAD_MAN, LiveLoop
 from tests._helpers import loop_of, simulated_live, wait_for
 
 OWNER, WATCHER = 11, 22

@@ -20,8 +20,8 @@ import pytest
 from scdm import Scene
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._live import DEAD_MAN
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
+from scdm_app.robot.live import DEAD_MAN
 from tests._helpers import TIMEOUT_MS, connect_simulated, open_page, serve, wait_for
 
 

@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 from scdm import Scene
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._live import LiveLoop, _edit_refusal
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
+from scdm_app.robot.live import LiveLoop, _edit_refusal
 from tests._helpers import loop_of, simulated_live, wait_for
 
 OWNER = 11

@@ -24,7 +24,7 @@ from scdm.hardware import DeviceEmulator, SerialController
 from scdm.motion import Speed, Stop
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._live import DEAD_MAN
+from scdm_app.robot.live import DEAD_MAN
 from tests._helpers import loop_of, wait_for
 from tests.test_locate import measured
 

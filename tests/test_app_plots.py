@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from scdm import Scene, demo_scene_path
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._compute import plot_series
+from scdm_app.compute.series import plot_series
 from tests._helpers import serve
 from tests.test_app_server import click
 

@@ -20,7 +20,7 @@ from scdm.hardware import SimController
 from scdm.hardware.locate import locate_head
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._verdict import SendRequest, judge
+from scdm_app.compute.verdict import SendRequest, judge
 from tests._helpers import serve, wait_for
 
 RUN_TO = 800.0

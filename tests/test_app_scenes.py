@@ -16,13 +16,13 @@ import viser
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import scdm_app._motion
+import scdm_app.compute.motion
 from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import app_scene_path
 from scdm_app import App
-from scdm_app._motion import Motion, uniform_motion
-from scdm_app._scene_view import MM
-from scdm_app._verdict import SendRequest, judge
+from scdm_app._units import MM
+from scdm_app.compute.motion import Motion, uniform_motion
+from scdm_app.compute.verdict import SendRequest, judge
 from tests._helpers import local_server, open_app, wait_for
 
 FIRST, SECOND = demo_scene_path(), app_scene_path()
@@ -148,7 +148,7 @@ def quick_plan(scene: Scene) -> Motion:
 @pytest.fixture()
 def quick_app(server: viser.ViserServer, monkeypatch: pytest.MonkeyPatch) -> Iterator[App]:
     """An app whose every R-SCP plan is :func:`quick_plan`'s, from its first on."""
-    monkeypatch.setattr(scdm_app._motion, "plan_motion", quick_plan)
+    monkeypatch.setattr(scdm_app.compute.motion, "plan_motion", quick_plan)
     a = open_app(server, Scene.load(FIRST))
     yield a
     a.close()

@@ -19,7 +19,7 @@ from scdm import Scene, demo_scene_path
 from scdm.scene.bounds import MAX_SCENE_BYTES
 from scdm_app import App
 from scdm_app._markup import md_text
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
 from tests._helpers import serve
 
 

@@ -20,7 +20,7 @@ from scdm import Scene, SlidingControlPoints, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._main import main
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
 from tests._helpers import local_server, open_app
 
 TOL = 2e-5  # m; the scene is sent as float32
@@ -451,7 +451,7 @@ def test_obstacles_have_distinct_colours_and_few_of_them_are_named_in_3d(
     server: viser.ViserServer,
 ) -> None:
     """The crate was pale grey and nearly invisible, and no obstacle was named (issue 18)."""
-    from scdm_app._scene_view import (
+    from scdm_app.view.scene import (
         MAX_OBSTACLE_LABELS,
         OBSTACLE_HIT,
         OBSTACLE_OPACITY,

@@ -27,12 +27,12 @@ from scdm.safety import first_contact
 from scdm.scene import bundled_scene_path
 from scdm.scene.obstacles import Sphere
 from scdm_app import App, _verdict
-from scdm_app._compute import point_near
-from scdm_app._log import LOG_ENTRIES
 from scdm_app._markup import md_text
-from scdm_app._problems import NO_ROW, problem_rows
-from scdm_app._scene_view import MM
-from scdm_app._verdict import SendRequest, VerdictRunner, judge, path_length
+from scdm_app._units import MM
+from scdm_app.compute.problems import point_near
+from scdm_app.compute.verdict import SendRequest, VerdictRunner, judge, path_length
+from scdm_app.panels.log import LOG_ENTRIES
+from scdm_app.panels.problems import NO_ROW, problem_rows
 from tests import test_app_server as on_server
 from tests._helpers import open_app, wait_for
 

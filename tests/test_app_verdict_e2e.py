@@ -19,8 +19,8 @@ import pytest
 
 from scdm import Scene, demo_scene_path
 from scdm_app import App
-from scdm_app._scene_view import MM
-from scdm_app._view_tools import SELECTION_LINKS
+from scdm_app._units import MM
+from scdm_app.view.tools import SELECTION_LINKS
 from tests._helpers import TIMEOUT_MS, open_page, serve, wait_for
 
 

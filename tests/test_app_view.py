@@ -23,7 +23,17 @@ from hypothesis import strategies as st
 from scdm import Scene, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
-from scdm_app._camera import (
+from scdm_app._units import MM
+from scdm_app.state.drag import (
+    MAX_TURN_DEG,
+    drag_gain,
+    extend_toward,
+    snap_point,
+    tangent_at,
+    turn_toward,
+)
+from scdm_app.state.editing import PathEditor
+from scdm_app.view.camera import (
     MAX_COVERED,
     MAX_GEOMETRY_CHARS,
     MIN_COVERED,
@@ -37,17 +47,7 @@ from scdm_app._camera import (
     uncovered_viewport,
     with_radius,
 )
-from scdm_app._drag import (
-    MAX_TURN_DEG,
-    drag_gain,
-    extend_toward,
-    snap_point,
-    tangent_at,
-    turn_toward,
-)
-from scdm_app._scene_view import MM
-from scdm_app._state import PathEditor
-from scdm_app._view_tools import frame_points_mm
+from scdm_app.view.tools import frame_points_mm
 from tests._helpers import serve
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
@@ -478,7 +478,7 @@ def test_keep_in_view_reframes_only_browsers_that_lost_the_point() -> None:
 
 
 def test_the_geometry_script_is_filled_with_its_field_and_nothing_else() -> None:
-    from scdm_app._camera import VIEW_GEOMETRY_JS
+    from scdm_app.view.camera import VIEW_GEOMETRY_JS
 
     source = VIEW_GEOMETRY_JS % {"field": '"f-1"'}
     assert 'const field = "f-1";' in source and "%" in source  # the modulo survives
@@ -558,8 +558,8 @@ def test_a_step_move_out_of_view_reframes_that_browser(
 
 def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App) -> None:
     """Its arrows are a fixed 80 px long: the first view and Frame all cut them (issue 18)."""
-    from scdm_app._camera import project
-    from scdm_app._view_tools import TARGET_GIZMO_PX
+    from scdm_app.view.camera import project
+    from scdm_app.view.tools import TARGET_GIZMO_PX
 
     camera = FakeCamera()
     client = fake_client(9, camera)

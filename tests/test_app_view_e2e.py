@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from scdm_app import App
-from scdm_app._origin import make_server
-from scdm_app._scene_view import MM
+from scdm_app._units import MM
+from scdm_app.server.origin import make_server
 from tests import test_app_e2e as e2e
 from tests._helpers import (
     TIMEOUT_MS,
@@ -172,7 +172,7 @@ def test_frame_all_after_the_view_moved_away(page: Any, served: App) -> None:
 def test_a_standard_view_looks_from_its_side_and_shows_the_whole_path(
     page: Any, served: App, name: str
 ) -> None:
-    from scdm_app._view_tools import STANDARD_VIEWS
+    from scdm_app.view.tools import STANDARD_VIEWS
 
     (client,) = served.server.get_clients().values()
     page.get_by_role("button", name=name, exact=True).click()

@@ -119,6 +119,63 @@ def test_every_module_belongs_to_a_stage_and_imports_only_earlier_ones() -> None
     assert not wrong, "\n".join(sorted(wrong))
 
 
+APP_STAGES = {
+    "scdm_app._units": 0,
+    "scdm_app._markup": 0,
+    "scdm_app.state": 1,
+    "scdm_app.compute": 2,
+    "scdm_app.robot": 3,
+    "scdm_app.server": 4,
+    "scdm_app.view": 5,
+    "scdm_app.panels": 6,
+}
+"""The app's stages: shared helpers -> state -> compute -> robot -> server -> view -> panels,
+then ``_app`` (which wires them), ``_main`` (start-up) and the package on top."""
+APP_TOP = {"scdm_app._app": 7, "scdm_app._main": 8, "scdm_app": 9, "scdm_app.__main__": 9}
+NO_VISER = ("scdm_app._units", "scdm_app._markup", "scdm_app.state", "scdm_app.compute")
+NO_VISER += ("scdm_app.robot",)
+"""The stages that are plain Python on scdm: the state model and what is computed from it."""
+
+
+def _app_stage(module: str) -> float:
+    if module in APP_TOP:
+        return APP_TOP[module]
+    for prefix, stage in APP_STAGES.items():
+        if module == prefix or module.startswith(prefix + "."):
+            return stage
+    raise AssertionError(f"{module} belongs to no stage of the app: add it to APP_STAGES")
+
+
+def test_every_app_module_belongs_to_a_stage_and_imports_only_earlier_ones() -> None:
+    graph = _graph(APP, "scdm_app")
+    wrong = []
+    for module, imported in graph.items():
+        for other in imported:
+            same = module not in APP_TOP and _subpackage(module) == _subpackage(other)
+            if not same and _app_stage(other) >= _app_stage(module):
+                wrong.append(f"{module} (stage {_app_stage(module)}) imports {other}")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_the_app_state_and_compute_stages_never_import_viser() -> None:
+    graph = _graph(APP, "scdm_app")
+    for path in sorted(APP.rglob("*.py")):
+        module = _module_name(path, APP, "scdm_app")
+        if not module.startswith(NO_VISER):
+            continue
+        top = {name.split(".")[0] for name in _imports(path, module)}
+        assert "viser" not in top, f"{module} imports viser"
+        later = [m for m in graph[module] if not m.startswith(NO_VISER)]
+        assert not later, f"{module} imports {later}, which may use viser"
+
+
+def test_the_apps_subpackages_are_its_stages() -> None:
+    packages = {p.parent.name for p in APP.glob("*/__init__.py")}
+    assert {f"scdm_app.{name}" for name in packages} == {
+        name for name in APP_STAGES if not name.split(".")[1].startswith("_")
+    }
+
+
 @pytest.mark.parametrize(("root", "package"), [(SCDM, "scdm"), (APP, "scdm_app")])
 def test_no_import_cycles(root: pathlib.Path, package: str) -> None:
     assert _cycle(_graph(root, package)) is None
@@ -154,7 +211,7 @@ def test_the_public_api_is_small_and_importable() -> None:
 def test_the_viser_pin_admits_exactly_the_release_the_compat_module_knows() -> None:
     import tomllib
 
-    from scdm_app._viser_compat import SUPPORTED_VIEWER
+    from scdm_app.server.viser_compat import SUPPORTED_VIEWER
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     (pin,) = [d for d in project["dependencies"] if d.startswith("viser")]

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from scdm import Scene
 from scdm.scene import Capsule, bundled_scene_path
-from scdm_app._scene_view import _bounds, _obstacle_mesh
+from scdm_app.view.scene import _bounds, _obstacle_mesh
 
 COORD = st.floats(-2000.0, 2000.0, allow_nan=False)
 POINT = st.tuples(COORD, COORD, COORD).map(np.array)

@@ -3,7 +3,7 @@
 The controllers are scdm's (:mod:`scdm.hardware.sim`,
 :mod:`scdm.hardware.serial`); the motion they are sent starts where the
 robot is (send from anywhere: ``scdm.hardware.plan_from_current`` through
-:func:`scdm_app._verdict.plan_send`, checked against every cable and drum
+:func:`scdm_app.compute.verdict.plan_send`, checked against every cable and drum
 limit when it is loaded). Beside Send a verdict says, before it is pressed,
 whether that motion can be executed, or the first problem and where it is. A
 poll thread reads the status and the latest telemetry ten times a second and
@@ -39,11 +39,8 @@ from scdm.safety import contact_check
 from scdm.scene import Scene
 from scdm.scene.bounds import MAX_COORDINATE, excerpt
 
-from ._interfaces import Callback, DeviceHost, Notify
-from ._jog import Jog
-from ._live import ClientId, LiveEnd, LiveLoop
-from ._markup import md_text
-from ._verdict import (
+from .._markup import md_text
+from ..compute.verdict import (
     SAME_HEAD_MM,
     STARTABLE,
     SendRequest,
@@ -52,7 +49,10 @@ from ._verdict import (
     plan_send,
     send_refusal,
 )
-from ._viser_compat import handle_uuid, queue_javascript
+from ..robot.live import ClientId, LiveEnd, LiveLoop
+from ..server.viser_compat import handle_uuid, queue_javascript
+from .interfaces import Callback, DeviceHost, Notify
+from .jog import Jog
 
 ControllerMode = Literal["off", "simulated", "serial"]
 POLL_PERIOD = 0.1
@@ -184,7 +184,7 @@ class DevicePanel:
         )
         self.port = gui.add_text("Serial port", "/dev/ttyUSB0", visible=False)
         # A list of the standard rates, not a number box: nothing else can be chosen (a typed
-        # 300-digit number was kept and rebroadcast by viser, see scdm_app._guard).
+        # 300-digit number was kept and rebroadcast by viser, see scdm_app.server.guard).
         self.baud = gui.add_dropdown(
             "Baud",
             tuple(str(b) for b in STANDARD_BAUDS),

@@ -18,7 +18,8 @@ import viser
 from scdm import Scene
 from scdm.scene.obstacles import Box, Sphere
 
-from ._scene_view import MM, _obstacle_mesh, quat_from_matrix
+from .._units import MM
+from .scene import _obstacle_mesh, quat_from_matrix
 
 HIGHLIGHT_COLOR = (255, 215, 0)
 GROW = 1.08

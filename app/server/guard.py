@@ -44,9 +44,9 @@ import viser
 
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES
 
-from ._markup import MAX_TEXT_CHARS
-from ._scene_view import MM
-from ._viser_compat import (
+from .._markup import MAX_TEXT_CHARS
+from .._units import MM
+from .viser_compat import (
     FileTransferPart,
     FileTransferStartUpload,
     GuiUpdateMessage,
@@ -244,7 +244,7 @@ class _Transfer:
 
 
 class InputGuard:
-    """The app's :class:`~scdm_app._viser_compat.MessageGate`: checks what browsers send.
+    """The app's :class:`~scdm_app.server.viser_compat.MessageGate`: checks what browsers send.
 
     Args:
         refused: tells one browser what was refused (called off the event loop).

@@ -11,7 +11,7 @@ returns a :class:`Verdict`: executable, or the first blocking problem in time
 with where it is (control point, joint or obstacle, head length).
 
 :class:`VerdictRunner` computes verdicts on its own thread, latest request
-wins (:class:`~scdm_app._worker.LatestWorker`), so the GUI never waits for a
+wins (:class:`~scdm_app.compute.worker.LatestWorker`), so the GUI never waits for a
 plan; the controller panel asks it again whenever the path, the chosen end,
 the robot's head length or the controller's state changes.
 """
@@ -34,8 +34,8 @@ from scdm.motion import plan_from_state
 from scdm.motion.trajectory import Trajectory
 from scdm.safety import MotionContact, first_contact
 
-from ._compute import point_near
-from ._worker import LatestWorker
+from .problems import point_near
+from .worker import LatestWorker
 
 STARTABLE = frozenset({"idle", "finished", "stopped"})
 """Controller states a trajectory can be loaded and started in."""

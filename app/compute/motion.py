@@ -24,7 +24,7 @@ import numpy as np
 
 from scdm import MotionLimits, ScdmError, Scene, SlidingControlPoints, Trajectory, plan
 
-from ._kept import KeptPaths
+from .kept import KeptPaths
 
 MotionSource = Literal["R-SCP", "constant head speed"]
 
@@ -192,7 +192,7 @@ class MotionPlanner:
 
     A plan cannot be interrupted; a request made while one runs replaces
     any request still waiting, and is planned when the running one ends.
-    The plans of the last :data:`~scdm_app._kept.KEPT_PATHS` paths are kept:
+    The plans of the last :data:`~scdm_app.compute.kept.KEPT_PATHS` paths are kept:
     asking again for one of them (an undo, a redo) answers at once, from the
     caller's thread. A plan that finishes after a newer version was
     answered is kept but not reported.

@@ -24,7 +24,7 @@ from typing import Any
 
 from scdm.motion import Command, Speed, Stop
 
-from ._viser_compat import handle_uuid, queue_javascript
+from ..server.viser_compat import handle_uuid, queue_javascript
 
 HEARTBEAT_S = 0.15
 """Seconds between a page's heartbeats (well inside the dead man's 0.5 s)."""

@@ -1,16 +1,14 @@
-"""Turn an editing snapshot into what the view draws, by calling scdm (no viser here).
+"""The scene's solver and safety region, kept across edits, answering snapshots (no viser here).
 
 :class:`Planner` keeps the solver of the last path (so an edit reuses the
 windows it does not affect, :meth:`scdm.SlidingControlPoints.with_path`) and
 the safety region (so moving one point rebuilds only the region blocks that
 use it). :meth:`Planner.frame` answers one snapshot: the snake at the head
 length, the status of every link, joint and control point, the region and
-the obstacles it meets. :meth:`Planner.analyse` works through the whole path
-in small steps (the plots, the duration and the limit problems listed by
-control point) so the compute thread can interleave it with frames.
-
-Status codes order what is worse: fine < near a limit < over a limit <
-colliding; a joint still wound on the drum has its own code.
+the obstacles it meets (:mod:`.frames`). :meth:`Planner.analyse` works
+through the whole path in small steps (the plots, the duration and the limit
+problems listed by control point, :mod:`.problems`) so the compute thread can
+interleave it with frames.
 """
 
 from __future__ import annotations
@@ -36,42 +34,21 @@ from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.safety import grown_contacts
 from scdm.scp import SCPSolution, Violation
 
-from ._kept import KeptPaths
-from ._motion import Motion
+from .frames import COLLIDING, FINE, NEAR, NEAR_FRACTION, OVER, WOUND, Frame, RegionChunk
+from .kept import KeptPaths
+from .motion import Motion
+from .problems import Analysis, ObstacleProblem, group_problems, obstacle_problems, significant
 
-FINE, NEAR, OVER, COLLIDING, WOUND = 0, 1, 2, 3, 4
-STATUS_NAMES = {FINE: "fine", NEAR: "near a limit", OVER: "over a limit", COLLIDING: "colliding"}
-NEAR_FRACTION = 0.85
-"""An angle beyond this share of its limit is "near a limit"."""
 CHUNK_BLOCKS = 8
 """Region blocks per displayed mesh chunk (an edit resends at most two chunks)."""
+
+
 SOLVE_CHUNK = 64
 """Head lengths per solver step of the whole-path analysis (a step takes a few ms)."""
+
+
 BODY_CHUNK = 24
 """Configurations per collision-check step of the whole-path analysis."""
-MAX_PLOT_POINTS = 600
-ANGLE_TOLERANCE_DEG = 0.01
-"""Angles this little past a limit count as on it, not over it.
-
-The demo path's first corner sits on the working range's edge to the
-precision the authors gave it (the solver sees 210.0002 to 210.0037
-degrees there); that must not block the display or fill the problem list.
-"""
-
-
-@dataclasses.dataclass(frozen=True)
-class RegionChunk:
-    """One displayed piece of the safety region.
-
-    Attributes:
-        key: identifies the geometry (the control points it is built from).
-        vertices: (V, 3) mm.
-        faces: (F, 3).
-    """
-
-    key: bytes
-    vertices: np.ndarray
-    faces: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,173 +83,6 @@ class _Settled:
     chunks: dict[bytes, RegionChunk] | None = None
     contacts: dict[bytes, list[tuple[int, int]]] | None = None
     analysis: Analysis | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class Frame:
-    """Everything the view draws for one snapshot.
-
-    Attributes:
-        version: the snapshot's path version.
-        path: (K, 3) the edited control points (mm).
-        head: head sliding length answered (mm), clamped to the path.
-        path_length: the path's arc length (mm).
-        n_windows: sliding windows of the path.
-        scp_ms: time spent in the solver for this frame (ms).
-        valid: the snapshot has a configuration within the working range.
-        problem: why it has not (shown on screen), else None.
-        problem_point: path control point the problem concerns, or None.
-        joints: (N + 1, 3) the snake drawn: this snapshot's when valid, the
-            last valid one otherwise (None before any).
-        wound: joints still on the drum.
-        drum_rotation: drum rotation since L_H = 0 (rad; 0 for a feeder).
-        link_status: (N,) status codes of the links.
-        joint_status: (N + 1,) status codes of the joints.
-        base_point_status: (K,) status codes of the path control points from
-            their control angles and the problem (without the region).
-        limit_messages: the limits broken at this head length, in words.
-        region: the region's display chunks (empty without a region).
-        region_current: the region belongs to this path (it may lag a frame
-            behind while dragging: it is drawn right after the snake).
-        region_points: path control points next to an obstacle the region meets.
-        region_hit: (M,) obstacles meeting the region.
-        body_hit: (M,) obstacles meeting the body.
-    """
-
-    version: int
-    path: np.ndarray
-    head: float
-    path_length: float
-    n_windows: int
-    scp_ms: float
-    valid: bool
-    problem: str | None
-    problem_point: int | None
-    joints: np.ndarray | None
-    wound: int
-    drum_rotation: float
-    link_status: np.ndarray
-    joint_status: np.ndarray
-    base_point_status: np.ndarray
-    limit_messages: tuple[str, ...]
-    region: tuple[RegionChunk, ...]
-    region_current: bool
-    region_points: frozenset[int]
-    region_hit: np.ndarray
-    body_hit: np.ndarray
-
-    @property
-    def point_status(self) -> np.ndarray:
-        """(K,) status codes of the path control points, region contacts included."""
-        status = self.base_point_status.copy()
-        for p in self.region_points:
-            if 0 <= p < len(status):
-                status[p] = COLLIDING
-        return status
-
-    @property
-    def obstacle_hit(self) -> np.ndarray:
-        """(M,) obstacles meeting the region or the body."""
-        return self.region_hit | self.body_hit
-
-    @property
-    def region_clear(self) -> bool:
-        """No obstacle meets the region."""
-        return not bool(self.region_hit.any())
-
-
-@dataclasses.dataclass(frozen=True)
-class PointProblem:
-    """The limits broken near one path control point over the whole path.
-
-    Attributes:
-        index: path control point index.
-        kind: the violation kind (``control_angle``, ``planning_angle``, ...).
-        worst: the worst value (degrees or mm).
-        limit: the limit it breaks.
-        first_head: first head length where it happens (mm).
-        last_head: last head length where it happens (mm).
-        count: head lengths sampled where it happens.
-        joints: the joints concerned (empty for control angles).
-        worst_head: head length of the worst sample (mm; NaN when unknown).
-        at_base: the joints are at the base (leaving it, or wound on the drum):
-            path[0] is fixed, so the point given is path[1], which sets the
-            direction the body leaves the base in.
-    """
-
-    index: int
-    kind: str
-    worst: float
-    limit: float
-    first_head: float
-    last_head: float
-    count: int
-    joints: tuple[int, ...]
-    worst_head: float = math.nan
-    at_base: bool = False
-
-    @property
-    def where(self) -> str:
-        """The joints concerned, in words (``joint 3``, ``joints 0-11``, ``joints 2, 5``)."""
-        if not self.joints:
-            return ""
-        j = self.joints
-        if len(j) == 1:
-            return f"joint {j[0]}"
-        if j == tuple(range(j[0], j[-1] + 1)):
-            return f"joints {j[0]}-{j[-1]}"
-        return "joints " + ", ".join(str(x) for x in j)
-
-
-@dataclasses.dataclass(frozen=True)
-class ObstacleProblem:
-    """One obstacle the body meets over the whole path.
-
-    Attributes:
-        obstacle: its index in the scene's obstacles.
-        name: its name in the scene.
-        point: the movable path control point nearest the deepest contact.
-        links: the links that meet it (tail first).
-        first_head: first sampled head length where a link meets it (mm).
-        last_head: last one (mm).
-        worst_head: head length of the deepest contact (mm).
-        depth: the deepest penetration (mm, > 0).
-        count: sampled head lengths where it is met.
-    """
-
-    obstacle: int
-    name: str
-    point: int
-    links: tuple[int, ...]
-    first_head: float
-    last_head: float
-    worst_head: float
-    depth: float
-    count: int
-
-
-@dataclasses.dataclass(frozen=True)
-class Analysis:
-    """The whole-path results of one path version.
-
-    Attributes:
-        version: the path version analysed.
-        motion: the head sliding at ``v_max`` over the samples (None when the
-            path cannot be solved); the R-SCP motion is planned separately.
-        error: why there is no motion, else None.
-        problems: limits broken, grouped by control point, worst first.
-        point_status: (K,) status codes of the control points over the path.
-        body_collisions: head lengths sampled where a link meets an obstacle.
-        obstacle_problems: the obstacles met, in order of first contact.
-    """
-
-    version: int
-    motion: Motion | None
-    error: str | None
-    problems: tuple[PointProblem, ...]
-    point_status: np.ndarray
-    body_collisions: int
-    obstacle_problems: tuple[ObstacleProblem, ...] = ()
 
 
 class Planner:
@@ -712,65 +522,6 @@ def _runs(indices: list[int]) -> list[tuple[int, int]]:
     return runs
 
 
-def obstacle_problems(
-    joints: np.ndarray,
-    heads: np.ndarray,
-    clearance: np.ndarray,
-    nearest: np.ndarray,
-    path: np.ndarray,
-    names: tuple[str, ...],
-) -> tuple[ObstacleProblem, ...]:
-    """The obstacles the body meets, one row each, in order of first contact.
-
-    Args:
-        joints: (T, N + 1, 3) sampled configurations (mm).
-        heads: (T,) their head lengths (mm).
-        clearance: (T, N) each link's clearance to its nearest obstacle (mm).
-        nearest: (T, N) that obstacle's index.
-        path: (K, 3) the control points.
-        names: the obstacles' names.
-    """
-    rows, links = np.nonzero(clearance < 0.0)
-    out = []
-    for ob in np.unique(nearest[rows, links]):
-        mine = nearest[rows, links] == ob
-        r, ln = rows[mine], links[mine]
-        deepest = int(np.argmin(clearance[r, ln]))
-        t, link = int(r[deepest]), int(ln[deepest])
-        middle = (joints[t, link] + joints[t, link + 1]) / 2
-        out.append(
-            ObstacleProblem(
-                obstacle=int(ob),
-                name=names[int(ob)] if 0 <= ob < len(names) else f"obstacle[{int(ob)}]",
-                point=point_near(path, middle),
-                links=tuple(int(x) for x in np.unique(ln)),
-                first_head=float(heads[r].min()),
-                last_head=float(heads[r].max()),
-                worst_head=float(heads[t]),
-                depth=float(-clearance[t, link]),
-                count=int(len(np.unique(r))),
-            )
-        )
-    out.sort(key=lambda p: (p.first_head, p.obstacle))
-    return tuple(out)
-
-
-def point_near(path: np.ndarray, where: np.ndarray) -> int:
-    """The movable path control point nearest ``where`` (mm).
-
-    A joint near path[0] (leaving the base, or still wound on the drum) is
-    bent by the first segment's direction, which path[1] sets: path[0] is
-    fixed where the head leaves the base, so it is never the answer.
-    """
-    if len(path) < 2 or not np.isfinite(where).all():
-        return min(1, len(path) - 1)
-    return max(_nearest_point(path, where), 1)
-
-
-def _nearest_point(path: np.ndarray, where: np.ndarray) -> int:
-    return int(np.argmin(np.linalg.norm(path - where, axis=1)))
-
-
 def _failed(version: int, k: int, error: str) -> Analysis:
     return Analysis(version, None, error, (), np.full(k, FINE), 0)
 
@@ -796,13 +547,6 @@ def _link_status(joint_status: np.ndarray, clearance: np.ndarray, wound: int) ->
     status[: max(min(wound - 1, links), 0)] = WOUND
     status[clearance < 0.0] = COLLIDING
     return status
-
-
-def significant(violation: Violation) -> bool:
-    """False for an angle past its limit by no more than :data:`ANGLE_TOLERANCE_DEG`."""
-    if violation.fatal:
-        return True
-    return violation.excess > ANGLE_TOLERANCE_DEG
 
 
 def _blocking_problem(sol: SCPSolution) -> tuple[str | None, int | None]:
@@ -832,93 +576,4 @@ def _chunk_mesh(
     return RegionChunk(key, vertices, faces)
 
 
-def group_problems(
-    violations: list[Violation],
-    joints: np.ndarray,
-    heads: np.ndarray,
-    path: np.ndarray,
-    n_links: int,
-) -> tuple[PointProblem, ...]:
-    """Limits broken over the path, grouped by (control point, kind), worst first.
-
-    Control-angle violations name their control point; joint-located ones
-    (planning and joint angles) are given to the path control point nearest
-    the joint at that head length.
-    """
-    groups: dict[tuple[int, str, bool], list[Violation]] = {}
-    row = {float(h): i for i, h in enumerate(heads)}
-    for v in violations:
-        if (v.fatal and v.kind != "off_control_line") or not significant(v):
-            continue
-        located = _violation_point(v, joints, row, path, n_links)
-        if located is not None:
-            groups.setdefault((located[0], v.kind, located[1]), []).append(v)
-    out = [
-        PointProblem(
-            index=index,
-            kind=kind,
-            worst=max(items, key=lambda v: v.excess).value,
-            limit=items[0].limit,
-            first_head=min(v.head_length for v in items),
-            last_head=max(v.head_length for v in items),
-            count=len(items),
-            joints=tuple(sorted({v.index for v in items if v.kind in _JOINT_KINDS})),
-            worst_head=max(items, key=lambda v: v.excess).head_length,
-            at_base=at_base,
-        )
-        for (index, kind, at_base), items in groups.items()
-    ]
-    out.sort(key=lambda p: (p.index, p.kind))
-    return tuple(out)
-
-
-_JOINT_KINDS = ("planning_angle", "joint_angle")
-
-
-def _violation_point(
-    v: Violation, joints: np.ndarray, row: dict[float, int], path: np.ndarray, n_links: int
-) -> tuple[int, bool] | None:
-    """The control point a violation is given to, and whether its joint is at the base.
-
-    A joint nearest path[0] is at the base (wound on the drum or leaving
-    it): the row names path[1], the point that can change its bend.
-    """
-    if v.control_point is not None:
-        return v.control_point, False
-    if v.kind in ("planning_angle", "joint_angle") and v.head_length in row:
-        point = joints[row[v.head_length], min(max(v.index, 0), n_links)]
-        if np.isfinite(point).all() and len(path) >= 2:
-            return point_near(path, point), _nearest_point(path, point) == 0
-    return None
-
-
-def plot_series(motion: Motion, scene: Scene) -> dict[str, np.ndarray]:
-    """The plotted series, at most about ``MAX_PLOT_POINTS`` samples.
-
-    Speeds and planning angles keep each bucket's peak (a limit broken
-    between two plotted samples still shows); the last sample is kept.
-    Keys: ``t`` (s), ``joint_speed`` (max over joints, mm/s), ``head_speed``
-    (mm/s), ``v_max``, ``planning`` (max planning angle, degrees),
-    ``planning_limit`` (degrees), ``head_x``/``head_y``/``head_z`` (mm).
-    """
-    total = len(motion.t)
-    step = max(1, int(math.ceil(total / MAX_PLOT_POINTS)))
-    rows = np.unique(np.append(np.arange(0, total, step), total - 1))
-    speeds = np.nan_to_num(motion.joint_speeds(), nan=0.0)
-    gamma = np.nan_to_num(np.degrees(motion.planning_angles), nan=0.0)
-    peak_speed = np.maximum.reduceat(speeds.max(axis=1), rows)
-    head_speed = np.maximum.reduceat(speeds[:, -1], rows)
-    peak_gamma = np.maximum.reduceat(gamma.max(axis=1) if gamma.shape[1] else gamma[:, 0], rows)
-    head = motion.joints[rows, -1]
-    n = len(rows)
-    return {
-        "t": motion.t[rows],
-        "joint_speed": peak_speed,
-        "head_speed": head_speed,
-        "v_max": np.full(n, scene.limits.v_max),
-        "planning": peak_gamma,
-        "planning_limit": np.full(n, math.degrees(scene.robot.planning_limit)),
-        "head_x": head[:, 0],
-        "head_y": head[:, 1],
-        "head_z": head[:, 2],
-    }
+__all__ = ["BODY_CHUNK", "CHUNK_BLOCKS", "Planner", "SOLVE_CHUNK"]

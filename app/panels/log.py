@@ -17,7 +17,7 @@ import time
 
 import viser
 
-from ._markup import md_text
+from .._markup import md_text
 
 LOG_ENTRIES = 200
 """Messages kept (older ones are dropped)."""

@@ -14,7 +14,8 @@ import viser
 
 from scdm import Scene
 
-from ._scene_view import MM, SELECTED_COLOR
+from .._units import MM
+from .scene import SELECTED_COLOR
 
 NODE = "/path/selected"
 """The highlight's scene node."""

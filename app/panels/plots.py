@@ -54,9 +54,9 @@ import viser.uplot
 
 from scdm import Scene
 
-from ._compute import plot_series
-from ._motion import Motion
-from ._viser_compat import handle_uuid, queue_javascript, reset_input
+from ..compute.motion import Motion
+from ..compute.series import plot_series
+from ..server.viser_compat import handle_uuid, queue_javascript, reset_input
 
 Seek = Callable[[float, int], None]
 """Moves the head to a head length (mm) for a client id (-1: not from a browser)."""

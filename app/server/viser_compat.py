@@ -57,7 +57,7 @@ class ViserCompatError(RuntimeError):
 
 
 class MessageGate(Protocol):
-    """What decides about incoming messages (the app's :class:`scdm_app._guard.InputGuard`)."""
+    """What decides about incoming messages (:class:`scdm_app.server.guard.InputGuard`)."""
 
     def admit(self, server: viser.ViserServer, scope: Any, client_id: int, message: Any) -> bool:
         """Whether viser may handle ``message`` (False: it is dropped, or handled by the gate).

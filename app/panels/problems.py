@@ -3,7 +3,7 @@
 viser's markdown is not clickable, so the rows are also the options of a
 dropdown: choosing one sets the head slider where the problem is worst,
 selects its control point and cages the point and the obstacle in 3D
-(:class:`~scdm_app._highlight.Highlight`); "Go there" does it again for the
+(:class:`~scdm_app.view.highlight.Highlight`); "Go there" does it again for the
 row shown. Every row names what it is about: the obstacle (by its name and
 index in the scene), the control point and the head-length span.
 """
@@ -17,7 +17,7 @@ from typing import Any
 
 import viser
 
-from ._compute import Analysis, ObstacleProblem, PointProblem
+from ..compute.problems import Analysis, ObstacleProblem, PointProblem
 
 NO_ROW: str = "(choose a problem to go there)"
 MAX_ROWS = 60

@@ -37,7 +37,7 @@ from typing import Any
 
 import viser
 
-from ._viser_compat import install_serve_hook
+from .viser_compat import install_serve_hook
 
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "[::]")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
@@ -128,7 +128,7 @@ def _refuse_framing(
 
 
 def _serve_options(host: Any, port: Any, kwargs: dict[str, Any]) -> Callable[[Any], None]:
-    """The serve hook (:func:`scdm_app._viser_compat.install_serve_hook`) of the app."""
+    """The serve hook (:func:`scdm_app.server.viser_compat.install_serve_hook`) of the app."""
     origins = AppOrigins(host, _extra_origins)
     kwargs["origins"] = origins
     kwargs["max_size"] = MAX_MESSAGE_BYTES

@@ -15,9 +15,9 @@ import numpy as np
 
 from scdm import Scene
 
-from ._compute import Frame
-from ._motion import Motion
-from ._player import Direction, LoopMode
+from ..compute.frames import Frame
+from ..compute.motion import Motion
+from ..compute.player import Direction, LoopMode
 
 ExportFormat = Literal["csv", "json"]
 Callback = Callable[[Any], None]

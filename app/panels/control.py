@@ -24,26 +24,19 @@ from scdm import ScdmError, Scene
 from scdm.scene import bundled_scene_names
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES, decode_text
 
-from ._commit import Commits
-from ._compute import (
-    COLLIDING,
-    FINE,
-    NEAR,
-    OVER,
-    STATUS_NAMES,
-    Analysis,
-    Frame,
-    PointProblem,
-)
-from ._interfaces import ExportFormat, PanelActions, StateView
-from ._log import MessageLog
-from ._markup import MAX_TEXT_CHARS, file_stem, md_text
-from ._motion import Motion
-from ._player import Direction, LoopMode
-from ._plots import Plots
-from ._problems import ProblemList
-from ._scene_view import MM, STATUS_COLORS
-from ._state import Snapshot
+from .._markup import MAX_TEXT_CHARS, file_stem, md_text
+from .._units import MM
+from ..compute.frames import COLLIDING, FINE, NEAR, OVER, STATUS_NAMES, Frame
+from ..compute.motion import Motion
+from ..compute.player import Direction, LoopMode
+from ..compute.problems import Analysis, PointProblem
+from ..state.commit import Commits
+from ..state.editing import Snapshot
+from ..view.scene import STATUS_COLORS
+from .interfaces import ExportFormat, PanelActions, StateView
+from .log import MessageLog
+from .plots import Plots
+from .problems import ProblemList
 
 KIND_WORDS = {
     "control_angle": "control angle",
@@ -245,7 +238,7 @@ class Panels:
             self._local.quiet = False
 
     def _head_moved(self, event: Any) -> None:
-        """The head slider or its box: committed by the rule of :mod:`scdm_app._commit`.
+        """The head slider or its box: committed by the rule of :mod:`scdm_app.state.commit`.
 
         A drag's values (a stream) are drawn at once in edit mode, where the
         head is no edit; a Live target is only ever a committed value.

@@ -9,7 +9,7 @@ change the shared path, so their settings are shared like every other edit.
 
 The head target is a second translation gizmo a step ahead of the path's
 end: dragging it grows the path toward it by step moves
-(:func:`scdm_app._drag.extend_toward`), the snake following live; with Live
+(:func:`scdm_app.state.drag.extend_toward`), the snake following live; with Live
 teleoperation on, the robot is handed the grown path as after "Append step".
 """
 
@@ -29,8 +29,9 @@ import viser
 
 from scdm import Scene
 
-from ._camera import DEFAULT_BACK, VIEW_GEOMETRY_JS, Cameras, with_radius
-from ._drag import (
+from .._units import MM
+from ..server.viser_compat import handle_uuid, queue_javascript
+from ..state.drag import (
     SNAP_MODES,
     SNAP_WORDS,
     SnapMode,
@@ -39,9 +40,9 @@ from ._drag import (
     snap_point,
     tangent_at,
 )
-from ._scene_view import MM, obstacle_corners
-from ._state import PathEditor
-from ._viser_compat import handle_uuid, queue_javascript
+from ..state.editing import PathEditor
+from .camera import DEFAULT_BACK, VIEW_GEOMETRY_JS, Cameras, with_radius
+from .scene import obstacle_corners
 
 DRAG_MM_PER_PX = 3.0
 """A drag moves a point at most this far per pixel by default (zoom in for finer moves)."""
@@ -208,7 +209,7 @@ class ViewTools:
         self.cameras.connect(client, self.frame_all)
 
     def _ask_geometry(self, client: Any) -> None:
-        """Have ``client`` report its canvas and panel (see :mod:`scdm_app._camera`)."""
+        """Have ``client`` report its canvas and panel (see :mod:`scdm_app.view.camera`)."""
         field = client.gui.add_text("view geometry", "", visible=False)
         client_id = int(client.client_id)
 

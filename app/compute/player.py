@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Literal
 
-from ._motion import Motion
+from .motion import Motion
 
 Direction = Literal["uncoil", "coil back"]
 LoopMode = Literal["off", "repeat", "back and forth"]

@@ -23,10 +23,8 @@ import viser.transforms
 from scdm import DrumBase, Scene
 from scdm.scene.obstacles import Box, Capsule, MeshObstacle, Sphere
 
-from ._compute import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
-
-MM = 1e-3
-"""Metres per millimetre: scene units to display units."""
+from .._units import MM
+from ..compute.frames import COLLIDING, FINE, NEAR, OVER, WOUND, Frame, RegionChunk
 
 STATUS_COLORS = {
     FINE: (40, 110, 215),

@@ -11,7 +11,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._state import PathEditor
+from .editing import PathEditor
 
 SnapMode = Literal["off", "grid", "tangent", "normal"]
 SNAP_MODES: tuple[SnapMode, ...] = ("off", "grid", "tangent", "normal")
