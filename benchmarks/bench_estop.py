@@ -30,8 +30,8 @@ import time
 import numpy as np
 
 from benchmarks.processes import start_device_process, start_streaming_host
-from scdm.hardware.controller import ControllerError, ControllerFault
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.errors import ControllerError, ControllerFault
 from scdm.hardware.protocol import (
     ESTOP_CONFIRM_TIMEOUT,
     WATCHDOG_TIMEOUT,

@@ -8,9 +8,9 @@ Every failure scdm reports is a :class:`ScdmError`; each carries one or more
     |   +-- SceneError                      a malformed or inconsistent scene
     |   +-- SolverError                     a request the solver cannot answer
     +-- ControllerError                     a request a controller refuses at run time
-    |                                       (scdm.hardware.controller)
+    |                                       (scdm.hardware.errors)
     +-- ControllerFault                     the hardware or its link failed
-    |                                       (scdm.hardware.controller)
+    |                                       (scdm.hardware.errors)
     +-- ProtocolError                       a frame that breaks the device protocol
                                             (scdm.hardware.protocol)
 

@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 
 from scdm import Scene, SlidingControlPoints, check_body, demo_scene_path
 from scdm.hardware import plan_from_current
-from scdm.hardware.controller import check_trajectory
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.trajectory import check_trajectory
 from scdm.safety import first_contact
 from scdm.scene import bundled_scene_path
 from scdm.scene.obstacles import Sphere

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 
 from scdm.errors import InputError
 from scdm.hardware.approach import APPROACH_SHARE, approach_targets
-from scdm.hardware.controller import trajectory_targets
 from scdm.hardware.sim import SimController
+from scdm.hardware.trajectory import trajectory_targets
 from tests.test_controllers import wave
 
 RELATIVE = 1e-9

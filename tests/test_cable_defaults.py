@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 from scdm.cli.main import main
 from scdm.cli.teleop import cmd_teleop
-from scdm.hardware.controller import check_trajectory
 from scdm.hardware.plans import plan_for_controller
+from scdm.hardware.trajectory import check_trajectory
 from scdm.scene import (
     CableGeometry,
     PointsBase,

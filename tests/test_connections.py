@@ -22,8 +22,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from benchmarks.processes import start_device_process
-from scdm.hardware.controller import ControllerError, ControllerFault
 from scdm.hardware.emulator import RETIRED_CONNECTIONS, DeviceEmulator
+from scdm.hardware.errors import ControllerError, ControllerFault
 from scdm.hardware.protocol import (
     NO_CONNECTION,
     Ack,
@@ -349,7 +349,7 @@ def test_two_hosts_cannot_share_one_port(device: DeviceEmulator) -> None:
         code = (
             "import sys\n"
             "from scdm.hardware.serial import SerialLink\n"
-            "from scdm.hardware.controller import ControllerFault\n"
+            "from scdm.hardware.errors import ControllerFault\n"
             "try:\n"
             f"    SerialLink(port={device.port!r})\n"
             "except ControllerFault as exc:\n"

@@ -11,17 +11,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm.hardware.cables import CableGeometry, joint_angles_to_cable_lengths
-from scdm.hardware.controller import (
-    ControllerError,
-    ControllerStatus,
+from scdm.hardware.controller import ControllerStatus
+from scdm.hardware.errors import ControllerError
+from scdm.hardware.sim import SimController, SimulatedActuators
+from scdm.hardware.telemetry import actual_joints, telemetry_from_measurements
+from scdm.hardware.trajectory import (
     ControllerTrajectory,
-    actual_joints,
     check_trajectory,
-    telemetry_from_measurements,
     trajectory_from_angles,
     trajectory_targets,
 )
-from scdm.hardware.sim import SimController, SimulatedActuators
 from scdm.model.kinematics import axis_angle_matrix, forward_kinematics
 
 

@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from scdm import Scene, SlidingControlPoints
 from scdm.errors import InputError
 from scdm.hardware import joint_angles_to_cable_lengths
-from scdm.hardware.controller import trajectory_targets
 from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head, planned_positions
 from scdm.hardware.plans import plan_for_controller, sample_for_controller
+from scdm.hardware.trajectory import trajectory_targets
 from scdm.motion.online import FollowerModel, OnlineFollower, Stop
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.cable_geometry import CableGeometry

@@ -15,9 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import Scene
-from scdm.hardware import controller as controller_module
+from scdm.hardware import streaming as streaming_module
+from scdm.hardware.errors import ControllerError
 from scdm.hardware.plans import plan_for_controller, sample_for_controller
 from scdm.hardware.sim import SimController
+from scdm.hardware.telemetry import Telemetry
 from scdm.hardware.timing import PeriodMeter
 from scdm.motion import FollowerModel, OnlineFollower, Target
 from scdm.scene import app_scene_path
@@ -156,13 +158,13 @@ def test_streaming_never_runs_the_inverse_cable_model_and_telemetry_is_computed_
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     calls = []
-    original = controller_module.telemetry_from_measurements
+    original = streaming_module.telemetry_from_measurements
 
-    def counted(*args: object, **kwargs: object) -> list[controller_module.Telemetry]:
+    def counted(*args: object, **kwargs: object) -> list[Telemetry]:
         calls.append(1)
         return original(*args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(controller_module, "telemetry_from_measurements", counted)
+    monkeypatch.setattr(streaming_module, "telemetry_from_measurements", counted)
     scene = _scene()
     model = FollowerModel.from_scene(scene)
     follower = OnlineFollower(model, head_length=0.0)
@@ -183,7 +185,7 @@ def test_streaming_never_runs_the_inverse_cable_model_and_telemetry_is_computed_
 def test_a_follow_error_still_faults_the_streamed_run_without_the_cable_model() -> None:
     with SimController(realtime=False, telemetry_every=1, stuck=(36,)) as controller:
         controller.connect()
-        with pytest.raises(controller_module.ControllerError, match="drum is .* from its target"):
+        with pytest.raises(ControllerError, match="drum is .* from its target"):
             _stream(controller, 400)
         assert controller.status().state == "fault"
 

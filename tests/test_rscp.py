@@ -176,7 +176,8 @@ def test_exports(tmp_path, scenes_dir) -> None:
 
 
 def test_plan_for_controller_builds_a_playable_trajectory(scenes_dir) -> None:
-    from scdm.hardware.controller import ControllerTrajectory, actual_joints
+    from scdm.hardware.telemetry import actual_joints
+    from scdm.hardware.trajectory import ControllerTrajectory
 
     scene = Scene.load(scenes_dir / "external_maintenance.json")
     ctl = plan_for_controller(scene, start=0.0, stop=400.0)

@@ -14,8 +14,9 @@ from hypothesis import strategies as st
 
 from benchmarks.processes import start_device_process
 from scdm import Scene
-from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
+from scdm.hardware.controller import ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.errors import ControllerError
 from scdm.hardware.locate import planned_positions
 from scdm.hardware.protocol import (
     MAX_FRAME,
@@ -44,6 +45,7 @@ from scdm.hardware.protocol import (
 )
 from scdm.hardware.protocol import SOF as SOF_BYTES
 from scdm.hardware.serial import SerialController, SerialLink
+from scdm.hardware.trajectory import trajectory_from_angles
 
 INT32 = st.integers(-(2**31), 2**31 - 1)
 U32 = st.integers(0, 2**32 - 1)

@@ -21,17 +21,16 @@ from scdm import Scene, SlidingControlPoints
 from scdm.cli.main import main
 from scdm.hardware.approach import ADVICE, START_TOLERANCE, approach_targets, checked_approach
 from scdm.hardware.cables import joint_angles_to_cable_lengths
-from scdm.hardware.controller import (
-    ApproachRefused,
-    ControllerError,
+from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.errors import ApproachRefused, ControllerError
+from scdm.hardware.locate import planned_positions
+from scdm.hardware.sim import SimController
+from scdm.hardware.telemetry import telemetry_from_measurements
+from scdm.hardware.trajectory import (
     ControllerTrajectory,
-    telemetry_from_measurements,
     trajectory_from_angles,
     trajectory_targets,
 )
-from scdm.hardware.emulator import DeviceEmulator
-from scdm.hardware.locate import planned_positions
-from scdm.hardware.sim import SimController
 from scdm.safety import contact_check, first_contact
 from scdm.scene import Sphere
 from scdm.scene.bundled import bundled_scene_path

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from scdm import Scene
 from scdm.hardware import SimController
 from scdm.hardware.cables import check_actuator_limits
-from scdm.hardware.controller import check_trajectory
 from scdm.hardware.plans import controller_trajectory, sample_for_controller
+from scdm.hardware.trajectory import check_trajectory
 from scdm.model.cables import joint_angles_to_cable_lengths
 from scdm.motion import (
     FollowerModel,

@@ -23,8 +23,9 @@ from scdm.cli import send as cli_send
 from scdm.cli import teleop as cli_teleop
 from scdm.cli.main import build_parser
 from scdm.errors import InputError
-from scdm.hardware.controller import ControllerError, ControllerStatus, trajectory_from_angles
+from scdm.hardware.controller import ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.errors import ControllerError
 from scdm.hardware.locate import planned_positions
 from scdm.hardware.plans import plan_from_current
 from scdm.hardware.protocol import (
@@ -39,6 +40,7 @@ from scdm.hardware.protocol import (
 )
 from scdm.hardware.serial import SerialController, SerialLink
 from scdm.hardware.timing import PeriodStats
+from scdm.hardware.trajectory import trajectory_from_angles
 from scdm.hardware.wire import (
     BITS_PER_BYTE,
     DEFAULT_BAUD,

@@ -5,7 +5,7 @@
 or the head slider), uncoiling or coiling back, planned by
 :func:`scdm.hardware.plan_from_current`. The controller adds the approach to
 its first sample within its limits. :func:`judge` checks that motion as the
-controller will (:func:`scdm.hardware.controller.check_trajectory`), and the
+controller will (:func:`scdm.hardware.trajectory.check_trajectory`), and the
 body along it against the obstacles (:func:`scdm.safety.first_contact`), and
 returns a :class:`Verdict`: executable, or the first blocking problem in time
 with where it is (control point, joint or obstacle, head length).
@@ -29,7 +29,7 @@ from scdm import ScdmError, Scene
 from scdm.errors import InputError, Problem
 from scdm.hardware import ControllerTrajectory, plan_from_current
 from scdm.hardware.cables import CABLES_PER_SEGMENT, LimitViolation
-from scdm.hardware.controller import check_trajectory
+from scdm.hardware.trajectory import check_trajectory
 from scdm.motion import plan_from_state
 from scdm.motion.trajectory import Trajectory
 from scdm.safety import MotionContact, first_contact

@@ -26,8 +26,8 @@ import viser
 from scdm import InputError, ScdmError
 from scdm.errors import Problem
 from scdm.hardware import Controller, SerialController, SimController
-from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
+from scdm.hardware.streaming import StreamingController
 from scdm.hardware.wire import (
     DEFAULT_BAUD,
     DEFAULT_TELEMETRY_EVERY,

@@ -47,7 +47,7 @@ import numpy as np
 from scdm import ScdmError, Scene
 from scdm.errors import InputError
 from scdm.hardware import ControllerError, Telemetry, sample_for_controller
-from scdm.hardware.controller import StreamingController
+from scdm.hardware.streaming import StreamingController
 from scdm.hardware.timing import PeriodStats
 from scdm.motion import (
     Command,

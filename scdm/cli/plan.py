@@ -8,8 +8,8 @@ import sys
 
 from scdm.errors import InputError, Problem
 from scdm.hardware.cables import LimitViolation
-from scdm.hardware.controller import check_trajectory
 from scdm.hardware.plans import controller_trajectory
+from scdm.hardware.trajectory import check_trajectory
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.bounds import MAX_COORDINATE, finite_float, limit_problems

@@ -18,18 +18,15 @@ from typing import Any
 from scdm.cli.line import add_baud_argument, check_line
 from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
-from scdm.hardware.controller import (
-    Controller,
-    ControllerError,
-    ControllerStatus,
-    ControllerTrajectory,
-    StreamingController,
-    TrackingSummary,
-)
+from scdm.hardware.controller import Controller, ControllerStatus
+from scdm.hardware.errors import ControllerError
 from scdm.hardware.plans import plan_from_current
 from scdm.hardware.ports import port_problems
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
+from scdm.hardware.streaming import StreamingController
+from scdm.hardware.telemetry import TrackingSummary
+from scdm.hardware.trajectory import ControllerTrajectory
 from scdm.safety import MotionContact, contact_check, first_contact
 from scdm.scene.scene_file import Scene
 

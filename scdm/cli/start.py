@@ -8,8 +8,8 @@ import math
 
 from scdm.errors import InputError, Problem
 from scdm.hardware.approach import START_TOLERANCE
-from scdm.hardware.controller import StreamingController
 from scdm.hardware.locate import locate_head
+from scdm.hardware.streaming import StreamingController
 from scdm.scene.scene_file import Scene
 
 

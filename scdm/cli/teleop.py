@@ -51,10 +51,11 @@ from typing import IO, Any
 from scdm.cli.line import add_baud_argument, check_line
 from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
-from scdm.hardware.controller import ApproachRefused, ControllerError, StreamingController
+from scdm.hardware.errors import ApproachRefused, ControllerError
 from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
+from scdm.hardware.streaming import StreamingController
 from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
 from scdm.safety import contact_check, obstacle_free_span
 from scdm.scene.bounds import excerpt

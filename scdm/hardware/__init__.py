@@ -17,25 +17,17 @@ from scdm.hardware.cables import (
     check_joint_limits,
     joint_angles_to_cable_lengths,
 )
-from scdm.hardware.controller import (
-    ApproachRefused,
-    Controller,
-    ControllerError,
-    ControllerFault,
-    ControllerState,
-    ControllerStatus,
-    ControllerTrajectory,
-    Telemetry,
-    TrackingSummary,
-    trajectory_from_angles,
-)
+from scdm.hardware.controller import Controller, ControllerState, ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
+from scdm.hardware.errors import ApproachRefused, ControllerError, ControllerFault
 from scdm.hardware.plans import plan_for_controller, plan_from_current, sample_for_controller
 from scdm.hardware.ports import port_problems
 from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
+from scdm.hardware.telemetry import Telemetry, TrackingSummary
 from scdm.hardware.timing import PeriodStats
+from scdm.hardware.trajectory import ControllerTrajectory, trajectory_from_angles
 from scdm.hardware.wire import (
     DEFAULT_BAUD,
     DEFAULT_TELEMETRY_EVERY,

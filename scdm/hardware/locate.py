@@ -6,7 +6,7 @@ session on a fresh connection), the head length is found as the one whose
 body the measured pose reproduces: the measured cable lengths give joint
 angles (:func:`~scdm.hardware.cables.cable_lengths_to_joint_angles`), forward
 kinematics from the tail frame at that length, turned by the drum's measured
-deviation from plan (as :func:`~scdm.hardware.controller.actual_joints`
+deviation from plan (as :func:`~scdm.hardware.telemetry.actual_joints`
 does), gives the measured body, and the fit is the largest distance of its
 joints from the planned body at that length. The search samples the path
 every L/8 and refines the best sample by golden-section search.

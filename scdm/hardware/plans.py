@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from scdm.hardware.controller import ControllerTrajectory
+from scdm.hardware.trajectory import ControllerTrajectory
 from scdm.motion.online import FollowerModel, Sample, plan_from_state
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import Trajectory
@@ -25,11 +25,11 @@ def plan_for_controller(
         stop: last head sliding length (mm); None for the path's end.
 
     Returns:
-        A :class:`~scdm.hardware.controller.ControllerTrajectory`: the R-SCP samples'
+        A :class:`~scdm.hardware.trajectory.ControllerTrajectory`: the R-SCP samples'
         joint angles, drum angle, joint points and per-sample tail frame
         (the base of forward kinematics), with the drum's centre and axis.
         Limits the plan could not hold are left for the controller's own
-        check (:func:`~scdm.hardware.controller.check_trajectory`), which refuses it.
+        check (:func:`~scdm.hardware.trajectory.check_trajectory`), which refuses it.
 
     Raises:
         InputError: unusable input (lengths off the path, bad limits).

@@ -33,14 +33,8 @@ import serial
 
 from scdm.errors import Problem
 from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
-from scdm.hardware.controller import (
-    ActuatorTargets,
-    ControllerError,
-    ControllerFault,
-    ControllerState,
-    ControllerTrajectory,
-    StreamingController,
-)
+from scdm.hardware.controller import ControllerState
+from scdm.hardware.errors import ControllerError, ControllerFault
 from scdm.hardware.ports import opened_port_problems, port_problems
 from scdm.hardware.protocol import (
     ESTOP_CONFIRM_TIMEOUT,
@@ -73,6 +67,8 @@ from scdm.hardware.protocol import (
     decode_message,
     encode_message,
 )
+from scdm.hardware.streaming import StreamingController
+from scdm.hardware.trajectory import ActuatorTargets, ControllerTrajectory
 from scdm.hardware.wire import (
     DEFAULT_BAUD,
     DEFAULT_TELEMETRY_EVERY,
@@ -501,7 +497,7 @@ class SerialController(StreamingController):
         telemetry_every: ask for telemetry every this many targets (default 5:
             the average line use; the worst period has telemetry whatever the rate).
         max_following_error, max_drum_following_error, start_tolerance,
-            approach_check: as for :class:`~scdm.hardware.controller.StreamingController`.
+            approach_check: as for :class:`~scdm.hardware.streaming.StreamingController`.
         allowed_ports: shell-style patterns of port names the operator allows
             besides device paths (e.g. ``loop://`` in tests).
     """

@@ -24,14 +24,11 @@ import numpy as np
 from scdm.errors import Problem
 from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.cables import CableGeometry, cable_lengths_to_joint_angles
-from scdm.hardware.controller import (
-    ActuatorTargets,
-    ControllerError,
-    ControllerState,
-    ControllerTrajectory,
-    StreamingController,
-    actual_joints,
-)
+from scdm.hardware.controller import ControllerState
+from scdm.hardware.errors import ControllerError
+from scdm.hardware.streaming import StreamingController
+from scdm.hardware.telemetry import actual_joints
+from scdm.hardware.trajectory import ActuatorTargets, ControllerTrajectory
 
 
 class SimulatedActuators:
