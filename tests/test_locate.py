@@ -24,7 +24,9 @@ from scdm.hardware import joint_angles_to_cable_lengths
 from scdm.hardware.locate import LOCATE_MAX_ERROR, locate_head, planned_positions
 from scdm.hardware.plans import plan_for_controller, sample_for_controller
 from scdm.hardware.trajectory import trajectory_targets
-from scdm.motion.online import FollowerModel, OnlineFollower, Stop
+from scdm.motion.commands import Stop
+from scdm.motion.follower_model import FollowerModel
+from scdm.motion.online import OnlineFollower
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.cable_geometry import CableGeometry
 from tests.test_teleop import _device_sim

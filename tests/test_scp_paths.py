@@ -30,8 +30,8 @@ import scdm
 from scdm import Scene, SlidingControlPoints, SolverError
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.model.kinematics import inverse_kinematics
+from scdm.motion.follower_model import FollowerModel
 from scdm.motion.limits import breakpoints
-from scdm.motion.online import FollowerModel
 from scdm.scp.solver import Violation, _violation
 from scdm.scp.windows import validate_lengths
 from scdm.tolerances import ANGLE_TOL

@@ -56,7 +56,9 @@ from scdm.hardware.plans import sample_for_controller
 from scdm.hardware.serial import SerialController
 from scdm.hardware.sim import SimController
 from scdm.hardware.streaming import StreamingController
-from scdm.motion.online import Command, FollowerModel, OnlineFollower, Sample, Speed, Stop, Target
+from scdm.motion.commands import Command, Speed, Stop, Target
+from scdm.motion.follower_model import FollowerModel
+from scdm.motion.online import OnlineFollower, Sample
 from scdm.safety import contact_check, obstacle_free_span
 from scdm.scene.bounds import excerpt
 from scdm.scene.scene_file import Scene

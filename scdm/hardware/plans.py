@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from scdm.hardware.trajectory import ControllerTrajectory
-from scdm.motion.online import FollowerModel, Sample, plan_from_state
+from scdm.motion.follower_model import FollowerModel
+from scdm.motion.online import Sample, plan_from_state
 from scdm.motion.plan import plan
 from scdm.motion.trajectory import Trajectory
 from scdm.scene.robot import DrumBase

@@ -8,19 +8,10 @@ May import :mod:`scdm.errors`, :mod:`scdm.tolerances`, :mod:`scdm.scene`,
 
 from __future__ import annotations
 
+from scdm.motion.commands import Command, Speed, Stop, Target
+from scdm.motion.follower_model import FollowerModel
 from scdm.motion.limits import breakpoints, evaluate, motion_excess
-from scdm.motion.online import (
-    Command,
-    FollowerModel,
-    OnlineFollower,
-    PathEditError,
-    Sample,
-    Speed,
-    Stop,
-    Target,
-    follow_to,
-    plan_from_state,
-)
+from scdm.motion.online import OnlineFollower, PathEditError, Sample, follow_to, plan_from_state
 from scdm.motion.paper import motion_restriction, planning_angle_slopes
 from scdm.motion.plan import Method, plan, rscp
 from scdm.motion.sequences import HeadSequence, coil_sequence, head_sequence, uncoil_sequence

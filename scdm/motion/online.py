@@ -45,71 +45,40 @@ followed (the exit hand-over is causal, :mod:`scdm.scp.handover`), so the new
 path takes effect at once. An edit that would move the body where it is now,
 or that the head can no longer brake for, is refused with
 :class:`PathEditError`; the robot is never moved there silently.
+
+Where each part lives: the commands in :mod:`scdm.motion.commands`, the model
+in :mod:`scdm.motion.follower_model`, the closed-form integration in
+:mod:`scdm.motion.integration`; the follower here verifies and repairs.
 """
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
-from typing import Literal
 
 import numpy as np
 
 from scdm.errors import InputError, Problem
-from scdm.motion.limits import actuator_positions_of_angles, breakpoints, evaluate
+from scdm.motion.commands import Command, FollowerState, Target
+from scdm.motion.follower_model import FollowerModel
+from scdm.motion.integration import advance
+from scdm.motion.limits import evaluate
 from scdm.motion.plan import plan
-from scdm.motion.timescaling import (
-    TimeScaling,
-    braking_curves,
-    grid,
-    grid_step,
-    path_channels,
-)
 from scdm.motion.trajectory import MotionLimits, Trajectory
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
-from scdm.tolerances import BREAK_EPS, LENGTH_RTOL
+from scdm.tolerances import LENGTH_RTOL
 
 CANDIDATES = 33
 """Constant-acceleration motions tried when a planned sample fails its finite-difference check."""
+
+
 EDIT_RTOL = 1e-9
 """Share of L by which an edited path may move the joints the follower already commanded."""
-
-FollowerState = Literal["moving", "at_target", "at_end", "stopped"]
-"""What a sample is: moving, or at rest on a held target, at a path end, or after a stop."""
-
-
-# ============================================================================ commands
-
-
-@dataclasses.dataclass(frozen=True)
-class Target:
-    """Go to head length ``head_length`` (mm) and stay there; clipped to the path."""
-
-    head_length: float
-
-
-@dataclasses.dataclass(frozen=True)
-class Speed:
-    """Slide at ``fraction`` of the maximum head speed (-1 .. 1; negative coils back)."""
-
-    fraction: float
-
-
-@dataclasses.dataclass(frozen=True)
-class Stop:
-    """Brake to rest as fast as the limits allow, wherever that is."""
-
-
-Command = Target | Speed | Stop
 
 
 class PathEditError(InputError):
     """A path edit the follower refuses: it would move the body where it is now."""
-
-
-# ============================================================================ values
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -165,198 +134,6 @@ class FollowerStatus:
     previous_head_length: float
     actuators: np.ndarray | None = None
     previous_actuators: np.ndarray | None = None
-
-
-# ============================================================================ the model
-
-
-class FollowerModel:
-    """Speed caps, acceleration bounds and braking curves of one control-point set.
-
-    Built once per solver (a few tens of ms on the demo) and shared by every
-    follower on that path.
-
-    Attributes:
-        solver: the SCP solver.
-        limits: the motion limits.
-        s: (G,) grid of head lengths, 0 .. path length.
-        cap: (G,) cap on x = hdot^2 at every node (speed limits and kinks); inside a
-            segment x stays below the larger of its two nodes' caps.
-        alpha: (G - 1,) bound on |hddot| on every segment.
-        r: (G,) running sum of 2 alpha ds.
-        forward: (G,) B_f, the largest x at each node from which the head can
-            brake to rest at the path end, holding every cap ahead.
-        backward: (G,) B_b, the same towards L_H = 0.
-    """
-
-    def __init__(self, solver: SlidingControlPoints, limits: MotionLimits) -> None:
-        self.solver, self.limits = solver, limits
-        self.path_length = solver.path_length
-        big_l = solver.link_length
-        step = grid_step(limits, big_l)
-        breaks = breakpoints(solver, 0.0, self.path_length)
-        self.s = grid(0.0, self.path_length, step=step, breaks=breaks, eps=BREAK_EPS * big_l)
-        self.breaks = np.flatnonzero(np.isin(self.s, breaks))
-        answer = solver.query().batch(self.s)
-        if not (answer.valid.all() and answer.drum_feasible.all()):
-            solver.follow(self.s)  # raises where no configuration exists
-        channels = path_channels(solver, self.s, limits, answer=answer)
-        # The shared model (scdm.motion.timescaling), its rounds judged on the symmetric
-        # bound this follower integrates with: one |hddot| bound either way.
-        _, bounds = TimeScaling(self.s, self.breaks, channels, limits).fastest(symmetric=True)
-        self.cap, self.alpha = bounds.cap, bounds.symmetric
-        self.r, self.forward, self.backward = braking_curves(self.cap, self.alpha, np.diff(self.s))
-        head = limits.head_speed
-        self.head_speed = limits.v_max if head is None else min(head, limits.v_max)
-        act = limits.actuators
-        n = solver.n_links
-        self._act_v = None if act is None else act.actuator_speed_limits(n)
-        self._act_a = None if act is None else act.actuator_acceleration_limits(n)
-        self._s_list: list[float] = self.s.tolist()
-        self._r_list: list[float] = self.r.tolist()
-        self._a_list: list[float] = self.alpha.tolist()
-        self._f_list: list[float] = self.forward.tolist()
-        self._b_list: list[float] = self.backward.tolist()
-        self._seg_list: list[float] = np.maximum(self.cap[:-1], self.cap[1:]).tolist()
-        self._query = solver.query()
-        self._tail = _TailFrames(solver)
-
-    @classmethod
-    def from_scene(cls, scene: Scene, limits: MotionLimits | None = None) -> FollowerModel:
-        """The model of a scene's path, with the scene's limits unless given."""
-        solver = SlidingControlPoints.from_scene(scene)
-        return cls(solver, MotionLimits.from_scene(scene) if limits is None else limits)
-
-    # -- the grid as functions of h -------------------------------------------------------
-
-    def segment(self, h: float) -> int:
-        """The grid segment containing h (the last one at the path end)."""
-        i = bisect.bisect_right(self._s_list, h) - 1
-        return min(max(i, 0), len(self._s_list) - 2)
-
-    def r_at(self, h: float) -> float:
-        i = self.segment(h)
-        return self._r_list[i] + 2.0 * self._a_list[i] * (h - self._s_list[i])
-
-    def brake_curve(self, h: float, direction: int) -> float:
-        """The largest x = hdot^2 at h, moving in ``direction``, that can still stop in time."""
-        i = self.segment(h)
-        if direction > 0:
-            return self._f_list[i + 1] + self._r_list[i + 1] - self.r_at(h)
-        return self._b_list[i] - self._r_list[i] + self.r_at(h)
-
-    # -- the body -------------------------------------------------------------------------
-
-    def joints(self, h: float) -> np.ndarray:
-        """Joint points (N + 1, 3) at one head length (the solver's own answer)."""
-        out = self._query.single(h)
-        return self.solver.follow(h) if out is None else out
-
-    def joints_batch(self, h: np.ndarray) -> np.ndarray:
-        return self._query.batch(h).joints
-
-    def angles(self, joints: np.ndarray, head_length: float) -> tuple[np.ndarray, float]:
-        """Joint angles (N, 2) and drum rotation of one body, as ``solver.solve`` has them."""
-        return self._tail.angles(joints, head_length)
-
-    def actuators(self, joint_angles: np.ndarray, drum_angle: float) -> np.ndarray | None:
-        """(3N + 1,) cable lengths and drum angle of one body, None without actuator limits.
-
-        The cable model on one pose: about 0.1 ms at 12 links, within the period's budget.
-        """
-        act = self.limits.actuators
-        if act is None:
-            return None
-        return actuator_positions_of_angles(joint_angles[None], np.array([drum_angle]), act)[0]
-
-    def actuator_ratios(
-        self, positions: np.ndarray, now: np.ndarray, before: np.ndarray
-    ) -> tuple[float, float]:
-        """Largest cable or drum speed and acceleration over their limits of a new sample.
-
-        The controllers' finite differences (:func:`scdm.motion.limits.actuator_excess`)
-        over the last period and at the current sample, from ``before`` and ``now``.
-        """
-        assert self._act_v is not None and self._act_a is not None
-        t = self.limits.period
-        step = positions - now
-        bend = step - (now - before)
-        return (
-            float((np.abs(step) / self._act_v).max()) / t,
-            float((np.abs(bend) / self._act_a).max()) / (t * t),
-        )
-
-    def tail_frame(self, drum_angle: float) -> np.ndarray:
-        """The tail frame T_1 (3, 3) at a drum rotation (NaN: a feeder's fixed frame)."""
-        return self._tail.frame(drum_angle)
-
-
-class _TailFrames:
-    """Joint angles and drum rotation of one body in plain floats (the period's hot path).
-
-    Same definitions as :meth:`SlidingControlPoints.solve`: the tail frame
-    turns with the drum, whose rotation is how far the tail joint's slot has
-    moved along the circle since L_H = 0 (constant once the tail has left).
-    """
-
-    def __init__(self, solver: SlidingControlPoints) -> None:
-        self.drum = solver.drum
-        self.frame0 = solver.tail_frames(np.array([0.0]))[0]
-        query = solver.query()
-        self.circle = query.circle
-        self.released = query.released
-        self.release = [] if query.schedule is None else query.schedule.release[:-1].tolist()
-        self.n = solver.n_links
-        self.axis = None if solver.drum is None else np.asarray(solver.drum.axis, dtype=float)
-
-    def rotation(self, joints: np.ndarray, head_length: float) -> float:
-        circle = self.circle
-        if circle is None:
-            return math.nan
-        m = sum(1 for r in self.release if r > head_length)
-        if m == 0:
-            return self.released  # the tail has left: the drum turns no more
-        a = joints[m].tolist()
-        phi = circle.behind_scalar(a[0], a[1], a[2])
-        if phi is None:
-            return math.nan
-        # The tail's slot started N steps from the exit; the rotation is how far it moved.
-        return self.n * circle.step - (phi + (m - 1) * circle.step)
-
-    def frame(self, rotation: float) -> np.ndarray:
-        if self.axis is None or math.isnan(rotation):
-            return self.frame0
-        k = self.axis
-        kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        turn = np.eye(3) + math.sin(rotation) * kx + (1.0 - math.cos(rotation)) * (kx @ kx)
-        return turn @ self.frame0
-
-    def angles(self, joints: np.ndarray, head_length: float) -> tuple[np.ndarray, float]:
-        rotation = self.rotation(joints, head_length)
-        f = self.frame(rotation).tolist()
-        p = joints.tolist()
-        out = []
-        for i in range(self.n):
-            d = [p[i + 1][c] - p[i][c] for c in range(3)]
-            # p = frame^T d
-            x = f[0][0] * d[0] + f[1][0] * d[1] + f[2][0] * d[2]
-            y = f[0][1] * d[0] + f[1][1] * d[1] + f[2][1] * d[2]
-            z = f[0][2] * d[0] + f[1][2] * d[1] + f[2][2] * d[2]
-            alpha = math.atan2(y, x)
-            beta = math.atan2(-z, math.hypot(x, y))
-            out.append((alpha, beta))
-            ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-            # frame = frame @ Rz(alpha) @ Ry(beta), Rz Ry = [[ca cb, -sa, ca sb],
-            # [sa cb, ca, sa sb], [-sb, 0, cb]]
-            m = ((ca * cb, -sa, ca * sb), (sa * cb, ca, sa * sb), (-sb, 0.0, cb))
-            f = [
-                [row[0] * m[0][j] + row[1] * m[1][j] + row[2] * m[2][j] for j in range(3)]
-                for row in f
-            ]
-        return np.array(out), rotation
-
-
-# ============================================================================ the follower
 
 
 class OnlineFollower:
@@ -489,7 +266,7 @@ class OnlineFollower:
         """The next sample under ``command`` (the operator's latest)."""
         model, st = self.model, self._status
         period = model.limits.period
-        h1, v1, state = _advance(
+        h1, v1, state = advance(
             model, st.head_length, st.head_speed, command, period, bounds=self._bounds
         )
         low, high = self._bounds
@@ -642,204 +419,6 @@ class OnlineFollower:
         return out
 
 
-# ============================================================================ the 1-D motion
-
-
-def _advance(
-    model: FollowerModel,
-    h: float,
-    v: float,
-    command: Command,
-    period: float,
-    *,
-    bounds: tuple[float, float] | None = None,
-) -> tuple[float, float, FollowerState]:
-    """Integrate the time-optimal rule over one period: (head length, speed, state) at its end.
-
-    ``bounds``: the head lengths to keep to (default the whole path); a goal
-    beyond them is held at the bound.
-    """
-    left = period
-    low, length = (0.0, model.path_length) if bounds is None else bounds
-    state: FollowerState = "moving"
-    for _ in range(16):
-        frac = max(-1.0, min(1.0, float(command.fraction))) if isinstance(command, Speed) else 0.0
-        cap = (frac * model.head_speed) ** 2
-        if cap > 0.0:  # a fraction so small that its square underflows is a stop
-            goal = length if frac > 0 else low
-            rest: FollowerState = "at_end"
-        elif isinstance(command, Target):
-            goal = min(max(float(command.head_length), low), length)
-            cap = math.inf
-            rest = "at_target"
-        else:
-            goal, cap, rest = None, math.inf, "stopped"
-        if goal is None:
-            if v == 0.0:
-                return h, 0.0, "stopped"
-            h, u, left, _ = _run(model, h, abs(v), 1 if v > 0 else -1, None, 0.0, left, brake=True)
-            v = math.copysign(u, v) if u else 0.0
-            if v == 0.0:
-                return h, 0.0, "stopped"
-            if left <= 0.0:
-                return h, v, "moving"
-            continue
-        if h != goal and abs(h - goal) <= _snap(model) and abs(v) <= model.limits.a_max * left:
-            h, v = goal, 0.0  # rounding of the last approach: the rest of the way is nothing
-        if v == 0.0 and h == goal:
-            return h, 0.0, rest
-        toward = 1 if goal > h else -1 if goal < h else (-1 if v > 0 else 1)
-        if v != 0.0 and (v > 0) != (toward > 0):
-            h, u, left, _ = _run(model, h, abs(v), 1 if v > 0 else -1, None, 0.0, left, brake=True)
-            v = math.copysign(u, v) if u else 0.0
-        else:
-            h, u, left, landed = _run(model, h, abs(v), toward, goal, cap, left, brake=False)
-            v = toward * u
-            if landed:
-                h, v = goal, 0.0
-                return h, v, rest
-        if left <= 0.0:
-            return h, v, "moving"
-    return h, v, state
-
-
-def _snap(model: FollowerModel) -> float:
-    """Distance (mm) under which the head is on its goal: rounding of the closed-form approach."""
-    return LENGTH_RTOL * max(model.path_length, 1.0)
-
-
-def _run(
-    model: FollowerModel,
-    h: float,
-    u: float,
-    d: int,
-    goal: float | None,
-    cap: float,
-    left: float,
-    *,
-    brake: bool,
-) -> tuple[float, float, float, bool]:
-    """Move from h at speed u >= 0 in direction d for at most ``left`` seconds.
-
-    ``brake``: decelerate at alpha until rest. Otherwise follow the rule
-    towards ``goal`` under the soft cap x <= ``cap``. Works segment by segment
-    in w = d r(h), in which the acceleration line is x = x0 + (w - w0), the
-    braking line x = x0 - (w - w0) and the braking curve x = M - w (alpha is
-    constant on a segment, so all are straight).
-
-    Returns (h, u, time left, landed on the goal at rest).
-    """
-    s, r, alpha = model._s_list, model._r_list, model._a_list
-    fwd, bwd, seg = model._f_list, model._b_list, model._seg_list
-    length = model.path_length
-    x = u * u
-    overshoot = False
-    target = 0.0 if goal is None else goal
-    r_goal = 0.0
-    if not brake:
-        r_goal = model.r_at(target)
-        # Above the braking curve to the goal: it cannot be held; brake through and come back.
-        curve = d * (r_goal - model.r_at(h))
-        overshoot = x > curve + 1e-9 * (x + abs(curve)) + 1e-18
-    for _ in range(4 * len(s)):
-        if left <= 0.0:
-            break
-        i = model.segment(h)
-        if d > 0 and h >= s[i + 1] and i + 1 < len(s) - 1:
-            i += 1
-        if d < 0 and h <= s[i] and i > 0:
-            i -= 1
-        a_i = alpha[i]
-        w0 = d * model.r_at(h)
-        if d > 0:
-            w_node = r[i + 1]
-            m_line = fwd[i + 1] + r[i + 1]
-        else:
-            w_node = -r[i]
-            m_line = bwd[i] - r[i]
-        if not brake and not overshoot:
-            m_line = min(m_line, d * r_goal)
-            w_end = min(w_node, d * r_goal)
-        else:
-            w_end = w_node
-        pieces = _pieces(x, w0, w_end, m_line, min(cap, seg[i]), brake or overshoot)
-        for w_a, x_a, w_b, x_b in pieces:
-            dist = (w_b - w_a) / (2.0 * a_i)  # head travel along d (mm)
-            va, vb = math.sqrt(max(x_a, 0.0)), math.sqrt(max(x_b, 0.0))
-            if va + vb == 0.0 and dist > 0.0:
-                return min(max(h, 0.0), length), 0.0, 0.0, False  # at rest, it never gets there
-            dt = 2.0 * dist / (va + vb) if va + vb > 0.0 else 0.0
-            if dt > left:
-                acc = (x_b - x_a) / (2.0 * dist)
-                travel = va * left + 0.5 * acc * left * left
-                travel = min(max(travel, 0.0), dist)
-                h = h + d * travel
-                u = max(va + acc * left, 0.0)
-                return min(max(h, 0.0), length), u, 0.0, False
-            left -= dt
-            h = h + d * dist
-            x = x_b
-            if x_b <= 0.0:
-                if not brake and not overshoot and abs(h - target) <= _snap(model):
-                    return target, 0.0, left, True
-                return min(max(h, 0.0), length), 0.0, left, False
-        # snap to the node (or goal) exactly
-        if not brake and not overshoot and w_end >= d * r_goal:
-            h = target
-            return h, math.sqrt(max(x, 0.0)), left, x <= 0.0
-        h = s[i + 1] if d > 0 else s[i]
-        if (d > 0 and h >= length) or (d < 0 and h <= 0.0):
-            return h, 0.0, left, False
-    return min(max(h, 0.0), length), math.sqrt(max(x, 0.0)), left, False
-
-
-def _pieces(
-    x0: float, w0: float, w_end: float, m_line: float, cap: float, brake: bool
-) -> list[tuple[float, float, float, float]]:
-    """Straight pieces (w_a, x_a, w_b, x_b) of the profile from w0 to w_end (see :func:`_run`)."""
-    out: list[tuple[float, float, float, float]] = []
-    if w_end <= w0:
-        return out
-    if brake:
-        w_stop = w0 + x0
-        w_b = min(w_end, w_stop)
-        out.append((w0, x0, w_b, max(x0 - (w_b - w0), 0.0) if w_b < w_stop else 0.0))
-        return out
-    upper = min(cap, m_line - w0)
-    if x0 > upper:
-        if x0 > m_line - w0:  # parallel to the curve: brake the whole way
-            w_stop = w0 + x0
-            w_b = min(w_end, w_stop)
-            out.append((w0, x0, w_b, 0.0 if w_b >= w_stop else x0 - (w_b - w0)))
-            return out
-        w_c = min(w0 + (x0 - cap), w_end)  # down to the soft cap
-        out.append((w0, x0, w_c, x0 - (w_c - w0)))
-        w0, x0 = w_c, x0 - (w_c - w0)
-        if w0 >= w_end:
-            return out
-    # accelerate until the cap or the curve
-    w_meet = 0.5 * (m_line - x0 + w0)
-    w_cap = w0 + (cap - x0)
-    w1 = min(w_meet, w_cap, w_end)
-    if w1 > w0:
-        out.append((w0, x0, w1, x0 + (w1 - w0)))
-        w0, x0 = w1, x0 + (w1 - w0)
-    if w0 >= w_end:
-        return out
-    if w_cap < w_meet:  # cruise at the cap until the curve comes down to it
-        w2 = min(m_line - cap, w_end)
-        if w2 > w0:
-            out.append((w0, cap, w2, cap))
-            w0, x0 = w2, cap
-        if w0 >= w_end:
-            return out
-    out.append((w0, x0, w_end, max(m_line - w_end, 0.0)))
-    return out
-
-
-# ============================================================================ offline helpers
-
-
 def follow_to(
     follower: OnlineFollower, target: float, *, max_samples: int = 10_000_000
 ) -> list[Sample]:
@@ -895,16 +474,11 @@ def plan_from_state(
 
 __all__ = [
     "CANDIDATES",
-    "Command",
-    "FollowerModel",
-    "FollowerState",
+    "EDIT_RTOL",
     "FollowerStatus",
     "OnlineFollower",
     "PathEditError",
     "Sample",
-    "Speed",
-    "Stop",
-    "Target",
     "follow_to",
     "plan_from_state",
 ]
