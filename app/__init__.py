@@ -11,5 +11,6 @@ from __future__ import annotations
 
 from ._app import App, load_scene
 from ._main import main
+from .server.origin import make_server
 
-__all__ = ["App", "load_scene", "main"]
+__all__ = ["App", "load_scene", "main", "make_server"]

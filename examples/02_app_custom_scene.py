@@ -16,10 +16,9 @@ import argparse
 import time
 
 import numpy as np
-import viser
 
 import scdm
-from scdm_app import App
+from scdm_app import App, make_server
 
 LINK = 150.0
 N_LINKS = 30
@@ -63,7 +62,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, default=8080)
     args = parser.parse_args()
-    server = viser.ViserServer(host="127.0.0.1", port=args.port, verbose=False)
+    # The app's own server: it refuses websocket clients from other web pages.
+    server = make_server(host="127.0.0.1", port=args.port)
     app = App(server, feeder_scene())
     print(f"open http://127.0.0.1:{server.get_port()} (Ctrl-C stops)")
     try:
