@@ -103,6 +103,23 @@ def test_opens_with_the_snake_at_the_start(app: App, demo: Scene) -> None:
     assert app.view._chunks, "the safety region is drawn"
 
 
+def test_the_header_counts_what_the_user_sees_not_the_solvers_windows(app: App) -> None:
+    """Path lines longer than a link are split into more sliding windows; that is the
+    solver's business, so the header's counts change only when the user's scene does."""
+    first = app.panels.status.content.splitlines()[0]
+    n_links, k = app.scene.robot.n_links, len(app.editor.path)
+    assert f"{k} control points, {n_links} links" in first
+    windows = app.frame.n_windows if app.frame else 0
+    far = app.editor.path[-1] + np.array([0.0, 0.0, 20.0 * app.scene.robot.link_length])
+    app.move_point(len(app.editor.path) - 1, far)
+    assert app.wait_idle()
+    assert app.frame is not None and app.frame.n_windows > windows  # the solver did change
+    assert (
+        app.panels.status.content.splitlines()[0].split(": path ")[1].split(", ", 1)[1]
+        == (first.split(": path ")[1].split(", ", 1)[1])
+    )
+
+
 def test_head_slider_moves_the_snake(app: App, demo: Scene) -> None:
     scp = SlidingControlPoints.from_scene(demo)
     for head in (350.0, 1234.5, scp.path_length):

@@ -48,7 +48,7 @@ from scdm_app.view.camera import (
     with_radius,
 )
 from scdm_app.view.tools import frame_points_mm
-from tests._helpers import serve
+from tests._helpers import serve, wait_for
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
@@ -556,15 +556,22 @@ def test_a_step_move_out_of_view_reframes_that_browser(
     assert depth[0] > 0 and 0 <= xy[0, 0] <= vp.x1 and 0 <= xy[0, 1] <= 1
 
 
-def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App) -> None:
-    """Its arrows are a fixed 80 px long: the first view and Frame all cut them (issue 18)."""
-    from scdm_app.view.camera import project
+@pytest.mark.parametrize("uploaded", [None, "feeder_cavity", "first_reach"])
+def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App, uploaded: str | None) -> None:
+    """Its arrows are a fixed 80 px long: the first view, Frame all and the view of an
+    uploaded scene (framed from the default direction) cut them (issue 18)."""
+    from scdm_app.view.camera import DEFAULT_BACK, project
     from scdm_app.view.tools import TARGET_GIZMO_PX
 
+    if uploaded is not None:
+        text = bundled_scene_path(uploaded).read_text(encoding="utf-8")
+        assert app.load_scene_text(text, name=uploaded)
+        assert wait_for(lambda: app.scene.name == uploaded, 30.0)
+        assert app.wait_idle(60)
     camera = FakeCamera()
     client = fake_client(9, camera)
     tools = app.tools
-    tools.frame_all(client)
+    tools.frame_all(client, None if uploaded is None else DEFAULT_BACK)
     ahead = tools._ahead(app.editor.path)
     assert ahead is not None
     target = ahead * MM

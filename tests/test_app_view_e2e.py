@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.server.origin import make_server
@@ -265,13 +266,49 @@ def test_follow_the_head_moves_this_browsers_camera_with_the_head(page: Any, ser
     assert not served.tools.cameras.following(client.client_id)
 
 
-def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
-    assert served.open_bundled("feeder_cavity")
+def head_target_problems(page: Any) -> list[str]:
+    """The head target's arrows off the canvas or under the panel (empty: fine)."""
+    panel = page.evaluate(PANEL_RECT)
+    shown = page.evaluate(POINTS_ON_SCREEN)
+    if panel is None or shown is None:
+        return ["the scene or the panel is not there yet"]
+    left, top, right, bottom = shown["canvas"]
+    problems = []
+    for axis in range(3):
+        found = gizmo_arrow(page, axis, "/path/head_target")
+        if found is None:
+            return ["the head target is not drawn yet"]
+        for x, y in found:
+            if not (left <= x <= right and top <= y <= bottom):
+                problems.append(f"arrow {axis} at ({x:.0f}, {y:.0f}) is off the canvas")
+            elif x >= panel[0] and panel[1] <= y <= panel[3]:
+                problems.append(f"arrow {axis} at ({x:.0f}, {y:.0f}) is under the panel")
+    return problems
+
+
+def test_an_uploaded_scene_is_framed_with_its_head_target_in_view(page: Any, served: App) -> None:
+    """Uploaded from the Files tab, as a person does: every point and the head target's
+    arrows are seen, none under the panel (issue 18: it was framed against the top edge)."""
+    page.get_by_role("tab", name="Files").click()
+    page.locator("input[type=file]").first.set_input_files(str(bundled_scene_path("feeder_cavity")))
     deadline = time.monotonic() + 30.0
     while served.scene.name != "feeder_cavity" and time.monotonic() < deadline:
         time.sleep(0.1)
     assert served.wait_idle(60)
     assert wait_uncovered(page) == []  # a new scene is framed in every browser
+    deadline = time.monotonic() + 20.0
+    while head_target_problems(page) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert head_target_problems(page) == []
+    page.get_by_role("tab", name="Path").click()  # where the view tools are, for what follows
+
+
+def test_frame_all_on_the_feeder_scene(page: Any, served: App) -> None:
+    if served.scene.name != "feeder_cavity":
+        assert served.open_bundled("feeder_cavity")
+        assert wait_for(lambda: served.scene.name == "feeder_cavity", 30.0)
+    assert served.wait_idle(60)
+    assert wait_uncovered(page) == []
     (client,) = served.server.get_clients().values()
     client.camera.look_at = (-3.0, 2.0, 0.0)
     page.get_by_role("button", name="Frame all").click()

@@ -460,7 +460,7 @@ class Panels:
     def _status_text(self, frame: Frame) -> str:
         lines = [
             f"**{md_text(self.state.scene.name)}**: path {frame.path_length:.1f} mm, "
-            f"{len(frame.path)} control points, {frame.n_windows} windows  ",
+            f"{len(frame.path)} control points, {self.state.scene.robot.n_links} links  ",
             f"SCP {frame.scp_ms:.1f} ms per update; head at {frame.head:.1f} mm",
         ]
         if not frame.valid:
