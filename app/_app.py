@@ -40,6 +40,7 @@ from .panels.control import Panels
 from .panels.device import DevicePanel
 from .panels.interfaces import ExportFormat
 from .robot.live import LiveLoop
+from .robot.session import RobotSession
 from .server.guard import InputGuard
 from .server.viser_compat import ViserCompatError, guard_installed, install_message_guard
 from .state.editing import PathEditor, Snapshot, in_bounds
@@ -110,6 +111,7 @@ class App:
         self.highlight = Highlight(server)
         self._highlight_version = -1
         self.panels = Panels(server, state=self, actions=self)
+        self.robot = RobotSession()  # the robot's one owner: the panels and Live read it
         self.device = DevicePanel(
             server,
             host=self,
@@ -118,10 +120,11 @@ class App:
             guarded=self.panels.guarded,
             allowed_ports=allowed_ports,
             log=self.panels.log.add,
+            robot=self.robot,
         )
         for name, handle in self.device.shared_settings().items():
             self.guard.owned(
-                handle, lambda cid, n=name: self.device.control_refusal(cid, f"change the {n}")
+                handle, lambda cid, n=name: self.robot.control_refusal(cid, f"change the {n}")
             )
         self.tools = ViewTools(
             server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius
@@ -229,10 +232,10 @@ class App:
         A value past the path's end (the slider's end mark is rounded up)
         is the end itself, so the end is reachable exactly.
         """
-        if self.device.live_loop is None:
+        if self.robot.live is None:
             # The slider is every browser's view: a watcher scrubs the holder's screen too.
             who = None if client < 0 else client
-            watching = self.device.control_refusal(who, "move the head slider")
+            watching = self.robot.control_refusal(who, "move the head slider")
             if watching is not None:
                 self.panels.notify("Watching", watching, error=True, client=self._client(client))
                 self.redraw()  # the slider goes back to the head
@@ -253,7 +256,7 @@ class App:
         A watcher's drag is not drawn; its commit says why (:meth:`head_slider`).
         """
         who = None if client < 0 else client
-        if self.device.live_loop is None and self.device.control_refusal(who, "scrub") is None:
+        if self.robot.live is None and self.robot.control_refusal(who, "scrub") is None:
             self.set_head(head)
 
     def _client(self, client_id: int) -> Any | None:
@@ -291,7 +294,7 @@ class App:
 
     def play(self, *, client: Any | None = None) -> bool:
         """Start playback; refused (False) for a browser watching a robot another controls."""
-        watching = self.device.control_refusal(_id_of(client), "play the motion")
+        watching = self.robot.control_refusal(_id_of(client), "play the motion")
         if watching is not None:
             self.panels.notify("Watching", watching, error=True, client=client)
             return False
@@ -385,12 +388,12 @@ class App:
         """
         # Before the lock: the device takes its own lock, then ours.
         who = client_id if client_id is not None else _id_of(client)
-        watching = self.device.control_refusal(who, f"edit the path ({title.lower()})")
+        watching = self.robot.control_refusal(who, f"edit the path ({title.lower()})")
         if watching is not None:
             self.panels.notify("Watching", watching, error=True, client=client)
             self.redraw()
             return False
-        live = self.device.live_loop
+        live = self.robot.live
         with self.lock:
             editor = self.editor
             before, version = editor.checkpoint(), editor.version
@@ -548,7 +551,7 @@ class App:
         grown = self._edit(
             change, title="Head target", client=self._client_of(drag), client_id=_drag_id(drag)
         )
-        if grown and self.device.live_loop is None:
+        if grown and self.robot.live is None:
             with self.lock:
                 path = self.editor.path
                 self.editor.set_head(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()))
@@ -591,8 +594,8 @@ class App:
         Only the browser in control of the robot may, and nobody while Live
         runs: the robot follows the open scene's path among its obstacles.
         """
-        refusal = self.device.control_refusal(_id_of(client), f"open {name[:80]}")
-        if refusal is None and self.device.live_loop is not None:
+        refusal = self.robot.control_refusal(_id_of(client), f"open {name[:80]}")
+        if refusal is None and self.robot.live is not None:
             refusal = (
                 f"Cannot open {name[:80]}: the robot follows this scene in Live; "
                 "turn Live off first."

@@ -152,7 +152,7 @@ def connect_simulated(app: App) -> None:
     device.mode.value = "simulated"
     for cb in list(device.connect._impl.update_cb):
         cb(types.SimpleNamespace(target=device.connect, client=None, client_id=None))
-    assert device._controller is not None
+    assert device.robot.controller is not None
 
 
 @contextmanager
@@ -169,7 +169,7 @@ def simulated_live(scene: Scene, owner: int) -> Iterator[App]:
     with serve(scene, origin_checked=False) as app:
         app.device.mode.value = "simulated"
         app.device._toggle_connect(None)
-        assert app.device._controller is not None
+        assert app.device.robot.controller is not None
         assert app.device.start_live(owner) is None
         yield app
 

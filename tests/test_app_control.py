@@ -84,7 +84,7 @@ def connected(holder: Browser) -> Iterator[App]:
         )
         sets(device.mode, "simulated", holder)
         clicks(device.connect, holder)
-        assert device._controller is not None and device.holder() == HOLDER
+        assert device.robot.controller is not None and device.holder() == HOLDER
         yield app
 
 
@@ -92,10 +92,10 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
     connected: App, holder: Browser, watcher: Browser
 ) -> None:
     device = connected.device
-    controller = device._controller
+    controller = device.robot.controller
     assert controller is not None
     clicks(device.connect, watcher)  # Disconnect
-    assert device._controller is controller and told_watching(watcher)
+    assert device.robot.controller is controller and told_watching(watcher)
     watcher.notes.clear()
     clicks(device.send, watcher)
     assert controller.status().n_targets == 0 and told_watching(watcher)
@@ -115,7 +115,7 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
         sets(handle, value, watcher)
         assert handle.value == before and told_watching(watcher)  # snapped back
     sets(device.mode, "serial", watcher)
-    assert device.mode.value == "simulated" and device._controller is controller
+    assert device.mode.value == "simulated" and device.robot.controller is controller
     sets(device.mode, "off", holder)  # even the holder disconnects first
     assert device.mode.value == "simulated"
     assert any("Disconnect the controller first" in b for _, b in holder.notes)
@@ -130,7 +130,7 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
     pressed = [e.body for e in connected.panels.log.entries if e.title == "EMERGENCY STOP"]
     assert pressed == [f"Pressed by browser {watcher.client_id}: the robot is stopped."]
     clicks(device.connect, holder)
-    assert device._controller is None and device.holder() is None
+    assert device.robot.controller is None and device.holder() is None
 
 
 def test_a_watcher_cannot_edit_the_path_or_open_a_scene(
@@ -249,7 +249,7 @@ def test_take_over_stops_the_run_moves_control_and_is_logged(
     connected: App, holder: Browser, watcher: Browser
 ) -> None:
     device = connected.device
-    controller = device._controller
+    controller = device.robot.controller
     assert controller is not None
     stops: list[bool] = []
     real_stop = controller.stop

@@ -254,7 +254,7 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
     deadline = time.monotonic() + 10.0
     state = ""
     while time.monotonic() < deadline:
-        state = device._controller.status().state
+        state = device.robot.controller.status().state
         if state in ("estopped", "estop_pending"):
             break
         time.sleep(0.05)
@@ -283,7 +283,7 @@ def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
         assert on_top == "scdm-estop", (tab, on_top)  # nothing covers it
     device = served.device
     connect_simulated(served)
-    controller = device._controller
+    controller = device.robot.controller
     assert controller is not None
     try:
         page.get_by_role("tab", name="Plots").click()

@@ -38,8 +38,8 @@ from scdm.hardware.wire import STANDARD_BAUDS
 from scdm.scene import app_scene_path
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES
 from scdm_app import App
-from scdm_app import _viser_compat as compat
 from scdm_app._units import MM
+from scdm_app.server import viser_compat as compat
 from scdm_app.server.guard import (
     MAX_UPLOAD_PARTS,
     MAX_UPLOADS,
@@ -447,6 +447,7 @@ def test_uploads_are_bounded_before_they_are_buffered(app: App) -> None:
     """Every attack of the probe, through the consumer's path: the server keeps < 50 MB."""
     app.panels.notices.clear()
     assert app.wait_idle(120)  # what is traced is the uploads', not a plan's computing
+    app.device.wait_verdict(120)  # nor the Send verdict's (it plans what Send would send)
     before = set(app.server.get_clients())
     with raw_clients(app, 4) as clients:
         ids = client_ids(app, before)
@@ -496,6 +497,8 @@ def test_uploads_are_bounded_before_they_are_buffered(app: App) -> None:
 def test_an_upload_over_the_socket_opens_the_scene_and_leaves_no_acknowledgement(
     app: App,
 ) -> None:
+    app.open_scene(Scene.load(app_scene_path()))  # nothing unsaved: no prompt before the upload
+    assert app.wait_idle(120) and not app.unsaved()
     data = json.loads(app_scene_path().read_text())
     text = json.dumps(data, indent=1).encode() + b" " * (3 * PART)  # four parts
     before = set(app.server.get_clients())
@@ -649,7 +652,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             holder.send(gui_update(device.mode, "simulated"))
             holder.send(_press(device.connect))
             assert wait_for(lambda: device.holder() == holder_id, 30)
-            controller = device._controller
+            controller = device.robot.controller
             path, scene = app.editor.path.copy(), app.scene
             settings = dict(device._settings)
             tries = [
@@ -680,7 +683,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
                 30,
             )  # fmt: skip
             assert app.wait_idle(60)
-            assert device._controller is controller and device.holder() == holder_id
+            assert device.robot.controller is controller and device.holder() == holder_id
             assert device.live_loop is None and controller.status().n_targets == 0
             assert device._settings == settings
             assert app.scene is scene and np.array_equal(app.editor.path, path)

@@ -181,7 +181,7 @@ def test_e_stop_ends_live_and_latches(live_app: App) -> None:
     live_app.device._estop(None)
     assert loop.join(5.0)
     assert wait_for(lambda: live_app.device.live_loop is None)
-    controller = live_app.device._controller
+    controller = live_app.device.robot.controller
     assert controller is not None
     assert controller.status().state.startswith("estop")
     assert live_app.device.start_live(OWNER) is not None  # latched: reset first

@@ -80,7 +80,7 @@ def test_live_forward_moves_the_measured_snake_then_stop_and_e_stop(page: Any, s
     assert wait_for(lambda: (s := loop.view().sample) is not None and s.state != "moving")
     assert wait_for(lambda: "Live" in page.evaluate("() => document.body.innerText"))
     page.get_by_role("button", name="EMERGENCY STOP", exact=True).click(timeout=10_000)
-    controller = device._controller
+    controller = device.robot.controller
     assert controller is not None
     assert wait_for(lambda: controller.status().state in ("estopped", "estop_pending"))
     assert wait_for(lambda: device.live_loop is None), "the e-stop ends Live"

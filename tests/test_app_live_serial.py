@@ -54,7 +54,7 @@ def rig(scene: Scene) -> Iterator[tuple[App, DeviceEmulator]]:
         device.port.value = emulator.port
         device.baud.value = str(BAUD)
         device._toggle_connect(None)
-        assert isinstance(device._controller, SerialController)
+        assert isinstance(device.robot.controller, SerialController)
         assert device.start_live(OWNER) is None
         yield app, emulator
     finally:

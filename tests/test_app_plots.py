@@ -275,12 +275,12 @@ def test_during_a_controller_run_the_cursor_follows_the_run() -> None:
             if t is not None and t > 0.0 and (not seen or t != seen[-1]):
                 seen.append(t)
             time.sleep(0.02)
-        assert device._controller is not None
-        assert device._controller.status().state == "running", "the run was accepted"
+        assert device.robot.controller is not None
+        assert device.robot.controller.status().state == "running", "the run was accepted"
         assert len(seen) >= 5 and seen == sorted(seen), "the cursor moved forward with the run"
         click(device.stop)
         deadline = time.monotonic() + 5.0
-        while device._controller.status().state == "running" and time.monotonic() < deadline:
+        while device.robot.controller.status().state == "running" and time.monotonic() < deadline:
             time.sleep(0.05)
         wait_still(run_app)  # the poll thread's last follow is drawn
         check_cursor_at_head(run_app)

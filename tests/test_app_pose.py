@@ -44,7 +44,7 @@ def app() -> Iterator[App]:
 def connect(app: App) -> SimController:
     app.device.mode.value = "simulated"
     app.device._toggle_connect(None)
-    controller = app.device._controller
+    controller = app.device.robot.controller
     assert isinstance(controller, SimController)
     return controller
 
@@ -54,7 +54,7 @@ def run_to(app: App, head: float) -> None:
     app.device.range.value = "to the Send target"
     app.device.send_target.value = head
     app.device._send(Click())
-    assert wait_for(lambda: abs(app.device._robot_head - head) < 1e-6, 60)
+    assert wait_for(lambda: abs(app.device.robot.head - head) < 1e-6, 60)
 
 
 def assert_verdict_from(app: App, start: float, state: str | None) -> None:
@@ -69,7 +69,7 @@ def test_a_disconnect_forgets_where_the_robot_was(app: App) -> None:
     connect(app)
     run_to(app, RUN_TO)
     app.device.disconnect()
-    assert app.device._robot_head == 0.0
+    assert app.device.robot.head == 0.0
     assert_verdict_from(app, 0.0, None)  # nothing connected: no send "from 800 mm"
     assert app.open_bundled("ccdhrm_demo")
     assert_verdict_from(app, 0.0, None)
@@ -84,8 +84,8 @@ def test_another_controller_starts_from_its_own_pose(app: App) -> None:
     app.device._mode_changed(None)
     fresh = connect(app)  # a new simulator: no pose yet, so not the last robot's 800 mm
     assert fresh.measured_positions() is None
-    assert app.device._robot_head == 0.0
-    assert "no measured pose yet" in app.device._where
+    assert app.device.robot.head == 0.0
+    assert "no measured pose yet" in app.device.robot.where
     assert_verdict_from(app, 0.0, "idle")
 
 
@@ -93,7 +93,7 @@ def test_another_scene_locates_the_connected_robot_on_its_path(app: App) -> None
     controller = connect(app)
     run_to(app, RUN_TO)
     assert app.open_bundled("ccdhrm_demo")
-    assert wait_for(lambda: not app.device._relocate and app.device._where != "", 30)
+    assert wait_for(lambda: not app.device.robot.relocate and app.device.robot.where != "", 30)
     positions = controller.measured_positions()
     assert positions is not None
     scene = Scene.load(demo_scene_path())
@@ -101,9 +101,9 @@ def test_another_scene_locates_the_connected_robot_on_its_path(app: App) -> None
         expected = locate_head(scene, positions).head_length
     except ScdmError:
         expected = 0.0  # the pose fits no head length of this path: not the old 800 mm
-    assert app.device._robot_head == pytest.approx(expected, abs=1e-9)
+    assert app.device.robot.head == pytest.approx(expected, abs=1e-9)
     state = controller.status().state
-    assert_verdict_from(app, app.device._robot_head, state)
+    assert_verdict_from(app, app.device.robot.head, state)
 
 
 def status_text(app: App) -> str:

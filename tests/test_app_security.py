@@ -167,7 +167,7 @@ def test_the_port_box_refuses_pyserial_urls(app: App) -> None:
             cb(Event(panel.connect))
         title, body = app.panels.notices[-1]
         assert title == "Cannot connect" and "refused" in body
-        assert panel._controller is None
+        assert panel.robot.controller is None
     panel.mode.value = "off"
 
 

@@ -377,9 +377,9 @@ def test_simulated_controller_sends_and_shows_the_actual_robot(
             time.sleep(0.05)
         assert "actual" in app.view.nodes, "telemetry draws the actual robot"
         time.sleep(0.5)
-        status = device._controller.status()
+        status = device.robot.controller.status()
         assert status.state == "running" and status.targets_acked > 0
-        telemetry = device._controller.telemetry()
+        telemetry = device.robot.controller.telemetry()
         actual = np.asarray(app.view.nodes["actual"].batched_positions) / MM
         mids = (telemetry.joints[:-1] + telemetry.joints[1:]) / 2
         assert np.abs(actual - mids).max() < 50.0  # drawn from a recent measurement
@@ -388,14 +388,14 @@ def test_simulated_controller_sends_and_shows_the_actual_robot(
         time.sleep(0.3)  # the planned robot follows the run
         assert app.wait_frame()
         np.testing.assert_allclose(
-            shown_joints(app), device._controller.telemetry().planned_joints, atol=30.0
+            shown_joints(app), device.robot.controller.telemetry().planned_joints, atol=30.0
         )
         click(device.estop)
-        assert device._controller.status().state == "estopped"
+        assert device.robot.controller.status().state == "estopped"
         click(device.reset)
-        assert device._controller.status().state == "idle"
+        assert device.robot.controller.status().state == "idle"
         click(device.connect)  # disconnect
-        assert device._controller is None and not app.view.nodes["actual"].visible
+        assert device.robot.controller is None and not app.view.nodes["actual"].visible
     finally:
         app.close()
 
@@ -404,7 +404,7 @@ def test_a_refused_trajectory_is_reported(app: App) -> None:
     app.device.mode.value = "simulated"
     click(app.device.connect)
     click(app.device.send)  # the demo's joints pass 30 degrees leaving the drum: refused
-    assert app.device._controller.status().state == "idle"
+    assert app.device.robot.controller.status().state == "idle"
     title, body = app.panels.notices[-1]
     assert title == "Trajectory refused" and "joint angle" in body
     app.device.disconnect()

@@ -26,9 +26,10 @@ from scdm.hardware.trajectory import check_trajectory
 from scdm.safety import first_contact
 from scdm.scene import bundled_scene_path
 from scdm.scene.obstacles import Sphere
-from scdm_app import App, _verdict
+from scdm_app import App
 from scdm_app._markup import md_text
 from scdm_app._units import MM
+from scdm_app.compute import verdict as _verdict
 from scdm_app.compute.problems import point_near
 from scdm_app.compute.verdict import SendRequest, VerdictRunner, judge, path_length
 from scdm_app.panels.log import LOG_ENTRIES
@@ -216,22 +217,22 @@ def test_send_starts_where_the_robot_is_uncoiling_or_coiling_back(feeder_app: Ap
         click(device.send)  # a short real run: 0 -> 60 mm
         assert wait_for(lambda: "in progress" in device.verdict.content, 10.0)
         assert not device.verdict_now.executable  # type: ignore[union-attr]
-        assert wait_for(lambda: device._controller.status().state == "finished", 30.0)
+        assert wait_for(lambda: device.robot.controller.status().state == "finished", 30.0)
         assert device.wait_verdict()  # at rest again: the next send starts at 60 mm
         assert "60.0 -> 20.0 mm" not in device.verdict_now.text  # type: ignore[union-attr]
         assert device.verdict_now.text.startswith("Nothing to send")  # type: ignore[union-attr]
-        assert wait_for(lambda: abs(device._robot_head - 60.0) < 1e-6, 5.0)
-        loaded = device._controller._trajectory
+        assert wait_for(lambda: abs(device.robot.head - 60.0) < 1e-6, 5.0)
+        loaded = device.robot.controller._trajectory
         np.testing.assert_allclose(loaded.joints[0], solver.follow(0.0), atol=1e-6)
         np.testing.assert_allclose(loaded.joints[-1], solver.follow(60.0), atol=1e-6)
         assert device.send_target.value == 60.0
         device.send_target.value = 20.0  # coil back from where the run ended
         click(device.send)
-        assert wait_for(lambda: device._controller.status().state in ("running", "finished"))
-        loaded = device._controller._trajectory
+        assert wait_for(lambda: device.robot.controller.status().state in ("running", "finished"))
+        loaded = device.robot.controller._trajectory
         np.testing.assert_allclose(loaded.joints[0], solver.follow(60.0), atol=1e-6)
         np.testing.assert_allclose(loaded.joints[-1], solver.follow(20.0), atol=1e-6)
-        t, heads = device._timing  # type: ignore[misc]
+        t, heads = device.robot.timing  # type: ignore[misc]
         np.testing.assert_allclose(t, loaded.t)
         assert heads[0] == pytest.approx(60.0) and heads[-1] == pytest.approx(20.0)
         assert np.all(np.diff(heads) <= 1e-9), "coiling back all the way"
@@ -240,8 +241,8 @@ def test_send_starts_where_the_robot_is_uncoiling_or_coiling_back(feeder_app: Ap
             loaded.joints[:: max(len(heads) // 7, 1)],
             atol=1e-6,
         )
-        assert wait_for(lambda: device._controller.status().state == "finished", 30.0)
-        assert wait_for(lambda: abs(device._robot_head - 20.0) < 1e-6, 5.0)
+        assert wait_for(lambda: device.robot.controller.status().state == "finished", 30.0)
+        assert wait_for(lambda: abs(device.robot.head - 20.0) < 1e-6, 5.0)
     finally:
         device.disconnect()
 
@@ -252,7 +253,7 @@ def test_a_refused_send_stays_beside_send_and_in_the_log(demo_app: App) -> None:
     click(device.connect)
     try:
         click(device.send)
-        assert device._controller.status().state == "idle"
+        assert device.robot.controller.status().state == "idle"
         assert "joint angle" in device.verdict.content
         logged = demo_app.panels.log.texts()
         assert any(t.startswith("Trajectory refused: ") and "joint angle" in t for t in logged)
@@ -293,7 +294,7 @@ def test_a_send_into_an_obstacle_is_blocked_named_and_refused(server: viser.Vise
         click(device.connect)
         try:
             click(device.send)  # pressed anyway: refused, nothing loaded or moved
-            controller = device._controller
+            controller = device.robot.controller
             assert controller is not None and controller.status().state == "idle"
             assert controller.status().n_targets == 0
             assert f"Refused: link 11 meets obstacle {index} " in device.verdict.content

@@ -122,10 +122,12 @@ class LatestWorker:
             with self._cond:
                 self._busy = False
                 self._in_frame = False
-                if not run_frame:
+                if run_frame:
+                    # A frame may have changed what the background works on (a new path, a
+                    # new scene): it runs again, even if it finished while the poke arrived.
+                    self._background_done = self._background is None
+                else:
                     self._background_done = not more or self._background is None
-                elif self._background is None:
-                    self._background_done = True
                 self._cond.notify_all()
 
     def _guarded(self, job: Callable[[], object]) -> object:

@@ -36,7 +36,6 @@ from scdm.hardware.wire import (
 )
 from scdm.motion import Command, Speed, Stop, Target
 from scdm.safety import contact_check
-from scdm.scene import Scene
 from scdm.scene.bounds import MAX_COORDINATE, excerpt
 
 from .._markup import md_text
@@ -50,6 +49,7 @@ from ..compute.verdict import (
     send_refusal,
 )
 from ..robot.live import ClientId, LiveEnd, LiveLoop
+from ..robot.session import RobotSession
 from ..server.viser_compat import handle_uuid, queue_javascript
 from .interfaces import Callback, DeviceHost, Notify
 from .jog import Jog
@@ -116,6 +116,7 @@ class DevicePanel:
         allowed_ports: port name patterns the operator allowed besides device
             paths (:mod:`scdm.hardware.ports`); the port box is client input.
         log: appends an entry (title, body) to the Log without a notification.
+        robot: the robot session the panel draws and commands (default: a new one).
     """
 
     def __init__(
@@ -128,6 +129,7 @@ class DevicePanel:
         guarded: Callable[[Callback], Callback],
         allowed_ports: tuple[str, ...] = (),
         log: Callable[[str, str], None] | None = None,
+        robot: RobotSession | None = None,
     ) -> None:
         self.host = host
         self._log = log
@@ -137,28 +139,13 @@ class DevicePanel:
         self.gui = server.gui
         self._server = server
         self._joining = threading.Lock()
-        self._controller: Controller | None = None
-        self._lock = threading.RLock()
+        self.robot = RobotSession() if robot is None else robot
         self._stop = threading.Event()
         self._last_text = ""
-        self._timing: tuple[np.ndarray, np.ndarray] | None = None  # (t, head lengths) of the run
-        self._follow_end = False  # the run's end is still to be shown on the head slider
-        self._live: LiveLoop | None = None
-        # Where the connected robot was last commanded to, or located at (mm). It belongs to
-        # the connection and its scene: forgotten on disconnect, connect and scene change.
-        self._robot_head = 0.0
-        self._relocate = False  # the scene changed: locate the connected robot on its path
-        # The browser in control of the connected robot while Live is off (None: nobody, or
-        # the server itself); while Live runs the loop's owner is, and this is unused.
-        self._holder: ClientId | None = None
         # The server puts a watcher's input back (its callback runs on the writing thread,
         # synchronously): not a request. Per thread, so another browser's update is never lost.
         self._snap_local = threading.local()
         self._settings: dict[str, Any] = {}  # the holder's values of the shared inputs
-        self._moving_in: Scene | None = None  # the scene of the last Send or Live: its obstacles
-        self._where = ""  # where the robot was found on connecting, in words
-        self._commanded = False  # a run or Live moved it since: _where is history
-        self._live_ended: tuple[LiveEnd, str | None] | None = None
         self._verdict: Verdict | None = None
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
         self._verdict_seen: tuple[object, ...] | None = None  # what the last poll saw
@@ -297,33 +284,12 @@ class DevicePanel:
     # -- control -----------------------------------------------------------------------------
 
     def holder(self) -> ClientId | None:
-        """The browser in control of the robot: Live's owner, else the one that connected it."""
-        with self._lock:
-            if self._controller is None:
-                return None
-            live = self._live
-            return live.owner if live is not None else self._holder
+        """The browser in control of the robot (:meth:`RobotSession.holder`)."""
+        return self.robot.holder()
 
     def control_refusal(self, client: ClientId | None, action: str) -> str | None:
-        """Why browser ``client`` may not ``action`` (it watches a robot another controls).
-
-        None: it may (nothing is connected, it holds control, nobody holds it
-        outside Live, or ``client`` is None: the server's own request).
-        """
-        if client is None:
-            return None
-        with self._lock:
-            if self._controller is None:
-                return None
-            live = self._live
-        holder = self.holder()
-        if holder == client:
-            return None
-        if live is not None and holder is None:
-            return f"Cannot {action}: nobody holds control of the robot in Live; take it first."
-        if holder is None:
-            return None
-        return f"Cannot {action}: browser {holder} controls the robot; you are watching."
+        """Why browser ``client`` may not ``action`` (:meth:`RobotSession.control_refusal`)."""
+        return self.robot.control_refusal(client, action)
 
     def _refused(self, refusal: str | None, event: Any) -> bool:
         """Tell the browser of ``event`` why it was refused; True when it was."""
@@ -366,21 +332,13 @@ class DevicePanel:
 
     # -- callbacks ---------------------------------------------------------------------------
 
-    def _forget_robot(self) -> None:
-        """Forget where the robot is (under :attr:`_lock`): no pose outlives its connection."""
-        self._robot_head = 0.0
-        self._where = ""
-        self._commanded = False
-        self._timing = None
-        self._follow_end = False
-
     def _mode_changed(self, event: Any) -> None:
         if self._snapping():
             return
-        with self._lock:
-            connected = self._controller is not None
+        with self.robot.lock:
+            connected = self.robot.controller is not None
             if not connected:
-                self._forget_robot()  # another controller is another robot
+                self.robot.forget_pose()  # another controller is another robot
         if connected:  # the connected controller stays what it is until it is disconnected
             refusal = self.control_refusal(_client_id(event), "choose another controller")
             self._refused(refusal or "Disconnect the controller first.", event)
@@ -391,8 +349,8 @@ class DevicePanel:
         self.port.visible = serial
         self.baud.visible = serial
         self.wire.visible = serial and bool(self.wire.content)
-        with self._lock:
-            connected = self._controller is not None
+        with self.robot.lock:
+            connected = self.robot.controller is not None
         self.connect.disabled = self.mode.value == "off" and not connected
 
     def _make_controller(self) -> Controller:
@@ -423,15 +381,15 @@ class DevicePanel:
 
     def _approach_check(self, joints: np.ndarray) -> str | None:
         """The controller's check of its approach move: the obstacles of the scene sent."""
-        with self._lock:
-            scene = self._moving_in
+        with self.robot.lock:
+            scene = self.robot.moving_in
         if scene is None:
             return None
         return contact_check(scene.obstacles, diameter=scene.robot.link_diameter)(joints)
 
     def _toggle_connect(self, event: Any) -> None:
-        with self._lock:
-            controller = self._controller
+        with self.robot.lock:
+            controller = self.robot.controller
         if controller is not None:
             if not self._refused(self.control_refusal(_client_id(event), "disconnect"), event):
                 self.disconnect()
@@ -444,14 +402,14 @@ class DevicePanel:
         except ScdmError as exc:
             self.notify("Cannot connect", _problems(exc), error=True)
             return
-        with self._lock:
-            self._forget_robot()  # this robot is found where it is, never where another was
-            self._relocate = False
+        with self.robot.lock:
+            self.robot.forget_pose()  # this robot is found where it is, never where another was
+            self.robot.relocate = False
         where = self._locate(controller)
-        with self._lock:
-            self._controller = controller
-            self._holder = _client_id(event)  # who connected it controls it
-            self._where, self._commanded = where, False
+        with self.robot.lock:
+            self.robot.controller = controller
+            self.robot.holder_id = _client_id(event)  # who connected it controls it
+            self.robot.where, self.robot.commanded = where, False
             self._last_text = ""  # the poll thread writes this connection's state next
             mode = md_text(str(self.mode.value))
             self.info.content = f"Connected ({mode}); reading its state ..."
@@ -473,14 +431,14 @@ class DevicePanel:
                 return "Robot: no measured pose yet; its first target sets it."
             estimate = locate_head(self.host.edited_scene(), positions)
         except ScdmError as exc:
-            with self._lock:
-                head = self._robot_head
+            with self.robot.lock:
+                head = self.robot.head
             return (
                 f"Robot not located: {_problems(exc)}. Sends start from {head:.1f} mm, "
                 "approached from the measured pose."
             )
-        with self._lock:
-            self._robot_head = estimate.head_length
+        with self.robot.lock:
+            self.robot.head = estimate.head_length
         return (
             f"Robot located at head {estimate.head_length:.1f} mm "
             f"(measured pose within {estimate.error:.2f} mm)."
@@ -488,22 +446,22 @@ class DevicePanel:
 
     def disconnect(self) -> None:
         """Close the controller (braking and holding any run) and forget it."""
-        with self._lock:
-            live, self._live = self._live, None
+        with self.robot.lock:
+            live, self.robot.live = self.robot.live, None
         if live is not None:
             live.finish()
             live.join(5.0)
-        with self._lock:
-            controller, self._controller = self._controller, None
-            self._holder = None
-            self._forget_robot()
-            self._relocate = False
+        with self.robot.lock:
+            controller, self.robot.controller = self.robot.controller, None
+            self.robot.holder_id = None
+            self.robot.forget_pose()
+            self.robot.relocate = False
         if controller is not None:
             controller.close()
         self._buttons(connected=False)
         self.host.show_actual(None)
-        with self._lock:
-            if self._controller is None:  # not reconnected meanwhile
+        with self.robot.lock:
+            if self.robot.controller is None:  # not reconnected meanwhile
                 self._last_text = ""
                 self.info.content = "Disconnected."
 
@@ -530,10 +488,10 @@ class DevicePanel:
         The robot's head length is where the last run or Live session left it;
         the controller approaches the first sample within its limits.
         """
-        with self._lock:
-            controller = self._controller
-            live = self._live
-            start = self._robot_head
+        with self.robot.lock:
+            controller = self.robot.controller
+            live = self.robot.live
+            start = self.robot.head
         if controller is None:
             return
         if self._refused(self.control_refusal(_client_id(event), "send"), event):
@@ -551,12 +509,12 @@ class DevicePanel:
             if refusal is not None:
                 raise refusal
             controller.load(sent.controller)
-            self._timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
-            with self._lock:
-                self._moving_in = scene  # its approach is checked against these obstacles
-                self._commanded = True
+            self.robot.timing = self._run_timing(sent.trajectory.t, sent.trajectory.head_lengths)
+            with self.robot.lock:
+                self.robot.moving_in = scene  # its approach is checked against these obstacles
+                self.robot.commanded = True
             controller.start()
-            self._follow_end = True
+            self.robot.follow_end = True
         except ScdmError as exc:
             text = _problems(exc)
             self.notify("Trajectory refused", text, error=True)
@@ -595,8 +553,8 @@ class DevicePanel:
         key = self.host.path_key()
         if key is None:
             return  # a drag is in progress: judged when it ends
-        with self._lock:
-            start, live = self._robot_head, self._live is not None
+        with self.robot.lock:
+            start, live = self.robot.head, self.robot.live is not None
         status = None if controller is None else controller.status()
         state = None if status is None else status.state
         reason = "" if status is None else status.reason or ""
@@ -655,22 +613,22 @@ class DevicePanel:
         self._verdict = None
         self.verdict.content = "Checking what Send would send ..."
         self.goto.visible = False
-        with self._lock:
-            if self._live is None:  # Live follows its own scene until it is turned off
-                # The head length was on the old path: locate the robot on the new one.
-                self._forget_robot()
-                self._relocate = self._controller is not None
+        self.robot.scene_changed()
 
     def _locate_again(self, controller: Controller | None) -> None:
         """After a scene change, find the connected robot on the new path (poll thread)."""
-        with self._lock:
-            if not self._relocate or controller is None or self._controller is not controller:
+        with self.robot.lock:
+            if (
+                not self.robot.relocate
+                or controller is None
+                or self.robot.controller is not controller
+            ):
                 return
-            self._relocate = False
+            self.robot.relocate = False
         where = self._locate(controller)
-        with self._lock:
-            if self._controller is controller:
-                self._where, self._commanded = where, False
+        with self.robot.lock:
+            if self.robot.controller is controller:
+                self.robot.where, self.robot.commanded = where, False
                 self._last_text = ""
 
     def _show_verdict(self, verdict: Verdict, _: SendRequest | None) -> None:
@@ -718,8 +676,8 @@ class DevicePanel:
 
     def _estop(self, event: Any) -> None:
         # Anyone may stop the robot, control or not; the live loop ends when its stream is refused.
-        with self._lock:
-            controller = self._controller
+        with self.robot.lock:
+            controller = self.robot.controller
         self.host.pause()
         who = _who(event)
         if controller is None:
@@ -736,8 +694,8 @@ class DevicePanel:
                 self.live_info.content = LIVE_OFF_TEXT  # the end it told of is cleared
 
     def _call(self, action: str) -> None:
-        with self._lock:
-            controller = self._controller
+        with self.robot.lock:
+            controller = self.robot.controller
         if controller is None:
             return
         try:
@@ -771,28 +729,28 @@ class DevicePanel:
         The robot starts from where it is: where connecting located it (its
         measured pose on the path), or the end of the last run or Live session.
         """
-        with self._lock:
-            controller, live = self._controller, self._live
+        with self.robot.lock:
+            controller, live = self.robot.controller, self.robot.live
             if controller is None:
                 return "Connect a controller first."
             if live is not None:
                 return None
-            if self._holder not in (None, client) and client is not None:
-                return f"browser {self._holder} controls the robot; you are watching"
+            if self.robot.holder_id not in (None, client) and client is not None:
+                return f"browser {self.robot.holder_id} controls the robot; you are watching"
             if not isinstance(controller, StreamingController):
                 return "This controller cannot stream."
             state = controller.status().state
             if state not in ("idle", "finished", "stopped"):
                 return f"The controller is {state}; stop or reset it first."
             scene = self.host.edited_scene()
-            self._moving_in = scene  # the first target's approach is checked against it
-            self._commanded = True
-            self._live_ended = None
-            self._timing = None  # the streamed run has no plan to follow on screen
-            self._live = LiveLoop(
+            self.robot.moving_in = scene  # the first target's approach is checked against it
+            self.robot.commanded = True
+            self.robot.live_ended = None
+            self.robot.timing = None  # the streamed run has no plan to follow on screen
+            self.robot.live = LiveLoop(
                 controller,
                 scene,
-                head_length=min(self._robot_head, float(self.host.path_length())),
+                head_length=min(self.robot.head, float(self.host.path_length())),
                 owner=client,
                 on_end=self._live_end,
                 on_brake=self._braked,
@@ -808,8 +766,8 @@ class DevicePanel:
 
     def stop_live(self, client: ClientId) -> str | None:
         """Turn Live off (the robot brakes to rest first); only the holder may (None if done)."""
-        with self._lock:
-            live = self._live
+        with self.robot.lock:
+            live = self.robot.live
         if live is None:
             return None
         if live.owner not in (None, client):
@@ -819,12 +777,12 @@ class DevicePanel:
 
     def _live_end(self, end: LiveEnd, error: str | None) -> None:
         """The loop ended (on its thread): remember where the robot is and tell the poll thread."""
-        with self._lock:
-            live, self._live = self._live, None
+        with self.robot.lock:
+            live, self.robot.live = self.robot.live, None
             if live is not None:
-                self._robot_head = live.head_length()
-                self._holder = live.owner  # control goes on with the connection
-            self._live_ended = (end, error)
+                self.robot.head = live.head_length()
+                self.robot.holder_id = live.owner  # control goes on with the connection
+            self.robot.live_ended = (end, error)
 
     def _take(self, event: Any) -> None:
         self._report(self.take_control(client_of(event)), event)
@@ -832,13 +790,13 @@ class DevicePanel:
     def _release(self, event: Any) -> None:
         client = client_of(event)
         refusal: str | None = None
-        with self._lock:
-            live = self._live
+        with self.robot.lock:
+            live = self.robot.live
             if live is None:
-                if self._holder not in (None, client):
-                    refusal = f"browser {self._holder} holds control; you are watching"
+                if self.robot.holder_id not in (None, client):
+                    refusal = f"browser {self.robot.holder_id} holds control; you are watching"
                 else:
-                    self._holder = None
+                    self.robot.holder_id = None
         self._report(refusal if live is None else live.release(client), event)
 
     def _take_over(self, event: Any) -> None:
@@ -852,13 +810,13 @@ class DevicePanel:
         Live motion brakes to rest; every browser and the Log are told who
         took control from whom. The refusal message, or None.
         """
-        with self._lock:
-            controller, live = self._controller, self._live
+        with self.robot.lock:
+            controller, live = self.robot.controller, self.robot.live
             if controller is None:
                 return "Connect a controller first."
-            before = None if live is not None else self._holder
+            before = None if live is not None else self.robot.holder_id
             if live is None:
-                self._holder = client
+                self.robot.holder_id = client
         if live is not None:
             before = live.take_over(client)
         elif before not in (None, client):
@@ -879,22 +837,22 @@ class DevicePanel:
 
     def take_control(self, client: ClientId) -> str | None:
         """``client`` takes control of Live mode; the refusal message, or None."""
-        with self._lock:
-            live = self._live
+        with self.robot.lock:
+            live = self.robot.live
         if live is None:
-            with self._lock:
-                if self._controller is None:
+            with self.robot.lock:
+                if self.robot.controller is None:
                     return "Connect a controller first."
-                if self._holder not in (None, client):
-                    return f"browser {self._holder} holds control; it must release it first"
-                self._holder = client
+                if self.robot.holder_id not in (None, client):
+                    return f"browser {self.robot.holder_id} holds control; it must release it first"
+                self.robot.holder_id = client
             return None
         return live.take_control(client)
 
     def live_command(self, command: Command, client: ClientId) -> str | None:
         """The operator's latest Live command; the refusal message, or None."""
-        with self._lock:
-            live = self._live
+        with self.robot.lock:
+            live = self.robot.live
         if live is None:
             return "Live is off."
         return live.command(command, client=client)
@@ -902,8 +860,8 @@ class DevicePanel:
     @property
     def live_loop(self) -> LiveLoop | None:
         """The running Live loop, if any."""
-        with self._lock:
-            return self._live
+        with self.robot.lock:
+            return self.robot.live
 
     def live_target(self, head: float, client: ClientId) -> str | None:
         """The head slider in Live mode: a target for the follower."""
@@ -932,10 +890,10 @@ class DevicePanel:
 
     def _client_gone(self, client: Any) -> None:
         self.jog.remove_browser(int(client.client_id))
-        with self._lock:
-            live = self._live
-            if self._holder == int(client.client_id):
-                self._holder = None
+        with self.robot.lock:
+            live = self.robot.live
+            if self.robot.holder_id == int(client.client_id):
+                self.robot.holder_id = None
         if live is not None:
             live.client_gone(int(client.client_id))
 
@@ -971,20 +929,20 @@ class DevicePanel:
             self.host.set_head(sample.head_length)
 
     def _show_live_end(self) -> None:
-        with self._lock:
-            ended, self._live_ended = self._live_ended, None
+        with self.robot.lock:
+            ended, self.robot.live_ended = self.robot.live_ended, None
         if ended is None:
             return
         end, error = ended
         with self._quiet_live():
             self.live.value = False
-        with self._lock:
-            connected = self._controller is not None
+        with self.robot.lock:
+            connected = self.robot.controller is not None
         self.send.disabled = not connected
         self._drive_buttons(live=False)
         self.jog.stop_all()
         word = {"released": "Live off", "estop": "Live ended: e-stop", "fault": "Live ended"}
-        body = f"{word.get(end, 'Live ended')}; the robot is at {self._robot_head:.1f} mm."
+        body = f"{word.get(end, 'Live ended')}; the robot is at {self.robot.head:.1f} mm."
         self.live_info.content = md_text(body + (f" {error}" if error else ""))
         if error:
             self.notify("Live ended", error, error=True)
@@ -993,8 +951,8 @@ class DevicePanel:
 
     def _poll(self) -> None:
         while not self._stop.wait(POLL_PERIOD):
-            with self._lock:
-                controller = self._controller
+            with self.robot.lock:
+                controller = self.robot.controller
             try:
                 self._show_live_end()
                 self._locate_again(controller)
@@ -1005,8 +963,8 @@ class DevicePanel:
                     continue
                 self._show(controller)
             except Exception as exc:
-                with self._lock:
-                    if controller is not None and self._controller is controller:
+                with self.robot.lock:
+                    if controller is not None and self.robot.controller is controller:
                         self._last_text = ""
                         self.info.content = (
                             f"Telemetry error: {md_text(f'{type(exc).__name__}: {exc}')}"
@@ -1036,27 +994,31 @@ class DevicePanel:
                 f"head error {telemetry.tip_error:.2f} mm, drum {telemetry.drum_angle:.3f} rad"
             )
         text = "\n\n".join(lines)
-        with self._lock:  # only the current connection's state, never a closed one's
-            if text != self._last_text and self._controller is controller:
+        with self.robot.lock:  # only the current connection's state, never a closed one's
+            if text != self._last_text and self.robot.controller is controller:
                 self.info.content = text
                 self._last_text = text
-        with self._lock:
-            live = self._live
+        with self.robot.lock:
+            live = self.robot.live
         if live is not None:
             self._show_live(live)
             return
         self._draw_actual(None if telemetry is None else telemetry.joints)
-        with self._lock:
-            timing = self._timing if self._controller is controller else None
+        with self.robot.lock:
+            timing = self.robot.timing if self.robot.controller is controller else None
         if timing is not None and telemetry is not None:
             head = float(np.interp(telemetry.time, timing[0], timing[1]))
-            with self._lock:  # never into the next connection's (or scene's) pose
-                if status.state in STOPPED_OR_RUNNING and self._timing is timing:
-                    self._robot_head = head
+            with self.robot.lock:  # never into the next connection's (or scene's) pose
+                if status.state in STOPPED_OR_RUNNING and self.robot.timing is timing:
+                    self.robot.head = head
             if self.follow.value and status.state in ("running", "paused"):
                 self.host.set_head(head)
-            elif self.follow.value and self._follow_end and status.state in ("finished", "stopped"):
-                self._follow_end = False  # once: the slider shows where the run ended
+            elif (
+                self.follow.value
+                and self.robot.follow_end
+                and status.state in ("finished", "stopped")
+            ):
+                self.robot.follow_end = False  # once: the slider shows where the run ended
                 self.host.set_head(head)
 
     def _where_now(self) -> str:
@@ -1064,15 +1026,15 @@ class DevicePanel:
         live = self.live_loop
         if live is not None:
             return f"Robot at head {live.head_length():.1f} mm (Live)."
-        with self._lock:
-            if not self._commanded:
-                return self._where
-            return f"Robot at head {self._robot_head:.1f} mm, as the last run or Live left it."
+        with self.robot.lock:
+            if not self.robot.commanded:
+                return self.robot.where
+            return f"Robot at head {self.robot.head:.1f} mm, as the last run or Live left it."
 
     def _draw_actual(self, joints: np.ndarray | None) -> None:
         if joints is None:
-            with self._lock:
-                controller = self._controller
+            with self.robot.lock:
+                controller = self.robot.controller
             telemetry = controller.telemetry() if controller is not None else None
             joints = None if telemetry is None else telemetry.joints
         shown = joints if self.show_actual.value else None
