@@ -183,3 +183,31 @@ def test_a_plain_viser_server_is_unchanged_for_local_programs() -> None:
         assert server.get_port() > 0
     finally:
         server.stop()
+
+
+def test_the_app_server_refuses_to_serve_when_the_origin_check_did_not_take(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """If viser started its websocket server by another name than the one hooked, the check
+    would silently vanish: the factory sees that the bound server is unchecked and stops it."""
+    import socket
+
+    import websockets
+    from viser.infra import _infra
+
+    from scdm_app.server.origin import make_server, origin_checked
+    from scdm_app.server.viser_compat import ViserCompatError
+
+    checked = make_server(host="127.0.0.1", port=0)  # the hook is installed and takes
+    try:
+        assert origin_checked(checked.get_port())
+    finally:
+        checked.stop()
+    monkeypatch.setattr(_infra, "websockets", websockets)  # viser reaches serve another way
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    with pytest.raises(ViserCompatError, match="without the Origin check"):
+        make_server(host="127.0.0.1", port=port)
+    with socket.socket() as again:  # stopped: nothing listens there
+        assert again.connect_ex(("127.0.0.1", port)) != 0

@@ -32,18 +32,20 @@ from __future__ import annotations
 
 import inspect
 import threading
+import weakref
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import viser
 
-from .viser_compat import install_serve_hook
+from .viser_compat import SUPPORTED_VIEWER, ViserCompatError, install_serve_hook
 
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "[::]")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 _lock = threading.Lock()
 _extra_origins: tuple[str, ...] = ()
+_checked: weakref.WeakSet[AppOrigins] = weakref.WeakSet()  # every server the hook started
 
 
 def normalize_origin(origin: str) -> str:
@@ -73,13 +75,14 @@ class AppOrigins(Sequence[str | None]):
         self.extra = tuple(extra)
         self.server: Any = None
 
-    def _all(self) -> list[str | None]:
-        ports: set[int] = set()
+    def ports(self) -> set[int]:
+        """The ports the server's sockets are bound to (empty before it is listening)."""
         sockets = getattr(self.server, "sockets", None) or ()
-        for sock in sockets:
-            ports.add(int(sock.getsockname()[1]))
+        return {int(sock.getsockname()[1]) for sock in sockets}
+
+    def _all(self) -> list[str | None]:
         origins: list[str | None] = [None]
-        for port in sorted(ports):
+        for port in sorted(self.ports()):
             for host in (*LOOPBACK_HOSTS, *self.hosts):
                 origins.append(f"http://{_host_in_url(host).lower()}:{port}")
         origins.extend(self.extra)
@@ -130,6 +133,8 @@ def _refuse_framing(
 def _serve_options(host: Any, port: Any, kwargs: dict[str, Any]) -> Callable[[Any], None]:
     """The serve hook (:func:`scdm_app.server.viser_compat.install_serve_hook`) of the app."""
     origins = AppOrigins(host, _extra_origins)
+    with _lock:
+        _checked.add(origins)
     kwargs["origins"] = origins
     kwargs["max_size"] = MAX_MESSAGE_BYTES
     kwargs["max_queue"] = MAX_QUEUED_MESSAGES
@@ -161,12 +166,32 @@ def install_origin_check(extra_origins: Sequence[str] = ()) -> None:
     install_serve_hook(_serve_options)
 
 
+def origin_checked(port: int) -> bool:
+    """Whether the websocket server listening on ``port`` was started with the Origin check."""
+    with _lock:
+        checks = list(_checked)
+    return any(port in check.ports() for check in checks)
+
+
 def make_server(
     *, host: str = "127.0.0.1", port: int = 8080, allowed_origins: Sequence[str] = ()
 ) -> viser.ViserServer:
-    """A viser server that admits websocket clients from its own origin only (see above)."""
+    """A viser server that admits websocket clients from its own origin only (see above).
+
+    Raises:
+        ViserCompatError: the server started without the Origin check (viser
+            started its websocket server some other way): it is stopped, never served.
+    """
     install_origin_check(allowed_origins)
-    return viser.ViserServer(host=host, port=port, verbose=False)
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    bound = server.get_port()
+    if not origin_checked(bound):
+        server.stop()
+        raise ViserCompatError(
+            f"viser {viser.__version__} started its websocket server on port {bound} without "
+            f"the Origin check (written for viser {SUPPORTED_VIEWER}); not serving"
+        )
+    return server
 
 
 __all__ = [
@@ -176,4 +201,5 @@ __all__ = [
     "install_origin_check",
     "make_server",
     "normalize_origin",
+    "origin_checked",
 ]
