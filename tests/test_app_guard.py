@@ -654,7 +654,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             assert wait_for(lambda: device.holder() == holder_id, 30)
             controller = device.robot.controller
             path, scene = app.editor.path.copy(), app.scene
-            settings = dict(device._settings)
+            settings = dict(device.robot.settings)
             tries = [
                 gui_update(device.mode, "serial"),
                 gui_update(device.port, "/dev/ttyS9"),
@@ -685,7 +685,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             assert app.wait_idle(60)
             assert device.robot.controller is controller and device.holder() == holder_id
             assert device.live_loop is None and controller.status().n_targets == 0
-            assert device._settings == settings
+            assert device.robot.settings == settings
             assert app.scene is scene and np.array_equal(app.editor.path, path)
             assert not app.playing
             # The emergency hand-over: logged, and control is the watcher's from then on.
@@ -698,7 +698,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             ]
             holder.send(gui_update(device.live_speed, 0.3))  # refused: it watches now
             watcher.send(gui_update(device.live_speed, 0.8))
-            assert wait_for(lambda: device._settings["speed"] == 0.8, 30)
+            assert wait_for(lambda: device.robot.settings["speed"] == 0.8, 30)
             assert device.live_speed.value == 0.8
             holder.send(_press(device.estop))  # the emergency stop stays everyone's
             assert wait_for(lambda: controller.status().state.startswith("estop"), 30)

@@ -84,3 +84,23 @@ def test_in_live_a_new_scene_keeps_the_pose_the_loop_follows(session: RobotSessi
         session.live, session.head = live, 120.0
     session.scene_changed()
     assert session.head == 120.0 and not session.relocate
+
+
+def test_the_log_keeps_the_newest_messages_in_order_with_their_times() -> None:
+    from scdm_app.state.log import LOG_ENTRIES, MAX_BODY_CHARS, EventLog
+
+    ticks = iter(range(10_000))
+    drawn: list[int] = []
+    log = EventLog(on_change=lambda entries: drawn.append(len(entries)), clock=lambda: next(ticks))
+    for i in range(LOG_ENTRIES + 3):
+        log.add(f"m{i}", "x" * (MAX_BODY_CHARS + 10), error=i % 2 == 1)
+    entries = log.entries
+    assert len(entries) == LOG_ENTRIES and entries[0].title == "m3"  # the oldest went
+    assert [e.time for e in entries] == list(range(3, LOG_ENTRIES + 3))
+    assert all(len(e.body) == MAX_BODY_CHARS for e in entries)
+    assert [e.error for e in entries[-2:]] == [
+        i % 2 == 1 for i in (LOG_ENTRIES + 1, LOG_ENTRIES + 2)
+    ]
+    assert drawn[-1] == LOG_ENTRIES  # every change was drawn
+    log.reset()
+    assert log.entries == () and drawn[-1] == 0

@@ -32,8 +32,8 @@ from scdm_app._units import MM
 from scdm_app.compute import verdict as _verdict
 from scdm_app.compute.problems import point_near
 from scdm_app.compute.verdict import SendRequest, VerdictRunner, judge, path_length
-from scdm_app.panels.log import LOG_ENTRIES
 from scdm_app.panels.problems import NO_ROW, problem_rows
+from scdm_app.state.log import LOG_ENTRIES
 from tests import test_app_server as on_server
 from tests._helpers import open_app, wait_for
 

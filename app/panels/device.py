@@ -145,7 +145,6 @@ class DevicePanel:
         # The server puts a watcher's input back (its callback runs on the writing thread,
         # synchronously): not a request. Per thread, so another browser's update is never lost.
         self._snap_local = threading.local()
-        self._settings: dict[str, Any] = {}  # the holder's values of the shared inputs
         self._verdict: Verdict | None = None
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
         self._verdict_seen: tuple[object, ...] | None = None  # what the last poll saw
@@ -154,7 +153,7 @@ class DevicePanel:
         self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
         self.jog = Jog(
             lambda command, client: self.live_command(command, client),
-            lambda: float(self._settings["speed"]),  # the holder's, never a watcher's
+            lambda: float(self.robot.settings["speed"]),  # the holder's, never a watcher's
             self._jog_refused,
         )
         server.on_client_disconnect(self._client_gone)
@@ -256,7 +255,7 @@ class DevicePanel:
         self.forward.on_click(guarded(lambda e: self._speed(e, 1.0)))
         self.back.on_click(guarded(lambda e: self._speed(e, -1.0)))
         self.live_stop.on_click(guarded(lambda e: self._live_command(e, Stop())))
-        self._settings = {
+        self.robot.settings = {
             "mode": self.mode.value,
             "port": self.port.value,
             "baud": self.baud.value,
@@ -326,9 +325,9 @@ class DevicePanel:
             return
         refusal = self.control_refusal(_client_id(event), f"change the {name}")
         if self._refused(refusal, event):
-            self._snap(handle, self._settings[name])
+            self._snap(handle, self.robot.settings[name])
             return
-        self._settings[name] = handle.value
+        self.robot.settings[name] = handle.value
 
     # -- callbacks ---------------------------------------------------------------------------
 
@@ -342,9 +341,9 @@ class DevicePanel:
         if connected:  # the connected controller stays what it is until it is disconnected
             refusal = self.control_refusal(_client_id(event), "choose another controller")
             self._refused(refusal or "Disconnect the controller first.", event)
-            self._snap(self.mode, self._settings["mode"])
+            self._snap(self.mode, self.robot.settings["mode"])
             return
-        self._settings["mode"] = self.mode.value
+        self.robot.settings["mode"] = self.mode.value
         serial = self.mode.value == "serial"
         self.port.visible = serial
         self.baud.visible = serial
@@ -523,14 +522,14 @@ class DevicePanel:
 
     def _send_stop(self) -> float | None:
         """The chosen end: None for the path's end, else the Send target within the path (mm)."""
-        settings = self._settings  # the holder's, never a watcher's
+        settings = self.robot.settings  # the holder's, never a watcher's
         if settings["Send range"] == SEND_RANGES[0]:
             return None
         return min(float(settings["Send target"]), float(self.host.path_length()))
 
     def _range_changed(self, event: Any) -> None:
         self._setting(event, "Send range", self.range)
-        to_target = self._settings["Send range"] != SEND_RANGES[0]
+        to_target = self.robot.settings["Send range"] != SEND_RANGES[0]
         self.send_target.visible = self.target_from_head.visible = to_target
 
     def _target_from_head(self, event: Any) -> None:
@@ -539,7 +538,7 @@ class DevicePanel:
             return
         head = round(float(self.host.head), 1)
         self._snap(self.send_target, head)  # the server's own write: stored here, not refused
-        self._settings["Send target"] = head
+        self.robot.settings["Send target"] = head
 
     @staticmethod
     def _run_timing(t: np.ndarray, heads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -869,7 +868,7 @@ class DevicePanel:
 
     def _speed(self, event: Any, sign: float) -> None:
         # The holder's own speed, never a watcher's slider value; a browser's: checked by the loop
-        fraction = float(self._settings["speed"])
+        fraction = float(self.robot.settings["speed"])
         self._live_command(event, Speed(sign * fraction))
 
     def _live_command(self, event: Any, command: Command) -> None:

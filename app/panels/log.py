@@ -1,45 +1,20 @@
-"""The message log: every notification the app shows, kept in a panel that stays.
+"""The Log panel: draws the app's :class:`~scdm_app.state.log.EventLog`, newest first.
 
-Notifications close after a few seconds and the browser keeps none of them;
-a refused send or an unusable upload must still be readable afterwards. The
-log keeps the last :data:`LOG_ENTRIES` messages (newest first) in a markdown
-element, each with its UTC time and, for errors, a mark. Texts are escaped
+Each entry shows its UTC time and, for errors, a mark. Texts are escaped
 (:func:`~scdm_app._markup.md_text`): titles and bodies may carry file names
 or port names a browser sent.
 """
 
 from __future__ import annotations
 
-import collections
-import dataclasses
-import threading
 import time
 
 import viser
 
 from .._markup import md_text
+from ..state.log import MAX_BODY_CHARS, EventLog, LogEntry
 
-LOG_ENTRIES = 200
-"""Messages kept (older ones are dropped)."""
-MAX_BODY_CHARS = 600
-"""Characters of a message body kept in the log."""
-
-
-@dataclasses.dataclass(frozen=True)
-class LogEntry:
-    """One logged message.
-
-    Attributes:
-        time: when it was logged (``time.time()``, s).
-        title: the notification's title.
-        body: its body (cut to :data:`MAX_BODY_CHARS`).
-        error: it was shown as an error.
-    """
-
-    time: float
-    title: str
-    body: str
-    error: bool
+EMPTY = "No messages yet."
 
 
 class MessageLog:
@@ -50,29 +25,30 @@ class MessageLog:
     """
 
     def __init__(self, gui: viser.GuiApi) -> None:
-        self._lock = threading.Lock()
-        self.entries: collections.deque[LogEntry] = collections.deque(maxlen=LOG_ENTRIES)
         self.clear = gui.add_button("Clear the log", icon=viser.Icon.TRASH)
-        self.view = gui.add_markdown("No messages yet.")
+        self.view = gui.add_markdown(EMPTY)
+        self.events = EventLog(on_change=self._draw)
         self.clear.on_click(lambda _: self.reset())
 
+    @property
+    def entries(self) -> tuple[LogEntry, ...]:
+        """Every kept entry, oldest first."""
+        return self.events.entries
+
     def add(self, title: str, body: str, *, error: bool = False) -> None:
-        """Append one message and redraw the panel (any thread)."""
-        entry = LogEntry(time.time(), str(title), str(body)[:MAX_BODY_CHARS], bool(error))
-        with self._lock:
-            self.entries.append(entry)
-            self.view.content = _render(tuple(self.entries))
+        """Append one message (any thread); the panel redraws."""
+        self.events.add(title, body, error=error)
 
     def reset(self) -> None:
         """Forget every message."""
-        with self._lock:
-            self.entries.clear()
-            self.view.content = "No messages yet."
+        self.events.reset()
 
     def texts(self) -> list[str]:
         """The logged messages as ``title: body`` lines, oldest first (tests, the verdict)."""
-        with self._lock:
-            return [f"{e.title}: {e.body}" for e in self.entries]
+        return self.events.texts()
+
+    def _draw(self, entries: tuple[LogEntry, ...]) -> None:
+        self.view.content = _render(entries) if entries else EMPTY
 
 
 def _render(entries: tuple[LogEntry, ...]) -> str:
@@ -85,4 +61,4 @@ def _render(entries: tuple[LogEntry, ...]) -> str:
     return "\n\n".join(lines)
 
 
-__all__ = ["LOG_ENTRIES", "LogEntry", "MessageLog"]
+__all__ = ["MessageLog"]

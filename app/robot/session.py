@@ -14,6 +14,7 @@ pose outlives what it described.
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +43,9 @@ class RobotSession:
         moving_in: the scene of the last Send or Live (its obstacles bound the approach).
         timing: (t, head lengths) of the run being sent, for the head slider.
         follow_end: the run's end is still to be shown on the head slider.
+        settings: the operator's settings of this robot, by name (controller, port,
+            baud, Live speed, Send range and Send target): the holder's values,
+            which a watcher's input never changes; the panel shows them.
     """
 
     def __init__(self) -> None:
@@ -57,6 +61,7 @@ class RobotSession:
         self.moving_in: Scene | None = None
         self.timing: tuple[np.ndarray, np.ndarray] | None = None
         self.follow_end = False
+        self.settings: dict[str, Any] = {}
 
     @property
     def connected(self) -> bool:
