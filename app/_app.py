@@ -393,8 +393,8 @@ class App:
             self.panels.notify("Watching", watching, error=True, client=client)
             self.redraw()
             return False
-        live = self.robot.live
         with self.lock:
+            live = self.robot.live  # read under our lock: Live starts under it (start_live)
             editor = self.editor
             before, version = editor.checkpoint(), editor.version
             change(editor)

@@ -10,6 +10,7 @@ inserting after point 1 changes a control line the body lies on.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -23,7 +24,7 @@ from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop, _edit_refusal
-from tests._helpers import loop_of, simulated_live, wait_for
+from tests._helpers import loop_of, serve, simulated_live, wait_for
 
 OWNER = 11
 HEAD = 40.0
@@ -246,3 +247,32 @@ def test_any_edits_leave_the_screen_on_the_path_the_robot_follows(
     path = live_app.editor.path
     # the control lines up to the head (path[1] to path[2] holds it) are the ones it started on
     np.testing.assert_array_equal(path[:3], Scene.load(app_scene_path()).path[:3])
+
+
+def test_an_edit_made_while_live_starts_reaches_the_follower(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The edit lands between Live reading the path and Live being on: it must be in the
+    path the loop starts on, or be handed to the loop, never only on screen."""
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as app:
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        assert app.device.robot.controller is not None
+        last = len(app.editor.path) - 1
+        moved = app.editor.path[last] + UP
+        editing = threading.Thread(target=lambda: app.move_point(last, moved))
+        real = app.edited_scene
+
+        def edited_scene_then_an_edit() -> Scene:
+            scene = real()
+            editing.start()  # another browser's typed position, at the worst moment
+            editing.join(0.5)  # it waits for Live to be on (with the race it went through)
+            return scene
+
+        monkeypatch.setattr(app, "edited_scene", edited_scene_then_an_edit)
+        assert app.device.start_live(OWNER) is None
+        monkeypatch.undo()
+        editing.join(30.0)
+        np.testing.assert_array_equal(app.editor.path[last], moved)
+        assert wait_for(lambda: loop_of(app)._follower is not None, 60)  # built on its thread
+        assert reaches_the_follower(app)

@@ -728,7 +728,9 @@ class DevicePanel:
         The robot starts from where it is: where connecting located it (its
         measured pose on the path), or the end of the last run or Live session.
         """
-        with self.robot.lock:
+        # The app's lock too, from reading the scene until the loop is published: an edit is
+        # then either in the scene the loop starts on, or made after and handed to the loop.
+        with self.robot.lock, self.host.lock:
             controller, live = self.robot.controller, self.robot.live
             if controller is None:
                 return "Connect a controller first."
@@ -809,7 +811,9 @@ class DevicePanel:
         Live motion brakes to rest; every browser and the Log are told who
         took control from whom. The refusal message, or None.
         """
-        with self.robot.lock:
+        # The app's lock too, from reading the scene until the loop is published: an edit is
+        # then either in the scene the loop starts on, or made after and handed to the loop.
+        with self.robot.lock, self.host.lock:
             controller, live = self.robot.controller, self.robot.live
             if controller is None:
                 return "Connect a controller first."

@@ -8,6 +8,7 @@ panels (``show_frame``, ``show_analysis``); the panels only make requests.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Any, Literal, Protocol
 
@@ -109,6 +110,11 @@ class PanelActions(Protocol):
 
 class DeviceHost(Protocol):
     """What the controller panel needs of the app."""
+
+    @property
+    def lock(self) -> threading.RLock:
+        """The editing state's lock (taken after the robot session's, never before)."""
+        ...
 
     @property
     def head(self) -> float: ...
