@@ -588,3 +588,36 @@ def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App, uploaded: s
     free = tools.cameras.viewport(client)
     assert np.all(screen[:, 0] >= free.x0 - 1e-6) and np.all(screen[:, 0] <= free.x1 + 1e-6)
     assert np.all(screen[:, 1] >= free.y0 - 1e-6) and np.all(screen[:, 1] <= free.y1 + 1e-6)
+
+
+def test_go_to_the_problem_frames_its_point_and_obstacle_in_the_asking_browser(app: App) -> None:
+    """Go to the problem did not move the camera (issue 18, defect 9): now the asking browser
+    sees the point and the obstacle, zoomed in from the whole view; another browser is kept."""
+    from scdm_app.view.camera import project
+
+    camera, other = FakeCamera(), FakeCamera()
+    client = fake_client(9, camera)
+    app.tools.frame_all(client)
+    whole = float(np.linalg.norm(camera.position - camera.look_at))
+    kept = (other.position.copy(), other.look_at.copy())
+    point = len(app.editor.path) // 2
+    ob = int(
+        np.argmin([np.linalg.norm(o.center - app.editor.path[point]) for o in app.scene.obstacles])
+    )
+    app.go_to_problem(head=None, point=point, obstacle=ob, client=client)
+    assert app.wait_frame()
+    assert float(np.linalg.norm(camera.position - camera.look_at)) < whole
+    shown = np.vstack([app.editor.path[point], app.scene.obstacles[ob].center]) * MM
+    screen, depth = project(
+        shown,
+        position=camera.position,
+        look_at=camera.look_at,
+        fov=camera.fov,
+        aspect=camera.image_width / camera.image_height,
+    )
+    free = app.tools.cameras.viewport(client)
+    assert np.all(depth > 0)
+    assert np.all((screen[:, 0] >= free.x0) & (screen[:, 0] <= free.x1)), screen
+    assert np.all((screen[:, 1] >= free.y0) & (screen[:, 1] <= free.y1)), screen
+    np.testing.assert_array_equal(other.position, kept[0])
+    np.testing.assert_array_equal(other.look_at, kept[1])
