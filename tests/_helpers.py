@@ -174,6 +174,29 @@ def simulated_live(scene: Scene, owner: int) -> Iterator[App]:
         yield app
 
 
+def websocket_handshake(port: int, origin: str) -> tuple[int, dict[str, str]]:
+    """Status and headers of the websocket handshake a page from ``origin`` would send."""
+    import http.client
+
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    try:
+        connection.request(
+            "GET",
+            "/",
+            headers={
+                "Upgrade": "websocket",
+                "Connection": "Upgrade",
+                "Origin": origin,
+                "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
+                "Sec-WebSocket-Version": "13",
+            },
+        )
+        response = connection.getresponse()
+        return response.status, dict(response.getheaders())
+    finally:
+        connection.close()
+
+
 # -- the browser ------------------------------------------------------------------------------
 
 

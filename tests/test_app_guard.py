@@ -12,7 +12,6 @@ accepts, and the app still answers (E-STOP included).
 from __future__ import annotations
 
 import contextlib
-import http.client
 import json
 import math
 import threading
@@ -48,7 +47,7 @@ from scdm_app.server.guard import (
     check_value,
 )
 from scdm_app.server.origin import FRAME_HEADERS, MAX_MESSAGE_BYTES
-from tests._helpers import serve, wait_for
+from tests._helpers import serve, wait_for, websocket_handshake
 
 PART = 512 * 1024  # what viser's browser sends per upload part
 
@@ -612,23 +611,10 @@ def test_every_http_response_refuses_framing(app: App) -> None:
         for name, value in FRAME_HEADERS.items():
             assert headers.get_all(name) == [value], (path, name)
     # A websocket handshake from a foreign page: refused by the Origin check, headers too.
-    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
-    connection.request(
-        "GET",
-        "/",
-        headers={
-            "Upgrade": "websocket",
-            "Connection": "Upgrade",
-            "Origin": "http://evil.example",
-            "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
-            "Sec-WebSocket-Version": "13",
-        },
-    )
-    refused = connection.getresponse()
-    assert refused.status == 403
-    assert refused.getheader("X-Frame-Options") == "DENY"
-    assert refused.getheader("Content-Security-Policy") == "frame-ancestors 'none'"
-    connection.close()
+    status, headers = websocket_handshake(port, "http://evil.example")
+    assert status == 403
+    assert headers.get("X-Frame-Options") == "DENY"
+    assert headers.get("Content-Security-Policy") == "frame-ancestors 'none'"
 
 
 # -- control over the socket: two raw clients --------------------------------------------------

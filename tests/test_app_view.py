@@ -556,11 +556,37 @@ def test_a_step_move_out_of_view_reframes_that_browser(
     assert depth[0] > 0 and 0 <= xy[0, 0] <= vp.x1 and 0 <= xy[0, 1] <= 1
 
 
+def outside_the_free_view(app: App, client: Any, world: np.ndarray) -> list[str]:
+    """The points of ``world`` (m) that ``client``'s camera shows behind it or outside the
+    part of its view the panel leaves free (empty: all are seen)."""
+    from scdm_app.view.camera import project
+
+    camera = client.camera
+    screen, depth = project(
+        world,
+        position=camera.position,
+        look_at=camera.look_at,
+        fov=camera.fov,
+        aspect=camera.image_width / camera.image_height,
+    )
+    free = app.tools.cameras.viewport(client)
+    tol = 1e-6
+    return [
+        f"point {i} at {tuple(xy)} (depth {d:.3f})"
+        for i, (xy, d) in enumerate(zip(screen, depth, strict=True))
+        if not (
+            d > 0
+            and free.x0 - tol <= xy[0] <= free.x1 + tol
+            and free.y0 - tol <= xy[1] <= free.y1 + tol
+        )
+    ]
+
+
 @pytest.mark.parametrize("uploaded", [None, "feeder_cavity", "first_reach"])
 def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App, uploaded: str | None) -> None:
     """Its arrows are a fixed 80 px long: the first view, Frame all and the view of an
     uploaded scene (framed from the default direction) cut them (issue 18)."""
-    from scdm_app.view.camera import DEFAULT_BACK, project
+    from scdm_app.view.camera import DEFAULT_BACK
     from scdm_app.view.tools import TARGET_GIZMO_PX
 
     if uploaded is not None:
@@ -578,23 +604,12 @@ def test_frame_all_leaves_room_for_the_head_targets_arrows(app: App, uploaded: s
     depth = float(np.linalg.norm(camera.position - target))
     arrow = TARGET_GIZMO_PX * tools.cameras.px_size(client, depth)
     tips = target + np.vstack([np.eye(3), -np.eye(3)]) * arrow
-    screen, _ = project(
-        tips,
-        position=camera.position,
-        look_at=camera.look_at,
-        fov=camera.fov,
-        aspect=camera.image_width / camera.image_height,
-    )
-    free = tools.cameras.viewport(client)
-    assert np.all(screen[:, 0] >= free.x0 - 1e-6) and np.all(screen[:, 0] <= free.x1 + 1e-6)
-    assert np.all(screen[:, 1] >= free.y0 - 1e-6) and np.all(screen[:, 1] <= free.y1 + 1e-6)
+    assert outside_the_free_view(app, client, tips) == []
 
 
 def test_go_to_the_problem_frames_its_point_and_obstacle_in_the_asking_browser(app: App) -> None:
     """Go to the problem did not move the camera (issue 18, defect 9): now the asking browser
     sees the point and the obstacle, zoomed in from the whole view; another browser is kept."""
-    from scdm_app.view.camera import project
-
     camera, other = FakeCamera(), FakeCamera()
     client = fake_client(9, camera)
     app.tools.frame_all(client)
@@ -608,16 +623,6 @@ def test_go_to_the_problem_frames_its_point_and_obstacle_in_the_asking_browser(a
     assert app.wait_frame()
     assert float(np.linalg.norm(camera.position - camera.look_at)) < whole
     shown = np.vstack([app.editor.path[point], app.scene.obstacles[ob].center]) * MM
-    screen, depth = project(
-        shown,
-        position=camera.position,
-        look_at=camera.look_at,
-        fov=camera.fov,
-        aspect=camera.image_width / camera.image_height,
-    )
-    free = app.tools.cameras.viewport(client)
-    assert np.all(depth > 0)
-    assert np.all((screen[:, 0] >= free.x0) & (screen[:, 0] <= free.x1)), screen
-    assert np.all((screen[:, 1] >= free.y0) & (screen[:, 1] <= free.y1)), screen
+    assert outside_the_free_view(app, client, shown) == []
     np.testing.assert_array_equal(other.position, kept[0])
     np.testing.assert_array_equal(other.look_at, kept[1])

@@ -68,22 +68,33 @@ PANEL_RECT = """() => {
 }"""
 
 
-def uncovered_problems(page: Any) -> list[str]:
-    """What is wrong with the view now: points off the canvas or under the panel (empty: fine)."""
+def _screen_problems(page: Any, named: list[tuple[str, float, float, float]]) -> list[str]:
+    """Which of ``named`` (name, x, y, depth in -1..1) are clipped, off the canvas or under
+    the panel (empty: all are seen)."""
     shown = page.evaluate(POINTS_ON_SCREEN)
     panel = page.evaluate(PANEL_RECT)
     if shown is None or panel is None:
         return ["the scene or the panel is not there yet"]
     left, top, right, bottom = shown["canvas"]
     problems = []
-    for i, (x, y, z) in enumerate(shown["points"]):
+    for name, x, y, z in named:
         if not (-1 < z < 1):
-            problems.append(f"point {i} is behind the camera or clipped (z={z:.3f})")
+            problems.append(f"{name} is behind the camera or clipped (z={z:.3f})")
         elif not (left <= x <= right and top <= y <= bottom):
-            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is off the canvas")
+            problems.append(f"{name} at ({x:.0f}, {y:.0f}) is off the canvas")
         elif x >= panel[0] and panel[1] <= y <= panel[3]:
-            problems.append(f"point {i} at ({x:.0f}, {y:.0f}) is under the panel {panel}")
+            problems.append(f"{name} at ({x:.0f}, {y:.0f}) is under the panel {panel}")
     return problems
+
+
+def uncovered_problems(page: Any) -> list[str]:
+    """What is wrong with the view now: points off the canvas or under the panel (empty: fine)."""
+    shown = page.evaluate(POINTS_ON_SCREEN)
+    if shown is None:
+        return ["the scene is not there yet"]
+    return _screen_problems(
+        page, [(f"point {i}", x, y, z) for i, (x, y, z) in enumerate(shown["points"])]
+    )
 
 
 def wait_uncovered(page: Any, timeout: float = 20.0) -> list[str]:
@@ -268,22 +279,13 @@ def test_follow_the_head_moves_this_browsers_camera_with_the_head(page: Any, ser
 
 def head_target_problems(page: Any) -> list[str]:
     """The head target's arrows off the canvas or under the panel (empty: fine)."""
-    panel = page.evaluate(PANEL_RECT)
-    shown = page.evaluate(POINTS_ON_SCREEN)
-    if panel is None or shown is None:
-        return ["the scene or the panel is not there yet"]
-    left, top, right, bottom = shown["canvas"]
-    problems = []
+    named = []
     for axis in range(3):
         found = gizmo_arrow(page, axis, "/path/head_target")
         if found is None:
             return ["the head target is not drawn yet"]
-        for x, y in found:
-            if not (left <= x <= right and top <= y <= bottom):
-                problems.append(f"arrow {axis} at ({x:.0f}, {y:.0f}) is off the canvas")
-            elif x >= panel[0] and panel[1] <= y <= panel[3]:
-                problems.append(f"arrow {axis} at ({x:.0f}, {y:.0f}) is under the panel")
-    return problems
+        named += [(f"arrow {axis}", x, y, 0.0) for x, y in found]  # drawn: in the frustum
+    return _screen_problems(page, named)
 
 
 def test_an_uploaded_scene_is_framed_with_its_head_target_in_view(page: Any, served: App) -> None:

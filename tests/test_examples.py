@@ -2,34 +2,15 @@
 
 from __future__ import annotations
 
-import http.client
 import pathlib
 import re
 import subprocess
 import sys
 
+from tests._helpers import websocket_handshake
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-
-
-def _handshake(port: int, origin: str) -> int:
-    """HTTP status of a websocket handshake that a page from ``origin`` would send."""
-    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
-    try:
-        connection.request(
-            "GET",
-            "/",
-            headers={
-                "Upgrade": "websocket",
-                "Connection": "Upgrade",
-                "Origin": origin,
-                "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
-                "Sec-WebSocket-Version": "13",
-            },
-        )
-        return connection.getresponse().status
-    finally:
-        connection.close()
 
 
 def test_every_example_has_a_number_and_a_docstring() -> None:
@@ -58,8 +39,8 @@ def test_the_app_example_serves_with_the_origin_check() -> None:
                 break
         assert found, process.stderr.read() if process.poll() is not None else "no URL"
         port = int(found.group(1))
-        assert _handshake(port, "http://evil.example") == 403
-        assert _handshake(port, f"http://127.0.0.1:{port}") == 101
+        assert websocket_handshake(port, "http://evil.example")[0] == 403
+        assert websocket_handshake(port, f"http://127.0.0.1:{port}")[0] == 101
     finally:
         process.terminate()
         process.wait(timeout=30)

@@ -51,7 +51,20 @@ class StateView(Protocol):
     def rscp_state(self) -> str: ...
 
 
-class PanelActions(Protocol):
+class GoesToProblems(Protocol):
+    """Showing a problem: what the Problems tab and the Send verdict's button ask."""
+
+    def go_to_problem(
+        self,
+        *,
+        head: float | None,
+        point: int | None,
+        obstacle: int | None = None,
+        client: Any | None = None,
+    ) -> None: ...
+
+
+class PanelActions(GoesToProblems, Protocol):
     """The requests the panels may make. Each is cheap and never raises."""
 
     def select(self, index: int, *, client: Any | None = None) -> None: ...
@@ -76,15 +89,6 @@ class PanelActions(Protocol):
 
     def head_slider(self, head: float, *, client: int) -> None: ...
 
-    def go_to_problem(
-        self,
-        *,
-        head: float | None,
-        point: int | None,
-        obstacle: int | None = None,
-        client: Any | None = None,
-    ) -> None: ...
-
     def preview_head(self, head: float, *, client: int) -> None: ...
 
     def show_labels(self, visible: bool) -> None: ...
@@ -108,7 +112,7 @@ class PanelActions(Protocol):
     def export_motion(self, fmt: ExportFormat) -> bytes: ...
 
 
-class DeviceHost(Protocol):
+class DeviceHost(GoesToProblems, Protocol):
     """What the controller panel needs of the app."""
 
     @property
@@ -133,15 +137,6 @@ class DeviceHost(Protocol):
         """Changes with every edit of the path or scene; None while a point is dragged."""
         ...
 
-    def go_to_problem(
-        self,
-        *,
-        head: float | None,
-        point: int | None,
-        obstacle: int | None = None,
-        client: Any | None = None,
-    ) -> None: ...
-
     def live_refused(self, reason: str, followed: np.ndarray) -> None:
         """The Live follower refused an edit: the screen goes back to the path it follows."""
         ...
@@ -155,4 +150,12 @@ class Notify(Protocol):
     ) -> None: ...
 
 
-__all__ = ["Callback", "DeviceHost", "ExportFormat", "Notify", "PanelActions", "StateView"]
+__all__ = [
+    "Callback",
+    "DeviceHost",
+    "ExportFormat",
+    "GoesToProblems",
+    "Notify",
+    "PanelActions",
+    "StateView",
+]
