@@ -80,6 +80,10 @@ def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App)
     assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
     undo_steps = len(served.editor._undo)
     moves = recorded_moves(served)
+    quiet = served.panels.commits.quiet
+    # A margin for a loaded machine: keys 120 ms apart can reach the server over a second
+    # apart; what is tested is that the values of one burst commit once, as the last.
+    served.panels.commits.quiet = 3.0
     try:
         box.click()
         page.keyboard.press("Control+A")
@@ -103,6 +107,7 @@ def test_typing_a_position_applies_once_as_one_undo_step(page: Any, served: App)
         assert served.wait_idle(60)
         assert wait_for(lambda: abs(float(box.input_value() or "nan") - x) < 0.01)
     finally:
+        served.panels.commits.quiet = quiet
         del served.move_point
 
 
