@@ -625,12 +625,11 @@ class App:
 
         def replace() -> None:
             if not self._scene_refusal(name, client):  # control may have changed meanwhile
-                self.open_scene(scene)
+                self.open_scene(scene, client=client)
 
         if not self._may_replace(client, name, replace):
             return False
-        self.open_scene(scene)
-        return True
+        return self.open_scene(scene, client=client)
 
     def open_bundled(
         self, name: str, *, client: Any | None = None, confirmed: bool = False
@@ -660,8 +659,7 @@ class App:
             body = "\n".join(str(p) for p in exc.problems[:8])
             self.panels.notify(f"Cannot open {name}", body, error=True, client=client)
             return False
-        self.open_scene(scene)
-        return True
+        return self.open_scene(scene, client=client)
 
     def unsaved(self) -> bool:
         """Whether the path differs from the scene's as opened or last saved."""
@@ -696,13 +694,36 @@ class App:
         keep.on_click(self.panels.guarded(lambda _: chosen(False)))
         return False
 
-    def open_scene(self, scene: Scene) -> None:
-        """Replace the scene (the compute thread rebuilds the view)."""
+    def open_scene(self, scene: Scene, *, client: Any | None = None) -> bool:
+        """Replace the scene (the compute thread rebuilds the view); False while Live runs.
+
+        Live follows the open scene: a scene is never opened under it, also
+        when Live started after the caller's own check (the robot's lock, then ours,
+        as Live starts: :meth:`scene_pending`).
+        """
         self._commit_typed()  # into the path it was typed for, not the next scene's
         self.player.pause()
-        with self.lock:
-            self._pending_scene = scene
+        with self.robot.lock, self.lock:
+            live = self.robot.live
+            if live is None:
+                self._pending_scene = scene
+        if live is not None:
+            self.panels.notify(
+                "Scene not opened",
+                f"Cannot open {scene.name[:80]}: the robot follows this scene in Live; "
+                "turn Live off first.",
+                error=True,
+                client=client,
+            )
+            self.panels.scene_changed_back(self.scene)
+            return False
         self.redraw()
+        return True
+
+    def scene_pending(self) -> bool:
+        """Whether a scene was opened and is not drawn yet: Live waits for it."""
+        with self.lock:
+            return self._pending_scene is not None
 
     # -- gizmo -------------------------------------------------------------------------------
 

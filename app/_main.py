@@ -2,7 +2,7 @@
 
 Who may act through the app is decided here, at start-up: it listens on
 127.0.0.1 unless ``--host`` says otherwise, admits websocket clients only
-from its own origin and the ``--allow-origin`` ones (:mod:`._origin`), reads
+from its own origin and the ``--allow-origin`` ones (:mod:`.server.origin`), reads
 mesh files of uploaded scenes only from ``--mesh-dir``, and opens only
 serial device paths and ``--allow-port`` patterns.
 """

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 HOST = """
 import sys, time
 import numpy as np
-from scdm.hardware.controller import trajectory_from_angles
+from scdm.hardware.trajectory import trajectory_from_angles
 from scdm.hardware.serial import SerialController
 
 links = int(sys.argv[2])

@@ -276,3 +276,28 @@ def test_an_edit_made_while_live_starts_reaches_the_follower(
         np.testing.assert_array_equal(app.editor.path[last], moved)
         assert wait_for(lambda: loop_of(app)._follower is not None, 60)  # built on its thread
         assert reaches_the_follower(app)
+
+
+def test_no_scene_opens_under_live_even_past_the_callers_check(live_app: App) -> None:
+    """open_scene itself refuses while Live runs: a browser's open that passed its check just
+    before Live started must not swap the scene the robot follows."""
+    followed_path = live_app.editor.path.copy()
+    browser = Browser(OWNER)
+    assert not live_app.open_scene(Scene.load(app_scene_path()), client=browser)
+    assert live_app.wait_idle(60)
+    np.testing.assert_array_equal(live_app.editor.path, followed_path)
+    assert [t for t, _ in browser.notes] == ["Scene not opened"]
+
+
+def test_live_does_not_start_while_another_scene_is_opening() -> None:
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as app:
+        app.device.mode.value = "simulated"
+        app.device._toggle_connect(None)
+        with app.lock:  # an open accepted, not drawn yet (the worker takes it under this lock)
+            app._pending_scene = Scene.load(app_scene_path())
+            refusal = app.device.start_live(OWNER)
+        assert refusal == "Another scene is opening; turn Live on once it is shown."
+        assert app.device.live_loop is None
+        app.redraw()
+        assert app.wait_idle(60) and not app.scene_pending()
+        assert app.device.start_live(OWNER) is None

@@ -740,6 +740,8 @@ class DevicePanel:
                 return f"browser {self.robot.holder_id} controls the robot; you are watching"
             if not isinstance(controller, StreamingController):
                 return "This controller cannot stream."
+            if self.host.scene_pending():
+                return "Another scene is opening; turn Live on once it is shown."
             state = controller.status().state
             if state not in ("idle", "finished", "stopped"):
                 return f"The controller is {state}; stop or reset it first."
@@ -811,9 +813,7 @@ class DevicePanel:
         Live motion brakes to rest; every browser and the Log are told who
         took control from whom. The refusal message, or None.
         """
-        # The app's lock too, from reading the scene until the loop is published: an edit is
-        # then either in the scene the loop starts on, or made after and handed to the loop.
-        with self.robot.lock, self.host.lock:
+        with self.robot.lock:
             controller, live = self.robot.controller, self.robot.live
             if controller is None:
                 return "Connect a controller first."

@@ -120,6 +120,10 @@ class DeviceHost(GoesToProblems, Protocol):
         """The editing state's lock (taken after the robot session's, never before)."""
         ...
 
+    def scene_pending(self) -> bool:
+        """Whether another scene was opened and is not drawn yet (under :attr:`lock`)."""
+        ...
+
     @property
     def head(self) -> float: ...
 

@@ -27,7 +27,8 @@ from .live import ClientId, LiveEnd, LiveLoop
 class RobotSession:
     """The connected robot's state and who may act on it (see the module docstring).
 
-    Attributes are read and written under :attr:`lock`.
+    Attributes are written under :attr:`lock`; a single read of one attribute (is Live on?)
+    may go without it, a decision on two or more of them may not.
 
     Attributes:
         lock: guards every attribute (re-entrant).

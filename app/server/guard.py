@@ -5,7 +5,7 @@ before any app callback runs, and a value msgpack cannot encode (``1e300``
 typed into an int box becomes a 300-digit int) then closes every browser's
 connection, E-STOP included, until the server restarts. So the app decides
 first: :class:`InputGuard` sees each incoming message through the hook of
-:mod:`._viser_compat` and lets viser have it only when it is acceptable.
+:mod:`.viser_compat` and lets viser have it only when it is acceptable.
 
 - A GUI update may set ``value`` only (viser would set any attribute of its
   handle state a client names, its callbacks included), and the value must

@@ -9,7 +9,7 @@ in the ``origins`` list it is given (HTTP 403), but viser's call to
 ``websockets.asyncio.server.serve`` in ``viser.infra._infra`` passes none.
 
 What this module changes, exactly: through the serve hook of
-:mod:`._viser_compat` (which holds every use of viser's private API), viser's
+:mod:`.viser_compat` (which holds every use of viser's private API), viser's
 call to ``serve`` gets ``origins=`` an :class:`AppOrigins` for the host and
 the port the server actually bound (also when the port was 0), a
 ``process_response`` that adds :data:`FRAME_HEADERS` to every HTTP response

@@ -12,7 +12,7 @@ hook before any of this, so this module reaches in:
 - :func:`install_serve_hook` replaces the name ``websockets`` inside
   ``viser.infra._infra`` by a proxy whose ``asyncio.server.serve`` lets a hook
   change the arguments viser starts its server with (the Origin check, the
-  response headers and the message size bound of :mod:`._origin`).
+  response headers and the message size bound of :mod:`.origin`).
 - :func:`install_message_guard` wraps the incoming-message dispatch of one
   server (``WebsockServer._handle_incoming_message``) and of each of its
   connections, so that every message a browser sends passes the app's
@@ -23,7 +23,7 @@ hook before any of this, so this module reaches in:
   value, a gizmo's pose, an upload's progress), hand a finished upload to its
   button's callbacks as viser would, and read the broadcast buffer (tests).
 
-Nothing here decides what is acceptable: that is :mod:`._guard`.
+Nothing here decides what is acceptable: that is :mod:`.guard`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The world is drawn in metres (viser's camera, grid and gizmo defaults suit
 metres); scene files are in millimetres, so every coordinate is scaled by
-:data:`MM` on the way in and by ``1 / MM`` on the way out. Repeated shapes
+:data:`~scdm_app._units.MM` on the way in and by ``1 / MM`` on the way out. Repeated shapes
 (links, joints, control points, spheres, boxes) are instanced batched
 meshes, so a 100-link robot on a 500-point path is a handful of nodes whose
 instance arrays are updated in place.

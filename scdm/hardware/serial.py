@@ -4,7 +4,7 @@
 echoes its sequence number. A timeout, a garbled reply or a NAK for a bad CRC
 sends the same frame again (same sequence number, so the device answers a
 repeat from its cache instead of acting twice); when every attempt fails or
-the port breaks, the link is dead: it raises :class:`~scdm.hardware.controller.ControllerFault`
+the port breaks, the link is dead: it raises :class:`~scdm.hardware.errors.ControllerFault`
 and writes nothing more but ESTOP frames, and the device's watchdog stops the motors.
 
 :class:`SerialController` streams a trajectory through the link, sends

@@ -20,8 +20,8 @@ method's own model, :mod:`scdm.motion.timescaling`: a cap on x = hdot^2 at
 every node (speed, curvature, and the kinks where the body changes control
 lines or a joint leaves the drum), and a bound alpha on |hddot| on every
 segment (the smaller of the speed-up and slow-down bounds: one bound either
-way keeps the closed-form integration below simple). It also runs the
-backward pass twice, once towards each end of the path: B_f(h) (resp.
+way keeps the closed-form integration, :mod:`scdm.motion.integration`,
+simple). It also runs the backward pass twice, once towards each end of the path: B_f(h) (resp.
 B_b(h)) is the largest x from which the head can still brake to rest before
 the end while holding every cap on the way.
 Because a stop at a target t is a cap x = 0 there, the braking curve to t is
