@@ -386,23 +386,26 @@ class App:
         Returns:
             True when the path changed and the change stands.
         """
-        # Before the lock: the device takes its own lock, then ours.
         who = client_id if client_id is not None else _id_of(client)
-        watching = self.robot.control_refusal(who, f"edit the path ({title.lower()})")
+        # The robot's lock, then ours (as Live starts): who holds control and whether Live
+        # runs cannot change between the check and the edit.
+        with self.robot.lock, self.lock:
+            watching = self.robot.control_refusal(who, f"edit the path ({title.lower()})")
+            live = self.robot.live
+            refusal = None
+            if watching is None:
+                editor = self.editor
+                before, version = editor.checkpoint(), editor.version
+                change(editor)
+                if editor.version == version:
+                    return False
+                refusal = None if live is None else self._hand_to_live(live)
+                if refusal is not None:
+                    editor.restore(before)
         if watching is not None:
             self.panels.notify("Watching", watching, error=True, client=client)
             self.redraw()
             return False
-        with self.lock:
-            live = self.robot.live  # read under our lock: Live starts under it (start_live)
-            editor = self.editor
-            before, version = editor.checkpoint(), editor.version
-            change(editor)
-            if editor.version == version:
-                return False
-            refusal = None if live is None else self._hand_to_live(live)
-            if refusal is not None:
-                editor.restore(before)
         if refusal is not None:
             self._edit_refused(title, refusal, client)
         self.redraw()
