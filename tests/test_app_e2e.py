@@ -281,6 +281,19 @@ def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
         centre = (box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
         on_top = page.evaluate("([x, y]) => document.elementFromPoint(x, y)?.id", list(centre))
         assert on_top == "scdm-estop", (tab, on_top)  # nothing covers it
+    # It covers no notification either (they stack from the top left): a title stays legible.
+    served.panels.notify("A notice title", "its body")
+    notice = page.get_by_text("A notice title").first
+    notice.wait_for(timeout=TIMEOUT_MS)
+    shown, button = notice.bounding_box(), fixed.bounding_box()
+    assert shown is not None and button is not None
+    apart = (
+        shown["x"] + shown["width"] <= button["x"]
+        or button["x"] + button["width"] <= shown["x"]
+        or shown["y"] + shown["height"] <= button["y"]
+        or button["y"] + button["height"] <= shown["y"]
+    )
+    assert apart, (shown, button)
     device = served.device
     connect_simulated(served)
     controller = device.robot.controller

@@ -123,9 +123,18 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(
         assert wait_for(lambda: np.allclose(marker_position(page), marker, atol=1e-4)), (
             "the selected point is highlighted"
         )
-        wait_framed(page, served)  # both browsers framed: the click is aimed where 0 is
-        page.mouse.click(*point_on_screen(page, 0))
-        page.get_by_text("path[0] is fixed").first.wait_for(timeout=TIMEOUT_MS)
+        from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+        told = page.get_by_text("path[0] is fixed").first
+        for _ in range(3):  # a click aimed while a late reframe moved the view misses: again
+            wait_framed(page, served)  # both browsers framed: the click is aimed where 0 is
+            page.mouse.click(*point_on_screen(page, 0))
+            try:
+                told.wait_for(timeout=20_000)
+                break
+            except PlaywrightTimeout:
+                assert served.editor.selected == 5, "a missed click selected another point"
+        told.wait_for(timeout=TIMEOUT_MS)
         assert served.editor.selected == 5  # nothing was selected
         served.panels.notify("after the click", "to everyone")  # sent after the refusal
         other.get_by_text("after the click").first.wait_for(timeout=TIMEOUT_MS)

@@ -82,7 +82,7 @@ FIXED_ESTOP_JS = """
     b.setAttribute("aria-label", "EMERGENCY STOP (fixed)");
     b.title = "Stops the robot at once, from any tab (the Device tab's button does the same)";
     Object.assign(b.style, {
-      position: "fixed", left: "12px", top: "12px", zIndex: "2147483647",
+      position: "fixed", left: "12px", bottom: "76px", zIndex: "2147483647",
       background: "#d11", color: "#fff", font: "bold 16px sans-serif",
       padding: "12px 18px", border: "3px solid #600", borderRadius: "8px",
       cursor: "pointer", boxShadow: "0 2px 8px rgba(0,0,0,.45)",
@@ -96,6 +96,9 @@ FIXED_ESTOP_JS = """
 })();
 """
 """A fixed EMERGENCY STOP over the 3D view, in every tab and at every scroll position.
+
+Bottom left, above viser's axes: viser stacks its notifications from the top left, and
+an e-stop there hid their titles (a refusal's reason among them).
 
 viser's panel scrolls and its tabs hide their contents, so the Device tab's
 button is not always at hand; this one presses it (viser has no fixed control).
