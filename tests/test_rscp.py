@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import ScdmError, Scene, SlidingControlPoints
+from scdm.errors import InputError
 from scdm.hardware import plan_for_controller
 from scdm.model.kinematics import forward_kinematics
 from scdm.model.planning_angle import planning_angles_from_joints
@@ -17,6 +18,7 @@ from scdm.motion import motion_restriction, plan, planning_angle_slopes, rscp
 from scdm.motion.sequences import head_sequence
 from scdm.motion.timescaling import forward_backward
 from scdm.motion.trajectory import STATUS_BITS, MotionLimits, finite_differences
+from scdm.scene.bounds import MAX_PLAN_SAMPLES
 from tests._strategies import scp_problems
 
 RTOL = 1e-6
@@ -46,7 +48,15 @@ def _over(traj, lim: MotionLimits) -> tuple[np.ndarray, np.ndarray]:
 def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
     # Lines of any length: the physical body is continuous in L_H (the exit hand-over),
     # so every limit can be held on every sample.
-    traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
+    try:
+        traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
+    except InputError as exc:
+        # A random path can slow the head so much (a joint's slope huge at a sharp kink)
+        # that the motion needs more samples than a plan may hold: then the documented
+        # answer is the cost model's located refusal, before anything is sampled.
+        allowed = f"more than the {MAX_PLAN_SAMPLES} allowed"
+        assert all(str(q).startswith("limits: ") and allowed in str(q) for q in exc.problems)
+        return
     over_v, over_a = _over(traj, lim)
     assert not over_v.any() and not over_a.any()
     assert traj.motion_ok
