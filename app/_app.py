@@ -599,15 +599,16 @@ class App:
         """
         refusal = self.robot.control_refusal(_id_of(client), f"open {name[:80]}")
         if refusal is None and self.robot.live is not None:
-            refusal = (
-                f"Cannot open {name[:80]}: the robot follows this scene in Live; "
-                "turn Live off first."
-            )
+            refusal = _live_scene_refusal(name)
         if refusal is None:
             return False
+        self._scene_refused(refusal, client)
+        return True
+
+    def _scene_refused(self, refusal: str, client: Any | None) -> None:
+        """Tell ``client`` why no scene was opened; its picker goes back to the open scene."""
         self.panels.notify("Scene not opened", refusal, error=True, client=client)
         self.panels.scene_changed_back(self.scene)
-        return True
 
     def load_scene_text(self, text: str, *, name: str = "scene", client: Any | None = None) -> bool:
         """Open an uploaded scene from JSON text; False (with the problems shown) when unusable.
@@ -711,14 +712,7 @@ class App:
             if live is None:
                 self._pending_scene = scene
         if live is not None:
-            self.panels.notify(
-                "Scene not opened",
-                f"Cannot open {scene.name[:80]}: the robot follows this scene in Live; "
-                "turn Live off first.",
-                error=True,
-                client=client,
-            )
-            self.panels.scene_changed_back(self.scene)
+            self._scene_refused(_live_scene_refusal(scene.name), client)
             return False
         self.redraw()
         return True
@@ -948,6 +942,11 @@ class App:
         self.device.close()
         self.motion_planner.close()
         self.worker.stop()
+
+
+def _live_scene_refusal(name: str) -> str:
+    """Why no scene opens while Live runs: the robot follows the open scene."""
+    return f"Cannot open {name[:80]}: the robot follows this scene in Live; turn Live off first."
 
 
 def _id_of(client: Any | None) -> int | None:

@@ -84,7 +84,7 @@ def connected(holder: Browser) -> Iterator[App]:
         )
         sets(device.mode, "simulated", holder)
         clicks(device.connect, holder)
-        assert device.robot.controller is not None and device.holder() == HOLDER
+        assert device.robot.controller is not None and device.robot.holder() == HOLDER
         yield app
 
 
@@ -130,7 +130,7 @@ def test_a_watcher_cannot_disconnect_send_reset_or_change_the_settings(
     pressed = [e.body for e in connected.panels.log.entries if e.title == "EMERGENCY STOP"]
     assert pressed == [f"Pressed by browser {watcher.client_id}: the robot is stopped."]
     clicks(device.connect, holder)
-    assert device.robot.controller is None and device.holder() is None
+    assert device.robot.controller is None and device.robot.holder() is None
 
 
 def test_a_watcher_cannot_edit_the_path_or_open_a_scene(
@@ -255,9 +255,9 @@ def test_take_over_stops_the_run_moves_control_and_is_logged(
     real_stop = controller.stop
     controller.stop = lambda: (stops.append(True), real_stop())[-1]  # type: ignore[method-assign]
     clicks(device.take, watcher)  # the ordinary way needs the holder's release
-    assert device.holder() == HOLDER
+    assert device.robot.holder() == HOLDER
     clicks(device.take_over_button, watcher)
-    assert device.holder() == WATCHER and stops == [True]
+    assert device.robot.holder() == WATCHER and stops == [True]
     logged = [e.body for e in connected.panels.log.entries if e.title == "Control taken over"]
     assert logged == [
         f"Browser {WATCHER} took control of the robot from browser {HOLDER}; the robot was stopped."
@@ -280,7 +280,7 @@ def test_take_over_in_live_brakes_the_robot_and_hands_the_loop_over(
         clicks(device.forward, holder)
         assert wait_for(lambda: loop.view().sample.head_speed > 0.0)
         clicks(device.take_over_button, watcher)
-        assert device.holder() == WATCHER
+        assert device.robot.holder() == WATCHER
         assert wait_for(lambda: loop.view().sample.head_speed == 0.0)  # braked to rest
         assert "took over" in loop.view().command
         holder.notes.clear()

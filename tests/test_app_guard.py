@@ -637,7 +637,7 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             holder_id, watcher_id = client_ids(app, before)
             holder.send(gui_update(device.mode, "simulated"))
             holder.send(_press(device.connect))
-            assert wait_for(lambda: device.holder() == holder_id, 30)
+            assert wait_for(lambda: device.robot.holder() == holder_id, 30)
             controller = device.robot.controller
             path, scene = app.editor.path.copy(), app.scene
             settings = dict(device.robot.settings)
@@ -669,14 +669,14 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
                 30,
             )  # fmt: skip
             assert app.wait_idle(60)
-            assert device.robot.controller is controller and device.holder() == holder_id
+            assert device.robot.controller is controller and device.robot.holder() == holder_id
             assert device.live_loop is None and controller.status().n_targets == 0
             assert device.robot.settings == settings
             assert app.scene is scene and np.array_equal(app.editor.path, path)
             assert not app.playing
             # The emergency hand-over: logged, and control is the watcher's from then on.
             watcher.send(_press(device.take_over_button))
-            assert wait_for(lambda: device.holder() == watcher_id, 30)
+            assert wait_for(lambda: device.robot.holder() == watcher_id, 30)
             taken = [e.body for e in panels.log.entries if e.title == "Control taken over"]
             assert taken == [
                 f"Browser {watcher_id} took control of the robot from browser {holder_id}; "

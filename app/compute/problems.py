@@ -51,6 +51,15 @@ class PointProblem:
     at_base: bool = False
 
     @property
+    def worst_text(self) -> str:
+        """The worst value against its limit, in words ("" off the control line: no value)."""
+        if self.kind == "control_angle":
+            return f"{self.worst:.1f} deg (180 +- {self.limit:.0f})"
+        if self.kind == "off_control_line":
+            return ""
+        return f"{self.worst:.1f} deg (limit {self.limit:.0f})"
+
+    @property
     def where(self) -> str:
         """The joints concerned, in words (``joint 3``, ``joints 0-11``, ``joints 2, 5``)."""
         if not self.joints:

@@ -570,12 +570,7 @@ def _obstacle_name(name: str, index: int) -> str:
 
 def _problem_row(p: PointProblem) -> str:
     kind = md_text(KIND_WORDS.get(p.kind, p.kind))
-    if p.kind == "control_angle":
-        worst = f"{p.worst:.1f} deg (180 +- {p.limit:.0f})"
-    elif p.kind == "off_control_line":
-        worst = "-"
-    else:
-        worst = f"{p.worst:.1f} deg (limit {p.limit:.0f})"
+    worst = p.worst_text or "-"
     span = (
         f"{p.first_head:.0f}"
         if math.isclose(p.first_head, p.last_head)

@@ -285,14 +285,6 @@ class DevicePanel:
 
     # -- control -----------------------------------------------------------------------------
 
-    def holder(self) -> ClientId | None:
-        """The browser in control of the robot (:meth:`RobotSession.holder`)."""
-        return self.robot.holder()
-
-    def control_refusal(self, client: ClientId | None, action: str) -> str | None:
-        """Why browser ``client`` may not ``action`` (:meth:`RobotSession.control_refusal`)."""
-        return self.robot.control_refusal(client, action)
-
     def _refused(self, refusal: str | None, event: Any) -> bool:
         """Tell the browser of ``event`` why it was refused; True when it was."""
         if refusal is None:
@@ -326,7 +318,7 @@ class DevicePanel:
         """A shared setting (port, baud, Live speed): the holder's to change, else it snaps back."""
         if self._snapping():
             return
-        refusal = self.control_refusal(_client_id(event), f"change the {name}")
+        refusal = self.robot.control_refusal(_client_id(event), f"change the {name}")
         if self._refused(refusal, event):
             self._snap(handle, self.robot.settings[name])
             return
@@ -342,7 +334,7 @@ class DevicePanel:
             if not connected:
                 self.robot.forget_pose()  # another controller is another robot
         if connected:  # the connected controller stays what it is until it is disconnected
-            refusal = self.control_refusal(_client_id(event), "choose another controller")
+            refusal = self.robot.control_refusal(_client_id(event), "choose another controller")
             self._refused(refusal or "Disconnect the controller first.", event)
             self._snap(self.mode, self.robot.settings["mode"])
             return
@@ -393,7 +385,9 @@ class DevicePanel:
         with self.robot.lock:
             controller = self.robot.controller
         if controller is not None:
-            if not self._refused(self.control_refusal(_client_id(event), "disconnect"), event):
+            if not self._refused(
+                self.robot.control_refusal(_client_id(event), "disconnect"), event
+            ):
                 self.disconnect()
             return
         if self.mode.value == "off":
@@ -496,7 +490,7 @@ class DevicePanel:
             start = self.robot.head
         if controller is None:
             return
-        if self._refused(self.control_refusal(_client_id(event), "send"), event):
+        if self._refused(self.robot.control_refusal(_client_id(event), "send"), event):
             return
         if live is not None:
             self.notify("Send", "Turn Live off first.", error=True, client=event.client)
@@ -537,7 +531,9 @@ class DevicePanel:
 
     def _target_from_head(self, event: Any) -> None:
         """Copy the head slider into the Send target (the holder's choice, at its click)."""
-        if self._refused(self.control_refusal(_client_id(event), "set the Send target"), event):
+        if self._refused(
+            self.robot.control_refusal(_client_id(event), "set the Send target"), event
+        ):
             return
         head = round(float(self.host.head), 1)
         self._snap(self.send_target, head)  # the server's own write: stored here, not refused
@@ -690,7 +686,7 @@ class DevicePanel:
         self.notify("EMERGENCY STOP", f"Pressed by {who}: the robot is stopped.", error=True)
 
     def _reset(self, event: Any) -> None:
-        if not self._refused(self.control_refusal(_client_id(event), "reset"), event):
+        if not self._refused(self.robot.control_refusal(_client_id(event), "reset"), event):
             self._call("reset")
             if self.live_loop is None:
                 self.live_info.content = LIVE_OFF_TEXT  # the end it told of is cleared

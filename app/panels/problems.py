@@ -79,12 +79,7 @@ def _limit_row(p: PointProblem) -> Row:
     kind = KIND_WORDS.get(p.kind, p.kind)
     where = f", {p.where}" if p.where else ""
     base = " leaving the base" if p.at_base else ""
-    if p.kind == "control_angle":
-        worst = f" {p.worst:.1f} deg (180 +- {p.limit:.0f})"
-    elif p.kind == "off_control_line":
-        worst = ""
-    else:
-        worst = f" {p.worst:.1f} deg (limit {p.limit:.0f})"
+    worst = f" {p.worst_text}" if p.worst_text else ""
     head = p.worst_head if math.isfinite(p.worst_head) else p.first_head
     label = f"point {p.index}: {kind}{worst}{where}{base}, head {_span(p.first_head, p.last_head)}"
     return Row(label, head, p.index, None)
