@@ -307,25 +307,65 @@ def wait_framed(page: Any, app: App, timeout: float = 60.0) -> None:
     raise AssertionError("the browser's camera never settled after framing")
 
 
+POINT_SPOT = """(i) => {
+  const m = window.__viserMutable;
+  const props = window.__viserSceneTree.getState()['/path/points'].message.props;
+  const p = props.batched_positions, s = props.batched_scales;
+  const root = m.nodeRefFromName['/path/points'];
+  const V = m.camera.position.constructor;
+  const n = p.length / 3;
+  const centres = [], radii = [];
+  for (let k = 0; k < n; k++) {
+    const r = s.length === n ? s[k] : s[3 * k];
+    const c = root.localToWorld(new V(p[3 * k], p[3 * k + 1], p[3 * k + 2]));
+    const e = root.localToWorld(new V(p[3 * k] + r, p[3 * k + 1], p[3 * k + 2]));
+    centres.push(c); radii.push(e.distanceTo(c));
+  }
+  const rect = m.canvas.getBoundingClientRect();
+  const screen = (v) => { const q = v.clone().project(m.camera);
+    return [rect.left + (q.x + 1) / 2 * rect.width, rect.top + (1 - q.y) / 2 * rect.height]; };
+  const first = (x, y) => {  // the sphere a ray through pixel (x, y) meets first
+    const nx = (x - rect.left) / rect.width * 2 - 1, ny = 1 - (y - rect.top) / rect.height * 2;
+    const o = new V(nx, ny, -1).unproject(m.camera);  // the near plane: any camera
+    const d = new V(nx, ny, 0.5).unproject(m.camera).sub(o).normalize();
+    let best = null, near = Infinity;
+    for (let k = 0; k < n; k++) {
+      const w = centres[k].clone().sub(o), along = w.dot(d);
+      const miss = w.lengthSq() - along * along, r2 = radii[k] * radii[k];
+      if (miss >= r2) continue;
+      const t = along - Math.sqrt(r2 - miss);
+      if (t > 0 && t < near) { near = t; best = k; }
+    }
+    return best;
+  };
+  const [cx, cy] = screen(centres[i]);
+  const up = new V().setFromMatrixColumn(m.camera.matrixWorld, 1).multiplyScalar(radii[i]);
+  const [ux, uy] = screen(centres[i].clone().add(up));
+  const px = Math.hypot(ux - cx, uy - cy);
+  // The rendered sphere is an icosphere a little inside the true one: stay within 0.7 r.
+  for (const f of [0, 0.25, 0.45, 0.7]) {
+    for (let a = 0; a < (f ? 16 : 1); a++) {
+      const x = cx + f * px * Math.cos((a * Math.PI) / 8);
+      const y = cy + f * px * Math.sin((a * Math.PI) / 8);
+      if (first(x, y) === i) return [x, y];
+    }
+  }
+  return null;
+}"""
+
+
 def point_on_screen(page: Any, index: int) -> tuple[float, float]:
-    """Screen point (px) of control point ``index``'s sphere."""
-    return tuple(
-        page.evaluate(
-            """(i) => {
-              const m = window.__viserMutable;
-              const p = window.__viserSceneTree.getState()['/path/points']
-                .message.props.batched_positions;
-              const root = m.nodeRefFromName['/path/points'];
-              const v = new m.camera.position.constructor(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
-              root.localToWorld(v);
-              const q = v.project(m.camera);
-              const rect = m.canvas.getBoundingClientRect();
-              return [rect.left + (q.x + 1) / 2 * rect.width,
-                      rect.top + (1 - q.y) / 2 * rect.height];
-            }""",
-            index,
-        )
-    )  # type: ignore[return-value]
+    """A screen point (px) where a click meets control point ``index``'s sphere first.
+
+    Its centre when nothing is in front of it, else a spot on its visible rim
+    (from one side a nearer point can cover the centre of another).
+
+    Raises:
+        AssertionError: when every spot on its sphere is covered by nearer points.
+    """
+    spot = page.evaluate(POINT_SPOT, index)
+    assert spot is not None, f"control point {index} is hidden behind nearer points"
+    return tuple(spot)  # type: ignore[return-value]
 
 
 GIZMO_ARROW = """([name, axis]) => {
