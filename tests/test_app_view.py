@@ -504,6 +504,28 @@ def test_a_settling_panel_reframes_an_untouched_view_and_never_a_turned_one() ->
     assert cameras.report_geometry(4, "[1000, 700, 640, 0, 985, 700]", camera=camera)
 
 
+@pytest.mark.parametrize("browser_first", [(3.0, 3.0, 3.0), (-3.0, -3.0, 3.0), (0.0, 4.0, 1.0)])
+def test_a_new_browser_is_framed_from_the_default_direction_whatever_its_first_camera(
+    app: App, monkeypatch: pytest.MonkeyPatch, browser_first: tuple[float, float, float]
+) -> None:
+    """A browser's own first camera can reach the server after the app framed it; the reframe
+    for its first geometry report took that camera's side, so a new view came from either
+    side of the scene (the drum left or right). Now every new view is the default's."""
+    from scdm_app.view.camera import DEFAULT_BACK
+
+    camera = FakeCamera()
+    client = fake_client(11, camera)
+    monkeypatch.setattr(app.server, "get_clients", lambda: {11: client})
+    tools = app.tools
+    tools.cameras.connect(client, tools.frame_all)
+    camera.position, camera.look_at = np.array(browser_first), np.zeros(3)  # its own, late
+    tools.geometry_reported(client, "[1000, 700, 665, 0, 985, 700]")
+    back = camera.position - camera.look_at
+    np.testing.assert_allclose(back / np.linalg.norm(back), DEFAULT_BACK, atol=1e-9)
+    assert outside_the_free_view(app, client, app.editor.path * MM) == []
+    tools.cameras.forget(11)
+
+
 def test_follow_the_head_frames_it_then_moves_with_it(
     app: App, monkeypatch: pytest.MonkeyPatch
 ) -> None:

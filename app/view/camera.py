@@ -351,6 +351,21 @@ class Cameras:
             return False
         return bool(np.allclose(here, framed[0], rtol=0.0, atol=1e-4))  # 0.1 mm: a round trip
 
+    def framed_back(self, client_id: int) -> np.ndarray | None:
+        """The direction the app last framed ``client_id`` from (None: never framed).
+
+        A browser's own first camera can reach the server after the app's first
+        framing; a reframe for the browser's geometry report keeps the app's
+        direction instead of taking that one, so every new view is the same.
+        """
+        with self._lock:
+            framed = self._framed.get(client_id)
+        if framed is None:
+            return None
+        back = framed[0][:3] - framed[0][3:]
+        norm = float(np.linalg.norm(back))
+        return back / norm if norm > 0 else None
+
     def geometry(self, client_id: int | None) -> ViewGeometry | None:
         """What ``client_id`` last reported (None: nothing yet)."""
         with self._lock:

@@ -211,15 +211,19 @@ class ViewTools:
     def _ask_geometry(self, client: Any) -> None:
         """Have ``client`` report its canvas and panel (see :mod:`scdm_app.view.camera`)."""
         field = client.gui.add_text("view geometry", "", visible=False)
-        client_id = int(client.client_id)
-
-        def reported(event: Any) -> None:
-            if self.cameras.report_geometry(client_id, event.target.value, camera=client.camera):
-                self.frame_all(client)  # framed by an estimate, or before the panel settled
-
-        field.on_update(self._guard(reported))
+        field.on_update(self._guard(lambda e: self.geometry_reported(client, e.target.value)))
         source = VIEW_GEOMETRY_JS % {"field": json.dumps(handle_uuid(field))}
         queue_javascript(client.gui, source)
+
+    def geometry_reported(self, client: Any, text: object) -> None:
+        """``client`` reported its canvas and panel: frame it again if that report asks for it.
+
+        The reframe (its first report, or the panel settled) keeps the direction
+        the app framed it from, not the browser's own first camera.
+        """
+        client_id = int(client.client_id)
+        if self.cameras.report_geometry(client_id, text, camera=client.camera):
+            self.frame_all(client, self.cameras.framed_back(client_id))
 
     def frame_all(self, client: Any, back: np.ndarray | None = None) -> None:
         """Fit the path, the base and the obstacles near them into ``client``'s free view.
