@@ -801,8 +801,11 @@ class App:
             if scene is not None:
                 self._swap_scene(scene)
             snap = self.editor.snapshot()
+            dragging = self.editor.in_gesture
             poked, self._poked_at = self._poked_at, None
-        frame = self._merge_analysis(self.planner.frame(snap.path, snap.head, version=snap.version))
+        frame = self._merge_analysis(
+            self.planner.frame(snap.path, snap.head, version=snap.version, dragging=dragging)
+        )
         with self.server.atomic():
             if scene is not None:
                 self.device.scene_changed()

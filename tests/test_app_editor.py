@@ -333,6 +333,61 @@ def assert_same_region(mine: Any, theirs: Any) -> None:
     np.testing.assert_array_equal(mine.region_hit, theirs.region_hit)
 
 
+def test_a_drag_checks_only_new_cores_and_finds_every_contact(demo: Scene) -> None:
+    """A drag frame keeps each grown block's and piece's contacts by its content; what it
+    reports equals grown_contacts of the whole region at every frame, the blocks the point
+    moves (into and out of obstacles) included."""
+    from scdm.safety import grown_contacts
+
+    planner = Planner(demo)
+    path = np.asarray(demo.path, dtype=float).copy()
+    planner.with_region(planner.frame(path, 900.0, version=0))
+    rng = np.random.default_rng(8)
+    for version, index in enumerate([7, 7, 7, 3, 3, 12], start=1):
+        path = path.copy()
+        path[index] += rng.normal(scale=60.0, size=3)
+        planner.with_region(planner.frame(path, 900.0, version=version), dragging=True)
+        region = planner._region
+        assert region is not None and np.array_equal(
+            region.control_points[-len(path) + 1 :], path[1:]
+        )
+        assert planner._piece_contacts(region) == grown_contacts(region, demo.obstacles)
+        kept = planner._core_contacts
+        assert kept is not None and len(kept[2]) <= len(region.cores)  # the current cores only
+
+
+@settings(max_examples=10, deadline=None)
+@given(moves=st.lists(st.tuples(st.integers(1, 119), st.floats(0.0, 1.0)), min_size=1, max_size=8))
+def test_a_drag_frame_solves_up_to_the_head_as_the_whole_path_does(
+    moves: list[tuple[int, float]],
+) -> None:
+    """A drag frame solves the path only up to the head; its snake, verdict, length and
+    window count are the whole path's, wherever the point and the head are."""
+    from benchmarks.bench_app import long_scene
+
+    scene = long_scene(n_links=30, n_points=120, seed=3)
+    planner = Planner(scene)
+    path = np.asarray(scene.path, dtype=float).copy()
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    planner.with_region(planner.frame(path, length / 2, version=0))
+    rng = np.random.default_rng(len(moves))
+    for version, (index, where) in enumerate(moves, start=1):
+        path = path.copy()
+        path[index] += rng.normal(scale=8.0, size=3)
+        head = where * length
+        drag = planner.with_region(
+            planner.frame(path, head, version=version, dragging=True), dragging=True
+        )
+        whole = Planner(scene).frame(path, head, version=version)
+        assert (drag.valid, drag.problem) == (whole.valid, whole.problem)
+        assert drag.path_length == pytest.approx(whole.path_length, rel=1e-12)
+        assert drag.n_windows == whole.n_windows and drag.region_current
+        if whole.valid:
+            np.testing.assert_allclose(drag.joints, whole.joints, rtol=0, atol=1e-9 * length)
+    end = planner.with_region(planner.frame(path, length / 2, version=99))  # the drag ended
+    assert planner._region_held and planner._path is path and end.region_current
+
+
 def test_undo_and_redo_restore_exactly_what_was_computed(app: App, demo: Scene) -> None:
     app.panels.head.value = 1500.0
     app.select(7)

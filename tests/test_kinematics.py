@@ -149,3 +149,23 @@ def test_kinematics_equal_the_former_loops(
     np.testing.assert_allclose(
         got, _former_inverse_kinematics(noisy, base_rotation=rotation), rtol=0.0, atol=1e-12 * n
     )
+
+
+@given(
+    arrays(float, st.tuples(st.integers(1, 30), st.just(3)), elements=st.floats(-500, 500)),
+    st.sampled_from([(1.0, 0.2, 0.1), (0.0, 0.0, 1.0), (-0.3, 1.0, -0.7)]),
+)
+def test_one_pose_is_solved_as_in_a_batch(steps, direction):
+    """One pose takes a plain-float path (the drag frame's, the control period's); it gives the
+    batch's angles, links along the frame's z and links of zero length included."""
+    steps[::4] = 0.0  # links of zero length
+    steps[1::5, :2] = 0.0  # links along z
+    points = np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+    frame = frame_from_direction(np.array(direction), np.array([0.0, 1.0, 0.0]))
+    batch = inverse_kinematics(np.stack([points, points[::-1]]), base_rotation=frame)
+    one = inverse_kinematics(points, base_rotation=frame)
+    assert one.shape == (len(points) - 1, 2)
+    np.testing.assert_allclose(one, batch[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        inverse_kinematics(points[None], base_rotation=frame[None])[0], batch[0], rtol=0, atol=1e-15
+    )

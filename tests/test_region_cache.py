@@ -173,3 +173,32 @@ def _pairs_looked_at(region: ControlRegion, queries: np.ndarray) -> int:
     finally:
         module.flatten_ball_query = plain
     return seen[0]
+
+
+def _core_keys(region: ControlRegion) -> set[tuple[bytes, float]]:
+    radii = region.radius + region.core_margins
+    return {(core.tobytes(), float(r)) for core, r in zip(region.cores, radii, strict=True)}
+
+
+@settings(max_examples=30, deadline=None)
+@given(count=st.integers(2, 9), data=st.data())
+def test_a_moved_point_drops_the_shells_of_its_own_blocks_only(count: int, data) -> None:
+    """with_point keeps every unmoved block's shell (the same object) and none of the moved
+    blocks' old ones, at any point of any length of path (ends included)."""
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    points = np.cumsum(rng.normal(scale=80.0, size=(count, 3)), axis=0)
+    parent = ControlRegion.from_points(points, diameter=30.0)
+    parent.mesh(subdivisions=1)
+    index = data.draw(st.integers(0, count - 1))
+    child = parent.with_point(index, points[index] + rng.normal(scale=15.0, size=3))
+    assert all(key[:2] in _core_keys(child) for key in child._meshes)  # nothing stale
+    moved = {
+        j for j in range(child.n_blocks) if not np.array_equal(child.cores[j], parent.cores[j])
+    }
+    assert moved <= {index - 2, index - 1, index} and moved  # the blocks with it as a corner
+    for j in set(range(child.n_blocks)) - moved:
+        assert child.block_mesh(j, subdivisions=1) is parent.block_mesh(j, subdivisions=1)
+    fresh = ControlRegion.from_points(child.control_points, diameter=30.0)
+    np.testing.assert_array_equal(
+        child.mesh(subdivisions=1).vertices, fresh.mesh(subdivisions=1).vertices
+    )

@@ -240,3 +240,27 @@ def test_malformed_path_arrays_are_refused():
     for bad in (np.zeros((3, 2)), np.zeros((0, 3)), np.zeros(3)):
         with pytest.raises(SolverError, match="path"):
             SlidingControlPoints(base, bad, 100.0)
+
+
+@given(scp_problems(), st.data())
+def test_a_few_lengths_take_the_control_angles_of_their_own_windows(scp, data):
+    """theta_at computes only the rows a few lengths need; they equal the whole table's."""
+    windows = scp.windows()
+    m = len(windows.x_end)
+    picks = np.array(data.draw(st.lists(st.integers(0, m - 1), min_size=1, max_size=m)))
+    few = windows.theta_at(picks)
+    np.testing.assert_array_equal(few, windows.theta[picks])
+    assert "theta" in windows.__dict__  # the table, once computed, serves every later call
+    np.testing.assert_array_equal(windows.theta_at(picks), few)
+
+
+def test_one_length_solves_as_in_a_batch(demo_path):
+    scene = Scene.load(demo_path)
+    scp = SlidingControlPoints.from_scene(scene)
+    h = np.linspace(0.0, scp.path_length, 41)
+    batch = scp.solve(h)
+    for i in (0, 7, 20, 40):
+        one = SlidingControlPoints.from_scene(scene).solve(float(h[i]))  # no table computed
+        np.testing.assert_array_equal(one.control_angles[0], batch.control_angles[i])
+        np.testing.assert_allclose(one.joints[0], batch.joints[i], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(one.joint_angles[0], batch.joint_angles[i], rtol=0, atol=1e-12)

@@ -29,9 +29,9 @@ from scdm import (
     check_body,
     check_region,
 )
-from scdm.model import control_angles
+from scdm.model import control_angles, split_path
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
-from scdm.safety import grown_contacts
+from scdm.safety.checks import cores_meeting
 from scdm.scp import SCPSolution, Violation
 
 from .frames import COLLIDING, FINE, NEAR, NEAR_FRACTION, OVER, WOUND, Frame, RegionChunk
@@ -102,10 +102,14 @@ class Planner:
         self._scp_error: str | None = None
         self._scp_error_point: int | None = None
         self._path: np.ndarray | None = None
+        # A drag's last frame: its path, the prefix solved (see _drag_solver) and its solver.
+        self._drag: tuple[np.ndarray, np.ndarray, SlidingControlPoints] | None = None
         self._region: ControlRegion | None = None
         self._region_held = False
         self._chunks: dict[bytes, RegionChunk] = {}
         self._block_contacts: dict[bytes, list[tuple[int, int]]] = {}
+        # The last grown blocks and pieces checked: their corners, margins and contacts.
+        self._core_contacts: tuple[np.ndarray, np.ndarray, list[list[int]]] | None = None
         self._region_state = _RegionState(b"", (), frozenset(), np.zeros(len(self.obstacles), bool))
         self._settled: KeptPaths[_Settled] = KeptPaths()
         n = scene.robot.n_links
@@ -143,10 +147,52 @@ class Planner:
         self._path = path
         return self._scp
 
-    def frame(self, path: np.ndarray, head: float, *, version: int) -> Frame:
-        """The frame for one snapshot; never raises for a bad path or head length."""
+    def _drag_solver(
+        self, path: np.ndarray, head: float, length: float
+    ) -> SlidingControlPoints | None:
+        """A solver of ``path`` up to two lines past the head's, for a drag frame.
+
+        The windows up to the head depend on nothing after it (Algorithm 2
+        fills window w from window w - 1 and the head's unit), so this prefix
+        answers the head as the whole path does (to rounding, as every edit's
+        reuse of windows does), while a drag
+        recomputes only the windows from the dragged point to the head, not to
+        the path's end (at 100 links and 500 points, most of a drag frame).
+        """
+        base = self._drag[2] if self._drag is not None else (self._scp or self._good)
+        if base is None:
+            return self.solver(path)
+        steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        line = int(np.searchsorted(np.cumsum(steps), min(max(head, 0.0), length)))
+        prefix = path[: min(line + 3, len(path))]
+        if self._drag is not None and np.array_equal(self._drag[1], prefix):
+            scp = self._drag[2]
+        else:
+            try:
+                scp = base.with_path(prefix)
+                scp.windows()
+            except ScdmError as exc:
+                self._drag = None
+                self._scp_error = "; ".join(str(p) for p in exc.problems)
+                self._scp_error_point = _problem_point(exc.problems)
+                return None
+        self._drag = (path, prefix, scp)
+        return scp
+
+    def frame(
+        self, path: np.ndarray, head: float, *, version: int, dragging: bool = False
+    ) -> Frame:
+        """The frame for one snapshot; never raises for a bad path or head length.
+
+        ``dragging`` (a point is being dragged): the snake is solved on the path
+        up to the head only (:meth:`_drag_solver`), the same answer at a fraction
+        of the cost; the whole path is solved once the drag ends.
+        """
         t0 = time.perf_counter()
-        scp = self.solver(path)
+        length = _path_length(path)
+        if not dragging:
+            self._drag = None  # the next drag starts from the whole path's solver
+        scp = self._drag_solver(path, head, length) if dragging else self.solver(path)
         if scp is None:
             problem = self._scp_error or "unusable path"
             return self._invalid_frame(path, head, version, t0, problem, self._scp_error_point)
@@ -171,12 +217,13 @@ class Planner:
         if point is not None and 0 <= point < len(point_status):
             point_status[point] = max(point_status[point], OVER)
         region = self._region_state
+        points = _control_points(self._base_points(path), path)
         return Frame(
             version=version,
             path=path,
             head=h,
-            path_length=scp.path_length,
-            n_windows=scp.n_windows,
+            path_length=length if scp.path is not path else scp.path_length,
+            n_windows=scp.n_windows if scp.path is path else _window_count(path, self.robot),
             scp_ms=scp_ms,
             valid=problem is None,
             problem=problem,
@@ -191,7 +238,7 @@ class Planner:
                 :20
             ],
             region=region.chunks,
-            region_current=region.key == scp.control_points.tobytes(),
+            region_current=region.key == points.tobytes(),
             region_points=region.points,
             region_hit=region.hit,
             body_hit=shown.body_hit,
@@ -204,13 +251,14 @@ class Planner:
         holding region's pieces, its blocks moved with the point); the region
         that holds the new body is built when the drag ends.
         """
-        scp = self._scp
-        if scp is None or frame.region_current or self._path is not frame.path:
+        scp = self._scp_for(frame.path)
+        if scp is None or frame.region_current:
             return frame
-        self._region_state = self._compute_region(scp, quick=dragging)
+        self._region_state = self._compute_region(frame.path, quick=dragging)
         state = self._region_state
-        if self._region_held:
-            self._settle(frame.path, scp)
+        whole = self._scp if self._path is frame.path else None  # never a drag's prefix
+        if self._region_held and whole is not None:
+            self._settle(frame.path, whole)
         return dataclasses.replace(
             frame,
             region=state.chunks,
@@ -329,10 +377,23 @@ class Planner:
 
     # -- the safety region --------------------------------------------------------------------
 
-    def _compute_region(self, scp: SlidingControlPoints, *, quick: bool = False) -> _RegionState:
+    def _base_points(self, path: np.ndarray) -> np.ndarray:
+        """The base points for ``path`` (fixed by path[0], which no edit moves)."""
+        known = self._good or self._scp
+        if known is not None and np.array_equal(known.path[0], path[0]):
+            return known.base_points
+        return self.robot.base_points(path[0])
+
+    def _scp_for(self, path: np.ndarray) -> SlidingControlPoints | None:
+        """The solver the last frame of ``path`` used (the whole path's, or a drag's)."""
+        if self._path is path:
+            return self._scp
+        return self._drag[2] if self._drag is not None and self._drag[0] is path else None
+
+    def _compute_region(self, path: np.ndarray, *, quick: bool = False) -> _RegionState:
         """The region's chunks, the obstacles it meets and the path points next to them."""
-        points = scp.control_points
-        region, held = self._updated_region(scp, quick=quick)
+        region, held = self._updated_region(path, quick=quick)
+        points = region.control_points
         # A region that follows a drag is not the final one: keyed apart, it is redone after.
         key = points.tobytes() + (b"" if held else b"~dragging")
         none = np.zeros(len(self.obstacles), bool)
@@ -373,17 +434,16 @@ class Planner:
         self._block_contacts = cache
         return [(ob, j + d) for j, key in enumerate(keys) for ob, d in cache[key]]
 
-    def _updated_region(
-        self, scp: SlidingControlPoints, *, quick: bool
-    ) -> tuple[ControlRegion, bool]:
-        """The region of this solver, and whether it holds its body (built for it).
+    def _updated_region(self, path: np.ndarray, *, quick: bool) -> tuple[ControlRegion, bool]:
+        """The region of ``path``, and whether it holds its body (built for it).
 
         ``quick`` (a drag in progress): a single moved point moves the blocks
         of the last region and keeps its pieces, which is fast; otherwise the
-        region that holds the body is built, reusing the previous meshes.
+        region that holds the body is built (on the whole path's solver),
+        reusing the previous meshes.
         """
         old, held = self._region, self._region_held
-        points = scp.control_points
+        points = _control_points(self._base_points(path), path)
         if old is not None and np.array_equal(old.control_points, points) and (held or quick):
             return old, held  # a drag's region is not kept once it ends: the holding one is built
         if quick and old is not None and old.control_points.shape == points.shape:
@@ -392,13 +452,36 @@ class Planner:
                 self._region = old.with_point(int(moved[0]), points[moved[0]])
                 self._region_held = False
                 return self._region, False
+        scp = self.solver(path)
+        assert scp is not None  # a frame of this path was valid: so is its solver
         self._region = ControlRegion.holding(scp, diameter=self.robot.link_diameter, previous=old)
         self._region_held = True
         return self._region, True
 
     def _piece_contacts(self, region: ControlRegion) -> list[tuple[int, int]]:
-        """(obstacle, control line) where a grown block or a piece meets an obstacle."""
-        return grown_contacts(region, self.obstacles)
+        """(obstacle, block) where a grown block or a piece meets an obstacle (as
+        :func:`~scdm.safety.grown_contacts`), checking only the cores that changed.
+
+        The cores are compared row by row with the last region's (a drag moves
+        three blocks and no piece), which costs far less than keying each.
+        """
+        grown = np.flatnonzero(region.core_margins > 0.0)
+        if not self.obstacles or not grown.size:
+            return []
+        cores, margins = region.cores[grown], region.core_margins[grown]
+        last = self._core_contacts
+        if last is not None and last[0].shape == cores.shape:
+            changed = np.flatnonzero(np.any(last[0] != cores, axis=(1, 2)) | (last[1] != margins))
+            met = list(last[2])
+            for c, found in zip(
+                changed.tolist(), cores_meeting(region, self.obstacles, grown[changed]), strict=True
+            ):
+                met[c] = found
+        else:
+            met = cores_meeting(region, self.obstacles, grown)
+        self._core_contacts = (cores, margins, met)
+        named = region.core_blocks[grown]
+        return sorted({(o, int(named[c])) for c, found in enumerate(met) for o in found})
 
     def _region_chunks(self, region: ControlRegion, points: np.ndarray) -> tuple[RegionChunk, ...]:
         out = []
@@ -509,6 +592,19 @@ class Planner:
             tuple(ob.name for ob in self.obstacles),
         )
         return count, met
+
+
+def _path_length(path: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+
+
+def _control_points(base_points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """The whole control sequence, as :attr:`SlidingControlPoints.control_points`."""
+    return np.vstack([base_points, path[1:]])
+
+
+def _window_count(path: np.ndarray, robot: object) -> int:
+    return int(split_path(path, robot.link_length)[0].shape[0] - 1)  # type: ignore[attr-defined]
 
 
 def _runs(indices: list[int]) -> list[tuple[int, int]]:

@@ -9,6 +9,8 @@ links only.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from scdm.rotations import axis_angle_matrix, frame_from_direction, rot_y, rot_z
@@ -95,6 +97,9 @@ def inverse_kinematics(points: np.ndarray, *, base_rotation: np.ndarray) -> np.n
     points = np.asarray(points, dtype=float)
     lead, n = points.shape[:-2], points.shape[-2] - 1
     count = int(np.prod(lead, dtype=int))
+    if count == 1:  # one pose (a drag frame, a control period): plain floats, 10x faster
+        rotation = np.asarray(base_rotation, dtype=float).reshape(3, 3)
+        return _one_pose(points.reshape(n + 1, 3), rotation).reshape(lead + (n, 2))
     # Component-major storage: link i's direction and the frame's columns are (3, T)
     # arrays, so each link costs a few whole-array operations rather than (T, 3, 3)
     # matrix products (which were most of solve()'s time).
@@ -128,6 +133,49 @@ def inverse_kinematics(points: np.ndarray, *, base_rotation: np.ndarray) -> np.n
         u = ca * fx + sa * fy
         fx, fy, fz = cb * u - sb * fz, ca * fy - sa * fx, sb * u + cb * fz
     return out.transpose(2, 0, 1).reshape(lead + (n, 2))
+
+
+def _one_pose(points: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """:func:`inverse_kinematics` of one pose, the same arithmetic on Python floats.
+
+    Each link's frame depends on the one before, so one pose is a chain of
+    scalar steps; numpy's per-call cost on arrays of one element was most of
+    a single pose's time (4 ms at 100 links).
+    """
+    atan2, sqrt = math.atan2, math.sqrt
+    p = points.tolist()
+    f = rotation.T.tolist()  # the frame's columns x, y, z
+    x0, x1, x2 = f[0]
+    y0, y1, y2 = f[1]
+    z0, z1, z2 = f[2]
+    out = []
+    for i in range(len(p) - 1):
+        a, b = p[i], p[i + 1]
+        d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        px = x0 * d0 + x1 * d1 + x2 * d2  # frame^T d, Eq. (2)
+        py = y0 * d0 + y1 * d1 + y2 * d2
+        pz = z0 * d0 + z1 * d1 + z2 * d2
+        horizontal = sqrt(px * px + py * py)
+        out.append((atan2(py, px), atan2(-pz, horizontal)))  # Eq. (3)
+        radial = sqrt(horizontal * horizontal + pz * pz)
+        inv_h = 1.0 / horizontal if horizontal > 0.0 else 1.0
+        ca, sa = (px * inv_h if horizontal > 0.0 else 1.0), py * inv_h
+        inv_r = 1.0 / radial if radial > 0.0 else 1.0
+        cb, sb = (horizontal * inv_r if radial > 0.0 else 1.0), -pz * inv_r
+        # T_{i+1} = T_i Rot(Z, alpha) Rot(Y, beta), as in the vectorised loop (Eq. 1).
+        u0, u1, u2 = ca * x0 + sa * y0, ca * x1 + sa * y1, ca * x2 + sa * y2
+        x0, x1, x2, y0, y1, y2, z0, z1, z2 = (
+            cb * u0 - sb * z0,
+            cb * u1 - sb * z1,
+            cb * u2 - sb * z2,
+            ca * y0 - sa * x0,
+            ca * y1 - sa * x1,
+            ca * y2 - sa * x2,
+            sb * u0 + cb * z0,
+            sb * u1 + cb * z1,
+            sb * u2 + cb * z2,
+        )
+    return np.array(out, dtype=float).reshape(len(p) - 1, 2)
 
 
 __all__ = [

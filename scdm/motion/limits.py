@@ -338,7 +338,7 @@ class _Checks:
         worst_angle = np.abs(self.angles).max(axis=2)
         over_joint = worst_angle > joint_limit + ANGLE_TOL
         self._angle_runs("joint_angle", worst_angle, over_joint, joint_limit, _joint)
-        theta = solver.windows().theta[self.window]
+        theta = solver.windows().theta_at(self.window)
         n = solver.n_links
         dev = np.abs(theta - np.pi)
         used = np.arange(n)[None, :] >= self.wound[:, None]

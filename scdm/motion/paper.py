@@ -197,7 +197,7 @@ def planning_angle_slopes(solver: SlidingControlPoints, head_lengths: np.ndarray
         s2 = 1.0 - c * c
         root = np.sqrt(np.maximum(1.0 - t * t * s2, 1e-300))
         dtau[:, j] = (-c + t * s2 / root) * dtau[:, j + 1]
-    theta = win.theta[res.window]
+    theta = win.theta_at(res.window)
     phi = auxiliary_angle(win.control)[res.window]  # (T, N - 1)
     jet = planning_angle_jet(res.taus[:, : n - 1], theta[:, : n - 1], theta[:, 1:n], phi)
     with np.errstate(invalid="ignore"):

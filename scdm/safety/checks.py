@@ -149,10 +149,28 @@ def grown_contacts(region: ControlRegion, obstacles: Sequence[Obstacle]) -> list
     grown = np.flatnonzero(region.core_margins > 0.0)
     if not obstacles or not grown.size:
         return []
-    clearance = obstacle_signed_distances(region.cores[grown], obstacles, segments=False)
-    clearance -= region.radius + region.core_margins[grown, None]
     named = region.core_blocks[grown]
-    return sorted({(int(o), int(named[c])) for c, o in np.argwhere(clearance < 0.0)})
+    met = cores_meeting(region, obstacles, grown)
+    return sorted({(o, int(named[c])) for c, found in enumerate(met) for o in found})
+
+
+def cores_meeting(
+    region: ControlRegion, obstacles: Sequence[Obstacle], cores: np.ndarray
+) -> list[list[int]]:
+    """The obstacles each of ``cores`` (indices into ``region.cores``) meets, with its margin.
+
+    One list per core, so a caller can keep them by the core's content (a
+    drag moves three blocks and no piece: the rest need no new distances).
+    """
+    cores = np.asarray(cores, dtype=int)
+    if not obstacles or not cores.size:
+        return [[] for _ in cores]
+    clearance = obstacle_signed_distances(region.cores[cores], obstacles, segments=False)
+    clearance -= region.radius + region.core_margins[cores, None]
+    met: list[list[int]] = [[] for _ in cores]
+    for c, o in np.argwhere(clearance < 0.0):
+        met[int(c)].append(int(o))
+    return met
 
 
 def _as_joints(joints: object) -> np.ndarray:
@@ -486,6 +504,7 @@ __all__ = [
     "check_body",
     "check_body_in_region",
     "check_region",
+    "cores_meeting",
     "grown_contacts",
     "safety_report",
 ]

@@ -268,6 +268,22 @@ class ControlRegion:
             (key, shell) for key, shell in parent._meshes.items() if key[:2] in wanted
         )
 
+    def _adopt_unmoved_shells(self, parent: ControlRegion, moved: range) -> None:
+        """:meth:`_adopt_shells` for a region whose cores differ from ``parent``'s at ``moved``.
+
+        Only those blocks' old shells go (every variant of them); keying all the
+        cores again, as a region built afresh needs, was most of a drag frame's
+        region time at 100 links. A core equal to a moved one elsewhere loses
+        its shell too and rebuilds it (from the shared pool): a cost, never a
+        wrong shell, since shells are keyed by their content.
+        """
+        object.__setattr__(self, "_recent", parent._recent)
+        radii = parent.radius + parent.core_margins
+        stale = {(parent.cores[j].tobytes(), float(radii[j])) for j in moved}
+        self._meshes.update(
+            (key, shell) for key, shell in parent._meshes.items() if key[:2] not in stale
+        )
+
     @property
     def n_pieces(self) -> int:
         """Number of pieces beyond the paper's blocks (0 for the paper's region)."""
@@ -597,8 +613,13 @@ class ControlRegion:
         points = self.control_points.copy()
         points[index] = np.asarray(point, dtype=np.float64)
         region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
-        region._adopt_shells(self)
+        region._adopt_unmoved_shells(self, _blocks_using(index, self.n_blocks))
         return region
+
+
+def _blocks_using(index: int, n_blocks: int) -> range:
+    """The blocks (C_j, C_j+1, C_j+2) with control point ``index`` as a corner."""
+    return range(max(index - 2, 0), min(index, n_blocks - 1) + 1)
 
 
 def _blocks_of(points: np.ndarray) -> np.ndarray:

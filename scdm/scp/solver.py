@@ -306,7 +306,7 @@ class SlidingControlPoints:
         windows = self.windows(raw=raw)
         ok = inside & res.valid & res.drum_feasible
         joints = np.where(ok[:, None, None], res.joints, np.nan)
-        theta = windows.theta[res.window]
+        theta = windows.theta_at(res.window)
         gamma = planning_angles_from_joints(res.joints)
         angles = inverse_kinematics(res.joints, base_rotation=self.tail_frames(res.drum_rotation))
         describe = self._violations(h, inside, res, theta, gamma, angles, raw=raw)

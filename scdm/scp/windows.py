@@ -68,6 +68,17 @@ class Windows:
         """(M, N) control angles with the case split of Eq. (5) (computed once)."""
         return control_angles(self.control)
 
+    def theta_at(self, window: np.ndarray) -> np.ndarray:
+        """(T, N) control angles of the windows ``window`` (T,), equal to ``theta[window]``.
+
+        Fewer lengths than windows (one length, as a drag frame or a control
+        period asks) take only their own rows, not the whole (M, N) table
+        that :attr:`theta` computes once for a batch.
+        """
+        if "theta" in self.__dict__ or len(window) >= len(self.x_end):
+            return self.theta[window]
+        return control_angles(self.control[window])
+
 
 def compute_windows(
     start: np.ndarray,
@@ -140,12 +151,11 @@ def _wavefront(
         b = y[r - 1, j_lo + 1 : j_hi + 2]
         c = y[r - 2, j_lo + 2 : j_hi + 3]
         u, v = a - b, c - b
-        cos = np.einsum("ij,ij->i", u, v) / np.sqrt(
-            np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)
-        )
+        # vecdot, not einsum: half the cost on rows this short, and this loop is a drag's.
+        cos = np.vecdot(u, v) / np.sqrt(np.vecdot(u, u) * np.vecdot(v, v))
         tau = tau_prev(ty[r - 1, j_lo + 1 : j_hi + 2], cos)  # line 11
         ty[r, j_lo : j_hi + 1] = tau
-        y[r + 1, j_lo : j_hi + 1] = a + tau[:, None] * (b - a)  # line 10, Eq. (4)
+        y[r + 1, j_lo : j_hi + 1] = a - tau[:, None] * u  # line 10, Eq. (4): b - a is -u
 
     x = y[np.arange(m + 1)[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
     x_end = x0 + np.cumsum(d_head)
