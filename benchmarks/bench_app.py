@@ -1,10 +1,11 @@
 """Web app latency: server time from a control-point update to the scene updates sent.
 
 A drag is simulated at 20 Hz (one gizmo update every 50 ms, as viser's
-client throttles them): each update moves the selected control point a
-little, and the time from the gizmo callback to the end of the
-``server.atomic()`` block that queues the scene updates is recorded. Run on
-the demo scene and on a 100-link, 500-point feeder scene built here.
+client throttles them): each update moves the selected control point (the
+middle one, and path[5] far behind the head for the slow case) a little,
+and the time from the gizmo callback to the end of the ``server.atomic()``
+block that queues the scene updates is recorded. Run on the demo scene and
+on a 100-link, 500-point feeder scene built here.
 
 Undo and redo (:func:`undo_redo_latencies`) are timed the same way, from
 the request to the end of the last ``server.atomic()`` block it causes
@@ -112,6 +113,47 @@ def drag_latencies(
         server.stop()
 
 
+def settle_latencies(scene: Scene, *, drags: int = 6) -> np.ndarray:
+    """Milliseconds from a drag's end to the region that holds the new body being sent.
+
+    While a point is dragged the region only follows it (its blocks move);
+    at the end the whole path is solved and the holding region rebuilt,
+    reusing the shells and pieces the edit left alone. Each drag moves the
+    middle point a few times and ends; the app settles before the next.
+    """
+    import viser
+
+    from scdm_app._app import App
+    from scdm_app._units import MM
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = App(server, scene)
+    try:
+        app.wait_idle(300.0)
+        index = len(scene.path) // 2
+        app.select(index)
+        app.set_head(float(app.frame.path_length) * 0.5 if app.frame else 0.0)
+        app.wait_idle(300.0)
+        start = np.asarray(scene.path[index], dtype=float)
+        out = []
+        for d in range(drags):
+            app.begin_drag()
+            for i in range(1, 4):
+                offset = 3.0 * i * np.array([np.sin(d + i), np.cos(d - i), 0.5])
+                app.gizmo.position = tuple((start + offset) * MM)
+                app.handle_gizmo(_Event(app.gizmo))
+                app.wait_frame(60.0)
+            app.region_ms.clear()
+            app.end_drag()
+            app.wait_frame(300.0)
+            out.append(app.region_ms[-1])
+            app.wait_idle(300.0)
+        return np.array(out)
+    finally:
+        app.close()
+        server.stop()
+
+
 def drag_rate(scene: Scene, *, seconds: float = 10.0, index: int | None = None) -> float:
     """Frames drawn per second while gizmo updates arrive every 50 ms, not waited for."""
     import viser
@@ -209,6 +251,9 @@ class _Event:
         self.target = target
 
 
+FAR_POINT = 5
+"""The point dragged in the slow case: near the tail, far behind the head."""
+
 SCENES = {
     "demo (12 links, 13 points, 80 spheres)": lambda: Scene.load(demo_scene_path()),
     "feeder (100 links, 500 points, 12 spheres)": long_scene,
@@ -220,10 +265,17 @@ def rows() -> list[tuple[str, str, float, float]]:
     out = []
     for label, make in SCENES.items():
         snake, region = drag_latencies(make())
+        # A drag re-solves the windows from the dragged point to the head: a point near the
+        # tail with the head mid-path is the slow case (the point mid-path is the first).
+        far_snake, far_region = drag_latencies(make(), index=FAR_POINT)
         undo, redo = undo_redo_latencies(make())
+        settle = settle_latencies(make())
         for what, ms in (
             ("snake, path, status", snake),
             ("+ safety region", region),
+            (f"path[{FAR_POINT}] dragged, the head mid-path: snake", far_snake),
+            (f"path[{FAR_POINT}] dragged, the head mid-path: + region", far_region),
+            ("drag end: holding region", settle),
             ("undo (everything)", undo),
             ("redo (everything)", redo),
         ):
