@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -351,6 +351,14 @@ def test_links_on_the_control_lines_stay_inside(
 
 @settings(max_examples=40, deadline=None)
 @given(chains(), st.floats(0.05, 3.0))
+@example(  # collinear corners: the prism of a block with a zero normal took in every line
+    (
+        np.array([[255.0, 0.0, 0.0], [256.9, 0.0, 0.0], [258.8, 0.0, 0.0]]),
+        np.array([[255.0, 0.0, 0.0], [256.9, 0.0, 0.0]]),
+        1.9,
+    ),
+    1.0,
+)
 def test_a_link_pushed_out_is_reported_with_its_excess(
     chain: tuple[np.ndarray, np.ndarray, float], push: float
 ) -> None:

@@ -26,7 +26,6 @@ from scdm.errors import Problem, SceneError
 from scdm.safety.kernels import (
     BATCH_PAIRS,
     DENSE_BLOCKS,
-    barycentric,
     dot,
     flatten_ball_query,
     loosen,
@@ -685,9 +684,15 @@ def _line_block_intervals(
         w = p - s
         for cap in (_line_sphere(w, d, rho), _line_cylinder(w, d, e - s, rho)):
             lo, hi = _hull(lo, hi, *cap)
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    _, _, flat_ok = barycentric(tri[:, 0], tri[:, 0], tri[:, 1], tri[:, 2])
-    unit = normal / np.where(flat_ok, np.linalg.norm(normal, axis=1), 1.0)[:, None]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    normal = np.cross(e1, e2)
+    # The prism needs a plane: from the cross product (|n|^2 = |e1|^2 |e2|^2 sin^2), not
+    # barycentric's test, whose d00 d11 - d01^2 is rounding noise for nearly collinear
+    # corners (a straight path): there it passed a zero normal, and the prism, all NaN,
+    # took in the whole line. Below sin 1e-7 the edge capsules hold the block alone.
+    norm2 = dot(normal, normal)
+    flat_ok = norm2 > 1e-14 * dot(e1, e1) * dot(e2, e2)
+    unit = normal / np.where(flat_ok, np.sqrt(norm2), 1.0)[:, None]
     plo = np.full(len(p), -np.inf)
     phi = np.full(len(p), np.inf)
     h0 = dot(p - tri[:, 0], unit)
