@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import time
+from typing import Any
 
 import numpy as np
 
@@ -113,6 +114,18 @@ def drag_latencies(
         server.stop()
 
 
+def _short_drag(app: Any, start: np.ndarray, *, step: float, phase: int) -> None:
+    """Begin a drag of the selected point and move it three times, each frame drawn."""
+    from scdm_app._units import MM
+
+    app.begin_drag()
+    for i in range(1, 4):
+        offset = step * i * np.array([np.sin(phase + i), np.cos(phase - i), 0.5])
+        app.gizmo.position = tuple((start + offset) * MM)
+        app.handle_gizmo(_Event(app.gizmo))
+        app.wait_frame(60.0)
+
+
 def settle_latencies(scene: Scene, *, drags: int = 6) -> np.ndarray:
     """Milliseconds from a drag's end to the region that holds the new body being sent.
 
@@ -124,7 +137,6 @@ def settle_latencies(scene: Scene, *, drags: int = 6) -> np.ndarray:
     import viser
 
     from scdm_app._app import App
-    from scdm_app._units import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
@@ -137,12 +149,7 @@ def settle_latencies(scene: Scene, *, drags: int = 6) -> np.ndarray:
         start = np.asarray(scene.path[index], dtype=float)
         out = []
         for d in range(drags):
-            app.begin_drag()
-            for i in range(1, 4):
-                offset = 3.0 * i * np.array([np.sin(d + i), np.cos(d - i), 0.5])
-                app.gizmo.position = tuple((start + offset) * MM)
-                app.handle_gizmo(_Event(app.gizmo))
-                app.wait_frame(60.0)
+            _short_drag(app, start, step=3.0, phase=d)
             app.region_ms.clear()
             app.end_drag()
             app.wait_frame(300.0)
@@ -202,7 +209,6 @@ def undo_redo_latencies(scene: Scene, *, edits: int = EDITS) -> tuple[np.ndarray
     import viser
 
     from scdm_app._app import App
-    from scdm_app._units import MM
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = App(server, scene)
@@ -214,13 +220,7 @@ def undo_redo_latencies(scene: Scene, *, edits: int = EDITS) -> tuple[np.ndarray
         for e, index in enumerate(np.linspace(1, k - 1, edits + 2).astype(int)[1:-1]):
             app.select(int(index))
             app.wait_idle(300.0)
-            start = np.asarray(app.editor.path[index], dtype=float)
-            app.begin_drag()
-            for i in range(1, 4):
-                offset = 4.0 * i * np.array([np.sin(e + i), np.cos(e - i), 0.5])
-                app.gizmo.position = tuple((start + offset) * MM)
-                app.handle_gizmo(_Event(app.gizmo))
-                app.wait_frame(60.0)
+            _short_drag(app, np.asarray(app.editor.path[index], dtype=float), step=4.0, phase=e)
             app.end_drag()
             app.wait_idle(300.0)
         out = []
