@@ -16,10 +16,14 @@ from scdm import demo_scene_path
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 
+# derandomize=False, said: the profile's parent is the one in force at import, and under a CI
+# variable that is Hypothesis's own "ci" profile (derandomize=True), which fixed every test's
+# examples in CI and left the printed seed with no effect on them.
 settings.register_profile(
     "default",
     max_examples=60,
     deadline=None,
+    derandomize=False,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.load_profile("default")

@@ -217,3 +217,11 @@ def test_the_viser_pin_admits_exactly_the_release_the_compat_module_knows() -> N
     (pin,) = [d for d in project["dependencies"] if d.startswith("viser")]
     major, minor, _ = SUPPORTED_VIEWER.split(".")
     assert pin == f"viser>={SUPPORTED_VIEWER},<{major}.{int(minor) + 1}", pin
+
+
+def test_the_seed_governs_the_examples_in_ci_too() -> None:
+    """CI prints a seed that replays a run: no test may be derandomized (under a CI
+    variable Hypothesis loads its "ci" profile, derandomize=True, which fixed them)."""
+    from hypothesis import settings
+
+    assert settings().derandomize is False
