@@ -88,6 +88,22 @@ def leaves(value: object, where: tuple = ()) -> list[tuple]:
     return out
 
 
+MAX_DUMP_DEPTH = 500
+"""Deepest tree a mutant's text is made from (far below the recursion limit)."""
+
+
+def nesting(value: object) -> int:
+    """How deep containers nest in a JSON tree (iteratively: it may be 1,000 deep)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict | list):
+            deepest = max(deepest, depth)
+            children = node.values() if isinstance(node, dict) else node
+            stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
 def get(tree: object, where: tuple) -> object:
     for key in where:
         tree = tree[key]  # type: ignore[index]
@@ -153,9 +169,12 @@ def mutants(draw: st.DrawFn) -> str:
             parent[draw(st.sampled_from(ODD_STRINGS))] = parent.pop(key)
         elif op == "wrap":
             parent[key] = {"value": parent[key]}  # type: ignore[index]
+    # json.dumps of a tree deeper than the recursion limit fails or not with the stack depth
+    # it is called at, which differs between drawing and replaying an example (Hypothesis
+    # then refuses the strategy as flaky): decide by the tree's own depth instead.
     try:
-        text = json.dumps(tree)
-    except (RecursionError, ValueError):
+        text = json.dumps(tree if nesting(tree) <= MAX_DUMP_DEPTH else SCENES[name])
+    except ValueError:
         text = json.dumps(SCENES[name])
     damage = draw(st.sampled_from(["none", "none", "none", "truncate", "bytes"]))
     if damage == "truncate":
