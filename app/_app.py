@@ -42,6 +42,7 @@ from .panels.interfaces import ExportFormat
 from .robot.live import LiveLoop
 from .robot.session import RobotSession
 from .server.guard import InputGuard
+from .server.ordered import InOrder
 from .server.viser_compat import ViserCompatError, guard_installed, install_message_guard
 from .state.editing import PathEditor, Snapshot, in_bounds
 from .view.highlight import Highlight
@@ -107,7 +108,9 @@ class App:
         self.view = SceneView(server, on_point_click=lambda i, c: self.select(i, client=c))
         self.view.build(scene)
         self.marker = SelectionMarker(server)
-        self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+        # The handle's phases in the order they arrive (viser's thread pool would not keep it).
+        self.gizmo_events = InOrder(self.handle_gizmo, name="scdm-app-gizmo")
+        self.gizmo = self.view.add_gizmo(self.gizmo_events.submit)
         self.highlight = Highlight(server)
         self._highlight_version = -1
         self.panels = Panels(server, state=self, actions=self)
@@ -810,7 +813,7 @@ class App:
             if scene is not None:
                 self.device.scene_changed()
                 self.view.build(scene)
-                self.gizmo = self.view.add_gizmo(self.handle_gizmo)
+                self.gizmo = self.view.add_gizmo(self.gizmo_events.submit)
                 self.highlight.clear()
                 self.panels.scene_changed(scene)
             self.view.show(frame, selected=snap.selected, handle=snap.handle)
@@ -926,6 +929,8 @@ class App:
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until every request is drawn, the analysis and the R-SCP plan done (tests)."""
         deadline = time.monotonic() + timeout
+        if not self._wait_gizmos(timeout):
+            return False
         while time.monotonic() < deadline:
             if not self.worker.wait_idle(max(deadline - time.monotonic(), 0.0)):
                 return False
@@ -935,8 +940,18 @@ class App:
         return False
 
     def wait_frame(self, timeout: float = 10.0) -> bool:
-        """Block until every request so far is drawn."""
-        return self.worker.wait_frame(timeout)
+        """Block until every request so far (gizmo events included) is drawn."""
+        deadline = time.monotonic() + timeout
+        if not self._wait_gizmos(timeout):
+            return False
+        return self.worker.wait_frame(max(deadline - time.monotonic(), 0.0))
+
+    def _wait_gizmos(self, timeout: float) -> bool:
+        """Block until the handle's and the head target's queued events are handled."""
+        deadline = time.monotonic() + timeout
+        return self.gizmo_events.wait(timeout) and self.tools.target_events.wait(
+            max(deadline - time.monotonic(), 0.0)
+        )
 
     def close(self) -> None:
         """Stop the threads and the device link (the server is the caller's)."""
@@ -944,6 +959,8 @@ class App:
         self.panels.commits.close()
         self.device.close()
         self.motion_planner.close()
+        self.gizmo_events.close()
+        self.tools.target_events.close()
         self.worker.stop()
 
 

@@ -9,6 +9,8 @@ positions are Float32Arrays) and three.js objects from ``window.__viserMutable``
 
 from __future__ import annotations
 
+import asyncio
+import inspect
 import os
 import pathlib
 import time
@@ -25,6 +27,7 @@ from scdm import Scene
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
+from scdm_app.server.ordered import InOrder
 from scdm_app.server.origin import make_server
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
@@ -419,3 +422,17 @@ def drag_mouse(
         page.mouse.move(start[0] + step[0] * k, start[1] + step[1] * k)
         time.sleep(0.03)
     page.mouse.up()
+
+
+def call_back(callback: Callable[[Any], Any], event: Any, timeout: float = 30.0) -> None:
+    """Run a viser callback as viser does, and wait for what it queued to be handled.
+
+    An async callback (the gizmos' :class:`~scdm_app.server.ordered.InOrder`) runs to
+    its end; what it queued is then handled on its own thread before this returns.
+    """
+    result = callback(event)
+    if inspect.isawaitable(result):
+        asyncio.run(result)  # type: ignore[arg-type]
+        owner = getattr(callback, "__self__", None)
+        if isinstance(owner, InOrder):
+            assert owner.wait(timeout), "the gizmo's events were not handled in time"

@@ -20,7 +20,7 @@ from scdm.scene.bounds import MAX_SCENE_BYTES
 from scdm_app import App
 from scdm_app._markup import md_text
 from scdm_app._units import MM
-from tests._helpers import serve
+from tests._helpers import call_back, serve
 
 
 class Event:
@@ -35,7 +35,7 @@ def gizmo(app: App, phase: str, client_id: int, point_mm: np.ndarray | None = No
     if point_mm is not None:
         handle.position = tuple(np.asarray(point_mm) * MM)
     for cb in list(handle._impl_aux.update_cb):
-        cb(Event(handle, phase, client_id))
+        call_back(cb, Event(handle, phase, client_id))
 
 
 def upload(app: App, name: str, content: bytes) -> None:

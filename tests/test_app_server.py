@@ -21,7 +21,7 @@ from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._main import main
 from scdm_app._units import MM
-from tests._helpers import local_server, open_app
+from tests._helpers import call_back, local_server, open_app
 
 TOL = 2e-5  # m; the scene is sent as float32
 
@@ -57,7 +57,7 @@ def drag(app: App, points_mm: list[np.ndarray]) -> None:
 
 def fire(handle: viser.TransformControlsHandle, phase: str) -> None:
     for cb in list(handle._impl_aux.update_cb):
-        cb(GizmoEvent(handle, phase))
+        call_back(cb, GizmoEvent(handle, phase))
 
 
 def click(button: object) -> None:

@@ -48,7 +48,7 @@ from scdm_app.view.camera import (
     with_radius,
 )
 from scdm_app.view.tools import frame_points_mm
-from tests._helpers import serve, wait_for
+from tests._helpers import call_back, serve, wait_for
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
@@ -279,7 +279,7 @@ class Event:
 
 def fire(handle: Any, phase: str) -> None:
     for cb in list(handle._impl_aux.update_cb):
-        cb(Event(handle, phase))
+        call_back(cb, Event(handle, phase))
 
 
 @pytest.fixture
@@ -441,7 +441,7 @@ def test_a_zoomed_out_drag_moves_the_point_at_most_the_set_distance_per_pixel(
         for cb in list(gizmo._impl_aux.update_cb):
             event = Event(gizmo, phase)
             event.client_id = 7  # type: ignore[assignment]
-            cb(event)
+            call_back(cb, event)
     moved = app.editor.path[5] - start
     limit = float(app.tools.drag_scale.value)
     np.testing.assert_allclose(moved, [0.0, 0.0, 30 * limit], rtol=1e-6, atol=1e-6)

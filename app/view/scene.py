@@ -523,7 +523,7 @@ class SceneView:
         """While the user drags, the server leaves the gizmo where the user put it."""
         self._dragging = dragging
 
-    def add_gizmo(self, on_update: Callable[[Any], None]) -> viser.TransformControlsHandle:
+    def add_gizmo(self, on_update: Callable[[Any], Any]) -> viser.TransformControlsHandle:
         """The translation handle that follows the selected control point."""
         self.gizmo = self.api.add_transform_controls(
             "/path/handle",

@@ -30,6 +30,7 @@ import viser
 from scdm import Scene
 
 from .._units import MM
+from ..server.ordered import InOrder
 from ..server.viser_compat import handle_uuid, queue_javascript
 from ..state.drag import (
     SNAP_MODES,
@@ -188,7 +189,8 @@ class ViewTools:
             translation_limits=((-1e4, 1e4), (-1e4, 1e4), (-1e4, 1e4)),
             visible=False,
         )
-        self.target.on_update(self.handle_target)
+        self.target_events = InOrder(self.handle_target, name="scdm-app-target")
+        self.target.on_update(self.target_events.submit)
         server.on_client_connect(self._connected)
         server.on_client_disconnect(lambda client: self.cameras.forget(int(client.client_id)))
 
