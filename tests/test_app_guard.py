@@ -260,13 +260,21 @@ def test_hostile_values_to_every_input_are_refused_and_every_browser_stays(
     except Refusal:
         accepted, refused = None, True
     before = compat.handle_value(handle)
-    compat.dispatch(app.server, sender, compat.GuiUpdateMessage(key, updates))
-    stored = compat.handle_value(handle)
+    # The guard's decision alone: the app's callbacks run on viser's thread pool, and one
+    # that answers a value by putting it back (a jog switch outside Live) raced this read
+    # (CI: True accepted, False read). They are detached for the dispatch.
+    callbacks, detached = handle._impl.update_cb, []
+    handle._impl.update_cb = detached
+    try:
+        compat.dispatch(app.server, sender, compat.GuiUpdateMessage(key, updates))
+        stored = compat.handle_value(handle)
+        assert handle._impl.update_cb is detached  # nothing but the value was set
+    finally:
+        handle._impl.update_cb = callbacks
     if refused:
         assert stored == before
     elif not isinstance(handle, viser.GuiButtonHandle):
         assert stored == accepted
-    assert isinstance(handle._impl.update_cb, list)  # nothing but the value was set
     assert_buffer_encodable(app)
     assert all(c.closed is None for c in clients), [c.closed for c in clients]
 

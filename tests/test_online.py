@@ -8,6 +8,7 @@ before the first sample.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -158,7 +159,8 @@ def test_a_speed_command_never_drives_faster_than_its_fraction(
 ) -> None:
     """From rest, Speed(f) moves the head towards sign(f) at most at |f| of the head speed.
 
-    A fraction whose square underflows (1e-300) is a stop: the head stays put.
+    A fraction whose square underflows (1e-300, or to a subnormal) is a stop: the head
+    stays put.
     """
     name = data.draw(st.sampled_from(sorted(bundled_models)))
     model = bundled_models[name]
@@ -175,9 +177,20 @@ def test_a_speed_command_never_drives_faster_than_its_fraction(
     slack = LENGTH_RTOL * max(model.path_length, 1.0) + 4 * np.spacing(model.path_length)
     assert np.abs(np.diff(heads)).max() <= cap * model.limits.period * (1 + 1e-9) + slack
     assert np.all(np.diff(heads) * math.copysign(1.0, fraction) >= 0.0)
-    if (fraction * model.head_speed) ** 2 == 0.0:
+    if (fraction * model.head_speed) ** 2 < sys.float_info.min:  # zero or subnormal
         assert all(s.state == "stopped" for s in samples)
     _check(model, first, samples)
+
+
+@pytest.mark.parametrize("fraction", [3.579625686248383e-162, -1e-160, 1e-158])
+def test_a_fraction_whose_square_is_subnormal_is_a_stop(bundled_models, fraction) -> None:
+    """CI's counterexample: Speed(3.6e-162) from rest on the demo drove 1.4e-5 faster than
+    asked; its squared speed (3.2e-320) is subnormal, with too few bits for its root."""
+    model = bundled_models["ccdhrm_demo"]
+    follower = OnlineFollower(model, head_length=0.0)
+    samples = _run(follower, [(Speed(fraction), 30)])
+    assert all(s.head_speed == 0.0 and s.head_length == 0.0 for s in samples)
+    assert all(s.state == "stopped" for s in samples)
 
 
 @settings(max_examples=15)

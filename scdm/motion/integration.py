@@ -9,6 +9,7 @@ constant, so in w = d r(h) every line of the profile of x = hdot^2 is straight.
 from __future__ import annotations
 
 import math
+import sys
 
 from scdm.motion.commands import Command, FollowerState, Speed, Target
 from scdm.motion.follower_model import FollowerModel
@@ -35,7 +36,10 @@ def advance(
     for _ in range(16):
         frac = max(-1.0, min(1.0, float(command.fraction))) if isinstance(command, Speed) else 0.0
         cap = (frac * model.head_speed) ** 2
-        if cap > 0.0:  # a fraction so small that its square underflows is a stop
+        # A fraction so small that its square underflows is a stop: to zero, or to a
+        # subnormal, whose few bits put sqrt(cap) 1e-5 above the speed asked (CI found
+        # 3.6e-162 of the head speed driven at 1.4e-5 over it).
+        if cap >= sys.float_info.min:
             goal = length if frac > 0 else low
             rest: FollowerState = "at_end"
         elif isinstance(command, Target):
