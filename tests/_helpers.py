@@ -430,9 +430,13 @@ def call_back(callback: Callable[[Any], Any], event: Any, timeout: float = 30.0)
     An async callback (the gizmos' :class:`~scdm_app.server.ordered.InOrder`) runs to
     its end; what it queued is then handled on its own thread before this returns.
     """
+    owner = getattr(callback, "__self__", None)
+    if isinstance(owner, InOrder):
+        # Queued at once, as viser's loop does: starting an event loop here took long
+        # enough for the app's worker to move the handle before its pose was copied.
+        owner.put(event)
+        assert owner.wait(timeout), "the gizmo's events were not handled in time"
+        return
     result = callback(event)
     if inspect.isawaitable(result):
         asyncio.run(result)  # type: ignore[arg-type]
-        owner = getattr(callback, "__self__", None)
-        if isinstance(owner, InOrder):
-            assert owner.wait(timeout), "the gizmo's events were not handled in time"

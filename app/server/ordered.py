@@ -55,6 +55,10 @@ class InOrder:
 
     async def submit(self, event: Any) -> None:
         """viser's callback (async, so it runs on the event loop in message order)."""
+        self.put(event)
+
+    def put(self, event: Any) -> None:
+        """Queue ``event`` as it is now (what :meth:`submit` does, for a caller off the loop)."""
         handle = event.target
         pose = Pose(
             name=str(handle.name),
