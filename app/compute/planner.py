@@ -319,7 +319,7 @@ class Planner:
             version=version,
             path=path,
             head=float(head),
-            path_length=float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
+            path_length=_path_length(path),
             n_windows=0,
             scp_ms=(time.perf_counter() - t0) * 1e3,
             valid=False,
