@@ -45,6 +45,7 @@ from scdm.hardware.timing import PeriodStats
 from scdm.hardware.wire import MAX_LINE_USE, wire_budget, wire_table
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.scene_file import Scene
+from scdm.scp import SlidingControlPoints
 
 N_LINKS = 12
 PERIODS = 40
@@ -100,14 +101,17 @@ class WholeRun:
         )
 
 
-def whole_run(*, enforce_baud: bool) -> WholeRun:
+def whole_run(*, enforce_baud: bool, share: float = 1.0) -> WholeRun:
     """first_reach uncoiled at 50 Hz through ``scdm device-sim`` in its own process.
 
     The default settings (baud, telemetry rate, period), the line paced as a
-    UART's or not; the device starts in the plan's first pose.
+    UART's or not; the device starts in the plan's first pose. ``share``: the
+    run ends at rest with the head at this share of the path (1: its end).
     """
     path = bundled_scene_path("first_reach")
-    traj = plan_from_current(Scene.load(path), head_length=0.0, stop=None)
+    scene = Scene.load(path)
+    stop = None if share >= 1.0 else share * SlidingControlPoints.from_scene(scene).path_length
+    traj = plan_from_current(scene, head_length=0.0, stop=stop)
     planned = traj.n_samples * traj.period
     pace = ["--enforce-baud"] if enforce_baud else []
     device, port = start_device_process(

@@ -117,7 +117,7 @@ def test_clicking_a_point_and_dragging_its_handle_moves_it_and_the_snake(
     )
     arrows = gizmo_arrow(page, axis=2)  # z: up on the screen
     assert arrows is not None, "the handle is drawn"
-    drag_mouse(page, arrows[1], (0.0, -1.5), 8)  # 12 px up: about 45 mm, within the working range
+    drag_mouse(page, arrows[1], (0.0, -4.0), 3)  # 12 px up: about 45 mm, within the working range
     deadline = time.monotonic() + 10.0
     while np.array_equal(served.editor.path, path_before) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -320,13 +320,15 @@ def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path)
         app.select(7)
         app.panels.labels.value = True
         assert app.wait_idle(60)
-        pg = open_page(browser, app, viewport={"width": 1400, "height": 850}, dpr=None)
+        # The README's picture at the browser's own resolution; a check at half of it.
+        dpr = None if refresh else 0.5
+        pg = open_page(browser, app, viewport={"width": 1400, "height": 850}, dpr=dpr)
         pg.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         time.sleep(7.0)  # software rendering fades the scene in slowly
         target.parent.mkdir(exist_ok=True)
         pg.screenshot(path=str(target), timeout=120_000)  # software rendering under load
         pg.close()
-        assert target.stat().st_size > 50_000
+        assert target.stat().st_size > 50_000, target.stat().st_size
     finally:
         app.close()
         server.stop()

@@ -111,7 +111,7 @@ served = e2e.served  # the demo as scdm-app serves it, one app per test module
 
 @pytest.fixture(scope="module")
 def page(browser: Any, served: App) -> Iterator[Any]:
-    pg = open_page(browser, served, nodes=("/path/points",), dpr=1)
+    pg = open_page(browser, served, nodes=("/path/points",))
     pg.get_by_role("button", name="Frame all").wait_for(timeout=TIMEOUT_MS)
     yield pg
     pg.close()
@@ -221,7 +221,7 @@ def test_dragging_the_head_target_with_the_mouse_grows_the_path(page: Any, serve
             break
         time.sleep(0.2)
     assert arrows is not None
-    drag_mouse(page, arrows[1], along(*arrows, 5.0), 20)  # 100 px outward along the arrow
+    drag_mouse(page, arrows[1], along(*arrows, 20.0), 5)  # 100 px outward along the arrow
     deadline = time.monotonic() + 20.0
     while len(served.editor.path) == len(path0) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -331,7 +331,7 @@ def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> N
     try:
         assert app.wait_frame(120)
         pg = browser.new_page(viewport=VIEWPORT)
-        pg.goto(f"http://127.0.0.1:{server.get_port()}/?fixedDpr=1")
+        pg.goto(f"http://127.0.0.1:{server.get_port()}/?fixedDpr=0.5")
         pg.wait_for_function(
             "() => { const n = window.__viserSceneTree &&"
             " window.__viserSceneTree.getState()['/path/points'];"
@@ -364,7 +364,7 @@ def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> N
         wait_framed(pg, app, timeout=60.0)
         arrows = gizmo_arrow(pg, 2)
         assert arrows is not None, "the handle is drawn"
-        drag_mouse(pg, arrows[1], along(*arrows, 3.0), 10)  # 30 px along the z arrow
+        drag_mouse(pg, arrows[1], along(*arrows, 10.0), 3)  # 30 px along the z arrow
         deadline = time.monotonic() + 30.0
         while np.array_equal(app.editor.path, before) and time.monotonic() < deadline:
             time.sleep(0.1)

@@ -62,6 +62,21 @@ def _run(follower: OnlineFollower, commands) -> list:
     return samples
 
 
+def _drive_to_rest(
+    follower: OnlineFollower, command: Speed, *, at: float, budget: int, after: int = 50
+) -> list:
+    """Step ``command`` until the head rests at ``at`` (or ``budget`` periods), then ``after``
+    periods more, which must leave it there: the run costs the drive, not the budget."""
+    samples: list = []
+    while len(samples) < budget:
+        samples.append(follower.step(command))
+        if samples[-1].head_speed == 0.0 and samples[-1].head_length == at:
+            break
+    samples += _run(follower, [(command, after)])
+    assert all(s.head_speed == 0.0 and s.head_length == at for s in samples[-after:])
+    return samples
+
+
 def _check(
     model: FollowerModel, start_joints: np.ndarray, samples: list, before: np.ndarray | None = None
 ) -> None:
@@ -212,11 +227,12 @@ def test_kept_within_bounds_the_head_never_leaves_them_and_rests_on_them(
     big_l = model.solver.link_length
     samples = _run(follower, _commands(data.draw, length, start, big_l))
     end = data.draw(st.sampled_from([-1.0, 1.0]))
-    samples += _run(follower, [(Speed(end), 20_000)])  # drive into a bound: it rests there
+    bound = high if end > 0 else low
+    samples += _drive_to_rest(follower, Speed(end), at=bound, budget=20_000)
     heads = np.array([s.head_length for s in samples])
     assert heads.min() >= low and heads.max() <= high
     assert samples[-1].head_speed == 0.0
-    assert samples[-1].head_length == (high if end > 0 else low)
+    assert samples[-1].head_length == bound
     _check(model, first, samples)
 
 

@@ -418,7 +418,8 @@ README.md, "The wire")."""
 @pytest.mark.wallclock
 def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
     """``scdm device-sim --enforce-baud`` in its own process (a device is another machine)
-    at the default baud: a 50 Hz run of first_reach finishes within 2 % of its planned time.
+    at the default baud: a 50 Hz run of first_reach to 30 % of its path (15 s; the whole
+    path is the benchmark's) finishes within 2 % of its planned time.
 
     The planned time is one period per target (the last one waited out too). A
     late period is counted and restarts the schedule, so the run is longer by
@@ -428,7 +429,7 @@ def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
     """
     from benchmarks.bench_wire import whole_run
 
-    run = whole_run(enforce_baud=True)
+    run = whole_run(enforce_baud=True, share=0.3)
     status, stats, planned, paced = run.status, run.stats, run.planned, run.wall
     assert planned > 10.0
     assert status.state == "finished", status.reason
