@@ -18,7 +18,8 @@ def test_the_demo_region_meets_six_spheres(capsys, demo_path):
     hit = {c["obstacle"] for c in report["region_collisions"]}
     assert hit == {f"obstacle[{i}]" for i in (3, 4, 23, 53, 59, 66)}
     deepest = max(report["region_collisions"], key=lambda c: c["depth"])
-    assert deepest["obstacle"] == "obstacle[23]" and abs(deepest["depth"] - 57.79) < 0.01
+    # 57.81: the grown block's growth rounded up to 1e-4 L (holding.GROWTH_STEP), 57.79 unrounded.
+    assert deepest["obstacle"] == "obstacle[23]" and abs(deepest["depth"] - 57.81) < 0.005
     assert report["body_collisions"] and report["min_clearance"] < 0
     # The region holds the solver's whole body, wound part and exit included.
     assert report["body_outside_region"] == []

@@ -6,12 +6,15 @@ shells a region builds must not pile up along that chain (issue 19, item 4).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scdm.safety import ControlRegion
-from scdm.safety.region import RECENT_SHELLS, RecentShells
+from scdm.safety import ControlRegion, holding
+from scdm.safety.kernels import point_triangle_distance
+from scdm.safety.region import RECENT_SHELLS, RecentShells, _blocks_of
 from scdm.scene import Scene, bundled_scene_path
 from scdm.scp.solver import SlidingControlPoints
 
@@ -202,3 +205,126 @@ def test_a_moved_point_drops_the_shells_of_its_own_blocks_only(count: int, data)
     np.testing.assert_array_equal(
         child.mesh(subdivisions=1).vertices, fresh.mesh(subdivisions=1).vertices
     )
+
+
+def _exhaustive_holder(
+    pieces: np.ndarray, margins: np.ndarray, blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest holder by trying every candidate block (the search before its pruning)."""
+    from scipy.spatial import KDTree
+
+    k = min(holding.CANDIDATE_BLOCKS, len(blocks))
+    _, near = KDTree(blocks.mean(axis=1)).query(pieces.mean(axis=1), k=k)
+    near = np.asarray(near).reshape(len(pieces), k)
+    cand = blocks[near]
+    dist = point_triangle_distance(
+        pieces[:, None], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
+    ).max(axis=2)
+    best = dist.argmin(axis=1)
+    rows = np.arange(len(pieces))
+    return near[rows, best], dist[rows, best] + margins
+
+
+@settings(max_examples=40)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_points=st.integers(3, 40),
+    flat=st.floats(0.0, 1.0),
+    collinear=st.booleans(),
+)
+def test_the_pruned_holder_search_finds_what_trying_every_block_finds(
+    seed: int, n_points: int, flat: float, collinear: bool
+) -> None:
+    """Pieces near a path's blocks (nearly coplanar, as a gentle path's trail; straight runs
+    whose blocks have no plane): the same block and growth as the exhaustive search."""
+    rng = np.random.default_rng(seed)
+    points, pieces = _pieces_near_a_path(rng, n_points, flat, collinear)
+    blocks = _blocks_of(points)
+    margins = rng.uniform(0.0, 2.0, size=len(pieces))
+    found = holding._nearest_holder(pieces, margins, blocks)
+    expected = _exhaustive_holder(pieces, margins, blocks)
+    np.testing.assert_array_equal(found[0], expected[0])
+    np.testing.assert_array_equal(found[1], expected[1])
+
+
+def _pieces_near_a_path(
+    rng: np.random.Generator, n_points: int, flat: float, collinear: bool, count: int = 300
+) -> tuple[np.ndarray, np.ndarray]:
+    """A random path's points and ``count`` triangles in or near its blocks."""
+    steps = rng.normal(size=(n_points, 3)) * [100.0, 100.0, 100.0 * flat]
+    if collinear:
+        steps[: n_points // 2] = [80.0, 0.0, 0.0]
+    points = np.cumsum(steps, axis=0)
+    blocks = _blocks_of(points)
+    pick = rng.integers(0, len(blocks), size=count)
+    weights = rng.dirichlet(np.ones(3), size=(count, 3))
+    pieces = np.einsum("pcj,pjk->pck", weights, blocks[pick])
+    pieces += rng.normal(scale=rng.choice([0.0, 1e-9, 0.5, 20.0]), size=pieces.shape)
+    return points, pieces
+
+
+@settings(max_examples=40)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_points=st.integers(3, 40),
+    shift=st.floats(0.0, 300.0),
+    changed=st.floats(0.0, 1.0),
+)
+def test_holders_reused_after_an_edit_are_the_ones_a_new_search_finds(
+    seed: int, n_points: int, shift: float, changed: float
+) -> None:
+    """One point moved (its blocks with it, even into unchanged pieces) and some pieces
+    changed: the holders a sweep reuses from the last one are those of a search afresh."""
+    rng = np.random.default_rng(seed)
+    points, pieces = _pieces_near_a_path(rng, n_points, 0.5, False)
+    last = holding._nearest_holders(pieces, _blocks_of(points), None)
+    moved = points.copy()
+    moved[rng.integers(0, n_points)] += rng.normal(size=3) * shift
+    edited = pieces.copy()
+    redo = rng.random(len(pieces)) < changed
+    edited[redo] += rng.normal(scale=5.0, size=(int(redo.sum()), 3, 3))
+    reused = holding._nearest_holders(edited, _blocks_of(moved), last)
+    fresh = holding._nearest_holders(edited, _blocks_of(moved), None)
+    for field in ("near", "block", "dist"):
+        np.testing.assert_array_equal(getattr(reused, field), getattr(fresh, field), err_msg=field)
+
+
+def _edited(path: np.ndarray, data) -> np.ndarray:
+    """``path`` with one point moved, inserted or deleted (path[0], the start, kept)."""
+    kind = data.draw(st.sampled_from(["move", "insert", "delete"]))
+    i = data.draw(st.integers(1, len(path) - 1))
+    offset = np.array(data.draw(st.tuples(*[st.floats(-8.0, 8.0)] * 3)))
+    if kind == "move":
+        out = path.copy()
+        out[i] += offset
+        return out
+    if kind == "insert":
+        return np.insert(path, i, (path[i - 1] + path[i]) / 2 + offset, axis=0)
+    return np.delete(path, i, axis=0) if len(path) > 3 else path
+
+
+@settings(max_examples=12)
+@given(
+    name=st.sampled_from(["first_reach", "feeder_cavity", "external_maintenance"]), data=st.data()
+)
+def test_a_region_built_after_an_edit_is_the_one_built_afresh(name: str, data) -> None:
+    """``holding(previous=)`` reuses the last sweep's holders where the edit left the body: the
+    region is bit for bit the one built without it, as a drag's end (via ``with_point``) too."""
+    scene = Scene.load(bundled_scene_path(name))
+    solver = SlidingControlPoints.from_scene(scene)
+    diameter = scene.robot.link_diameter
+    before = ControlRegion.holding(solver, diameter=diameter)
+    path = _edited(np.asarray(scene.path, dtype=float), data)
+    edited = SlidingControlPoints.from_scene(dataclasses.replace(scene, path=path))
+    previous = before
+    moved = np.flatnonzero(
+        np.any(before.control_points != edited.control_points, axis=1)
+        if before.control_points.shape == edited.control_points.shape
+        else [False]
+    )
+    if moved.size == 1:  # a drag: its frames' regions carry the sweep along
+        previous = before.with_point(int(moved[0]), edited.control_points[moved[0]])
+    reused = ControlRegion.holding(edited, diameter=diameter, previous=previous)
+    fresh = ControlRegion.holding(edited, diameter=diameter)
+    for field in ("control_points", "pieces", "margins", "growth"):
+        np.testing.assert_array_equal(getattr(reused, field), getattr(fresh, field), err_msg=field)

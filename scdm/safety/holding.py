@@ -29,6 +29,7 @@ output for the path:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -54,15 +55,39 @@ CANDIDATE_BLOCKS = 6
 ABSORB = 0.005
 """Share of L up to which a block grows to hold a piece rather than the piece being kept:
 Algorithm 2's trail strays from the polygon by that little after a slightly short line."""
+GROWTH_STEP = 1e-4
+"""Share of L to which a block's growth is rounded up: an edit that moves the trail behind it
+by less (its ripples fade over the next windows) leaves the block's shell as it was."""
 MAX_PIECES = 1000
 """At most this many pieces are kept beside the blocks; the rest grow their blocks instead."""
 MAX_MARGIN = 0.005
 """Share of L above which a blending link's piece is split into shorter ones."""
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Sweep:
+    """Every piece a body sweeps, before absorption, with where it is held: what an edit reuses.
+
+    Attributes:
+        pieces: (P, 3, 3) the pieces' triangles.
+        blocks: (B, 3, 3) the blocks they were measured against.
+        near: (P, k) each piece's candidate blocks, nearest centre first.
+        reach: (P,) the distance from its centre to the last candidate's centre.
+        block: (P,) the candidate that holds it with the least growth.
+        dist: (P,) its farthest corner's distance to that block.
+    """
+
+    pieces: np.ndarray
+    blocks: np.ndarray
+    near: np.ndarray
+    reach: np.ndarray
+    block: np.ndarray
+    dist: np.ndarray
+
+
 def body_sweep(
-    solver: SlidingControlPoints, blocks: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    solver: SlidingControlPoints, blocks: np.ndarray, *, previous: Sweep | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sweep | None]:
     """Pieces that hold every link the solver outputs: (P, 3, 3), margins (P,), block growth (B,).
 
     A piece that one of its nearest blocks holds once grown by at most
@@ -70,20 +95,29 @@ def body_sweep(
     are all but the :data:`MAX_PIECES` pieces that need the most growth
     (long robots on long paths sweep very many), which keeps the region's
     size, and its display, bounded at a cost in tightness only.
+
+    ``previous`` (the sweep before an edit) lends its holders to the pieces
+    the edit left as they were: Algorithm 2's windows before the first moved
+    point are unchanged, and so are those once the trail has forgotten it.
+    The result is the same as without it. The fourth value is this sweep.
     """
     parts = [_window_quads(solver), _wound_quads(solver), _exit_links(solver)]
     pieces = np.concatenate([p for p, _ in parts])
     margins = np.concatenate([m for _, m in parts])
     growth = np.zeros(len(blocks))
     if not len(pieces):
-        return pieces, margins, growth
-    block, need = _nearest_holder(pieces, margins, blocks)
+        return pieces, margins, growth, None
+    sweep = _nearest_holders(pieces, blocks, previous)
+    need = sweep.dist + margins
+    block = sweep.near[np.arange(len(pieces)), sweep.block]
     absorbed = need <= ABSORB * solver.link_length
     kept = np.flatnonzero(~absorbed)
     if kept.size > MAX_PIECES:
         absorbed[kept[np.argsort(need[kept])[: kept.size - MAX_PIECES]]] = True
     np.maximum.at(growth, block[absorbed], np.maximum(need[absorbed], 0.0))
-    return pieces[~absorbed], margins[~absorbed], growth
+    step = GROWTH_STEP * solver.link_length
+    growth = np.maximum(np.ceil(growth / step) * step, growth)  # up: still holds its pieces
+    return pieces[~absorbed], margins[~absorbed], growth, sweep
 
 
 def _quads(a0: np.ndarray, a1: np.ndarray, b1: np.ndarray, b0: np.ndarray) -> np.ndarray:
@@ -259,18 +293,126 @@ def _nearest_holder(
     block iff its corners do: the growth needed is its farthest corner's
     distance plus its margin.
     """
+    sweep = _nearest_holders(pieces, blocks, None)
+    return sweep.near[np.arange(len(pieces)), sweep.block], sweep.dist + margins
+
+
+def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None) -> Sweep:
+    """:func:`_nearest_holder`'s search as a :class:`Sweep`, reusing ``previous`` where it holds.
+
+    A piece keeps its holder from ``previous`` when it is the same triangle,
+    none of its candidates moved, and no moved block's centre came within
+    its candidates' reach: its candidates, and so its holder, are then what
+    a new search finds.
+    """
     from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
     k = min(CANDIDATE_BLOCKS, len(blocks))
-    _, near = KDTree(blocks.mean(axis=1)).query(pieces.mean(axis=1), k=k)
-    near = np.asarray(near).reshape(len(pieces), k)
-    dist = np.empty(near.shape)
+    near = np.zeros((len(pieces), k), dtype=np.intp)
+    reach = np.zeros(len(pieces))
+    best = np.zeros(len(pieces), dtype=np.intp)
+    dist = np.zeros(len(pieces))
+    new, old = _reusable(pieces, blocks, previous, k)
+    if previous is not None and new.size:
+        near[new], reach[new] = previous.near[old], previous.reach[old]
+        best[new], dist[new] = previous.block[old], previous.dist[old]
+    todo = np.setdiff1d(np.arange(len(pieces)), new, assume_unique=True)
+    if todo.size:
+        found, nearest = KDTree(blocks.mean(axis=1)).query(pieces[todo].mean(axis=1), k=k)
+        near[todo] = np.asarray(nearest).reshape(todo.size, k)
+        reach[todo] = np.asarray(found).reshape(todo.size, k)[:, -1]
+        best[todo], dist[todo] = _search(pieces[todo], blocks, near[todo])
+    return Sweep(pieces, blocks, near, reach, best, dist)
+
+
+def _reusable(
+    pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``pieces`` whose holder ``previous`` has, and their rows there."""
+    empty = np.zeros(0, dtype=np.intp)
+    if previous is None or previous.blocks.shape != blocks.shape or previous.near.shape[1] != k:
+        return empty, empty
+    n = min(len(pieces), len(previous.pieces))
+    # Aligned from the start (windows before the edit) and from the end (windows after the
+    # trail forgot it, shifted when the edit changed how many links some window sweeps).
+    head = np.flatnonzero((pieces[:n] == previous.pieces[:n]).all(axis=(1, 2)))
+    tail = np.flatnonzero(
+        (pieces[len(pieces) - n :] == previous.pieces[len(previous.pieces) - n :]).all(axis=(1, 2))
+    )
+    new = np.concatenate([head, len(pieces) - n + tail])
+    old = np.concatenate([head, len(previous.pieces) - n + tail])
+    new, first = np.unique(new, return_index=True)
+    old = old[first]
+    moved = np.flatnonzero((blocks != previous.blocks).any(axis=(1, 2)))
+    if moved.size:
+        touched = np.isin(previous.near[old], moved).any(axis=1)
+        centers = pieces[new].mean(axis=1)
+        gap = np.linalg.norm(centers[:, None] - blocks[moved].mean(axis=1)[None], axis=2)
+        # A moved block that came as near as the candidates' reach may be one of them now.
+        closer = (gap <= previous.reach[old, None] * (1 + 1e-12) + 1e-9).any(axis=1)
+        keep = ~(touched | closer)
+        new, old = new[keep], old[keep]
+    return new, old
+
+
+def _search(
+    pieces: np.ndarray, blocks: np.ndarray, near: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per piece, the column of ``near`` (P, k) that holds it with the least growth, and the
+    distance from its farthest corner to that block (the growth less its margin).
+
+    Candidates are tried nearest first; one whose lower bound
+    (:class:`_BlockFloors`) is no less than the best so far cannot hold the
+    piece with less growth and is skipped, which is nearly all of them (ties
+    keep the nearer candidate, as trying them all does).
+    """
+    floor = _BlockFloors(blocks)
+    best = np.zeros(len(pieces), dtype=np.intp)
+    dist = np.empty(len(pieces))
     for start in range(0, len(pieces), BATCH):  # bounded temporaries for long robots
         sl = slice(start, start + BATCH)
-        cand = blocks[near[sl]]  # (b, k, 3, 3)
-        dist[sl] = point_triangle_distance(
-            pieces[sl, None, :, :], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
-        ).max(axis=2)
-    best = dist.argmin(axis=1)
-    rows = np.arange(len(pieces))
-    return near[rows, best], dist[rows, best] + margins
+        dist[sl] = _farthest_corner(pieces[sl], blocks[near[sl, 0]])
+        for c in range(1, near.shape[1]):
+            rows = start + np.flatnonzero(floor(pieces[sl], near[sl, c]) < dist[sl])
+            if not rows.size:
+                continue
+            d = _farthest_corner(pieces[rows], blocks[near[rows, c]])
+            better = d < dist[rows]
+            dist[rows[better]], best[rows[better]] = d[better], c
+    return best, dist
+
+
+def _farthest_corner(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """(P,) the distance from each piece's farthest corner to its block (both (P, 3, 3))."""
+    return point_triangle_distance(
+        pieces, blocks[:, None, 0], blocks[:, None, 1], blocks[:, None, 2]
+    ).max(axis=1)
+
+
+class _BlockFloors:
+    """Lower bounds of the farthest-corner distance from pieces to blocks, a few flops each.
+
+    A point is no nearer a triangle than to its plane, nor than its distance
+    to the triangle's centre less the centre's farthest corner. Both are
+    shrunk by a millionth of the block's size for rounding; a block too thin
+    for a reliable normal (sine of its angle below 1e-7) has no plane bound.
+    """
+
+    def __init__(self, blocks: np.ndarray) -> None:
+        e1, e2 = blocks[:, 1] - blocks[:, 0], blocks[:, 2] - blocks[:, 0]
+        n = np.cross(e1, e2)
+        n2 = np.einsum("bk,bk->b", n, n)
+        planar = n2 > 1e-14 * np.einsum("bk,bk->b", e1, e1) * np.einsum("bk,bk->b", e2, e2)
+        self.unit = np.where(planar[:, None], n / np.sqrt(np.where(planar, n2, 1.0))[:, None], 0.0)
+        self.origin = blocks[:, 0]
+        self.center = blocks.mean(axis=1)
+        self.reach = np.linalg.norm(blocks - self.center[:, None], axis=2).max(axis=1)
+        self.slack = 1e-6 * np.maximum(self.reach, 1.0)
+
+    def __call__(self, pieces: np.ndarray, block: np.ndarray) -> np.ndarray:
+        """(P,) a lower bound of :func:`_farthest_corner` of ``pieces`` to blocks ``block``."""
+        plane = np.abs(
+            np.einsum("pck,pk->pc", pieces - self.origin[block, None], self.unit[block])
+        ).max(axis=1)
+        ball = np.linalg.norm(pieces - self.center[block, None], axis=2).max(axis=1)
+        return np.maximum(plane, ball - self.reach[block]) - self.slack[block]

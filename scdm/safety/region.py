@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     import trimesh
     from scipy.spatial import KDTree
 
+    from scdm.safety.holding import Sweep
     from scdm.scp.solver import SlidingControlPoints
 
 # ============================================================================ the region
@@ -208,6 +209,9 @@ class ControlRegion:
     _recent: RecentShells = dataclasses.field(
         default_factory=RecentShells, init=False, repr=False, compare=False
     )
+    # The body sweep a holding region was built from (its pieces before absorption and
+    # their holders), which the next :meth:`holding` reuses where an edit left it alone.
+    _sweep: Sweep | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         points = as_points(self.control_points, "control_points", min_count=2)
@@ -243,13 +247,16 @@ class ControlRegion:
         Every link :meth:`~scdm.scp.solver.SlidingControlPoints.follow` can
         return for this path lies inside (:mod:`scdm.safety.holding`).
         ``previous`` (the region before an edit) lends its meshes to every
-        block and piece that did not change.
+        block and piece that did not change, and its sweep's holders to the
+        pieces that did not; the region is the same as without it.
         """
         from scdm.safety.holding import body_sweep
 
         points = solver.control_points
-        pieces, margins, growth = body_sweep(solver, _blocks_of(points))
+        before = None if previous is None else previous._sweep
+        pieces, margins, growth, sweep = body_sweep(solver, _blocks_of(points), previous=before)
         region = cls(points, diameter, pieces, margins, growth)
+        object.__setattr__(region, "_sweep", sweep)
         if previous is not None:
             region._adopt_shells(previous)
         return region
@@ -613,6 +620,7 @@ class ControlRegion:
         points[index] = np.asarray(point, dtype=np.float64)
         region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
         region._adopt_unmoved_shells(self, _blocks_using(index, self.n_blocks))
+        object.__setattr__(region, "_sweep", self._sweep)  # the body it holds is the same
         return region
 
 
