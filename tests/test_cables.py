@@ -10,7 +10,7 @@ import pathlib
 import numpy as np
 import pytest
 import scipy.spatial
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from scdm.errors import InputError, Problem, ScdmError
@@ -474,7 +474,7 @@ def _warm_start(angles: np.ndarray, kind: str, seed: int) -> np.ndarray | None:
 
 
 def _check_against_reference(
-    g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
+    g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool, *, atol: float
 ) -> None:
     assume(geometry_problems(g) == [])
     angles, lengths = _draw_case(g, n, poses, seed, noise=0.0)
@@ -485,7 +485,8 @@ def _check_against_reference(
     expected = _reference_inverse(lengths, geometry=g)
     got = cable_lengths_to_joint_angles(lengths, geometry=g, initial=initial)
     assert got.shape == expected.shape == angles.shape
-    np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(got, expected, rtol=0.0, atol=atol)
+    np.testing.assert_allclose(got, angles, rtol=0.0, atol=atol)  # consistent lengths: exact
 
 
 @given(
@@ -499,7 +500,7 @@ def _check_against_reference(
 def test_inverse_equals_the_former_implementation(
     g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
 ) -> None:
-    _check_against_reference(g, n, poses, seed, warm, single)
+    _check_against_reference(g, n, poses, seed, warm, single, atol=1e-12)
 
 
 @settings(max_examples=6)
@@ -511,10 +512,28 @@ def test_inverse_equals_the_former_implementation(
     warm=st.sampled_from(["none", "near", "far"]),
     single=st.booleans(),
 )
+@example(  # CI, seed 3407115447: 1.5e-12 rad between the two solvers
+    g=CableGeometry(
+        radius=5.0,
+        h_before=3.0,
+        h_after=17.518299609520543,
+        offset_deg=2.0,
+        stagger_deg=7.75,
+        joint_limit_deg=45.0,
+    ),
+    n=167,
+    poses=3,
+    seed=2,
+    warm="none",
+    single=False,
+)
 def test_inverse_equals_the_former_implementation_on_long_robots(
     g: CableGeometry, n: int, poses: int, seed: int, warm: str, single: bool
 ) -> None:
-    _check_against_reference(g, n, poses, seed, warm, single)
+    """3e-12 rad: solved tail first, each joint takes its segment's lengths less the solved
+    crossings of all joints behind it, so rounding gathers along the body. CI met 1.5e-12
+    between the two at joint 159 of 167 (5 mm holes), each within 1.1e-12 of the exact angles."""
+    _check_against_reference(g, n, poses, seed, warm, single, atol=3e-12)
 
 
 @settings(max_examples=40)

@@ -43,6 +43,14 @@ def _over(traj, lim: MotionLimits) -> tuple[np.ndarray, np.ndarray]:
     return v.max(axis=1) > lim.v_max * (1 + RTOL), a.max(axis=1) > lim.a_max * (1 + RTOL)
 
 
+def _assert_too_long(exc: InputError) -> None:
+    """A random path can slow the head so much (a joint's slope huge at a sharp kink) that
+    the motion needs more samples than a plan may hold: then the documented answer is the
+    cost model's located refusal, before anything is sampled."""
+    allowed = f"more than the {MAX_PLAN_SAMPLES} allowed"
+    assert all(str(q).startswith("limits: ") and allowed in str(q) for q in exc.problems)
+
+
 @settings(max_examples=30)
 @given(scp_problems(), st.floats(0, 1), st.floats(0, 1), limits_st)
 def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
@@ -51,11 +59,7 @@ def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
     try:
         traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
     except InputError as exc:
-        # A random path can slow the head so much (a joint's slope huge at a sharp kink)
-        # that the motion needs more samples than a plan may hold: then the documented
-        # answer is the cost model's located refusal, before anything is sampled.
-        allowed = f"more than the {MAX_PLAN_SAMPLES} allowed"
-        assert all(str(q).startswith("limits: ") and allowed in str(q) for q in exc.problems)
+        _assert_too_long(exc)
         return
     over_v, over_a = _over(traj, lim)
     assert not over_v.any() and not over_a.any()
@@ -69,7 +73,11 @@ def test_uncoiling_and_coiling_back_across_every_release_hold_v_and_a(scp, lim):
     # the way, after lines of any length. Nothing is excluded: every sample's finite
     # differences hold both limits.
     for a, b in ((0.0, 1.0), (1.0, 0.0)):
-        traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
+        try:
+            traj = rscp(scp, _request(scp, a, b, lim), limits=lim)
+        except InputError as exc:  # CI, seed 3407115447: 2 links, 45,132 s of motion
+            _assert_too_long(exc)
+            continue
         over_v, over_a = _over(traj, lim)
         assert not over_v.any() and not over_a.any()
         assert not [i for i in traj.issues if i.fixable]

@@ -140,10 +140,12 @@ def cable_lengths_to_joint_angles(
     Each joint starts from the warm start where it fits, else from a closed
     form (exact for consistent lengths, see :func:`_closed_form`), else, for
     lengths no bend nearly fits, from the nearest bend of a 2-degree grid, as
-    before. The result equals the former per-segment solver's to 1e-12 rad,
-    except that backtracking now ignores cost changes within the cost's own
-    rounding, where the former one stalled up to ~1e-10 rad short of the
-    least-squares bend of noisy lengths.
+    before. The result equals the former per-segment solver's to 1e-12 rad
+    (a few 1e-12 on robots of over a hundred links, whose joints each take the
+    rounding of all the solved joints behind them), except that backtracking
+    now ignores cost changes within the cost's own rounding, where the former
+    one stalled up to ~1e-10 rad short of the least-squares bend of noisy
+    lengths.
 
     Args:
         cable_lengths: (..., 3N) lengths (mm).
