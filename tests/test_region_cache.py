@@ -325,6 +325,8 @@ def test_a_region_built_after_an_edit_is_the_one_built_afresh(name: str, data) -
     if moved.size == 1:  # a drag: its frames' regions carry the sweep along
         previous = before.with_point(int(moved[0]), edited.control_points[moved[0]])
     reused = ControlRegion.holding(edited, diameter=diameter, previous=previous)
+    # Handed on: the regions kept behind (an app's undo) do not each hold a sweep.
+    assert before._sweep.sweep is None and previous._sweep.sweep is None
     fresh = ControlRegion.holding(edited, diameter=diameter)
     for field in ("control_points", "pieces", "margins", "growth"):
         np.testing.assert_array_equal(getattr(reused, field), getattr(fresh, field), err_msg=field)

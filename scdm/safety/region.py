@@ -211,7 +211,9 @@ class ControlRegion:
     )
     # The body sweep a holding region was built from (its pieces before absorption and
     # their holders), which the next :meth:`holding` reuses where an edit left it alone.
-    _sweep: Sweep | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
+    _sweep: _HandedSweep = dataclasses.field(
+        default_factory=lambda: _HandedSweep(), init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         points = as_points(self.control_points, "control_points", min_count=2)
@@ -253,10 +255,10 @@ class ControlRegion:
         from scdm.safety.holding import body_sweep
 
         points = solver.control_points
-        before = None if previous is None else previous._sweep
+        before = None if previous is None else previous._sweep.take()
         pieces, margins, growth, sweep = body_sweep(solver, _blocks_of(points), previous=before)
         region = cls(points, diameter, pieces, margins, growth)
-        object.__setattr__(region, "_sweep", sweep)
+        region._sweep.sweep = sweep
         if previous is not None:
             region._adopt_shells(previous)
         return region
@@ -620,8 +622,24 @@ class ControlRegion:
         points[index] = np.asarray(point, dtype=np.float64)
         region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
         region._adopt_unmoved_shells(self, _blocks_using(index, self.n_blocks))
-        object.__setattr__(region, "_sweep", self._sweep)  # the body it holds is the same
+        object.__setattr__(region, "_sweep", self._sweep)  # the same body: the same sweep
         return region
+
+
+class _HandedSweep:
+    """A holding region's sweep, shared with the regions :meth:`ControlRegion.with_point`
+    derives from it, and handed on to the next :meth:`ControlRegion.holding` built from any
+    of them: only the newest keeps one (about 14 MB at 100 links on 500 control points), so
+    the settled regions an app keeps for undo do not each hold theirs."""
+
+    __slots__ = ("sweep",)
+
+    def __init__(self) -> None:
+        self.sweep: Sweep | None = None
+
+    def take(self) -> Sweep | None:
+        sweep, self.sweep = self.sweep, None
+        return sweep
 
 
 def _blocks_using(index: int, n_blocks: int) -> range:
