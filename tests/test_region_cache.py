@@ -207,10 +207,9 @@ def test_a_moved_point_drops_the_shells_of_its_own_blocks_only(count: int, data)
     )
 
 
-def _exhaustive_holder(
-    pieces: np.ndarray, margins: np.ndarray, blocks: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The nearest holder by trying every candidate block (the search before its pruning)."""
+def _exhaustive_holder(pieces: np.ndarray, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The holding block and its farthest-corner distance by trying every candidate block
+    (the search before its pruning)."""
     from scipy.spatial import KDTree
 
     k = min(holding.CANDIDATE_BLOCKS, len(blocks))
@@ -222,7 +221,7 @@ def _exhaustive_holder(
     ).max(axis=2)
     best = dist.argmin(axis=1)
     rows = np.arange(len(pieces))
-    return near[rows, best], dist[rows, best] + margins
+    return near[rows, best], dist[rows, best]
 
 
 @settings(max_examples=40)
@@ -240,11 +239,10 @@ def test_the_pruned_holder_search_finds_what_trying_every_block_finds(
     rng = np.random.default_rng(seed)
     points, pieces = _pieces_near_a_path(rng, n_points, flat, collinear)
     blocks = _blocks_of(points)
-    margins = rng.uniform(0.0, 2.0, size=len(pieces))
-    found = holding._nearest_holder(pieces, margins, blocks)
-    expected = _exhaustive_holder(pieces, margins, blocks)
-    np.testing.assert_array_equal(found[0], expected[0])
-    np.testing.assert_array_equal(found[1], expected[1])
+    found = holding._nearest_holders(pieces, blocks, None)
+    holder, dist = _exhaustive_holder(pieces, blocks)
+    np.testing.assert_array_equal(found.holder, holder)
+    np.testing.assert_array_equal(found.dist, dist)
 
 
 def _pieces_near_a_path(
@@ -285,7 +283,7 @@ def test_holders_reused_after_an_edit_are_the_ones_a_new_search_finds(
     edited[redo] += rng.normal(scale=5.0, size=(int(redo.sum()), 3, 3))
     reused = holding._nearest_holders(edited, _blocks_of(moved), last)
     fresh = holding._nearest_holders(edited, _blocks_of(moved), None)
-    for field in ("near", "block", "dist"):
+    for field in ("near", "best", "dist"):
         np.testing.assert_array_equal(getattr(reused, field), getattr(fresh, field), err_msg=field)
 
 

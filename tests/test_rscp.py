@@ -70,8 +70,8 @@ def test_optimal_holds_v_and_a_on_its_own_samples(scp, a, b, lim):
 @given(scp_problems(base="drum", max_lines=14), limits_st)
 def test_uncoiling_and_coiling_back_across_every_release_hold_v_and_a(scp, lim):
     # The whole path out and back: every joint leaves the drum (and is wound again) on
-    # the way, after lines of any length. Nothing is excluded: every sample's finite
-    # differences hold both limits.
+    # the way, after lines of any length. Nothing is excluded but a plan the cost model
+    # refuses: every sample's finite differences hold both limits.
     for a, b in ((0.0, 1.0), (1.0, 0.0)):
         try:
             traj = rscp(scp, _request(scp, a, b, lim), limits=lim)

@@ -73,7 +73,7 @@ class Sweep:
         blocks: (B, 3, 3) the blocks they were measured against.
         near: (P, k) each piece's candidate blocks, nearest centre first.
         reach: (P,) the distance from its centre to the last candidate's centre.
-        block: (P,) the candidate that holds it with the least growth.
+        best: (P,) the column of ``near`` that holds it with the least growth.
         dist: (P,) its farthest corner's distance to that block.
     """
 
@@ -81,8 +81,13 @@ class Sweep:
     blocks: np.ndarray
     near: np.ndarray
     reach: np.ndarray
-    block: np.ndarray
+    best: np.ndarray
     dist: np.ndarray
+
+    @property
+    def holder(self) -> np.ndarray:
+        """(P,) the block that holds each piece with the least growth (``dist`` + margin)."""
+        return self.near[np.arange(len(self.pieces)), self.best]
 
 
 def body_sweep(
@@ -109,7 +114,7 @@ def body_sweep(
         return pieces, margins, growth, None
     sweep = _nearest_holders(pieces, blocks, previous)
     need = sweep.dist + margins
-    block = sweep.near[np.arange(len(pieces)), sweep.block]
+    block = sweep.holder
     absorbed = need <= ABSORB * solver.link_length
     kept = np.flatnonzero(~absorbed)
     if kept.size > MAX_PIECES:
@@ -284,21 +289,12 @@ def _link_pieces(
     return np.stack([a0, a1, b1], axis=1), margins, g, j
 
 
-def _nearest_holder(
-    pieces: np.ndarray, margins: np.ndarray, blocks: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """For each piece, the nearby block that needs the least growth to hold it, and that growth.
+def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None) -> Sweep:
+    """For each piece, the nearby block that needs the least growth to hold it, as a :class:`Sweep`.
 
     Distance to a block is convex, so a grown triangle lies in the grown
     block iff its corners do: the growth needed is its farthest corner's
     distance plus its margin.
-    """
-    sweep = _nearest_holders(pieces, blocks, None)
-    return sweep.near[np.arange(len(pieces)), sweep.block], sweep.dist + margins
-
-
-def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None) -> Sweep:
-    """:func:`_nearest_holder`'s search as a :class:`Sweep`, reusing ``previous`` where it holds.
 
     A piece keeps its holder from ``previous`` when it is the same triangle,
     none of its candidates moved, and no moved block's centre came within
@@ -312,10 +308,10 @@ def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | N
     reach = np.zeros(len(pieces))
     best = np.zeros(len(pieces), dtype=np.intp)
     dist = np.zeros(len(pieces))
-    new, old = _reusable(pieces, blocks, previous, k)
+    new, old = _reusable(pieces, blocks, previous)
     if previous is not None and new.size:
         near[new], reach[new] = previous.near[old], previous.reach[old]
-        best[new], dist[new] = previous.block[old], previous.dist[old]
+        best[new], dist[new] = previous.best[old], previous.dist[old]
     todo = np.setdiff1d(np.arange(len(pieces)), new, assume_unique=True)
     if todo.size:
         found, nearest = KDTree(blocks.mean(axis=1)).query(pieces[todo].mean(axis=1), k=k)
@@ -326,11 +322,11 @@ def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | N
 
 
 def _reusable(
-    pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None, k: int
+    pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows of ``pieces`` whose holder ``previous`` has, and their rows there."""
     empty = np.zeros(0, dtype=np.intp)
-    if previous is None or previous.blocks.shape != blocks.shape or previous.near.shape[1] != k:
+    if previous is None or previous.blocks.shape != blocks.shape:  # the same k, too
         return empty, empty
     n = min(len(pieces), len(previous.pieces))
     # Aligned from the start (windows before the edit) and from the end (windows after the

@@ -152,6 +152,22 @@ def _convex_hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(points[used], faces.reshape(-1, 3), process=False)
 
 
+class _HandedSweep:
+    """A holding region's sweep, shared with the regions :meth:`ControlRegion.with_point`
+    derives from it, and handed on to the next :meth:`ControlRegion.holding` built from any
+    of them: only the newest keeps one (about 14 MB at 100 links on 500 control points), so
+    the settled regions an app keeps for undo do not each hold theirs."""
+
+    __slots__ = ("sweep",)
+
+    def __init__(self) -> None:
+        self.sweep: Sweep | None = None
+
+    def take(self) -> Sweep | None:
+        sweep, self.sweep = self.sweep, None
+        return sweep
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ControlRegion:
     """The safety region of a control polyline (paper, Section II-B).
@@ -212,7 +228,7 @@ class ControlRegion:
     # The body sweep a holding region was built from (its pieces before absorption and
     # their holders), which the next :meth:`holding` reuses where an edit left it alone.
     _sweep: _HandedSweep = dataclasses.field(
-        default_factory=lambda: _HandedSweep(), init=False, repr=False, compare=False
+        default_factory=_HandedSweep, init=False, repr=False, compare=False
     )
 
     def __post_init__(self) -> None:
@@ -624,22 +640,6 @@ class ControlRegion:
         region._adopt_unmoved_shells(self, _blocks_using(index, self.n_blocks))
         object.__setattr__(region, "_sweep", self._sweep)  # the same body: the same sweep
         return region
-
-
-class _HandedSweep:
-    """A holding region's sweep, shared with the regions :meth:`ControlRegion.with_point`
-    derives from it, and handed on to the next :meth:`ControlRegion.holding` built from any
-    of them: only the newest keeps one (about 14 MB at 100 links on 500 control points), so
-    the settled regions an app keeps for undo do not each hold theirs."""
-
-    __slots__ = ("sweep",)
-
-    def __init__(self) -> None:
-        self.sweep: Sweep | None = None
-
-    def take(self) -> Sweep | None:
-        sweep, self.sweep = self.sweep, None
-        return sweep
 
 
 def _blocks_using(index: int, n_blocks: int) -> range:
