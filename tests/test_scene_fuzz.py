@@ -16,7 +16,7 @@ import json
 import pathlib
 
 import hypothesis.strategies as st
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 
 from scdm import InputError, Scene
 from scdm.scene import bundled_scene_names, bundled_scene_path
@@ -195,6 +195,8 @@ def mutants(draw: st.DrawFn) -> str:
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 @given(mutants())
+@example('"\\udcff"')  # CI, seed of stop 25: a document that is one bad string
+@example('["\\udcff"]')
 def test_every_mutant_loads_or_is_refused_with_a_location(text: str) -> None:
     try:
         scene = Scene.from_json(text, name="mutant")

@@ -140,7 +140,8 @@ class Scene:
                 files may come from (relative names inside it only). Without
                 either, mesh obstacles must embed their vertices and faces.
         """
-        problems = tree_problems(data)
+        # A document that is not an object is refused as such, whatever it holds.
+        problems = tree_problems(data) if isinstance(data, dict) else []
         if problems:
             raise SceneError(problems)
         p = _Parser()
