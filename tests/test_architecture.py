@@ -1,7 +1,7 @@
 """The package's layering: imports run one way, stage by stage, and ``import scdm`` stays light.
 
 Stages (see each subpackage's docstring): errors/tolerances/rotations -> scene -> model ->
-scp -> motion -> safety | hardware -> cli. A module may import modules of earlier stages
+scp -> motion -> safety | hardware -> route -> cli. A module may import modules of earlier stages
 and of its own subpackage, never a later stage or a peer (safety and hardware are peers).
 Every import counts, also one inside a function or under ``TYPE_CHECKING``.
 """
@@ -29,6 +29,7 @@ STAGES = {
     "scdm.motion": 4,
     "scdm.safety": 5,
     "scdm.hardware": 5,
+    "scdm.route": 5.5,  # above safety; reads hardware's actuator checks
     "scdm.cli": 6,
 }
 TOP = 7  # scdm/__init__.py and scdm/__main__.py gather the stages

@@ -12,6 +12,7 @@ import numpy as np
 
 from scdm.cli.check import add_check_parser
 from scdm.cli.plan import add_plan_parser
+from scdm.cli.route import add_route_parsers
 from scdm.cli.send import add_send_parser
 from scdm.cli.teleop import add_teleop_parser
 from scdm.errors import ScdmError
@@ -184,6 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     for register in (
         add_check_parser,
         add_plan_parser,
+        add_route_parsers,
         add_send_parser,
         add_teleop_parser,
         add_device_sim_parser,

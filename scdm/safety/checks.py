@@ -105,11 +105,7 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
     """
     if not obstacles:
         return RegionReport((), math.inf, None, None, None)
-    cores = obstacle_signed_distances(region.cores, obstacles, segments=False)
-    cores -= region.radius + region.core_margins[:, None]
-    # A piece's contact is the one of the block it is named after.
-    clearance = np.full((region.n_blocks, len(obstacles)), np.inf)
-    np.minimum.at(clearance, region.core_blocks, cores)
+    clearance = block_clearances(region, obstacles)
     lines = obstacle_signed_distances(region.control_lines, obstacles, segments=True)
     last_line = region.n_control_lines - 1
     first = np.arange(region.n_blocks)
@@ -137,6 +133,19 @@ def check_region(region: ControlRegion, obstacles: Sequence[Obstacle]) -> Region
         nearest_block=int(j),
         nearest_control_line=int(nearest_line[j, o]),
     )
+
+
+def block_clearances(region: ControlRegion, obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """(n_blocks, O) each block's signed clearance from each obstacle, as :func:`check_region`.
+
+    A piece of a holding region (with its margin) counts for the block it is
+    named after.
+    """
+    cores = obstacle_signed_distances(region.cores, obstacles, segments=False)
+    cores -= region.radius + region.core_margins[:, None]
+    clearance = np.full((region.n_blocks, len(obstacles)), np.inf)
+    np.minimum.at(clearance, region.core_blocks, cores)
+    return clearance
 
 
 def grown_contacts(region: ControlRegion, obstacles: Sequence[Obstacle]) -> list[tuple[int, int]]:
@@ -496,6 +505,7 @@ def _head_labels(head_lengths: ArrayLike | None, cycles: int) -> list[float] | l
 
 __all__ = [
     "BodyContact",
+    "block_clearances",
     "BodyReport",
     "RegionContact",
     "RegionExit",
