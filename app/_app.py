@@ -35,10 +35,12 @@ from .compute.motion import Motion, MotionPlanner
 from .compute.planner import Planner
 from .compute.player import Direction, LoopMode, Player
 from .compute.problems import Analysis
+from .compute.routing import Candidate, RouteComputer, RouteKind, RouteRequest
 from .compute.worker import LatestWorker
 from .panels.control import Panels
 from .panels.device import DevicePanel
 from .panels.interfaces import ExportFormat
+from .panels.route import RoutePanel
 from .robot.live import LiveLoop
 from .robot.session import RobotSession
 from .server.guard import InputGuard
@@ -132,6 +134,16 @@ class App:
         self.tools = ViewTools(
             server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius
         )
+        # The route's goal and the candidate have one owner each: these fields (under the lock).
+        self.route_goal = np.asarray(scene.path[-1], dtype=float).copy()
+        self.candidate: Candidate | None = None
+        self.routes = RouteComputer(self._route_done)
+        self.route_panel = RoutePanel(
+            server, container=self.panels.path_tab, actions=self, guarded=self.panels.guarded
+        )
+        self.route_panel.place_goal(self.route_goal)
+        self.goal_events = InOrder(self.move_goal, name="scdm-app-goal")
+        self.route_panel.goal.on_update(self.goal_events.submit)
         self.player = Player(
             get_motion=self.motion,
             get_head=lambda: self.editor.head,
@@ -725,6 +737,103 @@ class App:
         with self.lock:
             return self._pending_scene is not None
 
+    # -- routes ------------------------------------------------------------------------------
+
+    def request_route(self, kind: RouteKind, *, client: Any | None = None) -> None:
+        """Compute a route to the goal, or a repair of the path, off the GUI thread.
+
+        The candidate is shown to every browser, so only the browser in
+        control may ask (as for an edit).
+        """
+        self._commit_typed()
+        watching = self.robot.control_refusal(_id_of(client), f"{kind} the path")
+        if watching is not None:
+            self.panels.notify("Watching", watching, error=True, client=client)
+            return
+        try:
+            scene = self.edited_scene()
+        except ScdmError as exc:
+            self.panels.notify(
+                "Cannot " + kind,
+                "; ".join(str(p) for p in exc.problems[:3]),
+                error=True,
+                client=client,
+            )
+            return
+        with self.lock:
+            request = RouteRequest(
+                kind,
+                scene,
+                self.route_goal.copy() if kind == "route" else None,
+                self.editor.generation,
+                self.editor.version,
+            )
+            self.candidate = None
+        self.routes.request(request)
+        self.redraw()
+
+    def _route_done(self, candidate: Candidate) -> None:
+        """A route or repair finished (on its thread): keep it for the preview."""
+        with self.lock:
+            if candidate.request.generation != self.editor.generation:
+                return  # computed for a scene no longer open
+            self.candidate = candidate
+        self.worker.poke()
+
+    def accept_candidate(self, *, client: Any | None = None) -> None:
+        """The candidate becomes the path: one undo step (refused like any edit)."""
+        self._commit_typed()
+        with self.lock:
+            candidate = self.candidate
+        if candidate is None or candidate.path is None:
+            self.panels.notify("Nothing to accept", "Route or repair first.", client=client)
+            return
+        path = candidate.path
+        if self._edit(lambda e: e.replace(path), title="Accept route", client=client):
+            with self.lock:
+                if self.candidate is candidate:
+                    self.candidate = None
+            self.redraw()
+
+    def discard_candidate(self, *, client: Any | None = None) -> None:
+        """Drop the candidate (and any route still computing)."""
+        watching = self.robot.control_refusal(_id_of(client), "discard the route")
+        if watching is not None:
+            self.panels.notify("Watching", watching, error=True, client=client)
+            return
+        self.routes.cancel()
+        with self.lock:
+            self.candidate = None
+        self.redraw()
+
+    def goal_at_end(self, *, client: Any | None = None) -> None:
+        """Put the goal marker on the path's end."""
+        with self.lock:
+            end = self.editor.path[-1].copy()
+        self.set_goal(end, client=client)
+
+    def move_goal(self, event: Any) -> None:
+        """The goal gizmo moved (in the order the browser sent its poses)."""
+        point = np.asarray(event.target.position, dtype=float) / MM
+        self.set_goal(point, client=getattr(event, "client", None), client_id=event.client_id)
+
+    def set_goal(
+        self, point: np.ndarray, *, client: Any | None = None, client_id: int | None = None
+    ) -> None:
+        """Move the goal (mm); a watcher's or an out-of-bounds move snaps back, with the reason."""
+        who = client_id if client_id is not None else _id_of(client)
+        refusal = self.robot.control_refusal(who, "move the route goal")
+        if refusal is None and not in_bounds(np.atleast_2d(point)):
+            refusal = f"the goal must lie within +-{MAX_COORDINATE:g} mm"
+        with self.lock:
+            if refusal is None:
+                self.route_goal = np.asarray(point, dtype=float).copy()
+            goal = self.route_goal
+        if refusal is not None:
+            self.panels.notify("Goal not moved", refusal, error=True, client=client)
+        with self.server.atomic():
+            self.route_panel.place_goal(goal)
+
     # -- gizmo -------------------------------------------------------------------------------
 
     def handle_gizmo(self, event: Any) -> None:
@@ -821,6 +930,9 @@ class App:
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)
             self.tools.drawn(frame.joints, frame.path)
+            self.route_panel.show(self.candidate, busy=self.routes.busy())
+            if scene is not None:
+                self.route_panel.place_goal(self.route_goal)
         if scene is not None:
             self.tools.frame_everyone()
         self.frame = frame
@@ -859,6 +971,9 @@ class App:
         self.analysis = None
         self._analysis_job = None
         self.rscp = None
+        self.routes.cancel()
+        self.candidate = None
+        self.route_goal = np.asarray(scene.path[-1], dtype=float).copy()
 
     def _background(self, should_stop: Any) -> bool:
         """One slice of the whole-path analysis; True while there is more to do."""
@@ -934,7 +1049,11 @@ class App:
         while time.monotonic() < deadline:
             if not self.worker.wait_idle(max(deadline - time.monotonic(), 0.0)):
                 return False
-            if not self.motion_planner.busy() and not self.worker.pending():
+            if (
+                not self.motion_planner.busy()
+                and self.routes.busy() is None
+                and not self.worker.pending()
+            ):
                 return True  # the plan's own poke, if any, was drawn too
             time.sleep(0.01)
         return False
@@ -949,8 +1068,10 @@ class App:
     def _wait_gizmos(self, timeout: float) -> bool:
         """Block until the handle's and the head target's queued events are handled."""
         deadline = time.monotonic() + timeout
-        return self.gizmo_events.wait(timeout) and self.tools.target_events.wait(
-            max(deadline - time.monotonic(), 0.0)
+        return (
+            self.gizmo_events.wait(timeout)
+            and self.tools.target_events.wait(max(deadline - time.monotonic(), 0.0))
+            and self.goal_events.wait(max(deadline - time.monotonic(), 0.0))
         )
 
     def close(self) -> None:
@@ -959,6 +1080,8 @@ class App:
         self.panels.commits.close()
         self.device.close()
         self.motion_planner.close()
+        self.routes.close()
+        self.goal_events.close()
         self.gizmo_events.close()
         self.tools.target_events.close()
         self.worker.stop()

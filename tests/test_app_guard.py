@@ -30,6 +30,7 @@ import websockets.sync.client as ws_client
 import zstandard
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from viser._gui_handles import GuiProgressBarHandle
 from websockets.exceptions import ConnectionClosed
 
 from scdm import Scene
@@ -286,7 +287,9 @@ def test_after_the_hostile_values_the_app_still_answers(
     assert app.wait_idle(60)
     assert estop_answers(app, sender)
     for handle in server_inputs(app).values():  # what is stored is what its input accepts
-        if not isinstance(handle, viser.GuiButtonHandle | viser.GuiUploadButtonHandle):
+        # A progress bar is shown, never set by a browser: the guard refuses every value.
+        shown_only = viser.GuiButtonHandle | viser.GuiUploadButtonHandle | GuiProgressBarHandle
+        if not isinstance(handle, shown_only):
             check_value(handle, compat.handle_value(handle))
     late = RawClient(app.server.get_port())  # a browser that connects now gets the backlog
     try:
