@@ -218,14 +218,14 @@ def test_the_demo_is_repaired_and_passes_check_and_plan(capsys, tmp_path):
 def test_a_dragged_point_is_repaired_near_where_it_was_dragged():
     scene = _scene("external_maintenance")
     path = scene.path.copy()
-    path[6] += [0.0, 0.0, 120.0]  # a turn of 41 deg at path[6]: outside the working range
+    path[6] += [0.0, 0.0, 120.0]  # a turn of 58 deg at path[6]: outside the working range
     dragged = Scene(scene.robot, path, scene.obstacles, scene.limits, "dragged")
     assert not assess(dragged, margin=10.0).ok
     fixed = repair(dragged)
     distance = np.linalg.norm(fixed.scene.path - path, axis=1)
     assert fixed.assessment.ok
-    # The points far from the edit stay (within a millimetre: the path is as long as the body).
-    assert distance[:4].max() < 1.0 and distance[10:].max() < 1.0
+    # The others stay, within a millimetre (the path is as long as the body: they give some).
+    assert np.delete(distance, 6).max() < 1.0
     assert 0.0 < distance[6] < 120.0
 
 
