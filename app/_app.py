@@ -750,17 +750,13 @@ class App:
         if watching is not None:
             self.panels.notify("Watching", watching, error=True, client=client)
             return
-        try:
-            scene = self.edited_scene()
-        except ScdmError as exc:
-            self.panels.notify(
-                "Cannot " + kind,
-                "; ".join(str(p) for p in exc.problems[:3]),
-                error=True,
-                client=client,
-            )
-            return
-        with self.lock:
+        with self.lock:  # the scene, its path and their versions read together
+            try:
+                scene = self.scene.with_path(self.editor.path)
+            except ScdmError as exc:
+                problems = "; ".join(str(p) for p in exc.problems[:3])
+                self.panels.notify("Cannot " + kind, problems, error=True, client=client)
+                return
             request = RouteRequest(
                 kind,
                 scene,
@@ -780,6 +776,25 @@ class App:
             self.candidate = candidate
         self.worker.poke()
 
+    def _current_candidate(self) -> Candidate | None:
+        """The candidate to show: a repair of a path edited since is shown as outdated."""
+        with self.lock:
+            candidate = self.candidate
+            if (
+                candidate is not None
+                and candidate.path is not None
+                and candidate.request.kind == "repair"
+                and candidate.request.version != self.editor.version
+            ):
+                candidate = dataclasses.replace(
+                    candidate,
+                    path=None,
+                    region=None,
+                    text="the path was edited after this repair; repair again",
+                )
+                self.candidate = candidate
+            return candidate
+
     def accept_candidate(self, *, client: Any | None = None) -> None:
         """The candidate becomes the path: one undo step (refused like any edit)."""
         self._commit_typed()
@@ -788,8 +803,22 @@ class App:
         if candidate is None or candidate.path is None:
             self.panels.notify("Nothing to accept", "Route or repair first.", client=client)
             return
-        path = candidate.path
-        if self._edit(lambda e: e.replace(path), title="Accept route", client=client):
+        path, asked = candidate.path, candidate.request
+        stale: list[str] = []
+
+        def change(editor: PathEditor) -> None:
+            # Checked with the edit, under the lock: no scene swap or edit can come between.
+            if asked.generation != editor.generation:
+                stale.append("it was computed for another scene")
+            elif asked.kind == "repair" and asked.version != editor.version:
+                stale.append("the path was edited after this repair; repair again")
+            else:
+                editor.replace(path)
+
+        accepted = self._edit(change, title="Accept route", client=client)
+        if stale:
+            self.panels.notify("Not accepted", stale[0], error=True, client=client)
+        if accepted or stale:
             with self.lock:
                 if self.candidate is candidate:
                     self.candidate = None
@@ -930,7 +959,7 @@ class App:
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)
             self.tools.drawn(frame.joints, frame.path)
-            self.route_panel.show(self.candidate, busy=self.routes.busy())
+            self.route_panel.show(self._current_candidate(), busy=self.routes.busy())
             if scene is not None:
                 self.route_panel.place_goal(self.route_goal)
         if scene is not None:

@@ -1,13 +1,14 @@
 """Figures of ``scdm.route``: how long a route and a repair take, and how short routes are.
 
-Run ``python -m benchmarks.bench_route`` (about a minute on a 2-core machine).
+Run ``python -m benchmarks.bench_route`` (about 20 s on a 2-core machine).
 For each bundled scene (the demo has 80 spheres) it routes to the scene's
 own path end and to 20 goals ahead of the base (seed 0: 500 to 1,900 mm ahead,
 up to half that aside and a third up or down), and prints per scene: routes
 found and refused, the time per route (median and worst, refusals included),
 and the route's length against the shortest free path of the tube (the grid's
-string-pulled path, no route can be much shorter) and the straight line.
-Then the repair of the demo: time, points moved, clearance.
+string-pulled path: an estimate of the shortest) and the straight line, and
+every refusal's reason. Then the route to the demo's own end, and the repair
+of the demo: time, every point moved, clearance.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def bench_scene(name: str) -> dict:
         try:
             found = route(scene, goal)
         except NoRouteError as exc:
-            refused.append(exc.problems[0].message.split(":")[0])
+            refused.append(exc.problems[0].message)
         else:
             ratios.append(found.ratio)
             straight.append(found.length / found.straight)
@@ -64,6 +65,7 @@ def bench_scene(name: str) -> dict:
         "name": name,
         "found": len(ratios),
         "refused": len(refused),
+        "reasons": refused,
         "median_s": statistics.median(times),
         "worst_s": max(times),
         "ratio_median": statistics.median(ratios) if ratios else float("nan"),
@@ -78,8 +80,10 @@ def main() -> None:
         "length / shortest free, median / worst | length / straight, worst |"
     )
     print("|---|---|---|---|---|---|---|")
+    reasons: list[str] = []
     for name in bundled_scene_names():
         row = bench_scene(name)
+        reasons += [f"{name}: {r}" for r in row["reasons"]]
         count = len(Scene.load(bundled_scene_path(name)).obstacles)
         print(
             f"| {name} | {count} | {row['found']} | {row['refused']} | "
@@ -87,14 +91,23 @@ def main() -> None:
             f"{row['ratio_median']:.3f} / {row['ratio_worst']:.3f} | "
             f"{row['straight_worst']:.3f} |"
         )
+    print("\nrefusals:")
+    for reason in reasons:
+        print(f"  {reason}")
     demo = Scene.load(bundled_scene_path("ccdhrm_demo"))
+    found = route(demo, demo.path[-1])
+    print(
+        f"\nroute to the demo's end: {found.length:.0f} mm, {found.ratio:.3f} x the shortest "
+        f"free path, region {found.assessment.min_clearance:.1f} mm from "
+        f"{found.assessment.nearest_obstacle}"
+    )
     t0 = time.perf_counter()
     fixed = repair(demo)
     elapsed = time.perf_counter() - t0
-    worst = max(d for _, d in fixed.moved)
+    moved = ", ".join(f"path[{i}] {d:.1f}" for i, d in fixed.moved)
     print(
-        f"\nrepair of the demo: {elapsed:.1f} s, {len(fixed.moved)} of {len(demo.path) - 1} "
-        f"points moved (at most {worst:.1f} mm), region {fixed.assessment.min_clearance:.1f} mm "
+        f"repair of the demo: {elapsed:.1f} s, {len(fixed.moved)} of {len(demo.path) - 1} "
+        f"points moved (mm: {moved}), region {fixed.assessment.min_clearance:.1f} mm "
         f"from the nearest sphere"
     )
 

@@ -8,8 +8,11 @@ or accept: a watcher is told why and nothing changes.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
+import scdm_app.compute.routing as routing
 from scdm.route import assess
 from scdm_app import App
 from scdm_app._units import MM
@@ -54,13 +57,24 @@ def test_a_route_is_previewed_then_accepted_as_one_undo_step(app: App) -> None:
     assert np.array_equal(app.editor.path, before)
 
 
-def test_a_repair_of_the_demo_passes_and_discard_drops_it(app: App) -> None:
+def test_a_repair_of_the_demo_passes_and_discard_drops_it(app: App, monkeypatch) -> None:
     before = app.editor.path.copy()
     assert not assess(app.edited_scene(), margin=10.0).ok
+    release = threading.Event()
+    real = routing.repair
+
+    def held(scene):  # the repair waits until the editor has drawn a head move
+        assert release.wait(30.0)
+        return real(scene)
+
+    monkeypatch.setattr(routing, "repair", held)
     clicks(app.route_panel.repair_button, Browser(1))
-    # The editor stays usable while the repair computes: a head move is drawn at once.
-    app.set_head(300.0)
+    assert wait_for(lambda: app.routes.busy() == "repair", 10.0)
+    app.set_head(300.0)  # the editor stays usable while the repair computes
     assert app.wait_frame(10.0) and app.editor.head == 300.0
+    assert app.routes.busy() == "repair" and app.route_panel.progress.visible
+    assert "Repairing the path" in app.route_panel.status.content
+    release.set()
     candidate = _candidate(app)
     assert candidate.path is not None and candidate.text.startswith("Repair: moved path[")
     clicks(app.route_panel.discard_button, Browser(1))
@@ -103,3 +117,30 @@ def test_a_watcher_cannot_route_move_the_goal_or_accept(
     assert app.candidate is candidate
     clicks(app.route_panel.accept_button, holder)
     assert app.wait_idle(30.0) and np.array_equal(app.editor.path, candidate.path)
+
+
+def test_a_repair_of_an_edited_path_is_not_accepted(app: App) -> None:
+    clicks(app.route_panel.repair_button, Browser(1))
+    candidate = _candidate(app)
+    assert candidate.path is not None
+    edited = app.editor.path[3] + np.array([0.0, 0.0, 5.0])
+    app.move_point(3, edited)  # an edit after the repair was computed
+    assert app.wait_idle(30.0)
+    # The repair is shown as outdated, and Accept does not overwrite the edit.
+    assert app.route_panel.accept_button.disabled and app.route_panel._nodes == []
+    assert "edited after this repair" in app.route_panel.status.content
+    browser = Browser(1)
+    app.accept_candidate(client=browser)
+    assert np.array_equal(app.editor.path[3], edited)
+
+
+def test_a_candidate_of_another_scene_is_dropped(app: App) -> None:
+    clicks(app.route_panel.route_button, Browser(1))
+    candidate = _candidate(app)
+    assert candidate.path is not None
+    assert app.open_bundled("first_reach", confirmed=True)
+    assert app.wait_idle(30.0)
+    assert app.candidate is None and app.route_panel._nodes == []
+    assert np.allclose(app.route_goal, app.scene.path[-1])
+    app.accept_candidate(client=Browser(1))
+    assert np.array_equal(app.editor.path, app.scene.path)

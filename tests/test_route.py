@@ -7,6 +7,7 @@ by the command line as a user would, and each refusal must say why.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import hypothesis.strategies as st
@@ -14,9 +15,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
+from benchmarks.bench_route import goals_ahead
 from scdm.cli.main import main
+from scdm.errors import InputError
 from scdm.route import NoRouteError, assess, repair, route
 from scdm.route.free_space import Clearance
+from scdm.route.repair_path import DIFF_MM, repair_problem
 from scdm.scene.bundled import bundled_scene_path
 from scdm.scene.obstacles import Box, Sphere
 from scdm.scene.scene_file import Scene
@@ -161,7 +165,7 @@ def _walled(gap: float) -> tuple[Scene, np.ndarray]:
 
 def test_a_gap_narrower_than_the_body_walls_the_goal_in():
     scene, goal = _walled(gap=30.0)  # the body is 40 mm thick
-    with pytest.raises(NoRouteError, match="is walled in: no passage at least 60 mm wide"):
+    with pytest.raises(NoRouteError, match="is walled in: .* no passage at least 60 mm wide"):
         route(scene, goal)
 
 
@@ -233,3 +237,51 @@ def test_a_path_that_passes_is_not_moved():
     scene = _scene("first_reach")
     fixed = repair(scene)
     assert fixed.moved == () and fixed.scene is scene
+
+
+def test_a_dragged_point_is_repaired_without_obstacles_near():
+    scene = _scene("external_maintenance")
+    path = scene.path.copy()
+    path[6] += [0.0, 0.0, 120.0]
+    bare = Scene(scene.robot, path, (), scene.limits, "bare")
+    fixed = repair(bare)
+    assert fixed.assessment.ok and fixed.to_json()["min_clearance"] is None
+    assert [i for i, d in fixed.moved if d > 1.0] == [6]
+
+
+@pytest.mark.parametrize("margin", [-80.0, float("nan"), 1e9])
+def test_an_unusable_margin_is_refused_before_anything_is_repaired(margin):
+    with pytest.raises(InputError, match="margin: must be a length from 0 to 1000 mm"):
+        repair(_scene("ccdhrm_demo"), margin=margin)
+    with pytest.raises(InputError, match="margin: must be a length"):
+        route(_scene("first_reach"), _scene("first_reach").path[-1], margin=margin)
+
+
+def test_the_repairs_jacobian_is_the_constraints_forward_difference():
+    scene = _scene("ccdhrm_demo")
+    problem = repair_problem(scene, scene.path, 10.0)
+    rng = np.random.default_rng(0)
+    x = problem.original.ravel() + rng.normal(scale=20.0, size=problem.original.size)
+    problem = dataclasses.replace(problem, extra=rng.uniform(0.0, 5.0, len(problem.extra)))
+    jac = problem.jacobian(x)
+    base = problem.constraints(x)
+    for k in rng.choice(len(x), size=8, replace=False):
+        step = np.zeros_like(x)
+        step[k] = DIFF_MM
+        column = (problem.constraints(x + step) - base) / DIFF_MM
+        np.testing.assert_allclose(jac[:, k], column, rtol=1e-9, atol=1e-9)
+
+
+def test_a_goal_at_path0_is_refused_as_too_near():
+    scene = _scene("first_reach")
+    with pytest.raises(NoRouteError, match=r"is 0.0 mm from path\[0\], nearer than the shortest"):
+        route(scene, scene.path[0])
+
+
+def test_goals_ahead_of_an_open_scene_are_all_routed():
+    """On `first_reach` (three obstacles) every goal of the benchmark's kind has a route."""
+    scene = _scene("first_reach")
+    for goal in goals_ahead(scene, 8, seed=3):
+        found = route(scene, goal)
+        assert np.linalg.norm(found.path[-1] - goal) <= 1.0
+        assert found.ratio <= 1.3

@@ -151,10 +151,14 @@ def compute(request: RouteRequest, ticket: int) -> Candidate:
         if request.kind == "route":
             found = route(request.scene, request.goal)
             path, assessment = found.path, found.assessment
+            clear = (
+                f"region {assessment.min_clearance:.1f} mm from the nearest obstacle"
+                if np.isfinite(assessment.min_clearance)
+                else "no obstacles"
+            )
             text = (
                 f"Route: {len(path)} points, {found.length:.0f} mm "
-                f"({found.ratio:.2f} x the shortest free path), region "
-                f"{assessment.min_clearance:.1f} mm from the nearest obstacle"
+                f"({found.ratio:.2f} x the shortest free path), {clear}"
             )
         else:
             fixed = repair(request.scene)

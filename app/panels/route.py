@@ -115,7 +115,7 @@ class RoutePanel:
             self.status.content = f"{verdict}{_plain(candidate.text)} ({candidate.seconds:.1f} s)"
         self.accept_button.disabled = not ready or busy is not None
         self.discard_button.disabled = candidate is None
-        key = None if candidate is None else candidate.ticket
+        key = candidate.ticket if ready and candidate is not None else None
         if key != self._shown:
             self._shown = key
             self._draw(candidate if ready else None)

@@ -11,7 +11,7 @@ import sys
 import tempfile
 
 from scdm.errors import InputError, Problem
-from scdm.route import DEFAULT_MARGIN, NoRouteError, repair, route
+from scdm.route import DEFAULT_MARGIN, Assessment, NoRouteError, repair, route
 from scdm.scene.bundled import demo_scene_path
 from scdm.scene.scene_file import Scene
 
@@ -131,12 +131,13 @@ def _refused(exc: NoRouteError, as_json: bool) -> int:
     return 1
 
 
-def _print_checks(assessment) -> None:
+def _print_checks(assessment: Assessment) -> None:
     duration = "n/a" if assessment.duration is None else f"{assessment.duration:.1f} s"
-    print(
-        f"checks   every head length answered, region {assessment.min_clearance:.1f} mm from "
-        f"{assessment.nearest_obstacle or 'any obstacle'}, plan within limits ({duration})"
-    )
+    if math.isfinite(assessment.min_clearance):
+        region = f"region {assessment.min_clearance:.1f} mm from {assessment.nearest_obstacle}"
+    else:
+        region = "no obstacles"
+    print(f"checks   every head length answered, {region}, plan within limits ({duration})")
 
 
 def _print_out(out: str | None) -> None:

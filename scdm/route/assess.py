@@ -55,6 +55,11 @@ class Assessment:
         return not self.problems
 
 
+def finite_or_none(value: float) -> float | None:
+    """``value`` for JSON: None where it is not finite (no obstacle: an infinite clearance)."""
+    return value if math.isfinite(value) else None
+
+
 def assess(scene: Scene, *, margin: float) -> Assessment:
     """Check ``scene``'s path as the command line's ``check`` and ``plan`` would (with a margin)."""
     try:

@@ -20,6 +20,8 @@ from scipy.sparse import csgraph
 from scdm.safety.kernels import bounding_balls, obstacle_signed_distances
 from scdm.scene.obstacles import Obstacle
 
+#: The most nodes a grid has: a larger space gets a coarser grid (memory and time bounded).
+MAX_GRID_NODES = 300_000
 #: Stands for "cut off from the goal" in the interpolated field (mm).
 _CUT = 1e12
 #: The 26 neighbour offsets of a grid node.
@@ -120,7 +122,7 @@ class FreeGrid:
 
     origin: np.ndarray
     step: float
-    shape: tuple[int, int, int]
+    shape: tuple[int, ...]
     free: np.ndarray
     to_goal: np.ndarray
     goal_node: int
@@ -143,11 +145,12 @@ class FreeGrid:
         the grid's nodes could find, the diagnosis of a failed search).
         """
         centre = 0.5 * (start + goal)
-        half = 0.5 * reach + step
+        half = reach_box(start, goal, reach) + step
+        step = max(step, float(np.prod(2.0 * half)) ** (1.0 / 3.0) / MAX_GRID_NODES ** (1.0 / 3.0))
+        half = half + step
         origin = centre - half
-        n = int(math.ceil(2.0 * half / step)) + 1
-        shape = (n, n, n)
-        axes = [origin[i] + step * np.arange(n) for i in range(3)]
+        shape = tuple(int(v) for v in np.ceil(2.0 * half / step).astype(int) + 1)
+        axes = [origin[i] + step * np.arange(shape[i]) for i in range(3)]
         nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         within = (
             np.linalg.norm(nodes - start, axis=1) + np.linalg.norm(nodes - goal, axis=1)
@@ -208,12 +211,26 @@ class FreeGrid:
         return np.array([self.position(n) for n in chain])
 
 
-def _flat(ijk: np.ndarray, shape: tuple[int, int, int]) -> int:
+def reach_box(start: np.ndarray, goal: np.ndarray, reach: float) -> np.ndarray:
+    """(3,) half extents of the box around the ellipsoid of foci ``start``, ``goal``.
+
+    The ellipsoid's major axis is ``reach``.
+
+    Every point a path of length ``reach`` from ``start`` to ``goal`` passes lies in it.
+    """
+    a = 0.5 * reach
+    c = 0.5 * float(np.linalg.norm(goal - start))
+    b = math.sqrt(max(a * a - c * c, 0.0))
+    u = (goal - start) / (2.0 * c) if c > 0.0 else np.zeros(3)
+    return np.sqrt(a * a * u * u + b * b * (1.0 - u * u))
+
+
+def _flat(ijk: np.ndarray, shape: tuple[int, ...]) -> int:
     """The flat index of one node (ijk of shape (3,))."""
     return int(np.ravel_multi_index(tuple(int(v) for v in ijk), shape))
 
 
-def _graph(free: np.ndarray, shape: tuple[int, int, int], step: float) -> sparse.csr_matrix:
+def _graph(free: np.ndarray, shape: tuple[int, ...], step: float) -> sparse.csr_matrix:
     """The 26-neighbour graph of the free nodes, edges weighted by length."""
     n = free.size
     idx = np.flatnonzero(free)

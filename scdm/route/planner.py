@@ -17,12 +17,14 @@ import math
 import numpy as np
 
 from scdm.errors import InputError, Problem, ScdmError
-from scdm.route.assess import Assessment, assess
+from scdm.route.assess import Assessment, assess, finite_or_none
 from scdm.route.free_space import Clearance, FreeGrid, pulled_length
-from scdm.route.search import Leg, Outcome, search
+from scdm.route.search import LAST_LINE_SHARE, Leg, Outcome, search
 from scdm.scene.bounds import MAX_COORDINATE, finite_float
 from scdm.scene.scene_file import Scene
 
+#: The largest margin a route or a repair takes (mm).
+MAX_MARGIN = 1000.0
 #: The default clearance kept between the region that holds the body and any obstacle (mm).
 DEFAULT_MARGIN = 10.0
 #: The turn bounds tried, largest first (deg): under the 30 deg limits, with room for
@@ -73,7 +75,7 @@ class Route:
             "straight": self.straight,
             "shortest": self.shortest,
             "ratio": self.ratio,
-            "min_clearance": self.assessment.min_clearance,
+            "min_clearance": finite_or_none(self.assessment.min_clearance),
             "nearest_obstacle": self.assessment.nearest_obstacle,
             "duration": self.assessment.duration,
             "attempts": self.attempts,
@@ -95,13 +97,19 @@ def vector_problems(value: object, field: str, *, unit: bool = False) -> list[Pr
     return []
 
 
+def margin_problems(margin: object) -> list[Problem]:
+    """Problems of a clearance margin (a length from 0 to :data:`MAX_MARGIN` mm)."""
+    m = finite_float(margin)
+    if m is None or not 0.0 <= m <= MAX_MARGIN:
+        return [Problem("margin", f"must be a length from 0 to {MAX_MARGIN:g} mm")]
+    return []
+
+
 def _check_inputs(goal: object, direction: object, margin: float, tolerance: float) -> None:
     problems = vector_problems(goal, "goal")
     if direction is not None:
         problems += vector_problems(direction, "direction", unit=True)
-    m = finite_float(margin)
-    if m is None or not 0.0 <= m <= 1000.0:
-        problems.append(Problem("margin", "must be a length from 0 to 1000 mm"))
+    problems += margin_problems(margin)
     t = finite_float(tolerance)
     if t is None or not 0.0 < t <= 1000.0:
         problems.append(Problem("tolerance", "must be a length above 0 and at most 1000 mm"))
@@ -150,6 +158,15 @@ def route(
                 f"({robot.n_links} links x {robot.link_length:g} mm = {reach:g} mm)",
             )
         )
+    shortest_line = LAST_LINE_SHARE * robot.link_length
+    if straight < shortest_line:
+        raise NoRouteError(
+            Problem(
+                "goal",
+                f"is {straight:.1f} mm from path[0], nearer than the shortest last line a "
+                f"route may have ({LAST_LINE_SHARE:g} of a link, {shortest_line:g} mm)",
+            )
+        )
     clearance = Clearance(tuple(scene.obstacles), 0.5 * robot.link_diameter, float(margin))
     _refuse_blocked_goal(clearance, goal)
     grid = FreeGrid.build(
@@ -160,9 +177,9 @@ def route(
         raise NoRouteError(
             Problem(
                 "goal",
-                f"is walled in: no passage at least {robot.link_diameter + 2 * margin:g} mm wide "
-                f"(the body's diameter and twice the margin) joins path[0] to it within "
-                f"the body's length",
+                f"is walled in: no passage at least {robot.link_diameter + 2 * margin:g} mm "
+                f"wide (the body's diameter and twice the margin) joins path[0] to it "
+                f"within the body's length",
             )
         )
     _, shortest = pulled_length(np.vstack([start, nodes[1:-1], goal]), clearance)
@@ -243,9 +260,9 @@ def _walled_in(leg: Leg, clearance: Clearance) -> Problem | None:
         return None
     return Problem(
         "goal",
-        f"is walled in: no passage at least {2 * clearance.keep:g} mm wide (the body's "
-        f"diameter and twice the margin) joins path[0] to it within the body's length "
-        f"(searched on a {step:g} mm grid)",
+        f"is walled in: the search found no route, and a grid of {grid.step:.0f} mm finds "
+        f"no passage at least {2 * clearance.keep:g} mm wide (the body's diameter and twice "
+        f"the margin) that joins path[0] to it within the body's length",
     )
 
 
@@ -262,4 +279,4 @@ def _not_found(found: Outcome, turn_deg: float, margin: float) -> str:
     return f"the search for a path of {lines} gave up after {found.expanded} states"
 
 
-__all__ = ["DEFAULT_MARGIN", "NoRouteError", "Route", "route"]
+__all__ = ["DEFAULT_MARGIN", "MAX_MARGIN", "NoRouteError", "Route", "margin_problems", "route"]

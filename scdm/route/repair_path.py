@@ -26,10 +26,11 @@ import math
 import numpy as np
 from scipy import optimize
 
-from scdm.errors import Problem
-from scdm.route.assess import Assessment, assess
+from scdm.errors import InputError, Problem
+from scdm.route.assess import Assessment, assess, finite_or_none
 from scdm.route.free_space import Clearance
-from scdm.route.planner import DEFAULT_MARGIN, NoRouteError
+from scdm.route.planner import DEFAULT_MARGIN, NoRouteError, margin_problems
+from scdm.route.search import LAST_LINE_SHARE
 from scdm.scene.scene_file import Scene
 
 #: The turn bounds tried, largest first (deg): a repaired path's lines are not all one
@@ -42,9 +43,6 @@ MOVED_MM = 0.01
 #: Corners at least this share of L apart count as under different links (a link's
 #: ends then reach at most 1 % of L past the line between them).
 APART_SHARE = 0.99
-#: The last line may shrink to this share of its length (or of L): the end pulls back
-#: when a path as long as the body must make a detour.
-LAST_LINE_SHARE = 0.3
 #: How far (in link lengths) a control point may move.
 SEARCH_LINKS = 2.0
 #: Points that moved less than this (mm) are put back where that breaks nothing.
@@ -82,7 +80,7 @@ class Repair:
             "path": self.scene.path.tolist(),
             "moved": [{"control_point": i, "distance": d} for i, d in self.moved],
             "before": list(self.before),
-            "min_clearance": self.assessment.min_clearance,
+            "min_clearance": finite_or_none(self.assessment.min_clearance),
             "duration": self.assessment.duration,
         }
 
@@ -145,6 +143,8 @@ class _Problem:
                 rows.append(t)
                 cols.append(k)
                 tris.append(q[t : t + 3])
+        if not n_obs:
+            return out
         tri = np.array(tris)
         moved = self.clearance.block_table(tri[:, 0], tri[:, 1], tri[:, 2])
         moved -= self.extra[rows][:, None]
@@ -153,6 +153,9 @@ class _Problem:
         return out
 
     def _blocks(self, p: np.ndarray) -> np.ndarray:
+        """(blocks, obstacles) clearances; no columns without obstacles near the path."""
+        if not self.clearance.obstacles:
+            return np.zeros((len(p) - 2, 0))
         return self.clearance.block_table(p[:-2], p[1:-1], p[2:]) - self.extra[:, None]
 
     def _shape(self, p: np.ndarray) -> np.ndarray:
@@ -185,29 +188,23 @@ def corner_shares(lengths: np.ndarray, line: float) -> np.ndarray:
 def repair(scene: Scene, *, margin: float = DEFAULT_MARGIN) -> Repair:
     """The nearest path to ``scene.path`` that passes :func:`~scdm.route.assess.assess`.
 
+    A path of two points gets a point halfway, which then counts as moved
+    from there.
+
     Raises:
+        InputError: an unusable margin.
         NoRouteError: no such path was found (the reason is given).
     """
+    problems = margin_problems(margin)
+    if problems:
+        raise InputError(problems)
     before = assess(scene, margin=margin)
     if before.ok:
         return Repair(scene, (), (), before)
     path = np.asarray(scene.path, dtype=float)
-    if len(path) < 3:
+    if len(path) < 3:  # a point halfway to move
         path = np.linspace(path[0], path[-1], 3)
-    robot = scene.robot
-    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    problem = _Problem(
-        before=robot.base_points(path[0])[-2],
-        first=path[0],
-        original=path[1:],
-        clearance=_near_path(scene, path, margin),
-        line=robot.link_length,
-        max_turn=math.radians(REPAIR_TURNS_DEG[0]),
-        reach=robot.n_links * robot.link_length,
-        min_lines=_shortest_lines(lengths, robot.link_length),
-        shares=corner_shares(lengths, robot.link_length),
-        extra=np.zeros(len(path) - 1),
-    )
+    problem = repair_problem(scene, path, margin)
     turns = list(REPAIR_TURNS_DEG)
     x = problem.original.ravel().copy()
     reason = before.problems[0]
@@ -241,6 +238,24 @@ def repair(scene: Scene, *, margin: float = DEFAULT_MARGIN) -> Repair:
     raise NoRouteError(Problem("path", f"cannot be repaired: {reason}"))
 
 
+def repair_problem(scene: Scene, path: np.ndarray, margin: float) -> _Problem:
+    """The optimisation that repairs ``path`` (at least three points) in ``scene``."""
+    robot = scene.robot
+    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    return _Problem(
+        before=robot.base_points(path[0])[-2],
+        first=path[0],
+        original=path[1:],
+        clearance=_near_path(scene, path, margin),
+        line=robot.link_length,
+        max_turn=math.radians(REPAIR_TURNS_DEG[0]),
+        reach=robot.n_links * robot.link_length,
+        min_lines=_shortest_lines(lengths, robot.link_length),
+        shares=corner_shares(lengths, robot.link_length),
+        extra=np.zeros(len(path) - 1),
+    )
+
+
 def _shortest_lines(lengths: np.ndarray, line: float) -> np.ndarray:
     """The shortest each line may get: L (or its length, if shorter), the last a share of it."""
     shortest = np.minimum(lengths, line) * (1.0 - 1e-9)
@@ -249,11 +264,15 @@ def _shortest_lines(lengths: np.ndarray, line: float) -> np.ndarray:
 
 
 def _near_path(scene: Scene, path: np.ndarray, margin: float) -> Clearance:
-    """The clearance against the obstacles that a point moved a link length could meet."""
+    """The clearance against the obstacles that the moved points could meet.
+
+    A point moves at most ``SEARCH_LINKS`` link lengths per coordinate.
+    """
     full = Clearance(tuple(scene.obstacles), 0.5 * scene.robot.link_diameter, margin)
     centre = 0.5 * (path.min(axis=0) + path.max(axis=0))
     spread = 0.5 * float(np.linalg.norm(path.max(axis=0) - path.min(axis=0)))
-    return full.near(centre, spread + scene.robot.link_length)
+    reach = SEARCH_LINKS * math.sqrt(3.0) * scene.robot.link_length
+    return full.near(centre, spread + reach)
 
 
 def _solve(problem: _Problem, x0: np.ndarray) -> tuple[np.ndarray, bool]:

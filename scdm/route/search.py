@@ -28,6 +28,8 @@ from scdm.route.free_space import Clearance, FreeGrid
 SIDES = 8
 #: The search's weight on the heuristic (1 is plain A*, optimal but slower).
 WEIGHT = 1.2
+#: The last line may be this share of a link long, at least (and turns in proportion).
+LAST_LINE_SHARE = 0.3
 #: States expanded before the search gives up.
 MAX_EXPANSIONS = 4000
 
@@ -187,7 +189,11 @@ def _finish(
         return []
     v = target - p
     length = float(np.linalg.norm(v))
-    if length < 0.3 * leg.line or length > 1.6 * leg.line or g + length + tail > leg.reach:
+    if (
+        length < LAST_LINE_SHARE * leg.line
+        or length > 1.6 * leg.line
+        or g + length + tail > leg.reach
+    ):
         return None
     # A shorter line turns less: a link spans it and the corner before it.
     if turn_angle(d, v) > leg.max_turn * min(1.0, length / leg.line):
