@@ -25,9 +25,8 @@ from scdm.scene.scene_file import Scene
 GOALS = 20
 
 
-def goals_ahead(scene: Scene, count: int, seed: int = 0) -> list[np.ndarray]:
-    """Goals in front of the base's last line, as a user would set them."""
-    rng = np.random.default_rng(seed)
+def ahead_frame(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """path[0], the base's last line's direction there, and two unit vectors across it."""
     start = scene.path[0]
     before = scene.robot.base_points(start)[-2]
     d = (start - before) / np.linalg.norm(start - before)
@@ -35,7 +34,13 @@ def goals_ahead(scene: Scene, count: int, seed: int = 0) -> list[np.ndarray]:
     if np.linalg.norm(across) < 1e-6:
         across = np.cross(d, [0.0, 1.0, 0.0])
     across /= np.linalg.norm(across)
-    up = np.cross(d, across)
+    return start, d, across, np.cross(d, across)
+
+
+def goals_ahead(scene: Scene, count: int, seed: int = 0) -> list[np.ndarray]:
+    """Goals in front of the base's last line, as a user would set them."""
+    rng = np.random.default_rng(seed)
+    start, d, across, up = ahead_frame(scene)
     out = []
     for _ in range(count):
         ahead = rng.uniform(500.0, 1900.0)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from benchmarks.bench_route import goals_ahead
+from benchmarks.bench_route import ahead_frame, goals_ahead
 from scdm.cli.main import main
 from scdm.errors import InputError
 from scdm.route import NoRouteError, assess, repair, route
@@ -40,13 +40,8 @@ def _scene(name: str) -> Scene:
 
 def _ahead(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """path[0], the base's last line's direction there, and a unit vector across it."""
-    start = scene.path[0]
-    before = scene.robot.base_points(start)[-2]
-    d = (start - before) / np.linalg.norm(start - before)
-    across = np.cross(d, [0.0, 0.0, 1.0])
-    if np.linalg.norm(across) < 1e-6:
-        across = np.cross(d, [0.0, 1.0, 0.0])
-    return start, d, across / np.linalg.norm(across)
+    start, d, across, _ = ahead_frame(scene)
+    return start, d, across
 
 
 @st.composite

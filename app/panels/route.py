@@ -21,6 +21,7 @@ import viser
 from .._markup import md_text
 from .._units import MM
 from ..compute.routing import Candidate, RouteKind
+from ..view.tools import translation_gizmo
 
 CANDIDATE_COLOR = (235, 140, 20)
 """The candidate path and its region (orange: not the path yet)."""
@@ -87,16 +88,7 @@ class RoutePanel:
         self.goal_button.on_click(guarded(lambda e: actions.goal_at_end(client=e.client)))
         self.accept_button.on_click(guarded(lambda e: actions.accept_candidate(client=e.client)))
         self.discard_button.on_click(guarded(lambda e: actions.discard_candidate(client=e.client)))
-        self.goal = server.scene.add_transform_controls(
-            "/route/goal",
-            scale=GOAL_GIZMO_PX,
-            fixed=True,
-            disable_rotations=True,
-            depth_test=False,
-            line_width=2.0,
-            opacity=0.9,
-            translation_limits=((-1e4, 1e4), (-1e4, 1e4), (-1e4, 1e4)),
-        )
+        self.goal = translation_gizmo(server, "/route/goal", scale=GOAL_GIZMO_PX, opacity=0.9)
         self._shown: object = None
         self._nodes: list[Any] = []
 

@@ -88,6 +88,23 @@ STANDARD_VIEWS: dict[str, np.ndarray] = {
 """Directions from the scene to the camera of the standard views (z is up)."""
 
 
+def translation_gizmo(
+    server: viser.ViserServer, name: str, *, scale: float, opacity: float, visible: bool = True
+) -> viser.TransformControlsHandle:
+    """A fixed-size, translation-only gizmo drawn over everything (a target to drag)."""
+    return server.scene.add_transform_controls(
+        name,
+        scale=scale,
+        fixed=True,
+        disable_rotations=True,
+        depth_test=False,
+        line_width=2.0,
+        opacity=opacity,
+        translation_limits=((-1e4, 1e4), (-1e4, 1e4), (-1e4, 1e4)),
+        visible=visible,
+    )
+
+
 def frame_points_mm(scene: Scene, path: np.ndarray) -> np.ndarray:
     """Points (mm) that "Frame all" fits in the view: path, base, and obstacles near them.
 
@@ -178,16 +195,8 @@ class ViewTools:
             self._guard(lambda e: self.standard_view(e.client, e.target.value))
         )
         self.head_target_box.on_update(self._guard(lambda _: self.host.redraw()))
-        self.target = server.scene.add_transform_controls(
-            "/path/head_target",
-            scale=TARGET_GIZMO_PX,
-            fixed=True,
-            disable_rotations=True,
-            depth_test=False,
-            line_width=2.0,
-            opacity=0.8,
-            translation_limits=((-1e4, 1e4), (-1e4, 1e4), (-1e4, 1e4)),
-            visible=False,
+        self.target = translation_gizmo(
+            server, "/path/head_target", scale=TARGET_GIZMO_PX, opacity=0.8, visible=False
         )
         self.target_events = InOrder(self.handle_target, name="scdm-app-target")
         self.target.on_update(self.target_events.submit)

@@ -85,11 +85,7 @@ def cmd_route(args: argparse.Namespace) -> int:
         )
     except NoRouteError as exc:
         return _refused(exc, args.json)
-    if args.out:
-        _write(found.scene, args.out)
-    if args.json:
-        _dump({"route": found.to_json(), "out": args.out})
-    else:
+    if not _deliver(args, found.scene, {"route": found.to_json()}):
         print(
             f"route    {len(found.path)} control points, {found.length:.1f} mm "
             f"(straight {found.straight:.1f} mm, shortest free path {found.shortest:.1f} mm, "
@@ -106,11 +102,7 @@ def cmd_repair(args: argparse.Namespace) -> int:
         fixed = repair(scene, margin=args.margin)
     except NoRouteError as exc:
         return _refused(exc, args.json)
-    if args.out:
-        _write(fixed.scene, args.out)
-    if args.json:
-        _dump({"repair": fixed.to_json(), "out": args.out})
-    else:
+    if not _deliver(args, fixed.scene, {"repair": fixed.to_json()}):
         if not fixed.moved:
             print("repair   nothing to repair: the path passes every check")
         else:
@@ -121,6 +113,15 @@ def cmd_repair(args: argparse.Namespace) -> int:
         _print_checks(fixed.assessment)
         _print_out(args.out)
     return 0
+
+
+def _deliver(args: argparse.Namespace, scene: Scene, report: dict) -> bool:
+    """Write ``scene`` to ``--out`` if asked; print ``report`` as JSON if asked (True then)."""
+    if args.out:
+        _write(scene, args.out)
+    if args.json:
+        _dump({**report, "out": args.out})
+    return bool(args.json)
 
 
 def _refused(exc: NoRouteError, as_json: bool) -> int:
