@@ -226,3 +226,16 @@ def test_the_seed_governs_the_examples_in_ci_too() -> None:
     from hypothesis import settings
 
     assert settings().derandomize is False
+
+
+def test_every_subpackage_is_installed_by_a_plain_install() -> None:
+    """setuptools installs only the packages pyproject.toml lists: a new stage must be listed
+    (CI's wheel install found ``scdm.route`` missing)."""
+    import tomllib
+
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {_module_name(p, SCDM, "scdm") for p in SCDM.rglob("__init__.py")}
+    found |= {_module_name(p, APP, "scdm_app") for p in APP.rglob("__init__.py")}
+    assert found == listed, (sorted(found - listed), sorted(listed - found))

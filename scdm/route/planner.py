@@ -226,9 +226,10 @@ def _attempts(
     for attempt in range(1, MAX_ATTEMPTS + 1):
         kept = dataclasses.replace(clearance, margin=clearance.margin + extra)
         leg = dataclasses.replace(leg, max_turn=math.radians(turns[0]))
-        found = search(leg, kept, grid)
+        diagnosis = _Diagnosis(leg, kept)
+        found = search(leg, kept, grid, carry_on=diagnosis.carry_on)
         if found.points is None:  # a smaller turn bound reaches less: no use trying one
-            walled = _walled_in(leg, kept)
+            walled = diagnosis.walled()
             if walled is not None:
                 raise NoRouteError(walled)
             reason = _not_found(found, turns[0], kept.margin) + (
@@ -248,6 +249,23 @@ def _attempts(
         else:
             break
     raise NoRouteError(Problem("goal", f"no route found: {reason}"))
+
+
+class _Diagnosis:
+    """Whether the goal is walled in, found out once, when a search runs long or fails."""
+
+    def __init__(self, leg: Leg, clearance: Clearance) -> None:
+        self._leg, self._clearance = leg, clearance
+        self._found: tuple[Problem | None] | None = None
+
+    def walled(self) -> Problem | None:
+        if self._found is None:
+            self._found = (_walled_in(self._leg, self._clearance),)
+        return self._found[0]
+
+    def carry_on(self) -> bool:
+        """A search this long may be looking for a passage there is none of."""
+        return self.walled() is None
 
 
 def _walled_in(leg: Leg, clearance: Clearance) -> Problem | None:

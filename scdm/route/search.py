@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -30,6 +31,8 @@ SIDES = 8
 WEIGHT = 1.2
 #: The last line may be this share of a link long, at least (and turns in proportion).
 LAST_LINE_SHARE = 0.3
+#: States expanded before a long search asks whether to carry on.
+ASK_AFTER = 1000
 #: States expanded before the search gives up.
 MAX_EXPANSIONS = 4000
 
@@ -122,8 +125,19 @@ class Outcome:
     exhausted: bool
 
 
-def search(leg: Leg, clearance: Clearance, grid: FreeGrid) -> Outcome:
-    """Control points from ``leg.start`` to the goal, found best first."""
+def search(
+    leg: Leg,
+    clearance: Clearance,
+    grid: FreeGrid,
+    *,
+    carry_on: Callable[[], bool] | None = None,
+) -> Outcome:
+    """Control points from ``leg.start`` to the goal, found best first.
+
+    Args:
+        carry_on: asked once, after :data:`ASK_AFTER` states without a route:
+            False stops the search there (the caller knows why it fails).
+    """
     target = leg.goal if leg.direction is None else leg.goal - leg.line * leg.direction
     tail = 0.0 if leg.direction is None else leg.line
     primitives = _turns(leg.max_turn)
@@ -143,6 +157,8 @@ def search(leg: Leg, clearance: Clearance, grid: FreeGrid) -> Outcome:
             continue
         seen.add(key)
         expansions += 1
+        if expansions == ASK_AFTER and carry_on is not None and not carry_on():
+            return Outcome(None, expansions, False)
         finish = _finish(leg, clearance, behind[state], p, d, g, target, tail)
         if finish is not None:
             return Outcome([*tree.points_to(state), *finish], expansions, False)
