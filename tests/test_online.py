@@ -389,3 +389,20 @@ def test_plan_from_state_starts_where_the_robot_is_and_ends_at_rest() -> None:
     joints = np.concatenate([before, moving.joints])
     v, a = finite_differences(joints, limits.period)
     assert v.max() <= limits.v_max * (1 + TOL) and a[1:].max() <= limits.a_max * (1 + TOL)
+
+
+def test_a_kink_of_1e_160_rad_is_followed_not_overflowed() -> None:
+    """A line turned by a denormal angle has a kink ``jump`` so small that the speed it allows
+    squared overflowed a Python float (found by a hypothesis hunt after CI, seed 4110306270)."""
+    from scdm import PointsBase, Robot
+
+    base = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0], [100.0, 0.0, 0.0]])
+    path = np.array([[100.0, 0.0, 0.0], [200.0, -1.8654565330471596e-160, 0.0]])
+    robot = Robot(n_links=2, link_length=50.0, link_diameter=10.0, base=PointsBase(base))
+    solver = SlidingControlPoints(base, path, 50.0, robot=robot)
+    model = FollowerModel(solver, MotionLimits(v_max=25.0, a_max=50.0, period=0.02))
+    assert np.isfinite(model.r).all()
+    assert not np.isnan(model.forward).any() and not np.isnan(model.backward).any()
+    follower = OnlineFollower(model, head_length=0.0)
+    samples = follow_to(follower, model.path_length, max_samples=2000)
+    assert samples[-1].head_length == model.path_length and samples[-1].head_speed == 0.0

@@ -225,3 +225,20 @@ def test_offline_is_never_slower_than_online_and_near_the_bound(v2_a, stop):
     )
     over_v, over_a = actuator_excess(positions, lim.actuators, lim.period)
     assert over_v.max() <= 1 + 1e-9 and over_a.max() <= 1 + 1e-9
+
+
+def test_an_unbounded_rate_leaves_the_running_sums_finite() -> None:
+    """A segment where no joint bounds sddot (rate inf) must not turn the curves into NaN
+    (CI, seed 4110306270: inf - inf in the running sums, then the follower lost its head)."""
+    from scdm.motion.timescaling import UNBOUNDED_RATE, braking_curves, forward_backward
+
+    cap = np.array([np.inf, 5.0, np.inf, 2.0, np.inf])
+    rate = np.array([np.inf, 1.0, np.inf, 3.0])
+    ds = np.array([1.0, 2.0, 0.5, 1.0])
+    big = np.minimum(rate, UNBOUNDED_RATE)
+    for got, want in zip(braking_curves(cap, rate, ds), braking_curves(cap, big, ds), strict=True):
+        assert not np.isnan(got).any()
+        np.testing.assert_array_equal(got, want)
+    x = forward_backward(cap, rate, rate, ds)
+    assert not np.isnan(x).any() and np.all(x <= cap)
+    np.testing.assert_array_equal(x, forward_backward(cap, big, big, ds))

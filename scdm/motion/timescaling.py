@@ -49,6 +49,9 @@ from scdm.scp.solver import SlidingControlPoints
 from scdm.scp.windows import Answer
 from scdm.tolerances import A_MARGIN, V_MARGIN
 
+UNBOUNDED_RATE = 1e12
+"""An sddot bound (mm/s^2) standing for none: far beyond any limit, small enough that its
+running sums over a path stay finite."""
 KINK_SHARE = 0.85
 """rho: a kink may always take this share of a channel's acceleration limit (more when the
 path beside it is straight enough to cruise through it faster, :func:`crossing_speed`)."""
@@ -312,7 +315,8 @@ class TimeScaling:
                 # Where the path bends hard beside a kink, cruising through it would be slow:
                 # the kink keeps KINK_SHARE and the profile slows down for the bend elsewhere.
                 shared = KINK_SHARE * a * t / float(jump.max())
-                x = min(x, max(cruising, shared) ** 2)
+                speed = max(cruising, shared)
+                x = min(x, speed * speed)  # inf, not OverflowError, past 1e154 (a tiny jump)
             cap[members] = np.minimum(cap[members], x)
         return cap
 
@@ -541,8 +545,8 @@ def forward_backward(
     (B_g' - F_g') with F the running sum of 2 speed_up ds. Both are exact for
     this recursion, and vectorised.
     """
-    r = np.concatenate([[0.0], np.cumsum(2.0 * slow_down * ds)])
-    f = np.concatenate([[0.0], np.cumsum(2.0 * speed_up * ds)])
+    r = np.concatenate([[0.0], np.cumsum(_gains(slow_down, ds))])
+    f = np.concatenate([[0.0], np.cumsum(_gains(speed_up, ds))])
     back = np.minimum(np.minimum.accumulate((cap + r)[::-1])[::-1] - r, cap)
     x = f + np.minimum.accumulate(back - f)
     x = np.clip(np.minimum(x, back), 0.0, None)
@@ -554,6 +558,12 @@ def forward_backward(
     return x
 
 
+def _gains(rate: np.ndarray, ds: np.ndarray) -> np.ndarray:
+    """2 rate ds per segment, finite: an unbounded rate (no joint's acceleration limits
+    sddot there) counts as :data:`UNBOUNDED_RATE`, so running sums never meet inf - inf."""
+    return 2.0 * np.minimum(rate, UNBOUNDED_RATE) * ds
+
+
 def braking_curves(cap: np.ndarray, alpha: np.ndarray, ds: np.ndarray) -> tuple[np.ndarray, ...]:
     """Running sum r of 2 alpha ds and the braking curves towards both ends (symmetric alpha).
 
@@ -561,7 +571,7 @@ def braking_curves(cap: np.ndarray, alpha: np.ndarray, ds: np.ndarray) -> tuple[
     g from which the head can brake to rest at the last node holding every
     cap ahead; backward the same towards the first node.
     """
-    r = np.concatenate([[0.0], np.cumsum(2.0 * alpha * ds)])
+    r = np.concatenate([[0.0], np.cumsum(_gains(alpha, ds))])
     cap_f, cap_b = cap.copy(), cap.copy()
     cap_f[-1] = cap_b[0] = 0.0
     forward = np.minimum.accumulate((cap_f + r)[::-1])[::-1] - r
