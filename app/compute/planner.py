@@ -491,7 +491,7 @@ class Planner:
             key = region.cores[start:stop].tobytes() + region.core_margins[start:stop].tobytes()
             chunk = self._chunks.get(key)
             if chunk is None:
-                chunk = _chunk_mesh(region, start, stop, key)
+                chunk = chunk_mesh(region, start, stop, key)
             fresh[key] = chunk
             out.append(chunk)
         total = len(region.cores)
@@ -501,7 +501,7 @@ class Planner:
             chunk = self._chunks.get(key)
             if chunk is None:
                 # The pieces are many and small: their shells use a coarser (outer) ball.
-                chunk = _chunk_mesh(region, start, stop, key, subdivisions=0)
+                chunk = chunk_mesh(region, start, stop, key, subdivisions=0)
             fresh[key] = chunk
             out.append(chunk)
         self._chunks = fresh
@@ -662,7 +662,7 @@ def _problem_point(problems: list[Problem]) -> int | None:
     return next((p.control_point for p in problems if p.control_point is not None), None)
 
 
-def _chunk_mesh(
+def chunk_mesh(
     region: ControlRegion, start: int, stop: int, key: bytes, *, subdivisions: int = 1
 ) -> RegionChunk:
     shells = [region.block_mesh(j, subdivisions=subdivisions) for j in range(start, stop)]
@@ -672,4 +672,4 @@ def _chunk_mesh(
     return RegionChunk(key, vertices, faces)
 
 
-__all__ = ["BODY_CHUNK", "CHUNK_BLOCKS", "Planner", "SOLVE_CHUNK"]
+__all__ = ["BODY_CHUNK", "CHUNK_BLOCKS", "Planner", "SOLVE_CHUNK", "chunk_mesh"]

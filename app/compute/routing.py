@@ -22,7 +22,8 @@ import numpy as np
 
 from scdm import ScdmError, Scene
 from scdm.route import repair, route
-from scdm.safety import ControlRegion
+
+from .planner import chunk_mesh
 
 RouteKind = Literal["route", "repair"]
 
@@ -83,7 +84,6 @@ class RouteComputer:
         self._waiting: tuple[int, RouteRequest] | None = None
         self._running: int | None = None
         self._running_kind: RouteKind = "route"
-        self._started = 0.0
         self._tickets = 0
         self._stopped = False
         self._thread = threading.Thread(target=self._run, name="scdm-app-route", daemon=True)
@@ -110,11 +110,6 @@ class RouteComputer:
                 return self._waiting[1].kind
             return self._running_kind if self._running is not None else None
 
-    def elapsed(self) -> float:
-        """Seconds the running request has taken so far (0 when none runs)."""
-        with self._cond:
-            return time.monotonic() - self._started if self._running is not None else 0.0
-
     def close(self) -> None:
         with self._cond:
             self._stopped = True
@@ -131,7 +126,6 @@ class RouteComputer:
                 ticket, request = self._waiting  # type: ignore[misc]
                 self._waiting = None
                 self._running, self._running_kind = ticket, request.kind
-                self._started = time.monotonic()
             answer = compute(request, ticket)
             with self._cond:
                 self._running = None
@@ -178,17 +172,10 @@ def compute(request: RouteRequest, ticket: int) -> Candidate:
         return Candidate(request, ticket, None, text, None, time.perf_counter() - t0)
     region = None
     if assessment.region is not None:
-        region = _region_mesh(assessment.region)
+        # The preview's shells are coarse (subdivisions=0), like the app's pieces.
+        mesh = chunk_mesh(assessment.region, 0, len(assessment.region.cores), b"", subdivisions=0)
+        region = (mesh.vertices, mesh.faces)
     return Candidate(request, ticket, np.asarray(path), text, region, time.perf_counter() - t0)
-
-
-def _region_mesh(region: ControlRegion) -> tuple[np.ndarray, np.ndarray]:
-    """The region's blocks and pieces as one mesh (coarse shells: a preview)."""
-    shells = [region.block_mesh(j, subdivisions=0) for j in range(len(region.cores))]
-    offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
-    vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
-    faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])
-    return vertices, faces
 
 
 __all__ = ["Candidate", "RouteComputer", "RouteKind", "RouteRequest", "compute"]

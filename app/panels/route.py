@@ -104,7 +104,7 @@ class RoutePanel:
             self.status.content = f"{doing} ... (the editor stays usable)"
         elif candidate is not None:
             verdict = "" if ready else "No candidate: "
-            self.status.content = f"{verdict}{_plain(candidate.text)} ({candidate.seconds:.1f} s)"
+            self.status.content = f"{verdict}{md_text(candidate.text)} ({candidate.seconds:.1f} s)"
         self.accept_button.disabled = not ready or busy is not None
         self.discard_button.disabled = candidate is None
         key = candidate.ticket if ready and candidate is not None else None
@@ -152,11 +152,6 @@ class RoutePanel:
                     receive_shadow=False,
                 )
             )
-
-
-def _plain(text: str) -> str:
-    """``text`` safe inside markdown (no markup, no links)."""
-    return md_text(text)
 
 
 __all__ = ["CANDIDATE_COLOR", "RouteActions", "RoutePanel"]

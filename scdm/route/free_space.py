@@ -72,11 +72,11 @@ class Clearance:
 
     def blocks(self, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
         """(M,) clearance of the blocks (triangles a, b, c), as the region checks them."""
-        a, b, c = np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)
-        return self._table(np.stack([a, b, c], axis=1), segments=False).min(axis=1)
+        return self.block_table(a, b, c).min(axis=1)
 
     def block_table(self, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
         """(M, O) clearance of each block against each obstacle."""
+        a, b, c = np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)
         return self._table(np.stack([a, b, c], axis=1), segments=False)
 
     def near(self, centre: np.ndarray, radius: float) -> Clearance:

@@ -49,8 +49,8 @@ class Route:
         path: its control points (K, 3), path[0] unchanged, the last at the goal.
         length: the path's length (mm).
         straight: the straight-line distance from path[0] to the goal (mm).
-        shortest: the shortest free path of the tube on the grid, string-pulled (mm):
-            no route can be much shorter.
+        shortest: the grid's free path of the tube, string-pulled (mm): an estimate of
+            the shortest, not a bound (its nodes count as free within half a cell).
         assessment: the checks the route passed.
         attempts: searches it took.
     """

@@ -311,9 +311,8 @@ def _snap(problem: _Problem, x: np.ndarray) -> np.ndarray:
 
 
 def _moved(old: np.ndarray, new: np.ndarray) -> tuple[tuple[int, float], ...]:
-    distance = np.linalg.norm(new - old, axis=1) if len(new) == len(old) else None
-    if distance is None:
-        return tuple((i, math.nan) for i in range(1, len(new) - 1))
+    """``(index, distance)`` of the points of ``new`` (as many as ``old``) that moved."""
+    distance = np.linalg.norm(new - old, axis=1)
     return tuple((int(i), float(distance[i])) for i in np.flatnonzero(distance > MOVED_MM))
 
 

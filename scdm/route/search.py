@@ -7,10 +7,12 @@ of the largest turn towards eight sides; a line is kept when its block
 obstacle by the body's radius and the margin. The heuristic is the free grid's
 distance to the goal, so the search heads around obstacles from the start.
 
-Why lines one link long and a turn bound: with lines at least L long a
-joint's angle never exceeds the turn at the corner it crosses, so a turn
+Why lines one link long and a turn bound: with lines one link long a
+joint's angle stays near the turn of the one corner it crosses, so a turn
 bound under the joint limit (and under the working range's half width,
-pi/6) holds the control, planning and joint angles of every head length.
+pi/6) keeps the control, planning and joint angles within them. The last
+line may be shorter, so a link can span two corners there; its turn is
+scaled down with its length, and the assessment checks every angle.
 """
 
 from __future__ import annotations
