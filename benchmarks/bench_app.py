@@ -283,7 +283,71 @@ def rows() -> list[tuple[str, str, float, float]]:
     return out
 
 
+def library_parts(*, moves: int = 6) -> dict[str, float]:
+    """The library's share of the 100-link rows, without the app around it (medians).
+
+    ``holding_ms``: the region that holds the body rebuilt from the last one after
+    path[250] moved about 10 mm; ``pieces``, ``kept`` (pieces whose holder was
+    kept) and ``moved_kept`` (those of them the trail's ripple moved) for the last
+    move. ``windows_ms``: the windows from path[FAR_POINT] to the head mid-path
+    recomputed after path[FAR_POINT] moved, as a far drag frame does.
+    """
+    import dataclasses
+
+    from scdm import SlidingControlPoints
+    from scdm.safety import ControlRegion
+    from scdm.safety import holding as sweeps
+
+    scene = long_scene()
+    path = np.asarray(scene.path, dtype=float)
+
+    def solver(points: np.ndarray) -> SlidingControlPoints:
+        return SlidingControlPoints.from_scene(dataclasses.replace(scene, path=points))
+
+    region = ControlRegion.holding(solver(path), diameter=scene.robot.link_diameter)
+    times, counts = [], (0, 0, 0)
+    for i in range(moves):
+        edited = path.copy()
+        edited[250] += 10.0 * np.array([0.6, -0.6, 0.5]) * (1 if i % 2 == 0 else -1)
+        scp = solver(edited)
+        scp.windows()  # the app's frame has solved them already
+        last = region._sweep.sweep
+        tick = time.perf_counter()
+        region = ControlRegion.holding(scp, diameter=scene.robot.link_diameter, previous=region)
+        times.append((time.perf_counter() - tick) * 1e3)
+        sweep = region._sweep.sweep
+        if sweep is not None and last is not None:
+            kept, _, shift = sweeps._reusable(sweep.pieces, sweep.blocks, last)
+            counts = (len(sweep.pieces), len(kept), int((shift > 0).sum()))
+        path = edited
+    base = solver(path)
+    base.windows()
+    head_line = len(path) // 2
+    window_times = []
+    for i in range(20):
+        edited = path[: head_line + 3].copy()
+        edited[FAR_POINT] += 0.2 * np.array([1.0, -1.0, 0.5]) * (i + 1)
+        tick = time.perf_counter()
+        base.with_path(edited).windows()
+        window_times.append((time.perf_counter() - tick) * 1e3)
+    return {
+        "holding_ms": float(np.median(times)),
+        "pieces": counts[0],
+        "kept": counts[1],
+        "moved_kept": counts[2],
+        "windows_ms": float(np.median(window_times)),
+    }
+
+
 def main() -> None:
+    parts = library_parts()
+    print(
+        "## Library share at 100 links: holding region after a 10 mm move of path[250] "
+        f"{parts['holding_ms']:.0f} ms ({parts['kept']:,} of {parts['pieces']:,} pieces keep "
+        f"their holder, {parts['moved_kept']:,} of them moved); windows from path[{FAR_POINT}] "
+        f"to the head mid-path {parts['windows_ms']:.1f} ms"
+    )
+    print()
     print("## Web app: control-point update (20 Hz drag), undo or redo to scene updates sent")
     print("| scene | sent | median | p95 |")
     print("| --- | --- | --- | --- |")

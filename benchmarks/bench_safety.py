@@ -90,11 +90,37 @@ def _mesh_figures(label: str, control_points: np.ndarray) -> None:
     print(f"  one point moved       {_median_ms(update):9.2f} ms")
 
 
+def _shell_figures(control_points: np.ndarray) -> None:
+    """Region shells built as grids (:mod:`scdm.safety.shells`) against one hull per shell."""
+    from scdm.safety.region import _ball_polytope, _convex_hull_mesh
+    from scdm.safety.shells import grown_triangle_shells
+
+    region = ControlRegion.from_points(control_points, diameter=DIAMETER)
+    cores, radii = region.cores, np.full(len(region.cores), region.radius)
+    for subdivisions in (1, 2):
+        ball = _ball_polytope(subdivisions, "outer") * region.radius
+
+        def grid(sub: int = subdivisions) -> None:
+            grown_triangle_shells(cores, radii, subdivisions=sub, fit="outer")
+
+        def hulls(ball: np.ndarray = ball) -> None:
+            for core in cores[:100]:
+                _convex_hull_mesh((core[:, None, :] + ball[None]).reshape(-1, 3))
+
+        per_grid = 1e3 * _median_ms(grid, repeat=3) / len(cores)
+        per_hull = 1e3 * _median_ms(hulls, repeat=3) / 100
+        print(
+            f"region shells, {len(cores)} blocks, {subdivisions} subdivisions: "
+            f"grid {per_grid:.1f} us, qhull {per_hull:.0f} us per shell"
+        )
+
+
 def main() -> None:
     """Print the safety benchmark figures."""
     control_points, spheres, joints, heads = _demo()
     _mesh_figures("demo", control_points)
     _mesh_figures("synthetic", _long_polyline(1000))
+    _shell_figures(_long_polyline(1000))
 
     region = ControlRegion.from_points(control_points, diameter=DIAMETER)
     report = check_region(region, spheres)

@@ -272,7 +272,9 @@ def test_holders_reused_after_an_edit_are_the_ones_a_new_search_finds(
     seed: int, n_points: int, shift: float, changed: float
 ) -> None:
     """One point moved (its blocks with it, even into unchanged pieces) and some pieces
-    changed: the holders a sweep reuses from the last one are those of a search afresh."""
+    changed, by a trail's ripple (1e-9 mm, 0.01 mm) or more: the holders a sweep reuses
+    from the last one (the same triangles, or ones that moved too little to change
+    holder) are those of a search afresh."""
     rng = np.random.default_rng(seed)
     points, pieces = _pieces_near_a_path(rng, n_points, 0.5, False)
     last = holding._nearest_holders(pieces, _blocks_of(points), None)
@@ -280,7 +282,8 @@ def test_holders_reused_after_an_edit_are_the_ones_a_new_search_finds(
     moved[rng.integers(0, n_points)] += rng.normal(size=3) * shift
     edited = pieces.copy()
     redo = rng.random(len(pieces)) < changed
-    edited[redo] += rng.normal(scale=5.0, size=(int(redo.sum()), 3, 3))
+    ripple = float(rng.choice([1e-9, 0.01, 5.0]))
+    edited[redo] += rng.normal(scale=ripple, size=(int(redo.sum()), 3, 3))
     reused = holding._nearest_holders(edited, _blocks_of(moved), last)
     fresh = holding._nearest_holders(edited, _blocks_of(moved), None)
     for field in ("near", "best", "dist"):

@@ -264,3 +264,15 @@ def test_one_length_solves_as_in_a_batch(demo_path):
         np.testing.assert_array_equal(one.control_angles[0], batch.control_angles[i])
         np.testing.assert_allclose(one.joints[0], batch.joints[i], rtol=0, atol=1e-9)
         np.testing.assert_allclose(one.joint_angles[0], batch.joint_angles[i], rtol=0, atol=1e-12)
+
+
+@given(scp_problems())
+def test_the_windows_cosines_are_those_of_their_control_points(scp) -> None:
+    """The recursion keeps the cosines it computed on each diagonal (Algorithm 2, line 11):
+    they are the control angles of the windows' own control points, to rounding."""
+    from scdm.model.control_points import cos_control_angles
+
+    windows = scp.windows()
+    expected = cos_control_angles(windows.control)
+    assert windows.cos_theta.shape == expected.shape == (len(windows.x_end), scp.n_links)
+    np.testing.assert_allclose(windows.cos_theta, expected, rtol=0, atol=1e-9)

@@ -484,28 +484,36 @@ class Planner:
         return sorted({(o, int(named[c])) for c, found in enumerate(met) for o in found})
 
     def _region_chunks(self, region: ControlRegion, points: np.ndarray) -> tuple[RegionChunk, ...]:
-        out = []
-        fresh: dict[bytes, RegionChunk] = {}
-        for start in range(0, region.n_blocks, CHUNK_BLOCKS):
-            stop = min(start + CHUNK_BLOCKS, region.n_blocks)
-            key = region.cores[start:stop].tobytes() + region.core_margins[start:stop].tobytes()
-            chunk = self._chunks.get(key)
-            if chunk is None:
-                chunk = chunk_mesh(region, start, stop, key)
-            fresh[key] = chunk
-            out.append(chunk)
+        """The region's display chunks, rebuilding only those whose cores changed.
+
+        Blocks are drawn at one subdivision; the pieces, many and small, with a
+        coarser (outer) ball. The shells of every changed chunk are built in one
+        batch per kind before the chunks are assembled.
+        """
         total = len(region.cores)
-        for start in range(region.n_blocks, total, CHUNK_BLOCKS):
-            stop = min(start + CHUNK_BLOCKS, total)
-            key = region.cores[start:stop].tobytes() + region.core_margins[start:stop].tobytes()
-            chunk = self._chunks.get(key)
-            if chunk is None:
-                # The pieces are many and small: their shells use a coarser (outer) ball.
-                chunk = chunk_mesh(region, start, stop, key, subdivisions=0)
-            fresh[key] = chunk
-            out.append(chunk)
+        spans = [
+            (start, min(start + CHUNK_BLOCKS, end), subdivisions)
+            for begin, end, subdivisions in ((0, region.n_blocks, 1), (region.n_blocks, total, 0))
+            for start in range(begin, end, CHUNK_BLOCKS)
+        ]
+        keys = [
+            region.cores[a:b].tobytes() + region.core_margins[a:b].tobytes() for a, b, _ in spans
+        ]
+        for subdivisions in (1, 0):
+            missing = [
+                j
+                for (a, b, sub), key in zip(spans, keys, strict=True)
+                if sub == subdivisions and key not in self._chunks
+                for j in range(a, b)
+            ]
+            if missing:
+                region.block_meshes(missing, subdivisions=subdivisions)
+        fresh = {
+            key: self._chunks.get(key) or chunk_mesh(region, a, b, key, subdivisions=sub)
+            for (a, b, sub), key in zip(spans, keys, strict=True)
+        }
         self._chunks = fresh
-        return tuple(out)
+        return tuple(fresh[key] for key in keys)
 
     # -- whole-path analysis ------------------------------------------------------------------
 
@@ -665,7 +673,7 @@ def _problem_point(problems: list[Problem]) -> int | None:
 def chunk_mesh(
     region: ControlRegion, start: int, stop: int, key: bytes, *, subdivisions: int = 1
 ) -> RegionChunk:
-    shells = [region.block_mesh(j, subdivisions=subdivisions) for j in range(start, stop)]
+    shells = region.block_meshes(range(start, stop), subdivisions=subdivisions)
     offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
     faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])

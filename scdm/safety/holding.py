@@ -75,6 +75,11 @@ class Sweep:
         reach: (P,) the distance from its centre to the last candidate's centre.
         best: (P,) the column of ``near`` that holds it with the least growth.
         dist: (P,) its farthest corner's distance to that block.
+        runner: (P,) a lower bound of the other candidates' distances (the runner-up's).
+        tails: each window's least tail tau, keyed by the window's content.
+        order: (P,) a lower bound of the gaps between consecutive candidate centre
+            distances, the first block beyond the candidates included (inf when every
+            block is a candidate): how far the centre may move with the same candidates.
     """
 
     pieces: np.ndarray
@@ -83,6 +88,9 @@ class Sweep:
     reach: np.ndarray
     best: np.ndarray
     dist: np.ndarray
+    runner: np.ndarray
+    order: np.ndarray
+    tails: dict[bytes, float] = dataclasses.field(default_factory=dict)
 
     @property
     def holder(self) -> np.ndarray:
@@ -106,13 +114,14 @@ def body_sweep(
     point are unchanged, and so are those once the trail has forgotten it.
     The result is the same as without it. The fourth value is this sweep.
     """
-    parts = [_window_quads(solver), _wound_quads(solver), _exit_links(solver)]
+    tails = _tail_reach(solver, None if previous is None else previous.tails)
+    parts = [_window_quads(solver, tails[0]), _wound_quads(solver), _exit_links(solver)]
     pieces = np.concatenate([p for p, _ in parts])
     margins = np.concatenate([m for _, m in parts])
     growth = np.zeros(len(blocks))
     if not len(pieces):
         return pieces, margins, growth, None
-    sweep = _nearest_holders(pieces, blocks, previous)
+    sweep = dataclasses.replace(_nearest_holders(pieces, blocks, previous), tails=tails[1])
     need = sweep.dist + margins
     block = sweep.holder
     absorbed = need <= ABSORB * solver.link_length
@@ -132,8 +141,13 @@ def _quads(a0: np.ndarray, a1: np.ndarray, b1: np.ndarray, b0: np.ndarray) -> np
     return np.stack([first, second], axis=1).reshape(-1, 3, 3)
 
 
-def _window_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
-    """Algorithm 2's links, window by window, as the quadrilaterals they sweep."""
+def _window_quads(
+    solver: SlidingControlPoints, tail_reach: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Algorithm 2's links, window by window, as the quadrilaterals they sweep.
+
+    ``tail_reach`` is :func:`_tail_reach`'s, window by window.
+    """
     windows = solver.windows()
     n = solver.n_links
     start = np.repeat(windows.x_start[:, None], n, axis=1)  # (M, N): link j's first length
@@ -157,7 +171,7 @@ def _window_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]
     tail = j == 0
     if tail.any():
         control = windows.control
-        reach = _tail_reach(solver)[w[tail]]
+        reach = tail_reach[w[tail]]
         a0[tail] = np.where(
             (reach < 0.0)[:, None],
             control[w[tail], 0] + reach[:, None] * (control[w[tail], 1] - control[w[tail], 0]),
@@ -168,14 +182,34 @@ def _window_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]
     return quads, np.zeros(len(quads))
 
 
-def _tail_reach(solver: SlidingControlPoints) -> np.ndarray:
-    """(M,) the least tail tau in each window (< 0 where the tail goes behind its unit)."""
+def _tail_reach(
+    solver: SlidingControlPoints, known: dict[bytes, float] | None = None
+) -> tuple[np.ndarray, dict[bytes, float]]:
+    """(M,) the least tail tau in each window (< 0 where the tail goes behind its unit),
+    and the same keyed by each window's content (its control points and span).
+
+    A raw answer depends on its window alone, so a window found in ``known`` (an
+    earlier sweep's, before an edit) has that value; only the others are solved.
+    """
     windows = solver.windows()
-    frac = np.linspace(0.0, 1.0, 9)
-    h = windows.x_start[:, None] + frac[None, :] * (windows.x_end - windows.x_start)[:, None]
-    _, taus, _ = solver.query(raw=True).raw(np.clip(h.ravel(), 0.0, solver.path_length))
-    tail = taus[:, 0].reshape(h.shape)
-    return np.minimum(np.nan_to_num(tail, nan=0.0).min(axis=1), 0.0)
+    m = len(windows.x_start)
+    keys = [
+        windows.control[w].tobytes()
+        + windows.x_start[w : w + 1].tobytes()
+        + windows.x_end[w : w + 1].tobytes()
+        for w in range(m)
+    ]
+    known = known or {}
+    out = np.array([known.get(key, np.nan) for key in keys])
+    todo = np.flatnonzero(np.isnan(out))
+    if todo.size:
+        frac = np.linspace(0.0, 1.0, 9)
+        start, end = windows.x_start[todo], windows.x_end[todo]
+        h = start[:, None] + frac[None, :] * (end - start)[:, None]
+        _, taus, _ = solver.query(raw=True).raw(np.clip(h.ravel(), 0.0, solver.path_length))
+        tail = taus[:, 0].reshape(h.shape)
+        out[todo] = np.minimum(np.nan_to_num(tail, nan=0.0).min(axis=1), 0.0)
+    return out, dict(zip(keys, out.tolist(), strict=True))
 
 
 def _wound_quads(solver: SlidingControlPoints) -> tuple[np.ndarray, np.ndarray]:
@@ -296,10 +330,11 @@ def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | N
     block iff its corners do: the growth needed is its farthest corner's
     distance plus its margin.
 
-    A piece keeps its holder from ``previous`` when it is the same triangle,
-    none of its candidates moved, and no moved block's centre came within
-    its candidates' reach: its candidates, and so its holder, are then what
-    a new search finds.
+    A piece keeps its holder from ``previous`` when none of its candidates
+    moved, no moved block's centre came within its candidates' reach, and it
+    is the same triangle or one that moved so little that a new search must
+    find the same holder (:func:`_reusable`); only its distance is measured
+    again then. The answer is the one a new search of every piece gives.
     """
     from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
@@ -308,54 +343,111 @@ def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | N
     reach = np.zeros(len(pieces))
     best = np.zeros(len(pieces), dtype=np.intp)
     dist = np.zeros(len(pieces))
-    new, old = _reusable(pieces, blocks, previous)
+    runner = np.zeros(len(pieces))
+    order = np.zeros(len(pieces))
+    new, old, shift = _reusable(pieces, blocks, previous)
     if previous is not None and new.size:
-        near[new], reach[new] = previous.near[old], previous.reach[old]
-        best[new], dist[new] = previous.best[old], previous.dist[old]
+        near[new], best[new] = previous.near[old], previous.best[old]
+        reach[new] = previous.reach[old] + shift
+        runner[new] = previous.runner[old] - shift
+        order[new] = previous.order[old] - 2.0 * shift
+        dist[new] = previous.dist[old]
+        moved = shift > 0.0
+        rows = new[moved]
+        dist[rows] = _farthest_corner(pieces[rows], blocks[near[rows, best[rows]]])
     todo = np.setdiff1d(np.arange(len(pieces)), new, assume_unique=True)
     if todo.size:
-        found, nearest = KDTree(blocks.mean(axis=1)).query(pieces[todo].mean(axis=1), k=k)
-        near[todo] = np.asarray(nearest).reshape(todo.size, k)
-        reach[todo] = np.asarray(found).reshape(todo.size, k)[:, -1]
-        best[todo], dist[todo] = _search(pieces[todo], blocks, near[todo])
-    return Sweep(pieces, blocks, near, reach, best, dist)
+        wide = min(k + 1, len(blocks))
+        found, nearest = KDTree(blocks.mean(axis=1)).query(pieces[todo].mean(axis=1), k=wide)
+        found = np.asarray(found, dtype=float).reshape(todo.size, wide)
+        near[todo] = np.asarray(nearest).reshape(todo.size, wide)[:, :k]
+        reach[todo] = found[:, k - 1]
+        # With every block a candidate (wide == k) only their order can change.
+        order[todo] = np.diff(found, axis=1).min(axis=1) if wide > 1 else np.inf
+        best[todo], dist[todo], runner[todo] = _search(pieces[todo], blocks, near[todo])
+    return Sweep(pieces, blocks, near, reach, best, dist, runner, order)
 
 
 def _reusable(
     pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of ``pieces`` whose holder ``previous`` has, and their rows there."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of ``pieces`` whose holder ``previous`` has, their rows there, and how far they moved.
+
+    Pieces are aligned from the start (windows before the edit) and from the
+    end (windows after it, shifted when the edit changed how many links some
+    window sweeps), the nearer of the two taken. A piece that moved by ``d``
+    (its farthest corner; its centre by no more) keeps its holder when its
+    candidates cannot change (``2 d`` below :attr:`Sweep.order`) and no other
+    candidate can become as near as the holder (its distance plus ``2 d``
+    below :attr:`Sweep.runner`): distances to a triangle change by at most
+    how far a point moves. Identical pieces (``d = 0``) always qualify.
+    """
     empty = np.zeros(0, dtype=np.intp)
     if previous is None or previous.blocks.shape != blocks.shape:  # the same k, too
-        return empty, empty
-    n = min(len(pieces), len(previous.pieces))
-    # Aligned from the start (windows before the edit) and from the end (windows after the
-    # trail forgot it, shifted when the edit changed how many links some window sweeps).
+        return empty, empty, np.zeros(0)
+    count, before = len(pieces), len(previous.pieces)
+    n = min(count, before)
+    # Bit for bit equal first, on views (no copies of the ~100,000 pieces).
     head = np.flatnonzero((pieces[:n] == previous.pieces[:n]).all(axis=(1, 2)))
-    tail = np.flatnonzero(
-        (pieces[len(pieces) - n :] == previous.pieces[len(previous.pieces) - n :]).all(axis=(1, 2))
+    tail = (
+        count
+        - n
+        + np.flatnonzero((pieces[count - n :] == previous.pieces[before - n :]).all(axis=(1, 2)))
     )
-    new = np.concatenate([head, len(pieces) - n + tail])
-    old = np.concatenate([head, len(previous.pieces) - n + tail])
-    new, first = np.unique(new, return_index=True)
-    old = old[first]
+    same = np.zeros(count, dtype=bool)
+    same[head] = same[tail] = True
+    old_of = np.full(count, -1, dtype=np.intp)
+    old_of[tail] = tail - count + before
+    old_of[head] = head
+    # The others: the nearer alignment, and whether they moved little enough.
+    rows = np.flatnonzero(~same)
+    by_head = _moved_by(pieces, previous.pieces, rows, np.where(rows < before, rows, -1))
+    tail_rows = rows - count + before
+    by_tail = _moved_by(pieces, previous.pieces, rows, np.where(tail_rows >= 0, tail_rows, -1))
+    old = np.where(by_tail < by_head, np.where(tail_rows >= 0, tail_rows, -1), rows)
+    shift = np.minimum(by_head, by_tail)
+    ok = np.isfinite(shift)
+    rows, old, shift = rows[ok], old[ok], shift[ok]
+    # Rounding of the distances (about 1e-13 of their size) must not decide: a margin.
+    slack = 1e-9 * (1.0 + np.abs(previous.dist[old]) + previous.reach[old])
+    ok = (2.0 * shift + slack < previous.order[old]) & (
+        previous.dist[old] + 2.0 * shift + slack < previous.runner[old]
+    )
+    new = np.concatenate([np.flatnonzero(same), rows[ok]])
+    old = np.concatenate([old_of[same], old[ok]])
+    shift = np.concatenate([np.zeros(int(same.sum())), shift[ok]])
     moved = np.flatnonzero((blocks != previous.blocks).any(axis=(1, 2)))
     if moved.size:
-        touched = np.isin(previous.near[old], moved).any(axis=1)
-        centers = pieces[new].mean(axis=1)
+        was_moved = np.zeros(len(blocks), dtype=bool)
+        was_moved[moved] = True
+        touched = was_moved[previous.near[old]].any(axis=1)
+        centers = (pieces[new, 0] + pieces[new, 1] + pieces[new, 2]) / 3.0  # not mean: 4x slower
         gap = np.linalg.norm(centers[:, None] - blocks[moved].mean(axis=1)[None], axis=2)
         # A moved block that came as near as the candidates' reach may be one of them now.
-        closer = (gap <= previous.reach[old, None] * (1 + 1e-12) + 1e-9).any(axis=1)
+        reach = previous.reach[old] + shift
+        closer = (gap <= reach[:, None] * (1 + 1e-12) + 1e-9).any(axis=1)
         keep = ~(touched | closer)
-        new, old = new[keep], old[keep]
-    return new, old
+        new, old, shift = new[keep], old[keep], shift[keep]
+    return new, old, shift
+
+
+def _moved_by(
+    pieces: np.ndarray, before: np.ndarray, rows: np.ndarray, old: np.ndarray
+) -> np.ndarray:
+    """How far the corners of ``pieces[rows]`` moved from ``before[old]`` at most (inf: old < 0)."""
+    out = np.full(len(rows), np.inf)
+    has = np.flatnonzero(old >= 0)
+    delta = pieces[rows[has]] - before[old[has]]
+    out[has] = np.sqrt(np.einsum("pck,pck->pc", delta, delta).max(axis=1))
+    return out
 
 
 def _search(
     pieces: np.ndarray, blocks: np.ndarray, near: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per piece, the column of ``near`` (P, k) that holds it with the least growth, and the
-    distance from its farthest corner to that block (the growth less its margin).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per piece, the column of ``near`` (P, k) that holds it with the least growth, the
+    distance from its farthest corner to that block (the growth less its margin), and a
+    lower bound of the other candidates' distances.
 
     Candidates are tried nearest first; one whose lower bound
     (:class:`_BlockFloors`) is no less than the best so far cannot hold the
@@ -365,17 +457,20 @@ def _search(
     floor = _BlockFloors(blocks)
     best = np.zeros(len(pieces), dtype=np.intp)
     dist = np.empty(len(pieces))
+    known = np.empty(near.shape)  # each candidate's distance, or its lower bound
     for start in range(0, len(pieces), BATCH):  # bounded temporaries for long robots
         sl = slice(start, start + BATCH)
-        dist[sl] = _farthest_corner(pieces[sl], blocks[near[sl, 0]])
+        dist[sl] = known[sl, 0] = _farthest_corner(pieces[sl], blocks[near[sl, 0]])
         for c in range(1, near.shape[1]):
-            rows = start + np.flatnonzero(floor(pieces[sl], near[sl, c]) < dist[sl])
+            known[sl, c] = floor(pieces[sl], near[sl, c])
+            rows = start + np.flatnonzero(known[sl, c] < dist[sl])
             if not rows.size:
                 continue
-            d = _farthest_corner(pieces[rows], blocks[near[rows, c]])
+            d = known[rows, c] = _farthest_corner(pieces[rows], blocks[near[rows, c]])
             better = d < dist[rows]
             dist[rows[better]], best[rows[better]] = d[better], c
-    return best, dist
+    known[np.arange(len(pieces)), best] = np.inf
+    return best, dist, known.min(axis=1)
 
 
 def _farthest_corner(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import math
 import threading
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Literal, TypeAlias
 
 import numpy as np
@@ -576,28 +577,68 @@ class ControlRegion:
     ) -> trimesh.Trimesh:
         """Closed convex mesh of one core (block j < n_blocks, else a piece) ⊕ its ball, cached.
 
-        The ball (radius r, plus the margin of a piece) is replaced by an
-        icosphere polytope with ``subdivisions``; ``fit="outer"`` circumscribes
-        it (the mesh contains the exact piece, overshooting by at most 1.8 % of
-        the radius at 2 subdivisions) and ``fit="inner"`` inscribes it (the mesh
-        lies inside the piece). Meshes are cached by the core's corners and
-        radius, so regions built from one another share them: a derived region
-        keeps its parent's shells of unchanged cores, and a pool of the
-        :data:`RECENT_SHELLS` most recent others is shared by the whole family.
+        See :meth:`block_meshes`, which builds many at once.
         """
-        core = self.cores[block]
-        radius = self.radius + float(self.core_margins[block])
-        key: ShellKey = (core.tobytes(), radius, subdivisions, fit)
-        shell = self._meshes.get(key)
-        if shell is None:
-            shell = self._recent.get(key)
-            if shell is None:
-                ball = _ball_polytope(subdivisions, fit) * radius
-                points = (core[:, None, :] + ball[None]).reshape(-1, 3)
-                shell = _convex_hull_mesh(points)
-            self._meshes[key] = shell
-            self._recent.put(key, shell)
+        (shell,) = self.block_meshes([block], subdivisions=subdivisions, fit=fit)
         return shell
+
+    def block_meshes(
+        self,
+        blocks: Sequence[int] | range,
+        *,
+        subdivisions: int = 2,
+        fit: Literal["outer", "inner"] = "outer",
+    ) -> list[trimesh.Trimesh]:
+        """Closed convex meshes of cores ``blocks`` ⊕ their balls, cached; the missing at once.
+
+        A shell is the latitude-longitude grid of :mod:`scdm.safety.shells` at
+        ``subdivisions`` (0: a ring of 12 directions, 1: 21, 2: 39; each corner's
+        arc cut alike). ``fit="outer"`` contains the exact piece, overshooting by
+        at most 25 %, 7 % and 1.7 % of the radius at 0, 1 and 2 subdivisions;
+        ``fit="inner"`` lies inside it, with its vertices on its boundary. A
+        core too thin for a plane (collinear or repeated corners) gets the hull
+        of its corners ⊕ an icosphere polytope instead. Meshes are cached by the
+        core's corners and radius, so regions built from one another share
+        them: a derived region keeps its parent's shells of unchanged cores,
+        and a pool of the :data:`RECENT_SHELLS` most recent others is shared by
+        the whole family.
+        """
+        import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+        from scdm.safety.shells import grown_triangle_shells
+
+        blocks = list(blocks)
+        radii = self.radius + self.core_margins[blocks]
+        keys: list[ShellKey] = [
+            (self.cores[j].tobytes(), float(r), subdivisions, fit)
+            for j, r in zip(blocks, radii, strict=True)
+        ]
+        found: list[trimesh.Trimesh | None] = []
+        for key in keys:
+            shell = self._meshes.get(key)
+            if shell is None:
+                shell = self._recent.get(key)
+                if shell is not None:
+                    self._meshes[key] = shell
+            found.append(shell)
+        missing = [i for i, shell in enumerate(found) if shell is None]
+        if missing:
+            cores = self.cores[[blocks[i] for i in missing]]
+            vertices, faces, ok = grown_triangle_shells(
+                cores, radii[missing], subdivisions=subdivisions, fit=fit
+            )
+            for i, core, points, good in zip(missing, cores, vertices, ok, strict=True):
+                if good:
+                    shell = trimesh.Trimesh(points, faces, process=False)
+                else:
+                    ball = _ball_polytope(subdivisions, fit) * radii[i]
+                    shell = _convex_hull_mesh((core[:, None, :] + ball[None]).reshape(-1, 3))
+                found[i] = shell
+                self._meshes[keys[i]] = shell
+                self._recent.put(keys[i], shell)
+        shells = [shell for shell in found if shell is not None]
+        assert len(shells) == len(keys)
+        return shells
 
     def mesh(
         self, *, subdivisions: int = 2, fit: Literal["outer", "inner"] = "outer"
@@ -612,9 +653,7 @@ class ControlRegion:
         """
         import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
 
-        shells = [
-            self.block_mesh(j, subdivisions=subdivisions, fit=fit) for j in range(len(self.cores))
-        ]
+        shells = self.block_meshes(range(len(self.cores)), subdivisions=subdivisions, fit=fit)
         offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
         vertices = np.concatenate([shell.vertices for shell in shells])
         faces = np.concatenate(

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from scdm.model.control_points import control_angles, cos_control_angles, split_path, tau_prev
+from scdm.model.control_points import control_angles, split_path
 from scdm.scene.robot import DrumBase, DrumCircle
 from scdm.scp.handover import EXIT_BLEND, ExitSchedule, exit_schedule
 from scdm.tolerances import LENGTH_RTOL, ROUNDING_RTOL, TAU_TOL
@@ -136,6 +136,7 @@ def _wavefront(
     rows = m + n + 3
     y = np.full((rows, n + 2, 3), np.nan)
     ty = np.full((rows, n + 1), np.nan)
+    cy = np.full((rows, max(n, 1)), np.nan)  # cos(theta) at X[s + j, j + 1], skewed as y
     cols = np.arange(n + 1)
     y[off - cols, cols] = start
     w_all = np.arange(m + 1)
@@ -153,15 +154,24 @@ def _wavefront(
         u, v = a - b, c - b
         # vecdot, not einsum: half the cost on rows this short, and this loop is a drag's.
         cos = np.vecdot(u, v) / np.sqrt(np.vecdot(u, u) * np.vecdot(v, v))
-        tau = tau_prev(ty[r - 1, j_lo + 1 : j_hi + 2], cos)  # line 11
+        cy[r, j_lo : j_hi + 1] = cos
+        # line 11, tau_prev inlined (a drag frame runs this loop some 350 times):
+        # 1 - t cos - sqrt(1 - t^2 (1 - cos^2)), with t^2 (1 - cos^2) = t^2 - (t cos)^2.
+        t = ty[r - 1, j_lo + 1 : j_hi + 2]
+        q = t * cos
+        tau = (1.0 - q) - np.sqrt((1.0 - t * t) + q * q)
         ty[r, j_lo : j_hi + 1] = tau
         y[r + 1, j_lo : j_hi + 1] = a - tau[:, None] * u  # line 10, Eq. (4): b - a is -u
 
     x = y[np.arange(m + 1)[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
     x_end = x0 + np.cumsum(d_head)
+    # The recursion's own cosines (every window's, each computed once on its diagonal):
+    # recomputing them from the control points was half of a drag frame's solve.
+    j_all = np.arange(n)
+    cos_theta = np.clip(cy[w_all[:-1, None] - j_all[None, :] + off, j_all[None, :]], -1.0, 1.0)
     return Windows(
         control=x[:m],
-        cos_theta=cos_control_angles(x[:m]),
+        cos_theta=cos_theta,
         x_start=np.concatenate([[x0], x_end[:-1]]),
         x_end=x_end,
         final=x[m, : n + 1],
