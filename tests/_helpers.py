@@ -24,6 +24,7 @@ import pytest
 import viser
 
 from scdm import Scene
+from scdm.hardware import SteppedClock
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
@@ -66,6 +67,37 @@ def wait_for(
             return True
         time.sleep(interval)
     return predicate()
+
+
+def run_until(clock: SteppedClock, done: Callable[[], bool], *, limit: float = 30.0,
+              step: float = 0.02) -> bool:  # fmt: skip
+    """Advance a stepped clock one period at a time until ``done()`` or ``limit`` seconds.
+
+    For what the paced loop does in its own time (the robot moving, braking, resting).
+    """
+    end = clock.now() + limit
+    while not done():
+        if clock.now() >= end:
+            return False
+        clock.advance(step)
+    return True
+
+
+def pace_until(
+    clock: SteppedClock | None, done: Callable[[], bool], *, timeout: float = 30.0
+) -> bool:
+    """Wait ``timeout`` wall seconds for ``done()``, letting a stepped clock's loop run a
+    period between looks (what other threads build, e.g. a new path's follower, is taken
+    at a period). Without a clock, :func:`wait_for`."""
+    if clock is None:
+        return wait_for(done, timeout)
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() >= deadline:
+            return done()
+        clock.advance(0.02)
+        time.sleep(0.005)
+    return True
 
 
 def loop_of(app: App) -> LiveLoop:
@@ -159,17 +191,20 @@ def connect_simulated(app: App) -> None:
 
 
 @contextmanager
-def simulated_live(scene: Scene, owner: int) -> Iterator[App]:
+def simulated_live(scene: Scene, owner: int, *, clock: SteppedClock | None = None) -> Iterator[App]:
     """An app on a plain server, connected to the simulated controller, Live held by ``owner``.
 
     Args:
         scene: The scene the app opens.
         owner: The client id that holds Live control.
+        clock: Pace the simulated controller on this stepped clock (the test moves
+            it), not the wall clock; Live's first period then waits for it.
 
     Yields:
         The app with Live on.
     """
     with serve(scene, origin_checked=False) as app:
+        app.device.simulated_clock = clock
         app.device.mode.value = "simulated"
         app.device._toggle_connect(None)
         assert app.device.robot.controller is not None

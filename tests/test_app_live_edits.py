@@ -1,7 +1,8 @@
 """Every kind of path edit in Live mode reaches the robot, or is refused and taken back.
 
-A real viser server, the simulated controller in real time and the app's own
-requests (the ones its GUI and gizmo callbacks make). The path's control
+A real viser server, the simulated controller on a stepped clock (the robot's
+time moves as the test says, on any machine) and the app's own requests (the
+ones its GUI and gizmo callbacks make). The path's control
 lines are 200 mm long. The robot first holds the head at 40 mm, on the line
 from path[0] to path[1]; the tests that edit behind the head drive it on to
 250 mm, on the line from path[1] to path[2], so that moving, deleting or
@@ -20,11 +21,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from scdm import Scene
+from scdm.hardware import SteppedClock
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop, _edit_refusal
-from tests._helpers import loop_of, serve, simulated_live, wait_for
+from tests._helpers import loop_of, pace_until, run_until, serve, simulated_live, wait_for
 
 OWNER = 11
 HEAD = 40.0
@@ -49,15 +51,22 @@ class Gizmo:
 
 @pytest.fixture()
 def live_app() -> Iterator[App]:
-    with simulated_live(Scene.load(app_scene_path()), OWNER) as app:
-        drive_to(app, HEAD)
-        yield app
+    clock = SteppedClock()
+    with simulated_live(Scene.load(app_scene_path()), OWNER, clock=clock) as app:
+        try:
+            assert wait_for(lambda: clock.waiting() > 0, 60.0)  # the follower is built
+            drive_to(app, HEAD)
+            yield app
+        finally:
+            clock.close()
 
 
 def drive_to(app: App, head: float) -> None:
     loop = loop_of(app)
+    clock = app.device.simulated_clock
+    assert clock is not None
     assert app.device.live_target(head, OWNER) is None
-    assert wait_for(lambda: at_rest(loop) and loop.head_length() == head, 60)
+    assert run_until(clock, lambda: at_rest(loop) and loop.head_length() == head, limit=60.0)
 
 
 def at_rest(loop: LiveLoop) -> bool:
@@ -72,8 +81,11 @@ def followed(loop: LiveLoop) -> np.ndarray:
 
 
 def reaches_the_follower(app: App) -> bool:
+    """The loop follows the path on screen: its thread built the path's follower (in wall
+    time) and a period took it (on the stepped clock when there is one)."""
     loop = loop_of(app)
-    return wait_for(lambda: np.array_equal(followed(loop), app.editor.path), 30)
+    clock = app.device.simulated_clock
+    return pace_until(clock, lambda: np.array_equal(followed(loop), app.editor.path))
 
 
 def drag(app: App, index: int, offset: np.ndarray) -> None:

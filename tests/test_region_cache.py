@@ -130,7 +130,6 @@ def _wandering(n: int, rng: np.random.Generator) -> np.ndarray:
 
 def _dense_distance(region: ControlRegion, points: np.ndarray) -> np.ndarray:
     """Every point against every core: what the candidate search must reproduce."""
-    from scdm.safety.kernels import point_triangle_distance
 
     tri, g = region.cores, region.core_margins
     return (
@@ -215,10 +214,8 @@ def _exhaustive_holder(pieces: np.ndarray, blocks: np.ndarray) -> tuple[np.ndarr
     k = min(holding.CANDIDATE_BLOCKS, len(blocks))
     _, near = KDTree(blocks.mean(axis=1)).query(pieces.mean(axis=1), k=k)
     near = np.asarray(near).reshape(len(pieces), k)
-    cand = blocks[near]
-    dist = point_triangle_distance(
-        pieces[:, None], cand[:, :, None, 0], cand[:, :, None, 1], cand[:, :, None, 2]
-    ).max(axis=2)
+    # The sweep's own distance (checked against the general kernel below), every candidate.
+    dist = np.stack([holding._farthest_corner(pieces, blocks[near[:, c]]) for c in range(k)], 1)
     best = dist.argmin(axis=1)
     rows = np.arange(len(pieces))
     return near[rows, best], dist[rows, best]
@@ -331,3 +328,34 @@ def test_a_region_built_after_an_edit_is_the_one_built_afresh(name: str, data) -
     fresh = ControlRegion.holding(edited, diameter=diameter)
     for field in ("control_points", "pieces", "margins", "growth"):
         np.testing.assert_array_equal(getattr(reused, field), getattr(fresh, field), err_msg=field)
+
+
+@settings(max_examples=60)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    degenerate=st.sampled_from(["none", "segment", "point", "collinear"]),
+    scale=st.sampled_from([1e-3, 1.0, 1e3]),
+)
+def test_the_farthest_corner_is_the_general_kernels(
+    seed: int, degenerate: str, scale: float
+) -> None:
+    """The specialised distance a sweep measures pieces with is the general point-triangle
+    distance's, blocks that are segments or points included."""
+
+    rng = np.random.default_rng(seed)
+    pieces = rng.normal(size=(200, 3, 3)) * scale
+    blocks = rng.normal(size=(200, 3, 3)) * scale
+    if degenerate == "segment":
+        blocks[:, 2] = blocks[:, 1]
+    elif degenerate == "point":
+        blocks[:, 1] = blocks[:, 2] = blocks[:, 0]
+    elif degenerate == "collinear":
+        blocks[:, 2] = blocks[:, 0] + rng.uniform(-2, 2, size=(200, 1)) * (
+            blocks[:, 1] - blocks[:, 0]
+        )
+    expected = point_triangle_distance(
+        pieces, blocks[:, None, 0], blocks[:, None, 1], blocks[:, None, 2]
+    ).max(axis=1)
+    np.testing.assert_allclose(
+        holding._farthest_corner(pieces, blocks), expected, rtol=1e-9, atol=1e-12 * scale
+    )

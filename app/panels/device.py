@@ -25,7 +25,7 @@ import viser
 
 from scdm import InputError, ScdmError
 from scdm.errors import Problem
-from scdm.hardware import Controller, SerialController, SimController
+from scdm.hardware import Controller, SerialController, SimController, SteppedClock
 from scdm.hardware.locate import locate_head
 from scdm.hardware.streaming import StreamingController
 from scdm.hardware.wire import (
@@ -143,6 +143,9 @@ class DevicePanel:
         self._server = server
         self._joining = threading.Lock()
         self.robot = RobotSession() if robot is None else robot
+        # The simulated controller's pace: the wall clock (None), or a stepped clock that a
+        # driver (a test, a script) moves period by period.
+        self.simulated_clock: SteppedClock | None = None
         self._stop = threading.Event()
         self._last_text = ""
         # The server puts a watcher's input back (its callback runs on the writing thread,
@@ -357,7 +360,10 @@ class DevicePanel:
                 allowed_ports=self.allowed_ports,
                 approach_check=self._approach_check,
             )
-        return SimController(realtime=True, approach_check=self._approach_check)
+        clock = self.simulated_clock
+        return SimController(
+            realtime=clock is None, clock=clock, approach_check=self._approach_check
+        )
 
     def baudrate(self) -> int:
         """The chosen baud rate, one of :data:`scdm.hardware.wire.STANDARD_BAUDS`.

@@ -38,7 +38,6 @@ import contextlib
 import dataclasses
 import math
 import threading
-import time
 from collections.abc import Callable
 from typing import Literal
 
@@ -135,7 +134,7 @@ class LiveLoop:
         self._follower: OnlineFollower | None = None
         self._command: Command = Stop()
         self._text = "stop"
-        self._commanded_at = time.monotonic()
+        self._commanded_at = controller.now()
         self._owner = owner
         self._want = True
         self._pending_model: tuple[Scene, FollowerModel, tuple[float, float]] | None = None
@@ -168,7 +167,7 @@ class LiveLoop:
         with self.lock:
             refusal = self._refusal(client)
             if refusal is None:
-                self._command, self._commanded_at = command, time.monotonic()
+                self._command, self._commanded_at = command, self.controller.now()
                 self._text = _describe(command)
         return refusal
 
@@ -304,7 +303,8 @@ class LiveLoop:
         with self.lock:
             command = self._command
             # Also at rest (a path end): a stale speed must not start a motion later.
-            if isinstance(command, Speed) and time.monotonic() - self._commanded_at >= DEAD_MAN:
+            now = self.controller.now()  # the robot's time: virtual on a stepped clock
+            if isinstance(command, Speed) and now - self._commanded_at >= DEAD_MAN:
                 command, self._command = Stop(), Stop()
                 braked = moving
                 if moving:

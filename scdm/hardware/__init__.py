@@ -17,6 +17,7 @@ from scdm.hardware.cables import (
     check_joint_limits,
     joint_angles_to_cable_lengths,
 )
+from scdm.hardware.clock import SteppedClock
 from scdm.hardware.controller import Controller, ControllerState, ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.errors import ApproachRefused, ControllerError, ControllerFault
@@ -63,6 +64,7 @@ __all__ = [
     "SerialController",
     "SimController",
     "SimulatedActuators",
+    "SteppedClock",
     "Telemetry",
     "TrackingSummary",
     "WireBudget",

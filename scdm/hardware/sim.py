@@ -24,6 +24,7 @@ import numpy as np
 from scdm.errors import Problem
 from scdm.hardware.approach import START_TOLERANCE, ApproachCheck
 from scdm.hardware.cables import CableGeometry, cable_lengths_to_joint_angles
+from scdm.hardware.clock import SteppedClock
 from scdm.hardware.controller import ControllerState
 from scdm.hardware.errors import ControllerError
 from scdm.hardware.streaming import StreamingController
@@ -261,6 +262,10 @@ class SimController(StreamingController):
         realtime: follow the wall clock (True) or step a virtual clock as fast
             as possible (False).
         time_scale: with ``realtime``, simulated seconds per wall-clock second.
+        clock: a :class:`~scdm.hardware.clock.SteppedClock` to pace the periods
+            on instead (not with ``realtime``): each wait lasts until the clock's
+            driver moves it past the deadline, so a loop streaming to this
+            controller runs exactly the periods its driver asks for.
         initial: starting actuator positions (3N + 1,), or None.
         time_constant, noise, drum_noise, slack, stuck, drop_fraction, seed:
             passed to :class:`SimulatedActuators`.
@@ -273,6 +278,7 @@ class SimController(StreamingController):
         *,
         realtime: bool = False,
         time_scale: float = 1.0,
+        clock: SteppedClock | None = None,
         initial: np.ndarray | None = None,
         time_constant: float = 0.02,
         noise: float = 0.0,
@@ -289,6 +295,8 @@ class SimController(StreamingController):
     ) -> None:
         if not time_scale > 0:
             raise ControllerError(Problem("time_scale", f"must be positive, got {time_scale!r}"))
+        if clock is not None and realtime:
+            raise ControllerError(Problem("clock", "a stepped clock is virtual: not with realtime"))
         super().__init__(
             max_following_error=max_following_error,
             max_drum_following_error=max_drum_following_error,
@@ -298,6 +306,7 @@ class SimController(StreamingController):
         )
         self._realtime = realtime
         self._time_scale = time_scale
+        self._clock = clock
         self._initial = initial
         self._options = {
             "time_constant": time_constant,
@@ -394,10 +403,14 @@ class SimController(StreamingController):
         # whose work runs past its deadline is then late on this clock too (an overrun).
         if self._realtime:
             return self._sim_origin + (time.monotonic() - self._wall_origin) * self._time_scale
+        if self._clock is not None:
+            return max(self._clock.now(), self._sim_time)
         with self._clock_lock:
             return self._sim_time
 
     def _wait_until(self, deadline: float) -> None:
+        if self._clock is not None:
+            self._clock.wait_until(deadline)
         if self._realtime:
             while True:
                 pause = min(0.01, (deadline - self._now()) / self._time_scale)

@@ -193,6 +193,14 @@ class StreamingController(Controller):
     def _clear(self) -> None:
         """Clear a latched stop on the device."""
 
+    def now(self) -> float:
+        """The controller's clock (s): the wall clock's for a device, a simulated one's own.
+
+        What a loop streaming to this controller should time itself by (a dead man,
+        a timeout): on a virtual clock it then keeps the periods' time, not the host's.
+        """
+        return self._now()
+
     @abc.abstractmethod
     def _now(self) -> float:
         """The controller clock (s)."""

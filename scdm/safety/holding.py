@@ -422,10 +422,13 @@ def _reusable(
         was_moved[moved] = True
         touched = was_moved[previous.near[old]].any(axis=1)
         centers = (pieces[new, 0] + pieces[new, 1] + pieces[new, 2]) / 3.0  # not mean: 4x slower
-        gap = np.linalg.norm(centers[:, None] - blocks[moved].mean(axis=1)[None], axis=2)
         # A moved block that came as near as the candidates' reach may be one of them now.
-        reach = previous.reach[old] + shift
-        closer = (gap <= reach[:, None] * (1 + 1e-12) + 1e-9).any(axis=1)
+        limit = (previous.reach[old] + shift) * (1 + 1e-12) + 1e-9
+        limit *= limit
+        closer = np.zeros(len(new), dtype=bool)
+        for center in blocks[moved].mean(axis=1):  # a drag moves three: one pass each
+            gap = centers - center
+            closer |= np.einsum("pk,pk->p", gap, gap) <= limit
         keep = ~(touched | closer)
         new, old, shift = new[keep], old[keep], shift[keep]
     return new, old, shift
@@ -474,10 +477,45 @@ def _search(
 
 
 def _farthest_corner(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-    """(P,) the distance from each piece's farthest corner to its block (both (P, 3, 3))."""
-    return point_triangle_distance(
-        pieces, blocks[:, None, 0], blocks[:, None, 1], blocks[:, None, 2]
-    ).max(axis=1)
+    """(P,) the distance from each piece's farthest corner to its block (both (P, 3, 3)).
+
+    :func:`~scdm.safety.kernels.point_triangle_distance` specialised to three
+    points per triangle, in squared distances and with dot products written out
+    (1.7 times faster on the many pieces an edit re-measures); a degenerate
+    block acts as its segments, as there.
+    """
+    a, b, c = blocks[:, None, 0], blocks[:, None, 1], blocks[:, None, 2]
+    e0, e1, e2 = b - a, c - a, c - b
+    d00, d01, d11, d22 = _dot3(e0, e0), _dot3(e0, e1), _dot3(e1, e1), _dot3(e2, e2)
+    den = d00 * d11 - d01 * d01
+    ok = den > 1e-20 * d00 * d11
+    inv = np.where(ok, 1.0 / np.where(ok, den, 1.0), 0.0)
+    w = pieces - a
+    d20, d21 = _dot3(w, e0), _dot3(w, e1)
+    v = (d11 * d20 - d01 * d21) * inv  # barycentric coordinates of the foot on the plane
+    u = (d00 * d21 - d01 * d20) * inv
+    inside = ok & (v >= 0.0) & (u >= 0.0) & (v + u <= 1.0)
+    from_b = pieces - b
+    edges = np.minimum(
+        np.minimum(_to_segment2(w, e0, d00, d20), _to_segment2(w, e1, d11, d21)),
+        _to_segment2(from_b, e2, d22, _dot3(from_b, e2)),
+    )
+    off = w - v[..., None] * e0 - u[..., None] * e1
+    squared = np.where(inside, np.minimum(_dot3(off, off), edges), edges)
+    return np.sqrt(squared.max(axis=1))
+
+
+def _dot3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1] + u[..., 2] * v[..., 2]
+
+
+def _to_segment2(
+    w: np.ndarray, edge: np.ndarray, length2: np.ndarray, along: np.ndarray
+) -> np.ndarray:
+    """Squared distance from ``start + w`` to the segment from ``start`` along ``edge``."""
+    t = np.clip(np.where(length2 > 0.0, along / np.where(length2 > 0.0, length2, 1.0), 0.0), 0, 1)
+    off = w - t[..., None] * edge
+    return _dot3(off, off)
 
 
 class _BlockFloors:
