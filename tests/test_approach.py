@@ -20,8 +20,10 @@ from hypothesis import strategies as st
 
 from scdm.errors import InputError
 from scdm.hardware.approach import APPROACH_SHARE, approach_targets
+from scdm.hardware.clock import SteppedClock
 from scdm.hardware.sim import SimController
 from scdm.hardware.trajectory import trajectory_targets
+from tests._helpers import run_until, wait_for
 from tests.test_controllers import wave
 
 RELATIVE = 1e-9
@@ -165,16 +167,21 @@ def test_a_robot_off_the_first_sample_is_brought_there_within_the_limits(offset:
 
 
 @contextmanager
-def approaching(traj, sent: int) -> Iterator[Recording]:  # type: ignore[no-untyped-def]
-    """A real-time controller 40 mm off ``traj``'s first sample, started, approaching it.
+def approaching(traj, sent: int, *, clock: SteppedClock | None = None) -> Iterator[Recording]:  # type: ignore[no-untyped-def]
+    """A controller 40 mm off ``traj``'s first sample, started, approaching it: in real time,
+    or with its periods on ``clock`` (the robot's time as the test says, on any machine).
 
     Yields once the approach has sent ``sent`` targets (or 10 s passed: the test's own
     checks then say what went wrong).
     """
-    with Recording(initial=off_the_first_sample(traj, 40.0), realtime=True) as controller:
+    initial = off_the_first_sample(traj, 40.0)
+    with Recording(initial=initial, realtime=clock is None, clock=clock) as controller:
         controller.connect()
         controller.load(traj)
         controller.start()
+        if clock is not None:
+            assert wait_for(lambda: clock.waiting() > 0, 20.0)
+            run_until(clock, lambda: len(controller.sent) >= sent, limit=10.0, step=traj.period)
         deadline = time.monotonic() + 10.0
         while len(controller.sent) < sent and time.monotonic() < deadline:
             time.sleep(0.005)
@@ -183,16 +190,18 @@ def approaching(traj, sent: int) -> Iterator[Recording]:  # type: ignore[no-unty
 
 def test_an_estop_during_the_approach_sends_nothing_more() -> None:
     traj = wave(samples=75, links=3)
-    with approaching(traj, sent=3) as controller:
+    clock = SteppedClock()
+    with approaching(traj, sent=3, clock=clock) as controller:
         controller.emergency_stop("test")
         count = len(controller.sent)
-        time.sleep(0.3)
+        clock.advance(0.3)  # 15 periods the worker sees the stop in: nothing more is sent
         assert controller.status().state in ("estopped", "estop_unconfirmed")
         assert len(controller.sent) == count
         assert all(i == 0 for i, _, _ in controller.sent), "the plan never started"
 
 
 def test_a_pause_during_the_approach_plans_it_again_from_rest() -> None:
+    """In real time: the drives come to rest during the pause as the wall clock runs."""
     traj = wave(samples=75, links=3)
     with approaching(traj, sent=5) as controller:
         controller.pause()

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm.hardware.cables import CableGeometry, joint_angles_to_cable_lengths
+from scdm.hardware.clock import SteppedClock
 from scdm.hardware.controller import ControllerStatus
 from scdm.hardware.errors import ControllerError
 from scdm.hardware.sim import SimController, SimulatedActuators
@@ -22,6 +23,7 @@ from scdm.hardware.trajectory import (
     trajectory_targets,
 )
 from scdm.model.kinematics import axis_angle_matrix, forward_kinematics
+from tests._helpers import run_until, wait_for
 
 
 def wave(
@@ -160,22 +162,32 @@ def test_telemetry_is_the_same_whatever_the_warm_start() -> None:
     np.testing.assert_allclose(one.joint_angles, default[0].joint_angles, rtol=0.0, atol=1e-12)
 
 
+def _started(controller: SimController, clock: SteppedClock, traj) -> None:
+    """Connect, load and start, once the worker waits on the clock for its first period."""
+    controller.connect()
+    controller.load(traj)
+    controller.start()
+    assert wait_for(lambda: clock.waiting() > 0, 20.0)
+
+
 def test_emergency_stop_is_immediate_and_latched() -> None:
     traj = wave(samples=150, links=3)
-    with SimController(realtime=True) as controller:
-        controller.connect()
-        controller.load(traj)
-        controller.start()
-        time.sleep(1.0)
+    clock = SteppedClock()
+    with SimController(clock=clock) as controller:
+        _started(controller, clock, traj)
+        clock.advance(1.0)  # 50 periods of the robot's time, on any machine
         assert controller.actuators is not None and controller.actuators.moving
+        sent = controller.status().next_index
         controller.emergency_stop("test e-stop")
         velocities = controller.actuators.velocities
-        assert np.all(velocities == 0.0)
+        assert np.all(velocities == 0.0)  # at once, not at the next period
         held = controller.actuators.positions
+        clock.advance(0.02)  # the worker's next period sees the stop and ends the run
         status = controller.wait(2.0)
         assert status.state == "estopped" and status.reason == "test e-stop"
         assert status.not_sent > 0 and accounted(status)
-        time.sleep(0.1)
+        assert status.next_index == sent  # nothing sent after the stop
+        clock.advance(0.1)
         np.testing.assert_array_equal(controller.actuators.positions, held)
         with pytest.raises(ControllerError, match="estopped"):
             controller.start()
@@ -187,34 +199,36 @@ def test_emergency_stop_is_immediate_and_latched() -> None:
 
 def test_pause_holds_and_resume_finishes() -> None:
     traj = wave(samples=75, links=3)
-    with SimController(realtime=True, time_scale=2.0) as controller:
-        controller.connect()
-        controller.load(traj)
-        controller.start()
-        time.sleep(0.3)
+    clock = SteppedClock()
+    with SimController(clock=clock) as controller:
+        _started(controller, clock, traj)
+        clock.advance(0.6)
         controller.pause()
         assert controller.status().state == "paused"
-        time.sleep(0.2)
+        clock.advance(0.02)  # the worker sees the pause at its next period and waits
         assert controller.actuators is not None
-        before = controller.actuators.positions
-        time.sleep(0.1)
+        before, index = controller.actuators.positions, controller.status().next_index
+        clock.advance(0.2)
+        assert controller.status().state == "paused"
+        assert controller.status().next_index == index  # no target sent while paused
         np.testing.assert_allclose(controller.actuators.positions, before, atol=1e-6)
-        index = controller.status().next_index
-        assert index < 75
+        assert 0 < index < 75
         controller.resume()
-        status = controller.wait(5.0)
+        assert wait_for(lambda: clock.waiting() > 0, 20.0)
+        assert run_until(clock, lambda: controller.status().state == "finished", limit=5.0)
+        status = controller.wait(2.0)
         assert status.state == "finished", status.reason
         assert accounted(status)
 
 
 def test_stop_reports_targets_not_sent() -> None:
     traj = wave(samples=150, links=3)
-    with SimController(realtime=True, time_scale=2.0) as controller:
-        controller.connect()
-        controller.load(traj)
-        controller.start()
-        time.sleep(0.3)
+    clock = SteppedClock()
+    with SimController(clock=clock) as controller:
+        _started(controller, clock, traj)
+        clock.advance(0.6)
         controller.stop()
+        clock.advance(0.02)
         status = controller.wait(2.0)
         assert status.state == "stopped"
         assert status.not_sent > 0 and accounted(status)

@@ -29,6 +29,7 @@ class SteppedClock:
     def __init__(self, start: float = 0.0) -> None:
         self._now = float(start)
         self._waiters: list[tuple[float, threading.Thread]] = []
+        self._left: set[threading.Thread] = set()  # paced threads done until they wait again
         self._cond = threading.Condition()
         self._closed = False
 
@@ -46,6 +47,7 @@ class SteppedClock:
         """Block the calling (loop) thread until the clock reads ``deadline`` (or is closed)."""
         entry = (float(deadline), threading.current_thread())
         with self._cond:
+            self._left.discard(entry[1])
             self._waiters.append(entry)
             self._cond.notify_all()
             try:
@@ -60,9 +62,10 @@ class SteppedClock:
 
         At each deadline reached the loop waiting for it is released, and the
         clock waits (in wall time, up to ``timeout``) until that loop waits
-        again for a later deadline, or its thread has ended (the loop is over),
-        before it goes on. The clock then reads exactly its start plus
-        ``seconds``; with no loop waiting at all it moves there at once.
+        again for a later deadline, has left the clock (:meth:`leave`: its run
+        is over or paused), or its thread has ended, before it goes on. The
+        clock then reads exactly its start plus ``seconds``; with no loop
+        waiting at all it moves there at once.
 
         Raises:
             TimeoutError: a released loop neither waited again nor ended within
@@ -89,7 +92,9 @@ class SteppedClock:
         def settled() -> bool:
             if any(when <= self._now for when, _ in self._waiters):
                 return False
-            return not released.is_alive() or any(t is released for _, t in self._waiters)
+            if not released.is_alive() or released in self._left:
+                return True
+            return any(t is released for _, t in self._waiters)
 
         while not settled():
             left = deadline - time.monotonic()
@@ -97,6 +102,12 @@ class SteppedClock:
                 return False
             self._cond.wait(min(left, 0.005))  # a thread ending notifies no one: look again
         return True
+
+    def leave(self) -> None:
+        """Say, from a paced thread, that it will not wait again until its next run."""
+        with self._cond:
+            self._left.add(threading.current_thread())
+            self._cond.notify_all()
 
     def close(self) -> None:
         """Release every waiter for good (the clock's loop is being shut down)."""

@@ -420,6 +420,10 @@ class SimController(StreamingController):
                 self._keepalive()
         self._advance_to(deadline)
 
+    def _unpaced(self) -> None:
+        if self._clock is not None:
+            self._clock.leave()
+
     def _keepalive(self) -> None:
         if self._realtime:
             self._advance_to(self._now())

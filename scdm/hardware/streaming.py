@@ -212,6 +212,10 @@ class StreamingController(Controller):
     def _keepalive(self) -> None:
         """Called periodically while idle (heartbeats, physics)."""
 
+    def _unpaced(self) -> None:
+        """Called on the worker thread when it stops waiting for deadlines for a while (its
+        run ended, or is paused): a clock pacing it may move on without it."""
+
     def _frame_counts(self) -> tuple[int, int, int]:
         """(frames sent, frames acked, retries) so far."""
         return self._targets_sent, self._targets_acked, 0
@@ -607,6 +611,7 @@ class StreamingController(Controller):
                 self._not_sent = total - self._next_index
                 self._playing = False
                 self._cond.notify_all()
+            self._unpaced()
 
     def _play(self) -> None:
         trajectory, targets = self._trajectory, self._targets
@@ -654,6 +659,8 @@ class StreamingController(Controller):
                     return None
                 if self._state == "running":
                     return was_paused
+                if not was_paused:
+                    self._unpaced()  # (a clock's lock is only ever taken after this one)
                 was_paused = True
                 self._cond.wait(self._keepalive_interval)
             self._keepalive()
