@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-THIN = 1e-9
+THIN = 1e-6
 """A triangle is too thin for the grid below this ratio of twice its area to its longest
 edge squared (collinear or repeated corners): its plane and edge normals are noise."""
 
