@@ -65,7 +65,7 @@ def test_in_live_the_loops_owner_holds_control_and_nobody_else(session: RobotSes
 
 
 def test_a_pose_is_forgotten_with_its_robot_and_its_scene(session: RobotSession) -> None:
-    _connect(session, holder=1)
+    controller = _connect(session, holder=1)
     with session.lock:
         session.head, session.where, session.commanded = 800.0, "Robot located at ...", True
     session.scene_changed()
@@ -73,6 +73,7 @@ def test_a_pose_is_forgotten_with_its_robot_and_its_scene(session: RobotSession)
     assert session.relocate  # connected: find it on the new path
     with session.lock:
         session.controller, session.relocate = None, False
+    controller.close()  # the fixture closes only the session's own: its thread must not leak
     session.scene_changed()
     assert not session.relocate  # nothing to locate
 
