@@ -17,6 +17,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Generator, Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,9 @@ from .frames import COLLIDING, FINE, NEAR, NEAR_FRACTION, OVER, WOUND, Frame, Re
 from .kept import KeptPaths
 from .motion import Motion
 from .problems import Analysis, ObstacleProblem, group_problems, obstacle_problems, significant
+
+if TYPE_CHECKING:
+    import trimesh
 
 CHUNK_BLOCKS = 8
 """Region blocks per displayed mesh chunk (an edit resends at most two chunks)."""
@@ -487,31 +491,30 @@ class Planner:
         """The region's display chunks, rebuilding only those whose cores changed.
 
         Blocks are drawn at one subdivision; the pieces, many and small, with a
-        coarser (outer) ball. The shells of every changed chunk are built in one
-        batch per kind before the chunks are assembled.
+        coarser (outer) ball. The shells of every changed chunk of a kind are
+        built in one batch, then cut into their chunks.
         """
         total = len(region.cores)
-        spans = [
-            (start, min(start + CHUNK_BLOCKS, end), subdivisions)
-            for begin, end, subdivisions in ((0, region.n_blocks, 1), (region.n_blocks, total, 0))
-            for start in range(begin, end, CHUNK_BLOCKS)
-        ]
-        keys = [
-            region.cores[a:b].tobytes() + region.core_margins[a:b].tobytes() for a, b, _ in spans
-        ]
-        for subdivisions in (1, 0):
-            missing = [
-                j
-                for (a, b, sub), key in zip(spans, keys, strict=True)
-                if sub == subdivisions and key not in self._chunks
-                for j in range(a, b)
+        fresh: dict[bytes, RegionChunk] = {}
+        keys: list[bytes] = []
+        for begin, end, subdivisions in ((0, region.n_blocks, 1), (region.n_blocks, total, 0)):
+            spans = [(a, min(a + CHUNK_BLOCKS, end)) for a in range(begin, end, CHUNK_BLOCKS)]
+            kind = [
+                region.cores[a:b].tobytes() + region.core_margins[a:b].tobytes() for a, b in spans
             ]
-            if missing:
-                region.block_meshes(missing, subdivisions=subdivisions)
-        fresh = {
-            key: self._chunks.get(key) or chunk_mesh(region, a, b, key, subdivisions=sub)
-            for (a, b, sub), key in zip(spans, keys, strict=True)
-        }
+            keys += kind
+            changed = [
+                (span, key)
+                for span, key in zip(spans, kind, strict=True)
+                if key not in self._chunks
+            ]
+            shells = region.block_meshes(
+                [j for (a, b), _ in changed for j in range(a, b)], subdivisions=subdivisions
+            )
+            for (a, b), key in changed:
+                fresh[key] = _assembled(key, shells[: b - a])
+                shells = shells[b - a :]
+            fresh.update((key, self._chunks[key]) for key in kind if key in self._chunks)
         self._chunks = fresh
         return tuple(fresh[key] for key in keys)
 
@@ -673,7 +676,11 @@ def _problem_point(problems: list[Problem]) -> int | None:
 def chunk_mesh(
     region: ControlRegion, start: int, stop: int, key: bytes, *, subdivisions: int = 1
 ) -> RegionChunk:
-    shells = region.block_meshes(range(start, stop), subdivisions=subdivisions)
+    return _assembled(key, region.block_meshes(range(start, stop), subdivisions=subdivisions))
+
+
+def _assembled(key: bytes, shells: list[trimesh.Trimesh]) -> RegionChunk:
+    """One chunk of the given shells (their vertices stacked, faces renumbered)."""
     offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
     faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])

@@ -594,7 +594,7 @@ class ControlRegion:
         A shell is the latitude-longitude grid of :mod:`scdm.safety.shells` at
         ``subdivisions`` (0: a ring of 12 directions, 1: 21, 2: 39; each corner's
         arc cut alike). ``fit="outer"`` contains the exact piece, overshooting by
-        at most 25 %, 7 % and 1.7 % of the radius at 0, 1 and 2 subdivisions;
+        at most 22.7 %, 6.9 % and 1.7 % of the radius at 0, 1 and 2 subdivisions;
         ``fit="inner"`` lies inside it, with its vertices on its boundary. A
         core too thin for a plane (collinear or repeated corners) gets the hull
         of its corners ⊕ an icosphere polytope instead. Meshes are cached by the

@@ -36,9 +36,9 @@ edge squared (collinear or repeated corners): its plane and edge normals are noi
 def steps(subdivisions: int) -> tuple[int, int]:
     """(steps per corner arc, latitude steps from the equator to a pole) for ``subdivisions``.
 
-    0: 3 arc steps and 45 degrees of latitude (about 25 % outer overshoot, like an
-    icosahedron); 1: 6 and 30 degrees (7 %); 2: 12 and 15 degrees (1.7 %). Each
-    further level halves both.
+    0: 3 arc steps and 45 degrees of latitude (at most 22.7 % outer overshoot, like
+    an icosahedron); 1: 6 and 30 degrees (6.9 %); 2: 12 and 15 degrees (1.7 %).
+    Each further level halves both.
     """
     if subdivisions < 0:
         raise ValueError(f"subdivisions must be >= 0, got {subdivisions}")

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from scdm.model.control_points import control_angles, split_path
+from scdm.model.control_points import control_angles, split_path, tau_prev
 from scdm.scene.robot import DrumBase, DrumCircle
 from scdm.scp.handover import EXIT_BLEND, ExitSchedule, exit_schedule
 from scdm.tolerances import LENGTH_RTOL, ROUNDING_RTOL, TAU_TOL
@@ -155,11 +155,7 @@ def _wavefront(
         # vecdot, not einsum: half the cost on rows this short, and this loop is a drag's.
         cos = np.vecdot(u, v) / np.sqrt(np.vecdot(u, u) * np.vecdot(v, v))
         cy[r, j_lo : j_hi + 1] = cos
-        # line 11, tau_prev inlined (a drag frame runs this loop some 350 times):
-        # 1 - t cos - sqrt(1 - t^2 (1 - cos^2)), with t^2 (1 - cos^2) = t^2 - (t cos)^2.
-        t = ty[r - 1, j_lo + 1 : j_hi + 2]
-        q = t * cos
-        tau = (1.0 - q) - np.sqrt((1.0 - t * t) + q * q)
+        tau = tau_prev(ty[r - 1, j_lo + 1 : j_hi + 2], cos)  # line 11
         ty[r, j_lo : j_hi + 1] = tau
         y[r + 1, j_lo : j_hi + 1] = a - tau[:, None] * u  # line 10, Eq. (4): b - a is -u
 
