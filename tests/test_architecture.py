@@ -1,8 +1,9 @@
 """The package's layering: imports run one way, stage by stage, and ``import scdm`` stays light.
 
 Stages (see each subpackage's docstring): errors/tolerances/rotations -> scene -> model ->
-scp -> motion -> safety | hardware -> route -> cli. A module may import modules of earlier stages
-and of its own subpackage, never a later stage or a peer (safety and hardware are peers).
+scp -> motion -> safety | hardware -> route -> physics -> cli. A module may import modules of
+earlier stages and of its own subpackage, never a later stage or a peer (safety and hardware are
+peers).
 Every import counts, also one inside a function or under ``TYPE_CHECKING``.
 """
 
@@ -30,6 +31,7 @@ STAGES = {
     "scdm.safety": 5,
     "scdm.hardware": 5,
     "scdm.route": 5.5,  # above safety; reads hardware's actuator checks
+    "scdm.physics": 5.6,  # above hardware: its controller is a simulated controller
     "scdm.cli": 6,
 }
 TOP = 7  # scdm/__init__.py and scdm/__main__.py gather the stages

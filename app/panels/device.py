@@ -14,6 +14,7 @@ beside the planned one.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import threading
 import time
@@ -54,7 +55,12 @@ from ..server.viser_compat import handle_uuid, queue_javascript
 from .interfaces import Callback, DeviceHost, Notify
 from .jog import Jog
 
-ControllerMode = Literal["off", "simulated", "serial"]
+ControllerMode = Literal["off", "simulated", "physics", "serial"]
+PHYSICS = importlib.util.find_spec("mujoco") is not None
+"""Whether MuJoCo is installed (``pip install 'scdm[physics]'``): the physics controller."""
+CONTROLLER_MODES: tuple[ControllerMode, ...] = (
+    ("off", "simulated", "physics", "serial") if PHYSICS else ("off", "simulated", "serial")
+)
 POLL_PERIOD = 0.1
 """Seconds between status and telemetry reads."""
 STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
@@ -171,9 +177,7 @@ class DevicePanel:
 
     def _build(self) -> None:
         gui = self.gui
-        self.mode = gui.add_dropdown(
-            "Controller", ("off", "simulated", "serial"), initial_value="off"
-        )
+        self.mode = gui.add_dropdown("Controller", CONTROLLER_MODES, initial_value="off")
         self.port = gui.add_text("Serial port", "/dev/ttyUSB0", visible=False)
         # A list of the standard rates, not a number box: nothing else can be chosen (a typed
         # 300-digit number was kept and rebroadcast by viser, see scdm_app.server.guard).
@@ -361,9 +365,18 @@ class DevicePanel:
                 approach_check=self._approach_check,
             )
         clock = self.simulated_clock
-        return SimController(
-            realtime=clock is None, clock=clock, approach_check=self._approach_check
-        )
+        options = {
+            "realtime": clock is None,
+            "clock": clock,
+            "approach_check": self._approach_check,
+        }
+        if self.mode.value == "physics":
+            # The body of the scene open now, with its obstacles, in MuJoCo: the drawn robot is
+            # then the physical one (sag, slack, contact), not the one the encoders imply.
+            from scdm.physics import PhysicsController
+
+            return PhysicsController(scene=self.host.edited_scene(), **options)
+        return SimController(**options)
 
     def baudrate(self) -> int:
         """The chosen baud rate, one of :data:`scdm.hardware.wire.STANDARD_BAUDS`.
@@ -1001,6 +1014,9 @@ class DevicePanel:
                 f"t = {telemetry.time:.2f} s: tracking error {telemetry.tracking_error:.2f} mm, "
                 f"head error {telemetry.tip_error:.2f} mm, drum {telemetry.drum_angle:.3f} rad"
             )
+        truth = physical_summary(controller)
+        if truth:
+            lines.append(md_text(truth))
         text = "\n\n".join(lines)
         with self.robot.lock:  # only the current connection's state, never a closed one's
             if text != self._last_text and self.robot.controller is controller:
@@ -1040,9 +1056,12 @@ class DevicePanel:
             return f"Robot at head {self.robot.head:.1f} mm, as the last run or Live left it."
 
     def _draw_actual(self, joints: np.ndarray | None) -> None:
-        if joints is None:
-            with self.robot.lock:
-                controller = self.robot.controller
+        with self.robot.lock:
+            controller = self.robot.controller
+        physical = physical_shape(controller)
+        if physical is not None:
+            joints = physical  # the body itself, not what its encoders imply
+        elif joints is None:
             telemetry = controller.telemetry() if controller is not None else None
             joints = None if telemetry is None else telemetry.joints
         shown = joints if self.show_actual.value else None
@@ -1054,6 +1073,30 @@ class DevicePanel:
         self.disconnect()
         self._thread.join(1.0)
         self._verdicts.close()
+
+
+def physical_shape(controller: Controller | None) -> np.ndarray | None:
+    """The physical body's joint points of a physics controller (None for any other)."""
+    shape = getattr(controller, "actual_shape", None)
+    if shape is None or getattr(controller, "ground_truth", None) is None:
+        return None
+    return shape()
+
+
+def physical_summary(controller: Controller | None) -> str:
+    """One line of a physics controller's ground truth: what the encoders do not show."""
+    read = getattr(controller, "ground_truth", None)
+    found = None if read is None else read()
+    if found is None:
+        return ""
+    truth, planned = found
+    errors = np.linalg.norm(truth.joints - planned, axis=1)
+    contacts = ", ".join(sorted({f"link {c.link} on {c.obstacle}" for c in truth.contacts}))
+    return (
+        f"physics: body error {errors.max():.2f} mm (head {errors[-1]:.2f} mm), "
+        f"{int(truth.slack.sum())} slack cables, tension up to {truth.tensions.max():.0f} N, "
+        f"clearance {truth.clearance:.1f} mm" + (f"; contact: {contacts}" if contacts else "")
+    )
 
 
 def client_of(event: Any) -> ClientId:

@@ -14,6 +14,7 @@ from scdm.cli.check import add_check_parser
 from scdm.cli.plan import add_plan_parser
 from scdm.cli.route import add_route_parsers
 from scdm.cli.send import add_send_parser
+from scdm.cli.simulate import add_simulate_parser
 from scdm.cli.teleop import add_teleop_parser
 from scdm.errors import ScdmError
 from scdm.hardware.emulator import add_device_sim_parser
@@ -187,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_plan_parser,
         add_route_parsers,
         add_send_parser,
+        add_simulate_parser,
         add_teleop_parser,
         add_device_sim_parser,
     ):

@@ -16,6 +16,13 @@ import time
 from typing import Any
 
 from scdm.cli.line import add_baud_argument, check_line
+from scdm.cli.simulate import (
+    CONTROLLERS,
+    add_physics_arguments,
+    open_recorder,
+    physics_controller,
+    recording_to,
+)
 from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.controller import Controller, ControllerStatus
@@ -40,7 +47,7 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
         "control period. Exit 0 on success, 1 on a fault, 2 for unusable input.",
     )
     p.add_argument("scene", help="scene JSON file")
-    p.add_argument("--controller", choices=("sim", "serial"), default="sim")
+    p.add_argument("--controller", choices=CONTROLLERS, default="sim")
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
     p.add_argument(
         "--allow-port",
@@ -59,7 +66,8 @@ def add_send_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="end head length (mm; below --from coils back); default the path's end",
     )
-    p.add_argument("--realtime", action="store_true", help="sim: follow the wall clock")
+    add_physics_arguments(p)
+    p.add_argument("--realtime", action="store_true", help="sim, mujoco: follow the wall clock")
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_send)
@@ -72,10 +80,11 @@ def cmd_send(args: argparse.Namespace) -> int:
         scene = Scene.load(args.scene)
         if args.controller == "serial":
             check_line(scene, args.baud)
+        controller = _controller(args, scene)
+        recorder = open_recorder(args, scene)
     except ScdmError as exc:
         return _fail(args, 2, [str(p) for p in exc.problems])
-    controller = _controller(args, scene)
-    with controller:
+    with controller, recording_to(controller, recorder):
         try:
             controller.connect()
         except ControllerError as exc:
@@ -142,7 +151,10 @@ def _controller(args: argparse.Namespace, scene: Scene) -> StreamingController:
             start_tolerance=tolerance,
             approach_check=check,
         )
-    return SimController(realtime=args.realtime, start_tolerance=tolerance, approach_check=check)
+    options = {"realtime": args.realtime, "start_tolerance": tolerance, "approach_check": check}
+    if args.controller == "mujoco":
+        return physics_controller(scene, args, **options)
+    return SimController(**options)
 
 
 def _play(controller: Controller, timeout: float | None) -> ControllerStatus:

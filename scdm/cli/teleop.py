@@ -49,6 +49,13 @@ import threading
 from typing import IO, Any
 
 from scdm.cli.line import add_baud_argument, check_line
+from scdm.cli.simulate import (
+    CONTROLLERS,
+    add_physics_arguments,
+    open_recorder,
+    physics_controller,
+    recording_to,
+)
 from scdm.cli.start import add_start_argument, parse_start, start_head_length, start_tolerance
 from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.errors import ApproachRefused, ControllerError
@@ -150,11 +157,14 @@ def add_teleop_parser(subparsers: argparse._SubParsersAction) -> None:
         "2 for unusable input.",
     )
     p.add_argument("scene", help="scene JSON file")
-    p.add_argument("--controller", choices=("sim", "serial"), default="sim")
+    p.add_argument("--controller", choices=CONTROLLERS, default="sim")
     p.add_argument("--port", help="serial port for --controller serial (e.g. /dev/pts/3)")
     add_baud_argument(p)
     add_start_argument(p)
-    p.add_argument("--fast", action="store_true", help="sim: a virtual clock, as fast as possible")
+    p.add_argument(
+        "--fast", action="store_true", help="sim, mujoco: a virtual clock, as fast as possible"
+    )
+    add_physics_arguments(p)
     p.set_defaults(func=cmd_teleop)
 
 
@@ -178,11 +188,17 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
         "approach_check": contact_check(scene.obstacles, diameter=scene.robot.link_diameter),
     }
     controller: StreamingController
-    if args.controller == "serial":
-        controller = SerialController(port=args.port, baudrate=args.baud, **guard)
-    else:
-        controller = SimController(realtime=not args.fast, **guard)
-    with controller:
+    try:
+        if args.controller == "serial":
+            controller = SerialController(port=args.port, baudrate=args.baud, **guard)
+        elif args.controller == "mujoco":
+            controller = physics_controller(scene, args, realtime=not args.fast, **guard)
+        else:
+            controller = SimController(realtime=not args.fast, **guard)
+        recorder = open_recorder(args, scene)
+    except ScdmError as exc:
+        return _fail(2, [str(p) for p in exc.problems])
+    with controller, recording_to(controller, recorder):
         try:
             controller.connect()
         except ControllerError as exc:

@@ -2,7 +2,8 @@
 
 Owns everything that talks to actuators: cable lengths from joint angles
 and back, actuator limits, the controller state machine and its
-trajectory, the wire protocol, its line budget and an emulated device. May import every
+trajectory, the wire protocol, its line budget, an emulated device and the
+recording of runs (MCAP). May import every
 stage before it (:mod:`scdm.errors` .. :mod:`scdm.motion`); never
 :mod:`scdm.safety` or :mod:`scdm.cli`.
 """
@@ -24,6 +25,7 @@ from scdm.hardware.errors import ApproachRefused, ControllerError, ControllerFau
 from scdm.hardware.plans import plan_for_controller, plan_from_current, sample_for_controller
 from scdm.hardware.ports import port_problems
 from scdm.hardware.protocol import PROTOCOL_VERSION, ProtocolError, crc16_ccitt
+from scdm.hardware.recording import Recording, RunRecorder, read_recording
 from scdm.hardware.serial import LinkStats, SerialController
 from scdm.hardware.sim import SimController, SimulatedActuators
 from scdm.hardware.telemetry import Telemetry, TrackingSummary
@@ -61,6 +63,8 @@ __all__ = [
     "PROTOCOL_VERSION",
     "PeriodStats",
     "ProtocolError",
+    "Recording",
+    "RunRecorder",
     "SerialController",
     "SimController",
     "SimulatedActuators",
@@ -76,6 +80,7 @@ __all__ = [
     "joint_angles_to_cable_lengths",
     "plan_for_controller",
     "plan_from_current",
+    "read_recording",
     "sample_for_controller",
     "trajectory_from_angles",
     "what_fits",

@@ -27,6 +27,7 @@ from scdm.hardware.cables import (
 )
 from scdm.hardware.controller import ESTOP_STATES, Controller, ControllerState, ControllerStatus
 from scdm.hardware.errors import ApproachRefused, ControllerError, ControllerFault
+from scdm.hardware.recording import RunRecorder
 from scdm.hardware.telemetry import (
     Telemetry,
     TrackingSummary,
@@ -119,6 +120,7 @@ class StreamingController(Controller):
         self._stream_last: tuple[ControllerTrajectory, np.ndarray] | None = None
         self._stream_deadline = 0.0
         self._meter = PeriodMeter()
+        self._recorder: RunRecorder | None = None
         self._reset_run()
 
     # -- hooks -----------------------------------------------------------------------------
@@ -248,6 +250,13 @@ class StreamingController(Controller):
             self._prepare(trajectory, targets)
             self._trajectory, self._targets = trajectory, targets
             self._reset_run()
+        if self._recorder is not None:
+            self._recorder.plan(trajectory)
+
+    def record_to(self, recorder: RunRecorder | None) -> None:
+        """Write every target, measurement and (for physics) ground truth to ``recorder``
+        from now on; None stops recording. The caller closes the recorder."""
+        self._recorder = recorder
 
     def start(self) -> None:
         """Begin streaming the loaded trajectory."""
@@ -485,11 +494,13 @@ class StreamingController(Controller):
             self._targets_acked += 1
             self._last_delivered = positions
             last, self._stream_last = self._stream_last, (sample, positions)
+        self._log_target(index, positions)
         if last is not None and index % self._telemetry_every == 0:
             before, expected = last
             measured = self._measure_against(expected, before, when="")
             with self._cond:
                 self._stream_measured = (before, measured)
+            self._log_measured(index - 1, measured, expected)
         self._sleep_period(duration)
 
     def _sleep_period(self, period: float) -> None:
@@ -778,7 +789,10 @@ class StreamingController(Controller):
             if refusal is None:
                 self._targets_acked += 1
                 self._last_delivered = positions
-                return
+        if refusal is None:
+            self._log_target(index, positions)
+            return
+        with self._cond:
             self._not_delivered.append(index)
             if self._state != "running":
                 return
@@ -818,6 +832,16 @@ class StreamingController(Controller):
         measured = self._measure_against(targets.positions[index], trajectory, when=when)
         with self._cond:
             self._records.append((index, measured))
+        self._log_measured(index, measured, targets.positions[index])
+
+    def _log_target(self, index: int, positions: np.ndarray) -> None:
+        if self._recorder is not None:
+            self._recorder.target(self._now(), index, positions)
+
+    def _log_measured(self, index: int, measured: np.ndarray, target: np.ndarray) -> None:
+        """Record a measurement (and, in a subclass that knows it, the ground truth)."""
+        if self._recorder is not None:
+            self._recorder.measured(self._now(), index, measured, target)
 
 
 def _bodies_at_start(trajectory: ControllerTrajectory, positions: np.ndarray) -> np.ndarray:

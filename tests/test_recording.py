@@ -1,0 +1,131 @@
+"""Every run recorded: an MCAP file reads back to what the run did, and ``scdm simulate``'s
+verdicts and errors."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from scdm import Scene
+from scdm.cli import main
+from scdm.errors import InputError
+from scdm.hardware import SimController, plan_for_controller
+from scdm.hardware.recording import RunRecorder, read_recording
+from scdm.hardware.trajectory import trajectory_targets
+from scdm.physics import PhysicsController, PhysicsParams, build_model, simulate_plan
+from scdm.scene.bundled import bundled_scene_path
+
+FIRST_REACH = bundled_scene_path("first_reach")
+
+
+def test_a_physics_run_reads_back_to_its_targets_and_ground_truth(tmp_path: pathlib.Path) -> None:
+    scene = Scene.load(FIRST_REACH)
+    trajectory = plan_for_controller(scene, start=None, stop=300.0)
+    path = tmp_path / "run.mcap"
+    recorder = RunRecorder(path, metadata={"scene": scene.name, "controller": "mujoco"})
+    with PhysicsController(scene=scene) as controller:
+        controller.record_to(recorder)
+        controller.connect()
+        controller.load(trajectory)
+        controller.start()
+        assert controller.wait(60.0).state == "finished"
+        truth = controller.ground_truth()
+        recorder.close()
+    assert truth is not None
+    run = read_recording(path)
+    assert run.metadata == {"scene": "first_reach", "controller": "mujoco"}
+    sent = run.field("/scdm/target", "positions")
+    np.testing.assert_array_equal(sent, trajectory_targets(trajectory).positions)  # bit for bit
+    plan = run.messages["/scdm/plan"][0][1]
+    np.testing.assert_array_equal(plan["joints"], trajectory.joints)
+    measured = run.messages["/scdm/measured"]
+    physical = run.messages["/scdm/ground_truth"]
+    assert len(physical) == len(measured) == trajectory.n_samples
+    assert [m["index"] for _, m in physical] == [m["index"] for _, m in measured]
+    np.testing.assert_array_equal(physical[-1][1]["joints"], truth[0].joints)
+    assert np.all(np.diff(run.times("/scdm/target")) > 0)  # the controller's clock
+
+
+def test_a_simulation_reads_back_to_its_report(tmp_path: pathlib.Path) -> None:
+    scene = Scene.load(FIRST_REACH)
+    trajectory = plan_for_controller(scene, start=None, stop=200.0)
+    path = tmp_path / "sim.mcap"
+    recorder = RunRecorder(path, metadata={})
+    report = simulate_plan(build_model(scene, PhysicsParams()), trajectory, recorder=recorder)
+    recorder.close()
+    run = read_recording(path)
+    np.testing.assert_array_equal(run.field("/scdm/ground_truth", "joints"), report.joints)
+    np.testing.assert_array_equal(run.field("/scdm/ground_truth", "tensions"), report.tensions)
+    np.testing.assert_allclose(run.times("/scdm/ground_truth"), report.t, rtol=0, atol=1e-9)  # ns
+
+
+def test_a_kinematic_send_is_recorded_too(tmp_path: pathlib.Path, capsys) -> None:
+    path = tmp_path / "send.mcap"
+    code = main(["send", str(FIRST_REACH), "--to", "200", "--record", str(path), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0, report
+    run = read_recording(path)
+    assert len(run.messages["/scdm/target"]) == report["targets"]["acked"]
+    assert "/scdm/ground_truth" not in run.messages  # no physics, no ground truth
+    assert run.metadata["controller"] == "sim" and run.metadata["command"] == "send"
+
+
+def test_an_unwritable_record_file_is_refused_before_anything_moves(
+    tmp_path: pathlib.Path, capsys
+) -> None:
+    target = tmp_path / "missing" / "run.mcap"
+    code = main(["send", str(FIRST_REACH), "--to", "200", "--record", str(target)])
+    assert code == 2
+    assert "--record" in capsys.readouterr().err
+    with pytest.raises(InputError, match="not a readable scdm recording"):
+        read_recording(FIRST_REACH)  # a JSON file is not a recording
+
+
+def test_the_recorder_stops_writing_once_closed(tmp_path: pathlib.Path) -> None:
+    scene = Scene.load(FIRST_REACH)
+    trajectory = plan_for_controller(scene, start=None, stop=100.0)
+    recorder = RunRecorder(tmp_path / "r.mcap", metadata={})
+    with SimController() as controller:
+        controller.record_to(recorder)
+        controller.connect()
+        recorder.close()  # the caller closed it mid-run: the controller goes on regardless
+        controller.load(trajectory)
+        controller.start()
+        assert controller.wait(30.0).state == "finished"
+    assert read_recording(tmp_path / "r.mcap").messages == {}
+
+
+def test_simulate_keeps_budgets_and_says_why_not(capsys) -> None:
+    feeder = bundled_scene_path("feeder_cavity")
+    code = main(["simulate", str(feeder), "--to", "600", "--region-margin", "1", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0, out["reasons"]
+    assert out["ok"] and out["fault"] is None and not out["contacts"]
+    code = main(["simulate", str(FIRST_REACH), "--to", "300", "--max-tip-error", "0", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 1 and any("tip error" in r for r in out["reasons"])
+
+
+def test_simulate_reports_contacts_with_their_obstacle(capsys) -> None:
+    demo = bundled_scene_path("ccdhrm_demo")
+    code = main(["simulate", str(demo), "--to", "1500", "--every", "5", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 1
+    assert out["contacts"] and out["contacts"][0]["obstacle"].startswith("obstacle[")
+    assert any("met obstacle[" in r for r in out["reasons"])
+
+
+@pytest.mark.parametrize(
+    ("flags", "field"),
+    [
+        (["--max-sag", "-1"], "--max-sag"),
+        (["--every", "0"], "--every"),
+        (["--region-margin", "nan"], "--region-margin"),
+    ],
+)
+def test_simulate_refuses_bad_options(flags: list[str], field: str, capsys) -> None:
+    assert main(["simulate", str(FIRST_REACH), *flags]) == 2
+    assert field in capsys.readouterr().err
