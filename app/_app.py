@@ -38,8 +38,9 @@ from .compute.problems import Analysis
 from .compute.routing import Candidate, RouteComputer, RouteKind, RouteRequest
 from .compute.worker import LatestWorker
 from .panels.control import Panels
-from .panels.device import DevicePanel
+from .panels.device import DevicePanel, client_of
 from .panels.interfaces import ExportFormat
+from .panels.recordings import RecordingsPanel
 from .panels.route import RoutePanel
 from .robot.live import LiveLoop
 from .robot.session import RobotSession
@@ -67,6 +68,7 @@ class App:
         scene: the scene to open.
         mesh_dir: the folder uploaded scenes may take mesh files from; None:
             uploaded scenes must embed their meshes.
+        record_dir: the folder runs are recorded to and replayed from; None: no recording.
         allowed_ports: serial port name patterns allowed besides device paths.
 
     Raises:
@@ -81,6 +83,7 @@ class App:
         *,
         mesh_dir: pathlib.Path | None = None,
         allowed_ports: tuple[str, ...] = (),
+        record_dir: pathlib.Path | None = None,
     ) -> None:
         self.server = server
         # First: every value a browser sends is checked before viser stores or rebroadcasts it.
@@ -131,6 +134,23 @@ class App:
             self.guard.owned(
                 handle, lambda cid, n=name: self.robot.control_refusal(cid, f"change the {n}")
             )
+        with self.panels.device_tab:
+            self.recordings = RecordingsPanel(
+                server,
+                record_dir=record_dir,
+                controller_mode=lambda: str(self.device.mode.value),
+                draw=self.show_replay,
+                notify=self.panels.notify,
+                guarded=self.panels.guarded,
+                may_change=lambda event: self.robot.control_refusal(
+                    client_of(event), "change the recording switch"
+                ),
+            )
+        self.guard.owned(
+            self.recordings.record,
+            lambda cid: self.robot.control_refusal(cid, "change the recording switch"),
+        )
+        self.device.connection_listeners.append(self.recordings.connected)
         self.tools = ViewTools(
             server, host=self, container=self.panels.path_tab, on_point_radius=self._point_radius
         )
@@ -323,6 +343,16 @@ class App:
         """Draw the measured robot (None hides it), in one atomic update."""
         with self.server.atomic():
             self.view.show_actual(joints)
+
+    def show_contacts(self, points: np.ndarray | None) -> None:
+        """Mark the physical body's contacts (None hides them), in one atomic update."""
+        with self.server.atomic():
+            self.view.show_contacts(points)
+
+    def show_replay(self, joints: np.ndarray | None) -> None:
+        """Draw a recorded run's body (None hides it), in one atomic update."""
+        with self.server.atomic():
+            self.view.show_replay(joints)
 
     def select(self, index: int, *, client: Any | None = None) -> None:
         """Select control point ``index`` if it can move; else the selection stays as it was.
@@ -1108,6 +1138,7 @@ class App:
         self.player.close()
         self.panels.commits.close()
         self.device.close()
+        self.recordings.close()
         self.motion_planner.close()
         self.routes.close()
         self.goal_events.close()

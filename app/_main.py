@@ -50,6 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="also allow serial port names matching this shell-style pattern (repeatable), "
         "besides device paths",
     )
+    p.add_argument(
+        "--record-dir",
+        help="folder the Record runs switch writes MCAP files to, and Replay lists; without "
+        "it, the app records nothing",
+    )
     return p
 
 
@@ -80,12 +85,13 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
     except ValueError as exc:
         print(f"error: --allow-origin: {exc}", file=sys.stderr)
         return 2
-    mesh_dir = None
-    if args.mesh_dir is not None:
-        mesh_dir = pathlib.Path(args.mesh_dir)
-        if not mesh_dir.is_dir():
-            print(f"error: --mesh-dir: {args.mesh_dir!r} is not a folder", file=sys.stderr)
+    folders: dict[str, pathlib.Path | None] = {}
+    for flag, value in (("--mesh-dir", args.mesh_dir), ("--record-dir", args.record_dir)):
+        folders[flag] = None if value is None else pathlib.Path(value)
+        if value is not None and not pathlib.Path(value).is_dir():
+            print(f"error: {flag}: {value!r} is not a folder", file=sys.stderr)
             return 2
+    mesh_dir, record_dir = folders["--mesh-dir"], folders["--record-dir"]
     try:
         server = make_server(host=args.host, port=args.port, allowed_origins=origins)
     except ViserCompatError as exc:
@@ -95,7 +101,13 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
         print(f"error: cannot listen on {args.host}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2
     try:
-        app = App(server, scene, mesh_dir=mesh_dir, allowed_ports=tuple(args.allow_port))
+        app = App(
+            server,
+            scene,
+            mesh_dir=mesh_dir,
+            allowed_ports=tuple(args.allow_port),
+            record_dir=record_dir,
+        )
     except ViserCompatError as exc:
         print(f"error: {exc}", file=sys.stderr)
         server.stop()

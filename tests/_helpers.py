@@ -145,19 +145,26 @@ def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]
 
 
 @contextmanager
-def serve(scene: Scene, *, origin_checked: bool = True, idle: float = 60.0) -> Iterator[App]:
+def serve(
+    scene: Scene,
+    *,
+    origin_checked: bool = True,
+    idle: float = 60.0,
+    record_dir: pathlib.Path | None = None,
+) -> Iterator[App]:
     """An app showing ``scene`` on its own loopback server; closed and stopped on exit.
 
     Args:
         scene: The scene the app opens.
         origin_checked: As :func:`local_server`; by default as ``scdm-app`` serves.
         idle: Seconds the first computation may take.
+        record_dir: As ``scdm-app --record-dir``.
 
     Yields:
         The app, idle.
     """
     with local_server(origin_checked=origin_checked) as server:
-        app = App(server, scene)
+        app = App(server, scene, record_dir=record_dir)
         try:
             assert app.wait_idle(idle)
             yield app

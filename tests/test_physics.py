@@ -5,23 +5,26 @@ runs are deterministic."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import mujoco
 import numpy as np
 import pytest
+import trimesh
 from _helpers import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import Scene
-from scdm.errors import SceneError
+from scdm.errors import InputError, SceneError
 from scdm.hardware import (
+    SimController,
     SteppedClock,
     joint_angles_to_cable_lengths,
     plan_for_controller,
 )
-from scdm.hardware.trajectory import ControllerTrajectory
+from scdm.hardware.trajectory import ControllerTrajectory, trajectory_targets
 from scdm.model.kinematics import forward_kinematics
 from scdm.physics import (
     MM,
@@ -35,7 +38,15 @@ from scdm.physics import (
 )
 from scdm.rotations import axis_angle_matrix, frame_from_direction
 from scdm.safety import check_body, first_contact
-from scdm.scene import CableGeometry, DrumBase, PointsBase, Robot, bundled_scene_names
+from scdm.scene import (
+    CableGeometry,
+    Capsule,
+    DrumBase,
+    MeshObstacle,
+    PointsBase,
+    Robot,
+    bundled_scene_names,
+)
 from scdm.scene.bundled import bundled_scene_path
 
 ZERO_G = (0.0, 0.0, 0.0)
@@ -287,7 +298,7 @@ def test_an_emergency_stop_holds_the_pose_under_gravity() -> None:
         assert controller.wait(5.0).state == "estopped"
         held = controller.actual_shape()
         assert held is not None
-        controller.simulation.step(2.0)  # the drives stand; the body hangs on its cables
+        controller.hold_for(2.0)  # the drives stand; the body hangs on its cables
         moved = np.linalg.norm(controller.simulation.joints() - held, axis=1).max()
         assert moved < 0.5, moved
 
@@ -336,6 +347,10 @@ def test_physics_sections_are_checked_field_by_field() -> None:
     for where in ("physics.link_mass", "physics.cables", "physics.timestep", "physics.gravity"):
         assert where in text
     assert "physics.mass: unknown field" in text
+    data = json.loads(bundled_scene_path("first_reach").read_text())
+    data["physics"] = {"timestep": "fast"}
+    with pytest.raises(SceneError, match="physics.timestep: expected a finite number"):
+        Scene.from_dict(data)  # checked when the scene loads, not first when it is simulated
 
 
 def test_mujoco_limits_are_soft_so_an_overrun_is_checked() -> None:
@@ -362,3 +377,64 @@ def _head(trajectory: ControllerTrajectory, rows: slice) -> ControllerTrajectory
         base_rotation=trajectory.base_rotation[rows],
         period=trajectory.period * step,
     )
+
+
+def test_a_stuck_drive_that_should_pay_out_leaves_its_joint_loose_within_its_cables() -> None:
+    """A drive stuck while the plan shortens its cable leaves that cable longer than the body
+    needs: it goes slack and its joint is loose, free within what the three lengths allow.
+    The body before that joint stays on plan, no cable is longer than its drive holds, and
+    the kinematic model, which takes every cable as taut, finds no bend that fits."""
+    scene = _scene("first_reach")
+    trajectory = plan_for_controller(scene, start=None, stop=400.0)
+    lengths = trajectory_targets(trajectory).cable_lengths
+    shortening = np.all(np.diff(lengths, axis=0) <= 1e-12, axis=0)
+    drop = np.where(shortening, lengths[0] - lengths[-1], -np.inf)
+    stuck = int(np.argmax(drop))
+    assert drop[stuck] > 1.0  # it should have been hauled in by over a millimetre
+    options = {"stuck": (stuck,), "max_following_error": 1e6, "time_constant": 0.001}
+    params = PhysicsParams(gravity=ZERO_G)
+    with PhysicsController(scene=scene, params=params, **options) as controller:
+        controller.connect()
+        controller.load(trajectory)
+        controller.start()
+        assert controller.wait(60.0).state == "finished"
+        found = controller.ground_truth()
+    with SimController(**options) as kinematic:
+        kinematic.connect()
+        kinematic.load(trajectory)
+        kinematic.start()
+        assert kinematic.wait(60.0).state == "finished"
+        with pytest.raises(InputError, match="inconsistent"):
+            kinematic.actual_shape()
+    assert found is not None
+    truth, planned = found
+    assert truth.slack[stuck]
+    assert np.all(truth.cable_lengths <= truth.commanded + 0.05)  # inextensible
+    loose = stuck // 3  # the joint the stuck cable's segment bends
+    errors = np.linalg.norm(truth.joints - planned, axis=1)
+    assert errors[: loose + 1].max() < 1.0
+
+
+def test_obstacles_mujoco_cannot_build_are_made_or_refused_by_name() -> None:
+    """A capsule of one point is a ball; a closed mesh collides as its convex hull (clearances
+    as the kernels' for a convex one, to MuJoCo's single-precision mesh vertices); a flat mesh
+    has no hull and is refused by name."""
+    scene = _scene("first_reach")
+    pose = plan_for_controller(scene, start=None, stop=300.0)
+    head = pose.joints[-1, -1]
+    dot = Capsule(a=head + [0, 0, 300.0], b=head + [0, 0, 300.0], radius=40.0, name="dot")
+    moved = trimesh.transformations.translation_matrix(head + [0, 400.0, 0])
+    cube = MeshObstacle(mesh=trimesh.creation.box((200.0, 200.0, 200.0), moved), name="cube")
+    for obstacles in ((dot,), (cube,)):
+        sim = RobotSimulation(
+            build_model(dataclasses.replace(scene, obstacles=obstacles), PhysicsParams())
+        )
+        sim.set_pose(pose.joint_angles[-1])
+        kernels = check_body(sim.joints(), obstacles, diameter=scene.robot.link_diameter)
+        clearance, nearest = sim.clearance()
+        assert clearance == pytest.approx(kernels.clearance.min(), abs=1e-3)
+        assert nearest == obstacles[0].name
+    square = [[0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]]
+    sheet = MeshObstacle(mesh=trimesh.Trimesh(square, [[0, 1, 2], [1, 3, 2]]), name="sheet")
+    with pytest.raises(InputError, match=r"obstacles\[1\] \(sheet\): a flat mesh"):
+        build_model(dataclasses.replace(scene, obstacles=(dot, sheet)), PhysicsParams())

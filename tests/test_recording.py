@@ -3,6 +3,7 @@ verdicts and errors."""
 
 from __future__ import annotations
 
+import io
 import json
 import pathlib
 
@@ -11,12 +12,15 @@ import pytest
 
 from scdm import Scene
 from scdm.cli import main
+from scdm.cli.main import build_parser as main_parser
+from scdm.cli.teleop import cmd_teleop
 from scdm.errors import InputError
-from scdm.hardware import SimController, plan_for_controller
+from scdm.hardware import SimController, SteppedClock, plan_for_controller
 from scdm.hardware.recording import RunRecorder, read_recording
 from scdm.hardware.trajectory import trajectory_targets
 from scdm.physics import PhysicsController, PhysicsParams, build_model, simulate_plan
 from scdm.scene.bundled import bundled_scene_path
+from tests._helpers import run_until, wait_for
 
 FIRST_REACH = bundled_scene_path("first_reach")
 
@@ -37,7 +41,8 @@ def test_a_physics_run_reads_back_to_its_targets_and_ground_truth(tmp_path: path
     assert truth is not None
     run = read_recording(path)
     assert run.metadata == {"scene": "first_reach", "controller": "mujoco"}
-    sent = run.field("/scdm/target", "positions")
+    played = [m for _, m in run.messages["/scdm/target"] if m["index"] >= 0]  # no approach
+    sent = np.array([m["positions"] for m in played])
     np.testing.assert_array_equal(sent, trajectory_targets(trajectory).positions)  # bit for bit
     plan = run.messages["/scdm/plan"][0][1]
     np.testing.assert_array_equal(plan["joints"], trajectory.joints)
@@ -76,26 +81,51 @@ def test_a_kinematic_send_is_recorded_too(tmp_path: pathlib.Path, capsys) -> Non
 def test_an_unwritable_record_file_is_refused_before_anything_moves(
     tmp_path: pathlib.Path, capsys
 ) -> None:
-    target = tmp_path / "missing" / "run.mcap"
-    code = main(["send", str(FIRST_REACH), "--to", "200", "--record", str(target)])
-    assert code == 2
-    assert "--record" in capsys.readouterr().err
+    for target in (tmp_path / "missing" / "run.mcap", tmp_path):  # no folder; a folder
+        code = main(["send", str(FIRST_REACH), "--to", "200", "--record", str(target), "--json"])
+        out = json.loads(capsys.readouterr().out)
+        assert code == 2 and "--record" in out["errors"][0]
+        assert "targets" not in out  # refused before a controller was connected
     with pytest.raises(InputError, match="not a readable scdm recording"):
         read_recording(FIRST_REACH)  # a JSON file is not a recording
 
 
-def test_the_recorder_stops_writing_once_closed(tmp_path: pathlib.Path) -> None:
+def test_a_recording_closed_mid_run_keeps_what_came_before(tmp_path: pathlib.Path) -> None:
     scene = Scene.load(FIRST_REACH)
-    trajectory = plan_for_controller(scene, start=None, stop=100.0)
+    trajectory = plan_for_controller(scene, start=None, stop=300.0)
     recorder = RunRecorder(tmp_path / "r.mcap", metadata={})
-    with SimController() as controller:
+    clock = SteppedClock()
+    with SimController(clock=clock) as controller:
         controller.record_to(recorder)
         controller.connect()
-        recorder.close()  # the caller closed it mid-run: the controller goes on regardless
         controller.load(trajectory)
         controller.start()
-        assert controller.wait(30.0).state == "finished"
-    assert read_recording(tmp_path / "r.mcap").messages == {}
+        assert wait_for(lambda: clock.waiting() > 0, 20.0)
+        clock.advance(1.0)
+        recorder.close()  # the caller closed it mid-run: the run goes on regardless
+        sent = controller.status().next_index
+        assert run_until(clock, lambda: controller.status().state == "finished", limit=60.0)
+    run = read_recording(tmp_path / "r.mcap")
+    indices = [m["index"] for _, m in run.messages["/scdm/target"] if m["index"] >= 0]
+    assert indices == list(range(len(indices))) and 0 < len(indices) <= sent
+    assert sent < trajectory.n_samples  # it was closed while targets were still to come
+
+
+def test_a_recording_cut_short_reads_up_to_its_last_whole_chunk(tmp_path: pathlib.Path) -> None:
+    scene = Scene.load(FIRST_REACH)
+    trajectory = plan_for_controller(scene, start=None, stop=600.0)
+    path = tmp_path / "whole.mcap"
+    recorder = RunRecorder(path, metadata={"scene": "first_reach"})
+    simulate_plan(build_model(scene, PhysicsParams()), trajectory, recorder=recorder)
+    recorder.close()
+    whole = read_recording(path)
+    data = path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])  # a killed run
+    cut = read_recording(tmp_path / "cut.mcap")
+    kept = cut.messages["/scdm/ground_truth"]
+    assert 0 < len(kept) < len(whole.messages["/scdm/ground_truth"])
+    assert kept == whole.messages["/scdm/ground_truth"][: len(kept)]
+    assert cut.metadata == {"scene": "first_reach"}
 
 
 def test_simulate_keeps_budgets_and_says_why_not(capsys) -> None:
@@ -129,3 +159,21 @@ def test_simulate_reports_contacts_with_their_obstacle(capsys) -> None:
 def test_simulate_refuses_bad_options(flags: list[str], field: str, capsys) -> None:
     assert main(["simulate", str(FIRST_REACH), *flags]) == 2
     assert field in capsys.readouterr().err
+
+
+def test_teleop_on_the_physics_controller_is_recorded(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "teleop.mcap"
+    lines = io.StringIO("target 120\n")
+    args = main_parser().parse_args(
+        ["teleop", str(FIRST_REACH), "--controller", "mujoco", "--fast", "--record", str(path)]
+    )
+    assert cmd_teleop(args, stdin=lines) == 0
+    run = read_recording(path)
+    truth = run.messages["/scdm/ground_truth"]
+    assert truth and run.metadata["controller"] == "mujoco"
+    assert [m for _, m in run.messages["/scdm/command"]] == [
+        {"command": "target 120", "source": "line 1"}
+    ]
+    head = np.array(truth[-1][1]["joints"])[-1]
+    planned = np.array(truth[-1][1]["planned_joints"])[-1]
+    assert np.linalg.norm(head - planned) < 2.0  # the body follows, sagging a little

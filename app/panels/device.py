@@ -161,6 +161,8 @@ class DevicePanel:
         self._verdict_inputs: tuple[object, ...] | None = None  # what was judged last
         self._verdict_seen: tuple[object, ...] | None = None  # what the last poll saw
         self._polls = 0
+        # Told of every connection (the controller) and disconnection (None), in that order.
+        self.connection_listeners: list[Callable[[Controller | None], None]] = []
         self._wire_inputs: tuple[object, ...] | None = None  # what the line text describes
         self._verdicts = VerdictRunner(self._show_verdict, on_error=self._verdict_error)
         self.jog = Jog(
@@ -429,6 +431,8 @@ class DevicePanel:
             mode = md_text(str(self.mode.value))
             self.info.content = f"Connected ({mode}); reading its state ..."
         self._buttons(connected=True)
+        for listener in self.connection_listeners:
+            listener(controller)
 
     def _locate(self, controller: Controller) -> str:
         """Where the newly connected robot is: its measured pose located on the path.
@@ -473,8 +477,11 @@ class DevicePanel:
             self.robot.relocate = False
         if controller is not None:
             controller.close()
+            for listener in self.connection_listeners:
+                listener(None)
         self._buttons(connected=False)
         self.host.show_actual(None)
+        self.host.show_contacts(None)
         with self.robot.lock:
             if self.robot.controller is None:  # not reconnected meanwhile
                 self._last_text = ""
@@ -642,6 +649,12 @@ class DevicePanel:
             ):
                 return
             self.robot.relocate = False
+        use_scene = getattr(controller, "use_scene", None)
+        if use_scene is not None:  # the physics simulates the new scene's body and obstacles
+            try:
+                use_scene(self.host.edited_scene())
+            except ScdmError as exc:
+                self.notify("Physics keeps the last scene", _problems(exc), error=True)
         where = self._locate(controller)
         with self.robot.lock:
             if self.robot.controller is controller:
@@ -873,10 +886,13 @@ class DevicePanel:
     def live_command(self, command: Command, client: ClientId) -> str | None:
         """The operator's latest Live command; the refusal message, or None."""
         with self.robot.lock:
-            live = self.robot.live
+            live, controller = self.robot.live, self.robot.controller
         if live is None:
             return "Live is off."
-        return live.command(command, client=client)
+        refusal = live.command(command, client=client)
+        if refusal is None and isinstance(controller, StreamingController):
+            controller.note_command(repr(command), source=f"browser {client}")
+        return refusal
 
     @property
     def live_loop(self) -> LiveLoop | None:
@@ -1059,6 +1075,8 @@ class DevicePanel:
         with self.robot.lock:
             controller = self.robot.controller
         physical = physical_shape(controller)
+        contacts = physical_contacts(controller)
+        self.host.show_contacts(contacts if self.show_actual.value else None)
         if physical is not None:
             joints = physical  # the body itself, not what its encoders imply
         elif joints is None:
@@ -1081,6 +1099,15 @@ def physical_shape(controller: Controller | None) -> np.ndarray | None:
     if shape is None or getattr(controller, "ground_truth", None) is None:
         return None
     return shape()
+
+
+def physical_contacts(controller: Controller | None) -> np.ndarray | None:
+    """Where a physics controller's body touches obstacles now, (K, 3) mm; None for others."""
+    read = getattr(controller, "ground_truth", None)
+    found = None if read is None else read()
+    if found is None:
+        return None
+    return np.array([c.position for c in found[0].contacts]).reshape(-1, 3)
 
 
 def physical_summary(controller: Controller | None) -> str:

@@ -89,6 +89,8 @@ def obstacle_corners(ob: object) -> np.ndarray | None:
 
 REGION_COLOR = (90, 170, 255)
 ACTUAL_COLOR = (250, 150, 40)
+REPLAY_COLOR = (150, 90, 230)
+CONTACT_COLOR = (230, 30, 30)
 DRUM_COLOR = (120, 125, 135)
 MAX_LABELS = 120
 """Index labels drawn at most (every k-th point on longer paths)."""
@@ -602,7 +604,41 @@ class SceneView:
         It is an orange wire cage a little wider than the body, so the planned
         snake stays visible inside it and any tracking error shows as an offset.
         """
-        node = self.nodes.get("actual")
+        self._show_cage("actual", joints, ACTUAL_COLOR)
+
+    def show_replay(self, joints: np.ndarray | None) -> None:
+        """Draw a recorded run's body: a violet cage, as the actual snake's."""
+        self._show_cage("replay", joints, REPLAY_COLOR)
+
+    def show_contacts(self, points: np.ndarray | None) -> None:
+        """Mark where the physical body touches obstacles: red balls (None or none hides them)."""
+        node = self.nodes.get("contacts")
+        if points is None or len(points) == 0:
+            if node is not None:
+                node.visible = False
+            return
+        pts = np.asarray(points, dtype=float).reshape(-1, 3) * MM
+        size = (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.35
+        if node is None or len(node.batched_positions) != len(pts):
+            if node is not None:
+                node.remove()
+            node = self.api.add_batched_meshes_simple(
+                "/physics/contacts",
+                vertices=np.asarray(self._sphere.vertices),
+                faces=np.asarray(self._sphere.faces),
+                batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(pts), 1)),
+                batched_positions=pts,
+                batched_scales=np.full(len(pts), size),
+                batched_colors=CONTACT_COLOR,
+                cast_shadow=False,
+            )
+            self.nodes["contacts"] = node
+            return
+        node.batched_positions = pts
+        node.visible = True
+
+    def _show_cage(self, key: str, joints: np.ndarray | None, color: tuple[int, int, int]) -> None:
+        node = self.nodes.get(key)
         if joints is None or not np.isfinite(joints).all():
             if node is not None:
                 node.visible = False
@@ -618,17 +654,17 @@ class SceneView:
             if node is not None:
                 node.remove()
             node = self.api.add_batched_meshes_simple(
-                "/actual/links",
+                f"/{key}/links",
                 vertices=np.asarray(self._cyl.vertices),
                 faces=np.asarray(self._cyl.faces),
                 batched_wxyzs=wxyzs,
                 batched_positions=mids,
                 batched_scales=scales,
-                batched_colors=ACTUAL_COLOR,
+                batched_colors=color,
                 wireframe=True,  # a cage around the planned body: both stay visible
                 lod="off",
             )
-            self.nodes["actual"] = node
+            self.nodes[key] = node
             return
         node.batched_positions = mids
         node.batched_wxyzs = wxyzs

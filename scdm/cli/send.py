@@ -84,7 +84,7 @@ def cmd_send(args: argparse.Namespace) -> int:
         recorder = open_recorder(args, scene)
     except ScdmError as exc:
         return _fail(args, 2, [str(p) for p in exc.problems])
-    with controller, recording_to(controller, recorder):
+    with recording_to(controller, recorder), controller:
         try:
             controller.connect()
         except ControllerError as exc:

@@ -20,6 +20,7 @@ from scdm.errors import InputError, Problem, ScdmError
 from scdm.hardware.plans import plan_for_controller
 from scdm.hardware.recording import RunRecorder
 from scdm.hardware.streaming import StreamingController
+from scdm.hardware.trajectory import check_trajectory
 from scdm.safety import ControlRegion, check_body_in_region
 from scdm.scene.scene_file import Scene
 from scdm.scp.solver import SlidingControlPoints
@@ -133,28 +134,22 @@ def add_simulate_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run ``scdm simulate``; returns the exit status."""
-    from scdm.physics import build_model, scene_physics, simulate_plan
-
     try:
+        physics = _physics()
         _check_budgets(args)
         scene = Scene.load(args.scene)
-        params = scene_physics(scene)
+        params = physics.scene_physics(scene)
         if args.cables is not None:
             params = params.with_cables(args.cables)
         trajectory = plan_for_controller(scene, start=args.start, stop=args.stop)
-        robot = build_model(scene, params)
-        recorder = (
-            None
-            if args.record is None
-            else RunRecorder(
-                args.record,
-                metadata={"scene": scene.name, "controller": "mujoco", "command": "simulate"},
-            )
-        )
+        robot = physics.build_model(scene, params)
+        recorder = open_recorder(args, scene)
     except ScdmError as exc:
         return _fail(args, [str(p) for p in exc.problems])
     try:
-        report = simulate_plan(robot, trajectory, sample_every=args.every, recorder=recorder)
+        report = physics.simulate_plan(
+            robot, trajectory, sample_every=args.every, recorder=recorder
+        )
     finally:
         if recorder is not None:
             recorder.close()
@@ -164,6 +159,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     exits = check_body_in_region(report.joints, region, diameter=scene.robot.link_diameter)
     out = report.to_json(samples=args.samples)
     out["cables"] = params.cables
+    # What `scdm send` refuses before anything moves: the plan's own joint and actuator limits.
+    out["limits"] = [str(v) for v in check_trajectory(trajectory)]
     out["region"] = {
         "inside": exits.max_excess <= args.region_margin,
         "max_excess_mm": exits.max_excess,
@@ -190,6 +187,7 @@ def _check_budgets(args: argparse.Namespace) -> None:
 
 def _reasons(args: argparse.Namespace, out: dict[str, Any]) -> list[str]:
     worst, reasons = out["worst"], []
+    reasons += [f"the plan breaks a limit: {v}" for v in out["limits"]]
     if out["fault"]:
         reasons.append(f"fault: {out['fault']}")
     if not out["region"]["inside"]:

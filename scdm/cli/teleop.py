@@ -198,7 +198,7 @@ def cmd_teleop(args: argparse.Namespace, *, stdin: IO[str] | None = None) -> int
         recorder = open_recorder(args, scene)
     except ScdmError as exc:
         return _fail(2, [str(p) for p in exc.problems])
-    with controller, recording_to(controller, recorder):
+    with recording_to(controller, recorder), controller:
         try:
             controller.connect()
         except ControllerError as exc:
@@ -324,6 +324,7 @@ class Teleop:
                 return None
             if line is None:
                 continue
+            self.controller.note_command(text.split("#", 1)[0].strip(), source=f"line {number}")
             self.last_command = now
             if isinstance(line, EStop):
                 self.controller.emergency_stop(f"estop on line {number}")

@@ -5,9 +5,11 @@ so that Foxglove opens the file and plots any field, and
 :func:`read_recording` reads it back into arrays. Topics:
 
 - ``/scdm/plan``: once, the plan as played (times, joint angles, joint points).
-- ``/scdm/target``: every actuator target sent (3N cable lengths mm, drum rad).
+- ``/scdm/target``: every actuator target delivered (3N cable lengths mm, drum rad; index
+  -1 for the approach to a run's start; a streamed target carries its planned joints).
 - ``/scdm/measured``: every measurement of the actuators, against its target.
 - ``/scdm/ground_truth``: the physical body (physics controllers only).
+- ``/scdm/command``: the operator's commands (teleop lines, Live requests).
 
 Log times are the controller's clock (virtual for a simulation) in nanoseconds.
 """
@@ -17,17 +19,22 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import struct
 import threading
 from typing import IO, Any
 
 import numpy as np
-from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
+from mcap.records import Channel, Message, Metadata
+from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from scdm.errors import InputError, Problem
 from scdm.hardware.trajectory import ControllerTrajectory
 
 PROFILE = "scdm"
+CHUNK_BYTES = 64 * 1024
+"""Bytes of messages written per chunk: what a killed run can lose at most."""
 _NUMBERS = {"type": "array", "items": {"type": "number"}}
 _MATRIX = {"type": "array", "items": _NUMBERS}
 SCHEMAS: dict[str, dict[str, Any]] = {
@@ -45,7 +52,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "/scdm/target": {
         "title": "scdm.ActuatorTarget",
         "type": "object",
-        "properties": {"index": {"type": "integer"}, "positions": _NUMBERS},
+        "properties": {"index": {"type": "integer"}, "positions": _NUMBERS, "joints": _MATRIX},
     },
     "/scdm/measured": {
         "title": "scdm.ActuatorMeasurement",
@@ -55,6 +62,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "positions": _NUMBERS,
             "target": _NUMBERS,
         },
+    },
+    "/scdm/command": {
+        "title": "scdm.Command",
+        "type": "object",
+        "properties": {"command": {"type": "string"}, "source": {"type": "string"}},
     },
     "/scdm/ground_truth": {
         "title": "scdm.GroundTruth",
@@ -82,12 +94,22 @@ class RunRecorder:
     Args:
         output: a path or a binary file open for writing.
         metadata: strings stored with the run (scene name, controller, ...).
+        replace: write over a file of that name (False: refuse it, an ``InputError``).
     """
 
-    def __init__(self, output: str | pathlib.Path | IO[bytes], *, metadata: dict[str, str]) -> None:
+    def __init__(
+        self,
+        output: str | pathlib.Path | IO[bytes],
+        *,
+        metadata: dict[str, str],
+        replace: bool = True,
+    ) -> None:
+        self.path = pathlib.Path(output) if isinstance(output, str | pathlib.Path) else None
+        """The file written (None for a stream given)."""
         if isinstance(output, str | pathlib.Path):
             try:
-                self._file: IO[bytes] = open(output, "wb")  # noqa: SIM115 (closed by close())
+                mode = "wb" if replace else "xb"  # xb: a name taken is refused, not truncated
+                self._file: IO[bytes] = open(output, mode)  # noqa: SIM115 (closed by close())
             except OSError as exc:
                 raise InputError(
                     Problem("--record", f"cannot write {output}: {exc.strerror}")
@@ -95,7 +117,9 @@ class RunRecorder:
             self._owned = True
         else:
             self._file, self._owned = output, False
-        self._writer = Writer(self._file)
+        # Small chunks: a run that is killed keeps all but its last chunk (read_recording reads
+        # a file without its summary record by record).
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         self._writer.start(profile=PROFILE, library="scdm")
         self._writer.add_metadata("run", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
@@ -109,6 +133,8 @@ class RunRecorder:
         self._sequence = 0
         self._lock = threading.Lock()
         self._closed = False
+        self.error: str | None = None
+        """Why the recording stopped early (a write failed), or None."""
 
     def write(self, topic: str, time: float, message: dict[str, Any]) -> None:
         """One message on ``topic`` at ``time`` (s, the controller's clock)."""
@@ -118,19 +144,24 @@ class RunRecorder:
             if self._closed:
                 return
             self._sequence += 1
-            self._writer.add_message(
-                self._channels[topic],
-                log_time=stamp,
-                data=data,
-                publish_time=stamp,
-                sequence=self._sequence,
-            )
+            try:
+                self._writer.add_message(
+                    self._channels[topic],
+                    log_time=stamp,
+                    data=data,
+                    publish_time=stamp,
+                    sequence=self._sequence,
+                )
+            except OSError as exc:  # a full disk ends the recording, never the run
+                self.error = f"recording stopped: {exc.strerror or exc}"
+                self._closed = True
+                self._file.close()
 
-    def plan(self, trajectory: ControllerTrajectory) -> None:
-        """The plan being played, once per run."""
+    def plan(self, trajectory: ControllerTrajectory, *, time: float) -> None:
+        """The plan loaded at ``time`` (the clock of the targets that follow), once per run."""
         self.write(
             "/scdm/plan",
-            float(trajectory.t[0]),
+            time,
             {
                 "t": trajectory.t.tolist(),
                 "period": trajectory.period,
@@ -140,8 +171,15 @@ class RunRecorder:
             },
         )
 
-    def target(self, time: float, index: int, positions: np.ndarray) -> None:
-        self.write("/scdm/target", time, {"index": index, "positions": positions.tolist()})
+    def target(
+        self, time: float, index: int, positions: np.ndarray, *, joints: np.ndarray | None = None
+    ) -> None:
+        """A target delivered: its plan sample (-1: approach), positions and, for a streamed
+        target, its planned joint points."""
+        message: dict[str, Any] = {"index": index, "positions": positions.tolist()}
+        if joints is not None:
+            message["joints"] = np.asarray(joints).tolist()
+        self.write("/scdm/target", time, message)
 
     def measured(self, time: float, index: int, positions: np.ndarray, target: np.ndarray) -> None:
         self.write(
@@ -155,9 +193,13 @@ class RunRecorder:
             if self._closed:
                 return
             self._closed = True
-            self._writer.finish()
-            if self._owned:
-                self._file.close()
+            try:
+                self._writer.finish()
+            except OSError as exc:
+                self.error = f"recording not finished: {exc.strerror or exc}"
+            finally:
+                if self._owned:
+                    self._file.close()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,22 +228,42 @@ def read_recording(path: str | pathlib.Path) -> Recording:
     Raises:
         InputError: not a readable MCAP file of scdm's.
     """
-    messages: dict[str, list[tuple[float, dict[str, Any]]]] = {}
-    metadata: dict[str, str] = {}
     try:
         with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            for record in reader.iter_metadata():
-                if record.name == "run":
-                    metadata = dict(record.metadata)
-            for _, channel, message in reader.iter_messages(log_time_order=True):
-                messages.setdefault(channel.topic, []).append(
-                    (message.log_time / 1e9, json.loads(message.data))
+            head = stream.read(len(MAGIC))
+            if head != MAGIC:
+                raise ValueError("not an MCAP file")
+            stream.seek(0)
+            return _read_records(stream)
+    except Exception as exc:  # OSError, JSON, or the mcap reader's own kinds of damage
+        raise InputError(Problem(str(path), f"not a readable scdm recording: {exc}")) from exc
+
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _read_records(stream: IO[bytes]) -> Recording:
+    """Every message, record by record: a file cut short (a killed run, a recording still
+    being written) reads up to its last whole chunk."""
+    messages: dict[str, list[tuple[float, dict[str, Any]]]] = {}
+    metadata: dict[str, str] = {}
+    topics: dict[int, str] = {}
+    try:
+        for record in StreamReader(stream, skip_magic=False).records:
+            if isinstance(record, Metadata) and record.name == "run":
+                metadata = dict(record.metadata)
+            elif isinstance(record, Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, Message) and record.channel_id in topics:
+                topic = topics[record.channel_id]
+                messages.setdefault(topic, []).append(
+                    (record.log_time / 1e9, json.loads(record.data))
                 )
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(Problem(str(path), f"not a readable scdm recording: {exc}")) from exc
-    except Exception as exc:  # the mcap reader raises its own kinds for a damaged file
-        raise InputError(Problem(str(path), f"not a readable scdm recording: {exc}")) from exc
+    except (EndOfFile, RecordLengthLimitExceeded, InvalidMagic, EOFError, struct.error):
+        if not topics:
+            raise
+    for items in messages.values():
+        items.sort(key=lambda item: item[0])
     return Recording(metadata=metadata, messages=messages)
 
 

@@ -435,4 +435,8 @@ class SimController(StreamingController):
                 return
             self._sim_time = when
         if self._actuators is not None:
-            self._actuators.advance(step)
+            self._advance_drives(self._actuators, step)
+
+    def _advance_drives(self, actuators: SimulatedActuators, step: float) -> None:
+        """Move the drives ``step`` seconds on (a subclass moves what they drive with them)."""
+        actuators.advance(step)

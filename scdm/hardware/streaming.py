@@ -250,8 +250,15 @@ class StreamingController(Controller):
             self._prepare(trajectory, targets)
             self._trajectory, self._targets = trajectory, targets
             self._reset_run()
-        if self._recorder is not None:
-            self._recorder.plan(trajectory)
+        recorder = self._recorder
+        if recorder is not None:
+            recorder.plan(trajectory, time=self._now())
+
+    def note_command(self, command: str, *, source: str = "") -> None:
+        """Record the operator's command (a teleop line, a Live request), if recording."""
+        recorder = self._recorder
+        if recorder is not None:
+            recorder.write("/scdm/command", self._now(), {"command": command, "source": source})
 
     def record_to(self, recorder: RunRecorder | None) -> None:
         """Write every target, measurement and (for physics) ground truth to ``recorder``
@@ -494,7 +501,7 @@ class StreamingController(Controller):
             self._targets_acked += 1
             self._last_delivered = positions
             last, self._stream_last = self._stream_last, (sample, positions)
-        self._log_target(index, positions)
+        self._log_target(index, positions, joints=sample.joints[0])
         if last is not None and index % self._telemetry_every == 0:
             before, expected = last
             measured = self._measure_against(expected, before, when="")
@@ -763,6 +770,7 @@ class StreamingController(Controller):
             raise ControllerFault(f"approach target not delivered: {refusal}")
         with self._cond:
             self._last_delivered = positions
+        self._log_target(-1, positions)  # the approach: no sample of the plan yet
         return True
 
     def _deliver(self, index: int, duration: float) -> None:
@@ -834,14 +842,20 @@ class StreamingController(Controller):
             self._records.append((index, measured))
         self._log_measured(index, measured, targets.positions[index])
 
-    def _log_target(self, index: int, positions: np.ndarray) -> None:
-        if self._recorder is not None:
-            self._recorder.target(self._now(), index, positions)
+    def _log_target(
+        self, index: int, positions: np.ndarray, *, joints: np.ndarray | None = None
+    ) -> None:
+        """Record a target delivered (index -1: an approach target; a streamed one carries
+        its planned joint points, as no plan of the whole run exists)."""
+        recorder = self._recorder  # once: record_to(None) may come from another thread
+        if recorder is not None:
+            recorder.target(self._now(), index, positions, joints=joints)
 
     def _log_measured(self, index: int, measured: np.ndarray, target: np.ndarray) -> None:
         """Record a measurement (and, in a subclass that knows it, the ground truth)."""
-        if self._recorder is not None:
-            self._recorder.measured(self._now(), index, measured, target)
+        recorder = self._recorder
+        if recorder is not None:
+            recorder.measured(self._now(), index, measured, target)
 
 
 def _bodies_at_start(trajectory: ControllerTrajectory, positions: np.ndarray) -> np.ndarray:

@@ -15,14 +15,19 @@ from typing import Any
 
 import numpy as np
 
+from scdm.errors import Problem, ScdmError
 from scdm.hardware.cables import cable_lengths_to_joint_angles
-from scdm.hardware.errors import ControllerFault
-from scdm.hardware.sim import SimController
+from scdm.hardware.errors import ControllerError, ControllerFault
+from scdm.hardware.sim import SimController, SimulatedActuators
 from scdm.hardware.trajectory import ActuatorTargets, ControllerTrajectory
 from scdm.physics.model import RobotModel, build_model
 from scdm.physics.params import PhysicsParams, scene_physics
 from scdm.physics.simulation import GroundTruth, PhysicsFault, RobotSimulation
 from scdm.scene.scene_file import Scene
+
+REALTIME_CATCH_UP = 0.5
+"""In real time, more robot time than this (s) due at once means the physics cannot keep up."""
+_IDLE_STATES = frozenset({"disconnected", "idle", "finished", "stopped", "fault", "estopped"})
 
 
 class PhysicsController(SimController):
@@ -46,6 +51,8 @@ class PhysicsController(SimController):
         self._physics_lock = threading.Lock()
         self._posed = False
         self._broken: str | None = None
+        self._owed = 0.0  # controller time not yet stepped (less than one physics step)
+        self._realtime_option = bool(options.get("realtime", False))
 
     @property
     def robot(self) -> RobotModel:
@@ -54,27 +61,46 @@ class PhysicsController(SimController):
 
     @property
     def simulation(self) -> RobotSimulation:
-        """The physical robot. Its time moves with the controller's clock; a caller may step
-        it by hand while the controller stands (what the body does after an e-stop)."""
+        """The physical robot (read it; step it only through :meth:`hold_for`)."""
         return self._physics
+
+    def hold_for(self, seconds: float) -> None:
+        """Step the physics ``seconds`` with the drives where they stand, outside any run (on a
+        virtual clock, where nothing else steps it): what the body does after an e-stop."""
+        with self._physics_lock:
+            self._physics.step(seconds)
+
+    def use_scene(self, scene: Scene) -> None:
+        """Simulate ``scene``'s robot and obstacles from now on (another scene was opened).
+
+        The body starts again at the next load, at rest where the drives are.
+
+        Raises:
+            ControllerError: a run is on.
+        """
+        with self._cond:
+            self._require(_IDLE_STATES, "change the simulated scene")
+        robot = build_model(scene, scene_physics(scene))
+        with self._physics_lock:
+            self._robot, self._physics = robot, RobotSimulation(robot)
+            self._posed, self._owed = False, 0.0
 
     def ground_truth(self) -> tuple[GroundTruth, np.ndarray] | None:
         """The body's ground truth now and the plan's joint points (N + 1, 3) it should be at.
 
-        None before a load.
+        None before a load, and after the physics diverged (until a reset).
         """
-        with self._cond:
-            trajectory, sent = self._trajectory, self._next_index
-        if trajectory is None or not self._posed:
+        current = self._current_sample()
+        if current is None or not self._posed or self._broken is not None:
             return None
-        index = min(max(sent - 1, 0), trajectory.n_samples - 1)
+        trajectory, index = current
         with self._physics_lock:
             truth = self._physics.state()
         return truth, trajectory.joints[index]
 
     def actual_shape(self) -> np.ndarray | None:
-        """The physical body's joint points (N + 1, 3) now; None before a load."""
-        if not self._posed:
+        """The physical body's joint points (N + 1, 3) now; None before a load or diverged."""
+        if not self._posed or self._broken is not None:
             return None
         with self._physics_lock:
             return self._physics.joints()
@@ -82,13 +108,16 @@ class PhysicsController(SimController):
     # -- hooks -----------------------------------------------------------------------------
 
     def _prepare(self, trajectory: ControllerTrajectory, targets: ActuatorTargets) -> None:
+        if trajectory.n_links != self._robot.n_links:  # before the drives are touched
+            raise ControllerError(
+                Problem(
+                    "trajectory",
+                    f"the physical robot has {self._robot.n_links} links, the trajectory "
+                    f"{trajectory.n_links}: connect again with this scene",
+                )
+            )
         fresh = self.actuators is None or self.actuators.n_segments != trajectory.n_links
         super()._prepare(trajectory, targets)
-        if trajectory.n_links != self._robot.n_links:
-            raise ControllerFault(
-                f"the physical robot has {self._robot.n_links} links, the trajectory "
-                f"{trajectory.n_links}"
-            )
         if fresh or not self._posed:
             angles, drum = trajectory.joint_angles[0], float(trajectory.drum_angle[0])
             if not fresh and self.actuators is not None:  # started again where the drives are
@@ -106,25 +135,31 @@ class PhysicsController(SimController):
                 )
             self._posed, self._broken = True, None
 
-    def _advance_to(self, when: float) -> None:
-        with self._clock_lock:
-            step = when - self._sim_time
-            if step <= 0:
-                return
-            self._sim_time = when
-        actuators = self.actuators
-        if actuators is None:
-            return
+    def _advance_drives(self, actuators: SimulatedActuators, step: float) -> None:
         if not self._posed or self._broken is not None:
             actuators.advance(step)
             return
+        if self._realtime_option and step > REALTIME_CATCH_UP:
+            self._break(
+                f"the physics runs slower than real time ({step:.2f} s of robot time were "
+                f"due at once): use a virtual clock, or a shorter robot"
+            )
+        # Whole physics steps only; the remainder is owed to the next call, so that the body's
+        # time stays the controller's whatever the step and the period.
         dt = self._robot.params.timestep
-        steps = max(1, round(step / dt))
+        self._owed += step
+        steps = int(self._owed / dt + 1e-9)
+        if steps == 0:
+            actuators.advance(step)
+            return
+        self._owed -= steps * dt
         base = self._base_pose()
+        failed = None
         with self._physics_lock:
             try:
+                actuators.advance(step - steps * dt)
                 for _ in range(steps):
-                    actuators.advance(step / steps)
+                    actuators.advance(dt)
                     side, speed = actuators.joint_side(), actuators.velocities
                     self._physics.command(
                         side[:-1],
@@ -134,21 +169,32 @@ class PhysicsController(SimController):
                         base_position=base[0],
                         base_rotation=base[1],
                     )
-                    self._physics.step(step / steps)
+                    self._physics.step(dt)
                 self._physics.check_joint_limits()
             except PhysicsFault as exc:
-                self._broken = str(exc)
-                raise ControllerFault(f"physics: {exc}") from exc
+                failed = str(exc)
+            except ScdmError as exc:  # never a worker thread killed by the physics
+                failed = f"internal error: {exc}"
+        if failed is not None:  # outside the physics lock: a fault takes the controller's
+            self._break(failed)
+
+    def _break(self, reason: str) -> None:
+        """The physics cannot go on: a fault of the run, whichever thread found it."""
+        self._broken = reason
+        self._fault(f"physics: {reason}")
+        raise ControllerFault(f"physics: {reason}")
 
     def _log_measured(self, index: int, measured: np.ndarray, target: np.ndarray) -> None:
         super()._log_measured(index, measured, target)
-        recorder, trajectory = self._recorder, self._trajectory
-        if recorder is None or trajectory is None or not self._posed:
+        recorder, current = self._recorder, self._current_sample()
+        if recorder is None or current is None or not self._posed:
             return
         with self._physics_lock:
             truth = self._physics.state()
-        index = min(index, trajectory.n_samples - 1)
-        message = {"index": index, "planned_joints": trajectory.joints[index].tolist()}
+        trajectory, sample = current
+        if not self._streaming:  # a played run: the sample measured (a stream: the latest)
+            sample = min(index, trajectory.n_samples - 1)
+        message = {"index": index, "planned_joints": trajectory.joints[sample].tolist()}
         recorder.write("/scdm/ground_truth", self._now(), message | truth.to_json())
 
     def _clear(self) -> None:
@@ -160,12 +206,22 @@ class PhysicsController(SimController):
 
     def _base_pose(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """A feeder's base frame at the sample being played (a drum's rides on its hinge)."""
+        current = self._current_sample()
+        if current is None or self._robot.has_drum:
+            return None, None
+        trajectory, index = current
+        return trajectory.base_position[index], trajectory.base_rotation[index]
+
+    def _current_sample(self) -> tuple[ControllerTrajectory, int] | None:
+        """The plan's sample the robot is at: the last target played, or the latest streamed."""
         with self._cond:
             trajectory, sent = self._trajectory, self._next_index
-        if trajectory is None or self._robot.has_drum:
-            return None, None
-        index = min(max(sent - 1, 0), trajectory.n_samples - 1)
-        return trajectory.base_position[index], trajectory.base_rotation[index]
+            last = self._stream_last if self._streaming else None
+        if last is not None:
+            return last[0], 0
+        if trajectory is None:
+            return None
+        return trajectory, min(max(sent - 1, 0), trajectory.n_samples - 1)
 
 
 __all__ = ["PhysicsController"]

@@ -27,7 +27,9 @@ import xml.etree.ElementTree as ET
 from typing import Any
 
 import numpy as np
+import scipy.spatial
 
+from scdm.errors import InputError, Problem
 from scdm.physics._mujoco import mujoco
 from scdm.physics.params import PhysicsParams
 from scdm.scene.cable_geometry import CABLES_PER_SEGMENT
@@ -37,6 +39,8 @@ from scdm.scene.scene_file import Scene
 
 MM = 1e-3
 """Metres per millimetre: scene lengths times MM are MuJoCo's."""
+PRETENSION_BAND = 0.1
+"""How far short of its commanded length (mm) an inextensible cable's pretension fades out."""
 LINK_GROUP = 1
 OBSTACLE_GROUP = 2
 # Links collide with obstacles only (contype & conaffinity): never with each other, whose
@@ -108,7 +112,10 @@ class RobotModel:
 def build_model(scene: Scene, params: PhysicsParams) -> RobotModel:
     """Compile the MuJoCo model of ``scene``'s robot and obstacles with ``params``."""
     xml = model_xml(scene, params)
-    model = mujoco.MjModel.from_xml_string(xml)
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:  # MuJoCo's compiler: say so, never a traceback
+        raise InputError(Problem("physics", f"MuJoCo cannot build this robot: {exc}")) from exc
     return _indexed(model, xml, scene, params)
 
 
@@ -275,16 +282,20 @@ def _add_drive(
 ) -> None:
     """The cable's drive on its tendon: force = gain ctrl + b0 + b1 length + b2 speed.
 
-    Negative force pulls (shortens the tendon). Inextensible: a constant pull (the
-    pretension); the length limit carries the rest. Elastic: k (ctrl - length) - c speed
-    minus the pretension, where ctrl is the commanded tendon length, clamped to pull only.
+    Negative force pulls (shortens the tendon); ctrl is the commanded tendon length.
+    Inextensible: the pretension, fading to nothing over :data:`PRETENSION_BAND` short of the
+    commanded length (a slack cable pulls nothing, whatever its drive holds); the length
+    limit carries the rest. Elastic: k (ctrl - length) - c speed minus the pretension,
+    clamped to pull only.
     """
-    pull = -params.pretension
     if params.cables == "inextensible":
-        gain, bias, force = "0", f"{_f(pull)} 0 0", None
+        k = params.pretension / (PRETENSION_BAND * MM)
+        gain, bias = _f(k), f"{_f(-params.pretension)} {_f(-k)} 0"
+        force = params.pretension
     else:
         k, c = stiffness, params.cable_damping
-        gain, bias, force = _f(k), f"{_f(pull)} {_f(-k)} {_f(-c)}", params.tension_cap
+        gain, bias = _f(k), f"{_f(-params.pretension)} {_f(-k)} {_f(-c)}"
+        force = params.tension_cap
     attrs = {
         "name": f"cable{cable}",
         "tendon": f"cable{cable}",
@@ -292,8 +303,7 @@ def _add_drive(
         "biastype": "affine",
         "biasprm": bias,
     }
-    if force is not None:
-        attrs["forcerange"] = f"{_f(-force)} 0"
+    attrs["forcerange"] = f"{_f(-force)} 0"
     ET.SubElement(actuators, "general", attrs)
 
 
@@ -307,6 +317,9 @@ def _add_obstacles(world: ET.Element, asset: ET.Element, obstacles: tuple[Obstac
                 "pos": _v(obstacle.center),
                 "size": _f(obstacle.radius * MM),
             }
+        elif isinstance(obstacle, Capsule) and np.linalg.norm(obstacle.b - obstacle.a) < 1e-6:
+            # A capsule of one point is a ball (MuJoCo refuses a capsule that short).
+            attrs |= {"type": "sphere", "pos": _v(obstacle.a), "size": _f(obstacle.radius * MM)}
         elif isinstance(obstacle, Capsule):
             fromto = np.concatenate([obstacle.a, obstacle.b])
             attrs |= {"type": "capsule", "fromto": _v(fromto), "size": _f(obstacle.radius * MM)}
@@ -318,16 +331,27 @@ def _add_obstacles(world: ET.Element, asset: ET.Element, obstacles: tuple[Obstac
                 "quat": _quat(obstacle.rotation),
             }
         elif isinstance(obstacle, MeshObstacle):
-            mesh = obstacle.mesh
-            ET.SubElement(
-                asset,
-                "mesh",
-                name=f"mesh{index}",
-                vertex=" ".join(_f(v * MM) for v in np.asarray(mesh.vertices).ravel()),
-                face=" ".join(str(int(f)) for f in np.asarray(mesh.faces).ravel()),
-            )
+            hull = _collision_hull(obstacle, index)  # MuJoCo takes the hull of the vertices
+            ET.SubElement(asset, "mesh", name=f"mesh{index}", vertex=_v(hull))
             attrs |= {"type": "mesh", "mesh": f"mesh{index}"}
         ET.SubElement(world, "geom", attrs)
+
+
+def _collision_hull(obstacle: MeshObstacle, index: int) -> np.ndarray:
+    """The vertices of the convex hull MuJoCo collides with (mm), checked to have a volume."""
+    vertices = np.asarray(obstacle.mesh.vertices, dtype=float)
+    flat = Problem(
+        f"obstacles[{index}] ({obstacle.name})",
+        "a flat mesh: MuJoCo collides with a mesh's convex hull, and this one has no volume "
+        "(give it a thickness)",
+    )
+    try:
+        hull = scipy.spatial.ConvexHull(vertices)
+    except (scipy.spatial.QhullError, ValueError) as exc:  # coplanar, or too few vertices
+        raise InputError(flat) from exc
+    if not hull.volume > 1e-9 * max(float(np.ptp(vertices, axis=0).max()), 1.0) ** 3:
+        raise InputError(flat)
+    return vertices[hull.vertices]
 
 
 def _indexed(model: Any, xml: str, scene: Scene, params: PhysicsParams) -> RobotModel:

@@ -56,7 +56,8 @@ class SimulationReport:
         drum_torque: (K,) the drum servo's torque (N m).
         clearance: (K,) the body's least distance to an obstacle (mm).
         nearest: (K,) the obstacle at that distance.
-        contacts: every contact, with its sample.
+        contacts: every contact of the first pose, then those of the first step of every
+            period that had any, with its sample.
         angle_error: (K,) the largest joint-angle error against the plan (rad).
         gravity: (3,) gravity the run had (mm/s^2).
         buckle_angle: a joint this far from plan (rad) counts as buckled.
@@ -130,7 +131,9 @@ class SimulationReport:
                 "nearest": self.nearest[int(np.argmin(self.clearance))],
             },
             "contacts": [c.to_json() for c in self.contacts],
-            "real_time_factor": self.real_time_factor,
+            "real_time_factor": (
+                self.real_time_factor if math.isfinite(self.real_time_factor) else None
+            ),
         }
         if samples:
             out["per_sample"] = {
@@ -155,7 +158,8 @@ def simulate_plan(
     Args:
         robot: the physical robot (:func:`~scdm.physics.build_model` of the plan's scene).
         trajectory: the plan as a controller plays it.
-        sample_every: read the ground truth every this many samples (the last always).
+        sample_every: read the ground truth every this many samples (the last always);
+            contacts are taken in every period (the first step of each that has any).
         recorder: writes the plan, every target and every ground truth read, if given.
 
     Returns:
@@ -171,9 +175,11 @@ def simulate_plan(
     )
     rows: list[tuple[int, GroundTruth]] = [(0, sim.state())]
     if recorder is not None:
-        recorder.plan(trajectory)
+        recorder.plan(trajectory, time=float(trajectory.t[0]))
         _log(recorder, trajectory, targets, *rows[0])
     fault = None
+    touches: list[SampleContact] = []
+    sim.take_touch()  # a contact of the first pose is in the first row
     started = time.process_time()
     last = trajectory.n_samples - 1
     for k in range(1, trajectory.n_samples):
@@ -183,12 +189,14 @@ def simulate_plan(
         except PhysicsFault as exc:
             fault = str(exc)
             break
+        # Met in this period, whatever sample_every reads.
+        touches += [SampleContact(k, c) for c in sim.take_touch()]
         if k % sample_every == 0 or k == last:
             rows.append((k, sim.state()))
             if recorder is not None:
                 _log(recorder, trajectory, targets, *rows[-1])
     cpu = time.process_time() - started
-    return _report(robot, trajectory, rows, fault, cpu)
+    return _report(robot, trajectory, rows, touches, fault, cpu)
 
 
 def follow(
@@ -231,6 +239,7 @@ def _report(
     robot: RobotModel,
     trajectory: ControllerTrajectory,
     rows: list[tuple[int, GroundTruth]],
+    touches: list[SampleContact],
     fault: str | None,
     cpu: float,
 ) -> SimulationReport:
@@ -248,7 +257,7 @@ def _report(
         drum_torque=np.array([s.drum_torque for s in states]),
         clearance=np.array([s.clearance for s in states]),
         nearest=tuple(s.nearest for s in states),
-        contacts=tuple(SampleContact(int(k), c) for k, s in rows for c in s.contacts),
+        contacts=tuple(SampleContact(0, c) for c in rows[0][1].contacts) + tuple(touches),
         angle_error=error,
         gravity=np.array(robot.params.gravity, dtype=float),
         buckle_angle=math.radians(robot.params.buckle_deg),

@@ -11,6 +11,7 @@ are read after ``mj_forward``, so they are the state's own (right after
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import Any
@@ -18,10 +19,11 @@ from typing import Any
 import numpy as np
 
 from scdm.physics._mujoco import mujoco
-from scdm.physics.model import MM, RobotModel
+from scdm.physics.model import MM, PRETENSION_BAND, RobotModel
 
-SLACK_TOLERANCE = 0.01
-"""A cable shorter than commanded by more than this (mm) is slack: it does not pull."""
+SLACK_TOLERANCE = PRETENSION_BAND
+"""A cable shorter than commanded by more than this (mm) is slack: it pulls nothing (its
+pretension has faded out over this band)."""
 CLEARANCE_REACH = 1000.0
 """Clearances are measured up to this distance (mm); farther obstacles report it."""
 _DIVERGENCE = (
@@ -123,8 +125,13 @@ class RobotSimulation:
 
     def __init__(self, robot: RobotModel) -> None:
         self.robot = robot
-        self.model = robot.model
+        # Its own copy: the commands write the model's tendon limits, which no other
+        # simulation of the same robot may share.
+        self.model = copy.copy(robot.model)
         self.data = mujoco.MjData(self.model)
+        # The contacts of the first step since the last look in which a link met an obstacle
+        # (None: none did): a touch between two reads of the state is not lost.
+        self.touch: tuple[Contact, ...] | None = None
         self._commanded = np.zeros(3 * robot.n_links)
 
     @property
@@ -166,6 +173,7 @@ class RobotSimulation:
         lengths = np.asarray(cable_lengths, dtype=float)
         self._commanded = lengths.copy()
         tendon = (lengths + self.robot.straight_runs) * MM
+        self.data.ctrl[self.robot.cable_actuators] = tendon
         if self.robot.params.cables == "inextensible":
             # MuJoCo's soft limit trails a moving limit by about damping / stiffness x speed,
             # 2 time constants (solreflimit, critically damped): the limit is set that far
@@ -173,8 +181,6 @@ class RobotSimulation:
             lead = 2.0 * self.robot.limit_time_constant
             speeds = 0.0 if cable_speeds is None else np.asarray(cable_speeds, dtype=float)
             self.model.tendon_range[:, 1] = tendon + lead * speeds * MM
-        else:
-            self.data.ctrl[self.robot.cable_actuators] = tendon
         if self.robot.has_drum:
             # Fed forward by the speed: the servo's damping then adds no lag.
             p = self.robot.params
@@ -195,6 +201,14 @@ class RobotSimulation:
         for i in range(steps):
             mujoco.mj_step(self.model, self.data)
             self._check_divergence(start + (i + 1) * dt)
+            # Links collide with obstacles only, and with no margin: any contact is a touch.
+            if self.touch is None and self.data.ncon > 0:
+                self.touch = self.contacts()
+
+    def take_touch(self) -> tuple[Contact, ...]:
+        """The contacts of the first step that had any since the last call (and forget them)."""
+        touch, self.touch = self.touch, None
+        return () if touch is None else touch
 
     def check_joint_limits(self) -> None:
         """Raise :class:`PhysicsFault` when a hinge is past the limit by more than allowed."""

@@ -38,6 +38,7 @@ from scdm.scene.bounds import (
 )
 from scdm.scene.cable_geometry import parse_robot_cables
 from scdm.scene.obstacles import Obstacle, obstacle_to_json, parse_obstacles
+from scdm.scene.physics import physics_problems
 from scdm.scene.robot import DrumBase, PointsBase, Robot
 from scdm.tolerances import (
     DEGENERATE_RTOL,
@@ -255,6 +256,7 @@ class _Parser:
         if obstacles is None:
             obstacles = tuple(self.obstacles(data.get("obstacles", []), base_dir, mesh_dir))
         limits = self.limits(data.get("limits", {}))
+        self.problems += physics_problems(data.get("physics"))[1]  # used by scdm.physics
         if path is not None:
             # The solver's own tolerance, so that every scene that loads also solves.
             tiny = LENGTH_RTOL * (robot.link_length if robot is not None else 1.0)
