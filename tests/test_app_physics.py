@@ -7,6 +7,7 @@ import dataclasses
 import pathlib
 
 import numpy as np
+import pytest
 
 from scdm import Scene
 from scdm.hardware import Recording, SteppedClock, plan_for_controller, read_recording
@@ -52,7 +53,14 @@ def test_a_send_on_the_physics_controller_draws_the_physical_body() -> None:
         assert drawn.shape == expected.shape
         # Under gravity the body hangs a little below the plan; the encoders cannot see it.
         truth, planned = controller.ground_truth()
-        assert 0.0 < np.linalg.norm(truth.joints - planned, axis=1).max() < 5.0
+        error = np.linalg.norm(truth.joints - planned, axis=1).max()
+        assert 0.0 < error < 5.0
+        plots = device.physics_plots  # the live plots end at this reading, once polled
+        assert wait_for(lambda: plots.folder.visible and len(plots.body.data[0]) > 0, 10)
+        assert wait_for(lambda: plots.body.data[1][-1] == pytest.approx(error), 10)
+        assert plots.tension.data[1][-1] == pytest.approx(truth.tensions.max())
+        device.disconnect()
+        assert not plots.folder.visible
 
 
 def test_recorded_runs_replay_in_the_app(tmp_path: pathlib.Path) -> None:

@@ -54,6 +54,7 @@ from ..robot.session import RobotSession
 from ..server.viser_compat import handle_uuid, queue_javascript
 from .interfaces import Callback, DeviceHost, Notify
 from .jog import Jog
+from .physics import PhysicsPlots
 
 ControllerMode = Literal["off", "simulated", "physics", "serial"]
 PHYSICS = importlib.util.find_spec("mujoco") is not None
@@ -259,6 +260,7 @@ class DevicePanel:
             )
             self.live_info = gui.add_markdown(LIVE_OFF_TEXT)
         self.info = gui.add_markdown("Controller off.")
+        self.physics_plots = PhysicsPlots(gui)
         guarded = self.guarded
         self.live.on_update(guarded(self._toggle_live))
         self.take.on_click(guarded(self._take))
@@ -482,6 +484,7 @@ class DevicePanel:
         self._buttons(connected=False)
         self.host.show_actual(None)
         self.host.show_contacts(None)
+        self.physics_plots.clear()
         with self.robot.lock:
             if self.robot.controller is None:  # not reconnected meanwhile
                 self._last_text = ""
@@ -1030,9 +1033,10 @@ class DevicePanel:
                 f"t = {telemetry.time:.2f} s: tracking error {telemetry.tracking_error:.2f} mm, "
                 f"head error {telemetry.tip_error:.2f} mm, drum {telemetry.drum_angle:.3f} rad"
             )
-        truth = physical_summary(controller)
-        if truth:
-            lines.append(md_text(truth))
+        found = ground_truth_of(controller)
+        if found is not None:
+            lines.append(md_text(physical_summary(*found)))
+            self.physics_plots.add(*found)
         text = "\n\n".join(lines)
         with self.robot.lock:  # only the current connection's state, never a closed one's
             if text != self._last_text and self.robot.controller is controller:
@@ -1103,20 +1107,20 @@ def physical_shape(controller: Controller | None) -> np.ndarray | None:
 
 def physical_contacts(controller: Controller | None) -> np.ndarray | None:
     """Where a physics controller's body touches obstacles now, (K, 3) mm; None for others."""
-    read = getattr(controller, "ground_truth", None)
-    found = None if read is None else read()
+    found = ground_truth_of(controller)
     if found is None:
         return None
     return np.array([c.position for c in found[0].contacts]).reshape(-1, 3)
 
 
-def physical_summary(controller: Controller | None) -> str:
-    """One line of a physics controller's ground truth: what the encoders do not show."""
+def ground_truth_of(controller: Controller | None) -> tuple[Any, np.ndarray] | None:
+    """A physics controller's ground truth and planned joints now (None for any other)."""
     read = getattr(controller, "ground_truth", None)
-    found = None if read is None else read()
-    if found is None:
-        return ""
-    truth, planned = found
+    return None if read is None else read()
+
+
+def physical_summary(truth: Any, planned: np.ndarray) -> str:
+    """One line of a physics controller's ground truth: what the encoders do not show."""
     errors = np.linalg.norm(truth.joints - planned, axis=1)
     contacts = ", ".join(sorted({f"link {c.link} on {c.obstacle}" for c in truth.contacts}))
     return (

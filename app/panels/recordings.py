@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 import viser
-import viser.uplot
 
 from scdm import ScdmError
 from scdm.hardware import Controller, Recording, RunRecorder, read_recording
 
 from .._markup import md_text
+from .physics import chart
 
 NONE: str = "(none)"
 MAX_LISTED = 200
@@ -162,12 +162,15 @@ class RecordingsPanel:
                 "Replay time (s)", min=0.0, max=1.0, step=0.01, initial_value=0.0, visible=False
             )
             self.replay_info = gui.add_markdown("")
-            self.error_plot = _chart(
+            self.error_plot = chart(
                 gui,
                 "Recorded body against its plan",
                 (("body error (mm)", "#2a7ad6"), ("sag (mm)", "#e07b10")),
+                visible=False,
             )
-            self.tension_plot = _chart(gui, "Cable tension", (("largest tension (N)", "#2aa05a"),))
+            self.tension_plot = chart(
+                gui, "Cable tension", (("largest tension (N)", "#2aa05a"),), visible=False
+            )
         self.record.on_update(guarded(self._record_changed))
         self.refresh.on_click(guarded(lambda _: self.list_recordings()))
         self.files.on_update(guarded(self._file_chosen))
@@ -281,25 +284,6 @@ class RecordingsPanel:
         self.error_plot.visible = self.tension_plot.visible = False
         self.replay_info.content = why
         self._draw(None)
-
-
-def _chart(
-    gui: viser.GuiApi, title: str, lines: tuple[tuple[str, str], ...]
-) -> viser.GuiUplotHandle:
-    """A hidden uPlot chart of ``lines`` (label, colour) over time."""
-    series: list[viser.uplot.Series] = [{"label": "t (s)"}]
-    for label, color in lines:
-        line: viser.uplot.Series = {"label": label, "stroke": color, "width": 1.5}
-        series.append(line)
-    return gui.add_uplot(
-        data=(np.zeros(2),) * (len(lines) + 1),
-        series=tuple(series),
-        title=title,
-        scales={"x": {"time": False}},
-        legend={"live": False},
-        aspect=1.6,
-        visible=False,
-    )
 
 
 __all__ = ["Replay", "RecordingsPanel", "replay_of"]
