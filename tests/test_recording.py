@@ -6,6 +6,8 @@ from __future__ import annotations
 import io
 import json
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -177,3 +179,20 @@ def test_teleop_on_the_physics_controller_is_recorded(tmp_path: pathlib.Path) ->
     head = np.array(truth[-1][1]["joints"])[-1]
     planned = np.array(truth[-1][1]["planned_joints"])[-1]
     assert np.linalg.norm(head - planned) < 2.0  # the body follows, sagging a little
+
+
+def test_without_mujoco_the_physics_commands_say_how_to_install_it() -> None:
+    """A plain install has no MuJoCo: the commands that need it say so, exit 2, no traceback."""
+    script = (
+        "import sys; sys.modules['mujoco'] = None\n"  # as if it were not installed
+        "from scdm.cli import main\n"
+        f"codes = [main(['simulate', {str(FIRST_REACH)!r}]),\n"
+        f"         main(['send', {str(FIRST_REACH)!r}, '--controller', 'mujoco', '--to', '50'])]\n"
+        "print(codes)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert done.stdout.strip() == "[2, 2]", done.stderr
+    assert done.stderr.count("pip install 'scdm[physics]'") == 2
+    assert "scdm simulate: needs MuJoCo" in done.stderr and "Traceback" not in done.stderr

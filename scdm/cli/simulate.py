@@ -85,14 +85,14 @@ def recording_to(
         recorder.close()
 
 
-def _physics() -> Any:
-    """:mod:`scdm.physics`, or a clear error when MuJoCo is not installed."""
+def _physics(where: str = "--controller mujoco") -> Any:
+    """:mod:`scdm.physics`, or a clear error (at ``where``) when MuJoCo is not installed."""
     try:
         import scdm.physics as physics
     except ImportError as exc:
         raise InputError(
             Problem(
-                "--controller mujoco",
+                where,
                 f"needs MuJoCo ({exc.name} is not installed): pip install 'scdm[physics]'",
             )
         ) from exc
@@ -135,7 +135,7 @@ def add_simulate_parser(subparsers: argparse._SubParsersAction) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run ``scdm simulate``; returns the exit status."""
     try:
-        physics = _physics()
+        physics = _physics("scdm simulate")
         _check_budgets(args)
         scene = Scene.load(args.scene)
         params = physics.scene_physics(scene)
