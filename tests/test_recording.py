@@ -69,6 +69,30 @@ def test_a_simulation_reads_back_to_its_report(tmp_path: pathlib.Path) -> None:
     np.testing.assert_allclose(run.times("/scdm/ground_truth"), report.t, rtol=0, atol=1e-9)  # ns
 
 
+def test_the_telemetry_is_the_controllers_own(tmp_path: pathlib.Path) -> None:
+    """Written when the recording closes, in batches: the body the encoders imply at every
+    measurement, as the controller's telemetry gives it."""
+    scene = Scene.load(FIRST_REACH)
+    trajectory = plan_for_controller(scene, start=None, stop=300.0)
+    path = tmp_path / "run.mcap"
+    recorder = RunRecorder(path, metadata={})
+    with SimController(slack=0.5, noise=0.01, seed=3) as controller:  # lagging, noisy drives
+        controller.record_to(recorder)
+        controller.connect()
+        controller.load(trajectory)
+        controller.start()
+        assert controller.wait(60.0).state == "finished"
+        history = controller.telemetry_history()
+        recorder.close()
+    run = read_recording(path)
+    telemetry = [m for _, m in run.messages["/scdm/telemetry"]]
+    assert len(telemetry) == len(run.messages["/scdm/measured"]) == len(history)
+    np.testing.assert_allclose(
+        [m["joints"] for m in telemetry], [t.joints for t in history], rtol=0, atol=1e-9
+    )
+    assert max(m["tracking_error"] for m in telemetry) > 0.1  # the drives' slack shows
+
+
 def test_a_kinematic_send_is_recorded_too(tmp_path: pathlib.Path, capsys) -> None:
     path = tmp_path / "send.mcap"
     code = main(["send", str(FIRST_REACH), "--to", "200", "--record", str(path), "--json"])

@@ -10,6 +10,9 @@ so that Foxglove opens the file and plots any field, and
 - ``/scdm/measured``: every measurement of the actuators, against its target.
 - ``/scdm/ground_truth``: the physical body (physics controllers only).
 - ``/scdm/command``: the operator's commands (teleop lines, Live requests).
+- ``/scdm/telemetry``: the body the measurements imply (the encoders' view: joint points
+  from the measured lengths, and their error against the plan), computed when the
+  recording closes, in batches, so that the inverse cable model stays off the control loop.
 
 Log times are the controller's clock (virtual for a simulation) in nanoseconds.
 """
@@ -30,6 +33,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from scdm.errors import InputError, Problem
+from scdm.hardware.telemetry import telemetry_from_measurements
 from scdm.hardware.trajectory import ControllerTrajectory
 
 PROFILE = "scdm"
@@ -67,6 +71,17 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "scdm.Command",
         "type": "object",
         "properties": {"command": {"type": "string"}, "source": {"type": "string"}},
+    },
+    "/scdm/telemetry": {
+        "title": "scdm.Telemetry",
+        "type": "object",
+        "properties": {
+            "index": {"type": "integer"},
+            "joints": _MATRIX,
+            "joint_errors": _NUMBERS,
+            "tracking_error": {"type": "number"},
+            "tip_error": {"type": "number"},
+        },
     },
     "/scdm/ground_truth": {
         "title": "scdm.GroundTruth",
@@ -135,6 +150,7 @@ class RunRecorder:
         self._closed = False
         self.error: str | None = None
         """Why the recording stopped early (a write failed), or None."""
+        self._measured: list[tuple[float, int, np.ndarray, ControllerTrajectory]] = []
 
     def write(self, topic: str, time: float, message: dict[str, Any]) -> None:
         """One message on ``topic`` at ``time`` (s, the controller's clock)."""
@@ -181,14 +197,49 @@ class RunRecorder:
             message["joints"] = np.asarray(joints).tolist()
         self.write("/scdm/target", time, message)
 
-    def measured(self, time: float, index: int, positions: np.ndarray, target: np.ndarray) -> None:
+    def measured(
+        self,
+        time: float,
+        index: int,
+        positions: np.ndarray,
+        target: np.ndarray,
+        *,
+        trajectory: ControllerTrajectory | None = None,
+    ) -> None:
+        """A measurement against its target; with the trajectory it is a sample of, its
+        telemetry is written when the recording closes."""
         self.write(
             "/scdm/measured",
             time,
             {"index": index, "positions": positions.tolist(), "target": target.tolist()},
         )
+        if trajectory is not None:
+            with self._lock:
+                self._measured.append((time, index, np.array(positions), trajectory))
+
+    def _write_telemetry(self) -> None:
+        with self._lock:
+            measured, self._measured = self._measured, []
+            if self._closed:
+                return
+        for run in _runs(measured):
+            trajectory = run[0][3]
+            index = np.clip([k for _, k, _, _ in run], 0, trajectory.n_samples - 1)
+            positions = np.stack([p for _, _, p, _ in run])
+            found = telemetry_from_measurements(trajectory, index=index, positions=positions)
+            for (time, k, _, _), item in zip(run, found, strict=True):
+                message = {
+                    "index": k,
+                    "joints": item.joints.tolist(),
+                    "joint_errors": item.joint_errors.tolist(),
+                    "tracking_error": item.tracking_error,
+                    "tip_error": item.tip_error,
+                }
+                self.write("/scdm/telemetry", time, message)
 
     def close(self) -> None:
+        """Write the telemetry of the measurements, then finish the file."""
+        self._write_telemetry()
         with self._lock:
             if self._closed:
                 return
@@ -200,6 +251,19 @@ class RunRecorder:
             finally:
                 if self._owned:
                     self._file.close()
+
+
+def _runs(
+    measured: list[tuple[float, int, np.ndarray, ControllerTrajectory]],
+) -> list[list[tuple[float, int, np.ndarray, ControllerTrajectory]]]:
+    """Consecutive measurements of the same trajectory, grouped (one batch each)."""
+    runs: list[list[tuple[float, int, np.ndarray, ControllerTrajectory]]] = []
+    for item in measured:
+        if runs and runs[-1][-1][3] is item[3]:
+            runs[-1].append(item)
+        else:
+            runs.append([item])
+    return runs
 
 
 @dataclasses.dataclass(frozen=True)

@@ -507,7 +507,7 @@ class StreamingController(Controller):
             measured = self._measure_against(expected, before, when="")
             with self._cond:
                 self._stream_measured = (before, measured)
-            self._log_measured(index - 1, measured, expected)
+            self._log_measured(index - 1, measured, expected, trajectory=before)
         self._sleep_period(duration)
 
     def _sleep_period(self, period: float) -> None:
@@ -840,7 +840,7 @@ class StreamingController(Controller):
         measured = self._measure_against(targets.positions[index], trajectory, when=when)
         with self._cond:
             self._records.append((index, measured))
-        self._log_measured(index, measured, targets.positions[index])
+        self._log_measured(index, measured, targets.positions[index], trajectory=trajectory)
 
     def _log_target(
         self, index: int, positions: np.ndarray, *, joints: np.ndarray | None = None
@@ -851,11 +851,19 @@ class StreamingController(Controller):
         if recorder is not None:
             recorder.target(self._now(), index, positions, joints=joints)
 
-    def _log_measured(self, index: int, measured: np.ndarray, target: np.ndarray) -> None:
-        """Record a measurement (and, in a subclass that knows it, the ground truth)."""
+    def _log_measured(
+        self,
+        index: int,
+        measured: np.ndarray,
+        target: np.ndarray,
+        *,
+        trajectory: ControllerTrajectory | None = None,
+    ) -> None:
+        """Record a measurement of a sample of ``trajectory`` (and, in a subclass that knows
+        it, the ground truth)."""
         recorder = self._recorder
         if recorder is not None:
-            recorder.measured(self._now(), index, measured, target)
+            recorder.measured(self._now(), index, measured, target, trajectory=trajectory)
 
 
 def _bodies_at_start(trajectory: ControllerTrajectory, positions: np.ndarray) -> np.ndarray:

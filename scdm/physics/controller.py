@@ -184,8 +184,15 @@ class PhysicsController(SimController):
         self._fault(f"physics: {reason}")
         raise ControllerFault(f"physics: {reason}")
 
-    def _log_measured(self, index: int, measured: np.ndarray, target: np.ndarray) -> None:
-        super()._log_measured(index, measured, target)
+    def _log_measured(
+        self,
+        index: int,
+        measured: np.ndarray,
+        target: np.ndarray,
+        *,
+        trajectory: ControllerTrajectory | None = None,
+    ) -> None:
+        super()._log_measured(index, measured, target, trajectory=trajectory)
         recorder, current = self._recorder, self._current_sample()
         if recorder is None or current is None or not self._posed:
             return
