@@ -24,7 +24,7 @@ import pytest
 import viser
 
 from scdm import Scene
-from scdm.hardware import SteppedClock
+from scdm.hardware import Controller, ControllerTrajectory, RunRecorder, SteppedClock
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
@@ -67,6 +67,24 @@ def wait_for(
             return True
         time.sleep(interval)
     return predicate()
+
+
+def play_to_end(
+    controller: Controller,
+    trajectory: ControllerTrajectory,
+    *,
+    recorder: RunRecorder | None = None,
+    timeout: float = 60.0,
+) -> None:
+    """Connect ``controller``, play ``trajectory`` on it (recorded to ``recorder`` if given)
+    and wait until the run has finished (the test fails if it ends otherwise)."""
+    if recorder is not None:
+        controller.record_to(recorder)
+    controller.connect()
+    controller.load(trajectory)
+    controller.start()
+    status = controller.wait(timeout)
+    assert status.state == "finished", (status.state, status.reason)
 
 
 def run_until(clock: SteppedClock, done: Callable[[], bool], *, limit: float = 30.0,

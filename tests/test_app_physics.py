@@ -14,9 +14,9 @@ from scdm.hardware import Recording, SteppedClock, plan_for_controller, read_rec
 from scdm.physics import MM, PhysicsController
 from scdm.scene import Sphere, app_scene_path
 from scdm_app import App
-from scdm_app.panels.device import physical_contacts
+from scdm_app.panels.device import contact_points, ground_truth_of
 from scdm_app.panels.recordings import replay_of
-from tests._helpers import pace_until, serve, wait_for
+from tests._helpers import pace_until, play_to_end, serve, wait_for
 
 
 class Click:
@@ -128,13 +128,10 @@ def test_contacts_of_the_physical_body_are_marked() -> None:
     ball = Sphere(center=head + np.array([0.0, 0.0, 50.0 + radius - 5.0]), radius=50.0, name="ball")
     touching = dataclasses.replace(scene, obstacles=(*scene.obstacles, ball))
     with PhysicsController(scene=touching) as controller:
-        controller.connect()
-        controller.load(trajectory)
-        controller.start()
-        assert controller.wait(60.0).state == "finished"
-        points = physical_contacts(controller)
+        play_to_end(controller, trajectory)
         truth, _ = controller.ground_truth()
-    assert points is not None and len(points) == len(truth.contacts) > 0
+    points = contact_points(truth)
+    assert len(points) == len(truth.contacts) > 0
     assert {c.obstacle for c in truth.contacts} == {"ball"}
     with serve(touching, origin_checked=False) as app:
         app.show_contacts(points)
@@ -142,7 +139,7 @@ def test_contacts_of_the_physical_body_are_marked() -> None:
         np.testing.assert_allclose(np.asarray(node.batched_positions), points * MM, rtol=1e-6)
         app.show_contacts(None)
         assert not node.visible
-    assert physical_contacts(None) is None
+    assert ground_truth_of(None) is None  # no physics controller: no contacts to mark
 
 
 def test_a_replay_takes_each_target_from_the_plan_loaded_before_it() -> None:

@@ -12,7 +12,6 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
-from _helpers import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -48,6 +47,7 @@ from scdm.scene import (
     bundled_scene_names,
 )
 from scdm.scene.bundled import bundled_scene_path
+from tests._helpers import play_to_end, wait_for
 
 ZERO_G = (0.0, 0.0, 0.0)
 
@@ -394,16 +394,10 @@ def test_a_stuck_drive_that_should_pay_out_leaves_its_joint_loose_within_its_cab
     options = {"stuck": (stuck,), "max_following_error": 1e6, "time_constant": 0.001}
     params = PhysicsParams(gravity=ZERO_G)
     with PhysicsController(scene=scene, params=params, **options) as controller:
-        controller.connect()
-        controller.load(trajectory)
-        controller.start()
-        assert controller.wait(60.0).state == "finished"
+        play_to_end(controller, trajectory)
         found = controller.ground_truth()
     with SimController(**options) as kinematic:
-        kinematic.connect()
-        kinematic.load(trajectory)
-        kinematic.start()
-        assert kinematic.wait(60.0).state == "finished"
+        play_to_end(kinematic, trajectory)
         with pytest.raises(InputError, match="inconsistent"):
             kinematic.actual_shape()
     assert found is not None

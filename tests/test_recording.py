@@ -22,7 +22,7 @@ from scdm.hardware.recording import RunRecorder, read_recording
 from scdm.hardware.trajectory import trajectory_targets
 from scdm.physics import PhysicsController, PhysicsParams, build_model, simulate_plan
 from scdm.scene.bundled import bundled_scene_path
-from tests._helpers import run_until, wait_for
+from tests._helpers import play_to_end, run_until, wait_for
 
 FIRST_REACH = bundled_scene_path("first_reach")
 
@@ -33,11 +33,7 @@ def test_a_physics_run_reads_back_to_its_targets_and_ground_truth(tmp_path: path
     path = tmp_path / "run.mcap"
     recorder = RunRecorder(path, metadata={"scene": scene.name, "controller": "mujoco"})
     with PhysicsController(scene=scene) as controller:
-        controller.record_to(recorder)
-        controller.connect()
-        controller.load(trajectory)
-        controller.start()
-        assert controller.wait(60.0).state == "finished"
+        play_to_end(controller, trajectory, recorder=recorder)
         truth = controller.ground_truth()
         recorder.close()
     assert truth is not None
@@ -77,11 +73,7 @@ def test_the_telemetry_is_the_controllers_own(tmp_path: pathlib.Path) -> None:
     path = tmp_path / "run.mcap"
     recorder = RunRecorder(path, metadata={})
     with SimController(slack=0.5, noise=0.01, seed=3) as controller:  # lagging, noisy drives
-        controller.record_to(recorder)
-        controller.connect()
-        controller.load(trajectory)
-        controller.start()
-        assert controller.wait(60.0).state == "finished"
+        play_to_end(controller, trajectory, recorder=recorder)
         history = controller.telemetry_history()
         recorder.close()
     run = read_recording(path)

@@ -62,6 +62,8 @@ PHYSICS = importlib.util.find_spec("mujoco") is not None
 CONTROLLER_MODES: tuple[ControllerMode, ...] = (
     ("off", "simulated", "physics", "serial") if PHYSICS else ("off", "simulated", "serial")
 )
+_UNREAD = object()
+"""A ground truth not read yet this poll (None is read: not a physics controller)."""
 POLL_PERIOD = 0.1
 """Seconds between status and telemetry reads."""
 STOPPED_OR_RUNNING = ("running", "paused", "finished", "stopped")
@@ -937,7 +939,7 @@ class DevicePanel:
         if live is not None:
             live.client_gone(int(client.client_id))
 
-    def _show_live(self, live: LiveLoop) -> None:
+    def _show_live(self, live: LiveLoop, *, found: object = _UNREAD) -> None:
         view = live.view()
         while live.refusals:
             reason, followed = live.refusals.popleft()
@@ -964,7 +966,7 @@ class DevicePanel:
         if text != self.live_info.content:
             self.live_info.content = text
         if telemetry is not None:
-            self._draw_actual(telemetry.joints)
+            self._draw_actual(telemetry.joints, found=found)
         if sample is not None and self.follow.value:
             self.host.set_head(sample.head_length)
 
@@ -1045,9 +1047,9 @@ class DevicePanel:
         with self.robot.lock:
             live = self.robot.live
         if live is not None:
-            self._show_live(live)
+            self._show_live(live, found=found)
             return
-        self._draw_actual(None if telemetry is None else telemetry.joints)
+        self._draw_actual(None if telemetry is None else telemetry.joints, found=found)
         with self.robot.lock:
             timing = self.robot.timing if self.robot.controller is controller else None
         if timing is not None and telemetry is not None:
@@ -1075,14 +1077,16 @@ class DevicePanel:
                 return self.robot.where
             return f"Robot at head {self.robot.head:.1f} mm, as the last run or Live left it."
 
-    def _draw_actual(self, joints: np.ndarray | None) -> None:
+    def _draw_actual(self, joints: np.ndarray | None, *, found: object = _UNREAD) -> None:
+        """Draw the robot: a physics controller's body itself (``found``, its ground truth as
+        this poll read it, or read now), else the body the encoders imply (``joints``)."""
         with self.robot.lock:
             controller = self.robot.controller
-        physical = physical_shape(controller)
-        contacts = physical_contacts(controller)
+        truth = ground_truth_of(controller) if found is _UNREAD else found
+        contacts = None if not isinstance(truth, tuple) else contact_points(truth[0])
         self.host.show_contacts(contacts if self.show_actual.value else None)
-        if physical is not None:
-            joints = physical  # the body itself, not what its encoders imply
+        if isinstance(truth, tuple):
+            joints = truth[0].joints  # the body itself, not what its encoders imply
         elif joints is None:
             telemetry = controller.telemetry() if controller is not None else None
             joints = None if telemetry is None else telemetry.joints
@@ -1097,20 +1101,9 @@ class DevicePanel:
         self._verdicts.close()
 
 
-def physical_shape(controller: Controller | None) -> np.ndarray | None:
-    """The physical body's joint points of a physics controller (None for any other)."""
-    shape = getattr(controller, "actual_shape", None)
-    if shape is None or getattr(controller, "ground_truth", None) is None:
-        return None
-    return shape()
-
-
-def physical_contacts(controller: Controller | None) -> np.ndarray | None:
-    """Where a physics controller's body touches obstacles now, (K, 3) mm; None for others."""
-    found = ground_truth_of(controller)
-    if found is None:
-        return None
-    return np.array([c.position for c in found[0].contacts]).reshape(-1, 3)
+def contact_points(truth: Any) -> np.ndarray:
+    """Where a physical body (a ground truth) touches obstacles, (K, 3) mm."""
+    return np.array([c.position for c in truth.contacts]).reshape(-1, 3)
 
 
 def ground_truth_of(controller: Controller | None) -> tuple[Any, np.ndarray] | None:

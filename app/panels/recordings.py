@@ -180,10 +180,7 @@ class RecordingsPanel:
 
     def connected(self, controller: Controller | None) -> None:
         """A controller was connected (record it, if asked) or disconnected (None)."""
-        with self._lock:
-            recorder, self._recorder = self._recorder, None
-        if recorder is not None:
-            recorder.close()
+        self.close()
         if controller is None or not self._wanted or self.record_dir is None:
             return
         record_to = getattr(controller, "record_to", None)
@@ -210,12 +207,10 @@ class RecordingsPanel:
             return
         self._wanted = bool(self.record.value)
         if not self._wanted:
-            with self._lock:
-                recorder, self._recorder = self._recorder, None
-            if recorder is not None:
-                recorder.close()  # the controller writes no more once the file is closed
+            self.close()  # the controller writes no more once the file is closed
 
     def close(self) -> None:
+        """Finish the recording being written, if any."""
         with self._lock:
             recorder, self._recorder = self._recorder, None
         if recorder is not None:

@@ -28,7 +28,7 @@ from scdm.scp.solver import SlidingControlPoints
 CONTROLLERS = ("sim", "serial", "mujoco")
 
 
-def add_physics_arguments(parser: argparse.ArgumentParser, *, record: bool = True) -> None:
+def add_physics_arguments(parser: argparse.ArgumentParser) -> None:
     """``--cables`` (and ``--record FILE``) for the commands that run a robot."""
     parser.add_argument(
         "--cables",
@@ -36,13 +36,12 @@ def add_physics_arguments(parser: argparse.ArgumentParser, *, record: bool = Tru
         default=None,
         help="mujoco: cable model (default: the scene's physics section, else inextensible)",
     )
-    if record:
-        parser.add_argument(
-            "--record",
-            metavar="FILE",
-            default=None,
-            help="write the run (targets, measurements, ground truth) to this MCAP file",
-        )
+    parser.add_argument(
+        "--record",
+        metavar="FILE",
+        default=None,
+        help="write the run (targets, measurements, ground truth) to this MCAP file",
+    )
 
 
 def physics_controller(
@@ -50,10 +49,14 @@ def physics_controller(
 ) -> StreamingController:
     """The MuJoCo-backed controller for ``scene`` (imports MuJoCo only when asked for)."""
     physics = _physics()
-    params = physics.scene_physics(scene)
-    if args.cables is not None:
-        params = params.with_cables(args.cables)
+    params = _params(physics, scene, args)
     return physics.PhysicsController(scene=scene, params=params, **options)
+
+
+def _params(physics: Any, scene: Scene, args: argparse.Namespace) -> Any:
+    """The scene's physics section, with the cable model of ``--cables`` if given."""
+    params = physics.scene_physics(scene)
+    return params if args.cables is None else params.with_cables(args.cables)
 
 
 def open_recorder(args: argparse.Namespace, scene: Scene) -> RunRecorder | None:
@@ -138,9 +141,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         physics = _physics("scdm simulate")
         _check_budgets(args)
         scene = Scene.load(args.scene)
-        params = physics.scene_physics(scene)
-        if args.cables is not None:
-            params = params.with_cables(args.cables)
+        params = _params(physics, scene, args)
         trajectory = plan_for_controller(scene, start=args.start, stop=args.stop)
         robot = physics.build_model(scene, params)
         recorder = open_recorder(args, scene)

@@ -52,7 +52,6 @@ class PhysicsController(SimController):
         self._posed = False
         self._broken: str | None = None
         self._owed = 0.0  # controller time not yet stepped (less than one physics step)
-        self._realtime_option = bool(options.get("realtime", False))
 
     @property
     def robot(self) -> RobotModel:
@@ -139,7 +138,7 @@ class PhysicsController(SimController):
         if not self._posed or self._broken is not None:
             actuators.advance(step)
             return
-        if self._realtime_option and step > REALTIME_CATCH_UP:
+        if self._realtime and step > REALTIME_CATCH_UP:
             self._break(
                 f"the physics runs slower than real time ({step:.2f} s of robot time were "
                 f"due at once): use a virtual clock, or a shorter robot"

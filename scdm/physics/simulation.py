@@ -233,8 +233,13 @@ class RobotSimulation:
         return np.column_stack([q[self.robot.alpha_qpos], q[self.robot.beta_qpos]])
 
     def joints(self) -> np.ndarray:
-        """(N + 1, 3) true joint points (mm), of the state as it is (after mj_forward)."""
+        """(N + 1, 3) true joint points (mm) of the state as it is (right after ``mj_step``
+        MuJoCo's positions are a step behind ``qpos``: the kinematics run first)."""
         mujoco.mj_kinematics(self.model, self.data)
+        return self._points()
+
+    def _points(self) -> np.ndarray:
+        """The joint points MuJoCo's last kinematics left (mm)."""
         points = np.vstack(
             [self.data.xpos[self.robot.link_bodies], self.data.site_xpos[self.robot.head_site]]
         )
@@ -263,7 +268,7 @@ class RobotSimulation:
         return GroundTruth(
             time=self.time,
             joint_angles=self.joint_angles(),
-            joints=self.joints(),
+            joints=self._points(),  # mj_forward ran the kinematics
             drum_angle=float(self.data.qpos[self.robot.drum_qpos]) if drum else 0.0,
             drum_torque=float(self.data.actuator_force[self.robot.drum_actuator]) if drum else 0.0,
             cable_lengths=self.cable_lengths(),
