@@ -141,6 +141,18 @@ def open_app(server: viser.ViserServer, scene: Scene, idle: float = 60.0) -> App
     return app
 
 
+def without_environment_map(server: viser.ViserServer) -> viser.ViserServer:
+    """Light ``server``'s scene with viser's default lights only, not its environment map.
+
+    Headless Chromium renders in software, where prefiltering the environment map's HDRI
+    takes some 10 CPU-seconds of both cores for every page opened: clicks wait behind it.
+    What the tests check (the scene tree, the panels, what is drawn where) does not
+    depend on the lighting.
+    """
+    server.scene.configure_environment_map(None)
+    return server
+
+
 @contextmanager
 def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]:
     """A viser server on a free loopback port, stopped on exit.
@@ -150,12 +162,13 @@ def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]
             origin only (:func:`scdm_app.server.origin.make_server`); else a plain viser server.
 
     Yields:
-        The running server.
+        The running server, lit without the environment map (:func:`without_environment_map`).
     """
     if origin_checked:
         server = make_server(host="127.0.0.1", port=0)
     else:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    without_environment_map(server)
     try:
         yield server
     finally:

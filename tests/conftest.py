@@ -35,10 +35,13 @@ def pytest_configure(config: pytest.Config) -> None:
 
     Runs before the hypothesis plugin reads the option, so the seed printed in the header is
     the one every test uses; ``--hypothesis-seed=N`` (or HYPOTHESIS_SEED=N) replays a run.
+    The seed is put in the environment too: pytest-xdist's workers, started after this,
+    parse the command line again and take it from there.
     """
     if config.getoption("hypothesis_seed", None) is None:
         seed = os.environ.get("HYPOTHESIS_SEED") or str(random.SystemRandom().randrange(2**32))
         config.option.hypothesis_seed = seed
+    os.environ["HYPOTHESIS_SEED"] = str(config.option.hypothesis_seed)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

@@ -105,13 +105,16 @@ def test_jog_drives_while_on_and_stops_when_switched_off(page: Any, served: App)
         switch.click()
         assert wait_for(lambda: device.jog.jogging(browser_id) == 1, 10)
         start = loop.head_length()
-        time.sleep(2.0)  # four dead-man times: only the heartbeat renews the command
         # Farther than one command drives (the dead man's 0.5 s at the jog speed, with its
-        # ramps): the page's heartbeats renewed it. A page starved of its timers (software
-        # WebGL on a loaded machine) may stutter; the dead man then brakes, as it must.
+        # ramps): only the page's heartbeats renew it. A page starved of its timers (software
+        # WebGL on a loaded machine) may stutter, and the dead man then brakes, as it must:
+        # the head gets there later, never without heartbeats.
         # The head speed is at most v_max (MotionLimits.head_speed narrows it further).
         one_command = DEAD_MAN * float(device.live_speed.value) * served.scene.limits.v_max
-        assert loop.head_length() - start > 1.5 * one_command, (start, loop.head_length())
+        assert wait_for(lambda: loop.head_length() - start > 1.5 * one_command, 30.0), (
+            start,
+            loop.head_length(),
+        )
         switch.click()  # off: it brakes to rest
         assert wait_for(lambda: device.jog.jogging(browser_id) == 0, 10)
         assert wait_for(lambda: (s := loop.view().sample) is not None and s.head_speed == 0.0)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -18,10 +18,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scdm import Scene, demo_scene_path
+from scdm.hardware import SteppedClock
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app.compute.series import plot_series
-from tests._helpers import serve
+from tests._helpers import loop_of, pace_until, serve, simulated_live, wait_for
 from tests.test_app_server import click
 
 NUMBER = re.compile(r"(-?\d+(?:\.\d+)?)$")
@@ -223,68 +224,62 @@ def test_unchanged_cursor_sends_nothing(app: App, monkeypatch: pytest.MonkeyPatc
 
 
 def test_in_live_mode_the_cursor_follows_the_robots_commanded_head() -> None:
-    """Live, simulated controller: the planned robot follows the stream; so does the cursor."""
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    live_app = App(server, Scene.load(app_scene_path()))
-    try:
-        assert live_app.wait_idle(90) and live_app.panels.plots.motion is not None
-        assert live_app.device.follow.value
-        live_app.device.mode.value = "simulated"
-        live_app.device._toggle_connect(None)
-        assert live_app.device.start_live(OWNER) is None
-        loop = live_app.device.live_loop
-        assert loop is not None
+    """Live, simulated controller: the planned robot follows the stream; so does the cursor.
+
+    The controller's periods run on a stepped clock: the robot's motion is the same on any
+    machine, and the cursor is looked at between two periods.
+    """
+    clock = SteppedClock()
+    with simulated_live(Scene.load(app_scene_path()), OWNER, clock=clock) as live_app:
+        assert live_app.panels.plots.motion is not None and live_app.device.follow.value
+        loop = loop_of(live_app)
         target = min(200.0, 0.5 * live_app.path_length())  # a few seconds of motion
         assert live_app.device.live_target(target, OWNER) is None
-        seen: list[float] = []
-        deadline = time.monotonic() + 30.0
-        while loop.head_length() != pytest.approx(target) and time.monotonic() < deadline:
-            t = live_app.panels.plots.cursor_time
-            if t is not None and (not seen or t != seen[-1]):
-                seen.append(t)
-            time.sleep(0.02)
-        assert loop.head_length() == pytest.approx(target)
-        assert len(seen) >= 3 and seen == sorted(seen), "the cursor moved forward while streaming"
+        seen = cursor_times(live_app)
+        assert pace_until(clock, lambda: seen(loop.head_length() == pytest.approx(target)))
+        assert len(seen()) >= 3 and seen() == sorted(seen()), "the cursor moved forward"
         # At rest the planned robot (and the cursor) reach where the robot was commanded to.
-        deadline = time.monotonic() + 5.0
-        while abs(live_app.editor.head - target) > 1e-6 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert pace_until(clock, lambda: abs(live_app.editor.head - target) <= 1e-6)
         assert live_app.wait_frame()
         assert live_app.frame.head == pytest.approx(target)  # type: ignore[union-attr]
         check_cursor_at_head(live_app)
-    finally:
-        live_app.close()
-        server.stop()
+
+
+def cursor_times(app: App) -> Callable[..., Any]:
+    """A recorder of the cursor's distinct times (s) after 0: ``seen(done)`` notes the time
+    shown now and returns ``done``; ``seen()`` returns the times noted so far."""
+    times: list[float] = []
+
+    def seen(done: bool | None = None) -> Any:
+        t = app.panels.plots.cursor_time
+        if t is not None and t > 0.0 and (not times or t != times[-1]):
+            times.append(t)
+        return times if done is None else done
+
+    return seen
 
 
 def test_during_a_controller_run_the_cursor_follows_the_run() -> None:
-    """A sent trajectory on the simulated controller: the planned robot follows, the cursor too."""
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    run_app = App(server, Scene.load(app_scene_path()))
-    try:
-        assert run_app.wait_idle(90) and run_app.panels.plots.motion is not None
+    """A sent trajectory on the simulated controller (its periods on a stepped clock): the
+    planned robot follows the run, and the cursor too."""
+    clock = SteppedClock()
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as run_app:
+        assert run_app.panels.plots.motion is not None
         device = run_app.device
         assert device.follow.value
+        device.simulated_clock = clock
         device.mode.value = "simulated"
         click(device.connect)
         click(device.send)
-        seen: list[float] = []
-        deadline = time.monotonic() + 20.0
-        while len(seen) < 5 and time.monotonic() < deadline:
-            t = run_app.panels.plots.cursor_time
-            if t is not None and t > 0.0 and (not seen or t != seen[-1]):
-                seen.append(t)
-            time.sleep(0.02)
-        assert device.robot.controller is not None
-        assert device.robot.controller.status().state == "running", "the run was accepted"
-        assert len(seen) >= 5 and seen == sorted(seen), "the cursor moved forward with the run"
+        controller = device.robot.controller
+        assert controller is not None
+        assert wait_for(lambda: clock.waiting() > 0, 20.0), "the run was accepted"
+        seen = cursor_times(run_app)
+        assert pace_until(clock, lambda: seen(len(seen()) >= 5))
+        assert controller.status().state == "running"
+        assert seen() == sorted(seen()), "the cursor moved forward with the run"
         click(device.stop)
-        deadline = time.monotonic() + 5.0
-        while device.robot.controller.status().state == "running" and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert pace_until(clock, lambda: controller.status().state != "running")
         wait_still(run_app)  # the poll thread's last follow is drawn
         check_cursor_at_head(run_app)
         device.disconnect()
-    finally:
-        run_app.close()
-        server.stop()

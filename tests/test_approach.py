@@ -201,17 +201,21 @@ def test_an_estop_during_the_approach_sends_nothing_more() -> None:
 
 
 def test_a_pause_during_the_approach_plans_it_again_from_rest() -> None:
-    """In real time: the drives come to rest during the pause as the wall clock runs."""
+    """The drives come to rest during the pause (0.3 s of the controller's clock)."""
     traj = wave(samples=75, links=3)
-    with approaching(traj, sent=5) as controller:
+    clock = SteppedClock()
+    with approaching(traj, sent=5, clock=clock) as controller:
         controller.pause()
-        time.sleep(0.3)  # the drives come to rest where they are held
+        clock.advance(0.3)  # the drives come to rest where they are held
         assert controller.actuators is not None
         held = controller.actuators.positions
         before = len(controller.sent)
         controller.resume()
-        status = controller.wait(30.0)
-        assert status.state == "finished", status.reason
+        assert wait_for(lambda: clock.waiting() > 0, 20.0)
+        finished = run_until(clock, lambda: controller.status().state != "running",
+                             limit=30.0, step=traj.period)  # fmt: skip
+        status = controller.status()
+        assert finished and status.state == "finished", status.reason
     resumed = np.array([p for i, p, _ in controller.sent[before:] if i == 0])
     limits = traj.cables.actuator_acceleration_limits(traj.n_links)
     # From rest again: the first step after the pause accelerates from zero speed.

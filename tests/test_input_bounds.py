@@ -404,23 +404,35 @@ BAUD_COMMANDS = {
 }
 
 
+BAUDS = ["1000000000000000", "460801", "0", "-9600", "fast", "\u0664\u0666\u0660\u0668\u0660\u0660"]
+
+
+def check_baud_refusal(code: int, err: str) -> None:
+    assert code == 2, err
+    assert "Traceback" not in err
+    assert "error: argument --baud: " in err and "is not a standard baud rate" in err
+    assert "use one of 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600" in err
+
+
 @pytest.mark.parametrize("command", sorted(BAUD_COMMANDS))
-@pytest.mark.parametrize("baud", ["1000000000000000", "460801", "0", "-9600", "fast",
-                                  "\u0664\u0666\u0660\u0668\u0660\u0660"])  # fmt: skip
+@pytest.mark.parametrize("baud", BAUDS)
 def test_a_baud_rate_off_the_standard_list_exits_2_naming_the_option(
-    command: str, baud: str
+    command: str, baud: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The probe's ``--baud 1000000000000000`` printed a traceback (issue 22 item 8)."""
+    with pytest.raises(SystemExit) as exited:
+        scdm_main([command, *BAUD_COMMANDS[command], "--baud", baud])
+    check_baud_refusal(int(exited.value.code or 0), capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("command", sorted(BAUD_COMMANDS))
+def test_the_installed_commands_refuse_a_baud_rate_the_same_way(command: str) -> None:
+    """As a user runs them: ``python -m scdm`` in its own process."""
     done = subprocess.run(
-        [sys.executable, "-m", "scdm", command, *BAUD_COMMANDS[command], "--baud", baud],
+        [sys.executable, "-m", "scdm", command, *BAUD_COMMANDS[command], "--baud", BAUDS[0]],
         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
     )  # fmt: skip
-    assert done.returncode == 2, done.stderr
-    assert "Traceback" not in done.stderr
-    assert (
-        "error: argument --baud: " in done.stderr and "is not a standard baud rate" in done.stderr
-    )
-    assert "use one of 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600" in done.stderr
+    check_baud_refusal(done.returncode, done.stderr)
 
 
 def test_the_operator_may_allow_a_pattern() -> None:

@@ -415,29 +415,34 @@ OVERRUN_SHARE = 0.01
 README.md, "The wire")."""
 
 
+START_AND_END = 0.1
+"""Seconds a run may take beyond its periods and their reported lateness: its start and its
+end (once, whatever its length; 47 ms seen with six CPU-burning processes beside the suite)."""
+
+
 @pytest.mark.wallclock
 def test_first_reach_at_50_hz_on_an_enforced_line_finishes_on_time() -> None:
     """``scdm device-sim --enforce-baud`` in its own process (a device is another machine)
-    at the default baud: a 50 Hz run of first_reach to 30 % of its path (15 s; the whole
-    path is the benchmark's) finishes within 2 % of its planned time.
+    at the default baud: a 50 Hz run of first_reach to 15 % of its path (7.5 s, 375
+    periods; the whole path is the benchmark's) finishes within 2 % of its planned time.
 
     The planned time is one period per target (the last one waited out too). A
     late period is counted and restarts the schedule, so the run is longer by
-    exactly the lateness its overruns report, and by nothing else (margin 0.5 %
-    for the start and the end); at most :data:`OVERRUN_SHARE` of the periods
+    exactly the lateness its overruns report, and by nothing else (margin
+    :data:`START_AND_END`); at most :data:`OVERRUN_SHARE` of the periods
     may overrun while the rest of the test suite loads the machine.
     """
     from benchmarks.bench_wire import whole_run
 
-    run = whole_run(enforce_baud=True, share=0.3)
+    run = whole_run(enforce_baud=True, share=0.15)
     status, stats, planned, paced = run.status, run.stats, run.planned, run.wall
-    assert planned > 10.0
+    assert planned > 5.0
     assert status.state == "finished", status.reason
     assert status.targets_acked == run.n_targets and not status.not_delivered
     assert stats is not None and status.overruns == stats.overruns
     assert stats.period == pytest.approx(0.02)
     assert paced >= planned - 0.005 * planned  # bytes did take their time: never early
-    assert abs(paced - planned - stats.lost) <= 0.005 * planned, (paced, planned, str(stats))
+    assert abs(paced - planned - stats.lost) <= START_AND_END, (paced, planned, str(stats))
     assert paced - planned <= 0.02 * planned, (paced, planned, str(stats))
     assert stats.overruns <= OVERRUN_SHARE * run.n_targets, str(stats)
 
