@@ -76,16 +76,26 @@ WHOLE_DOCUMENT = (
 )
 
 
-def leaves(value: object, where: tuple = ()) -> list[tuple]:
-    """Every position in a JSON tree (containers included)."""
-    out = [where]
-    if isinstance(value, dict):
-        for k, v in value.items():
-            out += leaves(v, (*where, k))
-    elif isinstance(value, list):
-        for i, v in enumerate(value):
-            out += leaves(v, (*where, i))
+def leaves(value: object) -> list[tuple]:
+    """Every position in a JSON tree (containers included), iteratively: a mutant may nest
+    1,000 deep, and a recursion that deep fails or not with the stack it starts from (which
+    differs between drawing and replaying an example: Hypothesis calls that flaky)."""
+    out: list[tuple] = []
+    stack: list[tuple[object, tuple]] = [(value, ())]
+    while stack:
+        node, where = stack.pop()
+        out.append(where)
+        if isinstance(node, dict):
+            stack.extend((v, (*where, k)) for k, v in reversed(node.items()))
+        elif isinstance(node, list):
+            stack.extend((v, (*where, i)) for i, v in reversed(list(enumerate(node))))
     return out
+
+
+def copied(value: object) -> object:
+    """A copy of a JSON subtree; one deeper than :data:`MAX_DUMP_DEPTH` is shared instead
+    (``copy.deepcopy`` recurses, as :func:`leaves` must not)."""
+    return value if nesting(value) > MAX_DUMP_DEPTH else copy.deepcopy(value)
 
 
 MAX_DUMP_DEPTH = 500
@@ -151,9 +161,9 @@ def mutants(draw: st.DrawFn) -> str:
         elif op == "replace":
             parent[key] = draw(values())  # type: ignore[index]
         elif op == "duplicate" and isinstance(parent, list):
-            parent.insert(key, copy.deepcopy(parent[key]))  # type: ignore[arg-type]
+            parent.insert(key, copied(parent[key]))  # type: ignore[arg-type]
         elif op == "duplicate" and isinstance(parent, dict):
-            parent[f"{key}"] = copy.deepcopy(parent[key])
+            parent[f"{key}"] = copied(parent[key])
         elif op == "swap":
             value = parent[key]  # type: ignore[index]
             parent[key] = (  # type: ignore[index]

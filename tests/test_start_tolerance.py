@@ -268,11 +268,18 @@ def send(port: str, *extra: str) -> int:
     )  # fmt: skip
 
 
+PATIENT_WATCHDOG = 30.0
+"""The emulated device's watchdog (s) where the start tolerance is tested, not the watchdog:
+on a loaded machine the host locates the robot for longer than the default 0.5 s between
+two frames, and the device would stop on its own first."""
+
+
 def test_send_refuses_a_robot_far_from_the_start_and_runs_one_within_it(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     solver = SlidingControlPoints.from_scene(Scene.load(bundled_scene_path("first_reach")))
-    with DeviceEmulator(n_links=solver.n_links, initial=planned_positions(solver, 300.0)) as dev:
+    with DeviceEmulator(n_links=solver.n_links, initial=planned_positions(solver, 300.0),
+                        watchdog_timeout=PATIENT_WATCHDOG) as dev:  # fmt: skip
         assert send(dev.port) == 2  # planned from 0 mm: the robot is at 300 mm
         err = capsys.readouterr().err
         assert "error: refused before moving: the robot is " in err
@@ -282,7 +289,9 @@ def test_send_refuses_a_robot_far_from_the_start_and_runs_one_within_it(
         assert "--start-tolerance: must be a positive distance" in capsys.readouterr().err
     near = planned_positions(solver, 0.0)
     near[:-1] += 0.3  # a little off: measurement and encoder rounding
-    with DeviceEmulator(n_links=solver.n_links, initial=near) as dev:
+    with DeviceEmulator(
+        n_links=solver.n_links, initial=near, watchdog_timeout=PATIENT_WATCHDOG
+    ) as dev:
         assert send(dev.port) == 0, capsys.readouterr().err
         assert "state: finished" in capsys.readouterr().out
 
@@ -297,7 +306,8 @@ def test_teleop_refuses_a_robot_far_from_the_start(
 
     scene = bundled_scene_path("first_reach")
     solver = SlidingControlPoints.from_scene(Scene.load(scene))
-    with DeviceEmulator(n_links=solver.n_links, initial=planned_positions(solver, 300.0)) as dev:
+    with DeviceEmulator(n_links=solver.n_links, initial=planned_positions(solver, 300.0),
+                        watchdog_timeout=PATIENT_WATCHDOG) as dev:  # fmt: skip
         args = argparse.Namespace(
             scene=str(scene), controller="serial", port=dev.port, baud=1_000_000, start="0",
             fast=False, start_tolerance=START_TOLERANCE,
