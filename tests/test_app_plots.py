@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -235,9 +235,9 @@ def test_in_live_mode_the_cursor_follows_the_robots_commanded_head() -> None:
         loop = loop_of(live_app)
         target = min(200.0, 0.5 * live_app.path_length())  # a few seconds of motion
         assert live_app.device.live_target(target, OWNER) is None
-        seen = cursor_times(live_app)
-        assert pace_until(clock, lambda: seen(loop.head_length() == pytest.approx(target)))
-        assert len(seen()) >= 3 and seen() == sorted(seen()), "the cursor moved forward"
+        seen = CursorTimes(live_app)
+        assert pace_until(clock, lambda: seen.note(loop.head_length() == pytest.approx(target)))
+        assert len(seen.times) >= 3 and seen.times == sorted(seen.times), "it moved forward"
         # At rest the planned robot (and the cursor) reach where the robot was commanded to.
         assert pace_until(clock, lambda: abs(live_app.editor.head - target) <= 1e-6)
         assert live_app.wait_frame()
@@ -245,18 +245,19 @@ def test_in_live_mode_the_cursor_follows_the_robots_commanded_head() -> None:
         check_cursor_at_head(live_app)
 
 
-def cursor_times(app: App) -> Callable[..., Any]:
-    """A recorder of the cursor's distinct times (s) after 0: ``seen(done)`` notes the time
-    shown now and returns ``done``; ``seen()`` returns the times noted so far."""
-    times: list[float] = []
+class CursorTimes:
+    """The cursor's distinct times (s) after 0, noted each time a wait looks."""
 
-    def seen(done: bool | None = None) -> Any:
-        t = app.panels.plots.cursor_time
-        if t is not None and t > 0.0 and (not times or t != times[-1]):
-            times.append(t)
-        return times if done is None else done
+    def __init__(self, app: App) -> None:
+        self.app = app
+        self.times: list[float] = []
 
-    return seen
+    def note(self, done: bool) -> bool:
+        """Note the time shown now; return ``done`` (a wait's condition, passed through)."""
+        t = self.app.panels.plots.cursor_time
+        if t is not None and t > 0.0 and (not self.times or t != self.times[-1]):
+            self.times.append(t)
+        return done
 
 
 def test_during_a_controller_run_the_cursor_follows_the_run() -> None:
@@ -274,10 +275,10 @@ def test_during_a_controller_run_the_cursor_follows_the_run() -> None:
         controller = device.robot.controller
         assert controller is not None
         assert wait_for(lambda: clock.waiting() > 0, 20.0), "the run was accepted"
-        seen = cursor_times(run_app)
-        assert pace_until(clock, lambda: seen(len(seen()) >= 5))
+        seen = CursorTimes(run_app)
+        assert pace_until(clock, lambda: seen.note(len(seen.times) >= 5))
         assert controller.status().state == "running"
-        assert seen() == sorted(seen()), "the cursor moved forward with the run"
+        assert seen.times == sorted(seen.times), "the cursor moved forward with the run"
         click(device.stop)
         assert pace_until(clock, lambda: controller.status().state != "running")
         wait_still(run_app)  # the poll thread's last follow is drawn
