@@ -322,10 +322,9 @@ def chains(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, float]:
     """A control polyline of equal units and one point on each control line (Eq. 4)."""
     k = draw(st.integers(3, 9))
     length = draw(st.floats(1.0, 300.0))
-    dirs = np.array(
-        draw(st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=k - 1, max_size=k - 1))
-    )
-    dirs = dirs + np.array([1e-3, 0.0, 0.0])
+    # A direction needs a length to be normalised: (-1e-3, 0, 0) once made a NaN point.
+    direction = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: np.linalg.norm(v) > 1e-2)
+    dirs = np.array(draw(st.lists(direction, min_size=k - 1, max_size=k - 1)))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     start = np.array(draw(st.tuples(*[st.floats(-1e3, 1e3)] * 3)))
     cps = np.vstack([start, start + np.cumsum(dirs * length, axis=0)])
@@ -359,6 +358,14 @@ def test_links_on_the_control_lines_stay_inside(
     ),
     1.0,
 )
+@example(  # collinear along (0, 1, 1): the fallback direction across the line was zero
+    (
+        np.array([[0.0, 0.0, 0.0], [0.0, 0.5**0.5, 0.5**0.5], [0.0, 2**0.5, 2**0.5]]),
+        np.array([[0.0, 0.0, 0.0], [0.0, 0.5**0.5, 0.5**0.5]]),
+        1.0,
+    ),
+    1.0,
+)
 def test_a_link_pushed_out_is_reported_with_its_excess(
     chain: tuple[np.ndarray, np.ndarray, float], push: float
 ) -> None:
@@ -367,7 +374,9 @@ def test_a_link_pushed_out_is_reported_with_its_excess(
     a, b = cps[0], cps[1]
     away = np.cross(b - a, cps[2] - a)
     if np.linalg.norm(away) < 1e-6 * np.linalg.norm(b - a) ** 2:
-        away = np.cross(b - a, [0.0, 0.0, 1.0]) + np.cross(b - a, [0.0, 1.0, 0.0])
+        # Across the line, from the axis it leans on least (two crosses summed cancelled
+        # for a line along (0, 1, 1)).
+        away = np.cross(b - a, np.eye(3)[np.argmin(np.abs(b - a))])
     away /= np.linalg.norm(away)
     shift = away * diameter * push
     moved = np.array([[a + shift, (a + b) / 2 + shift]])
