@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from benchmarks.bench_scp import wandering_feeder
 from scdm import DrumBase, Scene, SlidingControlPoints, SolverError
+from scdm.scp.windows import KnownTail, compute_windows
 from tests._strategies import scp_problems
 
 
@@ -182,6 +184,68 @@ def test_editing_a_control_point_matches_a_fresh_solve(scp, data):
         a, b = edited.solve(h, raw=raw), fresh.solve(h, raw=raw)
         assert (a.ok == b.ok).all()
         assert np.allclose(a.joints, b.joints, atol=1e-9, equal_nan=True)
+
+
+def _wandering(n_links: int, n_points: int, seed: int) -> SlidingControlPoints:
+    base, path = wandering_feeder(
+        n_links, n_points, link=100.0, max_turn_deg=8.0, height=0.0, rng=np.random.default_rng(seed)
+    )
+    return SlidingControlPoints(base, path, 100.0)
+
+
+@settings(max_examples=30)
+@given(
+    st.integers(2, 12),
+    st.integers(0, 2**16),
+    st.sampled_from(["move", "insert", "delete"]),
+    st.floats(0.02, 0.5),
+    st.floats(0.6, 1.0),
+)
+def test_an_edit_far_from_the_end_matches_a_fresh_solve_bit_for_bit(
+    n_links, seed, kind, where, keep
+):
+    """The recursion stops where the edit's ripple has died (KnownTail): same windows."""
+    scp = _wandering(n_links, 150, seed)
+    scp.windows()
+    path = scp.path.copy()
+    i = 1 + int(where * (len(path) - 2))
+    if kind == "move":
+        path[i] += [7.0, -5.0, 3.0]
+    elif kind == "insert":
+        path = np.insert(path, i, (path[i - 1] + path[i]) / 2 + [0.0, 4.0, 0.0], axis=0)
+    else:
+        path = np.delete(path, i, axis=0)
+    path = path[: max(i + 2, int(keep * len(path)))]  # a drag's prefix, or the whole path
+    edited, fresh = (
+        scp.with_path(path).windows(),
+        SlidingControlPoints(scp.base_points, path, 100.0),
+    )
+    expected = fresh.windows()
+    np.testing.assert_array_equal(edited.control, expected.control)
+    np.testing.assert_array_equal(edited.cos_theta, expected.cos_theta)
+    np.testing.assert_array_equal(edited.final, expected.final)
+    np.testing.assert_array_equal(edited.source, expected.source)
+    np.testing.assert_allclose(edited.x_end, expected.x_end, rtol=0, atol=1e-9)
+
+
+def test_the_recursion_takes_the_known_tail_once_it_meets_it():
+    """Windows past the meeting point come from KnownTail, not from the recursion."""
+    scp = _wandering(6, 80, 3)
+    win = scp.windows()
+    line = 10
+    w_first = int(np.searchsorted(win.source, line))
+    marked = win.control[w_first:].copy()
+    marked[-1] += 1000.0  # far past where the recursion meets the tail
+    known = KnownTail(line, marked, win.cos_theta[w_first:], win.final)
+    again = compute_windows(scp.base_points, scp.path, 100.0, known=known)
+    np.testing.assert_array_equal(again.control[-1], marked[-1])
+    np.testing.assert_array_equal(again.control[:-1], win.control[:-1])
+    np.testing.assert_array_equal(again.x_end, win.x_end)
+    # A tail that disagrees everywhere is never met: the recursion runs to the end.
+    wrong = KnownTail(line, marked + 1.0, win.cos_theta[w_first:], win.final + 1.0)
+    np.testing.assert_array_equal(
+        compute_windows(scp.base_points, scp.path, 100.0, known=wrong).control, win.control
+    )
 
 
 def test_an_edit_reuses_the_windows_before_it(demo_path):

@@ -19,6 +19,7 @@ from scdm.model.planning_angle import planning_angles_from_joints
 from scdm.scene.robot import DrumBase, PointsBase, Robot
 from scdm.scp.windows import (
     Answer,
+    KnownTail,
     Query,
     Windows,
     _concat_windows,
@@ -597,8 +598,44 @@ def _reused_windows(new: SlidingControlPoints, old: SlidingControlPoints) -> dic
         new.link_length,
         x0=float(win.x_end[w0 - 1]),
         first_segment=line,
+        known=_known_tail(win, a, b),
     )
     return {True: _concat_windows([prefix, rest], rest.final)}
+
+
+def _known_tail(win: Windows, old_path: np.ndarray, new_path: np.ndarray) -> KnownTail | None:
+    """``win``'s windows on the control lines after the last one an edit changed, if any.
+
+    The new path's points from some index on must be the old path's, at the
+    same index, one apart (a point inserted or deleted) or at the same
+    distance from the end; the new path may end before the old one (a drag's
+    prefix).
+    """
+    best: tuple[int, int] | None = None
+    for shift in {0, 1, -1, len(old_path) - len(new_path)}:
+        first = _unchanged_from(old_path, new_path, shift)
+        if first < len(new_path) - 1 and (best is None or first < best[0]):
+            best = (first, shift)
+    if best is None:
+        return None
+    line, shift = best  # lines line, line + 1, ... of the new path are the old lines + shift
+    w_first = int(np.searchsorted(win.source, line + shift, side="left"))
+    w_end = int(np.searchsorted(win.source, len(new_path) - 1 + shift, side="left"))
+    if w_end <= w_first:
+        return None
+    final = win.control[w_end, :-1] if w_end < len(win.x_end) else win.final
+    return KnownTail(line, win.control[w_first:w_end], win.cos_theta[w_first:w_end], final)
+
+
+def _unchanged_from(old_path: np.ndarray, new_path: np.ndarray, shift: int) -> int:
+    """The least i with new_path[i:] equal to old_path[i + shift:][: len(new_path) - i]."""
+    k = len(new_path)
+    lo = max(0, -shift)
+    if k + shift > len(old_path) or lo >= k:
+        return k
+    same = np.all(new_path[lo:] == old_path[lo + shift : k + shift], axis=1)
+    differ = np.flatnonzero(~same)
+    return lo + (int(differ[-1]) + 1 if differ.size else 0)
 
 
 def _prefix(win: Windows, count: int) -> Windows:

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from scdm.model.control_points import control_angles, split_path, tau_prev
+from scdm.model.control_points import control_angles, split_path
 from scdm.scene.robot import DrumBase, DrumCircle
 from scdm.scp.handover import EXIT_BLEND, ExitSchedule, exit_schedule
 from scdm.tolerances import LENGTH_RTOL, ROUNDING_RTOL, TAU_TOL
@@ -80,6 +80,31 @@ class Windows:
         return control_angles(self.control[window])
 
 
+@dataclasses.dataclass(frozen=True)
+class KnownTail:
+    """Windows an earlier solve found for control lines an edit left as they were.
+
+    Window w + 1 depends only on window w and the path's units (Algorithm 2,
+    line 16), so once a recomputed window equals the earlier solve's window on
+    the same unit bit for bit, every later one does too: an edit's ripple dies
+    out (on a 100-link path some 180 windows after the moved point) and what
+    follows is taken as it was, not recomputed.
+
+    Attributes:
+        line: index in the scene's path of the first control line the edit left
+            as it was; every line after it is unchanged too.
+        control: (R, N + 2, 3) the earlier windows whose head unit lies on those
+            lines, in order (:attr:`Windows.control`).
+        cos_theta: (R, N) their control angles' cosines.
+        final: (N + 1, 3) joint points at the end of the last of them.
+    """
+
+    line: int
+    control: np.ndarray
+    cos_theta: np.ndarray
+    final: np.ndarray
+
+
 def compute_windows(
     start: np.ndarray,
     path: np.ndarray,
@@ -87,6 +112,7 @@ def compute_windows(
     *,
     x0: float = 0.0,
     first_segment: int = 0,
+    known: KnownTail | None = None,
 ) -> Windows:
     """All windows for the path ``path`` (original control points), starting from joints ``start``.
 
@@ -98,9 +124,11 @@ def compute_windows(
         x0: head sliding length at which the first window begins.
         first_segment: index in the scene's path of the control line
             ``path[0] -> path[1]`` (for :attr:`Windows.source`).
+        known: windows an earlier solve found on the unchanged end of the path;
+            the recursion stops where it meets them (the answer is the same).
     """
     split, source = split_path(path, link_length)
-    return _wavefront(start, split, source + first_segment, link_length, x0)
+    return _wavefront(start, split, source + first_segment, link_length, x0, known=known)
 
 
 def _concat_windows(parts: list[Windows], final: np.ndarray) -> Windows:
@@ -119,8 +147,18 @@ def _concat_windows(parts: list[Windows], final: np.ndarray) -> Windows:
     )
 
 
+KNOWN_CHECK_EVERY = 4
+"""Wavefront steps between looks for the known tail (a look costs about two steps' work)."""
+
+
 def _wavefront(
-    start: np.ndarray, split: np.ndarray, source: np.ndarray, link_length: float, x0: float
+    start: np.ndarray,
+    split: np.ndarray,
+    source: np.ndarray,
+    link_length: float,
+    x0: float,
+    *,
+    known: KnownTail | None = None,
 ) -> Windows:
     """Windows with nothing on a drum, filled one anti-diagonal ``s = w - j`` at a time."""
     n = start.shape[0] - 1
@@ -143,36 +181,100 @@ def _wavefront(
     y[w_all - n + off, n] = split
     y[w_all[:-1] - n - 1 + off, n + 1] = e_head
     ty[w_all[:-1] - n + off, n] = d_head / big_l  # line 3
+    look = _KnownLook(known, source[1:], n, off) if known is not None else None
+    met = m  # the first window taken from ``known`` (m: none)
+    look_at = max(look.first, 2 - n) if look is not None and look.usable else -n  # -n: never
+    # nn[r, j]: |X[w, j] - X[w, j + 1]|^2 of cell (w, j) on diagonal r - off, so a unit's
+    # length is computed once (it is v of cell (w, j - 1) on the next diagonal); j = n: the
+    # head unit's.
+    nn = np.full((rows, n + 1), np.nan)
+    head_unit = e_head - split[:-1]
+    nn[w_all[:-1] - n + off, n] = np.vecdot(head_unit, head_unit)
+    # ac[r - 2, 0, j] is y[r, j] (a) and ac[r - 2, 1, j] is y[r - 2, j + 2] (c): one step
+    # in memory apart, so u = a - b and v = c - b are one subtraction.
+    item = y.itemsize
+    ac = np.lib.stride_tricks.as_strided(
+        y[2:],
+        shape=(rows - 2, 2, n + 2, 3),
+        strides=(y.strides[0], -2 * (n + 1) * 3 * item, y.strides[1], item),
+        writeable=False,
+    )
+    uv_buf, dots = np.empty((2, n, 3)), np.empty((2, n))
+    one = np.array(1.0)  # a 0-d array: a Python float operand costs numpy a conversion
+    sqrt, vecdot, sub = np.sqrt, np.vecdot, np.subtract
+    # This loop is a drag frame's cost and numpy's per-call overhead is all of it: the
+    # arithmetic is written in as few calls as the recursion allows (the same operations,
+    # so the same bits, as cos_control_angles and tau_prev).
     for s in range(1 - n, m):
         j_lo, j_hi = max(0, -s), min(n - 1, m - 1 - s)
         if j_lo > j_hi:
             continue
         r = s + off
-        a = y[r, j_lo : j_hi + 1]
-        b = y[r - 1, j_lo + 1 : j_hi + 2]
-        c = y[r - 2, j_lo + 2 : j_hi + 3]
-        u, v = a - b, c - b
-        # vecdot, not einsum: half the cost on rows this short, and this loop is a drag's.
-        cos = np.vecdot(u, v) / np.sqrt(np.vecdot(u, u) * np.vecdot(v, v))
-        cy[r, j_lo : j_hi + 1] = cos
-        tau = tau_prev(ty[r - 1, j_lo + 1 : j_hi + 2], cos)  # line 11
-        ty[r, j_lo : j_hi + 1] = tau
-        y[r + 1, j_lo : j_hi + 1] = a - tau[:, None] * u  # line 10, Eq. (4): b - a is -u
+        hi = j_hi + 1
+        uv = sub(ac[r - 2, :, j_lo:hi], y[r - 1, j_lo + 1 : hi + 1], out=uv_buf[:, : hi - j_lo])
+        u = uv[0]
+        d = vecdot(u, uv, out=dots[:, : hi - j_lo])  # u.u and u.v
+        nn[r, j_lo:hi] = d[0]
+        cos = cy[r, j_lo:hi]
+        np.divide(d[1], sqrt(d[0] * nn[r - 1, j_lo + 1 : hi + 1]), out=cos)
+        t = ty[r - 1, j_lo + 1 : hi + 1]  # line 11: tau_prev of the head-side joint's tau
+        root = t * t
+        root *= sub(one, cos * cos)
+        sub(one, root, out=root)
+        tau = sub(one, t * cos, out=ty[r, j_lo:hi])
+        tau -= sqrt(root, out=root)
+        u *= tau[:, None]
+        sub(ac[r - 2, 0, j_lo:hi], u, out=y[r + 1, j_lo:hi])  # line 10, Eq. (4): b - a is -u
+        if s + 1 == look_at:  # look is set
+            if look.met(y, look_at):  # type: ignore[union-attr]
+                met = look_at
+                break
+            look_at += KNOWN_CHECK_EVERY
 
-    x = y[np.arange(m + 1)[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
     x_end = x0 + np.cumsum(d_head)
+    j_all = np.arange(n)
+    w_new = w_all[: min(met, m) + 1]
+    x = y[w_new[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
     # The recursion's own cosines (every window's, each computed once on its diagonal):
     # recomputing them from the control points was half of a drag frame's solve.
-    j_all = np.arange(n)
-    cos_theta = np.clip(cy[w_all[:-1, None] - j_all[None, :] + off, j_all[None, :]], -1.0, 1.0)
+    cos_theta = np.clip(cy[w_new[:-1, None] - j_all[None, :] + off, j_all[None, :]], -1.0, 1.0)
+    final = x[m, : n + 1] if met == m else known.final  # type: ignore[union-attr]
+    if met < m:
+        tail = met - look.first  # type: ignore[union-attr]
+        x = np.concatenate([x[:met], known.control[tail:]])  # type: ignore[union-attr]
+        cos_theta = np.concatenate([cos_theta, known.cos_theta[tail:]])  # type: ignore[union-attr]
     return Windows(
         control=x[:m],
         cos_theta=cos_theta,
         x_start=np.concatenate([[x0], x_end[:-1]]),
         x_end=x_end,
-        final=x[m, : n + 1],
+        final=final,
         source=source[1:],
     )
+
+
+class _KnownLook:
+    """Tells when the wavefront's newest complete window is the known tail's (see KnownTail)."""
+
+    def __init__(self, known: KnownTail, window_source: np.ndarray, n: int, off: int) -> None:
+        self.known = known
+        # Local window ``first`` is the known tail's first: its head unit and all later
+        # ones lie on the unchanged lines, so the counts must agree.
+        self.first = int(np.searchsorted(window_source, known.line, side="left"))
+        self.usable = len(known.control) == len(window_source) - self.first
+        self.off = off
+        self.rows = off - np.arange(n + 2)
+        self.cols = np.arange(n + 2)
+
+    def met(self, y: np.ndarray, w: int) -> bool:
+        """Window ``w`` (complete once step w - 1 is done) equals the known one on its unit."""
+        if not self.first <= w < self.first + len(self.known.control):
+            return False
+        old = self.known.control[w - self.first]
+        # The tail joint first: a look at three numbers rules out most windows.
+        if not np.array_equal(y[w + self.off, 0], old[0]):
+            return False
+        return bool(np.array_equal(y[w + self.rows, self.cols], old))
 
 
 @dataclasses.dataclass(frozen=True)
