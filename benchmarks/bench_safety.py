@@ -92,7 +92,7 @@ def _mesh_figures(label: str, control_points: np.ndarray) -> None:
 
 def _shell_figures(control_points: np.ndarray) -> None:
     """Region shells built as grids (:mod:`scdm.safety.shells`) against one hull per shell."""
-    from scdm.safety.region import _ball_polytope, _convex_hull_mesh
+    from scdm.safety.region import _ball_polytope, _convex_hull
     from scdm.safety.shells import grown_triangle_shells
 
     region = ControlRegion.from_points(control_points, diameter=DIAMETER)
@@ -105,7 +105,7 @@ def _shell_figures(control_points: np.ndarray) -> None:
 
         def hulls(ball: np.ndarray = ball) -> None:
             for core in cores[:100]:
-                _convex_hull_mesh((core[:, None, :] + ball[None]).reshape(-1, 3))
+                _convex_hull((core[:, None, :] + ball[None]).reshape(-1, 3))
 
         per_grid = 1e3 * _median_ms(grid, repeat=3) / len(cores)
         per_hull = 1e3 * _median_ms(hulls, repeat=3) / 100

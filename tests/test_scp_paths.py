@@ -126,6 +126,20 @@ def test_single_equals_batch_on_generated_scenes(scp, shares):
     _assert_single_matches_batch(scp, heads)
 
 
+@given(scp_problems(), st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8))
+def test_one_length_is_answered_as_in_a_batch_bit_for_bit(scp, shares):
+    """A lone length takes plain floats (Query._one_raw): the batch's taus and joints."""
+    heads = np.concatenate([np.array(shares) * scp.path_length, _special_lengths(scp)])
+    for raw in (True, False):
+        query = scp.query(raw=raw)
+        batch = query.batch(heads)
+        for i, h in enumerate(heads.tolist()):
+            one = query.batch(np.array([h]))
+            np.testing.assert_array_equal(one.taus[0], batch.taus[i])
+            np.testing.assert_array_equal(one.joints[0], batch.joints[i])
+            assert one.valid[0] == batch.valid[i] and one.bad_joint[0] == batch.bad_joint[i]
+
+
 @given(scp_problems(), st.lists(st.floats(-0.01, 1.01), min_size=1, max_size=6))
 def test_follow_scalar_equals_follow_array_on_generated_scenes(scp, shares):
     _assert_follow_agrees(scp, np.array(shares) * scp.path_length)

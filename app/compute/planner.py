@@ -41,7 +41,7 @@ from .motion import Motion
 from .problems import Analysis, ObstacleProblem, group_problems, obstacle_problems, significant
 
 if TYPE_CHECKING:
-    import trimesh
+    from scdm.safety import Shell
 
 CHUNK_BLOCKS = 8
 """Region blocks per displayed mesh chunk (an edit resends at most two chunks)."""
@@ -508,7 +508,7 @@ class Planner:
                 for span, key in zip(spans, kind, strict=True)
                 if key not in self._chunks
             ]
-            shells = region.block_meshes(
+            shells = region.block_shells(
                 [j for (a, b), _ in changed for j in range(a, b)], subdivisions=subdivisions
             )
             for (a, b), key in changed:
@@ -676,10 +676,10 @@ def _problem_point(problems: list[Problem]) -> int | None:
 def chunk_mesh(
     region: ControlRegion, start: int, stop: int, key: bytes, *, subdivisions: int = 1
 ) -> RegionChunk:
-    return _assembled(key, region.block_meshes(range(start, stop), subdivisions=subdivisions))
+    return _assembled(key, region.block_shells(range(start, stop), subdivisions=subdivisions))
 
 
-def _assembled(key: bytes, shells: list[trimesh.Trimesh]) -> RegionChunk:
+def _assembled(key: bytes, shells: list[Shell]) -> RegionChunk:
     """One chunk of the given shells (their vertices stacked, faces renumbered)."""
     offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
     vertices = np.concatenate([np.asarray(s.vertices) for s in shells])

@@ -22,7 +22,7 @@ from scdm.safety.checks import (
     safety_report,
 )
 from scdm.safety.contact import MotionContact, contact_check, first_contact, obstacle_free_span
-from scdm.safety.region import ControlRegion
+from scdm.safety.region import ControlRegion, Shell
 
 __all__ = [
     "BodyContact",
@@ -33,6 +33,7 @@ __all__ = [
     "RegionExit",
     "RegionExitReport",
     "RegionReport",
+    "Shell",
     "check_body",
     "check_body_in_region",
     "check_region",

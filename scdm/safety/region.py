@@ -64,6 +64,26 @@ Enough for the last few dozen frames of a drag (each moves at most three
 blocks), so dragging a point back to where it was reuses its shells."""
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Shell:
+    """One core's closed convex shell: its vertices and faces, a trimesh made on demand.
+
+    The app draws shells by the hundred after every edit and needs only their
+    arrays; building a ``trimesh.Trimesh`` for each was a quarter of the
+    region's redraw when a drag ended at 100 links.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    @functools.cached_property
+    def trimesh(self) -> trimesh.Trimesh:
+        """The shell as a mesh (the same object on every call)."""
+        import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
 class RecentShells:
     """A thread-safe LRU of the shells recently built or used, shared by derived regions.
 
@@ -74,13 +94,13 @@ class RecentShells:
 
     def __init__(self, capacity: int = RECENT_SHELLS) -> None:
         self.capacity = int(capacity)
-        self._items: collections.OrderedDict[ShellKey, trimesh.Trimesh] = collections.OrderedDict()
+        self._items: collections.OrderedDict[ShellKey, Shell] = collections.OrderedDict()
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._items)
 
-    def get(self, key: ShellKey) -> trimesh.Trimesh | None:
+    def get(self, key: ShellKey) -> Shell | None:
         """The shell of ``key`` (now the most recent), or None."""
         with self._lock:
             shell = self._items.get(key)
@@ -88,7 +108,7 @@ class RecentShells:
                 self._items.move_to_end(key)
             return shell
 
-    def put(self, key: ShellKey, shell: trimesh.Trimesh) -> None:
+    def put(self, key: ShellKey, shell: Shell) -> None:
         """Remember ``shell`` as the most recent, forgetting the oldest beyond the capacity."""
         with self._lock:
             self._items[key] = shell
@@ -138,9 +158,8 @@ def _ball_polytope(subdivisions: int, fit: Literal["outer", "inner"]) -> np.ndar
     return vertices / inradius
 
 
-def _convex_hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
+def _convex_hull(points: np.ndarray) -> Shell:
     """Watertight, outward-oriented convex hull of ``points`` (qhull, no vertex merging)."""
-    import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
     from scipy.spatial import ConvexHull  # here: scipy.spatial is slow to import
 
     hull = ConvexHull(points)
@@ -150,7 +169,7 @@ def _convex_hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
     flip = np.einsum("fk,fk->f", normals, hull.equations[:, :3]) < 0.0
     faces[flip] = faces[flip][:, ::-1]
     used, faces = np.unique(faces, return_inverse=True)
-    return trimesh.Trimesh(points[used], faces.reshape(-1, 3), process=False)
+    return Shell(points[used], faces.reshape(-1, 3))
 
 
 class _HandedSweep:
@@ -220,11 +239,13 @@ class ControlRegion:
     # pool of recent ones it shares with the regions derived from it. A derived
     # region takes from its parent only the shells of the cores it still has, so
     # nothing accumulates over a long edit (a drag makes a region per frame).
-    _meshes: dict[ShellKey, trimesh.Trimesh] = dataclasses.field(
-        default_factory=dict, init=False, repr=False
-    )
+    _meshes: dict[ShellKey, Shell] = dataclasses.field(default_factory=dict, init=False, repr=False)
     _recent: RecentShells = dataclasses.field(
         default_factory=RecentShells, init=False, repr=False, compare=False
+    )
+    # The (subdivisions, fit) variants of shells this region or its parents have built.
+    _variants: set[tuple[int, str]] = dataclasses.field(
+        default_factory=set, init=False, repr=False, compare=False
     )
     # The body sweep a holding region was built from (its pieces before absorption and
     # their holders), which the next :meth:`holding` reuses where an edit left it alone.
@@ -288,6 +309,7 @@ class ControlRegion:
     def _adopt_shells(self, parent: ControlRegion) -> None:
         """Take over ``parent``'s pool and those of its shells this region's cores still use."""
         object.__setattr__(self, "_recent", parent._recent)
+        self._variants.update(parent._variants)
         wanted = self._core_keys()
         self._meshes.update(
             (key, shell) for key, shell in parent._meshes.items() if key[:2] in wanted
@@ -303,11 +325,16 @@ class ControlRegion:
         wrong shell, since shells are keyed by their content.
         """
         object.__setattr__(self, "_recent", parent._recent)
+        self._variants.update(parent._variants)
         radii = parent.radius + parent.core_margins
-        stale = {(parent.cores[j].tobytes(), float(radii[j])) for j in moved}
-        self._meshes.update(
-            (key, shell) for key, shell in parent._meshes.items() if key[:2] not in stale
-        )
+        # A copy of the whole dict, then the stale keys out: filtering every key in Python
+        # took 1.6 ms of each drag frame at 100 links (1,600 shells).
+        meshes = dict(parent._meshes)
+        for j in moved:
+            pair = (parent.cores[j].tobytes(), float(radii[j]))
+            for variant in parent._variants:
+                meshes.pop(pair + variant, None)
+        object.__setattr__(self, "_meshes", meshes)
 
     @property
     def n_pieces(self) -> int:
@@ -591,6 +618,20 @@ class ControlRegion:
     ) -> list[trimesh.Trimesh]:
         """Closed convex meshes of cores ``blocks`` ⊕ their balls, cached; the missing at once.
 
+        The meshes of :meth:`block_shells` (the same object for a cached shell).
+        """
+        shells = self.block_shells(blocks, subdivisions=subdivisions, fit=fit)
+        return [shell.trimesh for shell in shells]
+
+    def block_shells(
+        self,
+        blocks: Sequence[int] | range,
+        *,
+        subdivisions: int = 2,
+        fit: Literal["outer", "inner"] = "outer",
+    ) -> list[Shell]:
+        """Closed convex shells of cores ``blocks`` ⊕ their balls, cached; the missing at once.
+
         A shell is the latitude-longitude grid of :mod:`scdm.safety.shells` at
         ``subdivisions`` (0: a ring of 12 directions, 1: 21, 2: 39; each corner's
         arc cut alike). ``fit="outer"`` contains the exact piece, overshooting by
@@ -603,17 +644,16 @@ class ControlRegion:
         and a pool of the :data:`RECENT_SHELLS` most recent others is shared by
         the whole family.
         """
-        import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
-
         from scdm.safety.shells import grown_triangle_shells
 
         blocks = list(blocks)
+        self._variants.add((subdivisions, fit))
         radii = self.radius + self.core_margins[blocks]
         keys: list[ShellKey] = [
             (self.cores[j].tobytes(), float(r), subdivisions, fit)
             for j, r in zip(blocks, radii, strict=True)
         ]
-        found: list[trimesh.Trimesh | None] = []
+        found: list[Shell | None] = []
         for key in keys:
             shell = self._meshes.get(key)
             if shell is None:
@@ -629,10 +669,10 @@ class ControlRegion:
             )
             for i, core, points, good in zip(missing, cores, vertices, ok, strict=True):
                 if good:
-                    shell = trimesh.Trimesh(points, faces, process=False)
+                    shell = Shell(points, faces)
                 else:
                     ball = _ball_polytope(subdivisions, fit) * radii[i]
-                    shell = _convex_hull_mesh((core[:, None, :] + ball[None]).reshape(-1, 3))
+                    shell = _convex_hull((core[:, None, :] + ball[None]).reshape(-1, 3))
                 found[i] = shell
                 self._meshes[keys[i]] = shell
                 self._recent.put(keys[i], shell)
@@ -653,7 +693,7 @@ class ControlRegion:
         """
         import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
 
-        shells = self.block_meshes(range(len(self.cores)), subdivisions=subdivisions, fit=fit)
+        shells = self.block_shells(range(len(self.cores)), subdivisions=subdivisions, fit=fit)
         offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
         vertices = np.concatenate([shell.vertices for shell in shells])
         faces = np.concatenate(
@@ -822,4 +862,12 @@ def _intervals_cover(
     return group[starts][ok]
 
 
-__all__ = ["RECENT_SHELLS", "ControlRegion", "RecentShells", "ShellKey", "as_length", "as_points"]
+__all__ = [
+    "RECENT_SHELLS",
+    "ControlRegion",
+    "RecentShells",
+    "Shell",
+    "ShellKey",
+    "as_length",
+    "as_points",
+]

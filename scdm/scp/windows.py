@@ -395,15 +395,37 @@ class Query:
         """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
         n, big_l = self.n, self.link_length
         w = np.minimum(np.searchsorted(self.x_end, h, side="left"), len(self.x_end) - 1)
-        taus = np.empty((n + 1,) + h.shape)
-        taus[n] = (h - self.x_start[w]) / big_l  # line 7
-        cos, sin2 = self.cos_t[:, w], self.sin2_t[:, w]
-        with np.errstate(invalid="ignore"):
-            for j in range(n - 1, -1, -1):  # lines 9-12, vectorised over the lengths
-                t = taus[j + 1]
-                taus[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
-        taus = taus.T
+        if h.shape == (1,):  # one length (a drag frame's): plain floats, the same operations
+            taus = self._one_raw(float(h[0]), int(w[0]))[None]
+        else:
+            taus = np.empty((n + 1,) + h.shape)
+            taus[n] = (h - self.x_start[w]) / big_l  # line 7
+            cos, sin2 = self.cos_t[:, w], self.sin2_t[:, w]
+            with np.errstate(invalid="ignore"):
+                for j in range(n - 1, -1, -1):  # lines 9-12, vectorised over the lengths
+                    t = taus[j + 1]
+                    taus[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
+            taus = taus.T
         return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
+
+    def _one_raw(self, head_length: float, w: int) -> np.ndarray:
+        """(N + 1,) :meth:`_raw`'s taus for one length in window ``w``, bit for bit.
+
+        On arrays of one length numpy's per-call overhead was 0.6 ms of a
+        100-link drag frame; the same operations on floats take a tenth of it.
+        """
+        n = self.n
+        cos = self.cos_t[:, w].tolist()
+        sin2 = self.sin2_t[:, w].tolist()
+        t = (head_length - float(self.x_start[w])) / self.link_length  # line 7
+        taus = [0.0] * (n + 1)
+        taus[n] = t
+        sqrt, nan = math.sqrt, math.nan
+        for j in range(n - 1, -1, -1):  # lines 9-12
+            root = 1.0 - t * t * sin2[j]
+            t = 1.0 - t * cos[j] - sqrt(root) if root >= 0.0 else nan  # NaN as numpy's sqrt
+            taus[j] = t
+        return np.array(taus)
 
     def _raw_from(self, head_length: float, first: int) -> list[list[float]]:
         """Algorithm 2's joints ``first..N`` at one head length, in plain floats."""
