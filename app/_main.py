@@ -51,6 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
         "besides device paths",
     )
     p.add_argument(
+        "--lighting",
+        choices=("full", "plain"),
+        default="full",
+        help="full (default): viser's environment map and shadows; plain: default lights "
+        "without shadows, for browsers that render without a GPU (remote desktops, virtual "
+        "machines), where the full lighting costs seconds per page and most of each frame",
+    )
+    p.add_argument(
         "--record-dir",
         help="folder the Record runs switch writes MCAP files to, and Replay lists; without "
         "it, the app records nothing",
@@ -100,6 +108,9 @@ def main(argv: Sequence[str] | None = None, *, stop: threading.Event | None = No
     except OSError as exc:
         print(f"error: cannot listen on {args.host}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2
+    from .view.lighting import configure_lighting
+
+    configure_lighting(server, args.lighting)
     try:
         app = App(
             server,

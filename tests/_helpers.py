@@ -30,6 +30,7 @@ from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
 from scdm_app.server.ordered import InOrder
 from scdm_app.server.origin import make_server
+from scdm_app.view.lighting import configure_lighting
 
 CHROMIUM = pathlib.Path("/usr/bin/chromium")
 ARGS = [
@@ -141,15 +142,15 @@ def open_app(server: viser.ViserServer, scene: Scene, idle: float = 60.0) -> App
     return app
 
 
-def without_environment_map(server: viser.ViserServer) -> viser.ViserServer:
-    """Light ``server``'s scene with viser's default lights only, not its environment map.
+def plainly_lit(server: viser.ViserServer) -> viser.ViserServer:
+    """Light ``server``'s scene as ``scdm-app --lighting plain`` does (no map, no shadows).
 
-    Headless Chromium renders in software, where prefiltering the environment map's HDRI
-    takes some 10 CPU-seconds of both cores for every page opened: clicks wait behind it.
-    What the tests check (the scene tree, the panels, what is drawn where) does not
-    depend on the lighting.
+    Headless Chromium renders in software, where prefiltering the environment map
+    takes some 10 CPU-seconds of both cores for every page opened (clicks wait behind
+    it) and the shadow maps some 40 % of every frame. What the tests check (the scene
+    tree, the panels, what is drawn where) does not depend on the lighting.
     """
-    server.scene.configure_environment_map(None)
+    configure_lighting(server, "plain")
     return server
 
 
@@ -162,13 +163,13 @@ def local_server(*, origin_checked: bool = False) -> Iterator[viser.ViserServer]
             origin only (:func:`scdm_app.server.origin.make_server`); else a plain viser server.
 
     Yields:
-        The running server, lit without the environment map (:func:`without_environment_map`).
+        The running server, lit plainly (:func:`plainly_lit`).
     """
     if origin_checked:
         server = make_server(host="127.0.0.1", port=0)
     else:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    without_environment_map(server)
+    plainly_lit(server)
     try:
         yield server
     finally:

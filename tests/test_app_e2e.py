@@ -38,12 +38,12 @@ from tests._helpers import (
     drag_mouse,
     gizmo_arrow,
     open_page,
+    plainly_lit,
     point_on_screen,
     serve,
     wait_client_joints,
     wait_for,
     wait_framed,
-    without_environment_map,
 )
 
 SCREENSHOT = pathlib.Path(__file__).resolve().parents[1] / "assets" / "screenshot.png"
@@ -316,7 +316,7 @@ def test_screenshot_of_the_demo(browser: Any, page: Any, tmp_path: pathlib.Path)
     target = SCREENSHOT if refresh else tmp_path / "screenshot.png"
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     if not refresh:  # the README's picture is lit as the app is
-        without_environment_map(server)
+        plainly_lit(server)
     app = App(server, Scene.load(demo_scene_path()))
     try:
         app.set_head(1200.0)

@@ -27,9 +27,9 @@ from tests._helpers import (
     drag_mouse,
     gizmo_arrow,
     open_page,
+    plainly_lit,
     wait_for,
     wait_framed,
-    without_environment_map,
 )
 
 POINTS_ON_SCREEN = """() => {
@@ -326,7 +326,7 @@ def test_a_long_thin_scene_is_usable_at_first_view(browser: Any, page: Any) -> N
     from benchmarks.bench_app import long_scene
 
     page.close()  # one page renders at a time: software rendering is slow
-    server = without_environment_map(make_server(host="127.0.0.1", port=0))
+    server = plainly_lit(make_server(host="127.0.0.1", port=0))
     app = App(server, long_scene(n_points=301))
     pg = None
     try:
