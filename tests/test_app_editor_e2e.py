@@ -126,14 +126,19 @@ def test_clicking_path0_selects_nothing_and_tells_that_browser(
         from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
         told = page.get_by_text("path[0] is fixed").first
-        for _ in range(3):  # a click aimed while a late reframe moved the view misses: again
+        # A click aimed while a late reframe moved the view misses (on a loaded machine it
+        # may land on a neighbour, which selects that one): aim again, from path[5].
+        for _ in range(5):
             wait_framed(page, served)  # both browsers framed: the click is aimed where 0 is
             page.mouse.click(*point_on_screen(page, 0))
             try:
                 told.wait_for(timeout=20_000)
                 break
             except PlaywrightTimeout:
-                assert served.editor.selected == 5, "a missed click selected another point"
+                assert served.editor.selected != 0, "path[0] was selected"
+                if served.editor.selected != 5:
+                    served.select(5)
+                    assert served.wait_idle(60)
         told.wait_for(timeout=TIMEOUT_MS)
         assert served.editor.selected == 5  # nothing was selected
         served.panels.notify("after the click", "to everyone")  # sent after the refusal

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -93,16 +93,33 @@ def drive(app: App, seconds: float) -> None:
         time.sleep(DEAD_MAN / 4)
 
 
+def drive_until(app: App, done: Callable[[], bool], timeout: float = 30.0) -> bool:
+    """Hold Forward until ``done()`` (True) or ``timeout`` seconds (False).
+
+    How far the robot gets in a second depends on how many periods a loaded
+    machine runs; what is checked is where it gets to.
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert app.device.live_command(Speed(1.0), OWNER) is None
+        if done():
+            return True
+        time.sleep(DEAD_MAN / 4)
+    return False
+
+
 def test_live_over_a_pty_moves_the_drives_and_stop_brings_them_to_rest(rig) -> None:
     app, emulator = rig
     loop = loop_of(app)
     assert wait_for(lambda: loop.view().sample is not None)
     before = emulator.actuators.joint_side()
-    drive(app, 1.0)
-    assert loop.head_length() > 20.0
+
+    def moved() -> float:
+        return float(np.abs(emulator.actuators.joint_side() - before).max())
+
+    assert drive_until(app, lambda: loop.head_length() > 20.0 and moved() > 0.1), moved()
     view = loop.view()
     assert view.telemetry is not None and view.telemetry.tracking_error < 5.0
-    assert np.abs(emulator.actuators.joint_side() - before).max() > 0.1  # the drives moved
     assert app.device.live_command(Stop(), OWNER) is None
     assert wait_for(lambda: loop.view().sample.state != "moving")
     assert wait_for(lambda: not emulator.actuators.moving, 2.0)
