@@ -532,3 +532,18 @@ def test_safety_report_is_json(demo: tuple) -> None:
         safety_report(
             control_points=cps, diameter=40.0, obstacles=[], joints=joints, head_lengths=heads[:3]
         )
+
+
+def test_a_denormal_slope_clips_an_interval_to_its_bound_without_a_warning() -> None:
+    """alpha + beta t >= 0 with |beta| denormal: t >= +-inf, an empty interval or none."""
+    from scdm.safety.region import _clip_halfspace
+
+    lo, hi = np.zeros(4), np.ones(4)
+    alpha = np.array([-0.2, 0.2, -0.2, 0.2])
+    beta = np.array([5e-324, 5e-324, -5e-324, -5e-324])
+    with np.errstate(all="raise"):
+        new_lo, new_hi = _clip_halfspace(lo, hi, alpha, beta)
+    assert new_lo[0] == np.inf and new_lo[0] > new_hi[0]  # t >= huge: nothing in [0, 1]
+    assert (new_lo[1], new_hi[1]) == (0.0, 1.0)  # t >= -huge: no constraint
+    assert new_hi[2] == -np.inf and new_lo[2] > new_hi[2]  # t <= -huge: nothing
+    assert (new_lo[3], new_hi[3]) == (0.0, 1.0)

@@ -737,7 +737,10 @@ def _clip_halfspace(
     lo: np.ndarray, hi: np.ndarray, alpha: np.ndarray, beta: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Intersect t-intervals with {t : alpha + beta * t >= 0}."""
-    root = safe_div(-alpha, np.abs(beta)) * np.sign(beta)
+    # A denormal |beta| sends the root to +-inf: the bound it is (t >= inf: empty; t >= -inf:
+    # none), so the overflow is not a fault.
+    with np.errstate(over="ignore"):
+        root = safe_div(-alpha, np.abs(beta)) * np.sign(beta)
     lo = np.where(beta > 0.0, np.maximum(lo, root), lo)
     hi = np.where(beta < 0.0, np.minimum(hi, root), hi)
     empty = (beta == 0.0) & (alpha < 0.0)
