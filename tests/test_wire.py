@@ -410,9 +410,10 @@ def _timed_run(
     return wall, status, stats
 
 
-OVERRUN_SHARE = 0.01
+OVERRUN_SHARE = 0.05
 """Periods of a 50 Hz run that may overrun on a loaded test machine (on a quiet one: none,
-README.md, "The wire")."""
+README.md, "The wire"; 6 of 370, 1.6 %, beside six CPU-burning processes: each is counted,
+and the run's length accounts for its lateness, which the test checks to the millisecond)."""
 
 
 START_AND_END = 0.1
