@@ -32,6 +32,7 @@ from scdm import (
 )
 from scdm.model import control_angles, split_path
 from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
+from scdm.safety import stack_shells
 from scdm.safety.checks import cores_meeting
 from scdm.scp import SCPSolution, Violation
 
@@ -681,10 +682,7 @@ def chunk_mesh(
 
 def _assembled(key: bytes, shells: list[Shell]) -> RegionChunk:
     """One chunk of the given shells (their vertices stacked, faces renumbered)."""
-    offsets = np.cumsum([0] + [len(s.vertices) for s in shells[:-1]])
-    vertices = np.concatenate([np.asarray(s.vertices) for s in shells])
-    faces = np.concatenate([np.asarray(s.faces) + o for s, o in zip(shells, offsets, strict=True)])
-    return RegionChunk(key, vertices, faces)
+    return RegionChunk(key, *stack_shells(shells))
 
 
 __all__ = ["BODY_CHUNK", "CHUNK_BLOCKS", "Planner", "SOLVE_CHUNK", "chunk_mesh"]

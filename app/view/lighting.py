@@ -2,9 +2,9 @@
 
 A browser without a GPU (a remote desktop, a virtual machine, a headless test
 browser) renders WebGL on the CPU. There, prefiltering viser's environment map
-costs some 10 CPU-seconds of both cores for every page opened, and the default
-lights' shadow maps cost about 40 % of every frame drawn after (measured in
-headless Chromium on the demo: 0.6 core idle with both, 0.35 without).
+costs seconds of CPU for every page opened, and the default lights' shadow
+maps a share of every frame drawn after (``python -m benchmarks.bench_browser``
+measures both, in headless Chromium on the demo).
 ``"plain"`` lights the scene with viser's default lights alone, without
 shadows: colours and shapes are the same, the shading is flatter.
 """

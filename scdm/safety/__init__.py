@@ -22,7 +22,7 @@ from scdm.safety.checks import (
     safety_report,
 )
 from scdm.safety.contact import MotionContact, contact_check, first_contact, obstacle_free_span
-from scdm.safety.region import ControlRegion, Shell
+from scdm.safety.region import ControlRegion, Shell, stack_shells
 
 __all__ = [
     "BodyContact",
@@ -39,6 +39,7 @@ __all__ = [
     "check_region",
     "contact_check",
     "first_contact",
+    "stack_shells",
     "grown_contacts",
     "obstacle_free_span",
     "safety_report",

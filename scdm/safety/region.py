@@ -84,6 +84,14 @@ class Shell:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
 
+def stack_shells(shells: Sequence[Shell]) -> tuple[np.ndarray, np.ndarray]:
+    """The shells as one mesh's arrays: their vertices stacked, their faces renumbered."""
+    offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
+    vertices = np.concatenate([shell.vertices for shell in shells])
+    faces = np.concatenate([shell.faces + off for shell, off in zip(shells, offsets, strict=True)])
+    return vertices, faces
+
+
 class RecentShells:
     """A thread-safe LRU of the shells recently built or used, shared by derived regions.
 
@@ -694,12 +702,7 @@ class ControlRegion:
         import trimesh  # only where a mesh is made or read: trimesh loads scipy.optimize (slow)
 
         shells = self.block_shells(range(len(self.cores)), subdivisions=subdivisions, fit=fit)
-        offsets = np.cumsum([0] + [len(shell.vertices) for shell in shells[:-1]])
-        vertices = np.concatenate([shell.vertices for shell in shells])
-        faces = np.concatenate(
-            [shell.faces + off for shell, off in zip(shells, offsets, strict=True)]
-        )
-        return trimesh.Trimesh(vertices, faces, process=False)
+        return trimesh.Trimesh(*stack_shells(shells), process=False)
 
     def with_point(self, index: int, point: np.ndarray) -> ControlRegion:
         """A copy with control point ``index`` moved to ``point``, sharing unchanged meshes.
@@ -871,6 +874,7 @@ __all__ = [
     "RecentShells",
     "Shell",
     "ShellKey",
+    "stack_shells",
     "as_length",
     "as_points",
 ]
