@@ -26,6 +26,7 @@ import numpy as np
 import viser
 
 from scdm import DrumBase, ScdmError, Scene
+from scdm.hardware import SteppedClock
 from scdm.scene.bounds import MAX_COORDINATE
 
 from ._markup import md_text
@@ -70,6 +71,10 @@ class App:
             uploaded scenes must embed their meshes.
         record_dir: the folder runs are recorded to and replayed from; None: no recording.
         allowed_ports: serial port name patterns allowed besides device paths.
+        clock: run the app's own timers on this virtual clock, which a test moves:
+            a typed value's quiet before it commits, playback's ticks, the simulated
+            controller's periods and how often a refusal is repeated. None: the wall
+            clock, as ``scdm-app`` runs.
 
     Raises:
         ViserCompatError: viser's message dispatch cannot be guarded
@@ -84,8 +89,10 @@ class App:
         mesh_dir: pathlib.Path | None = None,
         allowed_ports: tuple[str, ...] = (),
         record_dir: pathlib.Path | None = None,
+        clock: SteppedClock | None = None,
     ) -> None:
         self.server = server
+        self.clock = clock
         # First: every value a browser sends is checked before viser stores or rebroadcasts it.
         self.guard = InputGuard(self._guard_refused)
         install_message_guard(server, self.guard)
@@ -118,7 +125,7 @@ class App:
         self.gizmo = self.view.add_gizmo(self.gizmo_events.submit)
         self.highlight = Highlight(server)
         self._highlight_version = -1
-        self.panels = Panels(server, state=self, actions=self)
+        self.panels = Panels(server, state=self, actions=self, clock=clock)
         self.robot = RobotSession()  # the robot's one owner: the panels and Live read it
         self.device = DevicePanel(
             server,
@@ -130,6 +137,7 @@ class App:
             log=self.panels.log.add,
             robot=self.robot,
         )
+        self.device.simulated_clock = clock
         for name, handle in self.device.shared_settings().items():
             self.guard.owned(
                 handle, lambda cid, n=name: self.robot.control_refusal(cid, f"change the {n}")
@@ -170,6 +178,7 @@ class App:
             get_limits=self._limits,
             set_head=self._play_head,
             on_stop=self.panels.playback_stopped,
+            clock=clock,
         )
         self.worker = LatestWorker(
             frame=self._draw, background=self._background, on_error=self._worker_error
@@ -469,7 +478,7 @@ class App:
     def _edit_refused(self, title: str, reason: str, client: Any | None) -> None:
         """Say why an edit was refused, once per browser and kind a second (drags repeat it)."""
         key = (getattr(client, "client_id", None), title)
-        now = time.monotonic()
+        now = time.monotonic() if self.clock is None else self.clock.now()
         if now - self._refusals_shown.get(key, -math.inf) < REFUSAL_REPEAT_S:
             return
         self._refusals_shown[key] = now

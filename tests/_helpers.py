@@ -126,18 +126,25 @@ def loop_of(app: App) -> LiveLoop:
     return loop
 
 
-def open_app(server: viser.ViserServer, scene: Scene, idle: float = 60.0) -> App:
+def open_app(
+    server: viser.ViserServer,
+    scene: Scene,
+    idle: float = 60.0,
+    *,
+    clock: SteppedClock | None = None,
+) -> App:
     """An app on ``server`` showing ``scene``, once its first computation is done.
 
     Args:
         server: The viser server the app draws on.
         scene: The scene it opens.
         idle: Seconds the first computation may take.
+        clock: The app's own timers run on this virtual clock (``App(clock=)``).
 
     Returns:
         The app; the caller closes it.
     """
-    app = App(server, scene)
+    app = App(server, scene, clock=clock)
     assert app.wait_idle(idle)
     return app
 
@@ -183,6 +190,7 @@ def serve(
     origin_checked: bool = True,
     idle: float = 60.0,
     record_dir: pathlib.Path | None = None,
+    clock: SteppedClock | None = None,
 ) -> Iterator[App]:
     """An app showing ``scene`` on its own loopback server; closed and stopped on exit.
 
@@ -191,12 +199,13 @@ def serve(
         origin_checked: As :func:`local_server`; by default as ``scdm-app`` serves.
         idle: Seconds the first computation may take.
         record_dir: As ``scdm-app --record-dir``.
+        clock: The app's own timers run on this virtual clock (``App(clock=)``).
 
     Yields:
         The app, idle.
     """
     with local_server(origin_checked=origin_checked) as server:
-        app = App(server, scene, record_dir=record_dir)
+        app = App(server, scene, record_dir=record_dir, clock=clock)
         try:
             assert app.wait_idle(idle)
             yield app
@@ -236,14 +245,14 @@ def simulated_live(scene: Scene, owner: int, *, clock: SteppedClock | None = Non
     Args:
         scene: The scene the app opens.
         owner: The client id that holds Live control.
-        clock: Pace the simulated controller on this stepped clock (the test moves
-            it), not the wall clock; Live's first period then waits for it.
+        clock: Run the app on this stepped clock (the test moves it), not the wall
+            clock: the simulated controller's periods (Live's first then waits for
+            it) and the app's own timers (``App(clock=)``).
 
     Yields:
         The app with Live on.
     """
-    with serve(scene, origin_checked=False) as app:
-        app.device.simulated_clock = clock
+    with serve(scene, origin_checked=False, clock=clock) as app:
         app.device.mode.value = "simulated"
         app.device._toggle_connect(None)
         assert app.device.robot.controller is not None

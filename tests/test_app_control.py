@@ -9,7 +9,6 @@ its control snaps back. The emergency stop stays open to every browser.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -17,12 +16,13 @@ import numpy as np
 import pytest
 
 from scdm import Scene
-from scdm.hardware import SimController
+from scdm.hardware import SimController, SteppedClock
 from scdm.motion import Speed
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
-from tests._helpers import loop_of, serve, simulated_live, wait_for
+from scdm_app.robot.live import DEAD_MAN
+from tests._helpers import loop_of, run_until, serve, simulated_live, wait_for
 
 HOLDER, WATCHER = 11, 22
 
@@ -311,32 +311,42 @@ def test_the_drive_buttons_act_only_in_live(connected: App, holder: Browser) -> 
 def test_jog_repeats_with_the_heartbeat_stops_without_it_and_is_the_holder_s_only(
     holder: Browser, watcher: Browser
 ) -> None:
-    """Hold-to-jog: each heartbeat renews the speed; silence is the dead man (issue 18)."""
-    with simulated_live(Scene.load(app_scene_path()), HOLDER) as app:
-        device = app.device
-        loop = loop_of(app)
-        jog = device.jog
-        assert wait_for(lambda: loop.view().sample is not None)
-        jog.switched(WATCHER, 1, True)  # a watcher's switch goes back off, with the reason
-        assert jog.jogging(WATCHER) == 0
-        assert any("holds control" in b for _, b in app.panels.notices)
-        jog.switched(HOLDER, 1, True)
-        assert jog.jogging(HOLDER) == 1
-        start = loop.head_length()
-        deadline = time.monotonic() + 1.5
-        while time.monotonic() < deadline:  # the page's heartbeat
+    """Hold-to-jog: each heartbeat renews the speed; silence is the dead man (issue 18).
+
+    On a virtual clock: the heartbeat's pace and the dead man's delay are the robot's time.
+    """
+    clock = SteppedClock()
+    with simulated_live(Scene.load(app_scene_path()), HOLDER, clock=clock) as app:
+        try:
+            device = app.device
+            loop = loop_of(app)
+            jog = device.jog
+            assert wait_for(lambda: clock.waiting() > 0, 60.0)  # the loop waits for a period
+            assert run_until(clock, lambda: loop.view().sample is not None)
+            jog.switched(WATCHER, 1, True)  # a watcher's switch goes back off, with the reason
+            assert jog.jogging(WATCHER) == 0
+            assert any("holds control" in b for _, b in app.panels.notices)
+            jog.switched(HOLDER, 1, True)
+            assert jog.jogging(HOLDER) == 1
+            start = loop.head_length()
+            for _ in range(10):  # the page's heartbeat, 1.5 s of it
+                jog.beat(HOLDER)
+                last_beat = clock.now()
+                clock.advance(0.15)
+                sample = loop.view().sample
+                assert sample is not None and sample.head_speed > 0.0  # never braked
+            assert loop.head_length() > start
+            # Silence (a frozen page): the loop's dead man brakes and the Log says why.
+            assert run_until(clock, lambda: loop.view().sample.head_speed == 0.0, limit=10.0)
+            assert clock.now() - last_beat >= DEAD_MAN  # not before the dead man's delay
+            braked = [e.body for e in app.panels.log.entries if "no command from browser" in e.body]
+            assert braked and f"browser {HOLDER}" in braked[-1]
+            jog.switched(HOLDER, 1, False)
+            jog.switched(HOLDER, -1, True)  # back, then off: a Stop
             jog.beat(HOLDER)
-            time.sleep(0.15)
-        sample = loop.view().sample
-        assert sample is not None and sample.head_speed > 0.0 and loop.head_length() > start
-        # Silence (a frozen page): the loop's dead man brakes and the Log says why.
-        assert wait_for(lambda: loop.view().sample.head_speed == 0.0, 10)
-        braked = [e.body for e in app.panels.log.entries if "no command from browser" in e.body]
-        assert braked and f"browser {HOLDER}" in braked[-1]
-        jog.switched(HOLDER, 1, False)
-        jog.switched(HOLDER, -1, True)  # back, then off: a Stop
-        jog.beat(HOLDER)
-        assert wait_for(lambda: loop.view().sample.head_speed < 0.0, 10)
-        jog.switched(HOLDER, -1, False)
-        assert jog.jogging(HOLDER) == 0 and "stop" in loop.view().command
-        assert wait_for(lambda: loop.view().sample.head_speed == 0.0, 10)
+            assert run_until(clock, lambda: loop.view().sample.head_speed < 0.0, limit=10.0)
+            jog.switched(HOLDER, -1, False)
+            assert jog.jogging(HOLDER) == 0 and "stop" in loop.view().command
+            assert run_until(clock, lambda: loop.view().sample.head_speed == 0.0, limit=10.0)
+        finally:
+            clock.close()

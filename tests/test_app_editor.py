@@ -23,21 +23,19 @@ from hypothesis import strategies as st
 
 import scdm_app.compute.motion
 from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm.hardware import SteppedClock
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.compute.planner import Planner
 from scdm_app.panels.control import head_view
-from scdm_app.state.commit import Commits
+from scdm_app.state.commit import QUIET_S, Commits
 from scdm_app.view.selection import NODE
 from tests import test_app_server as on_server
 from tests._helpers import recorded_moves, simulated_live, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 BROWSER = 7
-SLOW_QUIET = 3.0
-"""The commit quiet time in tests that type: a loaded machine never pauses this long between
-two values of a burst, so a burst commits once however slow the test runs."""
 
 
 class FakeClient:
@@ -93,27 +91,43 @@ app = on_server.app
 # -- the commit rule ------------------------------------------------------------------------
 
 
-@settings(max_examples=8)
-@given(values=st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_size=8))
-def test_a_burst_of_values_commits_once_with_the_last(values: list[float]) -> None:
+def advance(clock: SteppedClock, seconds: float, *, waiters: int = 1) -> None:
+    """Move ``clock`` once the commit thread waits on it (it starts at the first value),
+    beside the ``waiters - 1`` other loops the clock paces."""
+    assert wait_for(lambda: clock.waiting() >= waiters, 30.0)
+    clock.advance(seconds)
+
+
+@settings(max_examples=20)
+@given(
+    values=st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_size=8),
+    pause=st.floats(0.0, 0.49),
+)
+def test_a_burst_of_values_commits_once_with_the_last(values: list[float], pause: float) -> None:
+    """Values less than the quiet apart commit once, the last, a quiet after it."""
+    clock = SteppedClock()
     applied: list[float] = []
-    commits = Commits(quiet=0.5)
+    commits = Commits(quiet=0.5, clock=clock)
     try:
-        t0 = time.monotonic()
         for v in values:
             commits.submit("x", 1, v, applied.append)
+            advance(clock, pause)  # the next key comes before the field went quiet
         assert not applied and commits.pending("x")
-        assert wait_for(lambda: bool(applied), 10.0)
-        assert time.monotonic() - t0 >= 0.5 - 1e-3  # not before the field went quiet
-        time.sleep(0.1)
+        advance(clock, 0.5 - pause - 1e-6)  # just before the quiet after the last
+        assert not applied and commits.pending("x")
+        advance(clock, 2e-6)
         assert applied == [values[-1]] and not commits.pending("x")
+        clock.advance(10.0)
+        assert applied == [values[-1]]  # once
     finally:
         commits.close()
+        clock.close()
 
 
 def test_a_flush_commits_at_once_and_only_once() -> None:
+    clock = SteppedClock()
     applied: list[tuple[str, float]] = []
-    commits = Commits(quiet=1.0)
+    commits = Commits(quiet=1.0, clock=clock)
     try:
         commits.submit("x", 1, 1.0, lambda v: applied.append(("x1", v)))
         commits.submit("x", 2, 2.0, lambda v: applied.append(("x2", v)))  # another browser
@@ -121,48 +135,89 @@ def test_a_flush_commits_at_once_and_only_once() -> None:
         commits.flush("x")
         assert sorted(applied) == [("x1", 1.0), ("x2", 2.0)]
         assert commits.pending("y") and not commits.pending("x")
-        assert wait_for(lambda: len(applied) == 3)
-        time.sleep(1.2)
+        advance(clock, 1.0)
         assert sorted(applied) == [("x1", 1.0), ("x2", 2.0), ("y1", 3.0)]
+        clock.advance(5.0)
+        assert len(applied) == 3
     finally:
         commits.close()
+        clock.close()
 
 
 def test_values_a_drag_streams_are_told_apart_from_typed_ones() -> None:
-    commits = Commits(quiet=5.0)
+    clock = SteppedClock()
+    commits = Commits(quiet=5.0, clock=clock)
     try:
         assert not commits.submit("h", 1, 1.0, lambda v: None)  # a first value: no stream
+        advance(clock, 0.05)
         assert commits.submit("h", 1, 2.0, lambda v: None)  # 50 ms later in a drag
         assert not commits.submit("h", 2, 2.0, lambda v: None)  # another browser's first
-        time.sleep(0.2)
+        advance(clock, 0.1)  # exactly STREAM_GAP_S: no longer a stream
         assert not commits.submit("h", 1, 3.0, lambda v: None)  # a typing pace
     finally:
         commits.close()
+        clock.close()
 
 
 def test_a_failing_commit_is_reported_and_the_next_still_applies() -> None:
+    clock = SteppedClock()
     errors: list[Exception] = []
     applied: list[float] = []
-    commits = Commits(quiet=0.05, on_error=errors.append)
+    commits = Commits(quiet=0.05, on_error=errors.append, clock=clock)
     try:
 
         def fail(_: float) -> None:
             raise RuntimeError("boom")
 
         commits.submit("x", 1, 1.0, fail)
-        assert wait_for(lambda: bool(errors))
+        advance(clock, 0.05)
+        assert [str(e) for e in errors] == ["boom"]
         commits.submit("x", 1, 2.0, applied.append)
-        assert wait_for(lambda: applied == [2.0])
-        assert str(errors[0]) == "boom"
+        advance(clock, 0.05)
+        assert applied == [2.0]
     finally:
         commits.close()
+        clock.close()
+
+
+def test_the_wall_clock_commits_after_the_quiet() -> None:
+    """As ``scdm-app`` runs (no virtual clock): committed, not before the quiet."""
+    applied: list[float] = []
+    commits = Commits(quiet=0.2)
+    try:
+        t0 = time.monotonic()
+        commits.submit("x", 1, 1.0, applied.append)
+        commits.submit("x", 1, 2.0, applied.append)
+        assert wait_for(lambda: bool(applied), 30.0)
+        assert time.monotonic() - t0 >= 0.2 - 1e-3
+        assert applied == [2.0]
+    finally:
+        commits.close()
+
+
+@pytest.fixture()
+def clock() -> Iterator[SteppedClock]:
+    c = SteppedClock()
+    yield c
+    c.close()
+
+
+@pytest.fixture()
+def typed_app(server: viser.ViserServer, demo: Scene, clock: SteppedClock) -> Iterator[App]:
+    """The demo app with its timers on ``clock``: a typed value commits when the test says."""
+    a = App(server, demo, clock=clock)
+    assert a.wait_idle(60.0)
+    yield a
+    a.close()
 
 
 # -- Position (mm) --------------------------------------------------------------------------
 
 
-def test_typing_a_position_moves_the_point_once_as_one_undo_step(app: App) -> None:
-    app.panels.commits.quiet = SLOW_QUIET
+def test_typing_a_position_moves_the_point_once_as_one_undo_step(
+    typed_app: App, clock: SteppedClock
+) -> None:
+    app = typed_app
     app.select(4)
     assert app.wait_idle()
     before = app.editor.path.copy()
@@ -174,8 +229,9 @@ def test_typing_a_position_moves_the_point_once_as_one_undo_step(app: App) -> No
         app.redraw()  # a redraw meanwhile must not overwrite what is being typed
         assert app.wait_frame()
         assert app.panels.position.value == (float(typed), y, z)
+        advance(clock, 0.2)  # typing pace
     np.testing.assert_array_equal(app.editor.path, before)  # nothing applied yet
-    assert wait_for(lambda: bool(moves), 10.0)
+    advance(clock, QUIET_S)
     assert app.wait_idle()
     assert len(moves) == 1 and moves[0][0] == 4
     np.testing.assert_array_equal(app.editor.path[4], [1050.0, y, z])
@@ -187,8 +243,8 @@ def test_typing_a_position_moves_the_point_once_as_one_undo_step(app: App) -> No
     np.testing.assert_array_equal(app.editor.path, before)  # one undo takes it all back
 
 
-def test_another_request_commits_the_typed_position_first(app: App, demo: Scene) -> None:
-    app.panels.commits.quiet = SLOW_QUIET
+def test_another_request_commits_the_typed_position_first(typed_app: App, demo: Scene) -> None:
+    app = typed_app
     app.select(3)
     assert app.wait_idle()
     target = demo.path[3] + np.array([0.0, 0.0, 40.0])
@@ -212,24 +268,28 @@ def test_a_value_the_server_sets_applies_at_once(app: App, demo: Scene) -> None:
 # -- the head slider and its box ------------------------------------------------------------
 
 
-def test_a_typed_head_is_drawn_once_it_commits_and_a_drag_at_once(app: App) -> None:
-    app.panels.commits.quiet = SLOW_QUIET
+def test_a_typed_head_is_drawn_once_it_commits_and_a_drag_at_once(
+    typed_app: App, clock: SteppedClock
+) -> None:
+    app = typed_app
     heads: list[float] = []
     real = app.set_head
     app.set_head = lambda head: (heads.append(head), real(head))[-1]  # type: ignore[method-assign]
     for typed in (2.0, 23.0, 239.0, 2399.0):
         browser_sets(app.panels.head, typed)
-        time.sleep(0.15)  # typing pace: slower than a drag's stream
+        advance(clock, 0.15)  # typing pace: slower than a drag's stream
     assert heads == []
-    assert wait_for(lambda: heads == [2399.0], 10.0)
+    advance(clock, QUIET_S)
+    assert heads == [2399.0]
     heads.clear()
     streamed = [100.0 * step for step in range(1, 6)]
     for head in streamed:  # a slider drag: a value every 20 ms
         browser_sets(app.panels.head, head)
-        time.sleep(0.02)
+        advance(clock, 0.02)
     assert app.panels.commits.pending("head")
     assert heads and set(heads) <= set(streamed[1:])  # shown while dragging (edit mode)
-    assert wait_for(lambda: not app.panels.commits.pending("head"), 10.0)
+    advance(clock, QUIET_S)
+    assert not app.panels.commits.pending("head")
     assert app.editor.head == 500.0
 
 
@@ -246,13 +306,13 @@ def test_the_path_end_is_reachable_exactly(app: App) -> None:
 
 
 @pytest.fixture()
-def live_app() -> Iterator[App]:
-    with simulated_live(Scene.load(app_scene_path()), BROWSER) as app:
-        app.panels.commits.quiet = SLOW_QUIET
+def live_app(clock: SteppedClock) -> Iterator[App]:
+    with simulated_live(Scene.load(app_scene_path()), BROWSER, clock=clock) as app:
         yield app
+        clock.close()  # first: the Live loop's braking at close then runs at once
 
 
-def test_live_targets_are_only_committed_values(live_app: App) -> None:
+def test_live_targets_are_only_committed_values(live_app: App, clock: SteppedClock) -> None:
     targets: list[float] = []
     real = live_app.device.live_target
 
@@ -260,19 +320,24 @@ def test_live_targets_are_only_committed_values(live_app: App) -> None:
         targets.append(head)
         return real(head, client)
 
+    def later(seconds: float) -> None:  # the Live loop waits on the clock too
+        advance(clock, seconds, waiters=2)
+
     live_app.device.live_target = live_target  # type: ignore[method-assign]
     for step in range(1, 8):  # a slider drag streaming values
         browser_sets(live_app.panels.head, 5.0 * step)
-        time.sleep(0.02)
+        later(0.02)
     for typed in (6.0, 60.0):  # then a typed number
         browser_sets(live_app.panels.head, typed)
-        time.sleep(0.15)
-    assert wait_for(lambda: bool(targets), 10.0)
+        later(0.15)
+    assert targets == []
+    later(QUIET_S)
     assert not live_app.panels.commits.pending("head")
     assert targets == [60.0]  # never an intermediate value
     length = live_app.path_length()
     browser_sets(live_app.panels.head, math.ceil(length * 10.0) / 10.0 + 0.1)
-    assert wait_for(lambda: len(targets) == 2, 10.0)
+    later(QUIET_S)
+    assert len(targets) == 2
     assert targets[1] == length  # past the end is the end, exactly
 
 
@@ -519,8 +584,10 @@ def test_notifications_go_to_the_browser_that_acted(server: viser.ViserServer) -
         app.close()
 
 
-def test_two_browsers_typing_at_once_commit_once_each(app: App, demo: Scene) -> None:
-    app.panels.commits.quiet = SLOW_QUIET
+def test_two_browsers_typing_at_once_commit_once_each(
+    typed_app: App, demo: Scene, clock: SteppedClock
+) -> None:
+    app = typed_app
     app.select(2)
     assert app.wait_idle()
     moves = recorded_moves(app)
@@ -529,7 +596,11 @@ def test_two_browsers_typing_at_once_commit_once_each(app: App, demo: Scene) -> 
         browser_sets(app.panels.position, (float(one), y, z), 1)
         if two is not None:
             browser_sets(app.panels.position, (float(two), y, z), 2)
-    assert wait_for(lambda: len(moves) == 2, 10.0)
+        advance(clock, 0.2)
+    assert not moves
+    advance(clock, QUIET_S)
+    assert app.wait_idle()
+    assert len(moves) == 2
     assert not app.panels.commits.pending("position")
     assert sorted(float(m[1][0]) for m in moves) == [45.0, 321.0]
 

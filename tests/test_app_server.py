@@ -17,11 +17,13 @@ import pytest
 import viser
 
 from scdm import Scene, SlidingControlPoints, demo_scene_path
+from scdm.hardware import SteppedClock
 from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._main import main
 from scdm_app._units import MM
-from tests._helpers import call_back, local_server, open_app
+from scdm_app.compute.player import TICK
+from tests._helpers import call_back, local_server, open_app, run_until, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 
@@ -292,24 +294,41 @@ def test_analysis_fills_plots_and_problems(app: App, demo: Scene) -> None:
     assert "R-SCP planned" in app.panels.motion_info.content
 
 
-def test_playback_moves_the_head_and_stops_at_the_end(app: App) -> None:
-    app.panels.speed.value = 5.0
-    app.panels.loop.value = "off"
-    click(app.panels.play)
-    assert app.player.playing
-    time.sleep(0.6)
-    assert app.editor.head > 0.0
-    click(app.panels.play)  # pause
-    assert not app.player.playing
-    assert app.wait_frame()
-    head = app.editor.head
-    np.testing.assert_allclose(shown_joints(app), solver_for(app).follow(head), atol=TOL / MM)
-    app.panels.direction.value = "coil back"
-    click(app.panels.play)
-    deadline = time.monotonic() + 10.0
-    while app.player.playing and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not app.player.playing and app.editor.head == pytest.approx(0.0)
+def test_playback_moves_the_head_in_the_motions_time_and_stops_at_the_end(
+    server: viser.ViserServer, demo: Scene
+) -> None:
+    """On a virtual clock: 18 ticks at speed 5 move the head 3 s along R-SCP's timing."""
+    clock = SteppedClock()
+    app = open_app(server, demo, clock=clock)
+    try:
+        assert wait_for(lambda: (m := app.motion()) is not None and m.source == "R-SCP", 60.0)
+        motion = app.motion()
+        assert motion is not None
+        app.panels.speed.value = 5.0
+        app.panels.loop.value = "off"
+        click(app.panels.play)
+        assert app.player.playing
+        assert wait_for(lambda: clock.waiting() > 0)  # the player ticks on the clock
+        clock.advance(18.5 * TICK)
+        expected = motion.head_at(float(motion.t[0]) + 18 * TICK * 5.0)
+        assert 0.0 < expected < motion.head_lengths[-1]
+        assert app.editor.head == pytest.approx(expected, abs=1e-6)
+        click(app.panels.play)  # pause
+        assert not app.player.playing
+        clock.advance(1.0)
+        assert app.editor.head == pytest.approx(expected, abs=1e-6)  # paused: stays
+        assert app.wait_frame()
+        head = app.editor.head
+        np.testing.assert_allclose(shown_joints(app), solver_for(app).follow(head), atol=TOL / MM)
+        app.panels.direction.value = "coil back"
+        click(app.panels.play)
+        assert wait_for(lambda: clock.waiting() > 0)
+        assert run_until(clock, lambda: not app.player.playing, limit=5.0, step=TICK)
+        assert app.editor.head == pytest.approx(0.0)
+        assert clock.now() <= 19.5 * TICK + 1.0 + 5.0  # it stopped once at the start
+    finally:
+        clock.close()
+        app.close()
 
 
 def test_save_export_and_load(app: App, demo: Scene, scenes_dir) -> None:

@@ -13,6 +13,8 @@ import time
 from collections.abc import Callable
 from typing import Literal
 
+from scdm.hardware import SteppedClock
+
 from .motion import Motion
 
 Direction = Literal["uncoil", "coil back"]
@@ -30,6 +32,7 @@ class Player:
         get_limits: ``(path_length, v_max)``, used without a motion.
         set_head: moves the head (mm); called from the player's thread.
         on_stop: called when playback ends by itself (reached an end, no loop).
+        clock: tick on this virtual clock (a test moves it), not the wall clock.
     """
 
     def __init__(
@@ -40,12 +43,14 @@ class Player:
         get_limits: Callable[[], tuple[float, float]],
         set_head: Callable[[float], None],
         on_stop: Callable[[], None],
+        clock: SteppedClock | None = None,
     ) -> None:
         self._get_motion = get_motion
         self._get_head = get_head
         self._get_limits = get_limits
         self._set_head = set_head
         self._on_stop = on_stop
+        self._clock = clock
         self.speed = 1.0
         self.direction: Direction = "uncoil"
         self.loop: LoopMode = "off"
@@ -76,21 +81,33 @@ class Player:
     def close(self) -> None:
         self._stopped = True
         self._playing.set()
+        if self._clock is not None:
+            self._clock.wake()
         self._thread.join(2.0)
 
+    def _now(self) -> float:
+        return time.monotonic() if self._clock is None else self._clock.now()
+
     def _run(self) -> None:
-        last = time.monotonic()
+        last = self._now()
         while True:
-            self._playing.wait()
+            if not self._playing.is_set():
+                if self._clock is not None:
+                    self._clock.leave()  # paused: not ticking on the clock
+                self._playing.wait()
+                last = self._now()
             if self._stopped:
                 return
-            time.sleep(TICK)
-            now = time.monotonic()
+            if self._clock is None:
+                time.sleep(TICK)
+            else:
+                self._clock.wait_until(last + TICK, stop=lambda: self._stopped)
+            if self._stopped or (self._clock is not None and self._clock.closed):
+                return
+            now = self._now()
             dt, last = min(now - last, 0.25), now
             if self._playing.is_set():
                 self._advance(dt)
-            else:
-                last = time.monotonic()
 
     def _advance(self, dt: float) -> None:
         length, v_max = self._get_limits()

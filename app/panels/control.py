@@ -21,6 +21,7 @@ import numpy as np
 import viser
 
 from scdm import ScdmError, Scene
+from scdm.hardware import SteppedClock
 from scdm.scene import bundled_scene_names
 from scdm.scene.bounds import MAX_COORDINATE, MAX_SCENE_BYTES, decode_text
 
@@ -74,10 +75,16 @@ class Panels:
         server: the viser server.
         state: what the panels show (read only).
         actions: the requests their callbacks make.
+        clock: time typed values' quiet on this virtual clock (:class:`Commits`).
     """
 
     def __init__(
-        self, server: viser.ViserServer, *, state: StateView, actions: PanelActions
+        self,
+        server: viser.ViserServer,
+        *,
+        state: StateView,
+        actions: PanelActions,
+        clock: SteppedClock | None = None,
     ) -> None:
         self.server = server
         self.state = state
@@ -88,7 +95,8 @@ class Panels:
         self.commits = Commits(
             on_error=lambda exc: self.notify(
                 "Request failed", f"{type(exc).__name__}: {exc}", error=True
-            )
+            ),
+            clock=clock,
         )
         self.gui.configure_theme(control_width="large", show_share_button=False)
         self.status = self.gui.add_markdown("Loading the scene ...")

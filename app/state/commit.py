@@ -35,6 +35,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from scdm.hardware import SteppedClock
+
 QUIET_S = 0.6
 """Seconds without a newer value after which a typed value is committed.
 
@@ -58,6 +60,9 @@ class Commits:
         quiet: seconds of quiet that commit a value.
         on_error: called with the exception when applying a value raises
             (applying runs on this object's thread, where nothing may raise).
+        clock: time the quiet on this virtual clock (a test moves it), not the
+            wall clock. Its thread then waits on the clock for the next value due
+            and leaves it while nothing is pending.
     """
 
     def __init__(
@@ -65,15 +70,21 @@ class Commits:
         *,
         quiet: float = QUIET_S,
         on_error: Callable[[Exception], None] | None = None,
+        clock: SteppedClock | None = None,
     ) -> None:
         self.quiet = quiet
         self._on_error = on_error
+        self._clock = clock
         self._cond = threading.Condition()
         self._applying = threading.RLock()  # a flush waits for a commit being applied
         self._pending: dict[tuple[str, object], _Pending] = {}
         self._last: dict[tuple[str, object], float] = {}
         self._thread: threading.Thread | None = None
         self._closed = False
+
+    def now(self) -> float:
+        """The reading of the clock the quiet is timed on (s)."""
+        return time.monotonic() if self._clock is None else self._clock.now()
 
     def submit(self, name: str, client: object, value: Any, apply: Callable[[Any], None]) -> bool:
         """Record ``client``'s latest ``value`` of input ``name``; ``apply(value)`` once it commits.
@@ -83,7 +94,7 @@ class Commits:
             and client by less than :data:`STREAM_GAP_S` (a drag).
         """
         key = (name, client)
-        now = time.monotonic()
+        now = self.now()
         with self._cond:
             if self._closed:
                 return False
@@ -117,26 +128,49 @@ class Commits:
             self._closed = True
             self._pending.clear()
             self._cond.notify_all()
+        if self._clock is not None:
+            self._clock.wake()
         if self._thread is not None:
             self._thread.join(2.0)
 
     def _run(self) -> None:
         while True:
-            with self._cond:
-                while not self._closed:
-                    now = time.monotonic()
-                    due = min((p.due for p in self._pending.values()), default=None)
-                    if due is not None and due <= now:
-                        break
-                    self._cond.wait(None if due is None else due - now)
-                if self._closed:
-                    return
+            due = self._next_due()
+            if due is None:
+                return
+            self._wait_until(due)
+            if self._clock is not None and self._clock.closed:
+                return  # the virtual time is over: nothing comes due any more
             with self._applying:
                 with self._cond:
-                    now = time.monotonic()
+                    if self._closed:
+                        return
+                    now = self.now()
                     keys = [k for k, p in self._pending.items() if p.due <= now]
                     items = sorted((self._pending.pop(k) for k in keys), key=lambda p: p.due)
                 self._apply(items)
+
+    def _next_due(self) -> float | None:
+        """The earliest due time, once something is pending; None once closed."""
+        with self._cond:
+            while not self._closed and not self._pending:
+                if self._clock is not None:
+                    self._clock.leave()  # nothing to wait for on it until the next submit
+                self._cond.wait()
+            if self._closed:
+                return None
+            return min(p.due for p in self._pending.values())
+
+    def _wait_until(self, due: float) -> None:
+        # A later submit's due is later still (now + the same quiet), so nothing that
+        # arrives meanwhile needs an earlier wake-up; a flush leaves nothing due, and the
+        # loop then waits for what is pending next.
+        if self._clock is not None:
+            self._clock.wait_until(due, stop=lambda: self._closed)
+            return
+        with self._cond:
+            while not self._closed and (left := due - time.monotonic()) > 0:
+                self._cond.wait(left)
 
     def _apply(self, items: list[_Pending]) -> None:
         for item in items:

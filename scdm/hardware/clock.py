@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 SETTLE_TIMEOUT = 30.0
 """Wall seconds :meth:`SteppedClock.advance` waits for the loop to reach its next deadline."""
@@ -38,20 +39,33 @@ class SteppedClock:
         with self._cond:
             return self._now
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` released every waiter for good."""
+        with self._cond:
+            return self._closed
+
     def waiting(self) -> int:
         """How many loops wait on the clock now (a driver waits for one before advancing)."""
         with self._cond:
             return len(self._waiters)
 
-    def wait_until(self, deadline: float) -> None:
-        """Block the calling (loop) thread until the clock reads ``deadline`` (or is closed)."""
+    def wait_until(self, deadline: float, *, stop: Callable[[], bool] | None = None) -> None:
+        """Block the calling (loop) thread until the clock reads ``deadline`` (or is closed).
+
+        Args:
+            deadline: the reading to wait for (s).
+            stop: also return once this is true, looked at whenever the clock moves
+                and on :meth:`wake` (a loop being shut down; it must not take a lock
+                that a caller of :meth:`wake` may hold).
+        """
         entry = (float(deadline), threading.current_thread())
         with self._cond:
             self._left.discard(entry[1])
             self._waiters.append(entry)
             self._cond.notify_all()
             try:
-                while self._now < deadline and not self._closed:
+                while self._now < deadline and not self._closed and not (stop and stop()):
                     self._cond.wait()
             finally:
                 self._waiters.remove(entry)
@@ -107,6 +121,11 @@ class SteppedClock:
         """Say, from a paced thread, that it will not wait again until its next run."""
         with self._cond:
             self._left.add(threading.current_thread())
+            self._cond.notify_all()
+
+    def wake(self) -> None:
+        """Have every waiter look at its ``stop`` again (without moving the clock)."""
+        with self._cond:
             self._cond.notify_all()
 
     def close(self) -> None:
