@@ -328,7 +328,7 @@ def test_jog_repeats_with_the_heartbeat_stops_without_it_and_is_the_holder_s_onl
             assert any("holds control" in b for _, b in app.panels.notices)
             jog.switched(HOLDER, 1, True)
             assert jog.jogging(HOLDER) == 1
-            start = loop.head_length()
+            start, last_beat = loop.head_length(), clock.now()
             for _ in range(10):  # the page's heartbeat, 1.5 s of it
                 jog.beat(HOLDER)
                 last_beat = clock.now()

@@ -43,8 +43,9 @@ def speeds_and_accels(
 def minimum_time(distance: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> float:
     """The continuous rest-to-rest time of the straight move at the shared limits."""
     moving = distance > 0
-    v = APPROACH_SHARE * np.min(speed[moving] / distance[moving])
-    a = APPROACH_SHARE * np.min(accel[moving] / distance[moving])
+    with np.errstate(over="ignore"):  # a denormal distance: an infinite ratio, no bound
+        v = APPROACH_SHARE * np.min(speed[moving] / distance[moving])
+        a = APPROACH_SHARE * np.min(accel[moving] / distance[moving])
     return 2.0 * math.sqrt(1.0 / a) if v >= math.sqrt(a) else 1.0 / v + v / a  # v^2 / a >= 1
 
 

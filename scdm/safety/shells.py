@@ -109,21 +109,23 @@ def grown_triangle_shells(
     longest = np.max(np.einsum("sek,sek->se", edges, edges), axis=1)
     area2 = np.linalg.norm(normal, axis=1)
     ok = area2 > THIN * longest
-    with np.errstate(invalid="ignore", divide="ignore"):
+    # A thin triangle's plane is 0 / 0 (or x / 0): its NaNs and infinities run through
+    # every step below, it is flagged not ok, and its vertices are set to NaN at the end.
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         n = normal / area2[:, None]
         out = np.cross(edges, n[:, None, :])  # outward normals of the edges, in the plane
         out /= np.linalg.norm(out, axis=2, keepdims=True)
-    arriving = np.roll(out, 1, axis=1)  # corner i is entered along edge i - 1
-    across = np.cross(n[:, None, :], arriving)
-    exterior = np.arctan2(
-        np.einsum("sck,sck->sc", across, out), np.einsum("sck,sck->sc", arriving, out)
-    )
-    angle = exterior[:, corner] * turn  # (S, V)
-    start, side = arriving[:, corner], across[:, corner]
-    plane = np.cos(angle)[..., None] * start + np.sin(angle)[..., None] * side
-    direction = (
-        np.cos(latitude)[None, :, None] * plane + np.sin(latitude)[None, :, None] * n[:, None]
-    )
+        arriving = np.roll(out, 1, axis=1)  # corner i is entered along edge i - 1
+        across = np.cross(n[:, None, :], arriving)
+        exterior = np.arctan2(
+            np.einsum("sck,sck->sc", across, out), np.einsum("sck,sck->sc", arriving, out)
+        )
+        angle = exterior[:, corner] * turn  # (S, V)
+        start, side = arriving[:, corner], across[:, corner]
+        plane = np.cos(angle)[..., None] * start + np.sin(angle)[..., None] * side
+        direction = (
+            np.cos(latitude)[None, :, None] * plane + np.sin(latitude)[None, :, None] * n[:, None]
+        )
     centres = triangles[:, corner]
     if fit == "inner":
         rho = radii

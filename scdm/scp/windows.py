@@ -376,6 +376,9 @@ class Query:
             self._center = np.asarray(self.circle.center, dtype=float)
             self._wound_a = r * (ck * e1 + sk * e2)
             self._wound_b = r * (ck * e2 - sk * e1)
+        # The same rows as plain floats, (A_k, B_k) flat, for one length at a time.
+        self._wound_rows: list[list[float]] = np.hstack([self._wound_a, self._wound_b]).tolist()
+        self._center_floats: list[float] = self._center.tolist()
         self._blend_rows: list[list[float]] = (
             [] if self.schedule is None else self.schedule.offset.tolist()
         )
@@ -531,12 +534,20 @@ class Query:
         if phi is None:
             return None  # the wound part cannot be closed on the drum (the batch says why)
         # Wound joint i sits at phi + (m - 1 - i) step on the circle: the precomputed
-        # c + cos(phi) A_k + sin(phi) B_k, one numpy step for the whole wound block.
-        joints = np.array(out).reshape(n + 1, 3)
-        ks = slice(m - 1, None, -1)  # k = m - 1 .. 0 for joints 0 .. m - 1
+        # c + cos(phi) A_k + sin(phi) B_k, in the batch's order of operations (so the same
+        # bits as numpy's elementwise c + cp * A + sp * B), without its per-call cost.
         cp, sp = math.cos(phi), math.sin(phi)
-        joints[:m] = self._center + cp * self._wound_a[ks] + sp * self._wound_b[ks]
-        return joints
+        c0, c1, c2 = self._center_floats
+        rows = self._wound_rows
+        for i in range(m):
+            a0, a1, a2, b0, b1, b2 = rows[m - 1 - i]
+            k = 3 * i
+            out[k], out[k + 1], out[k + 2] = (
+                c0 + cp * a0 + sp * b0,
+                c1 + cp * a1 + sp * b1,
+                c2 + cp * a2 + sp * b2,
+            )
+        return np.array(out).reshape(n + 1, 3)
 
     def _blend_single(self, out: list[float], h: float, m: int) -> None:
         """:meth:`ExitSchedule.body` at one length, in place (``_blend``'s operations).
