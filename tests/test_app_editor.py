@@ -195,6 +195,21 @@ def test_the_wall_clock_commits_after_the_quiet() -> None:
         commits.close()
 
 
+def test_a_shortened_quiet_applies_to_the_next_value_on_the_wall_clock() -> None:
+    """The thread waiting out a long quiet takes a later value's shorter one (10 s margin)."""
+    applied: list[str] = []
+    commits = Commits(quiet=20.0)
+    try:
+        commits.submit("x", 1, "slow", applied.append)
+        time.sleep(0.2)  # its thread now waits out x's quiet
+        commits.quiet = 0.05
+        commits.submit("y", 1, "quick", applied.append)
+        assert wait_for(lambda: bool(applied), 10.0)
+        assert applied == ["quick"] and commits.pending("x")
+    finally:
+        commits.close()
+
+
 @pytest.fixture()
 def clock() -> Iterator[SteppedClock]:
     c = SteppedClock()

@@ -162,14 +162,19 @@ class Commits:
             return min(p.due for p in self._pending.values())
 
     def _wait_until(self, due: float) -> None:
-        # A later submit's due is later still (now + the same quiet), so nothing that
-        # arrives meanwhile needs an earlier wake-up; a flush leaves nothing due, and the
-        # loop then waits for what is pending next.
+        # On the wall clock every submit wakes the wait and the earliest due is taken
+        # again: a quiet shortened meanwhile makes a later value due sooner. On a virtual
+        # clock the quiet is the same for the wait (a later submit is due later still);
+        # a flush leaves nothing due, and the loop then waits for what is pending next.
         if self._clock is not None:
             self._clock.wait_until(due, stop=lambda: self._closed)
             return
         with self._cond:
-            while not self._closed and (left := due - time.monotonic()) > 0:
+            while not self._closed:
+                due = min((p.due for p in self._pending.values()), default=due)
+                left = due - time.monotonic()
+                if left <= 0:
+                    return
                 self._cond.wait(left)
 
     def _apply(self, items: list[_Pending]) -> None:
