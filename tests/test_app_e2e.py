@@ -264,6 +264,20 @@ def test_a_hostile_file_name_cannot_cover_the_emergency_stop(page: Any, served: 
     device.mode.value = "off"
 
 
+def settled_box(locator: Any, timeout: float = 30.0) -> dict[str, float] | None:
+    """A locator's box once two looks 0.1 s apart agree: a notification slides in from
+    the left, and a box read during its transition lies partly off the page."""
+    deadline = time.monotonic() + timeout
+    last = locator.bounding_box()
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        box = locator.bounding_box()
+        if box is not None and box == last:
+            return box
+        last = box
+    return last
+
+
 def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
     page: Any, served: App
 ) -> None:
@@ -286,8 +300,9 @@ def test_the_fixed_emergency_stop_is_at_hand_in_every_tab_and_stops_the_robot(
     served.panels.notify("A notice title", "its body")
     notice = page.get_by_text("A notice title").first
     notice.wait_for(timeout=TIMEOUT_MS)
-    shown, button = notice.bounding_box(), fixed.bounding_box()
+    shown, button = settled_box(notice), fixed.bounding_box()
     assert shown is not None and button is not None
+    assert shown["x"] >= 0 and shown["y"] >= 0, shown  # on the page, not still sliding in
     apart = (
         shown["x"] + shown["width"] <= button["x"]
         or button["x"] + button["width"] <= shown["x"]
