@@ -366,19 +366,14 @@ class Query:
                 float(self.circle.radius),
             )
         # Slot k at phi + k step is c + cos(phi) A_k + sin(phi) B_k with
-        # A_k = r (cos(k step) e1 + sin(k step) e2), B_k = r (cos(k step) e2 - sin(k step) e1).
-        self._center = np.zeros(3)
-        self._wound_a = np.zeros((self.n + 1, 3))
-        self._wound_b = np.zeros((self.n + 1, 3))
+        # A_k = r (cos(k step) e1 + sin(k step) e2), B_k = r (cos(k step) e2 - sin(k step) e1):
+        # row k holds A_k then B_k, as plain floats for one length at a time.
+        self._wound_rows: list[list[float]] = []
         if self.circle is not None:
             r, e1, e2 = self.circle.radius, self.circle.e1, self.circle.e2
             ck, sk = self._cos_k[:, None], self._sin_k[:, None]
-            self._center = np.asarray(self.circle.center, dtype=float)
-            self._wound_a = r * (ck * e1 + sk * e2)
-            self._wound_b = r * (ck * e2 - sk * e1)
-        # The same rows as plain floats, (A_k, B_k) flat, for one length at a time.
-        self._wound_rows: list[list[float]] = np.hstack([self._wound_a, self._wound_b]).tolist()
-        self._center_floats: list[float] = self._center.tolist()
+            slot_a, slot_b = r * (ck * e1 + sk * e2), r * (ck * e2 - sk * e1)
+            self._wound_rows = np.hstack([slot_a, slot_b]).tolist()
         self._blend_rows: list[list[float]] = (
             [] if self.schedule is None else self.schedule.offset.tolist()
         )
@@ -534,10 +529,12 @@ class Query:
         if phi is None:
             return None  # the wound part cannot be closed on the drum (the batch says why)
         # Wound joint i sits at phi + (m - 1 - i) step on the circle: the precomputed
-        # c + cos(phi) A_k + sin(phi) B_k, in the batch's order of operations (so the same
-        # bits as numpy's elementwise c + cp * A + sp * B), without its per-call cost.
+        # c + cos(phi) A_k + sin(phi) B_k, in floats (numpy's elementwise operations are
+        # these, so the bits are those of the array expression it replaced). The batch
+        # rotates the slot angles instead: the two agree to rounding (tests/test_scp_paths).
+        assert self._circle_floats is not None  # joints are wound only on a drum
         cp, sp = math.cos(phi), math.sin(phi)
-        c0, c1, c2 = self._center_floats
+        c0, c1, c2 = self._circle_floats[0]
         rows = self._wound_rows
         for i in range(m):
             a0, a1, a2, b0, b1, b2 = rows[m - 1 - i]
