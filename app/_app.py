@@ -26,7 +26,7 @@ import numpy as np
 import viser
 
 from scdm import DrumBase, ScdmError, Scene
-from scdm.hardware import SteppedClock
+from scdm.hardware import SteppedClock, clock_reading
 from scdm.scene.bounds import MAX_COORDINATE
 
 from ._markup import md_text
@@ -478,7 +478,7 @@ class App:
     def _edit_refused(self, title: str, reason: str, client: Any | None) -> None:
         """Say why an edit was refused, once per browser and kind a second (drags repeat it)."""
         key = (getattr(client, "client_id", None), title)
-        now = time.monotonic() if self.clock is None else self.clock.now()
+        now = clock_reading(self.clock)
         if now - self._refusals_shown.get(key, -math.inf) < REFUSAL_REPEAT_S:
             return
         self._refusals_shown[key] = now

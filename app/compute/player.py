@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Literal
 
-from scdm.hardware import SteppedClock
+from scdm.hardware import SteppedClock, clock_reading
 
 from .motion import Motion
 
@@ -86,7 +86,7 @@ class Player:
         self._thread.join(2.0)
 
     def _now(self) -> float:
-        return time.monotonic() if self._clock is None else self._clock.now()
+        return clock_reading(self._clock)
 
     def _run(self) -> None:
         last = self._now()

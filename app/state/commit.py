@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from scdm.hardware import SteppedClock
+from scdm.hardware import SteppedClock, clock_reading
 
 QUIET_S = 0.6
 """Seconds without a newer value after which a typed value is committed.
@@ -84,7 +84,7 @@ class Commits:
 
     def now(self) -> float:
         """The reading of the clock the quiet is timed on (s)."""
-        return time.monotonic() if self._clock is None else self._clock.now()
+        return clock_reading(self._clock)
 
     def submit(self, name: str, client: object, value: Any, apply: Callable[[Any], None]) -> bool:
         """Record ``client``'s latest ``value`` of input ``name``; ``apply(value)`` once it commits.

@@ -18,7 +18,7 @@ from scdm.hardware.cables import (
     check_joint_limits,
     joint_angles_to_cable_lengths,
 )
-from scdm.hardware.clock import SteppedClock
+from scdm.hardware.clock import SteppedClock, clock_reading
 from scdm.hardware.controller import Controller, ControllerState, ControllerStatus
 from scdm.hardware.emulator import DeviceEmulator
 from scdm.hardware.errors import ApproachRefused, ControllerError, ControllerFault
@@ -69,6 +69,7 @@ __all__ = [
     "SimController",
     "SimulatedActuators",
     "SteppedClock",
+    "clock_reading",
     "Telemetry",
     "TrackingSummary",
     "WireBudget",

@@ -135,4 +135,9 @@ class SteppedClock:
             self._cond.notify_all()
 
 
-__all__ = ["SteppedClock"]
+def clock_reading(clock: SteppedClock | None) -> float:
+    """``clock``'s reading (s), or the wall clock's monotonic seconds when there is none."""
+    return time.monotonic() if clock is None else clock.now()
+
+
+__all__ = ["SteppedClock", "clock_reading"]
