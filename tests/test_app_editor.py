@@ -32,7 +32,7 @@ from scdm_app.panels.control import head_view
 from scdm_app.state.commit import QUIET_S, Commits
 from scdm_app.view.selection import NODE
 from tests import test_app_server as on_server
-from tests._helpers import recorded_moves, simulated_live, wait_for
+from tests._helpers import open_app, recorded_moves, simulated_live, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 BROWSER = 7
@@ -220,8 +220,7 @@ def clock() -> Iterator[SteppedClock]:
 @pytest.fixture()
 def typed_app(server: viser.ViserServer, demo: Scene, clock: SteppedClock) -> Iterator[App]:
     """The demo app with its timers on ``clock``: a typed value commits when the test says."""
-    a = App(server, demo, clock=clock)
-    assert a.wait_idle(60.0)
+    a = open_app(server, demo, clock=clock)
     yield a
     a.close()
 

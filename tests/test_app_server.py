@@ -323,9 +323,11 @@ def test_playback_moves_the_head_in_the_motions_time_and_stops_at_the_end(
         app.panels.direction.value = "coil back"
         click(app.panels.play)
         assert wait_for(lambda: clock.waiting() > 0)
+        back_from = clock.now()
         assert run_until(clock, lambda: not app.player.playing, limit=5.0, step=TICK)
         assert app.editor.head == pytest.approx(0.0)
-        assert clock.now() <= 19.5 * TICK + 1.0 + 5.0  # it stopped once at the start
+        # The 3 s of motion back at speed 5 take the 18 ticks the way out took.
+        assert abs((clock.now() - back_from) - 18 * TICK) <= 2 * TICK
     finally:
         clock.close()
         app.close()
