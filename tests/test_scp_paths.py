@@ -16,10 +16,12 @@ three orders of magnitude for larger drums and far coordinates.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import glob
 import math
 import pathlib
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -32,6 +34,7 @@ from scdm.model.control_points import WORKING_RANGE_HALF_WIDTH
 from scdm.model.kinematics import inverse_kinematics
 from scdm.motion.follower_model import FollowerModel
 from scdm.motion.limits import breakpoints
+from scdm.scp import windows
 from scdm.scp.solver import Violation, _violation
 from scdm.scp.windows import validate_lengths
 from scdm.tolerances import ANGLE_TOL
@@ -138,6 +141,53 @@ def test_one_length_is_answered_as_in_a_batch_bit_for_bit(scp, shares):
             np.testing.assert_array_equal(one.taus[0], batch.taus[i])
             np.testing.assert_array_equal(one.joints[0], batch.joints[i])
             assert one.valid[0] == batch.valid[i] and one.bad_joint[0] == batch.bad_joint[i]
+
+
+ANSWER_FIELDS = [f.name for f in dataclasses.fields(windows.Answer)]
+
+
+@contextlib.contextmanager
+def _batch_elements(count: int) -> Iterator[None]:
+    saved = windows.BATCH_ELEMENTS
+    windows.BATCH_ELEMENTS = count
+    try:
+        yield
+    finally:
+        windows.BATCH_ELEMENTS = saved
+
+
+def _assert_parts_are_the_whole(query: windows.Query, heads: np.ndarray) -> windows.Answer:
+    """Parts of 64 lengths (the fewest), the last one ragged, against one part of all."""
+    with _batch_elements(2**62):
+        whole = query.batch(heads)
+    with _batch_elements(1):
+        assert len(query._parts(len(heads))) > 1
+        parts = query.batch(heads)
+    for name in ANSWER_FIELDS:
+        np.testing.assert_array_equal(getattr(parts, name), getattr(whole, name), err_msg=name)
+    return whole
+
+
+@given(
+    scp_problems(max_turn_deg=80.0), st.integers(0, 2**32 - 1), st.integers(65, 400), st.booleans()
+)
+def test_a_batch_answered_in_parts_is_the_batch_answered_whole(scp, seed, count, raw):
+    """Each part's joints, taus, wound counts, drum rotations and verdicts are the whole's.
+
+    Bit for bit, on shuffled lengths: a part that read its neighbour's rows, or
+    wrote them, would differ.
+    """
+    rng = np.random.default_rng(seed)
+    heads = np.concatenate([rng.uniform(0.0, scp.path_length, count), _special_lengths(scp)])
+    _assert_parts_are_the_whole(scp.query(raw=raw), rng.permutation(heads))
+
+
+def test_parts_of_a_batch_refuse_what_the_whole_refuses():
+    """At a sharp corner, where some lengths have no exact configuration."""
+    scp = _corner(105.0, 300.0, 300.0, 0.0)
+    heads = np.random.default_rng(5).permutation(np.linspace(0.0, scp.path_length, 301))
+    whole = _assert_parts_are_the_whole(scp.query(), heads)
+    assert 0 < whole.valid.sum() < len(heads)
 
 
 @given(scp_problems(), st.lists(st.floats(-0.01, 1.01), min_size=1, max_size=6))

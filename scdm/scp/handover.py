@@ -93,25 +93,22 @@ class ExitSchedule:
         """
         return np.unique(self.release[np.isfinite(self.release)])
 
-    def body(self, raw: np.ndarray, head_lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The free part of the physical body from Algorithm 2's joints.
+    def free_body(self, joints: np.ndarray, head_lengths: np.ndarray) -> None:
+        """Make the free part of Algorithm 2's joints physical, in place.
 
         Args:
-            raw: (T, N + 1, 3) Algorithm 2's joints at ``head_lengths``.
+            joints: (T, N + 1, 3) Algorithm 2's joints at ``head_lengths``; on
+                return their free part is physical (joints still wound hold
+                Algorithm 2's values: place them on the drum afterwards).
             head_lengths: (T,) head lengths.
-
-        Returns:
-            ``(joints, wound)``: (T, N + 1, 3) joints whose free part is
-            physical (joints below ``wound`` still hold Algorithm 2's values;
-            place them on the drum afterwards) and the (T,) wound counts.
         """
         h = np.asarray(head_lengths, dtype=float)
-        joints = raw.copy()
+        # Head first: joint j is blended towards joint j + 1, already physical, from its
+        # own raw value, which is still in place because column j is written last.
         for j in range(self.n_links - 1, -1, -1):
             rows = np.flatnonzero((h >= self.release[j]) & (h < self.release[j] + self.blend))
             if rows.size:
-                joints[rows, j] = self._blend(joints[rows, j + 1], raw[rows, j], h[rows], j)
-        return joints, self.wound(h)
+                joints[rows, j] = self._blend(joints[rows, j + 1], joints[rows, j], h[rows], j)
 
     def point(self, raw: list[list[float]], head_length: float, first: int) -> list[float]:
         """Physical joint ``first`` from Algorithm 2's joints ``first..N`` (plain floats)."""

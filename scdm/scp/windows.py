@@ -303,6 +303,12 @@ class Answer:
     drum_feasible: np.ndarray
 
 
+BATCH_ELEMENTS = 2**17
+"""Lengths times joints per part of a batch: (part, N + 1) float arrays of 1 MB. Whole
+batches of 100,000 lengths spent a third of their time on fresh pages for their temporaries;
+parts of a quarter of this size pay numpy's per-call overhead (benchmarks/bench_scp.py)."""
+
+
 class Query:
     """Answers head sliding lengths against one set of windows (Algorithm 2, lines 6-14).
 
@@ -326,6 +332,10 @@ class Query:
         self.x_start, self.x_end = windows.x_start, windows.x_end
         self.start = np.ascontiguousarray(windows.control[:, :-1])
         self.diff = np.ascontiguousarray(windows.control[:, 1:] - windows.control[:, :-1])
+        # One (W, N + 1) table per coordinate: a batch builds its joints coordinate by
+        # coordinate from gathers of these, with no (T, N + 1, 3) temporaries.
+        self._start_xyz = [np.ascontiguousarray(self.start[..., c]) for c in range(3)]
+        self._diff_xyz = [np.ascontiguousarray(self.diff[..., c]) for c in range(3)]
         self.cos_t = np.ascontiguousarray(windows.cos_theta.T)  # (N, M): one row per joint
         self.sin2_t = 1.0 - self.cos_t * self.cos_t
         self.circle = drum.circle(exit_point, link_length) if drum is not None else None
@@ -350,28 +360,22 @@ class Query:
         # release[:N] falls towards the head, so its reverse rises: bisect counts the wound.
         self._rising: list[float] = self._release[: self.n][::-1]
         self._last = len(self.x_end) - 1
-        # Wound slot k behind the first free joint is at phi + k step (Eq. of the drum
-        # circle): the step's asin and the (cos, sin) of k step are fixed per drum, so they
-        # are tabulated once and a closure rotates (cos phi, sin phi) by them.
-        self._cos_k = np.ones(self.n + 1)
-        self._sin_k = np.zeros(self.n + 1)
         self._circle_floats: tuple[list[float], list[float], list[float], float] | None = None
+        # Wound slot k behind the first free joint is at phi + k step on the drum circle,
+        # c + cos(phi) A_k + sin(phi) B_k with A_k = r (cos(k step) e1 + sin(k step) e2) and
+        # B_k = r (cos(k step) e2 - sin(k step) e1): the step's asin and the rows are fixed
+        # per drum, so row k holds A_k then B_k, as plain floats for one length at a time.
+        self._wound_rows: list[list[float]] = []
         if self.circle is not None:
-            k_step = np.arange(self.n + 1) * self.circle.step
-            self._cos_k, self._sin_k = np.cos(k_step), np.sin(k_step)
             self._circle_floats = (
                 self.circle.center.tolist(),
                 self.circle.e1.tolist(),
                 self.circle.e2.tolist(),
                 float(self.circle.radius),
             )
-        # Slot k at phi + k step is c + cos(phi) A_k + sin(phi) B_k with
-        # A_k = r (cos(k step) e1 + sin(k step) e2), B_k = r (cos(k step) e2 - sin(k step) e1):
-        # row k holds A_k then B_k, as plain floats for one length at a time.
-        self._wound_rows: list[list[float]] = []
-        if self.circle is not None:
             r, e1, e2 = self.circle.radius, self.circle.e1, self.circle.e2
-            ck, sk = self._cos_k[:, None], self._sin_k[:, None]
+            k_step = np.arange(self.n + 1)[:, None] * self.circle.step
+            ck, sk = np.cos(k_step), np.sin(k_step)
             slot_a, slot_b = r * (ck * e1 + sk * e2), r * (ck * e2 - sk * e1)
             self._wound_rows = np.hstack([slot_a, slot_b]).tolist()
         self._blend_rows: list[list[float]] = (
@@ -391,23 +395,58 @@ class Query:
 
     def _raw(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Algorithm 2 for lengths (T,): window index, taus (T, N + 1), joints (T, N + 1, 3)."""
-        n, big_l = self.n, self.link_length
-        w = np.minimum(np.searchsorted(self.x_end, h, side="left"), len(self.x_end) - 1)
+        w = self._window(h)
+        taus = np.empty(h.shape + (self.n + 1,))
+        joints = np.empty(h.shape + (self.n + 1, 3))
+        for part in self._parts(len(h)):
+            self._raw_into(h[part], w[part], taus[part], joints[part])
+        return w, taus, joints
+
+    def _window(self, h: np.ndarray) -> np.ndarray:
+        """The window answering each length: the first whose x_end reaches it."""
+        return np.minimum(np.searchsorted(self.x_end, h, side="left"), len(self.x_end) - 1)
+
+    def _parts(self, size: int) -> list[slice]:
+        """Slices of at most ``BATCH_ELEMENTS // (N + 1)`` lengths covering ``size``.
+
+        A batch is computed part by part so that its (lengths, N + 1) temporaries stay
+        bounded: they are reused from the allocator's free list, where whole-batch
+        temporaries cost fresh pages on every call.
+        """
+        step = max(64, BATCH_ELEMENTS // (self.n + 1))
+        return [slice(lo, lo + step) for lo in range(0, size, step)]
+
+    def _raw_into(self, h: np.ndarray, w: np.ndarray, taus: np.ndarray, joints: np.ndarray) -> None:
+        """Algorithm 2 for a part of a batch, written into its ``taus`` and ``joints``."""
+        n = self.n
         if h.shape == (1,):  # one length (a drag frame's): plain floats, the same operations
-            taus = self._one_raw(float(h[0]), int(w[0]))[None]
+            taus[0] = self._one_raw(float(h[0]), int(w[0]))
         else:
-            taus = np.empty((n + 1,) + h.shape)
-            taus[n] = (h - self.x_start[w]) / big_l  # line 7
+            rows = np.empty((n + 1,) + h.shape)  # joint-major: a step of the recursion a row
+            rows[n] = (h - self.x_start[w]) / self.link_length  # line 7
             cos, sin2 = self.cos_t[:, w], self.sin2_t[:, w]
             with np.errstate(invalid="ignore"):
                 for j in range(n - 1, -1, -1):  # lines 9-12, vectorised over the lengths
-                    t = taus[j + 1]
-                    taus[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
-            taus = taus.T
-        return w, taus, self.start[w] + taus[..., None] * self.diff[w]  # line 10, Eq. (4)
+                    t = rows[j + 1]
+                    rows[j] = 1.0 - t * cos[j] - np.sqrt(1.0 - t * t * sin2[j])
+            taus[...] = rows.T
+        self._place(w, taus, joints)
+
+    def _place(self, w: np.ndarray, taus: np.ndarray, joints: np.ndarray) -> None:
+        """Line 10, Eq. (4): joints = start + tau diff of each joint's unit, in place.
+
+        One coordinate at a time from (T, N + 1) gathers: the same operations as
+        ``start[w] + taus[..., None] * diff[w]``, so the same bits, with no
+        (T, N + 1, 3) temporaries.
+        """
+        for c in range(3):
+            value = np.take(self._diff_xyz[c], w, axis=0)
+            value *= taus
+            value += np.take(self._start_xyz[c], w, axis=0)
+            joints[..., c] = value
 
     def _one_raw(self, head_length: float, w: int) -> np.ndarray:
-        """(N + 1,) :meth:`_raw`'s taus for one length in window ``w``, bit for bit.
+        """(N + 1,) :meth:`_raw_into`'s taus for one length in window ``w``, bit for bit.
 
         On arrays of one length numpy's per-call overhead was 0.6 ms of a
         100-link drag frame; the same operations on floats take a tenth of it.
@@ -455,26 +494,22 @@ class Query:
         return self._lists
 
     def batch(self, head_lengths: np.ndarray) -> Answer:
-        """Answer (T,) lengths inside the windows' span in one vectorised pass."""
+        """Answer (T,) lengths inside the windows' span, vectorised part by part."""
         h = np.asarray(head_lengths, dtype=float)
-        n = self.n
-        w, taus, joints = self._raw(h)
-        if self.schedule is not None:
-            joints, wound = self.schedule.body(joints, h)
-        else:
-            wound = np.zeros(h.shape, int)
-        unwound = np.arange(n + 1)[None, :] >= wound[:, None]
-        off_line = (
-            ~np.column_stack([_on_line(taus[:, :1], tail=True), _on_line(taus[:, 1:])]) & unwound
-        )
-        valid = ~off_line.any(axis=1)
-        bad = np.where(valid, -1, n - np.argmax(off_line[:, ::-1], axis=1))
-        rotation = np.full(h.shape, np.nan)
-        feasible = np.ones(h.shape, bool)
-        if self.circle is not None:
-            rotation, feasible = _close_on_drum(
-                joints, wound, self.circle, self.released, self._cos_k, self._sin_k
-            )
+        size, n = h.shape[0], self.n
+        w, wound = self._window(h), self.wound(h)
+        taus, joints = np.empty((size, n + 1)), np.empty((size, n + 1, 3))
+        valid, bad = np.empty(size, bool), np.empty(size, np.intp)
+        rotation, feasible = np.full(size, np.nan), np.ones(size, bool)
+        for part in self._parts(size):
+            self._raw_into(h[part], w[part], taus[part], joints[part])
+            if self.schedule is not None:
+                self.schedule.free_body(joints[part], h[part])
+            valid[part], bad[part] = _on_lines(taus[part], wound[part])
+            if self.circle is not None:
+                rotation[part], feasible[part] = _close_on_drum(
+                    joints[part], wound[part], self.circle, self.released
+                )
         return Answer(joints, w, taus, wound, rotation, valid, bad, feasible)
 
     def single(self, head_length: float) -> np.ndarray | None:
@@ -603,38 +638,62 @@ def _on_line(taus: np.ndarray, *, tail: bool = False) -> np.ndarray:
     return (taus >= low) & (taus <= 1.0 + TAU_TOL)
 
 
+def _on_lines(taus: np.ndarray, wound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each sample's free joints lie on their units, and the head-most that does not.
+
+    Args:
+        taus: (T, N + 1) Algorithm 2's coefficients.
+        wound: (T,) joints still on the drum (their taus do not count).
+
+    Returns:
+        ``(valid, bad_joint)``: (T,) all free joints on their units; the head-most
+        joint off its unit, or -1.
+    """
+    n = taus.shape[1] - 1
+    free = np.arange(n + 1)[None, :] >= wound[:, None]
+    off_line = ~np.column_stack([_on_line(taus[:, :1], tail=True), _on_line(taus[:, 1:])]) & free
+    valid = ~off_line.any(axis=1)
+    return valid, np.where(valid, -1, n - np.argmax(off_line[:, ::-1], axis=1))
+
+
 def _close_on_drum(
-    joints: np.ndarray,
-    wound: np.ndarray,
-    circle: DrumCircle,
-    release_rotation: float,
-    cos_k: np.ndarray,
-    sin_k: np.ndarray,
+    joints: np.ndarray, wound: np.ndarray, circle: DrumCircle, release_rotation: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Move wound joints onto the drum circle in place; return drum rotation and feasibility.
 
-    ``cos_k``, ``sin_k``: (N + 1,) cos and sin of k times the drum step (see :class:`Query`).
+    The m wound joints of a sample sit one step apart behind the first free joint, the
+    tail at psi = phi + (m - 1) step and joint i at psi - i step. With the (cos, sin) of
+    i step tabulated per column, every sample's slots are one broadcast rotation of
+    (cos psi, sin psi): dense (T, N + 1) arithmetic, where gathering slot indices per
+    wound joint cost three times as much.
     """
     n = joints.shape[1] - 1
     rotation = np.full(joints.shape[0], release_rotation)
     feasible = np.ones(joints.shape[0], bool)
     on = np.flatnonzero(wound > 0)
-    if on.size:
-        m = wound[on]
-        phi, feasible[on] = circle.behind(joints[on, m])
-        rows, cols = np.nonzero(np.arange(n + 1)[None, :] < m[:, None])
-        # Slot k behind the anchor's neighbour is at phi + k step: rotate (cos phi, sin phi)
-        # by precomputed (cos k step, sin k step) instead of evaluating a cosine per joint.
-        k = m[rows] - 1 - cols
-        ck, sk = cos_k, sin_k
-        cp, sp = np.cos(phi)[rows], np.sin(phi)[rows]
-        ca, sa = cp * ck[k] - sp * sk[k], sp * ck[k] + cp * sk[k]
-        r = circle.radius
-        joints[on[rows], cols] = (
-            circle.center + (r * ca)[:, None] * circle.e1 + (r * sa)[:, None] * circle.e2
-        )
-        # The tail's slot started N steps from the exit; the rotation is how far it moved.
-        rotation[on] = n * circle.step - (phi + (m - 1) * circle.step)
+    if not on.size:
+        return rotation, feasible
+    m = wound[on]
+    phi, feasible[on] = circle.behind(joints[on, m])
+    psi = phi + (m - 1) * circle.step  # the tail's slot
+    column = np.arange(n + 1)
+    cos_i, sin_i = np.cos(column * circle.step), np.sin(column * circle.step)
+    cos_psi, sin_psi = np.cos(psi)[:, None], np.sin(psi)[:, None]
+    cos_slot = cos_psi * cos_i + sin_psi * sin_i  # cos(psi - i step)
+    sin_slot = sin_psi * cos_i - cos_psi * sin_i  # sin(psi - i step)
+    wound_joint = column[None, :] < m[:, None]
+    every = on.size == joints.shape[0]
+    part = joints if every else joints[on]
+    r_e1, r_e2 = circle.radius * circle.e1, circle.radius * circle.e2
+    for c in range(3):  # c + r cos e1 + r sin e2, one coordinate at a time
+        value = cos_slot * r_e1[c]
+        value += sin_slot * r_e2[c]
+        value += circle.center[c]
+        np.copyto(part[..., c], value, where=wound_joint)
+    if not every:
+        joints[on] = part
+    # The tail's slot started N steps from the exit; the rotation is how far it moved.
+    rotation[on] = n * circle.step - psi
     return rotation, feasible
 
 
