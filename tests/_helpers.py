@@ -258,6 +258,22 @@ def simulated_live(scene: Scene, owner: int, *, clock: SteppedClock | None = Non
         assert app.device.robot.controller is not None
         assert app.device.start_live(owner) is None
         yield app
+        if clock is not None:
+            brake_live_on(clock, app)
+
+
+def brake_live_on(clock: SteppedClock, app: App) -> None:
+    """End ``app``'s Live loop, if any, braking to rest on ``clock``'s periods.
+
+    On a stepped clock only advancing it lets the loop brake: closing the app
+    without this would wait out the disconnect's join (5 s) for a loop that
+    cannot move.
+    """
+    live = app.device.robot.live
+    if live is None:
+        return
+    live.finish()
+    assert run_until(clock, lambda: not live.running, limit=60.0), "Live braked to rest"
 
 
 def websocket_handshake(port: int, origin: str) -> tuple[int, dict[str, str]]:
