@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from scdm.safety import ControlRegion, holding
@@ -140,13 +140,22 @@ def _dense_distance(region: ControlRegion, points: np.ndarray) -> np.ndarray:
 
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), far=st.floats(1e3, 1e6))
+@example(seed=588, far=11235.0)
 def test_a_far_control_point_widens_only_its_own_blocks_search(seed: int, far: float) -> None:
     """One control point up to a kilometre off (issue 22: 97.6M candidate pairs, a
     MemoryError): the distances stay exact, and the pairs stay near those of the path
-    without it, plus its own few blocks."""
+    without that point, plus its own block's.
+
+    Compared with the path without the point, not with the path before the move: the
+    blocks' radius tiers are grouped from the radii present, so taking the last block's
+    own radius out regroups the others and moves their pairs by a few either way
+    (seed 588 at 11.2 m: 115 more pairs than before the move, 49 more than without the
+    point). Over 400 draws the far block added at most one pair per query; two are
+    allowed, where the blow-up added every block to every query.
+    """
     rng = np.random.default_rng(seed)
     path = _wandering(60, rng)
-    region = ControlRegion(path, 40.0)
+    region = ControlRegion(path[:-1], 40.0)
     moved = path.copy()
     moved[-1] = moved[-2] + far * np.array([1.0, 0.3, -0.2])
     wide = ControlRegion(moved, 40.0)
