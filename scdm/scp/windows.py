@@ -361,10 +361,14 @@ class Query:
         self._rising: list[float] = self._release[: self.n][::-1]
         self._last = len(self.x_end) - 1
         self._circle_floats: tuple[list[float], list[float], list[float], float] | None = None
-        # Wound slot k behind the first free joint is at phi + k step on the drum circle,
+        # Wound slot k behind the first free joint is at phi + k step on the drum circle:
+        # the step's asin and the (cos, sin) of k step are fixed per drum, so they are
+        # tabulated once, for the batch's closure and for the rows below. Slot k is
         # c + cos(phi) A_k + sin(phi) B_k with A_k = r (cos(k step) e1 + sin(k step) e2) and
-        # B_k = r (cos(k step) e2 - sin(k step) e1): the step's asin and the rows are fixed
-        # per drum, so row k holds A_k then B_k, as plain floats for one length at a time.
+        # B_k = r (cos(k step) e2 - sin(k step) e1): row k holds A_k then B_k, as plain
+        # floats for one length at a time.
+        self._cos_k = np.ones(self.n + 1)
+        self._sin_k = np.zeros(self.n + 1)
         self._wound_rows: list[list[float]] = []
         if self.circle is not None:
             self._circle_floats = (
@@ -373,9 +377,10 @@ class Query:
                 self.circle.e2.tolist(),
                 float(self.circle.radius),
             )
+            k_step = np.arange(self.n + 1) * self.circle.step
+            self._cos_k, self._sin_k = np.cos(k_step), np.sin(k_step)
             r, e1, e2 = self.circle.radius, self.circle.e1, self.circle.e2
-            k_step = np.arange(self.n + 1)[:, None] * self.circle.step
-            ck, sk = np.cos(k_step), np.sin(k_step)
+            ck, sk = self._cos_k[:, None], self._sin_k[:, None]
             slot_a, slot_b = r * (ck * e1 + sk * e2), r * (ck * e2 - sk * e1)
             self._wound_rows = np.hstack([slot_a, slot_b]).tolist()
         self._blend_rows: list[list[float]] = (
@@ -508,7 +513,7 @@ class Query:
             valid[part], bad[part] = _on_lines(taus[part], wound[part])
             if self.circle is not None:
                 rotation[part], feasible[part] = _close_on_drum(
-                    joints[part], wound[part], self.circle, self.released
+                    joints[part], wound[part], self.circle, self.released, self._cos_k, self._sin_k
                 )
         return Answer(joints, w, taus, wound, rotation, valid, bad, feasible)
 
@@ -657,15 +662,20 @@ def _on_lines(taus: np.ndarray, wound: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _close_on_drum(
-    joints: np.ndarray, wound: np.ndarray, circle: DrumCircle, release_rotation: float
+    joints: np.ndarray,
+    wound: np.ndarray,
+    circle: DrumCircle,
+    release_rotation: float,
+    cos_i: np.ndarray,
+    sin_i: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Move wound joints onto the drum circle in place; return drum rotation and feasibility.
 
     The m wound joints of a sample sit one step apart behind the first free joint, the
-    tail at psi = phi + (m - 1) step and joint i at psi - i step. With the (cos, sin) of
-    i step tabulated per column, every sample's slots are one broadcast rotation of
-    (cos psi, sin psi): dense (T, N + 1) arithmetic, where gathering slot indices per
-    wound joint cost three times as much.
+    tail at psi = phi + (m - 1) step and joint i at psi - i step. With ``cos_i``,
+    ``sin_i`` the (N + 1,) cos and sin of i step (tabulated by :class:`Query`), every
+    sample's slots are one broadcast rotation of (cos psi, sin psi): dense (T, N + 1)
+    arithmetic, where gathering slot indices per wound joint cost three times as much.
     """
     n = joints.shape[1] - 1
     rotation = np.full(joints.shape[0], release_rotation)
@@ -677,7 +687,6 @@ def _close_on_drum(
     phi, feasible[on] = circle.behind(joints[on, m])
     psi = phi + (m - 1) * circle.step  # the tail's slot
     column = np.arange(n + 1)
-    cos_i, sin_i = np.cos(column * circle.step), np.sin(column * circle.step)
     cos_psi, sin_psi = np.cos(psi)[:, None], np.sin(psi)[:, None]
     cos_slot = cos_psi * cos_i + sin_psi * sin_i  # cos(psi - i step)
     sin_slot = sin_psi * cos_i - cos_psi * sin_i  # sin(psi - i step)
