@@ -368,3 +368,45 @@ def test_the_farthest_corner_is_the_general_kernels(
     np.testing.assert_allclose(
         holding._farthest_corner(pieces, blocks), expected, rtol=1e-9, atol=1e-12 * scale
     )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_points=st.integers(3, 30),
+    n_pieces=st.integers(1, 200),
+    moves=st.integers(1, 6),
+    scale=st.sampled_from([1.0, 30.0, 400.0]),
+)
+def test_a_dragged_regions_cores_are_named_as_a_fresh_regions(
+    seed: int, n_points: int, n_pieces: int, moves: int, scale: float
+) -> None:
+    """with_point renames only the pieces its moved blocks can win or lose, and the
+    names are those a region built afresh gives (its nearest block by centre)."""
+    rng = np.random.default_rng(seed)
+    points = np.cumsum(rng.normal(scale=100.0, size=(n_points, 3)), axis=0)
+    anchors = points[rng.integers(0, n_points, size=n_pieces)]
+    pieces = anchors[:, None] + rng.normal(scale=scale, size=(n_pieces, 3, 3))
+    region = ControlRegion(points, 30.0, pieces, np.zeros(n_pieces))
+    assert len(region.core_blocks) == len(region.cores)  # a drag starts from named cores
+    for _ in range(moves):
+        index = int(rng.integers(0, n_points))
+        region = region.with_point(index, points[index] + rng.normal(scale=scale, size=3))
+        assert "core_blocks" in region.__dict__  # carried, not searched again
+        fresh = ControlRegion(region.control_points, 30.0, pieces, np.zeros(n_pieces))
+        np.testing.assert_array_equal(region.core_blocks, fresh.core_blocks)
+
+
+def test_many_pieces_losing_their_block_are_searched_among_all() -> None:
+    """Past SEARCH_ALL pieces whose nearest block moved, the KD-tree path names them."""
+    from scdm.safety.region import SEARCH_ALL
+
+    rng = np.random.default_rng(7)
+    points = np.cumsum(rng.normal(scale=100.0, size=(12, 3)), axis=0)
+    centre = points[5:8].mean(axis=0)
+    pieces = centre + rng.normal(scale=5.0, size=(3 * SEARCH_ALL, 3, 3))
+    region = ControlRegion(points, 30.0, pieces, np.zeros(len(pieces)))
+    assert (region.core_blocks[region.n_blocks :] == 5).mean() > 0.5
+    moved = region.with_point(6, points[6] + np.array([900.0, -700.0, 300.0]))
+    fresh = ControlRegion(moved.control_points, 30.0, pieces, np.zeros(len(pieces)))
+    np.testing.assert_array_equal(moved.core_blocks, fresh.core_blocks)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Generator, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -424,7 +424,7 @@ class Planner:
                 (c.obstacle_index, c.control_line)
                 for c in check_region(region, self.obstacles).contacts
             ]
-        keys = [points[j : j + 3].tobytes() for j in range(region.n_blocks)]
+        keys = _row_keys(points, ((j, j + 3) for j in range(region.n_blocks)))  # C_j..C_j+2
         missing = [j for j, key in enumerate(keys) if key not in self._block_contacts]
         fresh: dict[bytes, list[tuple[int, int]]] = {}
         for first, last in _runs(missing):
@@ -500,9 +500,8 @@ class Planner:
         keys: list[bytes] = []
         for begin, end, subdivisions in ((0, region.n_blocks, 1), (region.n_blocks, total, 0)):
             spans = [(a, min(a + CHUNK_BLOCKS, end)) for a in range(begin, end, CHUNK_BLOCKS)]
-            kind = [
-                region.cores[a:b].tobytes() + region.core_margins[a:b].tobytes() for a, b in spans
-            ]
+            corners, margins = _row_keys(region.cores, spans), _row_keys(region.core_margins, spans)
+            kind = [c + m for c, m in zip(corners, margins, strict=True)]
             keys += kind
             changed = [
                 (span, key)
@@ -613,6 +612,17 @@ def _path_length(path: np.ndarray) -> float:
 def _control_points(base_points: np.ndarray, path: np.ndarray) -> np.ndarray:
     """The whole control sequence, as :attr:`SlidingControlPoints.control_points`."""
     return np.vstack([base_points, path[1:]])
+
+
+def _row_keys(array: np.ndarray, spans: Iterable[tuple[int, int]]) -> list[bytes]:
+    """``[array[a:b].tobytes() for a, b in spans]``, cut from one copy of the array's bytes.
+
+    A region's keys are its rows' bytes; slicing one buffer costs a tenth of a
+    ``tobytes`` per row, and over 1,500 cores that was most of the keying.
+    """
+    data = np.ascontiguousarray(array).tobytes()
+    size = array[0].nbytes if len(array) else 0
+    return [data[a * size : b * size] for a, b in spans]
 
 
 def _window_count(path: np.ndarray, robot: object) -> int:

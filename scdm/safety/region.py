@@ -180,6 +180,10 @@ def _convex_hull(points: np.ndarray) -> Shell:
     return Shell(points[used], faces.reshape(-1, 3))
 
 
+SEARCH_ALL = 64
+"""Pieces whose nearest block moved, above which a drag frame searches them with a KD-tree."""
+
+
 class _HandedSweep:
     """A holding region's sweep, shared with the regions :meth:`ControlRegion.with_point`
     derives from it, and handed on to the next :meth:`ControlRegion.holding` built from any
@@ -370,8 +374,49 @@ class ControlRegion:
         from scipy.spatial import KDTree  # here: scipy.spatial is slow to import
 
         assert self.pieces is not None
-        _, nearest = KDTree(self.blocks.mean(axis=1)).query(self.pieces.mean(axis=1))
+        blocks, pieces = self._centres
+        _, nearest = KDTree(blocks).query(pieces)
         return np.concatenate([own, np.asarray(nearest, dtype=int).reshape(-1)])
+
+    @functools.cached_property
+    def _centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """The blocks' and the pieces' centres (corner means), as :attr:`core_blocks` names."""
+        assert self.pieces is not None
+        return self.blocks.mean(axis=1), self.pieces.mean(axis=1)
+
+    def _renamed_cores(self, parent: ControlRegion, moved: range) -> np.ndarray | None:
+        """:attr:`core_blocks` of this region, whose blocks ``moved`` differ from ``parent``'s.
+
+        The pieces are the parent's and no other block moved, so a piece's nearest
+        block is its old one or a moved one, unless its old one moved: only those
+        pieces are searched among all blocks. A new KD-tree per drag frame was most of
+        its contact check at 100 links. None when the parent has not named its cores.
+        """
+        named = parent.__dict__.get("core_blocks")
+        if named is None or not self.n_pieces:
+            return None
+        moved_ids = np.arange(moved.start, moved.stop)
+        centres, pieces = parent._centres  # the pieces are the parent's
+        centres = centres.copy()
+        centres[moved_ids] = self.blocks[moved_ids].mean(axis=1)  # the same bits as all rows'
+        self.__dict__["_centres"] = (centres, pieces)
+        nearest = named[self.n_blocks :].copy()
+        moved_from = (nearest >= moved.start) & (nearest < moved.stop)
+        lost, keep = np.flatnonzero(moved_from), np.flatnonzero(~moved_from)
+        if keep.size and moved_ids.size:
+            kept = nearest[keep]
+            best = np.linalg.norm(pieces[keep] - centres[kept], axis=1)
+            to_moved = np.linalg.norm(pieces[keep, None] - centres[moved_ids][None], axis=2)
+            closer = to_moved.min(axis=1) < best
+            nearest[keep[closer]] = moved_ids[to_moved[closer].argmin(axis=1)]
+        if lost.size > SEARCH_ALL:
+            from scipy.spatial import KDTree
+
+            nearest[lost] = np.asarray(KDTree(centres).query(pieces[lost])[1], dtype=int)
+        elif lost.size:
+            gaps = np.linalg.norm(pieces[lost, None] - centres[None], axis=2)
+            nearest[lost] = gaps.argmin(axis=1)
+        return np.concatenate([np.arange(self.n_blocks), nearest])
 
     @classmethod
     def from_points(cls, control_points: object, *, diameter: float) -> ControlRegion:
@@ -719,8 +764,12 @@ class ControlRegion:
         points = self.control_points.copy()
         points[index] = np.asarray(point, dtype=np.float64)
         region = ControlRegion(points, self.diameter, self.pieces, self.margins, self.growth)
-        region._adopt_unmoved_shells(self, _blocks_using(index, self.n_blocks))
+        moved = _blocks_using(index, self.n_blocks)
+        region._adopt_unmoved_shells(self, moved)
         object.__setattr__(region, "_sweep", self._sweep)  # the same body: the same sweep
+        named = region._renamed_cores(self, moved)
+        if named is not None:
+            region.__dict__["core_blocks"] = named  # functools.cached_property's slot
         return region
 
 

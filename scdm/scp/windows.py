@@ -265,15 +265,18 @@ class _KnownLook:
         self.off = off
         self.rows = off - np.arange(n + 2)
         self.cols = np.arange(n + 2)
+        # The known windows' tail joints as plain floats: a look compares three of them
+        # in Python, a tenth of what np.array_equal costs (45 looks in a far drag frame).
+        self.tails: list[list[float]] = known.control[:, 0].tolist() if self.usable else []
 
     def met(self, y: np.ndarray, w: int) -> bool:
         """Window ``w`` (complete once step w - 1 is done) equals the known one on its unit."""
         if not self.first <= w < self.first + len(self.known.control):
             return False
-        old = self.known.control[w - self.first]
         # The tail joint first: a look at three numbers rules out most windows.
-        if not np.array_equal(y[w + self.off, 0], old[0]):
+        if y[w + self.off, 0].tolist() != self.tails[w - self.first]:
             return False
+        old = self.known.control[w - self.first]
         return bool(np.array_equal(y[w + self.rows, self.cols], old))
 
 
