@@ -410,3 +410,33 @@ def test_many_pieces_losing_their_block_are_searched_among_all() -> None:
     moved = region.with_point(6, points[6] + np.array([900.0, -700.0, 300.0]))
     fresh = ControlRegion(moved.control_points, 30.0, pieces, np.zeros(len(pieces)))
     np.testing.assert_array_equal(moved.core_blocks, fresh.core_blocks)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_pieces=st.integers(1, 300),
+    n_moved=st.integers(1, 3),
+    scale=st.sampled_from([1.0, 100.0, 1e4]),
+)
+def test_the_moved_blocks_prefilter_answers_as_measuring_every_piece(
+    seed: int, n_pieces: int, n_moved: int, scale: float
+) -> None:
+    """A reused piece loses its holder when a moved block's centre came within its reach:
+    the prefilter from the moved centres' mean must not miss one, even at the reach's edge."""
+    from scdm.safety.holding import _moved_block_near
+
+    rng = np.random.default_rng(seed)
+    pieces = rng.normal(scale=scale, size=(n_pieces, 3, 3))
+    moved = rng.normal(scale=scale, size=(n_moved, 3, 3))
+    rows = np.flatnonzero(rng.random(n_pieces) < 0.8)
+    centres = (pieces[rows, 0] + pieces[rows, 1] + pieces[rows, 2]) / 3.0
+    gaps = np.linalg.norm(centres[:, None] - moved.mean(axis=1)[None], axis=2).min(axis=1)
+    # Reaches around the true distances, some exactly at them (the test's edge).
+    reach = gaps * rng.choice([0.5, 1.0, 1.0 - 1e-12, 1.0 + 1e-12, 2.0], size=len(rows))
+    limit = reach * (1 + 1e-12) + 1e-9
+    expected = np.zeros(len(rows), dtype=bool)
+    for centre in moved.mean(axis=1):
+        gap = centres - centre
+        expected |= np.einsum("pk,pk->p", gap, gap) <= limit * limit
+    np.testing.assert_array_equal(_moved_block_near(pieces, rows, moved, reach), expected)

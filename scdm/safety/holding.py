@@ -388,12 +388,9 @@ def _reusable(
     count, before = len(pieces), len(previous.pieces)
     n = min(count, before)
     # Bit for bit equal first, on views (no copies of the ~100,000 pieces).
-    head = np.flatnonzero((pieces[:n] == previous.pieces[:n]).all(axis=(1, 2)))
-    tail = (
-        count
-        - n
-        + np.flatnonzero((pieces[count - n :] == previous.pieces[before - n :]).all(axis=(1, 2)))
-    )
+    head = np.flatnonzero(_rows_equal(pieces[:n], previous.pieces[:n]))
+    at_end = _rows_equal(pieces[count - n :], previous.pieces[before - n :])
+    tail = count - n + np.flatnonzero(at_end)
     same = np.zeros(count, dtype=bool)
     same[head] = same[tail] = True
     old_of = np.full(count, -1, dtype=np.intp)
@@ -418,20 +415,72 @@ def _reusable(
     shift = np.concatenate([np.zeros(int(same.sum())), shift[ok]])
     moved = np.flatnonzero((blocks != previous.blocks).any(axis=(1, 2)))
     if moved.size:
-        was_moved = np.zeros(len(blocks), dtype=bool)
-        was_moved[moved] = True
-        touched = was_moved[previous.near[old]].any(axis=1)
-        centers = (pieces[new, 0] + pieces[new, 1] + pieces[new, 2]) / 3.0  # not mean: 4x slower
-        # A moved block that came as near as the candidates' reach may be one of them now.
-        limit = (previous.reach[old] + shift) * (1 + 1e-12) + 1e-9
-        limit *= limit
-        closer = np.zeros(len(new), dtype=bool)
-        for center in blocks[moved].mean(axis=1):  # a drag moves three: one pass each
-            gap = centers - center
-            closer |= np.einsum("pk,pk->p", gap, gap) <= limit
-        keep = ~(touched | closer)
+        keep = ~(
+            _candidate_moved(previous.near, moved, len(blocks))[old]
+            | _moved_block_near(pieces, new, blocks[moved], previous.reach[old] + shift)
+        )
         new, old, shift = new[keep], old[keep], shift[keep]
     return new, old, shift
+
+
+def _rows_equal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P,) whether triangles ``a[p]`` and ``b[p]`` (P, 3, 3) are equal, number for number.
+
+    One comparison, then its nine columns or-ed one by one: ``all(axis=(1, 2))``
+    reduces nine values per row at a third more cost on 100,000 pieces.
+    """
+    differ = a.reshape(len(a), 9) != b.reshape(len(b), 9)
+    out = differ[:, 0].copy()
+    for c in range(1, 9):
+        out |= differ[:, c]
+    return ~out
+
+
+def _candidate_moved(near: np.ndarray, moved: np.ndarray, n_blocks: int) -> np.ndarray:
+    """(P,) whether any of each piece's candidate blocks ``near`` (P, k) is one of ``moved``.
+
+    Column by column: ``any(axis=1)`` over k = 6 booleans cost twice as much.
+    """
+    was_moved = np.zeros(n_blocks, dtype=bool)
+    was_moved[moved] = True
+    out = was_moved[near[:, 0]]
+    for c in range(1, near.shape[1]):
+        out |= was_moved[near[:, c]]
+    return out
+
+
+def _moved_block_near(
+    pieces: np.ndarray, rows: np.ndarray, moved: np.ndarray, reach: np.ndarray
+) -> np.ndarray:
+    """(R,) whether a moved block's centre came within ``reach`` (R,) of piece ``rows``' centre.
+
+    A moved block that came as near as a piece's candidates' reach may be one of
+    them now. All pieces are first measured from the moved centres' mean: one
+    farther than ``reach`` plus the centres' spread from it (with room for
+    rounding) is farther than ``reach`` from each, by the triangle inequality; the
+    few others are measured from each centre, as the test was written before.
+    """
+    centres = moved.mean(axis=1)
+    hub = centres.mean(axis=0)
+    spread = float(np.sqrt(np.einsum("mk,mk->m", centres - hub, centres - hub).max()))
+    whole = (pieces[:, 0] + pieces[:, 1] + pieces[:, 2]) / 3.0
+    whole -= hub
+    far2 = np.einsum("pk,pk->p", whole, whole)[rows]
+    limit = reach * (1 + 1e-12) + 1e-9
+    room = (limit + spread) * (1 + 1e-9) + 1e-6
+    maybe = np.flatnonzero(far2 <= room * room)
+    out = np.zeros(len(rows), dtype=bool)
+    if not maybe.size:
+        return out
+    picked = rows[maybe]
+    at = (pieces[picked, 0] + pieces[picked, 1] + pieces[picked, 2]) / 3.0  # not mean: 4x slower
+    bound = limit[maybe] * limit[maybe]
+    hit = np.zeros(maybe.size, dtype=bool)
+    for centre in centres:  # a drag moves three: one pass each
+        gap = at - centre
+        hit |= np.einsum("pk,pk->p", gap, gap) <= bound
+    out[maybe] = hit
+    return out
 
 
 def _moved_by(
