@@ -49,7 +49,8 @@ GROUP = 16
 DRUM_GRID = 4
 """Grid angles per drum step for the wound links (margin r (1 - cos(step / 8)))."""
 BATCH = 4096
-"""Pieces handled per batch when finding their blocks."""
+"""Pieces handled per batch when finding and measuring their blocks: temporaries that stay
+in the cache (whole arrays of 20,000 pieces made each operation wait on memory)."""
 CANDIDATE_BLOCKS = 6
 """Blocks (nearest by centre) checked for holding a piece."""
 ABSORB = 0.005
@@ -532,38 +533,73 @@ def _farthest_corner(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray:
     points per triangle, in squared distances and with dot products written out
     (1.7 times faster on the many pieces an edit re-measures); a degenerate
     block acts as its segments, as there.
+
+    Some 90 array operations per call: on the 20,000 pieces an edit re-measures
+    their temporaries outgrow the cache and each operation waits on memory, so
+    the pieces go :data:`BATCH` at a time (four times faster), each coordinate
+    its own contiguous array (x, y, z of the corners; the same operations, so the
+    same bits, at two thirds of the cost of strided components).
     """
-    a, b, c = blocks[:, None, 0], blocks[:, None, 1], blocks[:, None, 2]
-    e0, e1, e2 = b - a, c - a, c - b
+    if len(pieces) <= BATCH:
+        return _farthest_corner_batch(pieces, blocks)
+    out = np.empty(len(pieces))
+    for start in range(0, len(pieces), BATCH):
+        sl = slice(start, start + BATCH)
+        out[sl] = _farthest_corner_batch(pieces[sl], blocks[sl])
+    return out
+
+
+def _farthest_corner_batch(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """:func:`_farthest_corner` of one batch."""
+    corners = _coordinates(pieces)  # (P, 3) per coordinate: the three corners
+    a, b, c = (_coordinates(blocks[:, i, None]) for i in range(3))  # (P, 1) per coordinate
+    e0, e1, e2 = _minus(b, a), _minus(c, a), _minus(c, b)
     d00, d01, d11, d22 = _dot3(e0, e0), _dot3(e0, e1), _dot3(e1, e1), _dot3(e2, e2)
     den = d00 * d11 - d01 * d01
     ok = den > 1e-20 * d00 * d11
     inv = np.where(ok, 1.0 / np.where(ok, den, 1.0), 0.0)
-    w = pieces - a
+    w = _minus(corners, a)
     d20, d21 = _dot3(w, e0), _dot3(w, e1)
     v = (d11 * d20 - d01 * d21) * inv  # barycentric coordinates of the foot on the plane
     u = (d00 * d21 - d01 * d20) * inv
     inside = ok & (v >= 0.0) & (u >= 0.0) & (v + u <= 1.0)
-    from_b = pieces - b
+    from_b = _minus(corners, b)
     edges = np.minimum(
         np.minimum(_to_segment2(w, e0, d00, d20), _to_segment2(w, e1, d11, d21)),
         _to_segment2(from_b, e2, d22, _dot3(from_b, e2)),
     )
-    off = w - v[..., None] * e0 - u[..., None] * e1
+    off = tuple(wk - v * ek - u * fk for wk, ek, fk in zip(w, e0, e1, strict=True))
     squared = np.where(inside, np.minimum(_dot3(off, off), edges), edges)
     return np.sqrt(squared.max(axis=1))
 
 
-def _dot3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1] + u[..., 2] * v[..., 2]
+Coordinates = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""A field of 3-vectors as its x, y and z arrays."""
+
+
+def _coordinates(points: np.ndarray) -> Coordinates:
+    """The x, y and z of ``points`` (..., 3), each a contiguous array."""
+    return (
+        np.ascontiguousarray(points[..., 0]),
+        np.ascontiguousarray(points[..., 1]),
+        np.ascontiguousarray(points[..., 2]),
+    )
+
+
+def _minus(p: Coordinates, q: Coordinates) -> Coordinates:
+    return (p[0] - q[0], p[1] - q[1], p[2] - q[2])
+
+
+def _dot3(u: Coordinates, v: Coordinates) -> np.ndarray:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
 def _to_segment2(
-    w: np.ndarray, edge: np.ndarray, length2: np.ndarray, along: np.ndarray
+    w: Coordinates, edge: Coordinates, length2: np.ndarray, along: np.ndarray
 ) -> np.ndarray:
     """Squared distance from ``start + w`` to the segment from ``start`` along ``edge``."""
     t = np.clip(np.where(length2 > 0.0, along / np.where(length2 > 0.0, length2, 1.0), 0.0), 0, 1)
-    off = w - t[..., None] * edge
+    off = (w[0] - t * edge[0], w[1] - t * edge[1], w[2] - t * edge[2])
     return _dot3(off, off)
 
 
