@@ -137,9 +137,11 @@ def body_sweep(
 
 def _quads(a0: np.ndarray, a1: np.ndarray, b1: np.ndarray, b0: np.ndarray) -> np.ndarray:
     """The convex quadrilaterals (a0, a1, b1, b0) (Q, 3) each as two triangles (2Q, 3, 3)."""
-    first = np.stack([a0, a1, b1], axis=1)
-    second = np.stack([a0, b1, b0], axis=1)
-    return np.stack([first, second], axis=1).reshape(-1, 3, 3)
+    out = np.empty((len(a0), 2, 3, 3))
+    for corner, (first, second) in enumerate(((a0, a0), (a1, b1), (b1, b0))):
+        out[:, 0, corner] = first
+        out[:, 1, corner] = second
+    return out.reshape(-1, 3, 3)
 
 
 def _window_quads(
@@ -169,17 +171,26 @@ def _window_quads(
     lo, hi = which[: w.size], which[w.size :][w]
     a0, a1 = joints[lo, j], joints[hi, j]
     b0, b1 = joints[lo, j + 1], joints[hi, j + 1]
-    tail = j == 0
-    if tail.any():
+    finite = np.isfinite(joints).all(axis=2)  # per length and joint: a corner's three numbers
+    a0_finite = finite[lo, j]
+    tail = np.flatnonzero(j == 0)
+    if tail.size:
         control = windows.control
         reach = tail_reach[w[tail]]
+        behind = reach < 0.0
         a0[tail] = np.where(
-            (reach < 0.0)[:, None],
+            behind[:, None],
             control[w[tail], 0] + reach[:, None] * (control[w[tail], 1] - control[w[tail], 0]),
             a0[tail],
         )
+        a0_finite[tail[behind]] = True  # on its unit, behind it: control points are finite
     quads = _quads(a0, a1, b1, b0)
-    quads = quads[np.isfinite(quads).all(axis=(1, 2))]  # no configuration: nothing to hold
+    # No configuration (NaN corners): nothing to hold. Each triangle is kept when its three
+    # corners are finite, found from the joints' table, not from the 2Q x 9 numbers.
+    both = a0_finite & finite[hi, j + 1]
+    keep = np.stack([both & finite[hi, j], both & finite[lo, j + 1]], axis=1).reshape(-1)
+    if not keep.all():
+        quads = quads[keep]
     return quads, np.zeros(len(quads))
 
 
