@@ -232,17 +232,19 @@ def _wavefront(
             look_at += KNOWN_CHECK_EVERY
 
     x_end = x0 + np.cumsum(d_head)
-    j_all = np.arange(n)
-    w_new = w_all[: min(met, m) + 1]
-    x = y[w_new[:, None] - np.arange(n + 2)[None, :] + off, np.arange(n + 2)[None, :]]
+    count = min(met, m) + 1  # windows computed here (the last one's start is the final joints)
+    x = _unskewed(y, count, off)
     # The recursion's own cosines (every window's, each computed once on its diagonal):
     # recomputing them from the control points was half of a drag frame's solve.
-    cos_theta = np.clip(cy[w_new[:-1, None] - j_all[None, :] + off, j_all[None, :]], -1.0, 1.0)
-    final = x[m, : n + 1] if met == m else known.final  # type: ignore[union-attr]
+    cos_theta = np.clip(_unskewed(cy, count - 1, off), -1.0, 1.0)
     if met < m:
         tail = met - look.first  # type: ignore[union-attr]
         x = np.concatenate([x[:met], known.control[tail:]])  # type: ignore[union-attr]
         cos_theta = np.concatenate([cos_theta, known.cos_theta[tail:]])  # type: ignore[union-attr]
+        final = known.final  # type: ignore[union-attr]
+    else:
+        x = np.ascontiguousarray(x)
+        final = x[m, : n + 1]
     return Windows(
         control=x[:m],
         cos_theta=cos_theta,
@@ -250,6 +252,23 @@ def _wavefront(
         x_end=x_end,
         final=final,
         source=source[1:],
+    )
+
+
+def _unskewed(skewed: np.ndarray, count: int, off: int) -> np.ndarray:
+    """Windows ``0..count - 1`` of the wavefront's skewed storage, as a view: X[w, j].
+
+    Row s + off of the storage holds cell (s + j, j), so cell (w, j) is at row
+    w - j + off: a constant step apart in memory along both w and j, which a
+    strided view reads without the fancy index's gather (a tenth of a drag frame's
+    windows on 100 links).
+    """
+    row, col = skewed.strides[:2]
+    return np.lib.stride_tricks.as_strided(
+        skewed[off:],
+        shape=(count,) + skewed.shape[1:],
+        strides=(row, col - row) + skewed.strides[2:],
+        writeable=False,
     )
 
 
