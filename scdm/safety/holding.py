@@ -367,7 +367,9 @@ def _nearest_holders(pieces: np.ndarray, blocks: np.ndarray, previous: Sweep | N
         moved = shift > 0.0
         rows = new[moved]
         dist[rows] = _farthest_corner(pieces[rows], blocks[near[rows, best[rows]]])
-    todo = np.setdiff1d(np.arange(len(pieces)), new, assume_unique=True)
+    unheld = np.ones(len(pieces), dtype=bool)
+    unheld[new] = False
+    todo = np.flatnonzero(unheld)  # as setdiff1d, without its sort of 100,000 rows
     if todo.size:
         wide = min(k + 1, len(blocks))
         found, nearest = KDTree(blocks.mean(axis=1)).query(pieces[todo].mean(axis=1), k=wide)
@@ -502,7 +504,9 @@ def _moved_by(
     out = np.full(len(rows), np.inf)
     has = np.flatnonzero(old >= 0)
     delta = pieces[rows[has]] - before[old[has]]
-    out[has] = np.sqrt(np.einsum("pck,pck->pc", delta, delta).max(axis=1))
+    moved2 = np.einsum("pck,pck->pc", delta, delta)
+    # The farthest of the three corners, column by column (max(axis=1) costs twice as much).
+    out[has] = np.sqrt(np.maximum(np.maximum(moved2[:, 0], moved2[:, 1]), moved2[:, 2]))
     return out
 
 
