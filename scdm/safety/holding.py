@@ -171,7 +171,8 @@ def _window_quads(
     lo, hi = which[: w.size], which[w.size :][w]
     a0, a1 = joints[lo, j], joints[hi, j]
     b0, b1 = joints[lo, j + 1], joints[hi, j + 1]
-    finite = np.isfinite(joints).all(axis=2)  # per length and joint: a corner's three numbers
+    # Per length and joint: a corner's three numbers are finite.
+    finite = np.asarray(np.isfinite(joints).all(axis=2))
     a0_finite = finite[lo, j]
     tail = np.flatnonzero(j == 0)
     if tail.size:
@@ -583,7 +584,7 @@ def _farthest_corner_batch(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray
         np.minimum(_to_segment2(w, e0, d00, d20), _to_segment2(w, e1, d11, d21)),
         _to_segment2(from_b, e2, d22, _dot3(from_b, e2)),
     )
-    off = tuple(wk - v * ek - u * fk for wk, ek, fk in zip(w, e0, e1, strict=True))
+    off = (w[0] - v * e0[0] - u * e1[0], w[1] - v * e0[1] - u * e1[1], w[2] - v * e0[2] - u * e1[2])
     squared = np.where(inside, np.minimum(_dot3(off, off), edges), edges)
     return np.sqrt(squared.max(axis=1))
 
