@@ -439,28 +439,25 @@ def _reusable(
 
 
 def _rows_equal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(P,) whether triangles ``a[p]`` and ``b[p]`` (P, 3, 3) are equal, number for number.
-
-    One comparison, then its nine columns or-ed one by one: ``all(axis=(1, 2))``
-    reduces nine values per row at a third more cost on 100,000 pieces.
-    """
-    differ = a.reshape(len(a), 9) != b.reshape(len(b), 9)
-    out = differ[:, 0].copy()
-    for c in range(1, 9):
-        out |= differ[:, c]
-    return ~out
+    """(P,) whether triangles ``a[p]`` and ``b[p]`` (P, 3, 3) are equal, number for number."""
+    return ~_any_per_row(a.reshape(len(a), 9) != b.reshape(len(b), 9))
 
 
 def _candidate_moved(near: np.ndarray, moved: np.ndarray, n_blocks: int) -> np.ndarray:
-    """(P,) whether any of each piece's candidate blocks ``near`` (P, k) is one of ``moved``.
-
-    Column by column: ``any(axis=1)`` over k = 6 booleans cost twice as much.
-    """
+    """(P,) whether any of each piece's candidate blocks ``near`` (P, k) is one of ``moved``."""
     was_moved = np.zeros(n_blocks, dtype=bool)
     was_moved[moved] = True
-    out = was_moved[near[:, 0]]
-    for c in range(1, near.shape[1]):
-        out |= was_moved[near[:, c]]
+    return _any_per_row(was_moved[near])
+
+
+def _any_per_row(flags: np.ndarray) -> np.ndarray:
+    """``flags.any(axis=1)`` for (P, k) flags, or-ed column by column.
+
+    Reducing a few values per row costs numpy twice as much on 100,000 rows.
+    """
+    out = flags[:, 0].copy()
+    for c in range(1, flags.shape[1]):
+        out |= flags[:, c]
     return out
 
 
@@ -478,17 +475,16 @@ def _moved_block_near(
     centres = moved.mean(axis=1)
     hub = centres.mean(axis=0)
     spread = float(np.sqrt(np.einsum("mk,mk->m", centres - hub, centres - hub).max()))
-    whole = (pieces[:, 0] + pieces[:, 1] + pieces[:, 2]) / 3.0
-    whole -= hub
-    far2 = np.einsum("pk,pk->p", whole, whole)[rows]
+    every = (pieces[:, 0] + pieces[:, 1] + pieces[:, 2]) / 3.0  # not mean: 4x slower
+    from_hub = every - hub
+    far2 = np.einsum("pk,pk->p", from_hub, from_hub)[rows]
     limit = reach * (1 + 1e-12) + 1e-9
     room = (limit + spread) * (1 + 1e-9) + 1e-6
     maybe = np.flatnonzero(far2 <= room * room)
     out = np.zeros(len(rows), dtype=bool)
     if not maybe.size:
         return out
-    picked = rows[maybe]
-    at = (pieces[picked, 0] + pieces[picked, 1] + pieces[picked, 2]) / 3.0  # not mean: 4x slower
+    at = every[rows[maybe]]
     bound = limit[maybe] * limit[maybe]
     hit = np.zeros(maybe.size, dtype=bool)
     for centre in centres:  # a drag moves three: one pass each
@@ -589,11 +585,11 @@ def _farthest_corner_batch(pieces: np.ndarray, blocks: np.ndarray) -> np.ndarray
     return np.sqrt(squared.max(axis=1))
 
 
-Coordinates = tuple[np.ndarray, np.ndarray, np.ndarray]
+_Coordinates = tuple[np.ndarray, np.ndarray, np.ndarray]
 """A field of 3-vectors as its x, y and z arrays."""
 
 
-def _coordinates(points: np.ndarray) -> Coordinates:
+def _coordinates(points: np.ndarray) -> _Coordinates:
     """The x, y and z of ``points`` (..., 3), each a contiguous array."""
     return (
         np.ascontiguousarray(points[..., 0]),
@@ -602,16 +598,16 @@ def _coordinates(points: np.ndarray) -> Coordinates:
     )
 
 
-def _minus(p: Coordinates, q: Coordinates) -> Coordinates:
+def _minus(p: _Coordinates, q: _Coordinates) -> _Coordinates:
     return (p[0] - q[0], p[1] - q[1], p[2] - q[2])
 
 
-def _dot3(u: Coordinates, v: Coordinates) -> np.ndarray:
+def _dot3(u: _Coordinates, v: _Coordinates) -> np.ndarray:
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
 def _to_segment2(
-    w: Coordinates, edge: Coordinates, length2: np.ndarray, along: np.ndarray
+    w: _Coordinates, edge: _Coordinates, length2: np.ndarray, along: np.ndarray
 ) -> np.ndarray:
     """Squared distance from ``start + w`` to the segment from ``start`` along ``edge``."""
     t = np.clip(np.where(length2 > 0.0, along / np.where(length2 > 0.0, length2, 1.0), 0.0), 0, 1)
