@@ -993,7 +993,9 @@ class App:
                 self.gizmo = self.view.add_gizmo(self.gizmo_events.submit)
                 self.highlight.clear()
                 self.panels.scene_changed(scene)
-            self.view.show(frame, selected=snap.selected, handle=snap.handle)
+            self.view.show(
+                frame, selected=snap.selected, handle=snap.handle, handle_id=snap.handle_id
+            )
             self.marker.show(self.scene, frame.path, snap.selected)
             self.panels.show_frame(frame, snap)
             self._show_rscp(snap.version)

@@ -28,7 +28,7 @@ from scdm.hardware import Controller, ControllerTrajectory, RunRecorder, Stepped
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
-from scdm_app.server.ordered import InOrder
+from scdm_app.server.ordered import InOrder, Pose
 from scdm_app.server.origin import make_server
 from scdm_app.view.lighting import configure_lighting
 
@@ -521,6 +521,22 @@ def drag_mouse(
         page.mouse.move(start[0] + step[0] * k, start[1] + step[1] * k)
         time.sleep(0.03)
     page.mouse.up()
+
+
+def sent_pose(handle: Any, point_mm: Any) -> Pose:
+    """The pose a browser's update message carries, put on ``handle`` as viser puts it.
+
+    Give the handlers this copy, not the shared handle: the app's worker may move
+    the handle between a test's write and a handler's read, as it cannot move a
+    message that has arrived.
+
+    Args:
+        handle: the transform control the browser drags.
+        point_mm: where the browser put it (mm; may be hostile: NaN, huge).
+    """
+    position = tuple(float(v) * MM for v in np.asarray(point_mm, dtype=float))
+    handle.position = position
+    return Pose(str(handle.name), position, tuple(float(v) for v in handle.wxyz))  # type: ignore[arg-type]
 
 
 def call_back(callback: Callable[[Any], Any], event: Any, timeout: float = 30.0) -> None:

@@ -22,7 +22,7 @@ from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import DEAD_MAN
-from tests._helpers import loop_of, run_until, serve, simulated_live, wait_for
+from tests._helpers import loop_of, run_until, sent_pose, serve, simulated_live, wait_for
 
 HOLDER, WATCHER = 11, 22
 
@@ -144,8 +144,7 @@ def test_a_watcher_cannot_edit_the_path_or_open_a_scene(
     app.select(3)
     assert app.wait_frame()
     app.handle_gizmo(Event(watcher, handle, "start"))
-    handle.position = tuple((path[3] + up) * MM)
-    app.handle_gizmo(Event(watcher, handle, "update"))
+    app.handle_gizmo(Event(watcher, sent_pose(handle, path[3] + up), "update"))
     app.handle_gizmo(Event(watcher, handle, "end"))
     app.move_point(3, path[3] + up, client=watcher)  # a typed position
     app.insert_after_selected(client=watcher)

@@ -32,7 +32,7 @@ from scdm_app.panels.control import head_view
 from scdm_app.state.commit import QUIET_S, Commits
 from scdm_app.view.selection import NODE
 from tests import test_app_server as on_server
-from tests._helpers import open_app, recorded_moves, simulated_live, wait_for
+from tests._helpers import open_app, recorded_moves, sent_pose, simulated_live, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 BROWSER = 7
@@ -77,9 +77,8 @@ def drag(app: App, points_mm: list[np.ndarray]) -> None:
     """Drag the handle through ``points_mm`` like a browser: start, updates, end."""
     handle = app.gizmo
     for phase, point in [("start", None)] + [("update", p) for p in points_mm] + [("end", None)]:
-        if point is not None:
-            handle.position = tuple(np.asarray(point) * MM)
-        app.handle_gizmo(type("Gizmo", (), {"phase": phase, "target": handle})())
+        target = handle if point is None else sent_pose(handle, point)
+        app.handle_gizmo(type("Gizmo", (), {"phase": phase, "target": target})())
 
 
 # The viser server, the demo scene and the app on them are test_app_server's fixtures.

@@ -48,7 +48,7 @@ from scdm_app.server.guard import (
     check_value,
 )
 from scdm_app.server.origin import FRAME_HEADERS, MAX_MESSAGE_BYTES
-from tests._helpers import serve, wait_for, websocket_handshake
+from tests._helpers import sent_pose, serve, wait_for, websocket_handshake
 
 PART = 512 * 1024  # what viser's browser sends per upload part
 
@@ -400,8 +400,8 @@ def test_a_step_or_drag_beyond_the_scene_bound_is_refused_where_it_is(app: App) 
     np.testing.assert_array_equal(app.editor.path, path)
     app.select(3)
     handle = app.gizmo
-    event = type("E", (), {"target": handle, "phase": "update", "client_id": 7, "client": None})
-    handle.position = (1e300, 0.0, 0.0)
+    target = sent_pose(handle, (1e300 / MM, 0.0, 0.0))
+    event = type("E", (), {"target": target, "phase": "update", "client_id": 7, "client": None})
     app.handle_gizmo(event)
     title, body = app.panels.notices[-1]
     assert title == "Drag refused" and "outside the scene's bounds" in body

@@ -26,7 +26,15 @@ from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop, _edit_refusal
-from tests._helpers import loop_of, pace_until, run_until, serve, simulated_live, wait_for
+from tests._helpers import (
+    loop_of,
+    pace_until,
+    run_until,
+    sent_pose,
+    serve,
+    simulated_live,
+    wait_for,
+)
 
 OWNER = 11
 HEAD = 40.0
@@ -94,8 +102,7 @@ def drag(app: App, index: int, offset: np.ndarray) -> None:
     start = app.editor.path[index].copy()
     handle = app.gizmo
     app.handle_gizmo(Gizmo(handle, "start"))
-    handle.position = tuple((start + offset) * MM)
-    app.handle_gizmo(Gizmo(handle, "update"))
+    app.handle_gizmo(Gizmo(sent_pose(handle, start + offset), "update"))
     app.handle_gizmo(Gizmo(handle, "end"))
 
 

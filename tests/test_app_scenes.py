@@ -23,7 +23,7 @@ from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.compute.motion import Motion, uniform_motion
 from scdm_app.compute.verdict import SendRequest, judge
-from tests._helpers import local_server, open_app, wait_for
+from tests._helpers import local_server, open_app, sent_pose, wait_for
 
 FIRST, SECOND = demo_scene_path(), app_scene_path()
 
@@ -103,8 +103,8 @@ def test_a_drag_begun_before_another_scene_opened_moves_nothing_of_it(app: App) 
     assert app.wait_frame()
     second = Scene.load(SECOND)
     handle = app.gizmo
-    handle.position = tuple((second.path[1] + np.array([1177.0, 0.0, 0.0])) * MM)
-    app.handle_gizmo(Gizmo(handle, "update", 7))  # browser 7's drag goes on
+    moved = sent_pose(handle, second.path[1] + np.array([1177.0, 0.0, 0.0]))
+    app.handle_gizmo(Gizmo(moved, "update", 7))  # browser 7's drag goes on
     assert app.wait_frame()
     np.testing.assert_array_equal(app.editor.path, second.path)
     assert not app.editor.in_gesture and not app.editor.can_undo

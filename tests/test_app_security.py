@@ -20,7 +20,7 @@ from scdm.scene.bounds import MAX_SCENE_BYTES
 from scdm_app import App
 from scdm_app._markup import md_text
 from scdm_app._units import MM
-from tests._helpers import call_back, serve
+from tests._helpers import call_back, sent_pose, serve
 
 
 class Event:
@@ -32,10 +32,9 @@ class Event:
 
 def gizmo(app: App, phase: str, client_id: int, point_mm: np.ndarray | None = None) -> None:
     handle = app.gizmo
-    if point_mm is not None:
-        handle.position = tuple(np.asarray(point_mm) * MM)
+    target = handle if point_mm is None else sent_pose(handle, point_mm)
     for cb in list(handle._impl_aux.update_cb):
-        call_back(cb, Event(handle, phase, client_id))
+        call_back(cb, Event(target, phase, client_id))
 
 
 def upload(app: App, name: str, content: bytes) -> None:
@@ -96,6 +95,29 @@ def test_two_browsers_drag_two_points_at_once(app: App) -> None:
     np.testing.assert_allclose(app.editor.path[3], a + 1.0)
     np.testing.assert_allclose(app.editor.path[8], b + 1.0)
     assert not app.editor.in_gesture
+
+
+def test_a_shift_by_another_browser_leaves_the_held_gizmo_where_the_hand_put_it(app: App) -> None:
+    # The server writes the shared gizmo's pose; were it to write the dragged point's
+    # last applied position whenever that point's index shifts, a pose the browser has
+    # just sent could be overwritten before its update is read, and the move lost.
+    reopen(app)
+    app.select(6)
+    gizmo(app, "start", client_id=1)
+    assert app.wait_idle(60)
+    held = tuple(float(v) for v in (app.editor.path[6] + np.array([30.0, -20.0, 5.0])) * MM)
+    app.gizmo.position = held  # the browser's pose, its update not handled yet
+    app.select(2)
+    app.delete_selected()  # browser B: A's point is now 5
+    assert app.wait_idle(60)
+    np.testing.assert_array_equal(app.gizmo.position, held)
+    gizmo(app, "update", client_id=1)
+    gizmo(app, "end", client_id=1)
+    assert app.wait_idle(60)
+    np.testing.assert_allclose(app.editor.path[5] * MM, held)
+    app.select(3)  # a new selection once the drag is over: the gizmo goes to it
+    assert app.wait_idle(60)
+    np.testing.assert_allclose(app.gizmo.position, app.editor.path[3] * MM)
 
 
 def test_a_dragged_point_deleted_by_another_browser_moves_nothing_more(app: App) -> None:

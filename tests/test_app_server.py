@@ -23,7 +23,8 @@ from scdm_app import App
 from scdm_app._main import main
 from scdm_app._units import MM
 from scdm_app.compute.player import TICK
-from tests._helpers import call_back, local_server, open_app, run_until, wait_for
+from scdm_app.server.ordered import Pose
+from tests._helpers import call_back, local_server, open_app, run_until, sent_pose, wait_for
 
 TOL = 2e-5  # m; the scene is sent as float32
 
@@ -52,14 +53,14 @@ def drag(app: App, points_mm: list[np.ndarray]) -> None:
     handle = app.gizmo
     fire(handle, "start")
     for p in points_mm:
-        handle.position = tuple(np.asarray(p) * MM)
-        fire(handle, "update")
+        fire(handle, "update", sent_pose(handle, p))
     fire(handle, "end")
 
 
-def fire(handle: viser.TransformControlsHandle, phase: str) -> None:
+def fire(handle: viser.TransformControlsHandle, phase: str, pose: Pose | None = None) -> None:
+    """Run the handle's callbacks on one phase; an update carries the pose it was sent with."""
     for cb in list(handle._impl_aux.update_cb):
-        call_back(cb, GizmoEvent(handle, phase))
+        call_back(cb, GizmoEvent(handle if pose is None else pose, phase))
 
 
 def click(button: object) -> None:
@@ -262,8 +263,7 @@ def test_a_fast_drag_never_queues_work(app: App, demo: Scene) -> None:
     last = demo.path[10]
     for i in range(300):  # far faster than the worker can draw
         last = demo.path[10] + np.array([0.0, 0.2 * i, 0.0])
-        handle.position = tuple(last * MM)
-        fire(handle, "update")
+        fire(handle, "update", sent_pose(handle, last))
     fire(handle, "end")
     assert app.wait_idle()
     assert app.worker.frames - frames < 150
@@ -359,8 +359,9 @@ def test_save_export_and_load(app: App, demo: Scene, scenes_dir) -> None:
 
 def test_callbacks_never_raise(app: App) -> None:
     handle = app.gizmo
-    handle.position = (float("nan"), 0.0, 0.0)
-    fire(handle, "update")  # refused with a located notification, not raised
+    fire(
+        handle, "update", sent_pose(handle, (float("nan"), 0.0, 0.0))
+    )  # refused with a located notification, not raised
     app.select(0)  # path[0] is fixed: notified, not raised
     app.panels.position.value = (1.0, 2.0, 3.0)
     assert app.wait_idle()

@@ -24,6 +24,7 @@ from scdm import Scene, demo_scene_path
 from scdm.scene import bundled_scene_path
 from scdm_app import App
 from scdm_app._units import MM
+from scdm_app.server.ordered import Pose
 from scdm_app.state.drag import (
     MAX_TURN_DEG,
     drag_gain,
@@ -48,7 +49,7 @@ from scdm_app.view.camera import (
     with_radius,
 )
 from scdm_app.view.tools import frame_points_mm
-from tests._helpers import call_back, serve, wait_for
+from tests._helpers import call_back, sent_pose, serve, wait_for
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
@@ -264,6 +265,45 @@ def test_grow_is_one_undo_step_and_frees_drags_past_the_kept_points() -> None:
     assert not editor.can_undo
 
 
+edit_op = st.tuples(
+    st.sampled_from(["insert", "delete", "move", "step", "grow"]), st.integers(0, 9)
+)
+
+
+@given(ops=st.lists(edit_op, max_size=12), grabbed=st.integers(1, 5))
+def test_a_point_keeps_its_handle_id_through_inserts_and_deletes_of_others(
+    ops: list[tuple[str, int]], grabbed: int
+) -> None:
+    # The gizmo jumps when the handle's id changes; a shift of the dragged point's
+    # index by another browser's edit must not change it, nor may two points share one.
+    editor = PathEditor(np.array([[100.0 * i, 10.0 * (i % 2), 0.0] for i in range(6)]))
+    editor.select(grabbed)
+    editor.begin_gesture("hand")
+    held = editor.snapshot().handle_id
+    tags = list(range(len(editor.path)))  # the model: which original point sits where
+    for op, at in ops:
+        k = len(editor.path)
+        index = 1 + at % (k - 1)
+        if op == "insert":
+            editor.insert_after(index)
+            tags.insert(index + 1, -1)
+        elif op == "delete" and editor.delete(index):
+            del tags[index]
+        elif op == "move":
+            editor.move(index, editor.path[index] + 3.0)
+        elif op == "step":
+            editor.step_move(step=50.0, alpha_deg=10.0, beta_deg=0.0, up=np.array([0, 0, 1.0]))
+            tags.append(-1)
+        elif op == "grow" and editor.grow(max(2, k - 1), np.array([[9e3, 0, 0.0]]), record=True):
+            tags = tags[: max(2, k - 1)] + [-1]
+        snap = editor.snapshot()
+        assert len(set(editor._ids.tolist())) == len(editor.path)
+        if grabbed in tags:
+            assert snap.handle == tags.index(grabbed) and snap.handle_id == held
+        else:  # the dragged point is gone: the gizmo goes to the selection, another point
+            assert editor.dragged("hand") is None and snap.handle_id != held
+
+
 # -- the app on a real server -----------------------------------------------------------------
 
 
@@ -277,9 +317,10 @@ class Event:
         self.client_id = None
 
 
-def fire(handle: Any, phase: str) -> None:
+def fire(handle: Any, phase: str, pose: Pose | None = None) -> None:
+    """Run the handle's callbacks on one phase; an update carries the pose it was sent with."""
     for cb in list(handle._impl_aux.update_cb):
-        call_back(cb, Event(handle, phase))
+        call_back(cb, Event(handle if pose is None else pose, phase))
 
 
 @pytest.fixture
@@ -326,8 +367,7 @@ def test_snapped_point_drags(app: App) -> None:
     start = app.editor.path[5].copy()
     gizmo = app.gizmo
     fire(gizmo, "start")
-    gizmo.position = tuple((start + np.array([13.0, -31.0, 7.0])) * MM)
-    fire(gizmo, "update")
+    fire(gizmo, "update", sent_pose(gizmo, start + np.array([13.0, -31.0, 7.0])))
     fire(gizmo, "end")
     p = app.editor.path[5]
     np.testing.assert_allclose(p / 25.0, np.round(p / 25.0), atol=1e-9)
@@ -336,8 +376,7 @@ def test_snapped_point_drags(app: App) -> None:
     start = app.editor.path[5].copy()
     t = tangent_at(app.editor.path, 5)
     fire(gizmo, "start")
-    gizmo.position = tuple((start + np.array([40.0, 60.0, -20.0])) * MM)
-    fire(gizmo, "update")
+    fire(gizmo, "update", sent_pose(gizmo, start + np.array([40.0, 60.0, -20.0])))
     fire(gizmo, "end")
     d = app.editor.path[5] - start
     assert np.linalg.norm(d) > 1.0
@@ -436,10 +475,9 @@ def test_a_zoomed_out_drag_moves_the_point_at_most_the_set_distance_per_pixel(
     gizmo = app.gizmo
     offset = np.array([0.0, 0.0, 30 * px_mm])  # a 30 px drag up
     for phase in ("start", "update", "end"):
-        if phase == "update":
-            gizmo.position = tuple((start + offset) * MM)
+        target = sent_pose(gizmo, start + offset) if phase == "update" else gizmo
         for cb in list(gizmo._impl_aux.update_cb):
-            event = Event(gizmo, phase)
+            event = Event(target, phase)
             event.client_id = 7  # type: ignore[assignment]
             call_back(cb, event)
     moved = app.editor.path[5] - start

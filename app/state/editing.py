@@ -48,6 +48,9 @@ class Snapshot:
         generation: which scene opened in the app this path belongs to.
         handle: the point the gizmo sits on: the one being dragged during a
             drag (the latest drag's, when two browsers drag), else the selected one.
+        handle_id: which point that is, for as long as it exists: an insert or
+            a delete that shifts its index leaves it. The gizmo jumps only when it
+            changes, so a shift never moves the gizmo from under a dragging hand.
     """
 
     path: np.ndarray
@@ -56,6 +59,7 @@ class Snapshot:
     version: int
     handle: int
     generation: int = 0
+    handle_id: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +72,7 @@ class Checkpoint:
     drags: tuple[tuple[object, int | None], ...]
     selected: int
     gesture_recorded: bool
+    ids: np.ndarray
 
 
 def _frozen(points: np.ndarray) -> np.ndarray:
@@ -97,6 +102,9 @@ class PathEditor:
 
     def __init__(self, path: np.ndarray, *, version: int = 0, generation: int = 0) -> None:
         self._path = _frozen(path)
+        # Each point's number for as long as it exists (what Snapshot.handle_id reads).
+        self._ids = np.arange(len(self._path))
+        self._next_id = len(self._path)
         self._undo: list[np.ndarray] = []
         self._redo: list[np.ndarray] = []
         self._drags: dict[object, int | None] = {}
@@ -134,7 +142,10 @@ class PathEditor:
         """The state as one immutable value."""
         live = [i for i in self._drags.values() if i is not None]
         handle = live[-1] if live else self.selected
-        return Snapshot(self._path, self.head, self.selected, self.version, handle, self.generation)
+        point = int(self._ids[handle]) if 0 <= handle < len(self._ids) else -1
+        return Snapshot(
+            self._path, self.head, self.selected, self.version, handle, self.generation, point
+        )
 
     # -- selection and head ----------------------------------------------------------------
 
@@ -228,7 +239,7 @@ class PathEditor:
         else:
             new = 2.0 * path[-1] - path[-2]
         self._record()
-        self._set(np.insert(path, index + 1, new, axis=0))
+        self._set(np.insert(path, index + 1, new, axis=0), np.insert(self._ids, index + 1, -1))
         self._shift_drags(inserted=index + 1)
         self.selected = index + 1
         return self.selected
@@ -242,7 +253,7 @@ class PathEditor:
         if not 1 <= index < len(self._path) or len(self._path) <= 2:
             return False
         self._record()
-        self._set(np.delete(self._path, index, axis=0))
+        self._set(np.delete(self._path, index, axis=0), np.delete(self._ids, index))
         self._shift_drags(deleted=index)
         self.select(index - 1)
         return True
@@ -289,7 +300,7 @@ class PathEditor:
                 f"outside the scene's bounds of +-{MAX_COORDINATE:g} mm; nothing was appended"
             )
         self._record()
-        self._set(np.vstack([path, new]))
+        self._set(np.vstack([path, new]), np.append(self._ids, -1))
         self.selected = len(self._path) - 1
         return new
 
@@ -314,7 +325,7 @@ class PathEditor:
             return False
         if record:
             self._record()
-        self._set(path)
+        self._set(path, np.concatenate([self._ids[:keep], np.full(len(new), -1)]))
         for drag, index in self._drags.items():
             if index is not None and index >= keep:
                 self._drags[drag] = None
@@ -361,6 +372,7 @@ class PathEditor:
             tuple(self._drags.items()),
             self.selected,
             self._gesture_recorded,
+            self._ids,
         )
 
     def restore(self, checkpoint: Checkpoint) -> None:
@@ -373,7 +385,7 @@ class PathEditor:
         self._redo = list(checkpoint.redo)
         self._drags.update(checkpoint.drags)
         self._gesture_recorded = checkpoint.gesture_recorded
-        self._set(checkpoint.path)
+        self._set(checkpoint.path, checkpoint.ids)
         self.select(checkpoint.selected)
 
     def revert(self, path: np.ndarray) -> None:
@@ -391,6 +403,19 @@ class PathEditor:
         del self._undo[:-HISTORY_LIMIT]
         self._redo.clear()
 
-    def _set(self, path: np.ndarray) -> None:
+    def _set(self, path: np.ndarray, ids: np.ndarray | None = None) -> None:
+        """Make ``path`` the path; ``ids`` numbers its points (-1: a new point).
+
+        Without ``ids`` the points keep their numbers when their count stays
+        (a move, an undo) and all get new ones when it changes.
+        """
+        if ids is None:
+            ids = self._ids if len(path) == len(self._ids) else np.full(len(path), -1)
+        new = ids < 0
+        if new.any():
+            ids = ids.copy()
+            ids[new] = np.arange(self._next_id, self._next_id + int(new.sum()))
+            self._next_id += int(new.sum())
+        self._ids = ids
         self._path = _frozen(path)
         self.version += 1

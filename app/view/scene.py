@@ -152,7 +152,7 @@ class SceneView:
         self._labels: list[Any] = []
         self._label_points = np.zeros((0, 3))
         self._path_shape: tuple[int, ...] = ()
-        self._gizmo_index = -1
+        self._gizmo_point: int | None = None
         self._dragging = False
         self.gizmo: viser.TransformControlsHandle | None = None
         self.labels_visible = False
@@ -171,7 +171,7 @@ class SceneView:
             self.gizmo.remove()
             self.gizmo = None
         self.nodes, self._chunks, self._labels = {}, [], []
-        self._path_shape, self._gizmo_index = (), -1
+        self._path_shape, self._gizmo_point = (), None
         self.scene = scene
         self.api.set_up_direction("+z")
         self._add_ground(scene)
@@ -368,14 +368,24 @@ class SceneView:
 
     # -- per-frame nodes ---------------------------------------------------------------------
 
-    def show(self, frame: Frame, *, selected: int, handle: int | None = None) -> None:
+    def show(
+        self,
+        frame: Frame,
+        *,
+        selected: int,
+        handle: int | None = None,
+        handle_id: int | None = None,
+    ) -> None:
         """Draw one frame: the snake, the path, the region, statuses and the problem.
 
         ``handle`` is the point the gizmo sits on (the dragged one during a
-        drag); the selected point by default.
+        drag); the selected point by default. ``handle_id`` names that point
+        across index shifts (:attr:`Snapshot.handle_id`); by default its index.
         """
+        handle = selected if handle is None else handle
+        point = handle if handle_id is None else handle_id
         self._show_snake(frame)
-        self._show_path(frame, selected, selected if handle is None else handle)
+        self._show_path(frame, selected, handle, point)
         self._show_problem(frame)
         self.show_region(frame, selected=selected)
 
@@ -417,7 +427,7 @@ class SceneView:
             spin = viser.transforms.SO3.exp(base.axis * frame.drum_rotation)
             drum.wxyz = spin.multiply(viser.transforms.SO3(self._drum_axis_quat)).wxyz
 
-    def _show_path(self, frame: Frame, selected: int, handle: int) -> None:
+    def _show_path(self, frame: Frame, selected: int, handle: int, handle_id: int) -> None:
         path = frame.path * MM
         k = len(path)
         size = (self.scene.robot.link_diameter if self.scene else 40.0) * MM * 0.55
@@ -435,7 +445,7 @@ class SceneView:
             points.batched_colors = colors
             self.nodes["polyline"].points = np.stack([path[:-1], path[1:]], axis=1)
         self._show_labels(path)
-        self._place_gizmo(path, handle)
+        self._place_gizmo(path, handle, handle_id)
 
     @staticmethod
     def _point_colors(frame: Frame, selected: int) -> np.ndarray:
@@ -509,7 +519,10 @@ class SceneView:
         for label, i in zip(self._labels, wanted, strict=True):
             label.position = tuple(path[i])
 
-    def _place_gizmo(self, path: np.ndarray, selected: int) -> None:
+    def _place_gizmo(self, path: np.ndarray, selected: int, point: int) -> None:
+        # During a drag the hand holds the gizmo: it jumps only to another point, never
+        # to the same point at a shifted index (a write then could overwrite a pose the
+        # browser just sent, before its update is read).
         if not 1 <= selected < len(path):
             if self.gizmo is not None:
                 self.gizmo.visible = False
@@ -517,9 +530,9 @@ class SceneView:
         if self.gizmo is None:
             return
         self.gizmo.visible = True
-        if self._gizmo_index != selected or not self._dragging:
+        if self._gizmo_point != point or not self._dragging:
             self.gizmo.position = tuple(path[selected])
-        self._gizmo_index = selected
+        self._gizmo_point = point
 
     def set_dragging(self, dragging: bool) -> None:
         """While the user drags, the server leaves the gizmo where the user put it."""
