@@ -7,8 +7,10 @@ Run the app's tests with the plugin, then summarise what it wrote::
     python -m benchmarks.app_fixture_costs /tmp/app_costs.jsonl
 
 Every ``App`` a test builds is timed from its construction to its first idle
-(what a test waits for before it starts) and through its ``close()``. Each
-pytest process (xdist's workers too) appends one JSON line per app to the file.
+(what a test waits for before it starts) and through its ``close()``; every
+reset of a module's shared app (``tests._helpers.SharedApp``) is timed too.
+Each pytest process (xdist's workers too) appends one JSON line per app and
+per reset to the file.
 """
 
 from __future__ import annotations
@@ -55,19 +57,50 @@ def pytest_configure(config: pytest.Config) -> None:
             out.write(json.dumps(row) + "\n")
 
     App.__init__, App.wait_idle, App.close = timed_build, timed_wait_idle, timed_close  # type: ignore[method-assign]
+    _time_resets(target)
+
+
+def _time_resets(target: str) -> None:
+    """Write each shared app's reset (its time) to ``target``."""
+    from tests._helpers import SharedApp
+
+    reset = SharedApp._reset
+
+    def timed_reset(self: Any) -> None:
+        started = time.perf_counter()
+        reset(self)
+        row = {
+            "test": os.environ.get("PYTEST_CURRENT_TEST", ""),
+            "reset_s": time.perf_counter() - started,
+        }
+        with _LOCK, open(target, "a") as out:
+            out.write(json.dumps(row) + "\n")
+
+    SharedApp._reset = timed_reset  # type: ignore[method-assign]
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
-    """Apps built, their time to a first idle and to close, in total and each (median)."""
+    """Apps built, their time to a first idle and to close, in total and each (median).
+
+    Then the shared apps' resets, when there were any.
+    """
+    resets = sorted(r["reset_s"] for r in rows if "reset_s" in r)
+    rows = [r for r in rows if "close_s" in r]
     idle = sorted(r["to_first_idle_s"] for r in rows if r["to_first_idle_s"] is not None)
     close = sorted(r["close_s"] for r in rows)
     if not close:
         return "no apps were closed"
+    shared = (
+        f"; {len(resets)} resets of shared apps: {sum(resets):.1f} s in total "
+        f"(median {resets[len(resets) // 2]:.2f} s, slowest {resets[-1]:.2f} s)"
+        if resets
+        else ""
+    )
     return (
         f"{len(rows)} apps: to their first idle {sum(idle):.1f} s in total "
         f"({sum(idle) / max(len(idle), 1):.2f} s each, median {idle[len(idle) // 2]:.2f} s); "
         f"closing {sum(close):.1f} s in total ({sum(close) / len(close):.2f} s each, "
-        f"median {close[len(close) // 2]:.2f} s, slowest {close[-1]:.2f} s)"
+        f"median {close[len(close) // 2]:.2f} s, slowest {close[-1]:.2f} s)" + shared
     )
 
 

@@ -213,6 +213,98 @@ def serve(
             app.close()
 
 
+def app_state(app: App) -> dict[str, object]:
+    """What a test may leave changed in an app, as plain comparable values.
+
+    Every GUI input's label and value (buttons have none), the editor's path,
+    head, selection and history, the open scene, the device link and Live, a
+    route candidate and the notifications. :class:`SharedApp` compares it with
+    the fresh app's after each reset, so a test that leaves the app in a state
+    the reset does not restore fails loudly instead of leaking into the next.
+    """
+    inputs = app.server.gui._gui_input_handle_from_uuid  # viser's registry of inputs
+    with app.lock:
+        editor = app.editor
+        state: dict[str, object] = {
+            f"gui {uuid} ({getattr(handle, 'label', '')})": repr(handle.value)
+            for uuid, handle in inputs.items()
+            if not handle._impl.is_button
+        }
+        state.update(
+            {
+                "scene": app.scene.name,
+                "path": editor.path.tobytes(),
+                "head": editor.head,
+                "selected": editor.selected,
+                "undo, redo, dragging": (editor.can_undo, editor.can_redo, editor.in_gesture),
+            }
+        )
+        state["route candidate"] = app.candidate is not None
+    with app.robot.lock:
+        robot = app.robot
+        state["controller, live, holder"] = (robot.controller, robot.live, robot.holder_id)
+    state["notices"] = tuple(app.panels.notices)
+    return state
+
+
+class SharedApp:
+    """One app on one server for a whole test module, reset to as it opened before each test.
+
+    Building an app, planning its scene and judging its first send costs
+    about 0.7 s of CPU; a module's tests share one instead. :meth:`fresh`
+    puts it back: the link closed (Live with it), the GUI inputs at their
+    first values, the scene opened anew (a new editor: path, history,
+    selection, drags), notifications cleared; then it checks
+    :func:`app_state` against the state it opened in.
+
+    Args:
+        app: the app as it opened, idle.
+        scene: the scene it opened (opened again by each reset).
+    """
+
+    def __init__(self, app: App, scene: Scene) -> None:
+        self.app, self.scene = app, scene
+        self._first = app_state(app)
+        self._inputs = {
+            uuid: handle.value
+            for uuid, handle in app.server.gui._gui_input_handle_from_uuid.items()
+            if not handle._impl.is_button
+        }
+        self._used = False
+
+    def fresh(self) -> App:
+        """The app as it opened (the first call returns it untouched)."""
+        if self._used:
+            self._reset()
+        self._used = True
+        return self.app
+
+    def _reset(self) -> None:
+        app = self.app
+        app.device.disconnect()
+        app.discard_candidate()
+        inputs = app.server.gui._gui_input_handle_from_uuid
+        for uuid, value in self._inputs.items():
+            handle = inputs.get(uuid)
+            if handle is not None and repr(handle.value) != repr(value):
+                handle.value = value  # as the server sets it: its callbacks run
+        assert app.open_scene(self.scene)
+        assert app.wait_idle(60)
+        app.panels.notices.clear()
+        now = app_state(app)
+        left = sorted(
+            k for k in self._first.keys() | now.keys() if now.get(k) != self._first.get(k)
+        )
+        assert not left, f"the shared app's reset did not restore: {left}"
+
+
+@contextmanager
+def shared_app(scene: Scene, *, origin_checked: bool = False) -> Iterator[SharedApp]:
+    """A :class:`SharedApp` showing ``scene`` on its own loopback server (:func:`serve`)."""
+    with serve(scene, origin_checked=origin_checked) as app:
+        yield SharedApp(app, scene)
+
+
 def recorded_moves(app: App) -> list[tuple[int, np.ndarray]]:
     """Every move_point request from now on (the panels call the app's, so wrap it).
 

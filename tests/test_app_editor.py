@@ -84,6 +84,7 @@ def drag(app: App, points_mm: list[np.ndarray]) -> None:
 # The viser server, the demo scene and the app on them are test_app_server's fixtures.
 server = on_server.server
 demo = on_server.demo
+shared = on_server.shared
 app = on_server.app
 
 

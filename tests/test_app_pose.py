@@ -21,7 +21,7 @@ from scdm.hardware.locate import locate_head
 from scdm.scene import app_scene_path
 from scdm_app import App
 from scdm_app.compute.verdict import SendRequest, judge
-from tests._helpers import serve, wait_for
+from tests._helpers import SharedApp, shared_app, wait_for
 
 RUN_TO = 800.0
 
@@ -31,14 +31,20 @@ class Click:
     client_id = None
 
 
-@pytest.fixture()
-def app() -> Iterator[App]:
-    with serve(Scene.load(app_scene_path()), origin_checked=False) as a:
-        device = a.device
+@pytest.fixture(scope="module")
+def shared() -> Iterator[SharedApp]:
+    """One app for the module's tests (reset before each: :class:`SharedApp`)."""
+    with shared_app(Scene.load(app_scene_path())) as s:
+        device = s.app.device
         device._make_controller = lambda: SimController(  # type: ignore[method-assign]
             realtime=False, approach_check=device._approach_check
         )
-        yield a
+        yield s
+
+
+@pytest.fixture()
+def app(shared: SharedApp) -> App:
+    return shared.fresh()
 
 
 def connect(app: App) -> SimController:

@@ -19,9 +19,9 @@ from scdm_app._units import MM
 from scdm_app.server.ordered import GizmoEvent, Pose
 from tests._helpers import wait_for
 from tests.test_app_control import Browser, clicks, connected, holder, told_watching, watcher
-from tests.test_app_server import app, demo, server
+from tests.test_app_server import app, demo, server, shared
 
-__all__ = ["app", "connected", "demo", "holder", "server", "watcher"]
+__all__ = ["app", "connected", "demo", "holder", "server", "shared", "watcher"]
 
 
 def _goal_event(app: App, point_mm: np.ndarray, browser: Browser | None) -> GizmoEvent:

@@ -24,7 +24,16 @@ from scdm_app._main import main
 from scdm_app._units import MM
 from scdm_app.compute.player import TICK
 from scdm_app.server.ordered import Pose
-from tests._helpers import call_back, local_server, open_app, run_until, sent_pose, wait_for
+from tests._helpers import (
+    SharedApp,
+    call_back,
+    local_server,
+    open_app,
+    run_until,
+    sent_pose,
+    shared_app,
+    wait_for,
+)
 
 TOL = 2e-5  # m; the scene is sent as float32
 
@@ -79,11 +88,16 @@ def demo() -> Scene:
     return Scene.load(demo_scene_path())
 
 
+@pytest.fixture(scope="module")
+def shared() -> Iterator[SharedApp]:
+    """One demo app for the module's tests (reset before each: :class:`SharedApp`)."""
+    with shared_app(Scene.load(demo_scene_path())) as s:
+        yield s
+
+
 @pytest.fixture()
-def app(server: viser.ViserServer, demo: Scene) -> Iterator[App]:
-    a = open_app(server, demo)
-    yield a
-    a.close()
+def app(shared: SharedApp) -> App:
+    return shared.fresh()
 
 
 def shown_joints(app: App) -> np.ndarray:

@@ -35,7 +35,7 @@ from scdm_app.compute.verdict import SendRequest, VerdictRunner, judge, path_len
 from scdm_app.panels.problems import NO_ROW, problem_rows
 from scdm_app.state.log import LOG_ENTRIES
 from tests import test_app_server as on_server
-from tests._helpers import open_app, wait_for
+from tests._helpers import SharedApp, open_app, shared_app, wait_for
 
 
 def click(button: object) -> None:
@@ -48,18 +48,27 @@ def click(button: object) -> None:
 server = on_server.server  # test_app_server's: a viser server on a free port
 
 
-@pytest.fixture()
-def demo_app(server: viser.ViserServer) -> Iterator[App]:
-    app = open_app(server, Scene.load(demo_scene_path()))
-    yield app
-    app.close()
+@pytest.fixture(scope="module")
+def shared_demo() -> Iterator[SharedApp]:
+    """One demo app for the module's tests (reset before each: :class:`SharedApp`)."""
+    with shared_app(Scene.load(demo_scene_path())) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def shared_feeder() -> Iterator[SharedApp]:
+    with shared_app(Scene.load(bundled_scene_path("feeder_cavity"))) as s:
+        yield s
 
 
 @pytest.fixture()
-def feeder_app(server: viser.ViserServer) -> Iterator[App]:
-    app = open_app(server, Scene.load(bundled_scene_path("feeder_cavity")))
-    yield app
-    app.close()
+def demo_app(shared_demo: SharedApp) -> App:
+    return shared_demo.fresh()
+
+
+@pytest.fixture()
+def feeder_app(shared_feeder: SharedApp) -> App:
+    return shared_feeder.fresh()
 
 
 def first_violation(scene: Scene, start: float, stop: float):

@@ -49,7 +49,7 @@ from scdm_app.view.camera import (
     with_radius,
 )
 from scdm_app.view.tools import frame_points_mm
-from tests._helpers import call_back, sent_pose, serve, wait_for
+from tests._helpers import SharedApp, call_back, sent_pose, shared_app, wait_for
 
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
@@ -294,8 +294,10 @@ def test_a_point_keeps_its_handle_id_through_inserts_and_deletes_of_others(
         elif op == "step":
             editor.step_move(step=50.0, alpha_deg=10.0, beta_deg=0.0, up=np.array([0, 0, 1.0]))
             tags.append(-1)
-        elif op == "grow" and editor.grow(max(2, k - 1), np.array([[9e3, 0, 0.0]]), record=True):
-            tags = tags[: max(2, k - 1)] + [-1]
+        elif op == "grow":
+            keep = max(2, k - 1)
+            if editor.grow(keep, editor.path[keep - 1 : keep] + [0.0, 50.0, 30.0], record=True):
+                tags = tags[:keep] + [-1]
         snap = editor.snapshot()
         assert len(set(editor._ids.tolist())) == len(editor.path)
         if grabbed in tags:
@@ -323,10 +325,16 @@ def fire(handle: Any, phase: str, pose: Pose | None = None) -> None:
         call_back(cb, Event(handle if pose is None else pose, phase))
 
 
+@pytest.fixture(scope="module")
+def shared() -> Iterator[SharedApp]:
+    """One demo app for the module's tests (reset before each: :class:`SharedApp`)."""
+    with shared_app(Scene.load(demo_scene_path())) as s:
+        yield s
+
+
 @pytest.fixture
-def app() -> Iterator[App]:
-    with serve(Scene.load(demo_scene_path()), origin_checked=False) as a:
-        yield a
+def app(shared: SharedApp) -> App:
+    return shared.fresh()
 
 
 def test_dragging_the_head_target_grows_the_path_and_the_snake_follows(app: App) -> None:

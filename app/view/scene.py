@@ -119,9 +119,12 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
 
 
 def _colors(status: np.ndarray, fine: tuple[int, int, int]) -> np.ndarray:
-    table = dict(STATUS_COLORS)
+    """(n, 3) uint8 colours of statuses (FINE in ``fine``): one table lookup, not n."""
+    table = np.zeros((max(STATUS_COLORS) + 1, 3), dtype=np.uint8)
+    for code, rgb in STATUS_COLORS.items():
+        table[code] = rgb
     table[FINE] = fine
-    return np.array([table[int(s)] for s in status], dtype=np.uint8).reshape(-1, 3)
+    return table[np.asarray(status, dtype=np.intp).reshape(-1)]
 
 
 @dataclasses.dataclass
