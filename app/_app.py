@@ -47,7 +47,12 @@ from .robot.live import LiveLoop
 from .robot.session import RobotSession
 from .server.guard import InputGuard
 from .server.ordered import InOrder
-from .server.viser_compat import ViserCompatError, guard_installed, install_message_guard
+from .server.viser_compat import (
+    ViserCompatError,
+    guard_installed,
+    install_fast_prop_casts,
+    install_message_guard,
+)
 from .state.editing import PathEditor, Snapshot, in_bounds
 from .view.highlight import Highlight
 from .view.scene import SceneView
@@ -96,6 +101,7 @@ class App:
         # First: every value a browser sends is checked before viser stores or rebroadcasts it.
         self.guard = InputGuard(self._guard_refused)
         install_message_guard(server, self.guard)
+        install_fast_prop_casts()
         if not guard_installed(server):
             raise ViserCompatError("the input guard is not installed; the app does not start")
         self.mesh_dir = mesh_dir

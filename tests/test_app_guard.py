@@ -700,3 +700,64 @@ def test_over_the_socket_a_watcher_changes_nothing_of_the_robot_it_watches() -> 
             holder.send(_press(device.estop))  # the emergency stop stays everyone's
             assert wait_for(lambda: controller.status().state.startswith("estop"), 30)
             device.disconnect()
+
+
+def _every_prop_hint() -> list[tuple[str, Any]]:
+    """(name, hint) of every assignable prop of viser's scene and GUI messages."""
+    import typing
+
+    from viser import _messages
+
+    hints: dict[tuple[str, str], Any] = {}
+    for cls in vars(_messages).values():
+        if isinstance(cls, type) and cls.__name__.endswith("Props"):
+            for name, hint in typing.get_type_hints(cls).items():
+                hints.setdefault((name, repr(hint)), hint)
+    return [(name, hint) for (name, _), hint in sorted(hints.items())]
+
+
+PROP_HINTS = _every_prop_hint()
+cast_value = st.one_of(
+    st.booleans(),
+    st.integers(-300, 300),
+    st.floats(allow_nan=False, width=32),
+    st.text(max_size=3),
+    st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-2, 2)),
+    st.tuples(st.integers(0, 400), st.integers(0, 400), st.integers(0, 400)),
+    st.lists(st.floats(-2.0, 300.0), min_size=1, max_size=6).map(np.array),
+    st.lists(st.integers(-5, 400), min_size=1, max_size=6).map(np.array),
+    st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=1, max_size=3).map(tuple),
+)
+
+
+@given(prop=st.sampled_from(PROP_HINTS), value=cast_value)
+def test_the_table_casts_every_prop_as_viser_does(prop: tuple[str, Any], value: Any) -> None:
+    # The app replaces viser's cast of assigned props (a millisecond of a 100-link drag
+    # frame) by a table: for every hint viser's messages have, it must cast as viser does.
+    name, hint = prop
+    assert len(PROP_HINTS) > 50
+    probe = compat._ViserProbe()
+    theirs = _outcome(compat._viser_cast, probe, hint, value, name)
+    ours = _outcome(compat._table_cast, probe, hint, value, name)
+    assert compat._same_cast(theirs, ours), (name, hint, value, theirs, ours)
+
+
+def _outcome(cast: Any, *args: Any) -> Any:
+    """What a cast returns, or the type of what it raises (a value viser cannot cast)."""
+    try:
+        with np.errstate(all="ignore"):
+            return cast(*args)
+    except Exception as exc:
+        return f"raised {type(exc).__name__}"
+
+
+def test_the_app_casts_props_by_the_table_and_viser_still_receives_them() -> None:
+    with serve(Scene.load(app_scene_path()), origin_checked=False) as app:
+        method = viser._assignable_props_api.AssignablePropsBase._cast_value_recursive
+        assert method is compat._table_cast
+        links = app.view.nodes["links"]
+        n = len(links.batched_positions)
+        links.batched_colors = np.full((n, 3), 0.5)  # floats in [0, 1] become uint8 colours
+        assert links.batched_colors.dtype == np.uint8 and (links.batched_colors == 127).all()
+        links.batched_positions = np.ones((n, 3))
+        assert links.batched_positions.dtype == np.float32

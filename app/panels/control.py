@@ -38,6 +38,7 @@ from .interfaces import ExportFormat, PanelActions, StateView
 from .log import MessageLog
 from .plots import Plots
 from .problems import ProblemList
+from .props import assign
 
 KIND_WORDS = {
     "control_angle": "control angle",
@@ -329,8 +330,11 @@ class Panels:
 
     def _show_play_button(self) -> None:
         playing = self.state.playing
-        self.play.label = "Pause" if playing else "Play"
-        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+        assign(
+            self.play,
+            label="Pause" if playing else "Play",
+            icon=viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY,
+        )
 
     def _uploaded(self, event: Any) -> None:
         """An uploaded scene: bounded and decoded here, parsed by the app (off the event loop).
@@ -442,7 +446,7 @@ class Panels:
         """Write one frame's numbers into the panel."""
         k = len(frame.path)
         with self._quiet():
-            self.selected.max = max(k - 1, 2)
+            assign(self.selected, max=max(k - 1, 2))
             if self.selected.value != snap.selected:
                 self.selected.value = snap.selected
             x, y, z = (float(v) for v in frame.path[snap.selected])
@@ -456,14 +460,14 @@ class Panels:
             head = round(min(snap.head, frame.path_length), 3)
             if abs(self.head.value - head) > 1e-6 and not self.commits.pending("head"):
                 self.head.value = head
-        self.undo.disabled = not self.state.can_undo
-        self.redo.disabled = not self.state.can_redo
-        self.status.content = self._status_text(frame)
+        assign(self.undo, disabled=not self.state.can_undo)
+        assign(self.redo, disabled=not self.state.can_redo)
+        assign(self.status, content=self._status_text(frame))
         self.plots.show_cursor(frame.head)
         self._show_play_button()
         motion = self.state.motion()
         if motion is not None:
-            self.motion_info.content = self._motion_text(motion, frame.head)
+            assign(self.motion_info, content=self._motion_text(motion, frame.head))
 
     def _status_text(self, frame: Frame) -> str:
         lines = [

@@ -22,6 +22,7 @@ from .._markup import md_text
 from .._units import MM
 from ..compute.routing import Candidate, RouteKind
 from ..view.tools import translation_gizmo
+from .props import assign
 
 CANDIDATE_COLOR = (235, 140, 20)
 """The candidate path and its region (orange: not the path yet)."""
@@ -98,15 +99,16 @@ class RoutePanel:
     def show(self, candidate: Candidate | None, *, busy: RouteKind | None) -> None:
         """The panel's state and the preview (call inside ``server.atomic()``)."""
         ready = candidate is not None and candidate.path is not None
-        self.progress.visible = busy is not None
+        assign(self.progress, visible=busy is not None)
         if busy is not None:
             doing = "Routing to the goal" if busy == "route" else "Repairing the path"
-            self.status.content = f"{doing} ... (the editor stays usable)"
+            assign(self.status, content=f"{doing} ... (the editor stays usable)")
         elif candidate is not None:
             verdict = "" if ready else "No candidate: "
-            self.status.content = f"{verdict}{md_text(candidate.text)} ({candidate.seconds:.1f} s)"
-        self.accept_button.disabled = not ready or busy is not None
-        self.discard_button.disabled = candidate is None
+            text = f"{verdict}{md_text(candidate.text)} ({candidate.seconds:.1f} s)"
+            assign(self.status, content=text)
+        assign(self.accept_button, disabled=not ready or busy is not None)
+        assign(self.discard_button, disabled=candidate is None)
         key = candidate.ticket if ready and candidate is not None else None
         if key != self._shown:
             self._shown = key

@@ -19,6 +19,12 @@ hook before any of this, so this module reaches in:
   :class:`MessageGate` before viser handles (stores, broadcasts) it. It checks
   at once that viser still dispatches through these names and refuses (raises
   :class:`ViserCompatError`) otherwise, so the app never runs unguarded.
+- :func:`install_fast_prop_casts` replaces ``AssignablePropsBase._cast_value_recursive``
+  by the same casts read from a table: viser compares each assigned value's type
+  hint with four freshly subscripted ``npt.NDArray[...]`` aliases (about 5 us
+  each), so every prop assignment, unchanged ones too, cost about 30 us, a
+  millisecond of a 100-link drag frame. It checks at install that the table
+  casts as viser's own method does, and leaves viser's in place otherwise.
 - The remaining helpers send one message to one browser (a refused box's
   value, a gizmo's pose, an upload's progress), hand a finished upload to its
   button's callbacks as viser would, and read the broadcast buffer (tests).
@@ -36,7 +42,10 @@ from collections.abc import Callable, Coroutine, Sequence
 from typing import Any, Protocol
 
 import msgspec
+import numpy as np
+import numpy.typing as npt
 import viser
+from viser import _assignable_props_api as _props_api
 from viser import _messages
 
 GuiUpdateMessage = _messages.GuiUpdateMessage
@@ -247,6 +256,98 @@ def install_message_guard(server: viser.ViserServer, gate: MessageGate) -> None:
         raise ViserCompatError("the message guard did not install")
 
 
+_ARRAY_HINTS: dict[Any, Any] = {
+    npt.NDArray[np.float16]: np.float16,
+    npt.NDArray[np.float32]: np.float32,
+    npt.NDArray[np.float64]: np.float64,
+}
+_COLOR_HINT = npt.NDArray[np.uint8]
+
+
+def _table_cast(self: Any, hint: Any, value: Any, prop_name: str) -> Any:
+    """viser 1.1.1's ``_cast_value_recursive``, its hint comparisons read from a table."""
+    try:
+        dtype = _ARRAY_HINTS.get(hint)
+        color = hint == _COLOR_HINT
+    except TypeError:  # an unhashable hint: viser's own comparisons decide
+        return _viser_cast(self, hint, value, prop_name)
+    if dtype is not None:
+        return np.asarray(value).astype(dtype)
+    if color and "color" in prop_name:
+        return _props_api.colors_to_uint8(value)
+    if isinstance(value, np.ndarray):
+        return value
+    args = getattr(hint, "__args__", None)
+    if (
+        isinstance(value, tuple)
+        and getattr(hint, "__origin__", None) is tuple
+        and args is not None
+        and len(args) == 2
+        and args[1] is ...
+    ):
+        return tuple(_table_cast(self, args[0], item, prop_name) for item in value)
+    return value
+
+
+_viser_cast: Callable[..., Any] = _props_api.AssignablePropsBase._cast_value_recursive
+
+
+def _casts_agree() -> bool:
+    """Whether :func:`_table_cast` gives what viser's own method gives, on every kind of hint."""
+    samples: list[tuple[Any, Any, str]] = [
+        (npt.NDArray[np.float32], [[1.0, 2.5, 3.0]], "points"),
+        (npt.NDArray[np.float16], (0.5, 1.5), "points"),
+        (npt.NDArray[np.float64], np.arange(3, dtype=np.float32), "vertices"),
+        (npt.NDArray[np.uint8], np.array([[0.5, 1.0, 0.0]]), "batched_colors"),
+        (npt.NDArray[np.uint8], np.array([[300, 2, 7]]), "colors"),
+        (npt.NDArray[np.uint8], np.array([[3, 2, 1]], dtype=np.uint8), "faces"),
+        (npt.NDArray[np.int32], np.array([[3, 2, 1]]), "faces"),
+        (tuple[float, float, float], (1.0, 2.0, 3.0), "position"),
+        (tuple[npt.NDArray[np.float32], ...], ([1.0, 2.0], [3.0]), "points"),
+        (tuple[int, int, int], (1, 2, 3), "color"),
+        (bool, True, "visible"),
+        (str, "x", "text"),
+        (float, 2, "radius"),
+    ]
+    probe = _ViserProbe()
+    for hint, value, name in samples:
+        theirs, ours = _viser_cast(probe, hint, value, name), _table_cast(probe, hint, value, name)
+        if not _same_cast(theirs, ours):
+            return False
+    return True
+
+
+class _ViserProbe:
+    """A ``self`` for viser's method, which recurses through its own attribute."""
+
+    _cast_value_recursive = _viser_cast
+
+
+def _same_cast(theirs: Any, ours: Any) -> bool:
+    if type(theirs) is not type(ours):
+        return False
+    if isinstance(theirs, tuple):
+        return len(theirs) == len(ours) and all(map(_same_cast, theirs, ours))
+    if isinstance(theirs, np.ndarray):
+        return theirs.dtype == ours.dtype and np.array_equal(theirs, ours)
+    return repr(theirs) == repr(ours)
+
+
+def install_fast_prop_casts() -> bool:
+    """Cast assigned props from a table (see the module's docstring); False: viser's kept.
+
+    Installed once per process, for every server; viser's own method stays when
+    its name has moved or when the table casts any sample differently.
+    """
+    base = _props_api.AssignablePropsBase
+    if base.__dict__.get("_cast_value_recursive") is _table_cast:
+        return True
+    if base.__dict__.get("_cast_value_recursive") is not _viser_cast or not _casts_agree():
+        return False
+    base._cast_value_recursive = _table_cast  # type: ignore[method-assign]
+    return True
+
+
 def guard_installed(server: viser.ViserServer) -> bool:
     """Whether :func:`install_message_guard` guards ``server`` (the app checks at start-up)."""
     ws = getattr(server, "_websock_server", None)
@@ -431,6 +532,7 @@ __all__ = [
     "handle_uuid",
     "handle_value",
     "input_handles",
+    "install_fast_prop_casts",
     "install_message_guard",
     "install_serve_hook",
     "is_transform_control",
