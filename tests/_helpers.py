@@ -28,6 +28,7 @@ from scdm.hardware import Controller, ControllerTrajectory, RunRecorder, Stepped
 from scdm_app import App
 from scdm_app._units import MM
 from scdm_app.robot.live import LiveLoop
+from scdm_app.server import viser_compat as compat
 from scdm_app.server.ordered import InOrder, Pose
 from scdm_app.server.origin import make_server
 from scdm_app.view.lighting import configure_lighting
@@ -213,6 +214,12 @@ def serve(
             app.close()
 
 
+def valued_inputs(app: App) -> dict[str, Any]:
+    """The app's GUI inputs by uuid, buttons left out (they hold no value)."""
+    inputs = compat.input_handles(app.server.gui)
+    return {uuid: handle for uuid, handle in inputs.items() if not compat.is_button(handle)}
+
+
 def app_state(app: App) -> dict[str, object]:
     """What a test may leave changed in an app, as plain comparable values.
 
@@ -222,13 +229,11 @@ def app_state(app: App) -> dict[str, object]:
     the fresh app's after each reset, so a test that leaves the app in a state
     the reset does not restore fails loudly instead of leaking into the next.
     """
-    inputs = app.server.gui._gui_input_handle_from_uuid  # viser's registry of inputs
     with app.lock:
         editor = app.editor
         state: dict[str, object] = {
             f"gui {uuid} ({getattr(handle, 'label', '')})": repr(handle.value)
-            for uuid, handle in inputs.items()
-            if not handle._impl.is_button
+            for uuid, handle in valued_inputs(app).items()
         }
         state.update(
             {
@@ -265,11 +270,7 @@ class SharedApp:
     def __init__(self, app: App, scene: Scene) -> None:
         self.app, self.scene = app, scene
         self._first = app_state(app)
-        self._inputs = {
-            uuid: handle.value
-            for uuid, handle in app.server.gui._gui_input_handle_from_uuid.items()
-            if not handle._impl.is_button
-        }
+        self._inputs = {uuid: handle.value for uuid, handle in valued_inputs(app).items()}
         self._used = False
 
     def fresh(self) -> App:
@@ -283,7 +284,7 @@ class SharedApp:
         app = self.app
         app.device.disconnect()
         app.discard_candidate()
-        inputs = app.server.gui._gui_input_handle_from_uuid
+        inputs = valued_inputs(app)
         for uuid, value in self._inputs.items():
             handle = inputs.get(uuid)
             if handle is not None and repr(handle.value) != repr(value):

@@ -388,6 +388,11 @@ def handle_value(handle: Any) -> Any:
     return handle._impl.value
 
 
+def is_button(handle: Any) -> bool:
+    """Whether a GUI input is a button (an upload's too): it holds no value to restore."""
+    return bool(handle._impl.is_button)
+
+
 def _client(server: viser.ViserServer, client_id: int) -> Any | None:
     return server._connected_clients.get(client_id)
 
@@ -532,6 +537,7 @@ __all__ = [
     "handle_uuid",
     "handle_value",
     "input_handles",
+    "is_button",
     "install_fast_prop_casts",
     "install_message_guard",
     "install_serve_hook",

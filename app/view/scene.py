@@ -118,11 +118,12 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     return viser.transforms.SO3.from_matrix(np.asarray(m, dtype=float)).wxyz
 
 
+_STATUS_TABLE = np.array([STATUS_COLORS[code] for code in range(len(STATUS_COLORS))], np.uint8)
+
+
 def _colors(status: np.ndarray, fine: tuple[int, int, int]) -> np.ndarray:
     """(n, 3) uint8 colours of statuses (FINE in ``fine``): one table lookup, not n."""
-    table = np.zeros((max(STATUS_COLORS) + 1, 3), dtype=np.uint8)
-    for code, rgb in STATUS_COLORS.items():
-        table[code] = rgb
+    table = _STATUS_TABLE.copy()
     table[FINE] = fine
     return table[np.asarray(status, dtype=np.intp).reshape(-1)]
 
